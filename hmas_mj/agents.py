@@ -1,0 +1,236 @@
+"""Agent platforms: read each agent's linear state from MjData and turn inputs u_i into actuator commands.
+
+Agents of one platform (UAV, diff-drive UGV, holonomic UGV) are handled together as a group, with index
+arrays resolved once from the compiled model, so every per-step operation is a numpy array operation.
+Every physical parameter (mass, inertia, gear, wheel radius, track, look-ahead distance) is read from the
+compiled model, never repeated here.
+
+State read each control step (all from MuJoCo, after ``mj_step1`` so derived quantities match qpos):
+    UAV: p, v from the ``position``/``velocity`` site sensors; theta = (pitch, roll) and q from the hinges.
+    UGV: p, v of the look-ahead point from its site sensors; the diff drive's inner loop also reads the
+         chassis yaw, forward speed and yaw rate from its free joint.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from hmas_mj.dynamics import LinearModel, uav_model, ugv_model
+from hmas_mj.errors import ModelError
+from hmas_mj.scenario import AgentConfig
+
+
+class PlatformGroup:
+    """Common part of the agent groups: sensor indices, input limits, the output point."""
+
+    kind: str = ""
+    state_dim: int = 0
+
+    def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
+        self.model = model
+        self.agents = tuple(agents)
+        self.names = tuple(a.name for a in agents)
+        self.indices = np.asarray(indices, dtype=int)  # positions of these agents in the scenario order
+        self.input_limit = np.array([a.input_limit for a in agents])
+        self._pos_adr = self._sensor_adr("position")
+        self._vel_adr = self._sensor_adr("velocity")
+        self.u = np.zeros((len(agents), 2))
+
+    def __len__(self) -> int:
+        return len(self.agents)
+
+    def _sensor_adr(self, sensor: str) -> np.ndarray:
+        adr = [self.model.sensor_adr[self.model.sensor(f"{n}/{sensor}").id] for n in self.names]
+        return np.asarray(adr)[:, None] + np.arange(3)
+
+    def _dof(self, joint: str) -> np.ndarray:
+        return np.array([self.model.jnt_dofadr[self.model.joint(f"{n}/{joint}").id] for n in self.names])
+
+    def _qpos(self, joint: str) -> np.ndarray:
+        return np.array([self.model.jnt_qposadr[self.model.joint(f"{n}/{joint}").id] for n in self.names])
+
+    def _actuators(self, actuator: str) -> np.ndarray:
+        return np.array([self.model.actuator(f"{n}/{actuator}").id for n in self.names])
+
+    def positions(self, data: mujoco.MjData) -> np.ndarray:
+        """(n, 3) world positions [m] of the output points (UAV centre, UGV look-ahead point)."""
+        return data.sensordata[self._pos_adr]
+
+    def velocities(self, data: mujoco.MjData) -> np.ndarray:
+        """(n, 3) world velocities [m/s] of the output points."""
+        return data.sensordata[self._vel_adr]
+
+    def linear_model(self) -> LinearModel:
+        raise NotImplementedError
+
+    def read(self, data: mujoco.MjData) -> np.ndarray:
+        """(n, state_dim) linear-model states x_i."""
+        raise NotImplementedError
+
+    def command(self, data: mujoco.MjData, u: np.ndarray) -> np.ndarray:
+        """Hold the inputs u (n, 2) for the coming control step; returns them clipped to the limits."""
+        self.u = np.clip(u, -self.input_limit[:, None], self.input_limit[:, None])
+        return self.u
+
+    def substep(self, data: mujoco.MjData) -> None:
+        """Low-level actuation before every physics step (altitude thrust, wheel inner loop)."""
+
+
+class UavGroup(PlatformGroup):
+    """Quadrotor-like UAVs in the altitude plane: torque inputs on pitch and roll, thrust holds altitude."""
+
+    kind = "uav"
+    state_dim = 8
+
+    def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
+        super().__init__(model, agents, indices)
+        self._slide = np.stack([self._dof("x"), self._dof("y")], axis=1)
+        self._angle_q = np.stack([self._qpos("pitch"), self._qpos("roll")], axis=1)
+        self._angle_v = np.stack([self._dof("pitch"), self._dof("roll")], axis=1)
+        self._torque = np.stack([self._actuators("pitch_torque"), self._actuators("roll_torque")], axis=1)
+        self._thrust = self._actuators("thrust")
+        body = [model.body(f"{n}/body").id for n in self.names]
+        self.mass = model.body_subtreemass[body].copy()
+        self.g = float(-model.opt.gravity[2])
+        gear = model.actuator_gear[self._torque, 0]  # k_m L [N m per unit input]
+        inertia = model.dof_M0[self._angle_v]  # about the pitch and roll axes [kg m^2]
+        self.F = gear / inertia  # (n, 2) diagonal of F [rad/s^2 per unit]
+        if not np.allclose(self.F, self.F[0]):
+            raise ModelError("all UAVs of a scene must share one airframe (one F)")
+
+    def linear_model(self) -> LinearModel:
+        return uav_model(self.g, self.F[0])
+
+    def read(self, data: mujoco.MjData) -> np.ndarray:
+        x = np.empty((len(self), 8))
+        x[:, 0:2] = data.sensordata[self._pos_adr[:, :2]]
+        x[:, 2:4] = data.sensordata[self._vel_adr[:, :2]]
+        x[:, 4:6] = data.qpos[self._angle_q]
+        x[:, 6:8] = data.qvel[self._angle_v]
+        return x
+
+    def command(self, data: mujoco.MjData, u: np.ndarray) -> np.ndarray:
+        applied = super().command(data, u)
+        data.ctrl[self._torque] = applied
+        return applied
+
+    def substep(self, data: mujoco.MjData) -> None:
+        ang = data.qpos[self._angle_q]
+        data.ctrl[self._thrust] = self.mass * self.g / (np.cos(ang[:, 0]) * np.cos(ang[:, 1]))
+
+
+class HolonomicUgvGroup(PlatformGroup):
+    """UGVs on planar slide joints: ctrl is the point acceleration (gear = mass), the exact model (30)."""
+
+    kind = "ugv"
+    state_dim = 4
+
+    def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
+        super().__init__(model, agents, indices)
+        self._force = np.stack([self._actuators("force_x"), self._actuators("force_y")], axis=1)
+
+    def linear_model(self) -> LinearModel:
+        return ugv_model()
+
+    def read(self, data: mujoco.MjData) -> np.ndarray:
+        return np.hstack([data.sensordata[self._pos_adr[:, :2]], data.sensordata[self._vel_adr[:, :2]]])
+
+    def command(self, data: mujoco.MjData, u: np.ndarray) -> np.ndarray:
+        applied = super().command(data, u)
+        data.ctrl[self._force] = applied
+        return applied
+
+
+class DiffUgvGroup(PlatformGroup):
+    """Differential-drive UGVs whose look-ahead point is feedback-linearised into the double integrator.
+
+    With axle midpoint a, heading e = (cos psi, sin psi), normal n, forward speed v, yaw rate w and
+    look-ahead distance l, the point p = a + l e has p'' = (v' - l w^2) e + (v w + l w') n. For a commanded
+    p'' = u the loop asks v' = u.e + l w^2 and w' = (u.n - v w) / l, and the rigid-body equations of the
+    vehicle (COM a distance d ahead of the axle, no lateral slip)
+        M v' - m d w^2 = (F_r + F_l),   J w' + m d v w = b (F_r - F_l),
+    with M = m + 2 I_w / r^2 and J = I_axle + 2 I_w b^2 / r^2, give the wheel forces and so the torques
+    r F, clipped to the motors' ctrlrange. m, I_axle and m d are read from MuJoCo's mass matrix at rest.
+    """
+
+    kind = "ugv"
+    state_dim = 4
+
+    def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
+        super().__init__(model, agents, indices)
+        frames = [model.body(f"{n}/").id for n in self.names]
+        joints = [model.body_jntadr[b] for b in frames]
+        if any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE for j in joints):
+            raise ModelError("a diff-drive UGV needs a free joint on its attachment frame")
+        self._qadr = np.array([model.jnt_qposadr[j] for j in joints])
+        self._vadr = np.array([model.jnt_dofadr[j] for j in joints])
+        self._wheels = np.stack(
+            [self._actuators("right_wheel_torque"), self._actuators("left_wheel_torque")], axis=1
+        )
+        self.torque_limit = model.actuator_ctrlrange[self._wheels, 1].copy()
+        # Geometry and inertia of the first vehicle (all UGVs of a scene share one model file).
+        n0 = self.names[0]
+        self.wheel_radius = float(model.geom_size[model.geom(f"{n0}/right_tyre").id, 0])
+        self.half_track = float(abs(model.body_pos[model.body(f"{n0}/right_wheel").id, 1]))
+        self.lookahead = float(model.site_pos[model.site(f"{n0}/lookahead").id, 0])
+        data0 = mujoco.MjData(model)
+        mujoco.mj_forward(model, data0)
+        M = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data0, M)
+        v0 = self._vadr[0]
+        wheel_dof = model.jnt_dofadr[model.joint(f"{n0}/right_wheel").id]
+        self.mass = float(M[v0, v0])
+        self.md = float(M[v0 + 1, v0 + 5])  # mass x COM offset ahead of the axle [kg m]
+        i_axle = float(M[v0 + 5, v0 + 5])
+        i_wheel = float(M[wheel_dof, wheel_dof])
+        r, b = self.wheel_radius, self.half_track
+        self.M_eff = self.mass + 2 * i_wheel / r**2
+        self.J_eff = i_axle + 2 * i_wheel * b**2 / r**2
+        self.saturated_substeps = 0
+
+    def linear_model(self) -> LinearModel:
+        return ugv_model()
+
+    def read(self, data: mujoco.MjData) -> np.ndarray:
+        return np.hstack([data.sensordata[self._pos_adr[:, :2]], data.sensordata[self._vel_adr[:, :2]]])
+
+    def heading(self, data: mujoco.MjData) -> np.ndarray:
+        """(n,) chassis yaw [rad] from the free joint's quaternion."""
+        q = data.qpos[self._qadr[:, None] + np.arange(3, 7)]
+        w, x, y, z = q.T
+        return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+    def substep(self, data: mujoco.MjData) -> None:
+        psi = self.heading(data)
+        c, s = np.cos(psi), np.sin(psi)
+        lin = data.qvel[self._vadr[:, None] + np.arange(3)]
+        v = lin[:, 0] * c + lin[:, 1] * s
+        w = data.qvel[self._vadr + 5]
+        ue = self.u[:, 0] * c + self.u[:, 1] * s
+        un = -self.u[:, 0] * s + self.u[:, 1] * c
+        l = self.lookahead
+        v_dot = ue + l * w * w
+        w_dot = (un - v * w) / l
+        f_sum = self.M_eff * v_dot - self.md * w * w
+        f_diff = (self.J_eff * w_dot + self.md * v * w) / self.half_track
+        torque = self.wheel_radius * 0.5 * np.stack([f_sum + f_diff, f_sum - f_diff], axis=1)
+        clipped = np.clip(torque, -self.torque_limit, self.torque_limit)
+        self.saturated_substeps += int(np.any(clipped != torque))
+        data.ctrl[self._wheels] = clipped
+
+
+def make_groups(model: mujoco.MjModel, agents: Sequence[AgentConfig]) -> list[PlatformGroup]:
+    """One group per platform present in the scene, in a fixed order (UAV, diff UGV, holonomic UGV)."""
+    groups: list[PlatformGroup] = []
+    for cls, pick in (
+        (UavGroup, lambda a: a.kind == "uav"),
+        (DiffUgvGroup, lambda a: a.kind == "ugv" and a.drive == "diff"),
+        (HolonomicUgvGroup, lambda a: a.kind == "ugv" and a.drive == "holonomic"),
+    ):
+        idx = [i for i, a in enumerate(agents) if pick(a)]
+        if idx:
+            groups.append(cls(model, [agents[i] for i in idx], idx))
+    return groups

@@ -1,0 +1,134 @@
+"""Command line: ``hmas-mj run FILE --out DIR``, ``hmas-mj validate FILE``.
+
+Exit status: 0 for a completed run (or a valid file), 1 for a run that failed, 2 for bad input
+(a scenario error or bad arguments), 130 for a run stopped with Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from hmas_mj import __version__
+from hmas_mj.errors import HmasError, ScenarioError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hmas-mj", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"hmas-mj {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def scenario_args(q: argparse.ArgumentParser) -> None:
+        q.add_argument("scenario", type=Path, help="scenario file (TOML)")
+        q.add_argument(
+            "--set",
+            dest="overrides",
+            action="append",
+            default=[],
+            metavar="KEY=VALUE",
+            help="override a scenario key, e.g. --set run.duration=20 (repeatable; value read as TOML)",
+        )
+
+    run = sub.add_parser("run", help="run a scenario headless and write its outputs")
+    scenario_args(run)
+    run.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    val = sub.add_parser("validate", help="check a scenario file and print its resolved form")
+    scenario_args(val)
+    val.add_argument("--print", dest="show", action="store_true", help="print the resolved scenario")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    from hmas_mj.scenario import load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario, args.overrides)
+    except ScenarioError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    if args.command == "validate":
+        if args.show:
+            print(scenario.to_toml(), end="")
+        print(
+            f"{args.scenario}: valid ({len(scenario.agents)} agents, {len(scenario.obstacles)} obstacles, "
+            f"{scenario.run.n_steps} control steps)",
+            file=sys.stderr,
+        )
+        return 0
+    return _run(scenario, args.out, quiet=args.quiet)
+
+
+def _run(scenario, out_dir: Path, quiet: bool) -> int:  # noqa: ANN001 - Scenario, imported lazily
+    from hmas_mj.metrics import compute_metrics
+    from hmas_mj.outputs import write_outputs
+    from hmas_mj.runner import Simulation
+
+    try:
+        sim = Simulation(scenario)
+    except HmasError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    n = scenario.run.n_steps
+    bar = None
+    progress = None
+    if not quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, unit="step", desc=scenario.run.name, file=sys.stderr, mininterval=0.25)
+        every = max(1, n // 200)
+
+        def progress(k: int) -> None:
+            if k % every == 0 or k == n:
+                bar.n = k
+                bar.refresh()
+
+    result = sim.run(progress)
+    if bar is not None:
+        bar.close()
+    metrics = compute_metrics(result)
+    paths = write_outputs(out_dir, result, metrics)
+    if not quiet:
+        _summary(metrics, paths)
+    if result.completed:
+        return 0
+    reason = "interrupted" if result.interrupted else f"failed: {result.error}"
+    print(
+        f"hmas-mj: run {reason} at t = {metrics['sim_time']:.2f} s; "
+        f'kept what was recorded ({metrics["steps"]} steps, "completed": false) in {out_dir}',
+        file=sys.stderr,
+    )
+    return 130 if result.interrupted else 1
+
+
+def _fmt(x: float | None, unit: str = "m") -> str:
+    return "n/a" if x is None else f"{x:.4g} {unit}"
+
+
+def _summary(m: dict, paths: dict[str, Path]) -> None:
+    print(
+        f"scenario           {m['scenario']} (seed {m['seed']}), {m['sim_time']:.2f} s simulated "
+        f"in {m['wall_time']:.2f} s ({m['real_time_factor']:.1f}x real time)"
+    )
+    print(
+        f"formation RMSE     {_fmt(m['formation_rmse'])} over {m['eval_window']} s "
+        f"(mean {_fmt(m['formation_error_mean'])})"
+    )
+    print(f"observer RMSE      {_fmt(m['observer_rmse'])}")
+    print(
+        f"min distance       agents {_fmt(m['min_distance_agents'])}, obstacles "
+        f"{_fmt(m['min_distance_obstacle'])}; safety violations {m['safety_violations']}"
+    )
+    worst = (
+        max((m["max_input"][n] or 0.0) / m["input_limit"][n] for n in m["max_input"]) if m["max_input"] else 0
+    )
+    print(f"largest input      {worst:.0%} of its limit")
+    for name, path in paths.items():
+        print(f"{name:<18} {path}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

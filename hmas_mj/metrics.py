@@ -1,0 +1,113 @@
+"""Run metrics: formation and observer errors, distances and safety, input saturation.
+
+Every figure is computed from the recorded trajectory (MuJoCo positions), never from controller internals.
+Distances are planar and centre to centre (agent output point to agent output point or obstacle centre);
+a control step is a safety violation when any distance is more than ``SAFETY_TOLERANCE`` under its safe
+distance (the discrete-time tolerance).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from hmas_mj.runner import RunResult
+
+SAFETY_TOLERANCE = 0.01  # [m]
+
+
+def _rms(x: np.ndarray) -> float | None:
+    return float(np.sqrt(np.mean(x**2))) if x.size else None
+
+
+def _pair_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(T, n, m) planar distances between the (T, n, 2) and (T, m, 2) point sets."""
+    return np.linalg.norm(a[:, :, None, :] - b[:, None, :, :], axis=-1)
+
+
+def compute_metrics(result: RunResult) -> dict[str, Any]:
+    """The ``metrics.json`` dictionary of a (possibly incomplete) run."""
+    sc = result.scene.scenario
+    scene = result.scene
+    tr = result.trajectory.arrays()
+    t = tr["time"]
+    steps = len(t)
+    sim_time = steps * sc.run.control_dt
+    names = sc.agent_names
+    t0, t1 = sc.run.eval_window
+    window = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+
+    p = tr["positions"][:, :, :2]
+    err = np.linalg.norm(p - tr["references"], axis=2)  # (T, N) ||e_i|| [m]
+    obs_err = np.linalg.norm(tr["estimates"][:, :, :2] - tr["leader"][:, None, :2], axis=2)
+    ew = err[window]
+
+    # Agent-agent (same layer) and agent-obstacle distances with their safe distances.
+    D = scene.safe_distances
+    margins: list[np.ndarray] = []
+    min_agents = None
+    if steps and np.isfinite(D).any():
+        dist = _pair_distances(p, p)
+        mask = np.isfinite(D)
+        pair = dist[:, mask]
+        min_agents = float(pair.min())
+        margins.append(pair - D[mask])
+    min_obstacle = None
+    Do = scene.obstacle_safe_distances
+    if steps and Do.size and np.isfinite(Do).any():
+        dist = _pair_distances(p, tr["obstacle_positions"][:, :, :2])
+        mask = np.isfinite(Do)
+        pair = dist[:, mask]
+        min_obstacle = float(pair.min())
+        margins.append(pair - Do[mask])
+    if margins:
+        margin = np.concatenate(margins, axis=1)  # (T, pairs)
+        worst = float(margin.min())
+        violations = int(np.count_nonzero((margin < -SAFETY_TOLERANCE).any(axis=1)))
+    else:
+        worst, violations = None, 0
+
+    u_inf = np.abs(tr["inputs"]).max(axis=2) if steps else np.zeros((0, len(names)))
+    metrics: dict[str, Any] = {
+        "scenario": sc.run.name,
+        "seed": sc.run.seed,
+        "completed": result.completed,
+        "sim_time": sim_time,
+        "steps": steps,
+        "wall_time": result.wall_time,
+        "real_time_factor": sim_time / result.wall_time if result.wall_time > 0 else None,
+        "eval_window": [t0, t1],
+        "formation_rmse": _rms(ew),
+        "formation_error_mean": float(ew.mean()) if ew.size else None,
+        "formation_rmse_per_agent": {n: _rms(ew[:, i]) for i, n in enumerate(names)},
+        "formation_error_at": _errors_at(t, err, names),
+        "observer_rmse": _rms(obs_err[window]),
+        "min_distance_obstacle": min_obstacle,
+        "min_distance_agents": min_agents,
+        "safety_violations": violations,
+        "worst_safety_margin": worst,
+        "max_input": {n: float(u_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
+        "input_limit": {a.name: a.input_limit for a in sc.agents},
+        "controller": sc.controller.kind,
+        "observer": sc.observer.kind,
+        "qp": {"infeasible_steps": 0, "solve_time_us_median": None, "solve_time_us_p99": None},
+        "ugv_torque_saturated_substeps": result.extra.get("ugv_torque_saturated_substeps", 0),
+    }
+    if result.interrupted:
+        metrics["stopped_by"] = "interrupt"
+    if result.error is not None:
+        metrics["error"] = result.error
+    return metrics
+
+
+def _errors_at(t: np.ndarray, err: np.ndarray, names: tuple[str, ...]) -> dict[str, dict[str, float]]:
+    """Formation error ||e_i|| [m] at a few round times (and at the last recorded step)."""
+    out: dict[str, dict[str, float]] = {}
+    if not len(t):
+        return out
+    marks = [m for m in (10.0, 25.0, 50.0, 75.0) if m <= t[-1]] + [float(t[-1])]
+    for m in marks:
+        k = int(np.argmin(np.abs(t - m)))
+        out[f"{t[k]:g}"] = {n: float(err[k, i]) for i, n in enumerate(names)}
+    return out

@@ -1,0 +1,80 @@
+"""Run outputs: ``config.toml``, ``metrics.json`` and ``trajectory.npz``, each written atomically.
+
+Every file goes to a temporary name in the output folder first and is renamed into place, so a reader
+(or a crash) never sees half a file. See the README's "Outputs" section for every field and unit.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hmas_mj.runner import RunResult
+
+
+def _atomic(path: Path, write: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        tmp.replace(path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_text(path: Path, text: str) -> None:
+    _atomic(path, lambda f: f.write(text.encode("utf-8")))
+
+
+def trajectory_arrays(result: RunResult) -> dict[str, np.ndarray]:
+    """Everything ``trajectory.npz`` holds: per-step arrays plus the static facts needed to read them."""
+    sc = result.scene.scenario
+    scene = result.scene
+    out = dict(result.trajectory.arrays())
+    out.update(
+        agent_names=np.array(sc.agent_names),
+        agent_kinds=np.array([a.kind for a in sc.agents]),
+        agent_extents=scene.agent_extents,
+        input_limits=np.array([a.input_limit for a in sc.agents]),
+        obstacle_names=np.array([o.name for o in sc.obstacles], dtype=str),
+        obstacle_radii=np.array([o.radius for o in sc.obstacles], dtype=float),
+        obstacle_layers=np.array([o.layer for o in sc.obstacles], dtype=str),
+        safe_distances=scene.safe_distances,
+        obstacle_safe_distances=scene.obstacle_safe_distances,
+        control_dt=np.array(sc.run.control_dt),
+        completed=np.array(result.completed),
+    )
+    return out
+
+
+def _finite(value: Any) -> Any:
+    """JSON has no NaN or infinity: a non-finite figure (a diverged run) is written as null."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def write_outputs(out_dir: Path, result: RunResult, metrics: dict[str, Any]) -> dict[str, Path]:
+    """Write the three run files into ``out_dir`` (created if needed); returns their paths."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "config": out_dir / "config.toml",
+        "metrics": out_dir / "metrics.json",
+        "trajectory": out_dir / "trajectory.npz",
+    }
+    write_text(paths["config"], result.scene.scenario.to_toml())
+    arrays = trajectory_arrays(result)
+    _atomic(paths["trajectory"], lambda f: np.savez(f, **arrays))
+    write_text(paths["metrics"], json.dumps(_finite(metrics), indent=2, allow_nan=False) + "\n")
+    return paths

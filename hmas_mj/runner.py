@@ -1,0 +1,238 @@
+"""The step loop: one control step = named phases in a fixed order.
+
+    read state -> comms -> observer -> controller -> actuators -> physics (substeps) -> record
+
+Each phase is a method, so recording, metrics and later layers attach without touching control code.
+The loop is deterministic: the same scenario (and seed) gives the same trajectory, bit for bit.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from hmas_mj.agents import PlatformGroup, make_groups
+from hmas_mj.controller import NominalTracker
+from hmas_mj.dynamics import formation_initial_state, formation_matrices, leader_matrices, transition
+from hmas_mj.observer import TrueLeaderObserver
+from hmas_mj.obstacles import obstacle_states
+from hmas_mj.scenario import Scenario
+from hmas_mj.scene import Scene, build_scene
+
+
+@dataclass
+class Trajectory:
+    """Per-control-step arrays (see README, "Outputs", for every field and its unit)."""
+
+    time: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    references: np.ndarray
+    inputs: np.ndarray
+    leader: np.ndarray
+    estimates: np.ndarray
+    obstacle_positions: np.ndarray
+    obstacle_velocities: np.ndarray
+    steps: int = 0  # how many rows are filled
+
+    @classmethod
+    def allocate(cls, n_steps: int, n_agents: int, n_obstacles: int) -> Trajectory:
+        T, N, K = n_steps, n_agents, n_obstacles
+        return cls(
+            time=np.zeros(T),
+            positions=np.zeros((T, N, 3)),
+            velocities=np.zeros((T, N, 2)),
+            references=np.zeros((T, N, 2)),
+            inputs=np.zeros((T, N, 2)),
+            leader=np.zeros((T, 4)),
+            estimates=np.zeros((T, N, 4)),
+            obstacle_positions=np.zeros((T, K, 3)),
+            obstacle_velocities=np.zeros((T, K, 2)),
+        )
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The filled rows of every per-step array."""
+        k = self.steps
+        return {
+            name: getattr(self, name)[:k]
+            for name in (
+                "time",
+                "positions",
+                "velocities",
+                "references",
+                "inputs",
+                "leader",
+                "estimates",
+                "obstacle_positions",
+                "obstacle_velocities",
+            )
+        }
+
+
+@dataclass
+class StepSnapshot:
+    """What one control step saw and did (filled phase by phase)."""
+
+    k: int = 0
+    t: float = 0.0
+    eta: np.ndarray | None = None  # true leader state at t
+    f: np.ndarray | None = None  # (N, 2) formation states at t
+    states: list[np.ndarray] = field(default_factory=list)
+    positions: np.ndarray | None = None
+    velocities: np.ndarray | None = None
+    message: np.ndarray | None = None
+    estimates: np.ndarray | None = None
+    u: np.ndarray | None = None
+    obstacle_positions: np.ndarray | None = None
+    obstacle_velocities: np.ndarray | None = None
+
+
+@dataclass
+class RunResult:
+    scene: Scene
+    trajectory: Trajectory
+    completed: bool
+    wall_time: float
+    error: str | None = None
+    interrupted: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class Simulation:
+    """A scenario's scene, state and per-step phases."""
+
+    def __init__(self, scenario: Scenario, scene: Scene | None = None):
+        self.scenario = scenario
+        self.scene = scene if scene is not None else build_scene(scenario)
+        self.model = self.scene.model
+        self.data = self.scene.make_data()
+        self.groups: list[PlatformGroup] = make_groups(self.model, scenario.agents)
+        self.n_agents = len(scenario.agents)
+        run = scenario.run
+        self.dt = run.control_dt
+        self.substeps = run.substeps
+        # Reference systems, advanced exactly (transition matrices) at the control rate.
+        A_eta, self.C_eta = leader_matrices(scenario.leader.omega)
+        A_f, _ = formation_matrices(scenario.formation.omega)
+        self._eta_step = transition(A_eta, self.dt)
+        self._f_step = transition(A_f, self.dt)
+        self.eta = np.array(scenario.leader.initial_state, dtype=float)
+        self.f = np.array(
+            [formation_initial_state(scenario.formation.radius, a.phase) for a in scenario.agents]
+        )
+        self.observer = TrueLeaderObserver(self.n_agents)
+        self.controller = NominalTracker(scenario, self.groups)
+        self.trajectory = Trajectory.allocate(run.n_steps, self.n_agents, len(scenario.obstacles))
+        self.k = 0
+        self._obstacle_vel = np.zeros((len(scenario.obstacles), 2))
+        self._move_obstacles(0.0)
+
+    # ---- phases -------------------------------------------------------------------------------------
+
+    def _read_state(self, snap: StepSnapshot) -> None:
+        d = self.data
+        snap.states = [g.read(d) for g in self.groups]
+        snap.positions = np.empty((self.n_agents, 3))
+        snap.velocities = np.empty((self.n_agents, 2))
+        for g in self.groups:
+            snap.positions[g.indices] = g.positions(d)
+            snap.velocities[g.indices] = g.velocities(d)[:, :2]
+        snap.obstacle_positions = self._obstacle_pos
+        snap.obstacle_velocities = self._obstacle_vel
+
+    def _comms(self, snap: StepSnapshot) -> None:
+        # With the true-leader observer the only message is the leader's own state.
+        snap.message = self.eta
+
+    def _observe(self, snap: StepSnapshot) -> None:
+        snap.estimates = self.observer.update(snap.message)
+
+    def _control(self, snap: StepSnapshot) -> None:
+        zeta_hat = np.hstack([snap.estimates, self.f])
+        snap.u = self.controller.compute(self.groups, snap.states, zeta_hat)
+
+    def _actuate(self, snap: StepSnapshot) -> None:
+        for g in self.groups:
+            snap.u[g.indices] = g.command(self.data, snap.u[g.indices])
+
+    def _physics(self, snap: StepSnapshot) -> None:
+        m, d = self.model, self.data
+        for _ in range(self.substeps):
+            for g in self.groups:
+                g.substep(d)
+            # step2 then step1 (as dm_control does): positions, velocities and sensors stay current.
+            mujoco.mj_step2(m, d)
+            mujoco.mj_step1(m, d)
+        self._move_obstacles((snap.k + 1) * self.dt)
+
+    def _record(self, snap: StepSnapshot) -> None:
+        tr, k = self.trajectory, snap.k
+        tr.time[k] = snap.t
+        tr.positions[k] = snap.positions
+        tr.velocities[k] = snap.velocities
+        tr.references[k] = snap.eta[:2] + snap.f
+        tr.inputs[k] = snap.u
+        tr.leader[k] = snap.eta
+        tr.estimates[k] = snap.estimates
+        tr.obstacle_positions[k] = snap.obstacle_positions
+        tr.obstacle_velocities[k] = snap.obstacle_velocities
+        tr.steps = k + 1
+
+    # ---- helpers --------------------------------------------------------------------------------------
+
+    def _move_obstacles(self, t: float) -> None:
+        """Kinematic obstacles: put each mocap body at its scripted position for time t [s]."""
+        if not self.scenario.obstacles:
+            self._obstacle_pos = np.zeros((0, 3))
+            return
+        pos, vel, _ = obstacle_states(self.scenario.obstacles, t)
+        self.data.mocap_pos[self.scene.obstacle_mocap, :2] = pos
+        self._obstacle_pos = self.data.mocap_pos[self.scene.obstacle_mocap].copy()
+        self._obstacle_vel = vel
+
+    def step(self) -> None:
+        """Advance one control step through every phase."""
+        snap = StepSnapshot(k=self.k, t=self.k * self.dt, eta=self.eta, f=self.f)
+        self._read_state(snap)
+        self._comms(snap)
+        self._observe(snap)
+        self._control(snap)
+        self._actuate(snap)
+        self._physics(snap)
+        self._record(snap)  # the snapshot: the state at t_k and the input applied over [t_k, t_k+1)
+        self.eta = self._eta_step @ self.eta
+        self.f = self.f @ self._f_step.T
+        self.k += 1
+
+    def run(self, progress: Callable[[int], None] | None = None) -> RunResult:
+        """Run to the scenario's duration. Ctrl-C or an error stops cleanly with what was recorded."""
+        n = self.scenario.run.n_steps
+        start = time.perf_counter()
+        error: str | None = None
+        interrupted = False
+        try:
+            while self.k < n:
+                self.step()
+                if progress is not None:
+                    progress(self.k)
+        except KeyboardInterrupt:
+            interrupted = True
+        except Exception as e:  # noqa: BLE001 - recorded, reported, and the run marked incomplete
+            error = f"{type(e).__name__}: {e}"
+        wall = time.perf_counter() - start
+        return RunResult(
+            scene=self.scene,
+            trajectory=self.trajectory,
+            completed=self.k == n and error is None and not interrupted,
+            wall_time=wall,
+            error=error,
+            interrupted=interrupted,
+            extra={
+                "ugv_torque_saturated_substeps": sum(getattr(g, "saturated_substeps", 0) for g in self.groups)
+            },
+        )

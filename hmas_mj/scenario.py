@@ -1,0 +1,756 @@
+"""Scenario files: TOML -> validated, frozen configuration.
+
+A scenario file is read with :mod:`tomllib`, optionally patched by ``--set dotted.key=value`` overrides,
+checked key by key against the schema below and turned into frozen dataclasses. Every problem is reported
+as a :class:`ScenarioError` naming the file, the key path and what is allowed, before anything runs.
+
+Units are SI throughout: lengths [m], times [s], angles [rad], rates [rad/s].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from hmas_mj.errors import ScenarioError
+
+AGENT_KINDS = ("uav", "ugv")
+UGV_DRIVES = ("diff", "holonomic")
+OBSTACLE_LAYERS = ("air", "ground", "both")
+MOTION_KINDS = ("static", "line", "waypoints", "circle")
+CONTROLLER_KINDS = ("nominal",)
+OBJECTIVES = ("paper", "filter")
+PRIVACY_SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise")
+CAMERAS = ("overview", "top_down", "follow")
+LEADER = "leader"
+
+# Relative tolerance for "control_dt is a whole multiple of physics_dt".
+_DT_RTOL = 1e-9
+
+
+# --------------------------------------------------------------------------------------------------
+# Frozen configuration objects.
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Timing and bookkeeping. ``eval_window`` is the [t0, t1] [s] interval the metrics average over."""
+
+    name: str
+    duration: float
+    physics_dt: float
+    control_dt: float
+    seed: int
+    eval_window: tuple[float, float]
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return round(self.control_dt / self.physics_dt)
+
+    @property
+    def n_steps(self) -> int:
+        """Control steps in the run."""
+        return round(self.duration / self.control_dt)
+
+
+@dataclass(frozen=True)
+class LeaderConfig:
+    """Virtual leader on a circle: x = b sin(w t), y = b cos(w t); state (x, y, x', y')."""
+
+    radius: float
+    omega: float
+    initial_state: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class FormationConfig:
+    """Time-varying formation f_i = b^f (sin(w^f t + phase_i), cos(w^f t + phase_i)) [m]."""
+
+    radius: float
+    omega: float
+    uav_altitude: float
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """One follower. ``input_limit`` bounds |u|_inf (UAV: normalised torque; UGV: point acceleration)."""
+
+    name: str
+    kind: str
+    phase: float
+    initial_position: tuple[float, float]
+    input_limit: float
+    drive: str | None
+    initial_heading: float | None
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """Directed communication edges (sender, receiver); the leader is ``"leader"``."""
+
+    edges: tuple[tuple[str, str], ...]
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Scripted obstacle motion; which fields are used depends on ``kind`` (see README)."""
+
+    kind: str
+    position: tuple[float, float] | None = None
+    start: tuple[float, float] | None = None
+    velocity: tuple[float, float] | None = None
+    points: tuple[tuple[float, float], ...] | None = None
+    speed: float | None = None
+    loop: bool = False
+    center: tuple[float, float] | None = None
+    radius: float | None = None
+    omega: float | None = None
+    phase: float = 0.0
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """A moving obstacle of radius [m] in a layer ("air", "ground" or "both")."""
+
+    name: str
+    layer: str
+    radius: float
+    motion: MotionConfig
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Controller settings. ``kind = "nominal"`` is the output-regulation tracker (no QP, no barriers).
+
+    ``safe_distance_agents`` is the centre-to-centre distance D_ij [m] required between same-layer agents
+    (raised to the sum of the two bodies' extents where that is larger); ``obstacle_margin`` is the
+    clearance [m] required between an agent's body and an obstacle's surface. The QP keys (objective,
+    weights, clf_rate, ecbf poles, sensing_radius) are validated now and used by the QP controller.
+    """
+
+    kind: str
+    lqr_state_weight: float
+    lqr_input_weight: float
+    objective: str
+    weights: tuple[float, float]
+    clf_rate: float
+    ecbf_poles_uav: tuple[float, float, float, float]
+    ecbf_poles_ugv: tuple[float, float]
+    safe_distance_agents: float
+    obstacle_margin: float
+    sensing_radius: float
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    """Leader observer. ``kind = "true_leader"`` hands every agent the exact leader state."""
+
+    kind: str
+    gain: float
+
+
+@dataclass(frozen=True)
+class CommsConfig:
+    """Channel: Bernoulli loss rates per link and control step, receiver clock offset [s]."""
+
+    loss_leader: float
+    loss_follower: float
+    clock_offset: float
+
+
+@dataclass(frozen=True)
+class PrivacyConfig:
+    """Message masking (used by the privacy layer); see README for each key."""
+
+    scheme: str
+    amplitude: tuple[float, float]
+    sharpness: float
+    period: float
+    window: float
+    threat_threshold: float
+    threat_window: float
+    eavesdrop: str | None
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """What a run writes beside metrics.json and trajectory.npz."""
+
+    rrd: bool
+    video: bool
+    video_size: tuple[int, int]
+    fps: int
+    camera: str
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole validated scenario. ``source`` is the file it came from (for messages only)."""
+
+    run: RunConfig
+    leader: LeaderConfig
+    formation: FormationConfig
+    agents: tuple[AgentConfig, ...]
+    graph: GraphConfig
+    obstacles: tuple[ObstacleConfig, ...]
+    controller: ControllerConfig
+    observer: ObserverConfig
+    comms: CommsConfig
+    privacy: PrivacyConfig
+    output: OutputConfig
+    source: str = field(default="<memory>", compare=False)
+
+    @property
+    def agent_names(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.agents)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fully resolved scenario as plain TOML-ready data (``None`` entries left out)."""
+        data = dataclasses.asdict(self)
+        data.pop("source")
+        return _drop_none(data)
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(self.to_dict())
+
+
+def _drop_none(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_drop_none(v) for v in value]
+    return value
+
+
+# --------------------------------------------------------------------------------------------------
+# Field checkers. Each takes (value, key path) and returns the converted value or raises _CheckError.
+
+
+class _CheckError(Exception):
+    """A value failed its check; ``args[0]`` says what is allowed."""
+
+
+Check = Callable[[Any], Any]
+
+
+def _number(v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise _CheckError(f"expected a number, got {_show(v)}")
+    if not math.isfinite(v):
+        raise _CheckError(f"expected a finite number, got {v}")
+    return float(v)
+
+
+def _positive(v: Any) -> float:
+    x = _number(v)
+    if x <= 0:
+        raise _CheckError(f"expected a positive number, got {_show(v)}")
+    return x
+
+
+def _nonneg(v: Any) -> float:
+    x = _number(v)
+    if x < 0:
+        raise _CheckError(f"expected a number >= 0, got {_show(v)}")
+    return x
+
+
+def _probability(v: Any) -> float:
+    x = _number(v)
+    if not 0.0 <= x < 1.0:
+        raise _CheckError(f"expected a probability in [0, 1), got {_show(v)}")
+    return x
+
+
+def _integer(v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise _CheckError(f"expected an integer, got {_show(v)}")
+    return v
+
+
+def _positive_int(v: Any) -> int:
+    x = _integer(v)
+    if x <= 0:
+        raise _CheckError(f"expected a positive integer, got {_show(v)}")
+    return x
+
+
+def _boolean(v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise _CheckError(f"expected true or false, got {_show(v)}")
+    return v
+
+
+def _string(v: Any) -> str:
+    if not isinstance(v, str):
+        raise _CheckError(f"expected a string, got {_show(v)}")
+    return v
+
+
+def _name(v: Any) -> str:
+    s = _string(v)
+    if not s or not all(c.isalnum() or c in "_-" for c in s):
+        raise _CheckError(f"expected a name of letters, digits, '_' or '-', got {_show(v)}")
+    return s
+
+
+def _one_of(options: Sequence[str]) -> Check:
+    def check(v: Any) -> str:
+        if v not in options:
+            raise _CheckError(f"expected one of {', '.join(repr(o) for o in options)}, got {_show(v)}")
+        return v
+
+    return check
+
+
+def _vector(n: int, item: Check = _number) -> Check:
+    def check(v: Any) -> tuple:
+        if not isinstance(v, list) or len(v) != n:
+            raise _CheckError(f"expected a list of {n} numbers, got {_show(v)}")
+        try:
+            return tuple(item(x) for x in v)
+        except _CheckError as e:
+            raise _CheckError(f"in {_show(v)}: {e.args[0]}") from None
+
+    return check
+
+
+def _point_list(v: Any) -> tuple[tuple[float, float], ...]:
+    if not isinstance(v, list) or len(v) < 2:
+        raise _CheckError(f"expected a list of at least two [x, y] points, got {_show(v)}")
+    return tuple(_vector(2)(p) for p in v)
+
+
+def _show(v: Any) -> str:
+    text = repr(v) if not isinstance(v, str) else f"'{v}'"
+    return text if len(text) < 80 else text[:77] + "..."
+
+
+_REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class _Field:
+    check: Check
+    default: Any = _REQUIRED
+
+
+def _section(raw: Any, path: str, fields: Mapping[str, _Field]) -> dict[str, Any]:
+    """Validate one table against its fields: unknown keys, missing keys and bad values raise."""
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{path}: expected a table, got {_show(raw)}")
+    unknown = sorted(set(raw) - set(fields))
+    if unknown:
+        raise ScenarioError(f"{_join(path, unknown[0])}: unknown key; allowed keys are {', '.join(fields)}")
+    out: dict[str, Any] = {}
+    for key, spec in fields.items():
+        where = _join(path, key)
+        if key not in raw:
+            if spec.default is _REQUIRED:
+                raise ScenarioError(f"{where}: missing required key")
+            out[key] = spec.default
+            continue
+        try:
+            out[key] = spec.check(raw[key])
+        except _CheckError as e:
+            raise ScenarioError(f"{where}: {e.args[0]}") from None
+    return out
+
+
+def _join(path: str, key: str | int) -> str:
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else key
+
+
+# --------------------------------------------------------------------------------------------------
+# The schema. Defaults reproduce the paper's Section V where the paper gives a value.
+
+_TOP_LEVEL = (
+    "run",
+    "leader",
+    "formation",
+    "agents",
+    "graph",
+    "obstacles",
+    "controller",
+    "observer",
+    "comms",
+    "privacy",
+    "output",
+)
+
+_RUN = {
+    "name": _Field(_string, "scenario"),
+    "duration": _Field(_positive, 100.0),
+    "physics_dt": _Field(_positive, 0.002),
+    "control_dt": _Field(_positive, 0.01),
+    "seed": _Field(_integer, 0),
+    "eval_window": _Field(_vector(2, _nonneg), None),
+}
+_LEADER = {
+    "radius": _Field(_positive, 10.0),
+    "omega": _Field(_positive, 0.07),
+    "initial_state": _Field(_vector(4), None),
+}
+_FORMATION = {
+    "radius": _Field(_nonneg, 3.5),
+    "omega": _Field(_positive, 0.07),
+    "uav_altitude": _Field(_positive, 20.0),
+}
+_AGENT = {
+    "name": _Field(_name),
+    "kind": _Field(_one_of(AGENT_KINDS)),
+    "phase": _Field(_number, 0.0),
+    "initial_position": _Field(_vector(2)),
+    "input_limit": _Field(_positive, 15.0),
+    "drive": _Field(_one_of(UGV_DRIVES), None),
+    "initial_heading": _Field(_number, None),
+}
+_GRAPH = {"edges": _Field(lambda v: v)}
+_OBSTACLE = {
+    "name": _Field(_name),
+    "layer": _Field(_one_of(OBSTACLE_LAYERS)),
+    "radius": _Field(_positive),
+    "motion": _Field(lambda v: v),
+}
+_MOTION: dict[str, dict[str, _Field]] = {
+    "static": {"kind": _Field(_string), "position": _Field(_vector(2))},
+    "line": {"kind": _Field(_string), "start": _Field(_vector(2)), "velocity": _Field(_vector(2))},
+    "waypoints": {
+        "kind": _Field(_string),
+        "points": _Field(_point_list),
+        "speed": _Field(_positive),
+        "loop": _Field(_boolean, False),
+    },
+    "circle": {
+        "kind": _Field(_string),
+        "center": _Field(_vector(2)),
+        "radius": _Field(_positive),
+        "omega": _Field(_number),
+        "phase": _Field(_number, 0.0),
+    },
+}
+_CONTROLLER = {
+    "kind": _Field(_one_of(CONTROLLER_KINDS), "nominal"),
+    "lqr_state_weight": _Field(_positive, 1.0),
+    "lqr_input_weight": _Field(_positive, 10.0),
+    "objective": _Field(_one_of(OBJECTIVES), "filter"),
+    "weights": _Field(_vector(2, _positive), (1.0, 1000.0)),
+    "clf_rate": _Field(_positive, 0.1),
+    "ecbf_poles_uav": _Field(_vector(4, _positive), (3.0, 3.0, 3.0, 3.0)),
+    "ecbf_poles_ugv": _Field(_vector(2, _positive), (1.5, 1.5)),
+    "safe_distance_agents": _Field(_positive, 2.0),
+    "obstacle_margin": _Field(_nonneg, 2.0),
+    "sensing_radius": _Field(_positive, 25.0),
+}
+_OBSERVER = {
+    "kind": _Field(_one_of(("true_leader",)), "true_leader"),
+    "gain": _Field(_positive, 1.5),
+}
+_COMMS = {
+    "loss_leader": _Field(_probability, 0.0),
+    "loss_follower": _Field(_probability, 0.0),
+    "clock_offset": _Field(_nonneg, 0.0),
+}
+_PRIVACY = {
+    "scheme": _Field(_one_of(PRIVACY_SCHEMES), "none"),
+    "amplitude": _Field(_vector(2, _nonneg), (0.87, 0.06)),
+    "sharpness": _Field(_positive, 0.02),
+    "period": _Field(_positive, 10.0),
+    "window": _Field(_positive, 9.0),
+    "threat_threshold": _Field(_positive, 15.0),
+    "threat_window": _Field(_positive, 4.0),
+    "eavesdrop": _Field(_name, None),
+}
+_OUTPUT = {
+    "rrd": _Field(_boolean, True),
+    "video": _Field(_boolean, False),
+    "video_size": _Field(_vector(2, _positive_int), (1280, 720)),
+    "fps": _Field(_positive_int, 30),
+    "camera": _Field(_one_of(CAMERAS), "overview"),
+}
+
+
+# --------------------------------------------------------------------------------------------------
+# Loading.
+
+
+def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
+    """Read, override and validate a scenario file.
+
+    Args:
+        path: the TOML file.
+        overrides: ``dotted.key=value`` strings; the value is parsed as a TOML value, and a bare word that
+            is not valid TOML is taken as a string. List items are addressed by index (``agents.0.phase``).
+
+    Raises:
+        ScenarioError: the file is missing or unreadable, an override is malformed, or any key is bad.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: scenario file not found") from None
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read scenario file: {e.strerror}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    for item in overrides:
+        apply_override(raw, item, source=str(path))
+    return parse_scenario(raw, source=str(path))
+
+
+def apply_override(raw: dict[str, Any], item: str, source: str = "--set") -> None:
+    """Apply one ``dotted.key=value`` override to raw scenario data in place."""
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ScenarioError(f"{source}: --set '{item}': expected dotted.key=value")
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    parts = key.split(".")
+    node: Any = raw
+    walked = ""
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ScenarioError(
+                    f"{source}: --set {key}: '{walked}' has {len(node)} entries; "
+                    f"use an index from 0 to {len(node) - 1}"
+                )
+            idx = int(part)
+            if last:
+                node[idx] = value
+            else:
+                node = node[idx]
+        elif isinstance(node, dict):
+            if last:
+                node[part] = value
+            else:
+                node = node.setdefault(part, {})
+        else:
+            raise ScenarioError(f"{source}: --set {key}: '{walked}' is a value, not a table")
+        walked = _join(walked, part)
+
+
+def parse_scenario(raw: Mapping[str, Any], source: str = "<memory>") -> Scenario:
+    """Validate raw scenario data (as read from TOML) into a :class:`Scenario`."""
+    try:
+        return _parse(raw, source)
+    except ScenarioError as e:
+        raise ScenarioError(f"{source}: {e.args[0]}") from None
+
+
+def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
+    unknown = sorted(set(raw) - set(_TOP_LEVEL))
+    if unknown:
+        raise ScenarioError(f"{unknown[0]}: unknown section; allowed are {', '.join(_TOP_LEVEL)}")
+
+    run = _section(raw.get("run"), "run", _RUN)
+    _check_timing(run)
+    leader = _section(raw.get("leader"), "leader", _LEADER)
+    _check_leader(leader)
+    formation = _section(raw.get("formation"), "formation", _FORMATION)
+    controller = _section(raw.get("controller"), "controller", _CONTROLLER)
+    agents = _parse_agents(raw.get("agents"), controller["safe_distance_agents"])
+    names = [a.name for a in agents]
+    graph = _parse_graph(raw.get("graph"), names)
+    obstacles = _parse_obstacles(raw.get("obstacles"), names)
+    observer = _section(raw.get("observer"), "observer", _OBSERVER)
+    comms = _section(raw.get("comms"), "comms", _COMMS)
+    privacy = _section(raw.get("privacy"), "privacy", _PRIVACY)
+    if privacy["eavesdrop"] is not None and privacy["eavesdrop"] not in names:
+        raise ScenarioError(
+            f"privacy.eavesdrop: unknown agent '{privacy['eavesdrop']}'; agents are {', '.join(names)}"
+        )
+    if privacy["window"] > privacy["period"]:
+        raise ScenarioError(
+            f"privacy.window: {privacy['window']} s is longer than privacy.period {privacy['period']} s"
+        )
+    output = _section(raw.get("output"), "output", _OUTPUT)
+
+    return Scenario(
+        run=RunConfig(**run),
+        leader=LeaderConfig(**leader),
+        formation=FormationConfig(**formation),
+        agents=tuple(agents),
+        graph=graph,
+        obstacles=tuple(obstacles),
+        controller=ControllerConfig(**controller),
+        observer=ObserverConfig(**observer),
+        comms=CommsConfig(**comms),
+        privacy=PrivacyConfig(**privacy),
+        output=OutputConfig(**output),
+        source=source,
+    )
+
+
+def _check_timing(run: dict[str, Any]) -> None:
+    ratio = run["control_dt"] / run["physics_dt"]
+    if ratio < 1 - _DT_RTOL or abs(ratio - round(ratio)) > _DT_RTOL * ratio:
+        raise ScenarioError(
+            f"run.control_dt: {run['control_dt']} s is not a whole multiple of "
+            f"run.physics_dt = {run['physics_dt']} s (ratio {ratio:.6g})"
+        )
+    steps = run["duration"] / run["control_dt"]
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        raise ScenarioError(
+            f"run.duration: {run['duration']} s is not a whole number of "
+            f"run.control_dt = {run['control_dt']} s steps"
+        )
+    if run["eval_window"] is None:
+        run["eval_window"] = (min(25.0, 0.25 * run["duration"]), run["duration"])
+    t0, t1 = run["eval_window"]
+    if not 0 <= t0 < t1 <= run["duration"] + 1e-9:
+        raise ScenarioError(
+            f"run.eval_window: [{t0}, {t1}] must satisfy 0 <= t0 < t1 <= run.duration = {run['duration']} s"
+        )
+
+
+def _check_leader(leader: dict[str, Any]) -> None:
+    b, w = leader["radius"], leader["omega"]
+    if leader["initial_state"] is None:
+        leader["initial_state"] = (0.0, b, b * w, 0.0)
+        return
+    x, y, vx, vy = leader["initial_state"]
+    tol = 1e-6 * max(1.0, b)
+    if abs(math.hypot(x, y) - b) > tol or abs(vx - w * y) > tol * w or abs(vy + w * x) > tol * w:
+        raise ScenarioError(
+            f"leader.initial_state: {list(leader['initial_state'])} is not on the leader's circle "
+            f"(radius {b} m, omega {w} rad/s): need hypot(x, y) = radius, vx = omega*y, vy = -omega*x, "
+            f"e.g. [0, {b}, {b * w:g}, 0]"
+        )
+
+
+def _parse_agents(raw: Any, safe_distance: float) -> list[AgentConfig]:
+    if not isinstance(raw, list) or not raw:
+        raise ScenarioError("agents: expected at least one [[agents]] table")
+    agents: list[AgentConfig] = []
+    seen: dict[str, int] = {}
+    for i, entry in enumerate(raw):
+        where = f"agents[{i}]"
+        a = _section(entry, where, _AGENT)
+        if a["name"] == LEADER:
+            raise ScenarioError(f"{where}.name: '{LEADER}' is reserved for the virtual leader")
+        if a["name"] in seen:
+            raise ScenarioError(f"{where}.name: '{a['name']}' is already used by agents[{seen[a['name']]}]")
+        seen[a["name"]] = i
+        if a["kind"] == "uav":
+            if a["drive"] is not None:
+                raise ScenarioError(f"{where}.drive: only a UGV has a drive (this agent is a 'uav')")
+        elif a["drive"] is None:
+            a["drive"] = "diff"
+        agents.append(AgentConfig(**a))
+    for i, a in enumerate(agents):
+        for j in range(i):
+            b = agents[j]
+            if a.kind != b.kind:
+                continue  # different layers: UAVs fly above the UGVs
+            d = math.dist(a.initial_position, b.initial_position)
+            if d < safe_distance:
+                raise ScenarioError(
+                    f"agents[{i}].initial_position: {list(a.initial_position)} is {d:.3g} m from "
+                    f"agents[{j}] ('{b.name}'), closer than controller.safe_distance_agents = "
+                    f"{safe_distance} m"
+                )
+    return agents
+
+
+def _parse_graph(raw: Any, names: list[str]) -> GraphConfig:
+    g = _section(raw, "graph", _GRAPH)
+    edges_raw = g["edges"]
+    if not isinstance(edges_raw, list) or not edges_raw:
+        raise ScenarioError("graph.edges: expected a list of [sender, receiver] pairs")
+    known = [LEADER, *names]
+    edges: list[tuple[str, str]] = []
+    for k, e in enumerate(edges_raw):
+        where = f"graph.edges[{k}]"
+        if not (isinstance(e, list) and len(e) == 2 and all(isinstance(s, str) for s in e)):
+            raise ScenarioError(f"{where}: expected [sender, receiver] names, got {_show(e)}")
+        for s in e:
+            if s not in known:
+                raise ScenarioError(f"{where}: unknown agent '{s}'; known are {', '.join(known)}")
+        if e[1] == LEADER:
+            raise ScenarioError(f"{where}: the leader receives nothing; edges go sender -> receiver")
+        if e[0] == e[1]:
+            raise ScenarioError(f"{where}: an edge from '{e[0]}' to itself")
+        if tuple(e) in edges:
+            raise ScenarioError(f"{where}: duplicate edge {e}")
+        edges.append((e[0], e[1]))
+    # Assumption 3: a spanning tree rooted at the leader, and a connected follower subgraph.
+    reached = {LEADER}
+    frontier = [LEADER]
+    while frontier:
+        s = frontier.pop()
+        for a, b in edges:
+            if a == s and b not in reached:
+                reached.add(b)
+                frontier.append(b)
+    missing = [n for n in names if n not in reached]
+    if missing:
+        raise ScenarioError(
+            f"graph.edges: no spanning tree from the leader: {', '.join(missing)} cannot be reached "
+            f"from 'leader' along sender -> receiver edges (Assumption 3)"
+        )
+    comp = {names[0]}
+    frontier = [names[0]]
+    while frontier:
+        s = frontier.pop()
+        for a, b in edges:
+            for u, v in ((a, b), (b, a)):
+                if u == s and v != LEADER and v not in comp:
+                    comp.add(v)
+                    frontier.append(v)
+    if len(comp) < len(names):
+        apart = [n for n in names if n not in comp]
+        raise ScenarioError(
+            f"graph.edges: the followers' subgraph is not connected ({', '.join(apart)} apart from "
+            f"'{names[0]}'), as Assumption 3 requires"
+        )
+    return GraphConfig(edges=tuple(edges))
+
+
+def _parse_obstacles(raw: Any, agent_names: list[str]) -> list[ObstacleConfig]:
+    if raw is None:
+        return []
+    if not isinstance(raw, list):
+        raise ScenarioError("obstacles: expected [[obstacles]] tables")
+    out: list[ObstacleConfig] = []
+    seen = set(agent_names) | {LEADER}
+    for i, entry in enumerate(raw):
+        where = f"obstacles[{i}]"
+        o = _section(entry, where, _OBSTACLE)
+        if o["name"] in seen:
+            raise ScenarioError(f"{where}.name: '{o['name']}' is already the name of an agent or obstacle")
+        seen.add(o["name"])
+        m = o["motion"]
+        mwhere = f"{where}.motion"
+        if not isinstance(m, dict):
+            raise ScenarioError(
+                f'{mwhere}: expected a table such as {{ kind = "static", position = [x, y] }}'
+            )
+        kind = m.get("kind")
+        if kind not in _MOTION:
+            raise ScenarioError(
+                f"{mwhere}.kind: expected one of {', '.join(repr(k) for k in MOTION_KINDS)}, "
+                f"got {_show(kind)}"
+            )
+        o["motion"] = MotionConfig(**_section(m, mwhere, _MOTION[kind]))
+        out.append(ObstacleConfig(**o))
+    return out

@@ -1,0 +1,214 @@
+"""Scene composition: scenario + ``models/`` -> compiled MuJoCo model and name -> index maps.
+
+Each agent's MJCF file is attached to the arena under its own name prefix (``uav1/pitch``) with
+:mod:`dm_control.mjcf`. Obstacles are mocap bodies made here (MuJoCo requires mocap bodies to be children
+of the world body, which an attachment frame is not). Nothing in this module runs the simulation.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before dm_control/mujoco pick a GL backend (no display here)
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control import mjcf  # noqa: E402
+
+from hmas_mj.errors import ModelError  # noqa: E402
+from hmas_mj.scenario import AgentConfig, Scenario  # noqa: E402
+
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+if not MODELS_DIR.is_dir():  # running from a source checkout: models/ sits beside the package
+    MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+
+# Rendering colours of obstacles per layer (RGBA).
+_LAYER_RGBA = {
+    "air": (0.2, 0.5, 0.95, 0.55),
+    "ground": (0.95, 0.55, 0.1, 0.6),
+    "both": (0.9, 0.15, 0.15, 0.5),
+}
+# Height [m] of ground obstacles' cylinders; air obstacles are discs of this thickness at the UAV altitude.
+_OBSTACLE_HEIGHT = 1.0
+
+
+def model_file(agent: AgentConfig) -> Path:
+    """The MJCF file for an agent's kind and drive."""
+    name = "uav" if agent.kind == "uav" else f"ugv_{agent.drive}"
+    return MODELS_DIR / f"{name}.xml"
+
+
+@dataclass
+class Scene:
+    """A compiled scene and the facts about it the rest of the testbed needs.
+
+    Attributes:
+        model: the compiled MuJoCo model.
+        scenario: the scenario it was built from.
+        agent_extents: (N,) radius [m] of a horizontal disc about each agent's output point that covers
+            its body (from the geoms' bounding spheres at the initial pose).
+        safe_distances: (N, N) centre-to-centre safe distances [m] between same-layer agents
+            (``nan`` for pairs in different layers and on the diagonal).
+        obstacle_safe_distances: (N, K) required centre distance [m] from each agent's output point to
+            each obstacle's centre (``nan`` where the obstacle's layer does not concern the agent).
+        obstacle_mocap: (K,) mocap indices of the obstacles.
+    """
+
+    model: mujoco.MjModel
+    scenario: Scenario
+    agent_extents: np.ndarray
+    safe_distances: np.ndarray
+    obstacle_safe_distances: np.ndarray
+    obstacle_mocap: np.ndarray
+    xml: str
+
+    def make_data(self) -> mujoco.MjData:
+        """Fresh MjData at the scenario's initial state, with derived quantities computed."""
+        data = mujoco.MjData(self.model)
+        set_initial_state(self, data)
+        return data
+
+
+def compose(scenario: Scenario) -> mjcf.RootElement:
+    """Build the MJCF tree of a scenario (not compiled)."""
+    arena = mjcf.from_path(str(MODELS_DIR / "arena.xml"))
+    arena.model = scenario.run.name.replace(" ", "_") or "scene"
+    arena.option.timestep = scenario.run.physics_dt
+    alt = scenario.formation.uav_altitude
+    for agent in scenario.agents:
+        robot = mjcf.from_path(str(model_file(agent)))
+        robot.model = agent.name
+        limit = agent.input_limit
+        if agent.kind == "uav":
+            for act in ("pitch_torque", "roll_torque"):
+                robot.find("actuator", act).ctrlrange = [-limit, limit]
+            frame = arena.worldbody.attach(robot)
+            frame.pos = [0.0, 0.0, alt]
+        elif agent.drive == "holonomic":
+            mass = _standalone_mass(model_file(agent))
+            for act in ("force_x", "force_y"):
+                a = robot.find("actuator", act)
+                a.gear = [mass]
+                a.ctrlrange = [-limit, limit]
+            arena.worldbody.attach(robot)
+        else:
+            frame = arena.worldbody.attach(robot)
+            frame.add("freejoint", name="root")
+    for obs in scenario.obstacles:
+        body = arena.worldbody.add("body", name=obs.name, mocap=True)
+        if obs.layer == "ground":
+            size, z = [obs.radius, 0.5 * _OBSTACLE_HEIGHT], 0.5 * _OBSTACLE_HEIGHT
+        elif obs.layer == "air":
+            size, z = [obs.radius, 0.15], alt
+        else:  # a column from the floor through the UAVs' plane
+            size, z = [obs.radius, 0.5 * (alt + 2.0)], 0.5 * (alt + 2.0)
+        body.pos = [0.0, 0.0, z]
+        body.add(
+            "geom",
+            name=f"{obs.name}_shape",
+            type="cylinder",
+            size=size,
+            rgba=_LAYER_RGBA[obs.layer],
+            contype=0,
+            conaffinity=0,
+            group=2,
+            mass=0,
+        )
+        body.add("site", name=f"{obs.name}_center", size=[0.05], group=5)
+    return arena
+
+
+def _standalone_mass(path: Path) -> float:
+    """Total mass [kg] of a robot file compiled on its own (its single source of truth)."""
+    m = mujoco.MjModel.from_xml_path(str(path))
+    return float(m.body_subtreemass[0])
+
+
+def build_scene(scenario: Scenario) -> Scene:
+    """Compose and compile the scene of a scenario, and derive its safety geometry."""
+    root = compose(scenario)
+    xml = root.to_xml_string()
+    try:
+        model = mujoco.MjModel.from_xml_string(xml, root.get_assets())
+    except ValueError as e:
+        raise ModelError(f"scene for {scenario.source} does not compile: {e}") from None
+    n, k = len(scenario.agents), len(scenario.obstacles)
+    mocap = np.array([model.body_mocapid[model.body(o.name).id] for o in scenario.obstacles], dtype=int)
+    scene = Scene(model, scenario, np.zeros(n), np.full((n, n), np.nan), np.full((n, k), np.nan), mocap, xml)
+    data = scene.make_data()
+    scene.agent_extents = _agent_extents(model, data, scenario)
+    c = scenario.controller
+    for i, a in enumerate(scenario.agents):
+        for j, b in enumerate(scenario.agents):
+            if i != j and a.kind == b.kind:
+                scene.safe_distances[i, j] = max(
+                    c.safe_distance_agents, scene.agent_extents[i] + scene.agent_extents[j]
+                )
+        for kk, o in enumerate(scenario.obstacles):
+            if o.layer == "both" or (o.layer == "air") == (a.kind == "uav"):
+                scene.obstacle_safe_distances[i, kk] = o.radius + c.obstacle_margin + scene.agent_extents[i]
+    return scene
+
+
+def _agent_extents(model: mujoco.MjModel, data: mujoco.MjData, scenario: Scenario) -> np.ndarray:
+    """Radius [m] about each agent's output point that covers all its geoms (horizontal plane)."""
+    out = np.zeros(len(scenario.agents))
+    for i, a in enumerate(scenario.agents):
+        point = data.site_xpos[model.site(f"{a.name}/{output_site(a)}").id, :2]
+        prefix = f"{a.name}/"
+        r = 0.0
+        for g in range(model.ngeom):
+            body = model.geom_bodyid[g]
+            if not model.body(body).name.startswith(prefix):
+                continue
+            d = np.linalg.norm(data.geom_xpos[g, :2] - point) + model.geom_rbound[g]
+            r = max(r, float(d))
+        out[i] = r
+    return out
+
+
+def output_site(agent: AgentConfig) -> str:
+    """Name (without prefix) of the site whose position is the agent's output p_i."""
+    return "center" if agent.kind == "uav" else "lookahead"
+
+
+def initial_heading(scenario: Scenario, agent: AgentConfig) -> float:
+    """A UGV's initial yaw [rad]: the scenario's, else the direction of its reference velocity at t=0."""
+    if agent.initial_heading is not None:
+        return agent.initial_heading
+    _, _, lvx, lvy = scenario.leader.initial_state
+    b, w = scenario.formation.radius, scenario.formation.omega
+    vx = lvx + b * w * math.cos(agent.phase)
+    vy = lvy - b * w * math.sin(agent.phase)
+    return math.atan2(vy, vx) if math.hypot(vx, vy) > 1e-9 else 0.0
+
+
+def set_initial_state(scene: Scene, data: mujoco.MjData) -> None:
+    """Put every agent at its initial position (output point), at rest, and obstacles at t = 0."""
+    from hmas_mj.obstacles import obstacle_states  # local: obstacles imports nothing from here
+
+    model, sc = scene.model, scene.scenario
+    mujoco.mj_resetData(model, data)
+    for a in sc.agents:
+        x0, y0 = a.initial_position
+        if a.kind == "uav" or a.drive == "holonomic":
+            data.qpos[model.joint(f"{a.name}/x").qposadr[0]] = x0
+            data.qpos[model.joint(f"{a.name}/y").qposadr[0]] = y0
+            if a.kind == "uav":
+                data.ctrl[model.actuator(f"{a.name}/thrust").id] = (
+                    model.body_subtreemass[model.body(f"{a.name}/body").id] * -model.opt.gravity[2]
+                )
+            continue
+        frame = model.body(f"{a.name}/")
+        adr = model.jnt_qposadr[frame.jntadr[0]]
+        lookahead = model.site_pos[model.site(f"{a.name}/lookahead").id, 0]
+        psi = initial_heading(sc, a)
+        data.qpos[adr : adr + 3] = [x0 - lookahead * math.cos(psi), y0 - lookahead * math.sin(psi), 0.0]
+        data.qpos[adr + 3 : adr + 7] = [math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)]
+    if sc.obstacles:
+        pos, _, _ = obstacle_states(sc.obstacles, 0.0)
+        data.mocap_pos[scene.obstacle_mocap, :2] = pos
+    mujoco.mj_forward(model, data)

@@ -1,0 +1,114 @@
+"""Model lint (after MuJoCo Menagerie's model tests): every scene compiles, runs 1 s under random controls
+inside ctrlrange with no MuJoCo warning, and every element has a name."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import make_scenario, paper_raw
+
+from hmas_mj.scenario import parse_scenario
+from hmas_mj.scene import MODELS_DIR, build_scene
+
+OBSTACLES = [
+    {
+        "name": "o_air",
+        "layer": "air",
+        "radius": 1.0,
+        "motion": {"kind": "line", "start": [-20, 0], "velocity": [1, 0]},
+    },
+    {
+        "name": "o_ground",
+        "layer": "ground",
+        "radius": 0.8,
+        "motion": {"kind": "circle", "center": [0, 0], "radius": 20, "omega": 0.1},
+    },
+    {"name": "o_both", "layer": "both", "radius": 1.5, "motion": {"kind": "static", "position": [30, 30]}},
+]
+
+
+def _scenes():
+    yield "uav", make_scenario([{"name": "a", "kind": "uav", "initial_position": [0, 13.5]}])
+    yield "ugv_diff", make_scenario([{"name": "a", "kind": "ugv", "initial_position": [0, 13.5]}])
+    yield (
+        "ugv_holonomic",
+        make_scenario([{"name": "a", "kind": "ugv", "drive": "holonomic", "initial_position": [0, 13.5]}]),
+    )
+    raw = paper_raw()
+    yield "paper", parse_scenario(raw, "paper")
+    raw["obstacles"] = OBSTACLES
+    yield "paper_with_obstacles", parse_scenario(raw, "paper+obstacles")
+
+
+SCENES = dict(_scenes())
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_scene_runs_one_second_under_random_controls_without_warnings(name: str) -> None:
+    scene = build_scene(SCENES[name])
+    model = scene.model
+    data = scene.make_data()
+    rng = np.random.default_rng(0)
+    lo, hi = model.actuator_ctrlrange.T
+    assert np.all(model.actuator_ctrllimited), "every actuator should have a ctrlrange"
+    steps = int(round(1.0 / model.opt.timestep))
+    for _ in range(steps):
+        data.ctrl[:] = rng.uniform(lo, hi)
+        mujoco.mj_step(model, data)
+    assert data.time == pytest.approx(1.0)
+    warnings = {mujoco.mjtWarning(i).name: int(data.warning[i].number) for i in range(len(data.warning))}
+    assert not any(warnings.values()), warnings
+    assert np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_every_element_is_named(name: str) -> None:
+    model = build_scene(SCENES[name]).model
+    kinds = {
+        "body": model.nbody,
+        "joint": model.njnt,
+        "geom": model.ngeom,
+        "site": model.nsite,
+        "actuator": model.nu,
+        "sensor": model.nsensor,
+        "camera": model.ncam,
+        "light": model.nlight,
+        "material": model.nmat,
+        "texture": model.ntex,
+    }
+    for kind, count in kinds.items():
+        for i in range(count):
+            assert getattr(model, kind)(i).name, f"unnamed {kind} #{i}"
+
+
+def test_robot_files_compile_alone_with_their_keyframes() -> None:
+    for path in sorted(MODELS_DIR.glob("*.xml")):
+        model = mujoco.MjModel.from_xml_path(str(path))
+        data = mujoco.MjData(model)
+        for k in range(model.nkey):
+            mujoco.mj_resetDataKeyframe(model, data, k)
+            mujoco.mj_forward(model, data)
+
+
+def test_scene_has_named_cameras_and_a_1080p_offscreen_buffer() -> None:
+    model = build_scene(SCENES["paper"]).model
+    for cam in ("overview", "top_down"):
+        assert model.camera(cam).id >= 0
+    assert model.vis.global_.offwidth >= 1920 and model.vis.global_.offheight >= 1080
+
+
+def test_uav_parameters_come_from_the_airframe() -> None:
+    """The Skydio X2 class airframe: 1.325 kg, I about roll/pitch axes 0.0367/0.0254 kg m^2."""
+    model = mujoco.MjModel.from_xml_path(str(MODELS_DIR / "uav.xml"))
+    assert model.body_subtreemass[0] == pytest.approx(1.325)
+    assert model.dof_M0[2] == pytest.approx(0.0254)  # pitch (about body y)
+    assert model.dof_M0[3] == pytest.approx(0.0367)  # roll (about body x)
+
+
+def test_input_limit_becomes_the_torque_ctrlrange() -> None:
+    raw = paper_raw()
+    raw["agents"][0]["input_limit"] = 7.5
+    model = build_scene(parse_scenario(raw)).model
+    assert list(model.actuator("uav1/pitch_torque").ctrlrange) == [-7.5, 7.5]
+    assert list(model.actuator("uav3/pitch_torque").ctrlrange) == [-15.0, 15.0]

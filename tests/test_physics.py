@@ -1,0 +1,137 @@
+"""Physics fidelity: the MuJoCo plants against the linear models (22) and (30) they stand for."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import make_scenario
+
+from hmas_mj.dynamics import ugv_model, zoh
+from hmas_mj.runner import Simulation
+
+
+def _sim(kind: str, drive: str | None = None) -> Simulation:
+    agent = {"name": "a", "kind": kind, "initial_position": [0.0, 13.5]}
+    if drive:
+        agent["drive"] = drive
+    return Simulation(make_scenario([agent], run={"duration": 10.0, "eval_window": [0.0, 10.0]}))
+
+
+def _open_loop(sim: Simulation, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Apply one input per control step; returns states before each step and the final state."""
+    g = sim.groups[0]
+    states = []
+    for k, u in enumerate(inputs):
+        states.append(g.read(sim.data)[0])
+        g.command(sim.data, u[None, :])
+        sim._physics(type("Snap", (), {"k": k})())
+    return np.array(states), g.read(sim.data)[0]
+
+
+def test_uav_open_loop_matches_model_22_within_two_percent() -> None:
+    sim = _sim("uav")
+    dt = sim.dt
+    t = np.arange(int(2.0 / dt)) * dt
+    u = np.stack([0.02 * np.sin(2.0 * t) + 0.005, -0.015 * np.cos(1.5 * t)], axis=1)  # tilts < 0.2 rad
+    states, final = _open_loop(sim, u)
+    lin = sim.groups[0].linear_model()
+    Ad, Bd = zoh(lin.A, lin.B, dt)
+    x = states[0].copy()
+    for uk in u:
+        x = Ad @ x + Bd @ uk
+    displacement = final[:2] - states[0][:2]
+    model_displacement = x[:2] - states[0][:2]
+    assert np.linalg.norm(model_displacement) > 0.05  # the excitation moves the vehicle
+    rel = np.linalg.norm(displacement - model_displacement) / np.linalg.norm(model_displacement)
+    assert rel < 0.02, f"UAV departs from (22) by {rel:.2%} of the displacement"
+
+
+def test_uav_f_and_g_are_read_from_the_compiled_model() -> None:
+    sim = _sim("uav")
+    g = sim.groups[0]
+    model = sim.model
+    gear = model.actuator("a/pitch_torque").gear[0]
+    assert g.F[0, 0] == pytest.approx(gear / 0.0254)
+    assert g.F[0, 1] == pytest.approx(gear / 0.0367)
+    assert g.g == pytest.approx(9.81)
+
+
+def _excitation(t: np.ndarray) -> np.ndarray:
+    return np.stack(
+        [0.6 * np.sin(1.1 * t) + 0.3 * np.sin(2.7 * t + 1.0), 0.5 * np.cos(0.8 * t) - 0.25 * np.sin(3.1 * t)],
+        axis=1,
+    )
+
+
+def diff_drive_fidelity(duration: float = 10.0) -> dict[str, float]:
+    """RMS error of the look-ahead point's acceleration against the command, and the 2 s drift."""
+    sim = _sim("ugv", "diff")
+    dt = sim.dt
+    t = np.arange(int(duration / dt)) * dt
+    u = _excitation(t)
+    states, final = _open_loop(sim, u)
+    v = np.vstack([states[:, 2:4], final[None, 2:4]])
+    acc = np.diff(v, axis=0) / dt  # mean acceleration over each control step
+    rel_rms = float(np.sqrt(np.mean((acc - u) ** 2)) / np.sqrt(np.mean(u**2)))
+    # Open-loop drift over the first 2 s against the double integrator (30) from the same state.
+    lin = ugv_model()
+    Ad, Bd = zoh(lin.A, lin.B, dt)
+    n2 = int(2.0 / dt)
+    x = states[0].copy()
+    for uk in u[:n2]:
+        x = Ad @ x + Bd @ uk
+    drift = float(np.linalg.norm(states[n2, :2] - x[:2]))
+    travel = float(np.linalg.norm(states[n2, :2] - states[0, :2]))
+    return {
+        "rel_rms": rel_rms,
+        "drift_2s": drift,
+        "travel_2s": travel,
+        "saturated_substeps": sim.groups[0].saturated_substeps,
+    }
+
+
+def test_diff_drive_lookahead_point_follows_commanded_acceleration() -> None:
+    f = diff_drive_fidelity()
+    assert f["rel_rms"] < 0.10, f
+    assert f["saturated_substeps"] == 0, f
+    # The 2 s open-loop drift against (30) stays a small fraction of the distance travelled.
+    assert f["drift_2s"] < 0.05 * f["travel_2s"], f
+
+
+def test_holonomic_ugv_is_the_double_integrator_to_integration_accuracy() -> None:
+    sim = _sim("ugv", "holonomic")
+    dt, h = sim.dt, sim.model.opt.timestep
+    t = np.arange(int(2.0 / dt)) * dt
+    u = _excitation(t)
+    states, final = _open_loop(sim, u)
+    # MuJoCo's semi-implicit Euler: v += h u, then p += h v, at every physics step.
+    p, v = states[0, :2].copy(), states[0, 2:].copy()
+    for uk in u:
+        for _ in range(sim.substeps):
+            v = v + h * uk
+            p = p + h * v
+    assert np.allclose(final[:2], p, atol=1e-10) and np.allclose(final[2:], v, atol=1e-10)
+    # And against the exact solution of (30): the Euler error bound h/2 * T * max|u|.
+    lin = ugv_model()
+    Ad, Bd = zoh(lin.A, lin.B, dt)
+    x = states[0].copy()
+    for uk in u:
+        x = Ad @ x + Bd @ uk
+    assert np.linalg.norm(final[:2] - x[:2]) <= 0.5 * h * 2.0 * np.abs(u).max() * np.sqrt(2)
+
+
+def test_uav_altitude_thrust_holds_vertical_force_balance() -> None:
+    """The thrust m g / (cos pitch cos roll) makes its vertical component exactly m g."""
+    sim = _sim("uav")
+    d, m = sim.data, sim.model
+    g = sim.groups[0]
+    d.qpos[m.joint("a/pitch").qposadr[0]] = 0.2
+    d.qpos[m.joint("a/roll").qposadr[0]] = -0.15
+    mujoco.mj_forward(m, d)
+    g.substep(d)
+    thrust = d.ctrl[m.actuator("a/thrust").id]
+    z_axis = d.site_xmat[m.site("a/thrust").id].reshape(3, 3)[:, 2]
+    assert thrust * z_axis[2] == pytest.approx(g.mass[0] * 9.81, rel=1e-12)
+    # Horizontal acceleration g tan(pitch) along x, as (22) linearises with G = diag(g, -g).
+    assert thrust * z_axis[0] / g.mass[0] == pytest.approx(9.81 * np.tan(0.2), rel=1e-12)

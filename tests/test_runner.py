@@ -1,0 +1,181 @@
+"""The step loop end to end: convergence, determinism, outputs, interruption and errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import PAPER, ROOT
+
+from hmas_mj.cli import main
+from hmas_mj.metrics import compute_metrics
+from hmas_mj.outputs import write_outputs
+from hmas_mj.runner import Simulation
+from hmas_mj.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def paper_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("paper")
+    assert main(["run", str(PAPER), "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_nominal_tracker_brings_the_paper_formation_under_0p3_m(paper_run: Path) -> None:
+    m = json.loads((paper_run / "metrics.json").read_text())
+    assert m["completed"] is True and m["steps"] == 10000 and m["sim_time"] == pytest.approx(100.0)
+    assert m["formation_rmse"] < 0.3
+    assert m["safety_violations"] == 0
+    assert all(m["max_input"][n] <= m["input_limit"][n] for n in m["max_input"])
+    # Converging: the error shrinks from the start to 25 s to the end.
+    tr = np.load(paper_run / "trajectory.npz")
+    err = np.linalg.norm(tr["positions"][:, :, :2] - tr["references"], axis=2)
+    assert err[0].max() > 1.0 > err[2500].max() >= err[-1].max()
+
+
+def test_outputs_follow_the_contract(paper_run: Path) -> None:
+    tr = np.load(paper_run / "trajectory.npz")
+    T, N = 10000, 6
+    shapes = {
+        "time": (T,),
+        "positions": (T, N, 3),
+        "references": (T, N, 2),
+        "inputs": (T, N, 2),
+        "leader": (T, 4),
+        "estimates": (T, N, 4),
+        "obstacle_positions": (T, 0, 3),
+        "safe_distances": (N, N),
+    }
+    for key, shape in shapes.items():
+        assert tr[key].shape == shape, key
+    assert list(tr["agent_names"]) == ["uav1", "ugv2", "uav3", "ugv4", "uav5", "ugv6"]
+    assert list(tr["agent_kinds"]) == ["uav", "ugv"] * 3
+    assert tr["positions"][:, 0::2, 2] == pytest.approx(20.0)  # UAVs at the altitude
+    assert np.all(tr["positions"][:, 1::2, 2] < 0.2)  # UGV look-ahead points near the floor
+    m = json.loads((paper_run / "metrics.json").read_text())
+    for key in (
+        "scenario",
+        "seed",
+        "completed",
+        "sim_time",
+        "wall_time",
+        "real_time_factor",
+        "eval_window",
+        "formation_rmse",
+        "formation_error_mean",
+        "observer_rmse",
+        "min_distance_obstacle",
+        "min_distance_agents",
+        "safety_violations",
+        "worst_safety_margin",
+        "max_input",
+        "input_limit",
+        "qp",
+    ):
+        assert key in m, key
+    assert set(m["qp"]) >= {"infeasible_steps", "solve_time_us_median", "solve_time_us_p99"}
+    assert load_scenario(paper_run / "config.toml") == load_scenario(PAPER)
+    assert not list(paper_run.glob(".*.tmp"))
+
+
+def test_same_seed_same_trajectory_bit_for_bit(tmp_path: Path) -> None:
+    args = ["--set", "run.duration=5", "--set", "run.eval_window=[0.0,5.0]", "--quiet"]
+    assert main(["run", str(PAPER), "--out", str(tmp_path / "a"), *args]) == 0
+    assert main(["run", str(PAPER), "--out", str(tmp_path / "b"), *args]) == 0
+    a, b = np.load(tmp_path / "a" / "trajectory.npz"), np.load(tmp_path / "b" / "trajectory.npz")
+    assert a.files == b.files
+    for key in a.files:
+        assert np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f"), key
+
+
+def test_interrupted_run_keeps_valid_incomplete_outputs(tmp_path: Path) -> None:
+    sim = Simulation(load_scenario(PAPER))
+
+    def stop_at_300(k: int) -> None:
+        if k == 300:
+            raise KeyboardInterrupt
+
+    result = sim.run(stop_at_300)
+    assert not result.completed and result.interrupted
+    metrics = compute_metrics(result)
+    write_outputs(tmp_path, result, metrics)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["completed"] is False and m["steps"] == 300 and m["stopped_by"] == "interrupt"
+    assert m["sim_time"] == pytest.approx(3.0)
+    tr = np.load(tmp_path / "trajectory.npz")
+    assert tr["positions"].shape == (300, 6, 3) and not bool(tr["completed"])
+    assert np.all(np.isfinite(tr["positions"]))
+
+
+def test_ctrl_c_on_the_command_line_stops_cleanly(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hmas_mj.cli",
+            "run",
+            str(PAPER),
+            "--out",
+            str(out),
+            "--set",
+            "run.duration=2000",
+            "--set",
+            "run.eval_window=[0.0,2000.0]",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+        cwd=tmp_path,
+    )
+    time.sleep(6.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["completed"] is False and 0 < m["steps"] < 200000
+    assert b"interrupted" in err and b'completed": false' in err
+    assert np.load(out / "trajectory.npz")["time"].shape == (m["steps"],)
+
+
+def test_error_mid_run_is_recorded_and_exits_1(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from hmas_mj import controller
+
+    real = controller.NominalTracker.compute
+    calls = {"n": 0}
+
+    def failing(self, *a, **k):  # noqa: ANN001, ANN002, ANN003
+        calls["n"] += 1
+        if calls["n"] > 50:
+            raise RuntimeError("injected failure")
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(controller.NominalTracker, "compute", failing)
+    code = main(["run", str(PAPER), "--out", str(tmp_path), "--quiet"])
+    assert code == 1
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["completed"] is False and m["steps"] == 50 and "injected failure" in m["error"]
+
+
+def test_bad_scenario_exits_2_and_writes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "never"
+    assert main(["run", str(PAPER), "--out", str(out), "--set", "run.physics_dt=0.003"]) == 2
+    assert (
+        "run.control_dt: 0.01 s is not a whole multiple of run.physics_dt = 0.003 s"
+        in capsys.readouterr().err
+    )
+    assert not out.exists()
+
+
+def test_validate_command(capsys: pytest.CaptureFixture) -> None:
+    assert main(["validate", str(PAPER)]) == 0
+    assert "valid (6 agents, 0 obstacles, 10000 control steps)" in capsys.readouterr().err
+    assert main(["validate", str(PAPER), "--set", "graph.edges=[]"]) == 2

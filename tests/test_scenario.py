@@ -1,0 +1,175 @@
+"""Scenario validation: every kind of bad input is rejected with the file, the key and what is allowed."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+from conftest import PAPER, minimal_raw, paper_raw
+
+from hmas_mj.errors import ScenarioError
+from hmas_mj.scenario import apply_override, load_scenario, parse_scenario
+
+
+def _bad(raw: dict, match: str) -> None:
+    with pytest.raises(ScenarioError, match=match):
+        parse_scenario(raw, source="bad.toml")
+
+
+def test_paper_scenario_loads_with_the_papers_values() -> None:
+    s = load_scenario(PAPER)
+    assert s.leader.radius == 10.0 and s.leader.omega == 0.07
+    assert s.leader.initial_state == (0.0, 10.0, 0.7, 0.0)
+    assert s.formation.radius == 3.5 and s.formation.uav_altitude == 20.0
+    assert [a.kind for a in s.agents] == ["uav", "ugv"] * 3
+    assert [a.phase for a in s.agents] == pytest.approx(
+        [0, 0, 2 * math.pi / 3, 2 * math.pi / 3, 4 * math.pi / 3, 4 * math.pi / 3]
+    )
+    assert all(a.input_limit == 15.0 for a in s.agents)
+    assert s.observer.gain == 1.5 and s.controller.weights == (1.0, 1000.0)
+    assert s.privacy.threat_threshold == 15.0
+    assert s.run.substeps == 5 and s.run.n_steps == 10000
+
+
+def test_unknown_key_names_file_key_and_allowed_keys() -> None:
+    raw = paper_raw()
+    raw["run"]["durration"] = 5.0
+    _bad(raw, r"bad\.toml: run\.durration: unknown key; allowed keys are name, duration")
+
+
+def test_unknown_section() -> None:
+    raw = paper_raw()
+    raw["extras"] = {}
+    _bad(raw, r"extras: unknown section; allowed are run, leader")
+
+
+def test_wrong_type() -> None:
+    raw = paper_raw()
+    raw["run"]["duration"] = "long"
+    _bad(raw, r"run\.duration: expected a number, got 'long'")
+    raw = paper_raw()
+    raw["agents"][2]["initial_position"] = [1.0]
+    _bad(raw, r"agents\[2\]\.initial_position: expected a list of 2 numbers")
+    raw = paper_raw()
+    raw["run"]["seed"] = 1.5
+    _bad(raw, r"run\.seed: expected an integer")
+
+
+def test_impossible_values() -> None:
+    raw = minimal_raw(
+        obstacles=[
+            {"name": "o", "layer": "air", "radius": -1.0, "motion": {"kind": "static", "position": [0, 0]}}
+        ]
+    )
+    _bad(raw, r"obstacles\[0\]\.radius: expected a positive number, got -1\.0")
+    raw = paper_raw()
+    raw["agents"][0]["kind"] = "boat"
+    _bad(raw, r"agents\[0\]\.kind: expected one of 'uav', 'ugv', got 'boat'")
+    raw = paper_raw()
+    raw["comms"] = {"loss_leader": 1.5}
+    _bad(raw, r"comms\.loss_leader: expected a probability in \[0, 1\)")
+    raw = paper_raw()
+    raw["run"]["eval_window"] = [50.0, 20.0]
+    _bad(raw, r"run\.eval_window: \[50\.0, 20\.0\] must satisfy 0 <= t0 < t1")
+
+
+def test_control_dt_must_be_a_multiple_of_physics_dt() -> None:
+    raw = paper_raw()
+    raw["run"]["control_dt"] = 0.005
+    raw["run"]["physics_dt"] = 0.002
+    _bad(raw, r"run\.control_dt: 0\.005 s is not a whole multiple of run\.physics_dt = 0\.002 s")
+
+
+def test_graph_edge_to_unknown_agent() -> None:
+    raw = paper_raw()
+    raw["graph"]["edges"].append(["uav1", "uav9"])
+    _bad(raw, r"graph\.edges\[14\]: unknown agent 'uav9'; known are leader, uav1")
+
+
+def test_graph_without_spanning_tree_from_the_leader() -> None:
+    raw = paper_raw()
+    raw["graph"]["edges"] = [e for e in raw["graph"]["edges"] if e[0] != "leader"]
+    _bad(raw, r"graph\.edges: no spanning tree from the leader: uav1, ugv2, .* cannot be reached")
+
+
+def test_graph_with_disconnected_followers() -> None:
+    raw = minimal_raw(graph={"edges": [["leader", "uav1"], ["leader", "ugv1"]]})
+    _bad(raw, r"followers' subgraph is not connected \(ugv1 apart from 'uav1'\)")
+
+
+def test_overlapping_initial_positions() -> None:
+    raw = paper_raw()
+    raw["agents"][2]["initial_position"] = [1.5, 12.0]  # 0.7 m from uav1
+    _bad(
+        raw,
+        r"agents\[2\]\.initial_position: \[1\.5, 12\.0\] is 0\.707 m from agents\[0\] \('uav1'\), "
+        r"closer than",
+    )
+
+
+def test_duplicate_names_and_reserved_leader() -> None:
+    raw = paper_raw()
+    raw["agents"][1]["name"] = "uav1"
+    _bad(raw, r"agents\[1\]\.name: 'uav1' is already used by agents\[0\]")
+    raw = paper_raw()
+    raw["agents"][1]["name"] = "leader"
+    _bad(raw, r"'leader' is reserved")
+
+
+def test_leader_initial_state_must_lie_on_its_circle() -> None:
+    raw = paper_raw()
+    raw["leader"]["initial_state"] = [0.0, 10.0, 0.07, 0.0]
+    _bad(raw, r"leader\.initial_state: .* is not on the leader's circle .* e\.g\. \[0, 10\.0, 0\.7, 0\]")
+
+
+def test_obstacle_motion_kind_and_keys() -> None:
+    raw = minimal_raw(obstacles=[{"name": "o", "layer": "air", "radius": 1.0, "motion": {"kind": "spiral"}}])
+    _bad(raw, r"obstacles\[0\]\.motion\.kind: expected one of 'static', 'line', 'waypoints', 'circle'")
+    raw = minimal_raw(
+        obstacles=[{"name": "o", "layer": "air", "radius": 1.0, "motion": {"kind": "line", "start": [0, 0]}}]
+    )
+    _bad(raw, r"obstacles\[0\]\.motion\.velocity: missing required key")
+
+
+def test_missing_file_and_invalid_toml(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match=r"nope\.toml: scenario file not found"):
+        load_scenario(tmp_path / "nope.toml")
+    bad = tmp_path / "broken.toml"
+    bad.write_text("[run\nduration = 3")
+    with pytest.raises(ScenarioError, match=r"broken\.toml: not valid TOML"):
+        load_scenario(bad)
+
+
+def test_overrides_are_parsed_as_toml_and_validated() -> None:
+    s = load_scenario(
+        PAPER,
+        ["run.duration=20", "run.eval_window=[5.0,20.0]", "privacy.scheme=none", "agents.1.drive=holonomic"],
+    )
+    assert s.run.duration == 20.0 and s.run.eval_window == (5.0, 20.0)
+    assert s.privacy.scheme == "none" and s.agents[1].drive == "holonomic"
+    with pytest.raises(ScenarioError, match=r"run\.duration: expected a positive number, got -3"):
+        load_scenario(PAPER, ["run.duration=-3"])
+    with pytest.raises(ScenarioError, match=r"--set agents\.9\.phase: 'agents' has 6 entries"):
+        load_scenario(PAPER, ["agents.9.phase=1.0"])
+    with pytest.raises(ScenarioError, match=r"expected dotted\.key=value"):
+        apply_override({}, "no-equals-sign")
+
+
+def test_resolved_config_round_trips(tmp_path: Path) -> None:
+    s = load_scenario(PAPER)
+    path = tmp_path / "config.toml"
+    path.write_text(s.to_toml())
+    again = load_scenario(path)
+    assert again == s
+
+
+def test_defaults_fill_a_minimal_file(tmp_path: Path) -> None:
+    path = tmp_path / "tiny.toml"
+    path.write_text(
+        '[[agents]]\nname = "a"\nkind = "ugv"\ninitial_position = [0.0, 13.5]\n'
+        '[graph]\nedges = [["leader", "a"]]\n'
+    )
+    s = load_scenario(path)
+    assert s.run.duration == 100.0 and s.run.eval_window == (25.0, 100.0)
+    assert s.agents[0].drive == "diff" and s.agents[0].input_limit == 15.0

@@ -8,18 +8,15 @@ of the world body, which an attachment frame is not). Nothing in this module run
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # before dm_control/mujoco pick a GL backend (no display here)
+import mujoco
+import numpy as np
+from dm_control import mjcf
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from dm_control import mjcf  # noqa: E402
-
-from hmas_mj.errors import ModelError  # noqa: E402
-from hmas_mj.scenario import AgentConfig, Scenario  # noqa: E402
+from hmas_mj.errors import ModelError
+from hmas_mj.scenario import AgentConfig, Scenario
 
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 if not MODELS_DIR.is_dir():  # running from a source checkout: models/ sits beside the package

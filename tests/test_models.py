@@ -6,8 +6,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-from conftest import make_scenario, paper_raw
 
+from conftest import make_scenario, paper_raw
 from hmas_mj.scenario import parse_scenario
 from hmas_mj.scene import MODELS_DIR, build_scene
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-from conftest import make_scenario
 
+from conftest import make_scenario
 from hmas_mj.dynamics import ugv_model, zoh
 from hmas_mj.runner import Simulation
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER, ROOT
 
+from conftest import PAPER, ROOT
 from hmas_mj.cli import main
 from hmas_mj.metrics import compute_metrics
 from hmas_mj.outputs import write_outputs

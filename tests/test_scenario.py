@@ -6,8 +6,8 @@ import math
 from pathlib import Path
 
 import pytest
-from conftest import PAPER, minimal_raw, paper_raw
 
+from conftest import PAPER, minimal_raw, paper_raw
 from hmas_mj.errors import ScenarioError
 from hmas_mj.scenario import apply_override, load_scenario, parse_scenario
 

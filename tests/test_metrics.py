@@ -1,0 +1,73 @@
+"""Metrics against hand-made trajectories with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import make_scenario
+from hmas_mj.metrics import compute_metrics
+from hmas_mj.runner import RunResult, Trajectory
+from hmas_mj.scene import build_scene
+
+AGENTS = [
+    {"name": "a", "kind": "uav", "initial_position": [0.0, 10.0]},
+    {"name": "b", "kind": "uav", "initial_position": [5.0, 10.0]},
+    {"name": "c", "kind": "ugv", "initial_position": [0.0, 10.0]},
+]
+OBSTACLE = [
+    {"name": "o", "layer": "ground", "radius": 1.0, "motion": {"kind": "static", "position": [0.0, 0.0]}}
+]
+
+
+def _result(positions: np.ndarray, references: np.ndarray, obstacle_xy: np.ndarray) -> RunResult:
+    sc = make_scenario(AGENTS, obstacles=OBSTACLE, run={"duration": 1.0, "eval_window": [0.5, 1.0]})
+    scene = build_scene(sc)
+    T = positions.shape[0]
+    tr = Trajectory.allocate(T, 3, 1)
+    tr.time[:] = np.arange(T) * sc.run.control_dt
+    tr.positions[:, :, :2] = positions
+    tr.references[:] = references
+    tr.obstacle_positions[:, 0, :2] = obstacle_xy
+    tr.inputs[:, 1, 0] = np.linspace(-3.0, 2.0, T)
+    tr.steps = T
+    return RunResult(scene=scene, trajectory=tr, completed=True, wall_time=0.5)
+
+
+def test_formation_distances_and_violations() -> None:
+    T = 100
+    t = np.arange(T) * 0.01
+    ref = np.zeros((T, 3, 2))
+    pos = np.zeros((T, 3, 2))
+    pos[:, 0] = [0.0, 10.0]
+    pos[:, 1] = np.stack([10.0 - 9.0 * t, np.full(T, 10.0)], axis=1)  # b approaches a: 10 m -> 1.09 m
+    pos[:, 2] = [0.0, 10.0]
+    ref[:, :, :] = pos
+    ref[:, 0, 0] -= 0.3  # agent a is 0.3 m off its reference all along; the others are exact
+    obstacle = np.stack([np.zeros(T), 10.0 - 5.0 * t], axis=1)  # the ground obstacle comes up to ugv c
+    m = compute_metrics(_result(pos, ref, obstacle))
+    window = t >= 0.5 - 1e-9
+    assert m["formation_rmse"] == pytest.approx(np.sqrt(0.3**2 / 3))
+    assert m["formation_error_mean"] == pytest.approx(0.1)
+    assert m["formation_rmse_per_agent"]["a"] == pytest.approx(0.3)
+    assert m["min_distance_agents"] == pytest.approx(10.0 - 9.0 * t[-1])
+    d_obs = 5.0 * t  # ugv c to obstacle centre
+    assert m["min_distance_obstacle"] == pytest.approx(0.0)
+    # Violations: steps where a-b < 2 - 0.01 m, or c-obstacle < D_co - 0.01 m.
+    scene_d = build_scene(make_scenario(AGENTS, obstacles=OBSTACLE)).obstacle_safe_distances[2, 0]
+    ab = 10.0 - 9.0 * t
+    expected = np.count_nonzero((ab < 2.0 - 0.01) | (d_obs < scene_d - 0.01))
+    assert m["safety_violations"] == expected
+    assert m["worst_safety_margin"] == pytest.approx(min((ab - 2.0).min(), (d_obs - scene_d).min()))
+    assert m["max_input"]["b"] == pytest.approx(3.0) and m["max_input"]["a"] == 0.0
+    assert m["real_time_factor"] == pytest.approx(2.0)
+    assert window.sum() == 50
+
+
+def test_obstacle_layer_decides_who_must_avoid_it() -> None:
+    scene = build_scene(make_scenario(AGENTS, obstacles=OBSTACLE))
+    D = scene.obstacle_safe_distances
+    assert np.isnan(D[0, 0]) and np.isnan(D[1, 0])  # a ground obstacle does not concern UAVs
+    assert D[2, 0] == pytest.approx(1.0 + 2.0 + scene.agent_extents[2])
+    # Same-layer pairs only, raised to the bodies' extents where those are larger.
+    assert scene.safe_distances[0, 1] == pytest.approx(2.0) and np.isnan(scene.safe_distances[0, 2])

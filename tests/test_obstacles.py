@@ -1,0 +1,45 @@
+"""Scripted obstacle motions: positions against closed forms, velocities against finite differences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hmas_mj.obstacles import motion_state
+from hmas_mj.scenario import MotionConfig
+
+MOTIONS = {
+    "static": MotionConfig(kind="static", position=(3.0, -2.0)),
+    "line": MotionConfig(kind="line", start=(-30.0, 5.0), velocity=(0.8, -0.1)),
+    "circle": MotionConfig(kind="circle", center=(1.0, 2.0), radius=15.0, omega=0.2, phase=0.5),
+    "waypoints": MotionConfig(kind="waypoints", points=((0.0, 0.0), (10.0, 0.0), (10.0, 5.0)), speed=2.0),
+    "loop": MotionConfig(kind="waypoints", points=((0.0, 0.0), (4.0, 0.0), (4.0, 3.0)), speed=1.0, loop=True),
+}
+
+
+def test_closed_forms() -> None:
+    assert motion_state(MOTIONS["static"], 12.0)[0] == pytest.approx([3.0, -2.0])
+    assert motion_state(MOTIONS["line"], 10.0)[0] == pytest.approx([-22.0, 4.0])
+    p, v, a = motion_state(MOTIONS["circle"], 3.0)
+    ang = 0.2 * 3.0 + 0.5
+    assert p == pytest.approx([1 + 15 * np.cos(ang), 2 + 15 * np.sin(ang)])
+    assert a == pytest.approx(-(0.2**2) * (p - np.array([1.0, 2.0])))
+    assert motion_state(MOTIONS["waypoints"], 6.0)[0] == pytest.approx([10.0, 2.0])  # 12 m along
+    p, v, _ = motion_state(MOTIONS["waypoints"], 100.0)  # stopped at the last point
+    assert p == pytest.approx([10.0, 5.0]) and v == pytest.approx([0.0, 0.0])
+    # Loop of perimeter 12 m: at t = 13 s it is 1 m along the first segment again.
+    assert motion_state(MOTIONS["loop"], 13.0)[0] == pytest.approx([1.0, 0.0])
+    # On the closing segment (3,4,5 triangle): at t = 9.5 s, 2.5 m from (4, 3) toward (0, 0).
+    assert motion_state(MOTIONS["loop"], 9.5)[0] == pytest.approx([2.0, 1.5])
+
+
+@pytest.mark.parametrize("name", list(MOTIONS))
+def test_velocity_and_acceleration_match_finite_differences(name: str) -> None:
+    m = MOTIONS[name]
+    h = 1e-5
+    for t in (0.7, 2.3, 4.1, 11.9):
+        p_minus, v_minus, _ = motion_state(m, t - h)
+        p_plus, v_plus, _ = motion_state(m, t + h)
+        _, v, a = motion_state(m, t)
+        assert (p_plus - p_minus) / (2 * h) == pytest.approx(v, abs=1e-6)
+        assert (v_plus - v_minus) / (2 * h) == pytest.approx(a, abs=1e-5)

@@ -171,6 +171,9 @@ class DiffUgvGroup(PlatformGroup):
             [self._actuators("right_wheel_torque"), self._actuators("left_wheel_torque")], axis=1
         )
         self.torque_limit = model.actuator_ctrlrange[self._wheels, 1].copy()
+        self._chassis = np.array([model.body(f"{n}/chassis").id for n in self.names])
+        self._twist = self._vadr[:, None] + np.array([0, 1, 5])
+        self._torque = np.zeros((len(self), 2))
         # Geometry and inertia of the first vehicle (all UGVs of a scene share one model file).
         n0 = self.names[0]
         self.wheel_radius = float(model.geom_size[model.geom(f"{n0}/right_tyre").id, 0])
@@ -204,21 +207,29 @@ class DiffUgvGroup(PlatformGroup):
         return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
     def substep(self, data: mujoco.MjData) -> None:
-        psi = self.heading(data)
-        c, s = np.cos(psi), np.sin(psi)
-        lin = data.qvel[self._vadr[:, None] + np.arange(3)]
-        v = lin[:, 0] * c + lin[:, 1] * s
-        w = data.qvel[self._vadr + 5]
-        ue = self.u[:, 0] * c + self.u[:, 1] * s
-        un = -self.u[:, 0] * s + self.u[:, 1] * c
+        # Heading from the chassis rotation matrix (current after mj_step1): e = first column, flattened.
+        xm = data.xmat[self._chassis]
+        c, s = xm[:, 0], xm[:, 3]
+        norm = np.hypot(c, s)
+        c, s = c / norm, s / norm
+        qv = data.qvel[self._twist]  # (n, 3): world vx, vy of the axle midpoint, yaw rate
+        v = qv[:, 0] * c + qv[:, 1] * s
+        w = qv[:, 2]
+        u = self.u
+        ue = u[:, 0] * c + u[:, 1] * s
+        un = u[:, 1] * c - u[:, 0] * s
         l = self.lookahead
         v_dot = ue + l * w * w
         w_dot = (un - v * w) / l
         f_sum = self.M_eff * v_dot - self.md * w * w
         f_diff = (self.J_eff * w_dot + self.md * v * w) / self.half_track
-        torque = self.wheel_radius * 0.5 * np.stack([f_sum + f_diff, f_sum - f_diff], axis=1)
+        k = 0.5 * self.wheel_radius
+        torque = self._torque
+        torque[:, 0] = k * (f_sum + f_diff)
+        torque[:, 1] = k * (f_sum - f_diff)
         clipped = np.clip(torque, -self.torque_limit, self.torque_limit)
-        self.saturated_substeps += int(np.any(clipped != torque))
+        if not np.array_equal(clipped, torque):
+            self.saturated_substeps += 1
         data.ctrl[self._wheels] = clipped
 
 

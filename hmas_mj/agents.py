@@ -22,6 +22,8 @@ from hmas_mj.dynamics import LinearModel, uav_model, ugv_model
 from hmas_mj.errors import ModelError
 from hmas_mj.scenario import AgentConfig
 
+SLIP_SPEED = 0.05  # [m/s] wheel rim speed beyond the ground speed at which traction control acts
+
 
 class PlatformGroup:
     """Common part of the agent groups: sensor indices, input limits, the output point."""
@@ -34,6 +36,7 @@ class PlatformGroup:
         self.agents = tuple(agents)
         self.names = tuple(a.name for a in agents)
         self.indices = np.asarray(indices, dtype=int)  # positions of these agents in the scenario order
+        # |u|_inf bound the group accepts (the scenario's, or less where the platform cannot deliver it).
         self.input_limit = np.array([a.input_limit for a in agents])
         self._pos_adr = self._sensor_adr("position")
         self._vel_adr = self._sensor_adr("velocity")
@@ -153,7 +156,8 @@ class DiffUgvGroup(PlatformGroup):
     vehicle (COM a distance d ahead of the axle, no lateral slip)
         M v' - m d w^2 = (F_r + F_l),   J w' + m d v w = b (F_r - F_l),
     with M = m + 2 I_w / r^2 and J = I_axle + 2 I_w b^2 / r^2, give the wheel forces and so the torques
-    r F, clipped to the motors' ctrlrange. m, I_axle and m d are read from MuJoCo's mass matrix at rest.
+    r F; a pair over the motors' ctrlrange is scaled down together. m, I_axle and m d are read from
+    MuJoCo's mass matrix at rest.
     """
 
     kind = "ugv"
@@ -174,6 +178,8 @@ class DiffUgvGroup(PlatformGroup):
         self._chassis = np.array([model.body(f"{n}/chassis").id for n in self.names])
         self._twist = self._vadr[:, None] + np.array([0, 1, 5])
         self._torque = np.zeros((len(self), 2))
+        self._wheel_dofs = np.stack([self._dof("right_wheel"), self._dof("left_wheel")], axis=1)
+        self.traction_substeps = 0
         # Geometry and inertia of the first vehicle (all UGVs of a scene share one model file).
         n0 = self.names[0]
         self.wheel_radius = float(model.geom_size[model.geom(f"{n0}/right_tyre").id, 0])
@@ -192,6 +198,11 @@ class DiffUgvGroup(PlatformGroup):
         r, b = self.wheel_radius, self.half_track
         self.M_eff = self.mass + 2 * i_wheel / r**2
         self.J_eff = i_axle + 2 * i_wheel * b**2 / r**2
+        # What the vehicle can deliver in any direction: half the straight-line acceleration of both motors
+        # at their limit (the other half stays free for the yaw the look-ahead point needs).
+        self.accel_capability = float(self.torque_limit.min() / (r * self.M_eff))
+        # The scenario's input limit (the paper's 15) may exceed what the vehicle can do: command no more.
+        self.input_limit = np.minimum(self.input_limit, self.accel_capability)
         self.saturated_substeps = 0
 
     def linear_model(self) -> LinearModel:
@@ -227,10 +238,25 @@ class DiffUgvGroup(PlatformGroup):
         torque = self._torque
         torque[:, 0] = k * (f_sum + f_diff)
         torque[:, 1] = k * (f_sum - f_diff)
-        clipped = np.clip(torque, -self.torque_limit, self.torque_limit)
-        if not np.array_equal(clipped, torque):
+        # Traction control: a wheel whose rim speed runs ahead of the ground under it (slip beyond
+        # SLIP_SPEED, in the direction of its torque) gets its torque cut in proportion, as a motor
+        # controller would; otherwise a lightly loaded wheel spins up and the vehicle loses the command.
+        rim = self.wheel_radius * data.qvel[self._wheel_dofs]
+        ground = np.stack([v + self.half_track * w, v - self.half_track * w], axis=1)
+        slip = rim - ground
+        driving = (np.abs(slip) > SLIP_SPEED) & (slip * torque > 0)
+        if driving.any():
+            self.traction_substeps += 1
+            torque[driving] *= SLIP_SPEED / np.abs(slip[driving])
+        # Saturation scales both torques of a vehicle together, so the commanded ratio of forward to yaw
+        # acceleration (the direction of the point's acceleration) survives; clipping each wheel alone
+        # would turn the vehicle the wrong way.
+        scale = np.max(np.abs(torque) / self.torque_limit, axis=1)
+        over = scale > 1.0
+        if over.any():
             self.saturated_substeps += 1
-        data.ctrl[self._wheels] = clipped
+            torque[over] /= scale[over, None]
+        data.ctrl[self._wheels] = torque
 
 
 def make_groups(model: mujoco.MjModel, agents: Sequence[AgentConfig]) -> list[PlatformGroup]:

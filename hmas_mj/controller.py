@@ -1,24 +1,54 @@
 """Controllers: turn each agent's state and leader estimate into its input u_i.
 
-This module holds the nominal output-regulation tracker (state feedback plus feedforward, no QP, no
-barriers): per agent, with zeta^ = (eta^_i, f_i) and chi = (x_i, z_i),
+Two controllers share one regulation core (:class:`NominalTracker`):
 
-    e^_i  = C x_i - C^zeta zeta^_i                       (15)
-    u_i   = K (chi_i - Pi zeta^_i) + U zeta^_i,  clipped to |u|_inf <= u_max
-    z_i'  = Phi_1 z_i + Phi_2 e^_i                        (14), discretised exactly (zero-order hold)
+* ``nominal``: the output-regulation tracker, state feedback plus feedforward with an internal model, no
+  QP and no barriers. With zeta^ = (eta^_i, f_i), chi = (x_i, z_i):
 
-It stays as the "unfiltered" baseline once the CLF-ECBF QP controller exists.
+      e^_i = C x_i - C^zeta zeta^_i                                (15)
+      u_i  = K (chi_i - Pi zeta^_i) + U zeta^_i, clipped to |u|_inf <= u_max
+      z_i' = Phi_1 z_i + Phi_2 e^_i                                 (14), discretised exactly (ZOH)
+
+* ``qp``: the CLF-ECBF quadratic program (44) per agent, solved with ProxSuite (see :mod:`hmas_mj.qp`):
+
+      min  w1 |u - u_ref|^2 + w2 delta^2          (``filter``: u_ref = u_nom; ``paper``: u_ref = 0)
+      s.t. 2 chi~^T P B u - delta <= -chi~^T (P A + A^T P + beta P) chi~ + 2 chi~^T P B U zeta^
+                                     + 2 chi~^T P Pi eps                     (errata 11)
+           -c_io^T u <= d_io (drift_io + K H_io)   for every agent/obstacle o in sensing range
+           tilt rows (UAV), |u|_inf <= u_max, delta >= 0
+
+  plus the three additions of errata 13 (anti-windup, tilt limit, softened-barrier fallback) and the
+  head-on handling of errata 18, each a scenario setting (``[controller]``), on by default.
+
+Head-on handling (errata 18). A squared-distance barrier pushes only along the line of sight, so an
+obstacle aimed straight at an agent pushes it back into its neighbours. While an obstacle is on a course
+whose predicted miss distance from the agent's *reference* is under the safe distance plus
+``head_on_margin``, with the closest approach at most ``head_on_horizon`` ahead, the agent's regulation
+target is shifted sideways by an offset o_i: toward the side the obstacle will miss on (counter-clockwise
+of the relative velocity for an exact head-on course), by what the miss distance lacks, at most
+``head_on_max``. o_i follows that target through a critically damped second-order filter of rate
+``head_on_rate`` and returns to zero when the threat has passed. The barrier rows are unchanged, so the
+offset only steers; safety still comes from the barriers.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from hmas_mj.agents import PlatformGroup
+from hmas_mj.agents import PlatformGroup, UavGroup
+from hmas_mj.barriers import BarrierRows, ecbf_gains, uav_rows, ugv_rows
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
+from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp
 from hmas_mj.scenario import Scenario
+from hmas_mj.scene import Scene
+
+
+def clf_rate_bound(d: RegulatorDesign) -> float:
+    """lambda_min(Q + K^T R K) / lambda_max(P): the largest beta the LQR input meets without slack."""
+    return float(np.linalg.eigvalsh(d.Q + d.K.T @ d.R @ d.K).min() / np.linalg.eigvalsh(d.P).max())
 
 
 @dataclass
@@ -27,40 +57,414 @@ class _GroupLaw:
     Ad: np.ndarray  # internal-model transition over one control step
     Bd: np.ndarray
     z: np.ndarray  # (n, n_z) internal-model states
+    M_clf: np.ndarray  # P A + A^T P + beta P
+    PB: np.ndarray  # P B_chi
+    PPi: np.ndarray  # P Pi
 
 
 class NominalTracker:
-    """The output-regulation tracker for every agent group of a scene."""
+    """The output-regulation core for every agent group of a scene.
+
+    :meth:`regulate` computes chi~ and u_nom for the step; :meth:`advance` then moves the internal models
+    one control step (optionally frozen per agent: the anti-windup of errata 13).
+    """
 
     def __init__(self, scenario: Scenario, groups: list[PlatformGroup]):
         A_zeta, C_zeta = reference_matrices(scenario.leader.omega, scenario.formation.omega)
         c = scenario.controller
+        self.groups = groups
         self.laws: list[_GroupLaw] = []
+        self.clf_rates: list[float] = []
         for g in groups:
             d = design_regulator(g.linear_model(), A_zeta, C_zeta, c.lqr_state_weight, c.lqr_input_weight)
             Ad, Bd = zoh(d.Phi1, d.Phi2, scenario.run.control_dt)
-            self.laws.append(_GroupLaw(d, Ad, Bd, np.zeros((len(g), d.n_z))))
+            beta = clf_rate_bound(d) * 0.9 if c.clf_rate == "auto" else c.clf_rate
+            self.clf_rates.append(beta)
+            M = d.P @ d.A_chi + d.A_chi.T @ d.P + beta * d.P
+            self.laws.append(_GroupLaw(d, Ad, Bd, np.zeros((len(g), d.n_z)), M, d.P @ d.B_chi, d.P @ d.Pi))
+        self._e_hat: list[np.ndarray] = []
 
     def designs(self) -> list[RegulatorDesign]:
         return [law.design for law in self.laws]
 
-    def compute(
-        self, groups: list[PlatformGroup], states: list[np.ndarray], zeta_hat: np.ndarray
-    ) -> np.ndarray:
-        """Inputs (N, 2) for all agents, before clipping, and advance the internal models one step.
+    def regulate(
+        self, states: list[np.ndarray], zeta_hat: np.ndarray, offset: np.ndarray | None = None
+    ) -> tuple[np.ndarray, list[np.ndarray]]:
+        """u_nom (N, 2) and, per group, chi~ (n, n_chi) for this step.
 
         Args:
-            groups: the platform groups (same order as at construction).
             states: per group, the (n, state_dim) linear states.
             zeta_hat: (N, 6) estimated reference states (eta^_i, f_i) in scenario order.
+            offset: optional (N, 2) shift [m] of each agent's target position (head-on handling).
         """
         u = np.zeros((zeta_hat.shape[0], 2))
-        for g, law, x in zip(groups, self.laws, states, strict=True):
+        chis: list[np.ndarray] = []
+        self._e_hat = []
+        for g, law, x in zip(self.groups, self.laws, states, strict=True):
             d = law.design
             zh = zeta_hat[g.indices]
             nx = d.n_x
             chi_tilde = np.hstack([x - zh @ d.Pi[:nx].T, law.z - zh @ d.Pi[nx:].T])
-            u[g.indices] = chi_tilde @ d.K.T + zh @ d.U.T
             e_hat = x @ d.model.C.T - zh @ d.C_zeta.T
-            law.z = law.z @ law.Ad.T + e_hat @ law.Bd.T
-        return u
+            if offset is not None:
+                chi_tilde[:, 0:2] -= offset[g.indices]
+                e_hat = e_hat - offset[g.indices]
+            u[g.indices] = chi_tilde @ d.K.T + zh @ d.U.T
+            chis.append(chi_tilde)
+            self._e_hat.append(e_hat)
+        return u, chis
+
+    def advance(self, freeze: np.ndarray | None = None) -> None:
+        """Move every internal model one step with this step's e^; agents with freeze[i] keep z."""
+        for g, law, e_hat in zip(self.groups, self.laws, self._e_hat, strict=True):
+            z_new = law.z @ law.Ad.T + e_hat @ law.Bd.T
+            if freeze is not None:
+                keep = freeze[g.indices]
+                z_new[keep] = law.z[keep]
+            law.z = z_new
+
+
+@dataclass
+class ControlRecord:
+    """What the controller did in one step, per agent (scenario order)."""
+
+    u_nominal: np.ndarray  # (N, 2)
+    status: np.ndarray  # (N,) QP_SOLVED, QP_FALLBACK, QP_FAILED (-1 for the nominal controller)
+    iterations: np.ndarray  # (N,)
+    slack: np.ndarray  # (N,) CLF slack delta
+    soft_slack: np.ndarray  # (N,) barrier-softening slack of the fallback (0 otherwise)
+    active_rows: np.ndarray  # (N,) barrier rows binding at the solution
+    min_h: np.ndarray  # (N,) smallest barrier value h over the agent's rows [m^2] (inf without rows)
+    solve_time_us: np.ndarray  # (N,) ProxSuite update + solve
+    offset: np.ndarray  # (N, 2) head-on target shift [m]
+
+
+class NominalController:
+    """The ``nominal`` controller: the tracker alone (the "unfiltered" baseline)."""
+
+    def __init__(self, scenario: Scenario, scene: Scene, groups: list[PlatformGroup]):
+        self.tracker = NominalTracker(scenario, groups)
+        self.n = len(scenario.agents)
+
+    def compute(
+        self, sense: Sensing, zeta_hat: np.ndarray, eps: np.ndarray
+    ) -> tuple[np.ndarray, ControlRecord]:
+        u, _ = self.tracker.regulate(sense.states, zeta_hat)
+        self.tracker.advance()
+        n = self.n
+        rec = ControlRecord(
+            u.copy(),
+            np.full(n, -1),
+            np.zeros(n, int),
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros(n, int),
+            np.full(n, np.inf),
+            np.zeros(n),
+            np.zeros((n, 2)),
+        )
+        return u, rec
+
+
+@dataclass
+class Sensing:
+    """What the controllers measure this step (all from MuJoCo state or the obstacles' scripted motion).
+
+    Attributes:
+        states: per platform group, the (n, state_dim) linear states.
+        p, v: (N, 2) every agent's output-point position [m] and velocity [m/s].
+        theta, q: (N, 2) UAV tilt angles [rad] and rates [rad/s] (zero rows for UGVs).
+        obstacles: (K, 5, 2) obstacle position and its first four time derivatives.
+    """
+
+    states: list[np.ndarray]
+    p: np.ndarray
+    v: np.ndarray
+    theta: np.ndarray
+    q: np.ndarray
+    obstacles: np.ndarray
+
+
+class QpController:
+    """The CLF-ECBF QP controller (44) with ProxSuite, one warm-started QP object per agent."""
+
+    def __init__(self, scenario: Scenario, scene: Scene, groups: list[PlatformGroup]):
+        self.sc = scenario
+        self.cfg = c = scenario.controller
+        self.tracker = NominalTracker(scenario, groups)
+        self.groups = groups
+        agents = scenario.agents
+        self.n = n = len(agents)
+        self.k_obs = len(scenario.obstacles)
+        self.is_uav = np.array([a.kind == "uav" for a in agents])
+        self.u_max = np.zeros(n)  # effective limits: the scenario's, capped by what a platform can do
+        for g in groups:
+            self.u_max[g.indices] = g.input_limit
+        self.w1, self.w2 = c.weights
+        self.dt = scenario.run.control_dt
+        # G F per UAV (diagonal); the UGVs' input enters their barriers directly.
+        self.GF = np.zeros((n, 2))
+        self.F = np.zeros((n, 2))
+        for g in groups:
+            if isinstance(g, UavGroup):
+                self.F[g.indices] = g.F
+                self.GF[g.indices] = g.F * np.array([g.g, -g.g])
+        self.g_accel = next((g.g for g in groups if isinstance(g, UavGroup)), 9.81)
+        # Candidate pairs: same-layer agents (i != j) and concerning obstacles, with safe distances.
+        D = scene.safe_distances
+        ii, jj = np.nonzero(np.isfinite(D))
+        self.pair_i, self.pair_j, self.pair_D = ii, jj, D[ii, jj]
+        self.pair_share = self.u_max[ii] / (self.u_max[ii] + self.u_max[jj])
+        Do = scene.obstacle_safe_distances
+        oi, ok = np.nonzero(np.isfinite(Do))
+        self.obs_i, self.obs_k, self.obs_D = oi, ok, Do[oi, ok]
+        self.K_uav = ecbf_gains(c.ecbf_poles_uav)
+        self.K_uav_obs = ecbf_gains(c.ecbf_poles_uav_obstacle)
+        self.K_ugv = ecbf_gains(c.ecbf_poles_ugv)
+        self.K_ugv_obs = ecbf_gains(c.ecbf_poles_ugv_obstacle)
+        # Row capacity per agent: CLF + neighbours + obstacles + 4 tilt rows (UAV).
+        rows = 1 + np.bincount(ii, minlength=n) + np.bincount(oi, minlength=n) + 4 * self.is_uav
+        self.qps = [AgentQp(int(r), c.qp_tolerance) for r in rows]
+        self.offset = np.zeros((n, 2))
+        self.offset_rate = np.zeros((n, 2))
+        self._freeze = np.zeros(n, dtype=bool)
+
+    # ---- per-step pieces ----------------------------------------------------------------------------
+
+    def barrier_rows(self, s: Sensing) -> BarrierRows:
+        """All ECBF rows of this step for pairs within the sensing radius."""
+        R = self.cfg.sensing_radius
+        parts: list[BarrierRows] = []
+        G = np.array([self.g_accel, -self.g_accel])
+        # Agent pairs.
+        i, j, D, share = self.pair_i, self.pair_j, self.pair_D, self.pair_share
+        if i.size:
+            dp = s.p[i] - s.p[j]
+            near = np.einsum("ij,ij->i", dp, dp) <= R * R
+            i, j, D, share, dp = i[near], j[near], D[near], share[near], dp[near]
+            dv = s.v[i] - s.v[j]
+            uav = self.is_uav[i]
+            if uav.any():
+                iu, ju = i[uav], j[uav]
+                a, b, H = uav_rows(
+                    dp[uav],
+                    dv[uav],
+                    G * (s.theta[iu] - s.theta[ju]),
+                    G * (s.q[iu] - s.q[ju]),
+                    np.zeros((iu.size, 2)),
+                    self.GF[iu],
+                    D[uav],
+                    self.K_uav,
+                    share[uav],
+                )
+                parts.append(BarrierRows(iu, ju, a, b, H[:, 0], H))
+            ugv = ~uav
+            if ugv.any():
+                ig, jg = i[ugv], j[ugv]
+                a, b, H = ugv_rows(dp[ugv], dv[ugv], np.zeros((ig.size, 2)), D[ugv], self.K_ugv, share[ugv])
+                parts.append(BarrierRows(ig, jg, a, b, H[:, 0], np.pad(H, ((0, 0), (0, 2)))))
+        # Obstacles (moving: their velocity, acceleration, jerk and snap enter the relative motion).
+        i, k, D = self.obs_i, self.obs_k, self.obs_D
+        if i.size:
+            ob = s.obstacles[k]  # (m, 5, 2)
+            dp = s.p[i] - ob[:, 0]
+            near = np.einsum("ij,ij->i", dp, dp) <= R * R
+            i, k, D, ob, dp = i[near], k[near], D[near], ob[near], dp[near]
+            dv = s.v[i] - ob[:, 1]
+            uav = self.is_uav[i]
+            ones = np.ones(i.size)
+            if uav.any():
+                iu, o = i[uav], ob[uav]
+                a, b, H = uav_rows(
+                    dp[uav],
+                    dv[uav],
+                    G * s.theta[iu] - o[:, 2],
+                    G * s.q[iu] - o[:, 3],
+                    -o[:, 4],
+                    self.GF[iu],
+                    D[uav],
+                    self.K_uav_obs,
+                    ones[uav],
+                )
+                parts.append(BarrierRows(iu, self.n + k[uav], a, b, H[:, 0], H))
+            ugv = ~uav
+            if ugv.any():
+                ig = i[ugv]
+                a, b, H = ugv_rows(dp[ugv], dv[ugv], -ob[ugv, 2], D[ugv], self.K_ugv_obs, ones[ugv])
+                parts.append(BarrierRows(ig, self.n + k[ugv], a, b, H[:, 0], np.pad(H, ((0, 0), (0, 2)))))
+        return BarrierRows.concat(parts) if parts else BarrierRows.empty(4)
+
+    def tilt_rows(self, s: Sensing) -> tuple[np.ndarray, np.ndarray]:
+        """Relative-degree-2 tilt limits per UAV axis (errata 13): F u <= a (th_max - th) - b q, mirrored.
+
+        Returns (N, 4, 2) coefficients and (N, 4) right-hand sides (rows for UGVs are neutral).
+        """
+        c = self.cfg
+        a_gain, b_gain = c.tilt_gains
+        th, q, F = s.theta, s.q, self.F
+        A = np.zeros((self.n, 4, 2))
+        rhs = np.ones((self.n, 4))
+        if not c.tilt_limit:
+            return A, rhs
+        for axis in range(2):
+            A[:, 2 * axis, axis] = F[:, axis]
+            rhs[:, 2 * axis] = a_gain * (c.tilt_max - th[:, axis]) - b_gain * q[:, axis]
+            A[:, 2 * axis + 1, axis] = -F[:, axis]
+            rhs[:, 2 * axis + 1] = a_gain * (c.tilt_max + th[:, axis]) + b_gain * q[:, axis]
+        # A row that even the largest input cannot reach is neutral: drop it (cheaper, same solution).
+        reach = np.abs(A).sum(axis=2) * self.u_max[:, None]
+        idle = (reach <= rhs) | ~self.is_uav[:, None]
+        A[idle] = 0.0
+        rhs[idle] = 1.0
+        return A, rhs
+
+    def update_offset(self, s: Sensing, references: np.ndarray, ref_velocity: np.ndarray) -> None:
+        """Advance the head-on offsets o_i one step toward their targets (see the module docstring)."""
+        c = self.cfg
+        target = np.zeros((self.n, 2))
+        if c.head_on and self.obs_i.size:
+            i, k, D = self.obs_i, self.obs_k, self.obs_D
+            ob = s.obstacles[k]
+            dp = references[i] - ob[:, 0]
+            dv = ref_velocity[i] - ob[:, 1]
+            vv = np.einsum("ij,ij->i", dv, dv)
+            closing = (np.einsum("ij,ij->i", dp, dv) < 0) & (vv > 1e-12)
+            near = np.einsum("ij,ij->i", dp, dp) <= c.sensing_radius**2
+            t_star = -np.einsum("ij,ij->i", dp, dv) / np.maximum(vv, 1e-12)
+            miss = dp + dv * t_star[:, None]
+            miss_d = np.linalg.norm(miss, axis=1)
+            need = D + c.head_on_margin - miss_d
+            threat = closing & near & (need > 0) & (t_star <= c.head_on_horizon)
+            if threat.any():
+                side = np.where(
+                    (miss_d > 1e-3)[:, None],
+                    miss / np.maximum(miss_d, 1e-12)[:, None],
+                    np.stack([-dv[:, 1], dv[:, 0]], axis=1) / np.sqrt(np.maximum(vv, 1e-12))[:, None],
+                )
+                shift = np.minimum(need, c.head_on_max)[:, None] * side
+                np.add.at(target, i[threat], shift[threat])
+                norm = np.linalg.norm(target, axis=1, keepdims=True)
+                target *= np.minimum(1.0, c.head_on_max / np.maximum(norm, 1e-12))
+        w = c.head_on_rate
+        # Critically damped filter o'' = w^2 (o* - o) - 2 w o', semi-implicit Euler.
+        self.offset_rate += self.dt * (w * w * (target - self.offset) - 2 * w * self.offset_rate)
+        self.offset += self.dt * self.offset_rate
+
+    # ---- the step -------------------------------------------------------------------------------------
+
+    def compute(
+        self,
+        s: Sensing,
+        zeta_hat: np.ndarray,
+        eps: np.ndarray,
+        references: np.ndarray | None = None,
+        ref_velocity: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, ControlRecord]:
+        """Inputs (N, 2) and the step's record.
+
+        Args:
+            s: this step's measurements.
+            zeta_hat: (N, 6) estimated reference states (eta^_i, f_i).
+            eps: (N, 6) zeta^' - A^zeta zeta^ (the observer's own correction; zero with the true leader).
+            references, ref_velocity: (N, 2) each agent's estimated reference position and velocity,
+                used by the head-on handling (defaults: from zeta_hat).
+        """
+        n = self.n
+        if references is None:
+            references = zeta_hat[:, 0:2] + zeta_hat[:, 4:6]
+        if ref_velocity is None:
+            w_f = self.sc.formation.omega
+            f = zeta_hat[:, 4:6]
+            ref_velocity = zeta_hat[:, 2:4] + w_f * np.stack([f[:, 1], -f[:, 0]], axis=1)
+        self.update_offset(s, references, ref_velocity)
+        offset = self.offset if self.cfg.head_on else None
+        u_nom, chis = self.tracker.regulate(s.states, zeta_hat, offset)
+
+        # CLF rows (vectorised per group): c^T u - delta <= rhs.
+        clf_a = np.zeros((n, 2))
+        clf_b = np.zeros(n)
+        for g, law, chi in zip(self.groups, self.tracker.laws, chis, strict=True):
+            d = law.design
+            zh = zeta_hat[g.indices]
+            cvec = 2 * chi @ law.PB  # (n, 2)
+            rhs = -np.einsum("ij,jk,ik->i", chi, law.M_clf, chi) + np.einsum("ij,ij->i", cvec, zh @ d.U.T)
+            rhs += 2 * np.einsum("ij,jk,ik->i", chi, law.PPi, eps[g.indices])
+            clf_a[g.indices] = cvec
+            clf_b[g.indices] = rhs
+
+        rows = self.barrier_rows(s)
+        tilt_a, tilt_b = self.tilt_rows(s)
+        # The paper objective has no nominal input (u_ref = 0); the head-on offset then acts through
+        # chi~ in the CLF row alone.
+        u_ref = u_nom if self.cfg.objective == "filter" else np.zeros((n, 2))
+
+        order = np.argsort(rows.agent, kind="stable")
+        starts = np.searchsorted(rows.agent[order], np.arange(n + 1))
+        u = np.zeros((n, 2))
+        rec = ControlRecord(
+            u_nom.copy(),
+            np.zeros(n, int),
+            np.zeros(n, int),
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros(n, int),
+            np.full(n, np.inf),
+            np.zeros(n),
+            self.offset.copy(),
+        )
+        for i in range(n):
+            sel = order[starts[i] : starts[i + 1]]
+            qp = self.qps[i]
+            t0 = time.perf_counter()
+            uav = self.is_uav[i]
+            res = qp.solve(
+                self.w1,
+                self.w2,
+                u_ref[i],
+                clf_a[i],
+                clf_b[i],
+                rows.a[sel],
+                rows.b[sel],
+                tilt_a[i] if uav else None,
+                tilt_b[i] if uav else None,
+                self.u_max[i],
+                fallback=self.cfg.fallback,
+            )
+            rec.solve_time_us[i] = (time.perf_counter() - t0) * 1e6
+            u[i] = res.u
+            rec.status[i] = res.status
+            rec.iterations[i] = res.iterations
+            rec.slack[i] = res.slack
+            rec.soft_slack[i] = res.soft_slack
+            rec.active_rows[i] = res.active_barriers
+            if sel.size:
+                rec.min_h[i] = rows.h[sel].min()
+        # Anti-windup (errata 13): no e^ into z while any of the agent's barrier rows binds, nor (our
+        # addition) while its input sits on the box bound.
+        if self.cfg.anti_windup:
+            at_bound = np.any(np.abs(u) >= self.u_max[:, None] * (1 - 1e-6), axis=1)
+            self._freeze = (rec.active_rows > 0) | at_bound
+            self.tracker.advance(self._freeze)
+        else:
+            self.tracker.advance()
+        return u, rec
+
+
+def make_controller(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]):  # noqa: ANN201
+    """The controller named by ``controller.kind``."""
+    if scenario.controller.kind == "nominal":
+        return NominalController(scenario, scene, groups)
+    return QpController(scenario, scene, groups)
+
+
+__all__ = [
+    "QP_FAILED",
+    "QP_FALLBACK",
+    "QP_SOLVED",
+    "ControlRecord",
+    "NominalController",
+    "NominalTracker",
+    "QpController",
+    "Sensing",
+    "make_controller",
+]

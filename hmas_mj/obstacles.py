@@ -61,6 +61,33 @@ def motion_state(m: MotionConfig, t: float) -> tuple[np.ndarray, np.ndarray, np.
     raise ValueError(f"unknown motion kind {m.kind!r}")
 
 
+def motion_derivatives(m: MotionConfig, t: float, order: int = 4) -> np.ndarray:
+    """(order + 1, 2): position [m] and its time derivatives up to ``order`` at time t [s].
+
+    Needed by the UAV's relative-degree-4 barriers, which use the obstacle's acceleration, jerk and snap.
+    """
+    out = np.zeros((order + 1, 2))
+    if m.kind == "circle":
+        ang = m.omega * t + m.phase
+        out[0] = m.center
+        for k in range(order + 1):
+            phase = ang + k * math.pi / 2
+            out[k] += m.radius * m.omega**k * np.array([math.cos(phase), math.sin(phase)])
+        return out
+    p, v, a = motion_state(m, t)
+    out[0], out[1] = p, v
+    if order >= 2:
+        out[2] = a
+    return out
+
+
+def obstacle_derivatives(obstacles: Sequence[ObstacleConfig], t: float, order: int = 4) -> np.ndarray:
+    """(K, order + 1, 2) positions and derivatives of all obstacles at time t [s]."""
+    if not obstacles:
+        return np.zeros((0, order + 1, 2))
+    return np.stack([motion_derivatives(o.motion, t, order) for o in obstacles])
+
+
 def obstacle_states(
     obstacles: Sequence[ObstacleConfig], t: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -16,11 +16,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from hmas_mj.agents import PlatformGroup, make_groups
-from hmas_mj.controller import NominalTracker
+from hmas_mj.agents import PlatformGroup, UavGroup, make_groups
+from hmas_mj.controller import ControlRecord, Sensing, make_controller
 from hmas_mj.dynamics import formation_initial_state, formation_matrices, leader_matrices, transition
 from hmas_mj.observer import TrueLeaderObserver
-from hmas_mj.obstacles import obstacle_states
+from hmas_mj.obstacles import obstacle_derivatives
 from hmas_mj.scenario import Scenario
 from hmas_mj.scene import Scene, build_scene
 
@@ -38,7 +38,39 @@ class Trajectory:
     estimates: np.ndarray
     obstacle_positions: np.ndarray
     obstacle_velocities: np.ndarray
+    u_nominal: np.ndarray
+    qp_status: np.ndarray
+    qp_iterations: np.ndarray
+    qp_slack: np.ndarray
+    qp_soft_slack: np.ndarray
+    barrier_active: np.ndarray
+    barrier_min_h: np.ndarray
+    qp_solve_time_us: np.ndarray
+    head_on_offset: np.ndarray
+    controller_time_us: np.ndarray
     steps: int = 0  # how many rows are filled
+
+    FIELDS = (
+        "time",
+        "positions",
+        "velocities",
+        "references",
+        "inputs",
+        "leader",
+        "estimates",
+        "obstacle_positions",
+        "obstacle_velocities",
+        "u_nominal",
+        "qp_status",
+        "qp_iterations",
+        "qp_slack",
+        "qp_soft_slack",
+        "barrier_active",
+        "barrier_min_h",
+        "qp_solve_time_us",
+        "head_on_offset",
+        "controller_time_us",
+    )
 
     @classmethod
     def allocate(cls, n_steps: int, n_agents: int, n_obstacles: int) -> Trajectory:
@@ -53,25 +85,21 @@ class Trajectory:
             estimates=np.zeros((T, N, 4)),
             obstacle_positions=np.zeros((T, K, 3)),
             obstacle_velocities=np.zeros((T, K, 2)),
+            u_nominal=np.zeros((T, N, 2)),
+            qp_status=np.zeros((T, N), dtype=np.int8),
+            qp_iterations=np.zeros((T, N), dtype=np.int32),
+            qp_slack=np.zeros((T, N)),
+            qp_soft_slack=np.zeros((T, N)),
+            barrier_active=np.zeros((T, N), dtype=np.int16),
+            barrier_min_h=np.zeros((T, N)),
+            qp_solve_time_us=np.zeros((T, N)),
+            head_on_offset=np.zeros((T, N, 2)),
+            controller_time_us=np.zeros(T),
         )
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The filled rows of every per-step array."""
-        k = self.steps
-        return {
-            name: getattr(self, name)[:k]
-            for name in (
-                "time",
-                "positions",
-                "velocities",
-                "references",
-                "inputs",
-                "leader",
-                "estimates",
-                "obstacle_positions",
-                "obstacle_velocities",
-            )
-        }
+        return {name: getattr(self, name)[: self.steps] for name in self.FIELDS}
 
 
 @dataclass
@@ -90,6 +118,9 @@ class StepSnapshot:
     u: np.ndarray | None = None
     obstacle_positions: np.ndarray | None = None
     obstacle_velocities: np.ndarray | None = None
+    sensing: Sensing | None = None
+    control: ControlRecord | None = None
+    controller_time_us: float = 0.0
 
 
 @dataclass
@@ -126,10 +157,10 @@ class Simulation:
             [formation_initial_state(scenario.formation.radius, a.phase) for a in scenario.agents]
         )
         self.observer = TrueLeaderObserver(self.n_agents)
-        self.controller = NominalTracker(scenario, self.groups)
+        self.controller = make_controller(scenario, self.scene, self.groups)
         self.trajectory = Trajectory.allocate(run.n_steps, self.n_agents, len(scenario.obstacles))
         self.k = 0
-        self._obstacle_vel = np.zeros((len(scenario.obstacles), 2))
+        self._obstacles = np.zeros((len(scenario.obstacles), 5, 2))
         self._move_obstacles(0.0)
 
     # ---- phases -------------------------------------------------------------------------------------
@@ -137,13 +168,18 @@ class Simulation:
     def _read_state(self, snap: StepSnapshot) -> None:
         d = self.data
         snap.states = [g.read(d) for g in self.groups]
-        snap.positions = np.empty((self.n_agents, 3))
-        snap.velocities = np.empty((self.n_agents, 2))
-        for g in self.groups:
+        n = self.n_agents
+        snap.positions = np.empty((n, 3))
+        snap.velocities = np.empty((n, 2))
+        theta, q = np.zeros((n, 2)), np.zeros((n, 2))
+        for g, x in zip(self.groups, snap.states, strict=True):
             snap.positions[g.indices] = g.positions(d)
-            snap.velocities[g.indices] = g.velocities(d)[:, :2]
+            snap.velocities[g.indices] = x[:, 2:4]
+            if isinstance(g, UavGroup):
+                theta[g.indices], q[g.indices] = x[:, 4:6], x[:, 6:8]
         snap.obstacle_positions = self._obstacle_pos
-        snap.obstacle_velocities = self._obstacle_vel
+        snap.obstacle_velocities = self._obstacles[:, 1]
+        snap.sensing = Sensing(snap.states, snap.positions[:, :2], snap.velocities, theta, q, self._obstacles)
 
     def _comms(self, snap: StepSnapshot) -> None:
         # With the true-leader observer the only message is the leader's own state.
@@ -154,7 +190,10 @@ class Simulation:
 
     def _control(self, snap: StepSnapshot) -> None:
         zeta_hat = np.hstack([snap.estimates, self.f])
-        snap.u = self.controller.compute(self.groups, snap.states, zeta_hat)
+        eps = np.zeros_like(zeta_hat)  # the true-leader observer's estimate obeys A^eta exactly
+        t0 = time.perf_counter()
+        snap.u, snap.control = self.controller.compute(snap.sensing, zeta_hat, eps)
+        snap.controller_time_us = (time.perf_counter() - t0) * 1e6
 
     def _actuate(self, snap: StepSnapshot) -> None:
         for g in self.groups:
@@ -181,6 +220,17 @@ class Simulation:
         tr.estimates[k] = snap.estimates
         tr.obstacle_positions[k] = snap.obstacle_positions
         tr.obstacle_velocities[k] = snap.obstacle_velocities
+        c = snap.control
+        tr.u_nominal[k] = c.u_nominal
+        tr.qp_status[k] = c.status
+        tr.qp_iterations[k] = c.iterations
+        tr.qp_slack[k] = c.slack
+        tr.qp_soft_slack[k] = c.soft_slack
+        tr.barrier_active[k] = c.active_rows
+        tr.barrier_min_h[k] = c.min_h
+        tr.qp_solve_time_us[k] = c.solve_time_us
+        tr.head_on_offset[k] = c.offset
+        tr.controller_time_us[k] = snap.controller_time_us
         tr.steps = k + 1
 
     # ---- helpers --------------------------------------------------------------------------------------
@@ -190,10 +240,9 @@ class Simulation:
         if not self.scenario.obstacles:
             self._obstacle_pos = np.zeros((0, 3))
             return
-        pos, vel, _ = obstacle_states(self.scenario.obstacles, t)
-        self.data.mocap_pos[self.scene.obstacle_mocap, :2] = pos
+        self._obstacles = obstacle_derivatives(self.scenario.obstacles, t)
+        self.data.mocap_pos[self.scene.obstacle_mocap, :2] = self._obstacles[:, 0]
         self._obstacle_pos = self.data.mocap_pos[self.scene.obstacle_mocap].copy()
-        self._obstacle_vel = vel
 
     def step(self) -> None:
         """Advance one control step through every phase."""

@@ -25,7 +25,7 @@ AGENT_KINDS = ("uav", "ugv")
 UGV_DRIVES = ("diff", "holonomic")
 OBSTACLE_LAYERS = ("air", "ground", "both")
 MOTION_KINDS = ("static", "line", "waypoints", "circle")
-CONTROLLER_KINDS = ("nominal",)
+CONTROLLER_KINDS = ("qp", "nominal")
 OBJECTIVES = ("paper", "filter")
 PRIVACY_SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise")
 CAMERAS = ("overview", "top_down", "follow")
@@ -128,12 +128,13 @@ class ObstacleConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Controller settings. ``kind = "nominal"`` is the output-regulation tracker (no QP, no barriers).
+    """Controller settings (README, "Scenario format", says what each key does).
 
-    ``safe_distance_agents`` is the centre-to-centre distance D_ij [m] required between same-layer agents
-    (raised to the sum of the two bodies' extents where that is larger); ``obstacle_margin`` is the
-    clearance [m] required between an agent's body and an obstacle's surface. The QP keys (objective,
-    weights, clf_rate, ecbf poles, sensing_radius) are validated now and used by the QP controller.
+    ``kind = "qp"`` is the CLF-ECBF QP controller (44); ``kind = "nominal"`` the output-regulation tracker
+    alone (no QP, no barriers: the "unfiltered" baseline). ``safe_distance_agents`` is the centre-to-centre
+    distance D_ij [m] required between same-layer agents (raised to the sum of the two bodies' extents
+    where that is larger); ``obstacle_margin`` is the clearance [m] required between an agent's body and
+    an obstacle's surface. ECBF poles are the positive p_k of real Hurwitz poles -p_k.
     """
 
     kind: str
@@ -141,12 +142,25 @@ class ControllerConfig:
     lqr_input_weight: float
     objective: str
     weights: tuple[float, float]
-    clf_rate: float
+    clf_rate: float | str
     ecbf_poles_uav: tuple[float, float, float, float]
     ecbf_poles_ugv: tuple[float, float]
+    ecbf_poles_uav_obstacle: tuple[float, float, float, float]
+    ecbf_poles_ugv_obstacle: tuple[float, float]
     safe_distance_agents: float
     obstacle_margin: float
     sensing_radius: float
+    anti_windup: bool
+    tilt_limit: bool
+    tilt_max: float
+    tilt_gains: tuple[float, float]
+    fallback: bool
+    head_on: bool
+    head_on_margin: float
+    head_on_rate: float
+    head_on_max: float
+    head_on_horizon: float
+    qp_tolerance: float
 
 
 @dataclass(frozen=True)
@@ -281,6 +295,15 @@ def _positive_int(v: Any) -> int:
     if x <= 0:
         raise _CheckError(f"expected a positive integer, got {_show(v)}")
     return x
+
+
+def _auto_or_positive(v: Any) -> float | str:
+    if v == "auto":
+        return v
+    try:
+        return _positive(v)
+    except _CheckError:
+        raise _CheckError(f'expected "auto" or a positive number, got {_show(v)}') from None
 
 
 def _boolean(v: Any) -> bool:
@@ -442,17 +465,30 @@ _MOTION: dict[str, dict[str, _Field]] = {
     },
 }
 _CONTROLLER = {
-    "kind": _Field(_one_of(CONTROLLER_KINDS), "nominal"),
+    "kind": _Field(_one_of(CONTROLLER_KINDS), "qp"),
     "lqr_state_weight": _Field(_positive, 1.0),
     "lqr_input_weight": _Field(_positive, 10.0),
     "objective": _Field(_one_of(OBJECTIVES), "filter"),
     "weights": _Field(_vector(2, _positive), (1.0, 1000.0)),
-    "clf_rate": _Field(_positive, 0.1),
+    "clf_rate": _Field(_auto_or_positive, "auto"),
     "ecbf_poles_uav": _Field(_vector(4, _positive), (3.0, 3.0, 3.0, 3.0)),
     "ecbf_poles_ugv": _Field(_vector(2, _positive), (1.5, 1.5)),
+    "ecbf_poles_uav_obstacle": _Field(_vector(4, _positive), (2.0, 2.0, 2.0, 2.0)),
+    "ecbf_poles_ugv_obstacle": _Field(_vector(2, _positive), (1.5, 1.5)),
     "safe_distance_agents": _Field(_positive, 2.0),
-    "obstacle_margin": _Field(_nonneg, 2.0),
+    "obstacle_margin": _Field(_nonneg, 2.5),
     "sensing_radius": _Field(_positive, 25.0),
+    "anti_windup": _Field(_boolean, True),
+    "tilt_limit": _Field(_boolean, True),
+    "tilt_max": _Field(_positive, 0.35),
+    "tilt_gains": _Field(_vector(2, _positive), (25.0, 10.0)),
+    "fallback": _Field(_boolean, True),
+    "head_on": _Field(_boolean, True),
+    "head_on_margin": _Field(_nonneg, 1.0),
+    "head_on_rate": _Field(_positive, 1.0),
+    "head_on_max": _Field(_positive, 4.0),
+    "head_on_horizon": _Field(_positive, 10.0),
+    "qp_tolerance": _Field(_positive, 1e-6),
 }
 _OBSERVER = {
     "kind": _Field(_one_of(("true_leader",)), "true_leader"),

@@ -58,9 +58,11 @@
   </worldbody>
 
   <actuator>
-    <!-- Wheel torques [N m]; 4 N m at 0.0975 m radius gives about 9 m/s^2 with both wheels, near mu g. -->
-    <motor name="left_wheel_torque" joint="left_wheel" gear="1" ctrlrange="-4 4"/>
-    <motor name="right_wheel_torque" joint="right_wheel" gear="1" ctrlrange="-4 4"/>
+    <!-- Wheel torques [N m]. 2.5 N m at 0.0975 m radius is 25.6 N per tyre, under the friction limit of the
+         load a tyre carries at rest (mu = 1 times about 30 N): the wheels do not spin, and the vehicle
+         reaches about 5 m/s^2 with both wheels. -->
+    <motor name="left_wheel_torque" joint="left_wheel" gear="1" ctrlrange="-2.5 2.5"/>
+    <motor name="right_wheel_torque" joint="right_wheel" gear="1" ctrlrange="-2.5 2.5"/>
   </actuator>
 
   <sensor>

@@ -65,7 +65,8 @@ def test_formation_distances_and_violations() -> None:
 
 
 def test_obstacle_layer_decides_who_must_avoid_it() -> None:
-    scene = build_scene(make_scenario(AGENTS, obstacles=OBSTACLE))
+    sc = make_scenario(AGENTS, obstacles=OBSTACLE, controller={"obstacle_margin": 2.0})
+    scene = build_scene(sc)
     D = scene.obstacle_safe_distances
     assert np.isnan(D[0, 0]) and np.isnan(D[1, 0])  # a ground obstacle does not concern UAVs
     assert D[2, 0] == pytest.approx(1.0 + 2.0 + scene.agent_extents[2])

@@ -28,7 +28,16 @@ def paper_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-def test_nominal_tracker_brings_the_paper_formation_under_0p3_m(paper_run: Path) -> None:
+@pytest.fixture(scope="module")
+def nominal_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("nominal")
+    assert main(["run", str(PAPER), "--out", str(out), "--quiet", "--set", "controller.kind=nominal"]) == 0
+    return out
+
+
+@pytest.mark.parametrize("run", ["nominal_run", "paper_run"])
+def test_paper_formation_converges_under_0p3_m(run: str, request: pytest.FixtureRequest) -> None:
+    paper_run = request.getfixturevalue(run)
     m = json.loads((paper_run / "metrics.json").read_text())
     assert m["completed"] is True and m["steps"] == 10000 and m["sim_time"] == pytest.approx(100.0)
     assert m["formation_rmse"] < 0.3
@@ -92,6 +101,8 @@ def test_same_seed_same_trajectory_bit_for_bit(tmp_path: Path) -> None:
     a, b = np.load(tmp_path / "a" / "trajectory.npz"), np.load(tmp_path / "b" / "trajectory.npz")
     assert a.files == b.files
     for key in a.files:
+        if key.endswith("_time_us"):
+            continue  # measured wall-clock times, not results
         assert np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f"), key
 
 
@@ -149,7 +160,7 @@ def test_ctrl_c_on_the_command_line_stops_cleanly(tmp_path: Path) -> None:
 def test_error_mid_run_is_recorded_and_exits_1(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from hmas_mj import controller
 
-    real = controller.NominalTracker.compute
+    real = controller.NominalTracker.regulate
     calls = {"n": 0}
 
     def failing(self, *a, **k):  # noqa: ANN001, ANN002, ANN003
@@ -158,7 +169,7 @@ def test_error_mid_run_is_recorded_and_exits_1(tmp_path: Path, monkeypatch: pyte
             raise RuntimeError("injected failure")
         return real(self, *a, **k)
 
-    monkeypatch.setattr(controller.NominalTracker, "compute", failing)
+    monkeypatch.setattr(controller.NominalTracker, "regulate", failing)
     code = main(["run", str(PAPER), "--out", str(tmp_path), "--quiet"])
     assert code == 1
     m = json.loads((tmp_path / "metrics.json").read_text())

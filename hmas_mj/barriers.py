@@ -1,0 +1,154 @@
+"""Exponential control barrier functions (ECBF) for agent pairs and obstacles: one interface for all rows.
+
+Every barrier is h = |p_i - p_o|^2 - D^2 >= 0 between agent i and another body o (a same-layer agent or an
+obstacle), differentiated along the relative motion until agent i's input appears. With relative position
+dp, velocity dv, acceleration da, jerk dj (errata 14-16):
+
+    h    = dp.dp - D^2
+    h'   = 2 dp.dv
+    h''  = 2 dv.dv + 2 dp.da
+    h''' = 6 dv.da + 2 dp.dj
+    h''''= 6 da.da + 8 dv.dj + 2 dp.ds
+
+UAV (relative degree 4): da = G theta_i - a_o, dj = G q_i - j_o, ds = G F_i u_i - s_o, where a neighbour UAV
+contributes (a_o, j_o, s_o) = (G theta_j, G q_j, G F_j u_j). UGV (relative degree 2): da = u_i - a_o.
+
+The ECBF condition h^(r) >= -K H, H = [h, h', ..., h^(r-1)], with K from the poles (errata 17), becomes for
+agent i the row
+
+    -c^T u_i <= d_io (drift + K H)
+
+where c^T u_i is the part of h^(r) that is agent i's input (UAV: 2 dp^T G F_i u_i, UGV: 2 dp^T u_i), the
+drift collects every known term, and d_io = u_i_max / (u_i_max + u_j_max) splits an agent pair's condition
+between the two agents (26)-(27), d_io = 1 for an obstacle. A neighbour's own input is its share, not
+agent i's: it is left out of agent i's row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def ecbf_gains(poles: tuple[float, ...] | np.ndarray) -> np.ndarray:
+    """K = [k_0, ..., k_{r-1}] of prod (s + p_k) = s^r + k_{r-1} s^{r-1} + ... + k_0.
+
+    Args:
+        poles: the positive numbers p_k (the closed-loop poles are -p_k, real and Hurwitz).
+
+    ``numpy.poly`` returns the coefficients highest power first, so the result is the reversed tail.
+    """
+    p = np.asarray(poles, dtype=float)
+    if p.ndim != 1 or p.size == 0 or np.any(p <= 0):
+        raise ValueError(f"ECBF poles must be positive reals (poles at -p), got {list(p)}")
+    coeffs = np.poly(-p)  # [1, k_{r-1}, ..., k_0]
+    return coeffs[:0:-1].copy()
+
+
+def psi_functions(H: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """psi_0 = h, psi_k = psi_{k-1}' + p_k psi_{k-1}, for k < r, from H = [h, h', ..., h^(r-1)] (..., r).
+
+    The ECBF keeps h >= 0 from a state where every psi_k >= 0 (errata 17). Returns (..., r) psi_0..psi_{r-1}.
+    """
+    r = H.shape[-1]
+    # psi_k = sum_m e_{k,m} h^(m): multiply the polynomial prod_{l<=k} (s + p_l) into H.
+    out = np.empty_like(H)
+    coeffs = np.array([1.0])
+    out[..., 0] = H[..., 0]
+    for k in range(1, r):
+        coeffs = np.polymul(coeffs, [1.0, poles[k - 1]])  # highest power first
+        out[..., k] = H[..., : k + 1] @ coeffs[::-1]
+    return out
+
+
+@dataclass
+class BarrierRows:
+    """Rows a . u_i <= b for a set of (agent, other) pairs, with their barrier values.
+
+    Attributes:
+        agent: (m,) scenario index of the agent whose input the row constrains.
+        other: (m,) index of the other body: an agent index, or ``n_agents + k`` for obstacle k.
+        a: (m, 2) row coefficients on u_i.
+        b: (m,) right-hand side.
+        h: (m,) barrier value |dp|^2 - D^2 [m^2].
+        H: (m, r) the barrier and its derivatives up to r - 1.
+    """
+
+    agent: np.ndarray
+    other: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    h: np.ndarray
+    H: np.ndarray
+
+    @staticmethod
+    def empty(r: int) -> BarrierRows:
+        z = np.zeros(0, dtype=int)
+        return BarrierRows(z, z.copy(), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros((0, r)))
+
+    @staticmethod
+    def concat(parts: list[BarrierRows]) -> BarrierRows:
+        return BarrierRows(
+            *(np.concatenate([getattr(p, f) for p in parts]) for f in ("agent", "other", "a", "b", "h", "H"))
+        )
+
+
+def uav_rows(
+    dp: np.ndarray,
+    dv: np.ndarray,
+    da: np.ndarray,
+    dj: np.ndarray,
+    s_known: np.ndarray,
+    GF: np.ndarray,
+    D: np.ndarray,
+    K: np.ndarray,
+    share: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Relative-degree-4 rows for m UAV pairs.
+
+    Args:
+        dp, dv, da, dj: (m, 2) relative position, velocity, acceleration, jerk (agent minus other).
+        s_known: (m, 2) the known part of the relative snap ds beyond agent i's own G F_i u_i
+            (minus the obstacle's snap; zero for a neighbour, whose input is its own share).
+        GF: (2,) diagonal of G F_i.
+        D: (m,) safe distances [m].
+        K: (4,) ECBF gains.
+        share: (m,) d_io.
+
+    Returns:
+        a (m, 2), b (m,), H (m, 4).
+    """
+    h = np.einsum("ij,ij->i", dp, dp) - D**2
+    h1 = 2 * np.einsum("ij,ij->i", dp, dv)
+    h2 = 2 * np.einsum("ij,ij->i", dv, dv) + 2 * np.einsum("ij,ij->i", dp, da)
+    h3 = 6 * np.einsum("ij,ij->i", dv, da) + 2 * np.einsum("ij,ij->i", dp, dj)
+    H = np.stack([h, h1, h2, h3], axis=1)
+    drift = (
+        6 * np.einsum("ij,ij->i", da, da)
+        + 8 * np.einsum("ij,ij->i", dv, dj)
+        + 2 * np.einsum("ij,ij->i", dp, s_known)
+    )
+    a = -2 * dp * GF
+    b = share * (drift + H @ K)
+    return a, b, H
+
+
+def ugv_rows(
+    dp: np.ndarray,
+    dv: np.ndarray,
+    a_known: np.ndarray,
+    D: np.ndarray,
+    K: np.ndarray,
+    share: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Relative-degree-2 rows for m UGV pairs: -2 dp^T u_i <= d (2 |dv|^2 + 2 dp.a_known + K H).
+
+    ``a_known`` is the known part of the relative acceleration beyond u_i (minus the obstacle's
+    acceleration; zero for a neighbour).
+    """
+    h = np.einsum("ij,ij->i", dp, dp) - D**2
+    h1 = 2 * np.einsum("ij,ij->i", dp, dv)
+    H = np.stack([h, h1], axis=1)
+    drift = 2 * np.einsum("ij,ij->i", dv, dv) + 2 * np.einsum("ij,ij->i", dp, a_known)
+    return -2 * dp, share * (drift + H @ K), H

@@ -72,7 +72,6 @@ class BarrierRows:
         a: (m, 2) row coefficients on u_i.
         b: (m,) right-hand side.
         h: (m,) barrier value |dp|^2 - D^2 [m^2].
-        H: (m, r) the barrier and its derivatives up to r - 1.
     """
 
     agent: np.ndarray
@@ -80,17 +79,16 @@ class BarrierRows:
     a: np.ndarray
     b: np.ndarray
     h: np.ndarray
-    H: np.ndarray
 
     @staticmethod
-    def empty(r: int) -> BarrierRows:
+    def empty() -> BarrierRows:
         z = np.zeros(0, dtype=int)
-        return BarrierRows(z, z.copy(), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros((0, r)))
+        return BarrierRows(z, z.copy(), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
 
     @staticmethod
     def concat(parts: list[BarrierRows]) -> BarrierRows:
         return BarrierRows(
-            *(np.concatenate([getattr(p, f) for p in parts]) for f in ("agent", "other", "a", "b", "h", "H"))
+            *(np.concatenate([getattr(p, f) for p in parts]) for f in ("agent", "other", "a", "b", "h"))
         )
 
 

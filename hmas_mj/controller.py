@@ -33,7 +33,6 @@ offset only steers; safety still comes from the barriers.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +40,7 @@ import numpy as np
 from hmas_mj.agents import PlatformGroup, UavGroup
 from hmas_mj.barriers import BarrierRows, ecbf_gains, uav_rows, ugv_rows
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
-from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp
+from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, assemble, reference_is_optimal
 from hmas_mj.scenario import Scenario
 from hmas_mj.scene import Scene
 
@@ -135,7 +134,7 @@ class ControlRecord:
     soft_slack: np.ndarray  # (N,) barrier-softening slack of the fallback (0 otherwise)
     active_rows: np.ndarray  # (N,) barrier rows binding at the solution
     min_h: np.ndarray  # (N,) smallest barrier value h over the agent's rows [m^2] (inf without rows)
-    solve_time_us: np.ndarray  # (N,) ProxSuite update + solve
+    solve_time_us: np.ndarray  # (N,) time inside ProxSuite (update + solve) [us]
     offset: np.ndarray  # (N, 2) head-on target shift [m]
 
 
@@ -223,7 +222,8 @@ class QpController:
         self.K_ugv = ecbf_gains(c.ecbf_poles_ugv)
         self.K_ugv_obs = ecbf_gains(c.ecbf_poles_ugv_obstacle)
         # Row capacity per agent: CLF + neighbours + obstacles + 4 tilt rows (UAV).
-        rows = 1 + np.bincount(ii, minlength=n) + np.bincount(oi, minlength=n) + 4 * self.is_uav
+        self.barrier_capacity = np.bincount(ii, minlength=n) + np.bincount(oi, minlength=n)
+        rows = 1 + self.barrier_capacity + 4 * self.is_uav
         self.qps = [AgentQp(int(r), c.qp_tolerance) for r in rows]
         self.offset = np.zeros((n, 2))
         self.offset_rate = np.zeros((n, 2))
@@ -257,12 +257,12 @@ class QpController:
                     self.K_uav,
                     share[uav],
                 )
-                parts.append(BarrierRows(iu, ju, a, b, H[:, 0], H))
+                parts.append(BarrierRows(iu, ju, a, b, H[:, 0]))
             ugv = ~uav
             if ugv.any():
                 ig, jg = i[ugv], j[ugv]
                 a, b, H = ugv_rows(dp[ugv], dv[ugv], np.zeros((ig.size, 2)), D[ugv], self.K_ugv, share[ugv])
-                parts.append(BarrierRows(ig, jg, a, b, H[:, 0], np.pad(H, ((0, 0), (0, 2)))))
+                parts.append(BarrierRows(ig, jg, a, b, H[:, 0]))
         # Obstacles (moving: their velocity, acceleration, jerk and snap enter the relative motion).
         i, k, D = self.obs_i, self.obs_k, self.obs_D
         if i.size:
@@ -286,13 +286,13 @@ class QpController:
                     self.K_uav_obs,
                     ones[uav],
                 )
-                parts.append(BarrierRows(iu, self.n + k[uav], a, b, H[:, 0], H))
+                parts.append(BarrierRows(iu, self.n + k[uav], a, b, H[:, 0]))
             ugv = ~uav
             if ugv.any():
                 ig = i[ugv]
                 a, b, H = ugv_rows(dp[ugv], dv[ugv], -ob[ugv, 2], D[ugv], self.K_ugv_obs, ones[ugv])
-                parts.append(BarrierRows(ig, self.n + k[ugv], a, b, H[:, 0], np.pad(H, ((0, 0), (0, 2)))))
-        return BarrierRows.concat(parts) if parts else BarrierRows.empty(4)
+                parts.append(BarrierRows(ig, self.n + k[ugv], a, b, H[:, 0]))
+        return BarrierRows.concat(parts) if parts else BarrierRows.empty()
 
     def tilt_rows(self, s: Sensing) -> tuple[np.ndarray, np.ndarray]:
         """Relative-degree-2 tilt limits per UAV axis (errata 13): F u <= a (th_max - th) - b q, mirrored.
@@ -398,9 +398,22 @@ class QpController:
         # chi~ in the CLF row alone.
         u_ref = u_nom if self.cfg.objective == "filter" else np.zeros((n, 2))
 
-        order = np.argsort(rows.agent, kind="stable")
-        starts = np.searchsorted(rows.agent[order], np.arange(n + 1))
-        u = np.zeros((n, 2))
+        batch = assemble(
+            self.w1,
+            self.w2,
+            u_ref,
+            clf_a,
+            clf_b,
+            rows.agent,
+            rows.a,
+            rows.b,
+            tilt_a,
+            tilt_b,
+            self.is_uav,
+            self.u_max,
+            self.barrier_capacity,
+        )
+        u = u_ref.copy()
         rec = ControlRecord(
             u_nom.copy(),
             np.zeros(n, int),
@@ -412,33 +425,18 @@ class QpController:
             np.zeros(n),
             self.offset.copy(),
         )
-        for i in range(n):
-            sel = order[starts[i] : starts[i + 1]]
-            qp = self.qps[i]
-            t0 = time.perf_counter()
-            uav = self.is_uav[i]
-            res = qp.solve(
-                self.w1,
-                self.w2,
-                u_ref[i],
-                clf_a[i],
-                clf_b[i],
-                rows.a[sel],
-                rows.b[sel],
-                tilt_a[i] if uav else None,
-                tilt_b[i] if uav else None,
-                self.u_max[i],
-                fallback=self.cfg.fallback,
-            )
-            rec.solve_time_us[i] = (time.perf_counter() - t0) * 1e6
+        if rows.agent.size:
+            np.minimum.at(rec.min_h, rows.agent, rows.h)
+        exact = reference_is_optimal(batch, u_ref) if self.cfg.qp_fast_path else np.zeros(n, dtype=bool)
+        for i in np.nonzero(~exact)[0]:
+            res = self.qps[i].solve(batch, i, u_ref[i], fallback=self.cfg.fallback)
             u[i] = res.u
             rec.status[i] = res.status
             rec.iterations[i] = res.iterations
             rec.slack[i] = res.slack
             rec.soft_slack[i] = res.soft_slack
             rec.active_rows[i] = res.active_barriers
-            if sel.size:
-                rec.min_h[i] = rows.h[sel].min()
+            rec.solve_time_us[i] = res.solver_us
         # Anti-windup (errata 13): no e^ into z while any of the agent's barrier rows binds, nor (our
         # addition) while its input sits on the box bound.
         if self.cfg.anti_windup:

@@ -91,14 +91,61 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "input_limit": {a.name: a.input_limit for a in sc.agents},
         "controller": sc.controller.kind,
         "observer": sc.observer.kind,
-        "qp": {"infeasible_steps": 0, "solve_time_us_median": None, "solve_time_us_p99": None},
+        "effective_input_limit": {n: float(v) for n, v in zip(names, scene_limits(result), strict=True)},
+        "qp": _qp_metrics(tr),
         "ugv_torque_saturated_substeps": result.extra.get("ugv_torque_saturated_substeps", 0),
+        "ugv_traction_control_substeps": result.extra.get("ugv_traction_control_substeps", 0),
     }
     if result.interrupted:
         metrics["stopped_by"] = "interrupt"
     if result.error is not None:
         metrics["error"] = result.error
     return metrics
+
+
+def scene_limits(result: RunResult) -> np.ndarray:
+    """(N,) the |u|_inf bounds actually applied (the scenario's, capped by what a platform can deliver)."""
+    return np.asarray(
+        result.extra.get("effective_input_limits", [a.input_limit for a in result.scene.scenario.agents])
+    )
+
+
+def _qp_metrics(tr: dict[str, np.ndarray]) -> dict[str, Any]:
+    """QP statistics: infeasible steps (fallback or failed), solve times, the share inside ProxSuite."""
+    status = tr["qp_status"]
+    ran = status >= 0
+    if not ran.any():  # the nominal controller: no QP
+        return {
+            "infeasible_steps": 0,
+            "fallback_solves": 0,
+            "failed_solves": 0,
+            "solve_time_us_median": None,
+            "solve_time_us_p99": None,
+            "iterations_median": None,
+            "controller_time_us_median": _pct(tr["controller_time_us"], 50),
+            "controller_time_us_p99": _pct(tr["controller_time_us"], 99),
+            "proxsuite_share": None,
+        }
+    solve = tr["qp_solve_time_us"][ran]
+    ctrl = tr["controller_time_us"]
+    return {
+        "infeasible_steps": int(np.count_nonzero((status > 0).any(axis=1))),
+        "fallback_solves": int(np.count_nonzero(status == 1)),
+        "failed_solves": int(np.count_nonzero(status == 2)),
+        "solve_time_us_median": _pct(solve, 50),
+        "solve_time_us_p99": _pct(solve, 99),
+        "iterations_median": _pct(tr["qp_iterations"][ran], 50),
+        "controller_time_us_median": _pct(ctrl, 50),
+        "controller_time_us_p99": _pct(ctrl, 99),
+        "proxsuite_share": float(tr["qp_solve_time_us"].sum() / ctrl.sum()) if ctrl.sum() > 0 else None,
+        "max_clf_slack": float(tr["qp_slack"].max()),
+        "max_softened_violation": float(tr["qp_soft_slack"].max()),
+        "steps_with_active_barrier": int(np.count_nonzero((tr["barrier_active"] > 0).any(axis=1))),
+    }
+
+
+def _pct(x: np.ndarray, q: float) -> float | None:
+    return float(np.percentile(x, q)) if x.size else None
 
 
 def _errors_at(t: np.ndarray, err: np.ndarray, names: tuple[str, ...]) -> dict[str, dict[str, float]]:

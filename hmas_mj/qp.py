@@ -1,24 +1,33 @@
-"""One agent's CLF-ECBF QP: assembled as a plain record, solved by a kept, warm-started ProxSuite object.
+"""The agents' CLF-ECBF QPs: assembled together as arrays, solved by kept, warm-started ProxSuite objects.
 
-Decision variables x = (u_1, u_2, delta) [+ sigma in the fallback]:
+Decision variables per agent x = (u_1, u_2, delta) [+ sigma in the fallback]:
 
     min  w1 |u - u_ref|^2 + w2 delta^2                     (+ w_soft sigma^2)
-    s.t. clf_a^T u - delta <= clf_b                        CLF row (errata 11)
+    s.t. (clf_a^T u - clf_b) / |clf_a| <= delta            CLF row (errata 11), row 0, delta in input units
          a_r^T u <= b_r                                    barrier rows   (- sigma in the fallback)
-         tilt rows                                         (- sigma in the fallback)
+         tilt rows (UAVs)                                  (- sigma in the fallback)
          -u_max <= u <= u_max, delta >= 0 (, sigma >= 0)   box bounds
+
+Every agent has a fixed row capacity (CLF + its possible barrier rows + 4 tilt rows for a UAV); rows that
+are not in use this step are neutral (0 <= 1), so the ProxSuite objects are never re-allocated.
 
 Solver hygiene: every inequality row is scaled to unit norm before it reaches ProxSuite (a feasible but
 badly scaled 3-variable problem has been seen reported PRIMAL_INFEASIBLE), the returned status is read
-every solve, and a "solved" answer is checked against the rows it must satisfy.
+every solve, and a "solved" answer is checked against the rows it must satisfy. A warm start can still
+report a feasible problem infeasible; such a solve is retried once on a fresh object.
+
+Exact fast path: when the objective's unconstrained minimiser (u_ref, delta = 0) already satisfies every
+row and bound, it is the QP's solution (all multipliers zero), and ProxSuite is not called. With the
+``filter`` objective that is the usual step away from obstacles; ``qp_fast_path = false`` turns it off.
 
 Infeasibility (Assumption 4 fails): the fallback of errata 13 softens every barrier and tilt row by one
-slack sigma >= 0 of weight 1e6 and solves again; the step is counted (``status = QP_FALLBACK``). If even
-that fails, the reference input clipped to the box is applied and the step is marked ``QP_FAILED``.
+slack sigma >= 0 of weight 1e6 and solves again; the step is counted (``QP_FALLBACK``). If even that fails,
+the reference input clipped to the box is applied and the step is marked ``QP_FAILED``.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,8 +44,19 @@ _ACCEPT = 1e-5  # largest row violation (unit-norm rows) accepted from a solve
 
 
 @dataclass
-class QpProblem:
-    """A dense QP  min 1/2 x^T H x + g^T x  s.t.  C x <= u,  lb <= x <= ub  (rows unit-norm)."""
+class QpBatch:
+    """The QPs of all N agents: min 1/2 x^T H x + g_i^T x, C_i x <= u_i, lb_i <= x <= ub_i.
+
+    Attributes:
+        H: (3, 3) shared Hessian.
+        g: (N, 3) linear terms.
+        C: (N, R, 3) unit-norm rows (row 0 the CLF row; unused rows zero).
+        u: (N, R) right-hand sides (1 for unused rows).
+        lb, ub: (N, 3) box bounds.
+        barrier: (N, R) which rows are barrier rows in use.
+        capacity: (N,) rows each agent's solver has (rows beyond are always unused).
+        raw_a, raw_b: (N, R, 2), (N, R) the rows before scaling (for the fallback and reports).
+    """
 
     H: np.ndarray
     g: np.ndarray
@@ -44,18 +64,10 @@ class QpProblem:
     u: np.ndarray
     lb: np.ndarray
     ub: np.ndarray
-    barrier_rows: slice  # which rows of C are barrier rows (for counting the binding ones)
-
-
-@dataclass
-class QpResult:
-    u: np.ndarray
-    status: int
-    iterations: int
-    slack: float
-    soft_slack: float
-    active_barriers: int
-    x: np.ndarray
+    barrier: np.ndarray
+    capacity: np.ndarray
+    raw_a: np.ndarray
+    raw_b: np.ndarray
 
 
 def assemble(
@@ -63,44 +75,70 @@ def assemble(
     w2: float,
     u_ref: np.ndarray,
     clf_a: np.ndarray,
-    clf_b: float,
-    bar_a: np.ndarray,
-    bar_b: np.ndarray,
-    tilt_a: np.ndarray | None,
-    tilt_b: np.ndarray | None,
-    u_max: float,
-    capacity: int,
-    soften: bool = False,
-) -> QpProblem:
-    """Build the QP record (no solver involved). Unused rows up to ``capacity`` are neutral (0 <= 1)."""
-    nx = 4 if soften else 3
-    H = np.zeros((nx, nx))
-    H[0, 0] = H[1, 1] = 2 * w1
-    H[2, 2] = 2 * w2
-    g = np.zeros(nx)
-    g[:2] = -2 * w1 * u_ref
-    if soften:
-        H[3, 3] = 2 * SOFT_WEIGHT
-    C = np.zeros((capacity, nx))
-    rhs = np.ones(capacity)
-    C[0, :2], C[0, 2], rhs[0] = clf_a, -1.0, clf_b
-    m = len(bar_b)
-    C[1 : 1 + m, :2], rhs[1 : 1 + m] = bar_a, bar_b
-    end = 1 + m
-    if tilt_a is not None:
-        C[end : end + 4, :2], rhs[end : end + 4] = tilt_a, tilt_b
-        end += 4
-    if soften:
-        C[1:end, 3] = -1.0
-        C[1:end, 3][~np.any(C[1:end, :2] != 0, axis=1)] = 0.0  # neutral rows stay neutral
-    norm = np.linalg.norm(C, axis=1)
+    clf_b: np.ndarray,
+    row_agent: np.ndarray,
+    row_a: np.ndarray,
+    row_b: np.ndarray,
+    tilt_a: np.ndarray,
+    tilt_b: np.ndarray,
+    is_uav: np.ndarray,
+    u_max: np.ndarray,
+    barrier_capacity: np.ndarray,
+) -> QpBatch:
+    """Build every agent's QP record (no solver involved).
+
+    Args:
+        u_ref: (N, 2) the objective's target input (u_nom for ``filter``, 0 for ``paper``).
+        clf_a, clf_b: (N, 2), (N,) the CLF rows clf_a^T u - delta <= clf_b.
+        row_agent, row_a, row_b: barrier rows a^T u <= b of agent row_agent, (m,), (m, 2), (m,).
+        tilt_a, tilt_b: (N, 4, 2), (N, 4) tilt rows (used for UAVs).
+        barrier_capacity: (N,) the most barrier rows each agent can have.
+    """
+    n = u_ref.shape[0]
+    cap_rows = 1 + barrier_capacity + 4 * is_uav
+    R = int(cap_rows.max())
+    A = np.zeros((n, R, 3))
+    b = np.ones((n, R))
+    # The CLF row is scaled to a unit gradient in u before the slack enters, so delta is in input units
+    # whatever the size of chi~: with the raw row (|2 chi~^T P B| reaching 1e2 and more) the QP's
+    # conditioning is ~1e7 and ProxSuite stalls on feasible problems.
+    clf_norm = np.linalg.norm(clf_a, axis=1)
+    scale = np.where(clf_norm > 1e-12, clf_norm, 1.0)
+    A[:, 0, :2], A[:, 0, 2], b[:, 0] = clf_a / scale[:, None], -1.0, clf_b / scale
+    barrier = np.zeros((n, R), dtype=bool)
+    if row_agent.size:
+        order = np.argsort(row_agent, kind="stable")
+        agent = row_agent[order]
+        first = np.searchsorted(agent, agent)  # index of each agent's first row in the sorted list
+        slot = 1 + np.arange(agent.size) - first
+        A[agent, slot, :2], b[agent, slot] = row_a[order], row_b[order]
+        barrier[agent, slot] = True
+    uav = np.nonzero(is_uav)[0]
+    if uav.size:
+        start = 1 + barrier_capacity[uav]
+        idx = start[:, None] + np.arange(4)
+        A[uav[:, None], idx, :2] = tilt_a[uav]
+        b[uav[:, None], idx] = tilt_b[uav]
+    raw_a, raw_b = A[:, :, :2].copy(), b.copy()
+    norm = np.linalg.norm(A, axis=2)
     live = norm > 0
-    C[live] /= norm[live, None]
-    rhs[live] /= norm[live]
-    rhs[~live] = 1.0
-    lb = np.array([-u_max, -u_max, 0.0, 0.0][:nx])
-    ub = np.array([u_max, u_max, _BIG, _BIG][:nx])
-    return QpProblem(H, g, C, rhs, lb, ub, slice(1, 1 + m))
+    A[live] /= norm[live][:, None]
+    b[live] /= norm[live]
+    b[~live] = 1.0
+    H = np.diag([2 * w1, 2 * w1, 2 * w2])
+    g = np.zeros((n, 3))
+    g[:, :2] = -2 * w1 * u_ref
+    lb = np.zeros((n, 3))
+    ub = np.full((n, 3), _BIG)
+    lb[:, :2], ub[:, :2] = -u_max[:, None], u_max[:, None]
+    return QpBatch(H, g, A, b, lb, ub, barrier, cap_rows, raw_a, raw_b)
+
+
+def reference_is_optimal(batch: QpBatch, u_ref: np.ndarray, tol: float = 1e-12) -> np.ndarray:
+    """(N,) True where (u_ref, delta = 0) satisfies every row and bound, and so solves the QP exactly."""
+    in_box = np.all(np.abs(u_ref) <= batch.ub[:, :2], axis=1)
+    rows = np.einsum("nrk,nk->nr", batch.C[:, :, :2], u_ref) - batch.u
+    return in_box & np.all(rows <= tol, axis=1)
 
 
 class _Solver:
@@ -112,6 +150,7 @@ class _Solver:
         self.lower = np.full(rows, -_BIG)
         self.started = False
         self.retries = 0
+        self.last_us = 0.0
 
     def _new(self) -> proxqp.dense.QP:
         qp = proxqp.dense.QP(self.nx, 0, self.rows, True)
@@ -123,40 +162,55 @@ class _Solver:
         s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         return qp
 
-    def solve(self, p: QpProblem) -> tuple[np.ndarray, bool, int, np.ndarray]:
+    def solve(
+        self, H: np.ndarray, g: np.ndarray, C: np.ndarray, u: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> tuple[np.ndarray, bool, int, np.ndarray]:
+        t0 = time.perf_counter()
         if not self.started:
-            self.qp.init(p.H, p.g, None, None, p.C, self.lower, p.u, p.lb, p.ub)
+            self.qp.init(H, g, None, None, C, self.lower, u, lb, ub)
             self.started = True
         else:
-            self.qp.update(g=p.g, C=p.C, u=p.u, l_box=p.lb, u_box=p.ub, update_preconditioner=False)
-        x, ok, iters, z = self._run(p)
+            self.qp.update(g=g, C=C, u=u, l_box=lb, u_box=ub, update_preconditioner=False)
+        x, ok, iters, z = self._run(C, u, lb, ub)
         if not ok:
             # A warm start from another step's preconditioner can report a feasible problem infeasible:
             # retry once with a new object (fresh preconditioner, cold start) before calling it infeasible.
             self.retries += 1
             self.qp = self._new()
-            self.qp.init(p.H, p.g, None, None, p.C, self.lower, p.u, p.lb, p.ub)
-            x, ok, more, z = self._run(p)
+            self.qp.init(H, g, None, None, C, self.lower, u, lb, ub)
+            x, ok, more, z = self._run(C, u, lb, ub)
             iters += more
+        self.last_us = (time.perf_counter() - t0) * 1e6
         return x, ok, iters, z
 
-    def _run(self, p: QpProblem) -> tuple[np.ndarray, bool, int, np.ndarray]:
+    def _run(
+        self, C: np.ndarray, u: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> tuple[np.ndarray, bool, int, np.ndarray]:
         self.qp.solve()
         r = self.qp.results
-        x = np.array(r.x)
+        x = r.x.copy()
         ok = r.info.status in _ACCEPTED
         if ok:  # check what "solved" claims: rows and box within tolerance
-            viol = max(
-                float(np.max(p.C @ x - p.u, initial=0.0)), float(np.max(p.lb - x)), float(np.max(x - p.ub))
-            )
-            ok = bool(np.all(np.isfinite(x))) and viol <= _ACCEPT
-        return x, ok, int(r.info.iter), np.array(r.z)
+            viol = max((C @ x - u).max(), (lb - x).max(), (x - ub).max())
+            ok = bool(np.isfinite(viol)) and viol <= _ACCEPT
+        return x, ok, int(r.info.iter), r.z.copy()
 
 
 _ACCEPTED = (
     proxqp.QPSolverOutput.PROXQP_SOLVED,
-    proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED,  # accepted only if the check below passes
+    proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED,  # accepted only if the check passes
 )
+
+
+@dataclass
+class QpResult:
+    u: np.ndarray
+    status: int
+    iterations: int
+    slack: float
+    soft_slack: float
+    active_barriers: int
+    solver_us: float = 0.0  # time inside ProxSuite (update + solve) [us]
 
 
 class AgentQp:
@@ -167,35 +221,43 @@ class AgentQp:
         self.main = _Solver(3, capacity, tolerance)
         self.soft = _Solver(4, capacity, tolerance)
 
-    def solve(
-        self,
-        w1: float,
-        w2: float,
-        u_ref: np.ndarray,
-        clf_a: np.ndarray,
-        clf_b: float,
-        bar_a: np.ndarray,
-        bar_b: np.ndarray,
-        tilt_a: np.ndarray | None,
-        tilt_b: np.ndarray | None,
-        u_max: float,
-        fallback: bool = True,
-    ) -> QpResult:
-        p = assemble(w1, w2, u_ref, clf_a, clf_b, bar_a, bar_b, tilt_a, tilt_b, u_max, self.capacity)
-        x, ok, iters, z = self.main.solve(p)
+    def solve(self, batch: QpBatch, i: int, u_ref: np.ndarray, fallback: bool = True) -> QpResult:
+        """Solve agent i's QP of the batch (and its fallback if that is infeasible)."""
+        r = self.capacity
+        C, u, lb, ub = batch.C[i, :r], batch.u[i, :r], batch.lb[i], batch.ub[i]
+        x, ok, iters, z = self.main.solve(batch.H, batch.g[i], C, u, lb, ub)
+        spent = self.main.last_us
+        bar = batch.barrier[i, :r]
         if ok:
-            active = int(np.count_nonzero(z[p.barrier_rows] > 1e-8))
-            return QpResult(x[:2], QP_SOLVED, iters, float(x[2]), 0.0, active, x)
+            active = int(np.count_nonzero(z[:r][bar] > 1e-8))  # z also holds the box duals
+            return QpResult(x[:2], QP_SOLVED, iters, float(x[2]), 0.0, active, spent)
+        raw_a, raw_b = batch.raw_a[i, :r], batch.raw_b[i, :r]
+        soft_rows = np.any(raw_a != 0, axis=1)
+        soft_rows[0] = False  # the CLF row keeps its own slack delta
+        u_max = ub[0]
         if fallback:
-            ps = assemble(
-                w1, w2, u_ref, clf_a, clf_b, bar_a, bar_b, tilt_a, tilt_b, u_max, self.capacity, soften=True
-            )
-            xs, ok_s, iters_s, zs = self.soft.solve(ps)
+            # Rows rebuilt from the unscaled ones: CLF [clf_a, -1, 0], softened [a, 0, -1], then unit norm.
+            Cs = np.zeros((r, 4))
+            Cs[:, :2] = raw_a
+            Cs[0, 2] = -1.0
+            Cs[soft_rows, 3] = -1.0
+            us = raw_b.copy()
+            norm = np.linalg.norm(Cs, axis=1)
+            live = norm > 0
+            Cs[live] /= norm[live][:, None]
+            us[live] /= norm[live]
+            us[~live] = 1.0
+            Hs = np.zeros((4, 4))
+            Hs[:3, :3] = batch.H
+            Hs[3, 3] = 2 * SOFT_WEIGHT
+            gs = np.append(batch.g[i], 0.0)
+            xs, ok_s, iters_s, zs = self.soft.solve(Hs, gs, Cs, us, np.append(lb, 0.0), np.append(ub, _BIG))
+            spent += self.soft.last_us
             if ok_s:
-                u = np.clip(xs[:2], -u_max, u_max)
-                violation = float(np.max(bar_a @ u - bar_b, initial=0.0))
-                active = int(np.count_nonzero(zs[ps.barrier_rows] > 1e-8))
-                return QpResult(u, QP_FALLBACK, iters + iters_s, float(xs[2]), violation, max(active, 1), xs)
-        u = np.clip(u_ref, -u_max, u_max)
-        violation = float(np.max(bar_a @ u - bar_b, initial=0.0))
-        return QpResult(u, QP_FAILED, iters, 0.0, violation, 1, np.concatenate([u, [0.0]]))
+                uu = np.clip(xs[:2], -u_max, u_max)
+                violation = float(np.max(raw_a[soft_rows] @ uu - raw_b[soft_rows], initial=0.0))
+                active = max(int(np.count_nonzero(zs[:r][bar] > 1e-8)), 1)
+                return QpResult(uu, QP_FALLBACK, iters + iters_s, float(xs[2]), violation, active, spent)
+        uu = np.clip(u_ref, -u_max, u_max)
+        violation = float(np.max(raw_a[soft_rows] @ uu - raw_b[soft_rows], initial=0.0))
+        return QpResult(uu, QP_FAILED, iters, 0.0, violation, 1, spent)

@@ -244,6 +244,20 @@ class Simulation:
         self.data.mocap_pos[self.scene.obstacle_mocap, :2] = self._obstacles[:, 0]
         self._obstacle_pos = self.data.mocap_pos[self.scene.obstacle_mocap].copy()
 
+    def effective_input_limits(self) -> np.ndarray:
+        """(N,) the |u|_inf bound each agent's platform applies."""
+        out = np.zeros(self.n_agents)
+        for g in self.groups:
+            out[g.indices] = g.input_limit
+        return out
+
+    def _extra(self) -> dict[str, Any]:
+        return {
+            "ugv_torque_saturated_substeps": sum(getattr(g, "saturated_substeps", 0) for g in self.groups),
+            "ugv_traction_control_substeps": sum(getattr(g, "traction_substeps", 0) for g in self.groups),
+            "effective_input_limits": self.effective_input_limits(),
+        }
+
     def step(self) -> None:
         """Advance one control step through every phase."""
         snap = StepSnapshot(k=self.k, t=self.k * self.dt, eta=self.eta, f=self.f)
@@ -281,7 +295,5 @@ class Simulation:
             wall_time=wall,
             error=error,
             interrupted=interrupted,
-            extra={
-                "ugv_torque_saturated_substeps": sum(getattr(g, "saturated_substeps", 0) for g in self.groups)
-            },
+            extra=self._extra(),
         )

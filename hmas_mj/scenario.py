@@ -161,6 +161,7 @@ class ControllerConfig:
     head_on_max: float
     head_on_horizon: float
     qp_tolerance: float
+    qp_fast_path: bool
 
 
 @dataclass(frozen=True)
@@ -489,6 +490,7 @@ _CONTROLLER = {
     "head_on_max": _Field(_positive, 4.0),
     "head_on_horizon": _Field(_positive, 10.0),
     "qp_tolerance": _Field(_positive, 1e-6),
+    "qp_fast_path": _Field(_boolean, True),
 }
 _OBSERVER = {
     "kind": _Field(_one_of(("true_leader",)), "true_leader"),

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import mujoco
@@ -48,29 +48,8 @@ class Trajectory:
     qp_solve_time_us: np.ndarray
     head_on_offset: np.ndarray
     controller_time_us: np.ndarray
+    attitudes: np.ndarray
     steps: int = 0  # how many rows are filled
-
-    FIELDS = (
-        "time",
-        "positions",
-        "velocities",
-        "references",
-        "inputs",
-        "leader",
-        "estimates",
-        "obstacle_positions",
-        "obstacle_velocities",
-        "u_nominal",
-        "qp_status",
-        "qp_iterations",
-        "qp_slack",
-        "qp_soft_slack",
-        "barrier_active",
-        "barrier_min_h",
-        "qp_solve_time_us",
-        "head_on_offset",
-        "controller_time_us",
-    )
 
     @classmethod
     def allocate(cls, n_steps: int, n_agents: int, n_obstacles: int) -> Trajectory:
@@ -95,11 +74,12 @@ class Trajectory:
             qp_solve_time_us=np.zeros((T, N)),
             head_on_offset=np.zeros((T, N, 2)),
             controller_time_us=np.zeros(T),
+            attitudes=np.zeros((T, N, 2)),
         )
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The filled rows of every per-step array."""
-        return {name: getattr(self, name)[: self.steps] for name in self.FIELDS}
+        return {f.name: getattr(self, f.name)[: self.steps] for f in fields(self) if f.name != "steps"}
 
 
 @dataclass
@@ -231,6 +211,7 @@ class Simulation:
         tr.qp_solve_time_us[k] = c.solve_time_us
         tr.head_on_offset[k] = c.offset
         tr.controller_time_us[k] = snap.controller_time_us
+        tr.attitudes[k] = snap.sensing.theta
         tr.steps = k + 1
 
     # ---- helpers --------------------------------------------------------------------------------------

@@ -1,0 +1,155 @@
+"""ECBF rows: gains from poles, and every barrier derivative against finite differences along MuJoCo runs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import make_scenario
+from hmas_mj.barriers import ecbf_gains, psi_functions, uav_rows, ugv_rows
+from hmas_mj.runner import Simulation, StepSnapshot
+
+
+def test_ecbf_gains_from_poles() -> None:
+    """K matches H = [h, h', ...]: prod (s + p_k) = s^r + k_{r-1} s^{r-1} + ... + k_0 (errata 17)."""
+    assert ecbf_gains([2.0, 5.0]) == pytest.approx([10.0, 7.0])  # [p1 p2, p1 + p2]
+    p = 3.0
+    assert ecbf_gains([p] * 4) == pytest.approx([p**4, 4 * p**3, 6 * p**2, 4 * p])
+    with pytest.raises(ValueError, match="positive"):
+        ecbf_gains([1.0, -2.0])
+
+
+def test_psi_functions_are_the_nested_ecbf_terms() -> None:
+    H = np.array([[3.0, -1.0, 0.5, 2.0]])
+    p = np.array([1.0, 2.0, 3.0, 4.0])
+    psi = psi_functions(H, p)
+    # psi_1 = h' + p1 h, psi_2 = h'' + (p1 + p2) h' + p1 p2 h, ...
+    assert psi[0, 1] == pytest.approx(-1.0 + 1.0 * 3.0)
+    assert psi[0, 2] == pytest.approx(0.5 + 3.0 * -1.0 + 2.0 * 3.0)
+    assert psi[0, 3] == pytest.approx(2.0 + 6.0 * 0.5 + 11.0 * -1.0 + 6.0 * 3.0)
+
+
+def _record(sim: Simulation, inputs, steps: int):
+    """Sensing (and applied inputs) before every control step of an open-loop run."""
+    out = []
+    for k in range(steps):
+        snap = StepSnapshot(k=k)
+        sim._read_state(snap)
+        u = inputs(k * sim.dt)
+        for g in sim.groups:
+            u[g.indices] = g.command(sim.data, u[g.indices])
+        out.append((snap.sensing, u.copy(), sim._obstacles.copy()))
+        sim._physics(snap)
+    return out
+
+
+def _fd_check(H: np.ndarray, top: np.ndarray, dt: float, rtol: float, skip: int = 0) -> None:
+    """Central differences of each column of H against the next column (and of the last against top)."""
+    full = np.hstack([H, top[:, None]])[skip:]
+    for j in range(H.shape[1]):
+        fd = (full[2:, j] - full[:-2, j]) / (2 * dt)
+        exact = full[1:-1, j + 1]
+        scale = np.abs(exact).max()
+        assert scale > 1e-6, f"derivative {j + 1} does not move: no test"
+        err = np.abs(fd - exact).max()
+        assert err <= rtol * scale, f"h^({j + 1}): finite-difference error {err:.3g} vs scale {scale:.3g}"
+
+
+OBSTACLE = [
+    {
+        "name": "o",
+        "layer": "both",
+        "radius": 1.0,
+        "motion": {"kind": "circle", "center": [3.0, 11.0], "radius": 4.0, "omega": 0.6},
+    }
+]
+
+
+def test_uav_barrier_derivatives_match_finite_differences() -> None:
+    agents = [
+        {"name": "a", "kind": "uav", "initial_position": [0.0, 13.5]},
+        {"name": "b", "kind": "uav", "initial_position": [4.0, 10.0]},
+    ]
+    sim = Simulation(make_scenario(agents, obstacles=OBSTACLE, run={"control_dt": 0.002}))
+    g = sim.groups[0]
+    GF = g.F[0] * np.array([g.g, -g.g])
+
+    def inputs(t: float) -> np.ndarray:  # small torques: tilts stay under 0.1 rad
+        return np.array(
+            [[0.05 * np.sin(3 * t), -0.04 * np.cos(2 * t)], [-0.03 * np.cos(2.5 * t), 0.05 * np.sin(t)]]
+        )
+
+    rec = _record(sim, inputs, 600)
+    G = np.array([g.g, -g.g])
+    H_pair, top_pair, H_obs, top_obs = [], [], [], []
+    for s, u, ob in rec:
+        dp, dv = s.p[:1] - s.p[1:], s.v[:1] - s.v[1:]
+        da, dj = G * (s.theta[:1] - s.theta[1:]), G * (s.q[:1] - s.q[1:])
+        _, drift, H = uav_rows(dp, dv, da, dj, np.zeros((1, 2)), GF, np.array([2.0]), np.zeros(4), np.ones(1))
+        H_pair.append(H[0])
+        top_pair.append(drift[0] + 2 * dp[0] @ (GF * u[0]) - 2 * dp[0] @ (GF * u[1]))
+        o = ob[0]
+        dp, dv = s.p[:1] - o[0], s.v[:1] - o[1]
+        da, dj = G * s.theta[:1] - o[2], G * s.q[:1] - o[3]
+        _, drift, H = uav_rows(dp, dv, da, dj, -o[4][None], GF, np.array([4.0]), np.zeros(4), np.ones(1))
+        H_obs.append(H[0])
+        top_obs.append(drift[0] + 2 * dp[0] @ (GF * u[0]))
+    # The plant is nonlinear (g tan(theta)); at these tilts the linearised derivatives hold to ~1%.
+    _fd_check(np.array(H_pair), np.array(top_pair), sim.dt, rtol=0.02)
+    _fd_check(np.array(H_obs), np.array(top_obs), sim.dt, rtol=0.02)
+
+
+@pytest.mark.parametrize("drive", ["holonomic", "diff"])
+def test_ugv_barrier_derivatives_match_finite_differences(drive: str) -> None:
+    """h' and h'' of the relative-degree-2 rows along MuJoCo runs of both UGV drives.
+
+    h'' is evaluated twice: with the commanded inputs (exact for the holonomic drive up to the Euler
+    step), and with the point accelerations MuJoCo actually produced (for the diff drive, whose inner
+    loop tracks the command to a few percent: its fidelity is tested in test_physics).
+    """
+    agents = [
+        {"name": "a", "kind": "ugv", "drive": drive, "initial_position": [0.0, 13.5]},
+        {"name": "b", "kind": "ugv", "drive": drive, "initial_position": [4.0, 10.0]},
+    ]
+    sim = Simulation(make_scenario(agents, obstacles=OBSTACLE, run={"control_dt": 0.002}))
+
+    def inputs(t: float) -> np.ndarray:
+        return np.array(
+            [[0.6 * np.sin(1.3 * t), 0.4 * np.cos(t)], [-0.5 * np.cos(0.9 * t), 0.3 * np.sin(2 * t)]]
+        )
+
+    rec = _record(sim, inputs, 1000)
+    v = np.array([s.v for s, _, _ in rec])
+    measured = np.gradient(v, sim.dt, axis=0)  # point accelerations MuJoCo produced
+    for use_measured in (False, True):
+        if drive == "diff" and not use_measured:
+            continue
+        H_pair, top_pair, H_obs, top_obs = [], [], [], []
+        for k, (s, u, ob) in enumerate(rec):
+            acc = measured[k] if use_measured else u
+            dp, dv = s.p[:1] - s.p[1:], s.v[:1] - s.v[1:]
+            _, drift, H = ugv_rows(dp, dv, np.zeros((1, 2)), np.array([2.0]), np.zeros(2), np.ones(1))
+            H_pair.append(H[0])
+            top_pair.append(drift[0] + 2 * dp[0] @ (acc[0] - acc[1]))
+            o = ob[0]
+            dp, dv = s.p[:1] - o[0], s.v[:1] - o[1]
+            _, drift, H = ugv_rows(dp, dv, -o[2][None], np.array([4.0]), np.zeros(2), np.ones(1))
+            H_obs.append(H[0])
+            top_obs.append(drift[0] + 2 * dp[0] @ acc[0])
+        # O(h) of the semi-implicit Euler step; the vehicles settle on their tyres in the first 0.1 s.
+        _fd_check(np.array(H_pair), np.array(top_pair), sim.dt, 5e-3, skip=50)
+        _fd_check(np.array(H_obs), np.array(top_obs), sim.dt, 5e-3, skip=50)
+
+
+def test_rows_are_the_decoupled_ecbf_condition() -> None:
+    """-a.u_i <= d (drift + K H): with u_i on the row's boundary h^(r) + K H = 0 (the neighbour's share 0)."""
+    rng = np.random.default_rng(3)
+    dp, dv, da, dj = (rng.normal(size=(5, 2)) for _ in range(4))
+    GF = np.array([46.9, -32.4])
+    K = ecbf_gains([3.0] * 4)
+    a, b, H = uav_rows(dp, dv, da, dj, np.zeros((5, 2)), GF, np.full(5, 2.0), K, np.ones(5))
+    # Any u on a . u = b: h'''' + K H = 0 exactly.
+    for r in range(5):
+        u = a[r] * b[r] / (a[r] @ a[r])
+        h4 = 6 * da[r] @ da[r] + 8 * dv[r] @ dj[r] + 2 * dp[r] @ (GF * u)
+        assert h4 + K @ H[r] == pytest.approx(0.0, abs=1e-9 * max(1.0, abs(b[r])))

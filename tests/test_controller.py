@@ -1,0 +1,138 @@
+"""The QP controller end to end: the CLF row, the obstacle scenarios, and what each addition prevents."""
+
+from __future__ import annotations
+
+import json
+import math
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, make_scenario
+from hmas_mj.controller import QpController, clf_rate_bound
+from hmas_mj.metrics import compute_metrics
+from hmas_mj.runner import Simulation
+from hmas_mj.scenario import load_scenario
+
+SCEN = ROOT / "scenarios"
+PAPER_TABLE_III = json.loads((ROOT / "hmas_mj" / "paper_tables.json").read_text())[
+    "table_III_dynamic_obstacles"
+]
+
+
+@cache
+def _run(path: Path, *overrides: str) -> tuple[dict, dict]:
+    result = Simulation(load_scenario(path, list(overrides))).run()
+    return compute_metrics(result), result.trajectory.arrays()
+
+
+def test_auto_clf_rate_lets_the_lqr_input_meet_the_clf_row() -> None:
+    """With beta under lambda_min(Q + K^T R K) / lambda_max(P), u_nom satisfies the CLF row without slack."""
+    sim = Simulation(load_scenario(SCEN / "paper_formation.toml"))
+    ctrl = sim.controller
+    assert isinstance(ctrl, QpController)
+    rng = np.random.default_rng(0)
+    for law, beta in zip(ctrl.tracker.laws, ctrl.tracker.clf_rates, strict=True):
+        d = law.design
+        assert 0 < beta < clf_rate_bound(d)
+        for _ in range(50):
+            chi = rng.normal(size=d.A_chi.shape[0])
+            zeta = rng.normal(size=6)
+            u_nom = d.K @ chi + d.U @ zeta
+            lhs = 2 * chi @ law.PB @ u_nom
+            rhs = -chi @ law.M_clf @ chi + 2 * chi @ law.PB @ (d.U @ zeta)
+            assert lhs <= rhs + 1e-9 * abs(rhs)
+
+
+OBSTACLE_SCENARIOS = ["low_speed_crossing", "medium_speed_cutin", "high_speed_headon"]
+
+
+@pytest.mark.parametrize("name", OBSTACLE_SCENARIOS)
+def test_obstacle_scenarios_are_safe_and_track(name: str) -> None:
+    m, _ = _run(SCEN / f"obstacle_{name}.toml")
+    assert m["completed"] and m["safety_violations"] == 0
+    assert m["worst_safety_margin"] > -0.01  # the discrete-time tolerance
+    assert m["qp"]["infeasible_steps"] == 0
+    paper = PAPER_TABLE_III[name]["avg_formation_error_m"]
+    assert m["formation_error_mean"] <= 1.5 * paper
+    for agent, umax in m["effective_input_limit"].items():
+        assert m["max_input"][agent] <= umax + 1e-9
+
+
+@pytest.mark.parametrize("name", OBSTACLE_SCENARIOS)
+def test_obstacle_scenarios_collide_without_barriers(name: str) -> None:
+    m, _ = _run(SCEN / f"obstacle_{name}.toml", "controller.kind=nominal")
+    assert m["safety_violations"] > 0 and m["min_distance_obstacle"] < 1.0
+
+
+def test_anti_windup_prevents_divergence_after_an_encounter() -> None:
+    on, _ = _run(SCEN / "obstacle_low_speed_crossing.toml")
+    off, _ = _run(SCEN / "obstacle_low_speed_crossing.toml", "controller.anti_windup=false")
+    assert on["safety_violations"] == 0 and on["formation_rmse"] < 2.0
+    assert off["safety_violations"] > 0 or off["qp"]["infeasible_steps"] > 0
+    assert off["formation_rmse"] > 5 * on["formation_rmse"]
+
+
+def test_tilt_limit_keeps_the_uav_under_its_tilt() -> None:
+    agent = [{"name": "a", "kind": "uav", "initial_position": [6.0, 13.5]}]  # 6 m off its reference
+    tilts = {}
+    for on in (True, False):
+        sc = make_scenario(
+            agent,
+            run={"duration": 8.0, "eval_window": [0.0, 8.0]},
+            controller={"tilt_limit": on, "lqr_input_weight": 1.0},
+        )
+        tr = Simulation(sc).run().trajectory.arrays()
+        tilts[on] = float(np.abs(tr["attitudes"]).max())
+    assert tilts[True] <= 0.35 + 0.01  # tilt_max, up to the discrete-time step
+    assert tilts[False] > 0.35
+
+
+def _exact_head_on(head_on: bool) -> dict:
+    """An obstacle at 5 m/s flying exactly against pair 1/2's reference, meeting it at t = 25 s."""
+    w, b, bf, T = 0.07, 10.0, 3.5, 25.0
+    r = np.array([(b + bf) * math.sin(w * T), (b + bf) * math.cos(w * T)])
+    v = (b + bf) * w * np.array([math.cos(w * T), -math.sin(w * T)])
+    vo = -5.0 * v / np.linalg.norm(v)
+    start = r - vo * T
+    x0, y0, vx, vy = (float(c) for c in (*start, *vo))
+    motion = f'{{ kind = "line", start = [{x0!r}, {y0!r}], velocity = [{vx!r}, {vy!r}] }}'
+    m, _ = _run(
+        SCEN / "obstacle_high_speed_headon.toml",
+        "run.duration=35",
+        "run.eval_window=[0.0,35.0]",
+        f"obstacles.0.motion={motion}",
+        f"controller.head_on={str(head_on).lower()}",
+    )
+    return m
+
+
+def test_head_on_handling_resolves_the_exact_head_on_deadlock() -> None:
+    on, off = _exact_head_on(True), _exact_head_on(False)
+    assert on["safety_violations"] == 0 and on["qp"]["infeasible_steps"] == 0
+    assert off["safety_violations"] > 0 and off["qp"]["infeasible_steps"] > 0
+
+
+def test_an_unavoidable_obstacle_is_counted_not_a_crash() -> None:
+    """An obstacle that starts on top of an agent: Assumption 4 fails; the fallback acts and is counted."""
+    agents = [{"name": "a", "kind": "ugv", "drive": "holonomic", "initial_position": [0.0, 13.5]}]
+    obstacle = [
+        {
+            "name": "o",
+            "layer": "ground",
+            "radius": 1.0,
+            "motion": {"kind": "line", "start": [0.5, 13.5], "velocity": [0.0, 0.0]},
+        }
+    ]
+    sc = make_scenario(agents, obstacles=obstacle, run={"duration": 3.0, "eval_window": [0.0, 3.0]})
+    result = Simulation(sc).run()
+    m = compute_metrics(result)
+    assert result.completed
+    assert m["qp"]["infeasible_steps"] > 0 and m["qp"]["fallback_solves"] > 0
+    tr = result.trajectory.arrays()
+    assert np.all(np.abs(tr["inputs"]) <= 15.0 + 1e-9)
+    # The fallback pushes away: the distance grows from its start.
+    d = np.linalg.norm(tr["positions"][:, 0, :2] - tr["obstacle_positions"][:, 0, :2], axis=1)
+    assert d[-1] > d[0] + 1.0

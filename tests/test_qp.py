@@ -1,0 +1,119 @@
+"""The per-agent QP: closed forms, an independent exact solver, the fast path and the fallback."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, assemble, reference_is_optimal
+
+
+def _batch(u_ref, rows_a, rows_b, clf_a=(0.0, 0.0), clf_b=1.0, u_max=15.0, w=(1.0, 1000.0), tilt=None):
+    rows_a = np.asarray(rows_a, float).reshape(-1, 2)
+    rows_b = np.asarray(rows_b, float).reshape(-1)
+    is_uav = np.array([tilt is not None])
+    tilt_a = np.zeros((1, 4, 2)) if tilt is None else np.asarray(tilt[0], float)[None]
+    tilt_b = np.ones((1, 4)) if tilt is None else np.asarray(tilt[1], float)[None]
+    batch = assemble(
+        w[0],
+        w[1],
+        np.asarray(u_ref, float)[None],
+        np.asarray(clf_a, float)[None],
+        np.array([clf_b]),
+        np.zeros(len(rows_b), dtype=int),
+        rows_a,
+        rows_b,
+        tilt_a,
+        tilt_b,
+        is_uav,
+        np.array([u_max]),
+        np.array([max(len(rows_b), 1)]),
+    )
+    return batch, AgentQp(int(batch.capacity[0]))
+
+
+def exact_qp(H, g, C, u, lb, ub):
+    """Strictly convex QP by enumerating active sets (KKT): an oracle independent of ProxSuite."""
+    n = H.shape[0]
+    A = np.vstack([C, np.eye(n), -np.eye(n)])
+    b = np.concatenate([u, ub, -lb])
+    keep = np.isfinite(b) & (np.abs(b) < 1e19) & np.any(A != 0, axis=1)
+    A, b = A[keep], b[keep]
+    best = None
+    for k in range(n + 1):
+        for act in itertools.combinations(range(len(b)), k):
+            Aa = A[list(act)]
+            K = np.block([[H, Aa.T], [Aa, np.zeros((k, k))]])
+            try:
+                sol = np.linalg.solve(K, np.concatenate([-g, b[list(act)]]))
+            except np.linalg.LinAlgError:
+                continue
+            x, lam = sol[:n], sol[n:]
+            if np.all(A @ x <= b + 1e-9) and np.all(lam >= -1e-9):
+                val = 0.5 * x @ H @ x + g @ x
+                if best is None or val < best[1] - 1e-12:
+                    best = (x, val)
+    return best[0]
+
+
+def test_one_barrier_row_against_its_closed_form() -> None:
+    """min |u - u_ref|^2 s.t. a.u <= b, with u_ref outside: the projection u_ref - (a.u_ref - b) a / |a|^2."""
+    u_ref = np.array([3.0, -1.0])
+    a, b = np.array([2.0, 1.0]), 1.5
+    batch, qp = _batch(u_ref, a, b)
+    assert not reference_is_optimal(batch, u_ref[None])[0]
+    res = qp.solve(batch, 0, u_ref)
+    expected = u_ref - (a @ u_ref - b) / (a @ a) * a
+    assert res.status == QP_SOLVED
+    assert res.u == pytest.approx(expected, abs=1e-5)
+    assert res.active_barriers == 1
+
+
+def test_inactive_rows_return_the_nominal_input() -> None:
+    """With no active barrier and no saturation the filter QP returns u_nom to solver tolerance."""
+    u_nom = np.array([0.7, -0.4])
+    batch, qp = _batch(u_nom, [[1.0, 0.0], [0.0, -1.0]], [5.0, 5.0], clf_a=(0.3, 0.2), clf_b=2.0)
+    assert reference_is_optimal(batch, u_nom[None])[0]  # the fast path's exact answer
+    res = qp.solve(batch, 0, u_nom)  # and ProxSuite's, called anyway
+    assert res.status == QP_SOLVED and res.u == pytest.approx(u_nom, abs=1e-6) and res.slack < 1e-6
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_proxsuite_matches_an_independent_exact_solution(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, 7))
+    u_ref = rng.normal(scale=6.0, size=2)
+    rows_a = rng.normal(scale=rng.choice([0.01, 1.0, 100.0]), size=(m, 2))  # badly scaled on purpose
+    x_feas = rng.uniform(-5, 5, size=2)  # guarantees feasibility
+    rows_b = rows_a @ x_feas + np.abs(rng.normal(size=m)) * np.linalg.norm(rows_a, axis=1)
+    clf_a = rng.normal(scale=50.0, size=2)
+    clf_b = float(rng.normal(scale=20.0))
+    tilt = (rng.normal(size=(4, 2)), np.abs(rng.normal(size=4)) * 20 + 1) if seed % 2 else None
+    batch, qp = _batch(u_ref, rows_a, rows_b, clf_a, clf_b, u_max=10.0, tilt=tilt)
+    res = qp.solve(batch, 0, u_ref)
+    r = int(batch.capacity[0])
+    x_exact = exact_qp(batch.H, batch.g[0], batch.C[0, :r], batch.u[0, :r], batch.lb[0], batch.ub[0])
+    assert res.status == QP_SOLVED
+    assert res.u == pytest.approx(x_exact[:2], abs=1e-4)
+    assert res.slack == pytest.approx(x_exact[2], abs=1e-4)
+
+
+def test_infeasible_rows_trigger_the_counted_fallback_never_a_crash() -> None:
+    """a.u <= -1 and -a.u <= -1 cannot both hold: the softened QP answers, marked QP_FALLBACK."""
+    batch, qp = _batch([0.5, 0.5], [[1.0, 0.0], [-1.0, 0.0]], [-1.0, -1.0])
+    res = qp.solve(batch, 0, np.array([0.5, 0.5]))
+    assert res.status == QP_FALLBACK
+    assert np.all(np.abs(res.u) <= 15.0)
+    assert res.u[0] == pytest.approx(0.0, abs=1e-3)  # the least violation splits the two rows evenly
+    assert res.soft_slack == pytest.approx(1.0, abs=1e-3)
+    # Without the fallback the reference input, clipped, is applied and the step marked failed.
+    res_off = qp.solve(batch, 0, np.array([0.5, 0.5]), fallback=False)
+    assert res_off.status == QP_FAILED and res_off.soft_slack > res.soft_slack
+
+
+def test_box_bounds_hold_under_saturation() -> None:
+    batch, qp = _batch([40.0, -3.0], [[0.0, 1.0]], [10.0], u_max=15.0)
+    res = qp.solve(batch, 0, np.array([40.0, -3.0]))
+    assert res.u == pytest.approx([15.0, -3.0], abs=1e-5)

@@ -111,24 +111,20 @@ def uav_rows(
             (minus the obstacle's snap; zero for a neighbour, whose input is its own share).
         GF: (2,) diagonal of G F_i.
         D: (m,) safe distances [m].
-        K: (4,) ECBF gains.
+        K: (4,) ECBF gains, or (m, 4) one set per row.
         share: (m,) d_io.
 
     Returns:
         a (m, 2), b (m,), H (m, 4).
     """
-    h = np.einsum("ij,ij->i", dp, dp) - D**2
-    h1 = 2 * np.einsum("ij,ij->i", dp, dv)
-    h2 = 2 * np.einsum("ij,ij->i", dv, dv) + 2 * np.einsum("ij,ij->i", dp, da)
-    h3 = 6 * np.einsum("ij,ij->i", dv, da) + 2 * np.einsum("ij,ij->i", dp, dj)
-    H = np.stack([h, h1, h2, h3], axis=1)
-    drift = (
-        6 * np.einsum("ij,ij->i", da, da)
-        + 8 * np.einsum("ij,ij->i", dv, dj)
-        + 2 * np.einsum("ij,ij->i", dp, s_known)
-    )
+    H = np.empty((dp.shape[0], 4))
+    H[:, 0] = dot2(dp, dp) - D**2
+    H[:, 1] = 2 * dot2(dp, dv)
+    H[:, 2] = 2 * dot2(dv, dv) + 2 * dot2(dp, da)
+    H[:, 3] = 6 * dot2(dv, da) + 2 * dot2(dp, dj)
+    drift = 6 * dot2(da, da) + 8 * dot2(dv, dj) + 2 * dot2(dp, s_known)
     a = -2 * dp * GF
-    b = share * (drift + H @ K)
+    b = share * (drift + _gain(H, K))
     return a, b, H
 
 
@@ -145,8 +141,18 @@ def ugv_rows(
     ``a_known`` is the known part of the relative acceleration beyond u_i (minus the obstacle's
     acceleration; zero for a neighbour).
     """
-    h = np.einsum("ij,ij->i", dp, dp) - D**2
-    h1 = 2 * np.einsum("ij,ij->i", dp, dv)
-    H = np.stack([h, h1], axis=1)
-    drift = 2 * np.einsum("ij,ij->i", dv, dv) + 2 * np.einsum("ij,ij->i", dp, a_known)
-    return -2 * dp, share * (drift + H @ K), H
+    H = np.empty((dp.shape[0], 2))
+    H[:, 0] = dot2(dp, dp) - D**2
+    H[:, 1] = 2 * dot2(dp, dv)
+    drift = 2 * dot2(dv, dv) + 2 * dot2(dp, a_known)
+    return -2 * dp, share * (drift + _gain(H, K)), H
+
+
+def dot2(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of (m, 2) arrays (cheaper than einsum at these sizes)."""
+    return x[:, 0] * y[:, 0] + x[:, 1] * y[:, 1]
+
+
+def _gain(H: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """K H per row, for one gain vector (r,) or one per row (m, r)."""
+    return H @ K if K.ndim == 1 else np.einsum("ij,ij->i", H, K)

@@ -38,9 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from hmas_mj.agents import PlatformGroup, UavGroup
-from hmas_mj.barriers import BarrierRows, ecbf_gains, uav_rows, ugv_rows
+from hmas_mj.barriers import BarrierRows, dot2, ecbf_gains, uav_rows, ugv_rows
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
-from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, assemble, reference_is_optimal
+from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpLayout, reference_is_optimal
 from hmas_mj.scenario import Scenario
 from hmas_mj.scene import Scene
 
@@ -209,22 +209,40 @@ class QpController:
                 self.F[g.indices] = g.F
                 self.GF[g.indices] = g.F * np.array([g.g, -g.g])
         self.g_accel = next((g.g for g in groups if isinstance(g, UavGroup)), 9.81)
-        # Candidate pairs: same-layer agents (i != j) and concerning obstacles, with safe distances.
+        # Tilt rows: +-F_axis on u_axis (static), and the most |F u| can reach.
+        self._tilt_A = np.zeros((n, 4, 2))
+        for axis in range(2):
+            self._tilt_A[:, 2 * axis, axis] = self.F[:, axis]
+            self._tilt_A[:, 2 * axis + 1, axis] = -self.F[:, axis]
+        self._tilt_reach = np.abs(self._tilt_A).sum(axis=2) * self.u_max[:, None]
+        # Candidate rows, fixed for the scene: same-layer agent pairs (i != j) and concerning obstacles.
+        # "Other" bodies index an extended table: agents 0..N-1, then obstacles N..N+K-1.
         D = scene.safe_distances
         ii, jj = np.nonzero(np.isfinite(D))
-        self.pair_i, self.pair_j, self.pair_D = ii, jj, D[ii, jj]
-        self.pair_share = self.u_max[ii] / (self.u_max[ii] + self.u_max[jj])
         Do = scene.obstacle_safe_distances
         oi, ok = np.nonzero(np.isfinite(Do))
         self.obs_i, self.obs_k, self.obs_D = oi, ok, Do[oi, ok]
-        self.K_uav = ecbf_gains(c.ecbf_poles_uav)
-        self.K_uav_obs = ecbf_gains(c.ecbf_poles_uav_obstacle)
-        self.K_ugv = ecbf_gains(c.ecbf_poles_ugv)
-        self.K_ugv_obs = ecbf_gains(c.ecbf_poles_ugv_obstacle)
-        # Row capacity per agent: CLF + neighbours + obstacles + 4 tilt rows (UAV).
-        self.barrier_capacity = np.bincount(ii, minlength=n) + np.bincount(oi, minlength=n)
-        rows = 1 + self.barrier_capacity + 4 * self.is_uav
-        self.qps = [AgentQp(int(r), c.qp_tolerance) for r in rows]
+        agent = np.concatenate([ii, oi])
+        other = np.concatenate([jj, n + ok])
+        dist = np.concatenate([D[ii, jj], Do[oi, ok]])
+        share = np.concatenate([self.u_max[ii] / (self.u_max[ii] + self.u_max[jj]), np.ones(oi.size)])
+        is_obs = np.concatenate([np.zeros(ii.size, bool), np.ones(oi.size, bool)])
+        uav = self.is_uav[agent]
+        # UAV rows first, then UGV rows: the layout order of every step.
+        order = np.concatenate([np.nonzero(uav)[0], np.nonzero(~uav)[0]])
+        self.row_agent, self.row_other = agent[order], other[order]
+        self.row_D, self.row_share, self.row_obs = dist[order], share[order], is_obs[order]
+        self.n_uav_rows = int(uav.sum())
+        nu = self.n_uav_rows
+        K4 = np.where(
+            self.row_obs[:nu, None], ecbf_gains(c.ecbf_poles_uav_obstacle), ecbf_gains(c.ecbf_poles_uav)
+        )
+        K2 = np.where(
+            self.row_obs[nu:, None], ecbf_gains(c.ecbf_poles_ugv_obstacle), ecbf_gains(c.ecbf_poles_ugv)
+        )
+        self.K4, self.K2 = K4, K2
+        self.layout = QpLayout(self.row_agent, self.is_uav)
+        self.qps = [AgentQp(int(r), c.qp_tolerance) for r in self.layout.capacity]
         self.offset = np.zeros((n, 2))
         self.offset_rate = np.zeros((n, 2))
         self._freeze = np.zeros(n, dtype=bool)
@@ -232,67 +250,51 @@ class QpController:
     # ---- per-step pieces ----------------------------------------------------------------------------
 
     def barrier_rows(self, s: Sensing) -> BarrierRows:
-        """All ECBF rows of this step for pairs within the sensing radius."""
-        R = self.cfg.sensing_radius
-        parts: list[BarrierRows] = []
+        """Every candidate ECBF row of this step, in layout order; rows out of sensing range are neutral."""
+        n = self.n
         G = np.array([self.g_accel, -self.g_accel])
-        # Agent pairs.
-        i, j, D, share = self.pair_i, self.pair_j, self.pair_D, self.pair_share
-        if i.size:
-            dp = s.p[i] - s.p[j]
-            near = np.einsum("ij,ij->i", dp, dp) <= R * R
-            i, j, D, share, dp = i[near], j[near], D[near], share[near], dp[near]
-            dv = s.v[i] - s.v[j]
-            uav = self.is_uav[i]
-            if uav.any():
-                iu, ju = i[uav], j[uav]
-                a, b, H = uav_rows(
-                    dp[uav],
-                    dv[uav],
-                    G * (s.theta[iu] - s.theta[ju]),
-                    G * (s.q[iu] - s.q[ju]),
-                    np.zeros((iu.size, 2)),
-                    self.GF[iu],
-                    D[uav],
-                    self.K_uav,
-                    share[uav],
-                )
-                parts.append(BarrierRows(iu, ju, a, b, H[:, 0]))
-            ugv = ~uav
-            if ugv.any():
-                ig, jg = i[ugv], j[ugv]
-                a, b, H = ugv_rows(dp[ugv], dv[ugv], np.zeros((ig.size, 2)), D[ugv], self.K_ugv, share[ugv])
-                parts.append(BarrierRows(ig, jg, a, b, H[:, 0]))
-        # Obstacles (moving: their velocity, acceleration, jerk and snap enter the relative motion).
-        i, k, D = self.obs_i, self.obs_k, self.obs_D
-        if i.size:
-            ob = s.obstacles[k]  # (m, 5, 2)
-            dp = s.p[i] - ob[:, 0]
-            near = np.einsum("ij,ij->i", dp, dp) <= R * R
-            i, k, D, ob, dp = i[near], k[near], D[near], ob[near], dp[near]
-            dv = s.v[i] - ob[:, 1]
-            uav = self.is_uav[i]
-            ones = np.ones(i.size)
-            if uav.any():
-                iu, o = i[uav], ob[uav]
-                a, b, H = uav_rows(
-                    dp[uav],
-                    dv[uav],
-                    G * s.theta[iu] - o[:, 2],
-                    G * s.q[iu] - o[:, 3],
-                    -o[:, 4],
-                    self.GF[iu],
-                    D[uav],
-                    self.K_uav_obs,
-                    ones[uav],
-                )
-                parts.append(BarrierRows(iu, self.n + k[uav], a, b, H[:, 0]))
-            ugv = ~uav
-            if ugv.any():
-                ig = i[ugv]
-                a, b, H = ugv_rows(dp[ugv], dv[ugv], -ob[ugv, 2], D[ugv], self.K_ugv_obs, ones[ugv])
-                parts.append(BarrierRows(ig, self.n + k[ugv], a, b, H[:, 0]))
-        return BarrierRows.concat(parts) if parts else BarrierRows.empty()
+        ob = s.obstacles
+        # The extended body table: what each "other" contributes to the relative motion. A neighbour
+        # UAV's acceleration and jerk are G theta_j, G q_j; its input is its own share, so its snap is
+        # left out, as is a neighbour UGV's acceleration. Obstacles contribute their scripted motion.
+        P = np.concatenate([s.p, ob[:, 0]])
+        V = np.concatenate([s.v, ob[:, 1]])
+        acc = np.concatenate([G * s.theta, ob[:, 2]])
+        jerk = np.concatenate([G * s.q, ob[:, 3]])
+        snap = np.concatenate([np.zeros((n, 2)), ob[:, 4]])
+        i, o, nu = self.row_agent, self.row_other, self.n_uav_rows
+        dp = P[i] - P[o]
+        dv = V[i] - V[o]
+        a = np.empty((i.size, 2))
+        b = np.empty(i.size)
+        h = np.empty(i.size)
+        if nu:
+            iu, ou = i[:nu], o[:nu]
+            a[:nu], b[:nu], H = uav_rows(
+                dp[:nu],
+                dv[:nu],
+                G * s.theta[iu] - acc[ou],
+                G * s.q[iu] - jerk[ou],
+                -snap[ou],
+                self.GF[iu],
+                self.row_D[:nu],
+                self.K4,
+                self.row_share[:nu],
+            )
+            h[:nu] = H[:, 0]
+        if i.size > nu:
+            a[nu:], b[nu:], H = ugv_rows(
+                dp[nu:],
+                dv[nu:],
+                -acc[o[nu:]],
+                self.row_D[nu:],
+                self.K2,
+                self.row_share[nu:],
+            )
+            h[nu:] = H[:, 0]
+        far = dot2(dp, dp) > self.cfg.sensing_radius**2
+        a[far], b[far], h[far] = 0.0, 1.0, np.inf
+        return BarrierRows(i, o, a, b, h)
 
     def tilt_rows(self, s: Sensing) -> tuple[np.ndarray, np.ndarray]:
         """Relative-degree-2 tilt limits per UAV axis (errata 13): F u <= a (th_max - th) - b q, mirrored.
@@ -300,23 +302,17 @@ class QpController:
         Returns (N, 4, 2) coefficients and (N, 4) right-hand sides (rows for UGVs are neutral).
         """
         c = self.cfg
-        a_gain, b_gain = c.tilt_gains
-        th, q, F = s.theta, s.q, self.F
-        A = np.zeros((self.n, 4, 2))
-        rhs = np.ones((self.n, 4))
         if not c.tilt_limit:
-            return A, rhs
-        for axis in range(2):
-            A[:, 2 * axis, axis] = F[:, axis]
-            rhs[:, 2 * axis] = a_gain * (c.tilt_max - th[:, axis]) - b_gain * q[:, axis]
-            A[:, 2 * axis + 1, axis] = -F[:, axis]
-            rhs[:, 2 * axis + 1] = a_gain * (c.tilt_max + th[:, axis]) + b_gain * q[:, axis]
+            return np.zeros((self.n, 4, 2)), np.ones((self.n, 4))
+        a_gain, b_gain = c.tilt_gains
+        th, q = s.theta, s.q
+        rhs = np.empty((self.n, 4))
+        rhs[:, 0::2] = a_gain * (c.tilt_max - th) - b_gain * q  # F u <= ...   (axes x, y)
+        rhs[:, 1::2] = a_gain * (c.tilt_max + th) + b_gain * q  # -F u <= ...
         # A row that even the largest input cannot reach is neutral: drop it (cheaper, same solution).
-        reach = np.abs(A).sum(axis=2) * self.u_max[:, None]
-        idle = (reach <= rhs) | ~self.is_uav[:, None]
-        A[idle] = 0.0
-        rhs[idle] = 1.0
-        return A, rhs
+        idle = (self._tilt_reach <= rhs) | ~self.is_uav[:, None]
+        A = np.where(idle[:, :, None], 0.0, self._tilt_A)
+        return A, np.where(idle, 1.0, rhs)
 
     def update_offset(self, s: Sensing, references: np.ndarray, ref_velocity: np.ndarray) -> None:
         """Advance the head-on offsets o_i one step toward their targets (see the module docstring)."""
@@ -327,14 +323,15 @@ class QpController:
             ob = s.obstacles[k]
             dp = references[i] - ob[:, 0]
             dv = ref_velocity[i] - ob[:, 1]
-            vv = np.einsum("ij,ij->i", dv, dv)
-            closing = (np.einsum("ij,ij->i", dp, dv) < 0) & (vv > 1e-12)
-            near = np.einsum("ij,ij->i", dp, dp) <= c.sensing_radius**2
-            t_star = -np.einsum("ij,ij->i", dp, dv) / np.maximum(vv, 1e-12)
-            miss = dp + dv * t_star[:, None]
-            miss_d = np.linalg.norm(miss, axis=1)
-            need = D + c.head_on_margin - miss_d
-            threat = closing & near & (need > 0) & (t_star <= c.head_on_horizon)
+            vv = dot2(dv, dv)
+            pv = dot2(dp, dv)
+            threat = (pv < 0) & (vv > 1e-12) & (dot2(dp, dp) <= c.sensing_radius**2)
+            if threat.any():
+                t_star = -pv / np.maximum(vv, 1e-12)
+                miss = dp + dv * t_star[:, None]
+                miss_d = np.sqrt(dot2(miss, miss))
+                need = D + c.head_on_margin - miss_d
+                threat &= (need > 0) & (t_star <= c.head_on_horizon)
             if threat.any():
                 side = np.where(
                     (miss_d > 1e-3)[:, None],
@@ -345,6 +342,11 @@ class QpController:
                 np.add.at(target, i[threat], shift[threat])
                 norm = np.linalg.norm(target, axis=1, keepdims=True)
                 target *= np.minimum(1.0, c.head_on_max / np.maximum(norm, 1e-12))
+        if not target.any():
+            if np.abs(self.offset).max() < 1e-9 and np.abs(self.offset_rate).max() < 1e-9:
+                self.offset[:] = 0.0  # settled: snap to rest so the quiet case costs nothing
+                self.offset_rate[:] = 0.0
+                return
         w = c.head_on_rate
         # Critically damped filter o'' = w^2 (o* - o) - 2 w o', semi-implicit Euler.
         self.offset_rate += self.dt * (w * w * (target - self.offset) - 2 * w * self.offset_rate)
@@ -398,20 +400,8 @@ class QpController:
         # chi~ in the CLF row alone.
         u_ref = u_nom if self.cfg.objective == "filter" else np.zeros((n, 2))
 
-        batch = assemble(
-            self.w1,
-            self.w2,
-            u_ref,
-            clf_a,
-            clf_b,
-            rows.agent,
-            rows.a,
-            rows.b,
-            tilt_a,
-            tilt_b,
-            self.is_uav,
-            self.u_max,
-            self.barrier_capacity,
+        batch = self.layout.fill(
+            self.w1, self.w2, u_ref, clf_a, clf_b, rows.a, rows.b, tilt_a, tilt_b, self.u_max
         )
         u = u_ref.copy()
         rec = ControlRecord(

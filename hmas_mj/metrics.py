@@ -126,15 +126,18 @@ def _qp_metrics(tr: dict[str, np.ndarray]) -> dict[str, Any]:
             "controller_time_us_p99": _pct(tr["controller_time_us"], 99),
             "proxsuite_share": None,
         }
-    solve = tr["qp_solve_time_us"][ran]
+    called = ran & (tr["qp_solve_time_us"] > 0)  # the rest took the exact fast path
+    solve = tr["qp_solve_time_us"][called]
     ctrl = tr["controller_time_us"]
     return {
         "infeasible_steps": int(np.count_nonzero((status > 0).any(axis=1))),
         "fallback_solves": int(np.count_nonzero(status == 1)),
         "failed_solves": int(np.count_nonzero(status == 2)),
+        "proxsuite_solves": int(np.count_nonzero(called)),
+        "fast_path_solves": int(np.count_nonzero(ran & ~called)),
         "solve_time_us_median": _pct(solve, 50),
         "solve_time_us_p99": _pct(solve, 99),
-        "iterations_median": _pct(tr["qp_iterations"][ran], 50),
+        "iterations_median": _pct(tr["qp_iterations"][called], 50),
         "controller_time_us_median": _pct(ctrl, 50),
         "controller_time_us_p99": _pct(ctrl, 99),
         "proxsuite_share": float(tr["qp_solve_time_us"].sum() / ctrl.sum()) if ctrl.sum() > 0 else None,

@@ -70,6 +70,85 @@ class QpBatch:
     raw_b: np.ndarray
 
 
+class QpLayout:
+    """Where each row of each agent's QP lives: fixed for a scene, so the arrays are reused every step.
+
+    Row 0 is the CLF row; then the agent's candidate barrier rows in the order given; then, for a UAV,
+    its four tilt rows. A candidate row out of sensing range is filled neutral (0 <= 1).
+    """
+
+    def __init__(self, row_agent: np.ndarray, is_uav: np.ndarray):
+        n = is_uav.size
+        self.row_agent = np.asarray(row_agent, dtype=int)
+        counts = np.bincount(self.row_agent, minlength=n)
+        self.capacity = 1 + counts + 4 * is_uav.astype(int)
+        R = int(self.capacity.max())
+        order = np.argsort(self.row_agent, kind="stable")
+        slot = np.empty(self.row_agent.size, dtype=int)
+        first = np.searchsorted(self.row_agent[order], self.row_agent[order])
+        slot[order] = 1 + np.arange(self.row_agent.size) - first
+        self.row_slot = slot
+        self.uav = np.nonzero(is_uav)[0]
+        self.tilt_slot = (1 + counts[self.uav])[:, None] + np.arange(4)
+        self.barrier = np.zeros((n, R), dtype=bool)
+        self.barrier[self.row_agent, self.row_slot] = True
+        self.shape = (n, R)
+
+    def fill(
+        self,
+        w1: float,
+        w2: float,
+        u_ref: np.ndarray,
+        clf_a: np.ndarray,
+        clf_b: np.ndarray,
+        row_a: np.ndarray,
+        row_b: np.ndarray,
+        tilt_a: np.ndarray,
+        tilt_b: np.ndarray,
+        u_max: np.ndarray,
+    ) -> QpBatch:
+        """Build every agent's QP record (no solver involved).
+
+        Args:
+            u_ref: (N, 2) the objective's target input (u_nom for ``filter``, 0 for ``paper``).
+            clf_a, clf_b: (N, 2), (N,) the CLF rows clf_a^T u - delta <= clf_b.
+            row_a, row_b: (m, 2), (m,) the candidate barrier rows a^T u <= b, in layout order.
+            tilt_a, tilt_b: (N, 4, 2), (N, 4) tilt rows (used for UAVs).
+            u_max: (N,) box bounds on u.
+        """
+        n, R = self.shape
+        A = np.zeros((n, R, 3))
+        b = np.ones((n, R))
+        # The CLF row is scaled to a unit gradient in u before the slack enters, so delta is in input
+        # units whatever the size of chi~: with the raw row (|2 chi~^T P B| reaching 1e2 and more) the
+        # QP's conditioning is ~1e7 and ProxSuite stalls on feasible problems.
+        clf_norm = np.sqrt(clf_a[:, 0] ** 2 + clf_a[:, 1] ** 2)
+        scale = np.where(clf_norm > 1e-12, clf_norm, 1.0)
+        A[:, 0, 0] = clf_a[:, 0] / scale
+        A[:, 0, 1] = clf_a[:, 1] / scale
+        A[:, 0, 2] = -1.0
+        b[:, 0] = clf_b / scale
+        A[self.row_agent, self.row_slot, :2] = row_a
+        b[self.row_agent, self.row_slot] = row_b
+        if self.uav.size:
+            A[self.uav[:, None], self.tilt_slot, :2] = tilt_a[self.uav]
+            b[self.uav[:, None], self.tilt_slot] = tilt_b[self.uav]
+        raw_a, raw_b = A[:, :, :2].copy(), b.copy()
+        norm = np.sqrt(np.einsum("nrk,nrk->nr", A, A))
+        live = norm > 0
+        safe = np.where(live, norm, 1.0)
+        A /= safe[:, :, None]
+        b = np.where(live, b / safe, 1.0)
+        H = np.diag([2 * w1, 2 * w1, 2 * w2])
+        g = np.zeros((n, 3))
+        g[:, :2] = -2 * w1 * u_ref
+        lb = np.zeros((n, 3))
+        ub = np.full((n, 3), _BIG)
+        lb[:, 0] = lb[:, 1] = -u_max
+        ub[:, 0] = ub[:, 1] = u_max
+        return QpBatch(H, g, A, b, lb, ub, self.barrier, self.capacity, raw_a, raw_b)
+
+
 def assemble(
     w1: float,
     w2: float,
@@ -83,55 +162,10 @@ def assemble(
     tilt_b: np.ndarray,
     is_uav: np.ndarray,
     u_max: np.ndarray,
-    barrier_capacity: np.ndarray,
 ) -> QpBatch:
-    """Build every agent's QP record (no solver involved).
-
-    Args:
-        u_ref: (N, 2) the objective's target input (u_nom for ``filter``, 0 for ``paper``).
-        clf_a, clf_b: (N, 2), (N,) the CLF rows clf_a^T u - delta <= clf_b.
-        row_agent, row_a, row_b: barrier rows a^T u <= b of agent row_agent, (m,), (m, 2), (m,).
-        tilt_a, tilt_b: (N, 4, 2), (N, 4) tilt rows (used for UAVs).
-        barrier_capacity: (N,) the most barrier rows each agent can have.
-    """
-    n = u_ref.shape[0]
-    cap_rows = 1 + barrier_capacity + 4 * is_uav
-    R = int(cap_rows.max())
-    A = np.zeros((n, R, 3))
-    b = np.ones((n, R))
-    # The CLF row is scaled to a unit gradient in u before the slack enters, so delta is in input units
-    # whatever the size of chi~: with the raw row (|2 chi~^T P B| reaching 1e2 and more) the QP's
-    # conditioning is ~1e7 and ProxSuite stalls on feasible problems.
-    clf_norm = np.linalg.norm(clf_a, axis=1)
-    scale = np.where(clf_norm > 1e-12, clf_norm, 1.0)
-    A[:, 0, :2], A[:, 0, 2], b[:, 0] = clf_a / scale[:, None], -1.0, clf_b / scale
-    barrier = np.zeros((n, R), dtype=bool)
-    if row_agent.size:
-        order = np.argsort(row_agent, kind="stable")
-        agent = row_agent[order]
-        first = np.searchsorted(agent, agent)  # index of each agent's first row in the sorted list
-        slot = 1 + np.arange(agent.size) - first
-        A[agent, slot, :2], b[agent, slot] = row_a[order], row_b[order]
-        barrier[agent, slot] = True
-    uav = np.nonzero(is_uav)[0]
-    if uav.size:
-        start = 1 + barrier_capacity[uav]
-        idx = start[:, None] + np.arange(4)
-        A[uav[:, None], idx, :2] = tilt_a[uav]
-        b[uav[:, None], idx] = tilt_b[uav]
-    raw_a, raw_b = A[:, :, :2].copy(), b.copy()
-    norm = np.linalg.norm(A, axis=2)
-    live = norm > 0
-    A[live] /= norm[live][:, None]
-    b[live] /= norm[live]
-    b[~live] = 1.0
-    H = np.diag([2 * w1, 2 * w1, 2 * w2])
-    g = np.zeros((n, 3))
-    g[:, :2] = -2 * w1 * u_ref
-    lb = np.zeros((n, 3))
-    ub = np.full((n, 3), _BIG)
-    lb[:, :2], ub[:, :2] = -u_max[:, None], u_max[:, None]
-    return QpBatch(H, g, A, b, lb, ub, barrier, cap_rows, raw_a, raw_b)
+    """One-off :class:`QpLayout` + :meth:`QpLayout.fill` (for tests and scripts)."""
+    layout = QpLayout(row_agent, is_uav)
+    return layout.fill(w1, w2, u_ref, clf_a, clf_b, row_a, row_b, tilt_a, tilt_b, u_max)
 
 
 def reference_is_optimal(batch: QpBatch, u_ref: np.ndarray, tol: float = 1e-12) -> np.ndarray:

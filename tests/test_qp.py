@@ -29,7 +29,6 @@ def _batch(u_ref, rows_a, rows_b, clf_a=(0.0, 0.0), clf_b=1.0, u_max=15.0, w=(1.
         tilt_b,
         is_uav,
         np.array([u_max]),
-        np.array([max(len(rows_b), 1)]),
     )
     return batch, AgentQp(int(batch.capacity[0]))
 

@@ -137,6 +137,22 @@ class ControlRecord:
     solve_time_us: np.ndarray  # (N,) time inside ProxSuite (update + solve) [us]
     offset: np.ndarray  # (N, 2) head-on target shift [m]
 
+    @classmethod
+    def start(cls, u_nominal: np.ndarray, status: int, offset: np.ndarray) -> ControlRecord:
+        """A record for a step before any QP is solved: no slack, no rows, no solver time."""
+        n = u_nominal.shape[0]
+        return cls(
+            u_nominal.copy(),
+            np.full(n, status),
+            np.zeros(n, int),
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros(n, int),
+            np.full(n, np.inf),
+            np.zeros(n),
+            offset.copy(),
+        )
+
 
 class NominalController:
     """The ``nominal`` controller: the tracker alone (the "unfiltered" baseline)."""
@@ -150,19 +166,7 @@ class NominalController:
     ) -> tuple[np.ndarray, ControlRecord]:
         u, _ = self.tracker.regulate(sense.states, zeta_hat)
         self.tracker.advance()
-        n = self.n
-        rec = ControlRecord(
-            u.copy(),
-            np.full(n, -1),
-            np.zeros(n, int),
-            np.zeros(n),
-            np.zeros(n),
-            np.zeros(n, int),
-            np.full(n, np.inf),
-            np.zeros(n),
-            np.zeros((n, 2)),
-        )
-        return u, rec
+        return u, ControlRecord.start(u, status=-1, offset=np.zeros((self.n, 2)))
 
 
 @dataclass
@@ -404,17 +408,7 @@ class QpController:
             self.w1, self.w2, u_ref, clf_a, clf_b, rows.a, rows.b, tilt_a, tilt_b, self.u_max
         )
         u = u_ref.copy()
-        rec = ControlRecord(
-            u_nom.copy(),
-            np.zeros(n, int),
-            np.zeros(n, int),
-            np.zeros(n),
-            np.zeros(n),
-            np.zeros(n, int),
-            np.full(n, np.inf),
-            np.zeros(n),
-            self.offset.copy(),
-        )
+        rec = ControlRecord.start(u_nom, status=QP_SOLVED, offset=self.offset)
         if rows.agent.size:
             np.minimum.at(rec.min_h, rows.agent, rows.h)
         exact = reference_is_optimal(batch, u_ref) if self.cfg.qp_fast_path else np.zeros(n, dtype=bool)

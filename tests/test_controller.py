@@ -136,3 +136,29 @@ def test_an_unavoidable_obstacle_is_counted_not_a_crash() -> None:
     # The fallback pushes away: the distance grows from its start.
     d = np.linalg.norm(tr["positions"][:, 0, :2] - tr["obstacle_positions"][:, 0, :2], axis=1)
     assert d[-1] > d[0] + 1.0
+
+
+@pytest.mark.parametrize("name", OBSTACLE_SCENARIOS)
+def test_obstacle_meets_a_converged_formation_near_45_s_within_1_m(name: str) -> None:
+    """Each scenario's obstacle passes within 1 m of some agent's reference, closest around t = 45 s."""
+    sc = load_scenario(SCEN / f"obstacle_{name}.toml")
+    from hmas_mj.obstacles import motion_state
+
+    t = np.arange(0.0, sc.run.duration, 0.01)
+    b, w, bf, wf = sc.leader.radius, sc.leader.omega, sc.formation.radius, sc.formation.omega
+    best = (np.inf, None)
+    for a in sc.agents:
+        ref = np.stack(
+            [
+                b * np.sin(w * t) + bf * np.sin(wf * t + a.phase),
+                b * np.cos(w * t) + bf * np.cos(wf * t + a.phase),
+            ],
+            axis=1,
+        )
+        obs = np.array([motion_state(sc.obstacles[0].motion, ti)[0] for ti in t])
+        d = np.linalg.norm(ref - obs, axis=1)
+        k = int(np.argmin(d))
+        if d[k] < best[0]:
+            best = (float(d[k]), float(t[k]))
+    miss, when = best
+    assert miss <= 1.0 and 40.0 <= when <= 50.0, best

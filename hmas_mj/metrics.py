@@ -96,6 +96,8 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "ugv_torque_saturated_substeps": result.extra.get("ugv_torque_saturated_substeps", 0),
         "ugv_traction_control_substeps": result.extra.get("ugv_traction_control_substeps", 0),
     }
+    metrics["privacy"] = _privacy_metrics(sc, tr, window)
+    metrics["comms"] = _comms_metrics(result, tr)
     if result.interrupted:
         metrics["stopped_by"] = "interrupt"
     if result.error is not None:
@@ -145,6 +147,48 @@ def _qp_metrics(tr: dict[str, np.ndarray]) -> dict[str, Any]:
         "max_softened_violation": float(tr["qp_soft_slack"].max()),
         "steps_with_active_barrier": int(np.count_nonzero((tr["barrier_active"] > 0).any(axis=1))),
     }
+
+
+def _privacy_metrics(sc: Any, tr: dict[str, np.ndarray], window: np.ndarray) -> dict[str, Any]:
+    """Table I's figures for the tapped agent over the evaluation window (errata 22).
+
+    Attacker error |C (eta_bar_j - ref)|, neighbour error |C (eta_bar_j - delta'_i - ref)| for the
+    tapped agent's first legitimate receiver i, against ref = eta^_j (the private value it sent) and
+    against ref = eta (the true leader state); the privacy gain is the ratio of their RMS values.
+    """
+    out: dict[str, Any] = {"scheme": sc.privacy.scheme, "tapped_agent": sc.privacy.eavesdrop}
+    msg = tr["eavesdrop_message"][window]
+    if sc.privacy.eavesdrop is None or not msg.size or np.isnan(msg).all():
+        return out
+    private = tr["eavesdrop_private"][window]
+    neighbour = tr["eavesdrop_neighbour"][window]
+    leader = tr["leader"][window]
+    for name, ref in (("against_private", private), ("against_leader", leader)):
+        att = np.linalg.norm(msg[:, :2] - ref[:, :2], axis=1)
+        nb = np.linalg.norm(neighbour[:, :2] - ref[:, :2], axis=1)
+        a_rms, n_rms = _rms(att), _rms(nb)
+        out[name] = {
+            "attacker_rmse": a_rms,
+            "neighbour_rmse": n_rms,
+            "attacker_max": float(att.max()),
+            "privacy_gain": a_rms / n_rms if n_rms else None,
+        }
+    out["window_steps"] = [int(np.nonzero(window)[0][0]), int(np.nonzero(window)[0][-1])]
+    return out
+
+
+def _comms_metrics(result: RunResult, tr: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Packet losses per link class, measured, beside the configured rates."""
+    sc = result.scene.scenario
+    lost = tr["packets_lost"]
+    leader_edge = np.array([a == "leader" for a, _ in sc.graph.edges])
+    out: dict[str, Any] = {"loss_leader": sc.comms.loss_leader, "loss_follower": sc.comms.loss_follower}
+    if lost.size and sc.observer.kind == "distributed":
+        out["lost_messages"] = int(lost.sum())
+        out["measured_loss_leader"] = float(lost[:, leader_edge].mean()) if leader_edge.any() else None
+        out["measured_loss_follower"] = float(lost[:, ~leader_edge].mean()) if (~leader_edge).any() else None
+        out["threat_window_steps"] = int(tr["threat_open"].any(axis=1).sum())
+    return out
 
 
 def _pct(x: np.ndarray, q: float) -> float | None:

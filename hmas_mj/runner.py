@@ -17,9 +17,10 @@ import mujoco
 import numpy as np
 
 from hmas_mj.agents import PlatformGroup, UavGroup, make_groups
+from hmas_mj.comms import Channel, Eavesdropper, Messages
 from hmas_mj.controller import ControlRecord, Sensing, make_controller
 from hmas_mj.dynamics import formation_initial_state, formation_matrices, leader_matrices, transition
-from hmas_mj.observer import TrueLeaderObserver
+from hmas_mj.observer import DistributedObserver, TrueLeaderObserver
 from hmas_mj.obstacles import obstacle_derivatives
 from hmas_mj.scenario import Scenario
 from hmas_mj.scene import Scene, build_scene
@@ -49,11 +50,17 @@ class Trajectory:
     head_on_offset: np.ndarray
     controller_time_us: np.ndarray
     attitudes: np.ndarray
+    mask_norms: np.ndarray
+    packets_lost: np.ndarray
+    threat_open: np.ndarray
+    eavesdrop_message: np.ndarray
+    eavesdrop_private: np.ndarray
+    eavesdrop_neighbour: np.ndarray
     steps: int = 0  # how many rows are filled
 
     @classmethod
-    def allocate(cls, n_steps: int, n_agents: int, n_obstacles: int) -> Trajectory:
-        T, N, K = n_steps, n_agents, n_obstacles
+    def allocate(cls, n_steps: int, n_agents: int, n_obstacles: int, n_edges: int = 0) -> Trajectory:
+        T, N, K, E = n_steps, n_agents, n_obstacles, n_edges
         return cls(
             time=np.zeros(T),
             positions=np.zeros((T, N, 3)),
@@ -75,6 +82,12 @@ class Trajectory:
             head_on_offset=np.zeros((T, N, 2)),
             controller_time_us=np.zeros(T),
             attitudes=np.zeros((T, N, 2)),
+            mask_norms=np.zeros((T, N + 1)),
+            packets_lost=np.zeros((T, E), dtype=bool),
+            threat_open=np.zeros((T, N), dtype=bool),
+            eavesdrop_message=np.full((T, 4), np.nan),
+            eavesdrop_private=np.full((T, 4), np.nan),
+            eavesdrop_neighbour=np.full((T, 4), np.nan),
         )
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -93,12 +106,13 @@ class StepSnapshot:
     states: list[np.ndarray] = field(default_factory=list)
     positions: np.ndarray | None = None
     velocities: np.ndarray | None = None
-    message: np.ndarray | None = None
     estimates: np.ndarray | None = None
     u: np.ndarray | None = None
     obstacle_positions: np.ndarray | None = None
     obstacle_velocities: np.ndarray | None = None
     sensing: Sensing | None = None
+    messages: Messages | None = None
+    eps: np.ndarray | None = None
     control: ControlRecord | None = None
     controller_time_us: float = 0.0
 
@@ -136,9 +150,47 @@ class Simulation:
         self.f = np.array(
             [formation_initial_state(scenario.formation.radius, a.phase) for a in scenario.agents]
         )
-        self.observer = TrueLeaderObserver(self.n_agents)
+        # Independent seeded streams (losses, mask noise, clocks, initial estimates): the same seed gives
+        # the same run, and one stream's use does not shift another's.
+        rng_loss, rng_noise, rng_clock, rng_init = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(run.seed).spawn(4)
+        )
+        tau = scenario.comms.clock_offset
+        clocks = (
+            np.concatenate([[0.0], rng_clock.uniform(-tau, tau, self.n_agents)])
+            if tau > 0
+            else np.zeros(self.n_agents + 1)
+        )
+        self.channel = Channel(scenario, rng_loss, rng_noise, clocks, self._eta_step)
+        if scenario.observer.kind == "distributed":
+            std_p, std_v = scenario.observer.initial_error_std
+            std = np.array([std_p, std_p, std_v, std_v])
+            initial = self.eta + rng_init.normal(size=(self.n_agents, 4)) * std
+            self.observer = DistributedObserver(
+                scenario.leader.omega,
+                scenario.observer.gain,
+                self.channel.sender,
+                self.channel.receiver,
+                self.n_agents,
+                self.dt,
+                initial,
+            )
+        else:
+            self.observer = TrueLeaderObserver(self.n_agents)
+        names = list(scenario.agent_names)
+        self.eavesdropper: Eavesdropper | None = None
+        self.eavesdrop_edge: int | None = None
+        if scenario.privacy.eavesdrop is not None:
+            j = names.index(scenario.privacy.eavesdrop) + 1
+            self.eavesdropper = Eavesdropper(j)
+            out = np.nonzero(self.channel.sender == j)[0]
+            # The legitimate neighbour compared with the attacker: the tapped agent's first receiver.
+            self.eavesdrop_edge = int(out[np.argmin(self.channel.receiver[out])]) if out.size else None
+        self._min_h = np.full(self.n_agents, np.inf)
         self.controller = make_controller(scenario, self.scene, self.groups)
-        self.trajectory = Trajectory.allocate(run.n_steps, self.n_agents, len(scenario.obstacles))
+        self.trajectory = Trajectory.allocate(
+            run.n_steps, self.n_agents, len(scenario.obstacles), self.channel.sender.size
+        )
         self.k = 0
         self._obstacles = np.zeros((len(scenario.obstacles), 5, 2))
         self._move_obstacles(0.0)
@@ -162,17 +214,22 @@ class Simulation:
         snap.sensing = Sensing(snap.states, snap.positions[:, :2], snap.velocities, theta, q, self._obstacles)
 
     def _comms(self, snap: StepSnapshot) -> None:
-        # With the true-leader observer the only message is the leader's own state.
-        snap.message = self.eta
+        if isinstance(self.observer, DistributedObserver):
+            snap.messages = self.channel.step(snap.t, self.eta, self.observer.eta_hat, self._min_h)
 
     def _observe(self, snap: StepSnapshot) -> None:
-        snap.estimates = self.observer.update(snap.message)
+        if snap.messages is None:  # the true-leader observer: exact, so it obeys A^eta (eps = 0)
+            snap.estimates = self.observer.update(self.eta)
+            snap.eps = np.zeros_like(snap.estimates)
+        else:
+            snap.estimates, snap.eps = self.observer.update(snap.messages.decoded)
 
     def _control(self, snap: StepSnapshot) -> None:
         zeta_hat = np.hstack([snap.estimates, self.f])
-        eps = np.zeros_like(zeta_hat)  # the true-leader observer's estimate obeys A^eta exactly
+        eps = np.hstack([snap.eps, np.zeros_like(self.f)])  # f_i is known exactly
         t0 = time.perf_counter()
         snap.u, snap.control = self.controller.compute(snap.sensing, zeta_hat, eps)
+        self._min_h = snap.control.min_h  # the threat trigger of the next step's masks
         snap.controller_time_us = (time.perf_counter() - t0) * 1e6
 
     def _actuate(self, snap: StepSnapshot) -> None:
@@ -212,6 +269,17 @@ class Simulation:
         tr.head_on_offset[k] = c.offset
         tr.controller_time_us[k] = snap.controller_time_us
         tr.attitudes[k] = snap.sensing.theta
+        msg = snap.messages
+        if msg is not None:
+            tr.mask_norms[k] = np.linalg.norm(msg.masks, axis=1)
+            tr.packets_lost[k] = msg.lost
+            tr.threat_open[k] = msg.threat_open
+            if self.eavesdropper is not None:
+                j = self.eavesdropper.sender
+                tr.eavesdrop_message[k] = self.eavesdropper.estimate(msg.sent)
+                tr.eavesdrop_private[k] = snap.estimates[j - 1]
+                if self.eavesdrop_edge is not None:
+                    tr.eavesdrop_neighbour[k] = msg.decoded[self.eavesdrop_edge]
         tr.steps = k + 1
 
     # ---- helpers --------------------------------------------------------------------------------------

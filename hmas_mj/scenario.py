@@ -29,6 +29,7 @@ CONTROLLER_KINDS = ("qp", "nominal")
 OBJECTIVES = ("paper", "filter")
 PRIVACY_SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise")
 CAMERAS = ("overview", "top_down", "follow")
+OBSERVER_KINDS = ("distributed", "true_leader")
 LEADER = "leader"
 
 # Relative tolerance for "control_dt is a whole multiple of physics_dt".
@@ -166,10 +167,13 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class ObserverConfig:
-    """Leader observer. ``kind = "true_leader"`` hands every agent the exact leader state."""
+    """Leader observer: ``distributed`` is (10) over the comms channel; ``true_leader`` hands every agent
+    the exact leader state (no communication). Initial estimates: the leader's state plus Gaussian errors
+    of ``initial_error_std`` [m, m/s] (position, velocity parts), from the run's seeded generator."""
 
     kind: str
     gain: float
+    initial_error_std: tuple[float, float]
 
 
 @dataclass(frozen=True)
@@ -179,6 +183,7 @@ class CommsConfig:
     loss_leader: float
     loss_follower: float
     clock_offset: float
+    hold: str
 
 
 @dataclass(frozen=True)
@@ -193,6 +198,9 @@ class PrivacyConfig:
     threat_threshold: float
     threat_window: float
     eavesdrop: str | None
+    scales: tuple[float, ...] | None
+    decay: float
+    noise_std: tuple[float, float]
 
 
 @dataclass(frozen=True)
@@ -305,6 +313,14 @@ def _auto_or_positive(v: Any) -> float | str:
         return _positive(v)
     except _CheckError:
         raise _CheckError(f'expected "auto" or a positive number, got {_show(v)}') from None
+
+
+def _scale_list(v: Any) -> tuple[float, ...]:
+    if not isinstance(v, list) or not v:
+        raise _CheckError(
+            f"expected a list of positive numbers (leader first, then each agent), got {_show(v)}"
+        )
+    return tuple(_positive(x) for x in v)
 
 
 def _boolean(v: Any) -> bool:
@@ -493,13 +509,15 @@ _CONTROLLER = {
     "qp_fast_path": _Field(_boolean, True),
 }
 _OBSERVER = {
-    "kind": _Field(_one_of(("true_leader",)), "true_leader"),
+    "kind": _Field(_one_of(OBSERVER_KINDS), "distributed"),
     "gain": _Field(_positive, 1.5),
+    "initial_error_std": _Field(_vector(2, _nonneg), (0.5, 0.05)),
 }
 _COMMS = {
     "loss_leader": _Field(_probability, 0.0),
     "loss_follower": _Field(_probability, 0.0),
     "clock_offset": _Field(_nonneg, 0.0),
+    "hold": _Field(_one_of(("model", "zero_order")), "model"),
 }
 _PRIVACY = {
     "scheme": _Field(_one_of(PRIVACY_SCHEMES), "none"),
@@ -510,6 +528,9 @@ _PRIVACY = {
     "threat_threshold": _Field(_positive, 15.0),
     "threat_window": _Field(_positive, 4.0),
     "eavesdrop": _Field(_name, None),
+    "scales": _Field(_scale_list, None),
+    "decay": _Field(_positive, 0.05),
+    "noise_std": _Field(_vector(2, _nonneg), (0.5, 0.05)),
 }
 _OUTPUT = {
     "rrd": _Field(_boolean, True),
@@ -616,6 +637,11 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
     if privacy["eavesdrop"] is not None and privacy["eavesdrop"] not in names:
         raise ScenarioError(
             f"privacy.eavesdrop: unknown agent '{privacy['eavesdrop']}'; agents are {', '.join(names)}"
+        )
+    if privacy["scales"] is not None and len(privacy["scales"]) != len(names) + 1:
+        raise ScenarioError(
+            f"privacy.scales: {len(privacy['scales'])} values given; expected {len(names) + 1} "
+            f"(the leader first, then one per agent)"
         )
     if privacy["window"] > privacy["period"]:
         raise ScenarioError(

@@ -1,0 +1,204 @@
+"""The cyber layer's channel: masks (6), their schedules, decoding, packet loss, and an eavesdropper.
+
+Every control step each sender j (the leader, index 0, and every agent j = 1..N) transmits
+eta_bar_j = x_j + delta_j(t) (9), x_0 = eta, x_j = eta^_j. Along each graph edge the message is lost
+with a Bernoulli probability (``comms.loss_leader`` on leader -> follower links, ``comms.loss_follower``
+on the others); a receiver keeps the last message it decoded on that edge. With ``comms.hold = "model"``
+(the default) the held message evolves with the leader model A^eta, as the observer assumes between
+arrivals; ``"zero_order"`` keeps it constant. A message that arrives is decoded by the receiver as
+eta_bar_j - delta'_i(t) (errata 20): during its own periodic window the receiver subtracts the
+periodic mask it generates itself, delta'_i = c_i mu b(t + tau_i); otherwise nothing.
+
+Masks (``privacy.scheme``):
+
+* ``none``: delta = 0.
+* ``ipp`` (the paper's intermittent privacy-preserving mechanism): delta_j(t) = c_j mu (b_P(t + tau_j) +
+  b_T,j(t)). b_P is the bump (6) over the periodic windows (mP, mP + W) shared by the legitimate agents;
+  b_T,j is agent j's local threat-triggered window of length ``threat_window``, opened when its smallest
+  barrier value h falls below h0 = ``threat_threshold`` outside a periodic window. Receivers subtract
+  nothing for threat windows (they cannot know them).
+* ``periodic``: ``ipp`` without the threat trigger.
+* ``vanishing``: delta_j(t) = c_j mu exp(-decay t): a decaying offset that nobody subtracts, in the style
+  of Altafini's dynamical privacy masks (C. Altafini, "A dynamical approach to privacy preserving average
+  consensus", CDC 2019), which protect the initial state and vanish so consensus is exact.
+* ``permanent``: delta_j = c_j mu, a constant offset nobody subtracts (the irreversible leakage the paper
+  criticises: receivers converge to a biased value).
+* ``noise``: delta_j ~ N(0, diag(noise_std^2)) drawn afresh for every message, in the style of Mo and
+  Murray's privacy-preserving average consensus (Y. Mo and R. M. Murray, "Privacy preserving average
+  consensus", IEEE TAC 2017). Their noise is correlated over time and sums to zero; ours is white, the
+  simpler and more common variant.
+
+The bump (6) with the sharpness of errata 19: b(t) = exp(r / ((T0 - t)(T1 - t))) on (T0, T1), zero
+elsewhere, with r = ``sharpness`` * L^2 for a window of length L, so its peak is exp(-4 sharpness) (92%
+of mu for the default 0.02). mu = (a_p, a_p, a_v, a_v) from ``privacy.amplitude`` = (a_p, a_v).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hmas_mj.scenario import LEADER, Scenario
+
+# Table I's per-sender scales (errata 20): leader first, then agents 1..6.
+PAPER_SCALES = (1.0, 0.85, 1.15, 0.86, 1.2, 0.8, 1.1)
+
+
+def bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.ndarray:
+    """The smooth bump (6) of peak exp(-4 sharpness): exp(r / ((t0 - t)(t1 - t))), r = sharpness L^2.
+
+    Every argument broadcasts; zero outside (t0, t1) (and wherever t1 <= t0).
+    """
+    t, t0, t1 = np.broadcast_arrays(np.asarray(t, float), np.asarray(t0, float), np.asarray(t1, float))
+    out = np.zeros(t.shape)
+    inside = (t > t0) & (t < t1)
+    if inside.any():
+        L = t1[inside] - t0[inside]
+        out[inside] = np.exp(sharpness * L * L / ((t0[inside] - t[inside]) * (t1[inside] - t[inside])))
+    return out
+
+
+def periodic_bump(t_local: np.ndarray, period: float, window: float, sharpness: float) -> np.ndarray:
+    """b_P: the bump over the periodic windows (mP, mP + window), m = 0, 1, ..., at local times t."""
+    t_local = np.asarray(t_local, float)
+    start = np.floor(t_local / period) * period
+    return bump(t_local, start, start + window, sharpness)
+
+
+def in_periodic_window(t_local: np.ndarray, period: float, window: float) -> np.ndarray:
+    phase = np.asarray(t_local, float) % period
+    return (phase > 0) & (phase < window)
+
+
+@dataclass
+class Messages:
+    """One control step of the channel.
+
+    Attributes:
+        sent: (N + 1, 4) eta_bar_j as transmitted (row 0 the leader).
+        masks: (N + 1, 4) delta_j.
+        decoded: (E, 4) what each edge's receiver holds after this step (decoded, or the last held).
+        lost: (E,) whether this step's message on each edge was lost.
+        threat_open: (N,) agents whose threat-triggered window is open.
+    """
+
+    sent: np.ndarray
+    masks: np.ndarray
+    decoded: np.ndarray
+    lost: np.ndarray
+    threat_open: np.ndarray
+
+
+class Channel:
+    """Masks, decoding, Bernoulli loss and zero-order hold for the edges of the communication graph."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        rng_loss: np.random.Generator,
+        rng_noise: np.random.Generator,
+        clock_offsets: np.ndarray,
+        leader_step: np.ndarray,
+    ):
+        """
+        Args:
+            rng_loss, rng_noise: seeded generators for the packet losses and the ``noise`` scheme.
+            clock_offsets: (N + 1,) each sender's local clock offset tau [s] (the leader's first).
+            leader_step: exp(A^eta dt), which the ``model`` hold applies to a held message each step.
+        """
+        names = [LEADER, *scenario.agent_names]
+        index = {n: i for i, n in enumerate(names)}
+        self.n = len(scenario.agents)
+        self.sender = np.array([index[a] for a, _ in scenario.graph.edges])
+        self.receiver = np.array([index[b] for _, b in scenario.graph.edges])  # 1..N
+        comms = scenario.comms
+        self.loss = np.where(self.sender == 0, comms.loss_leader, comms.loss_follower)
+        p = scenario.privacy
+        self.p = p
+        self.scheme = p.scheme
+        self.mu = np.array([p.amplitude[0], p.amplitude[0], p.amplitude[1], p.amplitude[1]])
+        if p.scales is not None:
+            self.scales = np.array(p.scales, float)
+        elif len(PAPER_SCALES) == self.n + 1:
+            self.scales = np.array(PAPER_SCALES)
+        else:  # other team sizes: distinct scales in [0.8, 1.2], the leader at 1
+            self.scales = np.concatenate([[1.0], np.linspace(0.8, 1.2, self.n)])
+        self.tau = np.asarray(clock_offsets, float)  # (N + 1,) local clock offsets [s]
+        self.threat_start = np.full(self.n, -np.inf)
+        self.held: np.ndarray | None = None
+        self.rng_loss = rng_loss
+        self.rng_noise = rng_noise
+        self.hold_step = leader_step if comms.hold == "model" else np.eye(4)
+
+    # ---- masks --------------------------------------------------------------------------------------
+
+    def _periodic(self, t: float) -> np.ndarray:
+        """(N + 1,) b_P at every sender's local clock."""
+        return periodic_bump(t + self.tau, self.p.period, self.p.window, self.p.sharpness)
+
+    def masks(self, t: float, min_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N + 1, 4) delta_j(t) and (N,) open threat windows, given each agent's smallest barrier h."""
+        s, p = self.scheme, self.p
+        n1 = self.n + 1
+        threat = np.zeros(self.n, dtype=bool)
+        if s == "none":
+            return np.zeros((n1, 4)), threat
+        if s == "permanent":
+            return self.scales[:, None] * self.mu, threat
+        if s == "vanishing":
+            return self.scales[:, None] * self.mu * np.exp(-p.decay * t), threat
+        if s == "noise":
+            std = np.array([p.noise_std[0], p.noise_std[0], p.noise_std[1], p.noise_std[1]])
+            return self.rng_noise.normal(size=(n1, 4)) * std, threat
+        b = self._periodic(t)
+        if s == "ipp":
+            local = t + self.tau[1:]
+            quiet = ~in_periodic_window(local, p.period, p.window)
+            closed = t >= self.threat_start + p.threat_window
+            trigger = quiet & closed & (min_h < p.threat_threshold)
+            self.threat_start[trigger] = t
+            threat = t < self.threat_start + p.threat_window
+            b[1:] += bump(t, self.threat_start, self.threat_start + p.threat_window, p.sharpness)
+        return self.scales[:, None] * self.mu * b[:, None], threat
+
+    def decode_offsets(self, t: float) -> np.ndarray:
+        """(N + 1, 4) delta'_i(t): what each receiver subtracts (its own periodic mask, or nothing)."""
+        if self.scheme not in ("ipp", "periodic"):
+            return np.zeros((self.n + 1, 4))
+        return self.scales[:, None] * self.mu * self._periodic(t)[:, None]
+
+    # ---- the step -------------------------------------------------------------------------------------
+
+    def step(self, t: float, eta: np.ndarray, estimates: np.ndarray, min_h: np.ndarray) -> Messages:
+        """Send, lose, decode and hold this step's messages.
+
+        Args:
+            eta: (4,) the leader's true state; estimates: (N, 4) the agents' eta^_j.
+            min_h: (N,) each agent's smallest barrier value (for the threat trigger).
+        """
+        delta, threat = self.masks(t, min_h)
+        sent = np.vstack([eta, estimates]) + delta
+        decoded_now = sent[self.sender] - self.decode_offsets(t)[self.receiver]
+        lost = self.rng_loss.random(self.sender.size) < self.loss
+        if self.held is None:  # the first message of every link arrives (receivers start informed)
+            self.held = decoded_now.copy()
+            lost[:] = False
+        else:
+            self.held = np.where(lost[:, None], self.held @ self.hold_step.T, decoded_now)
+        return Messages(sent, delta, self.held.copy(), lost, threat)
+
+
+class Eavesdropper:
+    """A passive attacker on one sender's outgoing link: it reads every message and knows no mask.
+
+    It is built from the tapped sender's index alone and never sees the channel, the schedule, the
+    scales or the clocks: its estimate of the sender's private value is the message itself.
+    """
+
+    def __init__(self, sender: int):
+        self.sender = sender
+
+    def estimate(self, sent: np.ndarray) -> np.ndarray:
+        """(4,) the attacker's estimate from the (N + 1, 4) transmitted messages."""
+        return sent[self.sender].copy()

@@ -1,0 +1,180 @@
+"""Masks, decoding, packet loss, the distributed observer and the eavesdropper."""
+
+from __future__ import annotations
+
+import inspect
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from conftest import PAPER, paper_raw
+from hmas_mj.comms import Channel, Eavesdropper, bump, periodic_bump
+from hmas_mj.dynamics import leader_matrices, transition
+from hmas_mj.runner import Simulation
+from hmas_mj.scenario import load_scenario, parse_scenario
+
+
+def _derivatives(f, t: float, h: float, order: int = 4) -> list[float]:
+    """f and its first ``order`` derivatives at t by central finite differences of step h."""
+    out = [float(f(t))]
+    for k in range(1, order + 1):
+        # k-th central difference: sum_m (-1)^m C(k, m) f(t + (k/2 - m) h) / h^k
+        from math import comb
+
+        out.append(sum((-1) ** m * comb(k, m) * float(f(t + (k / 2 - m) * h)) for m in range(k + 1)) / h**k)
+    return out
+
+
+def test_bump_and_its_first_four_derivatives_vanish_at_the_window_edges() -> None:
+    t0, t1, s = 2.0, 11.0, 0.02
+
+    def f(t: float) -> float:
+        return float(bump(t, t0, t1, s))
+
+    for edge in (t0, t1):
+        for t in (edge - 1e-3, edge, edge + 1e-3):
+            for k, d in enumerate(_derivatives(f, t, 1e-4)):
+                assert abs(d) < 1e-12, f"derivative {k} at t = {t}"
+    # The same finite differences see the bump's slopes inside the window (so the check can fail).
+    assert all(abs(d) > 1e-3 for d in _derivatives(f, t0 + 0.3, 1e-3)[1:])
+    # Its peak, at the midpoint, is exp(-4 s) (errata 19).
+    assert bump(6.5, t0, t1, s) == pytest.approx(np.exp(-4 * s))
+    t = np.linspace(t0, t1, 20001)
+    assert bump(t, t0, t1, s).max() <= np.exp(-4 * s) + 1e-12
+
+
+def test_mask_never_exceeds_its_amplitude() -> None:
+    raw = paper_raw()
+    raw["privacy"] = {"scheme": "periodic"}
+    ch = _channel(raw)
+    for t in np.linspace(0, 60, 601):
+        delta, _ = ch.masks(t, np.full(6, np.inf))
+        assert np.all(np.abs(delta) <= ch.scales[:, None] * ch.mu + 1e-12)
+        assert np.all(np.linalg.norm(delta, axis=1) <= np.linalg.norm(ch.scales[:, None] * ch.mu, axis=1))
+
+
+def _channel(raw: dict, clocks: np.ndarray | None = None) -> Channel:
+    sc = parse_scenario(raw)
+    A, _ = leader_matrices(sc.leader.omega)
+    clocks = np.zeros(len(sc.agents) + 1) if clocks is None else clocks
+    return Channel(sc, np.random.default_rng(0), np.random.default_rng(1), clocks, transition(A, 0.01))
+
+
+def test_equal_masks_and_synchronous_clocks_cancel_exactly() -> None:
+    raw = paper_raw()
+    raw["privacy"] = {"scheme": "periodic", "scales": [1.0] * 7}
+    ch = _channel(raw)
+    rng = np.random.default_rng(2)
+    eta, est = rng.normal(size=4), rng.normal(size=(6, 4))
+    for t in (3.3, 14.1, 27.9):
+        msg = ch.step(t, eta, est, np.full(6, np.inf))
+        assert np.abs(msg.masks).max() > 0.5  # inside a window: the messages are masked
+        clean = np.vstack([eta, est])[ch.sender]
+        # The same mask added and subtracted: exact up to the rounding of one addition.
+        assert np.abs(msg.decoded - clean).max() <= 4 * np.finfo(float).eps * max(1.0, np.abs(msg.sent).max())
+
+
+def test_per_sender_scales_leave_the_residual_c_j_minus_c_i_mu_b() -> None:
+    raw = paper_raw()
+    raw["privacy"] = {"scheme": "periodic"}  # the paper's scales 0.85, 1.15, ...
+    ch = _channel(raw)
+    eta, est = np.zeros(4), np.zeros((6, 4))
+    t = 4.2
+    msg = ch.step(t, eta, est, np.full(6, np.inf))
+    b = periodic_bump(t, 10.0, 9.0, 0.02)
+    expected = (ch.scales[ch.sender] - ch.scales[ch.receiver])[:, None] * ch.mu * b
+    assert msg.decoded == pytest.approx(expected, abs=1e-12)
+
+
+def test_clock_offsets_leave_a_bounded_residual() -> None:
+    """(37): with the receivers' clocks off by up to tau the residual stays within |c_j mu| + |c_i mu|,
+    and shrinks with tau (the bump is smooth: Lipschitz)."""
+    raw = paper_raw()
+    raw["privacy"] = {"scheme": "periodic", "scales": [1.0] * 7}
+    peaks = []
+    for tau in (0.05, 0.2):
+        clocks = np.concatenate([[0.0], np.linspace(-tau, tau, 6)])
+        ch = _channel(raw, clocks)
+        res = []
+        for t in np.arange(0.0, 30.0, 0.01):
+            msg = ch.step(t, np.zeros(4), np.zeros((6, 4)), np.full(6, np.inf))
+            res.append(np.abs(msg.decoded).max())
+        peaks.append(max(res))
+        assert peaks[-1] <= 2 * ch.mu.max()
+    assert 0 < peaks[0] < peaks[1]
+
+
+def test_packet_loss_rates_match_their_settings() -> None:
+    raw = paper_raw()
+    raw["comms"] = {"loss_leader": 0.05, "loss_follower": 0.15}
+    ch = _channel(raw)
+    lost = np.array(
+        [ch.step(0.01 * k, np.zeros(4), np.zeros((6, 4)), np.full(6, np.inf)).lost for k in range(20001)]
+    )[1:]
+    leader = ch.sender == 0
+    n_l, n_f = lost[:, leader].size, lost[:, ~leader].size
+    for rate, sample, n in ((0.05, lost[:, leader], n_l), (0.15, lost[:, ~leader], n_f)):
+        sigma = np.sqrt(rate * (1 - rate) / n)
+        assert abs(sample.mean() - rate) < 4 * sigma  # a 4-sigma band: fails by chance once in 16000
+
+
+def test_observer_error_matrix_is_hurwitz_and_the_error_converges_at_its_rate() -> None:
+    sc = load_scenario(
+        PAPER,
+        ["observer.kind=distributed", "privacy.scheme=none", "run.duration=40", "run.eval_window=[0.0,40.0]"],
+    )
+    sim = Simulation(sc)
+    H = sim.observer.error_matrix()
+    slowest = np.linalg.eigvals(H).real.max()
+    assert slowest < 0  # Assumption 3 and k > 0 (errata 7)
+    L1 = sim.observer.laplacian()
+    assert np.linalg.eigvals(L1).real.min() == pytest.approx(0.198, abs=1e-3)  # errata 5
+    tr = sim.run().trajectory.arrays()
+    e = (tr["estimates"] - tr["leader"][:, None, :]).reshape(len(tr["time"]), -1)
+    assert np.linalg.norm(e[-1]) < 1e-4 * np.linalg.norm(e[0])
+    # The error follows exp(H t) e(0) of (38) (the step-wise discretisation drifts by about 0.5% per s).
+    for k in (500, 1000, 2000):
+        predicted = scipy.linalg.expm(H * k * sim.dt) @ e[0]
+        assert np.linalg.norm(e[k] - predicted) <= 0.1 * np.linalg.norm(predicted)
+
+
+def test_observer_error_stays_bounded_under_masks_and_loss() -> None:
+    sc = load_scenario(
+        PAPER,
+        [
+            "observer.kind=distributed",
+            "privacy.scheme=ipp",
+            "comms.loss_leader=0.05",
+            "comms.loss_follower=0.15",
+            "run.duration=60",
+            "run.eval_window=[20.0,60.0]",
+        ],
+    )
+    tr = Simulation(sc).run().trajectory.arrays()
+    err = np.linalg.norm(tr["estimates"][:, :, :2] - tr["leader"][:, None, :2], axis=2)
+    assert err[2000:].max() < 1.0  # masks of 0.87-1.2 m do not accumulate
+
+
+def test_the_eavesdropper_has_no_access_to_mask_parameters() -> None:
+    params = inspect.signature(Eavesdropper.__init__).parameters
+    assert list(params) == ["self", "sender"]
+    spy = Eavesdropper(4)
+    assert vars(spy) == {"sender": 4}
+    sent = np.arange(28.0).reshape(7, 4)
+    assert np.array_equal(spy.estimate(sent), sent[4])
+
+
+def test_paper_table_i_is_reproduced() -> None:
+    """Eavesdropper on agent 4, steps 2500-7501: the paper's 1.2177, 0.3463, 1.3559, 3.52."""
+    from hmas_mj.metrics import compute_metrics
+
+    sc = load_scenario(
+        PAPER.parent / "privacy_agent4.toml", ["run.duration=76", "run.eval_window=[25.0,75.0]"]
+    )
+    m = compute_metrics(Simulation(sc).run())
+    p = m["privacy"]["against_private"]
+    assert p["privacy_gain"] >= 3.0
+    assert p["attacker_rmse"] == pytest.approx(1.2177, rel=0.1)
+    assert p["neighbour_rmse"] == pytest.approx(0.3463, rel=0.1)
+    assert p["attacker_max"] == pytest.approx(1.3559, rel=0.05)

@@ -1,4 +1,4 @@
-"""Command line: ``hmas-mj run FILE --out DIR``, ``hmas-mj validate FILE``.
+"""Command line: ``hmas-mj run FILE --out DIR``, ``hmas-mj validate FILE``, ``hmas-mj study NAME``.
 
 Exit status: 0 for a completed run (or a valid file), 1 for a run that failed, 2 for bad input
 (a scenario error or bad arguments), 130 for a run stopped with Ctrl-C.
@@ -38,6 +38,20 @@ def _parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="check a scenario file and print its resolved form")
     scenario_args(val)
     val.add_argument("--print", dest="show", action="store_true", help="print the resolved scenario")
+    st = sub.add_parser(
+        "study", help="run one of the paper's tables (or the scheme comparison), print Markdown"
+    )
+    st.add_argument("name", choices=("table1", "table2", "schemes"))
+    st.add_argument(
+        "scenario",
+        nargs="?",
+        type=Path,
+        default=Path("scenarios/privacy_agent4.toml"),
+        help="scenario file (default: scenarios/privacy_agent4.toml)",
+    )
+    st.add_argument("--seeds", type=int, default=10, help="seeds per loss level (table2; default 10)")
+    st.add_argument("--workers", type=int, default=None, help="processes (default: the core count)")
+    st.add_argument("--out", type=Path, default=None, help="also write the table to this file")
     return p
 
 
@@ -45,6 +59,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from hmas_mj.scenario import load_scenario
 
+    if args.command == "study":
+        return _study(args)
     try:
         scenario = load_scenario(args.scenario, args.overrides)
     except ScenarioError as e:
@@ -60,6 +76,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return 0
     return _run(scenario, args.out, quiet=args.quiet)
+
+
+def _study(args: argparse.Namespace) -> int:
+    from hmas_mj import studies
+    from hmas_mj.scenario import load_scenario
+
+    try:
+        load_scenario(args.scenario)  # fail fast, before starting workers
+    except ScenarioError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    if args.seeds < 2 and args.name == "table2":
+        print("hmas-mj: error: --seeds: need at least 2 seeds for a standard deviation", file=sys.stderr)
+        return 2
+    fn = studies.STUDIES[args.name]
+    kwargs = {"seeds": args.seeds} if args.name == "table2" else {}
+    table = fn(
+        str(args.scenario), workers=args.workers, progress=studies.progress_printer(args.name), **kwargs
+    )
+    print(table)
+    if args.out is not None:
+        from hmas_mj.outputs import write_text
+
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        write_text(args.out, table + "\n")
+    return 0
 
 
 def _run(scenario, out_dir: Path, quiet: bool) -> int:  # noqa: ANN001 - Scenario, imported lazily

@@ -484,7 +484,7 @@ _MOTION: dict[str, dict[str, _Field]] = {
 _CONTROLLER = {
     "kind": _Field(_one_of(CONTROLLER_KINDS), "qp"),
     "lqr_state_weight": _Field(_positive, 1.0),
-    "lqr_input_weight": _Field(_positive, 10.0),
+    "lqr_input_weight": _Field(_positive, 40.0),
     "objective": _Field(_one_of(OBJECTIVES), "filter"),
     "weights": _Field(_vector(2, _positive), (1.0, 1000.0)),
     "clf_rate": _Field(_auto_or_positive, "auto"),

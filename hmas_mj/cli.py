@@ -164,10 +164,9 @@ def _summary(m: dict, paths: dict[str, Path]) -> None:
         f"min distance       agents {_fmt(m['min_distance_agents'])}, obstacles "
         f"{_fmt(m['min_distance_obstacle'])}; safety violations {m['safety_violations']}"
     )
-    worst = (
-        max((m["max_input"][n] or 0.0) / m["input_limit"][n] for n in m["max_input"]) if m["max_input"] else 0
-    )
-    print(f"largest input      {worst:.0%} of its limit")
+    limits = m.get("effective_input_limit", m["input_limit"])  # the bound applied (scenario's or platform's)
+    worst = max((m["max_input"][n] or 0.0) / limits[n] for n in m["max_input"]) if m["max_input"] else 0
+    print(f"largest input      {worst:.0%} of its applied limit")
     for name, path in paths.items():
         print(f"{name:<18} {path}")
 

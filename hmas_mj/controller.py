@@ -40,7 +40,7 @@ import numpy as np
 from hmas_mj.agents import PlatformGroup, UavGroup
 from hmas_mj.barriers import BarrierRows, dot2, ecbf_gains, uav_rows, ugv_rows
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
-from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpLayout, reference_is_optimal
+from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpLayout, QpResult, reference_is_optimal
 from hmas_mj.scenario import Scenario
 from hmas_mj.scene import Scene
 
@@ -152,6 +152,12 @@ class ControlRecord:
             np.zeros(n),
             offset.copy(),
         )
+
+    def put(self, i: int, res: QpResult) -> None:
+        """Enter agent i's solve."""
+        self.status[i], self.iterations[i] = res.status, res.iterations
+        self.slack[i], self.soft_slack[i] = res.slack, res.soft_slack
+        self.active_rows[i], self.solve_time_us[i] = res.active_barriers, res.solver_us
 
 
 class NominalController:
@@ -415,12 +421,7 @@ class QpController:
         for i in np.nonzero(~exact)[0]:
             res = self.qps[i].solve(batch, i, u_ref[i], fallback=self.cfg.fallback)
             u[i] = res.u
-            rec.status[i] = res.status
-            rec.iterations[i] = res.iterations
-            rec.slack[i] = res.slack
-            rec.soft_slack[i] = res.soft_slack
-            rec.active_rows[i] = res.active_barriers
-            rec.solve_time_us[i] = res.solver_us
+            rec.put(i, res)
         # Anti-windup (errata 13): no e^ into z while any of the agent's barrier rows binds, nor (our
         # addition) while its input sits on the box bound.
         if self.cfg.anti_windup:

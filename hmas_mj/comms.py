@@ -125,6 +125,16 @@ class Channel:
         else:  # other team sizes: distinct scales in [0.8, 1.2], the leader at 1
             self.scales = np.concatenate([[1.0], np.linspace(0.8, 1.2, self.n)])
         self.tau = np.asarray(clock_offsets, float)  # (N + 1,) local clock offsets [s]
+        # Threat-window mask vectors per agent (N, 4): mu itself ("aligned"), or mu's position and
+        # velocity pairs turned by 2 pi (j - 1) / N ("spread"), so that windows open at the same time
+        # (an obstacle inside the formation is near everyone) cancel instead of adding up.
+        if p.threat_directions == "spread" and self.n > 1:
+            ang = 2 * np.pi * np.arange(self.n) / self.n
+            c, s_ = np.cos(ang), np.sin(ang)
+            mp, mv = self.mu[0], self.mu[2]
+            self.threat_mu = np.stack([mp * (c - s_), mp * (s_ + c), mv * (c - s_), mv * (s_ + c)], axis=1)
+        else:
+            self.threat_mu = np.broadcast_to(self.mu, (self.n, 4)).copy()
         self.threat_start = np.full(self.n, -np.inf)
         self.held: np.ndarray | None = None
         self.rng_loss = rng_loss
@@ -152,6 +162,7 @@ class Channel:
             std = np.array([p.noise_std[0], p.noise_std[0], p.noise_std[1], p.noise_std[1]])
             return self.rng_noise.normal(size=(n1, 4)) * std, threat
         b = self._periodic(t)
+        delta = self.scales[:, None] * self.mu * b[:, None]
         if s == "ipp":
             local = t + self.tau[1:]
             quiet = ~in_periodic_window(local, p.period, p.window)
@@ -159,8 +170,9 @@ class Channel:
             trigger = quiet & closed & (min_h < p.threat_threshold)
             self.threat_start[trigger] = t
             threat = t < self.threat_start + p.threat_window
-            b[1:] += bump(t, self.threat_start, self.threat_start + p.threat_window, p.sharpness)
-        return self.scales[:, None] * self.mu * b[:, None], threat
+            bt = bump(t, self.threat_start, self.threat_start + p.threat_window, p.sharpness)
+            delta[1:] += self.scales[1:, None] * self.threat_mu * bt[:, None]
+        return delta, threat
 
     def decode_offsets(self, t: float) -> np.ndarray:
         """(N + 1, 4) delta'_i(t): what each receiver subtracts (its own periodic mask, or nothing)."""

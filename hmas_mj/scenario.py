@@ -201,6 +201,7 @@ class PrivacyConfig:
     scales: tuple[float, ...] | None
     decay: float
     noise_std: tuple[float, float]
+    threat_directions: str
 
 
 @dataclass(frozen=True)
@@ -531,6 +532,7 @@ _PRIVACY = {
     "scales": _Field(_scale_list, None),
     "decay": _Field(_positive, 0.05),
     "noise_std": _Field(_vector(2, _nonneg), (0.5, 0.05)),
+    "threat_directions": _Field(_one_of(("aligned", "spread")), "aligned"),
 }
 _OUTPUT = {
     "rrd": _Field(_boolean, True),

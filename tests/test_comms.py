@@ -178,3 +178,19 @@ def test_paper_table_i_is_reproduced() -> None:
     assert p["attacker_rmse"] == pytest.approx(1.2177, rel=0.1)
     assert p["neighbour_rmse"] == pytest.approx(0.3463, rel=0.1)
     assert p["attacker_max"] == pytest.approx(1.3559, rel=0.05)
+
+
+def test_spread_threat_masks_keep_their_size_and_cancel_when_all_open() -> None:
+    raw = paper_raw()
+    raw["privacy"] = {"scheme": "ipp", "threat_directions": "spread", "scales": [1.0] * 7}
+    ch = _channel(raw)
+    assert np.linalg.norm(ch.threat_mu, axis=1) == pytest.approx(np.full(6, np.linalg.norm(ch.mu)))
+    assert np.abs(ch.threat_mu.sum(axis=0)).max() < 1e-12
+    aligned = _channel(paper_raw() | {"privacy": {"scheme": "ipp"}})
+    assert np.allclose(aligned.threat_mu, aligned.mu)
+    # All six open a window at once at 9.5 s (between periodic windows); at 9.9 s each mask is on, and
+    # the spread masks sum to zero.
+    ch.masks(9.5, np.zeros(6))
+    delta, threat = ch.masks(9.9, np.zeros(6))
+    assert threat.all() and np.all(np.linalg.norm(delta[1:], axis=1) > 0.01)
+    assert np.abs(delta[1:].sum(axis=0)).max() < 1e-12

@@ -362,6 +362,31 @@ class QpController:
         self.offset_rate += self.dt * (w * w * (target - self.offset) - 2 * w * self.offset_rate)
         self.offset += self.dt * self.offset_rate
 
+    def _reference_feasible(
+        self,
+        u_ref: np.ndarray,
+        clf_a: np.ndarray,
+        clf_b: np.ndarray,
+        rows: BarrierRows,
+        tilt_a: np.ndarray,
+        tilt_b: np.ndarray,
+    ) -> np.ndarray:
+        """(N,) True where (u_ref, delta = 0) meets every row and bound (a cheap, conservative test).
+
+        Each row's slack must be at least 1e-9 times its norm, a margin far above the 1e-12 of
+        :func:`hmas_mj.qp.reference_is_optimal` on the scaled rows: an agent that passes here passes
+        there; an agent near a row's edge goes on to the exact test.
+        """
+        ok = np.all(np.abs(u_ref) <= self.u_max[:, None], axis=1)
+        ok &= dot2(clf_a, u_ref) - clf_b <= -1e-9 * np.sqrt(dot2(clf_a, clf_a) + 1.0)
+        if rows.agent.size:
+            slack = rows.b - dot2(rows.a, u_ref[rows.agent])
+            bad = slack < 1e-9 * np.sqrt(dot2(rows.a, rows.a))
+            ok[rows.agent[bad]] = False
+        t_slack = tilt_b - np.einsum("nrk,nk->nr", tilt_a, u_ref)
+        ok &= np.all(t_slack >= 1e-9 * np.linalg.norm(tilt_a, axis=2), axis=1)
+        return ok
+
     # ---- the step -------------------------------------------------------------------------------------
 
     def compute(
@@ -410,18 +435,26 @@ class QpController:
         # chi~ in the CLF row alone.
         u_ref = u_nom if self.cfg.objective == "filter" else np.zeros((n, 2))
 
-        batch = self.layout.fill(
-            self.w1, self.w2, u_ref, clf_a, clf_b, rows.a, rows.b, tilt_a, tilt_b, self.u_max
-        )
         u = u_ref.copy()
         rec = ControlRecord.start(u_nom, status=QP_SOLVED, offset=self.offset)
         if rows.agent.size:
             np.minimum.at(rec.min_h, rows.agent, rows.h)
-        exact = reference_is_optimal(batch, u_ref) if self.cfg.qp_fast_path else np.zeros(n, dtype=bool)
-        for i in np.nonzero(~exact)[0]:
-            res = self.qps[i].solve(batch, i, u_ref[i], fallback=self.cfg.fallback)
-            u[i] = res.u
-            rec.put(i, res)
+        if self.cfg.qp_fast_path:
+            # The exact fast path, checked on the raw rows first: the QP record is built only for
+            # agents whose reference input breaks a row or a bound (the usual step has none).
+            solve = ~self._reference_feasible(u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
+        else:
+            solve = np.ones(n, dtype=bool)
+        if solve.any():
+            batch = self.layout.fill(
+                self.w1, self.w2, u_ref, clf_a, clf_b, rows.a, rows.b, tilt_a, tilt_b, self.u_max
+            )
+            if self.cfg.qp_fast_path:
+                solve &= ~reference_is_optimal(batch, u_ref)
+            for i in np.nonzero(solve)[0]:
+                res = self.qps[i].solve(batch, i, u_ref[i], fallback=self.cfg.fallback)
+                u[i] = res.u
+                rec.put(i, res)
         # Anti-windup (errata 13): no e^ into z while any of the agent's barrier rows binds, nor (our
         # addition) while its input sits on the box bound.
         if self.cfg.anti_windup:

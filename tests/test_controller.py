@@ -163,3 +163,29 @@ def test_obstacle_meets_a_converged_formation_near_45_s_within_1_m(name: str) ->
             best = (float(d[k]), float(t[k]))
     miss, when = best
     assert miss <= 1.0 and 40.0 <= when <= 50.0, best
+
+
+def test_raw_row_precheck_never_claims_more_than_the_exact_test() -> None:
+    """An agent the cheap pre-check passes is one the scaled-row optimality test passes too."""
+    from hmas_mj.qp import reference_is_optimal
+    from hmas_mj.runner import StepSnapshot
+
+    sim = Simulation(load_scenario(SCEN / "obstacle_low_speed_crossing.toml"))
+    for _ in range(4400):  # into the encounter: barrier rows in range
+        sim.step()
+    snap = StepSnapshot(k=sim.k, t=sim.k * sim.dt, eta=sim.eta, f=sim.f)
+    sim._read_state(snap)
+    c = sim.controller
+    rows = c.barrier_rows(snap.sensing)
+    tilt_a, tilt_b = c.tilt_rows(snap.sensing)
+    rng = np.random.default_rng(5)
+    agree = 0
+    for _ in range(300):
+        u_ref = rng.normal(scale=2.0, size=(6, 2))
+        clf_a, clf_b = rng.normal(size=(6, 2)), rng.normal(size=6)
+        cheap = c._reference_feasible(u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
+        batch = c.layout.fill(1.0, 1000.0, u_ref, clf_a, clf_b, rows.a, rows.b, tilt_a, tilt_b, c.u_max)
+        exact = reference_is_optimal(batch, u_ref)
+        assert np.all(exact[cheap])
+        agree += int(np.sum(cheap == exact))
+    assert agree > 0.95 * 300 * 6  # and it is not so conservative that it sends everything to ProxSuite

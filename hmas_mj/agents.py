@@ -211,12 +211,6 @@ class DiffUgvGroup(PlatformGroup):
     def read(self, data: mujoco.MjData) -> np.ndarray:
         return np.hstack([data.sensordata[self._pos_adr[:, :2]], data.sensordata[self._vel_adr[:, :2]]])
 
-    def heading(self, data: mujoco.MjData) -> np.ndarray:
-        """(n,) chassis yaw [rad] from the free joint's quaternion."""
-        q = data.qpos[self._qadr[:, None] + np.arange(3, 7)]
-        w, x, y, z = q.T
-        return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
     def substep(self, data: mujoco.MjData) -> None:
         # Heading from the chassis rotation matrix (current after mj_step1): e = first column, flattened.
         xm = data.xmat[self._chassis]

@@ -83,9 +83,6 @@ class NominalTracker:
             self.laws.append(_GroupLaw(d, Ad, Bd, np.zeros((len(g), d.n_z)), M, d.P @ d.B_chi, d.P @ d.Pi))
         self._e_hat: list[np.ndarray] = []
 
-    def designs(self) -> list[RegulatorDesign]:
-        return [law.design for law in self.laws]
-
     def regulate(
         self, states: list[np.ndarray], zeta_hat: np.ndarray, offset: np.ndarray | None = None
     ) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -204,7 +201,6 @@ class QpController:
         self.groups = groups
         agents = scenario.agents
         self.n = n = len(agents)
-        self.k_obs = len(scenario.obstacles)
         self.is_uav = np.array([a.kind == "uav" for a in agents])
         self.u_max = np.zeros(n)  # effective limits: the scenario's, capped by what a platform can do
         for g in groups:
@@ -255,7 +251,6 @@ class QpController:
         self.qps = [AgentQp(int(r), c.qp_tolerance) for r in self.layout.capacity]
         self.offset = np.zeros((n, 2))
         self.offset_rate = np.zeros((n, 2))
-        self._freeze = np.zeros(n, dtype=bool)
 
     # ---- per-step pieces ----------------------------------------------------------------------------
 
@@ -459,8 +454,7 @@ class QpController:
         # addition) while its input sits on the box bound.
         if self.cfg.anti_windup:
             at_bound = np.any(np.abs(u) >= self.u_max[:, None] * (1 - 1e-6), axis=1)
-            self._freeze = (rec.active_rows > 0) | at_bound
-            self.tracker.advance(self._freeze)
+            self.tracker.advance((rec.active_rows > 0) | at_bound)
         else:
             self.tracker.advance()
         return u, rec

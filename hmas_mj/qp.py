@@ -36,7 +36,6 @@ from proxsuite import proxqp
 QP_SOLVED = 0
 QP_FALLBACK = 1
 QP_FAILED = 2
-STATUS_NAMES = {QP_SOLVED: "solved", QP_FALLBACK: "fallback", QP_FAILED: "failed", -1: "no_qp"}
 
 SOFT_WEIGHT = 1e6  # weight of the barrier-softening slack in the fallback
 _BIG = 1e20  # "no bound" for ProxSuite

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hmas_mj.agents import PlatformGroup, UavGroup
-from hmas_mj.barriers import BarrierRows, dot2, ecbf_gains, uav_rows, ugv_rows
+from hmas_mj.barriers import BarrierRows, dot2, ecbf_gains, psi_functions, uav_rows, ugv_rows
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
 from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpLayout, QpResult, reference_is_optimal
 from hmas_mj.scenario import Scenario
@@ -247,6 +247,12 @@ class QpController:
             self.row_obs[nu:, None], ecbf_gains(c.ecbf_poles_ugv_obstacle), ecbf_gains(c.ecbf_poles_ugv)
         )
         self.K4, self.K2 = K4, K2
+        P4 = np.where(self.row_obs[:nu, None], c.ecbf_poles_uav_obstacle, c.ecbf_poles_uav)
+        P2 = np.where(self.row_obs[nu:, None], c.ecbf_poles_ugv_obstacle, c.ecbf_poles_ugv)
+        self.P4, self.P2 = np.asarray(P4, float), np.asarray(P2, float)
+        self._far_before = np.ones(self.row_agent.size, dtype=bool)
+        self.psi_checks = 0  # rows that came into sensing range
+        self.psi_negative = 0  # ... with some psi_k < 0 there (the barrier may then be violated)
         self.layout = QpLayout(self.row_agent, self.is_uav)
         self.qps = [AgentQp(int(r), c.qp_tolerance) for r in self.layout.capacity]
         self.offset = np.zeros((n, 2))
@@ -287,6 +293,7 @@ class QpController:
                 self.row_share[:nu],
             )
             h[:nu] = H[:, 0]
+            H4 = H
         if i.size > nu:
             a[nu:], b[nu:], H = ugv_rows(
                 dp[nu:],
@@ -297,8 +304,25 @@ class QpController:
                 self.row_share[nu:],
             )
             h[nu:] = H[:, 0]
+            H2 = H
         far = dot2(dp, dp) > self.cfg.sensing_radius**2
         a[far], b[far], h[far] = 0.0, 1.0, np.inf
+        # Errata 17: the ECBF keeps h >= 0 only from states where every psi_k >= 0. Check each row
+        # when it comes into sensing range (rare, so the hot path pays one comparison).
+        entering = ~far & self._far_before
+        if entering.any():
+            idx = np.nonzero(entering)[0]
+            for block, start, poles, H_block in (
+                ("uav", 0, self.P4, H4 if nu else None),
+                ("ugv", nu, self.P2, H2 if i.size > nu else None),
+            ):
+                sel = idx[(idx >= start) & (idx < (nu if block == "uav" else i.size))]
+                if sel.size and H_block is not None:
+                    for r in sel:
+                        psi = psi_functions(H_block[r - start][None], poles[r - start])[0]
+                        self.psi_checks += 1
+                        self.psi_negative += int(np.any(psi < 0))
+        self._far_before = far
         return BarrierRows(i, o, a, b, h)
 
     def tilt_rows(self, s: Sensing) -> tuple[np.ndarray, np.ndarray]:

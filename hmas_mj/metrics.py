@@ -93,6 +93,8 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "observer": sc.observer.kind,
         "effective_input_limit": {n: float(v) for n, v in zip(names, scene_limits(result), strict=True)},
         "qp": _qp_metrics(tr),
+        "ecbf_rows_entering_range": result.extra.get("psi_checks", 0),
+        "ecbf_rows_entering_with_negative_psi": result.extra.get("psi_negative", 0),
         "ugv_torque_saturated_substeps": result.extra.get("ugv_torque_saturated_substeps", 0),
         "ugv_traction_control_substeps": result.extra.get("ugv_traction_control_substeps", 0),
     }

@@ -305,6 +305,8 @@ class Simulation:
             "ugv_torque_saturated_substeps": sum(getattr(g, "saturated_substeps", 0) for g in self.groups),
             "ugv_traction_control_substeps": sum(getattr(g, "traction_substeps", 0) for g in self.groups),
             "effective_input_limits": self.effective_input_limits(),
+            "psi_checks": getattr(self.controller, "psi_checks", 0),
+            "psi_negative": getattr(self.controller, "psi_negative", 0),
         }
 
     def step(self) -> None:

@@ -189,3 +189,18 @@ def test_raw_row_precheck_never_claims_more_than_the_exact_test() -> None:
         assert np.all(exact[cheap])
         agree += int(np.sum(cheap == exact))
     assert agree > 0.95 * 300 * 6  # and it is not so conservative that it sends everything to ProxSuite
+
+
+def test_rows_entering_range_with_negative_psi_are_counted() -> None:
+    """Errata 17: slow obstacle poles meet a 5 m/s obstacle at sensing range with some psi_k < 0."""
+    fast, _ = _run(SCEN / "obstacle_high_speed_headon.toml", "run.duration=50", "run.eval_window=[25.0,50.0]")
+    slow, _ = _run(
+        SCEN / "obstacle_high_speed_headon.toml",
+        "run.duration=50",
+        "run.eval_window=[25.0,50.0]",
+        "controller.ecbf_poles_uav_obstacle=[0.5,0.5,0.5,0.5]",
+        "controller.ecbf_poles_ugv_obstacle=[0.3,0.3]",
+    )
+    assert fast["ecbf_rows_entering_range"] == slow["ecbf_rows_entering_range"] > 0
+    assert fast["ecbf_rows_entering_with_negative_psi"] == 0
+    assert slow["ecbf_rows_entering_with_negative_psi"] > 0

@@ -1,4 +1,4 @@
-"""Run outputs: ``config.toml``, ``metrics.json`` and ``trajectory.npz``, each written atomically.
+"""Run outputs: ``config.toml``, ``metrics.json``, ``trajectory.npz`` and ``run.rrd``, each atomically.
 
 Every file goes to a temporary name in the output folder first and is renamed into place, so a reader
 (or a crash) never sees half a file. See the README's "Outputs" section for every field and unit.
@@ -79,5 +79,10 @@ def write_outputs(out_dir: Path, result: RunResult, metrics: dict[str, Any]) -> 
     write_text(paths["config"], result.scene.scenario.to_toml())
     arrays = trajectory_arrays(result)
     _atomic(paths["trajectory"], lambda f: np.savez(f, **arrays))
+    if result.scene.scenario.output.rrd:
+        from hmas_mj.recording import write_recording
+
+        paths["recording"] = out_dir / "run.rrd"
+        write_recording(paths["recording"], arrays, result.scene.scenario.run.name)
     write_text(paths["metrics"], json.dumps(_finite(metrics), indent=2, allow_nan=False) + "\n")
     return paths

@@ -1,0 +1,124 @@
+"""Rerun recording of a run: ``DIR/run.rrd``, written after the run from the recorded trajectory.
+
+Nothing here runs in the step loop: the recording is built from ``trajectory.npz``'s arrays with
+batched ``send_columns`` calls, one per entity, on the timelines ``sim_time`` [s] and ``step``.
+
+Entities:
+    world/agents/NAME         agent output points (3-D, UAVs at their altitude)
+    world/references/NAME     reference positions (at the agent's height)
+    world/estimates/NAME      each agent's leader-position estimate
+    world/leader              the virtual leader
+    world/obstacles/NAME      obstacle centres, drawn with their radius
+    metrics/formation_error/NAME, metrics/observer_error/NAME     [m]
+    inputs/NAME/x, inputs/NAME/y, inputs/NAME/limit               applied inputs and the bound
+    qp/slack/NAME, qp/solve_time_us/NAME, barrier/min_h/NAME
+    privacy/attacker_error, privacy/neighbour_error               (with an eavesdropper) [m]
+    comms/packets_lost                                           messages lost per step
+
+A default blueprint (3-D view beside the error, input and privacy plots) is saved in the file.
+Open it with ``rerun DIR/run.rrd``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+_AGENT_COLOURS = {"uav": (60, 140, 230), "ugv": (230, 120, 40)}
+
+
+def _times(t: np.ndarray) -> list[rr.TimeColumn]:
+    return [rr.TimeColumn("sim_time", duration=t), rr.TimeColumn("step", sequence=np.arange(len(t)))]
+
+
+def _scalars(rec: rr.RecordingStream, path: str, t: np.ndarray, values: np.ndarray) -> None:
+    values = np.asarray(values, float)
+    keep = np.isfinite(values)
+    if keep.any():
+        rec.send_columns(path, indexes=_times(t[keep]), columns=rr.Scalars.columns(scalars=values[keep]))
+
+
+def blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="team"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="metrics", name="formation and observer errors [m]"),
+                rrb.TimeSeriesView(origin="inputs", name="inputs and limits"),
+                rrb.TimeSeriesView(origin="privacy", name="attacker vs neighbour [m]"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> None:
+    """Write the run's recording to ``path`` (through a temporary name, then renamed)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    rec = rr.RecordingStream(application_id="hmas-mj", recording_id=name)
+    rec.save(str(tmp))
+    t = arrays["time"]
+    names = [str(n) for n in arrays["agent_names"]]
+    kinds = [str(k) for k in arrays["agent_kinds"]]
+    pos = arrays["positions"]
+    for i, (n, kind) in enumerate(zip(names, kinds, strict=True)):
+        colour = _AGENT_COLOURS.get(kind, (200, 200, 200))
+        rec.log(
+            f"world/agents/{n}",
+            rr.Points3D.from_fields(radii=float(arrays["agent_extents"][i]), colors=[colour]),
+            static=True,
+        )
+        rec.send_columns(
+            f"world/agents/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=pos[:, i])
+        )
+        ref = np.concatenate([arrays["references"][:, i], pos[:, i, 2:3]], axis=1)
+        rec.send_columns(
+            f"world/references/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=ref)
+        )
+        est = np.concatenate([arrays["estimates"][:, i, :2], pos[:, i, 2:3]], axis=1)
+        rec.send_columns(
+            f"world/estimates/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=est)
+        )
+        err = np.linalg.norm(pos[:, i, :2] - arrays["references"][:, i], axis=1)
+        _scalars(rec, f"metrics/formation_error/{n}", t, err)
+        obs = np.linalg.norm(arrays["estimates"][:, i, :2] - arrays["leader"][:, :2], axis=1)
+        _scalars(rec, f"metrics/observer_error/{n}", t, obs)
+        for axis, label in ((0, "x"), (1, "y")):
+            _scalars(rec, f"inputs/{n}/{label}", t, arrays["inputs"][:, i, axis])
+        _scalars(rec, f"inputs/{n}/limit", t, np.full(len(t), float(arrays["effective_input_limits"][i])))
+        _scalars(rec, f"qp/slack/{n}", t, arrays["qp_slack"][:, i])
+        _scalars(rec, f"qp/solve_time_us/{n}", t, arrays["qp_solve_time_us"][:, i])
+        _scalars(rec, f"barrier/min_h/{n}", t, arrays["barrier_min_h"][:, i])
+    leader = np.concatenate([arrays["leader"][:, :2], np.zeros((len(t), 1))], axis=1)
+    rec.send_columns("world/leader", indexes=_times(t), columns=rr.Points3D.columns(positions=leader))
+    for k, n in enumerate(str(o) for o in arrays["obstacle_names"]):
+        rec.log(
+            f"world/obstacles/{n}",
+            rr.Points3D.from_fields(radii=float(arrays["obstacle_radii"][k]), colors=[(220, 40, 40)]),
+            static=True,
+        )
+        rec.send_columns(
+            f"world/obstacles/{n}",
+            indexes=_times(t),
+            columns=rr.Points3D.columns(positions=arrays["obstacle_positions"][:, k]),
+        )
+    msg = arrays["eavesdrop_message"]
+    if np.isfinite(msg).any():
+        private = arrays["eavesdrop_private"]
+        _scalars(rec, "privacy/attacker_error", t, np.linalg.norm(msg[:, :2] - private[:, :2], axis=1))
+        _scalars(
+            rec,
+            "privacy/neighbour_error",
+            t,
+            np.linalg.norm(arrays["eavesdrop_neighbour"][:, :2] - private[:, :2], axis=1),
+        )
+    if arrays["packets_lost"].size:
+        _scalars(rec, "comms/packets_lost", t, arrays["packets_lost"].sum(axis=1))
+    rec.send_blueprint(blueprint())
+    rec.flush()
+    rec.disconnect()
+    tmp.replace(path)

@@ -310,18 +310,11 @@ class QpController:
         # Errata 17: the ECBF keeps h >= 0 only from states where every psi_k >= 0. Check each row
         # when it comes into sensing range (rare, so the hot path pays one comparison).
         entering = ~far & self._far_before
-        if entering.any():
-            idx = np.nonzero(entering)[0]
-            for block, start, poles, H_block in (
-                ("uav", 0, self.P4, H4 if nu else None),
-                ("ugv", nu, self.P2, H2 if i.size > nu else None),
-            ):
-                sel = idx[(idx >= start) & (idx < (nu if block == "uav" else i.size))]
-                if sel.size and H_block is not None:
-                    for r in sel:
-                        psi = psi_functions(H_block[r - start][None], poles[r - start])[0]
-                        self.psi_checks += 1
-                        self.psi_negative += int(np.any(psi < 0))
+        for r in np.nonzero(entering)[0]:
+            # UAV rows come first in the layout, then UGV rows (each block has its own H and poles).
+            H_row, poles = (H4[r], self.P4[r]) if r < nu else (H2[r - nu], self.P2[r - nu])
+            self.psi_checks += 1
+            self.psi_negative += int(np.any(psi_functions(H_row[None], poles)[0] < 0))
         self._far_before = far
         return BarrierRows(i, o, a, b, h)
 

@@ -86,14 +86,3 @@ def obstacle_derivatives(obstacles: Sequence[ObstacleConfig], t: float, order: i
     if not obstacles:
         return np.zeros((0, order + 1, 2))
     return np.stack([motion_derivatives(o.motion, t, order) for o in obstacles])
-
-
-def obstacle_states(
-    obstacles: Sequence[ObstacleConfig], t: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stacked (K, 2) positions, velocities and accelerations of all obstacles at time t [s]."""
-    if not obstacles:
-        empty = np.zeros((0, 2))
-        return empty, empty.copy(), empty.copy()
-    states = [motion_state(o.motion, t) for o in obstacles]
-    return tuple(np.array([s[i] for s in states]) for i in range(3))  # type: ignore[return-value]

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from hmas_mj.metrics import scene_limits
 from hmas_mj.runner import RunResult
 
 
@@ -43,9 +44,7 @@ def trajectory_arrays(result: RunResult) -> dict[str, np.ndarray]:
         agent_kinds=np.array([a.kind for a in sc.agents]),
         agent_extents=scene.agent_extents,
         input_limits=np.array([a.input_limit for a in sc.agents]),
-        effective_input_limits=np.asarray(
-            result.extra.get("effective_input_limits", [a.input_limit for a in sc.agents])
-        ),
+        effective_input_limits=scene_limits(result),
         obstacle_names=np.array([o.name for o in sc.obstacles], dtype=str),
         obstacle_radii=np.array([o.radius for o in sc.obstacles], dtype=float),
         obstacle_layers=np.array([o.layer for o in sc.obstacles], dtype=str),

@@ -16,6 +16,7 @@ import numpy as np
 from dm_control import mjcf
 
 from hmas_mj.errors import ModelError
+from hmas_mj.obstacles import obstacle_derivatives
 from hmas_mj.scenario import AgentConfig, Scenario
 
 MODELS_DIR = Path(__file__).resolve().parent / "models"
@@ -185,8 +186,6 @@ def initial_heading(scenario: Scenario, agent: AgentConfig) -> float:
 
 def set_initial_state(scene: Scene, data: mujoco.MjData) -> None:
     """Put every agent at its initial position (output point), at rest, and obstacles at t = 0."""
-    from hmas_mj.obstacles import obstacle_states  # local: obstacles imports nothing from here
-
     model, sc = scene.model, scene.scenario
     mujoco.mj_resetData(model, data)
     for a in sc.agents:
@@ -206,6 +205,5 @@ def set_initial_state(scene: Scene, data: mujoco.MjData) -> None:
         data.qpos[adr : adr + 3] = [x0 - lookahead * math.cos(psi), y0 - lookahead * math.sin(psi), 0.0]
         data.qpos[adr + 3 : adr + 7] = [math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)]
     if sc.obstacles:
-        pos, _, _ = obstacle_states(sc.obstacles, 0.0)
-        data.mocap_pos[scene.obstacle_mocap, :2] = pos
+        data.mocap_pos[scene.obstacle_mocap, :2] = obstacle_derivatives(sc.obstacles, 0.0)[:, 0]
     mujoco.mj_forward(model, data)

@@ -67,17 +67,22 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def write_outputs(out_dir: Path, result: RunResult, metrics: dict[str, Any]) -> dict[str, Path]:
-    """Write the three run files into ``out_dir`` (created if needed); returns their paths."""
+def write_outputs(
+    out_dir: Path, result: RunResult, metrics: dict[str, Any], trajectory: bool = True
+) -> dict[str, Path]:
+    """Write the run files into ``out_dir`` (created if needed); returns their paths.
+
+    ``config.toml`` and ``metrics.json`` always; ``trajectory.npz`` unless ``trajectory`` is false (sweeps
+    keep only the metrics); ``run.rrd`` when the scenario's ``output.rrd`` is on. ``metrics.json`` is
+    written last, so its presence means the other files are complete.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "config": out_dir / "config.toml",
-        "metrics": out_dir / "metrics.json",
-        "trajectory": out_dir / "trajectory.npz",
-    }
+    paths = {"config": out_dir / "config.toml", "metrics": out_dir / "metrics.json"}
     write_text(paths["config"], result.scene.scenario.to_toml())
     arrays = trajectory_arrays(result)
-    _atomic(paths["trajectory"], lambda f: np.savez(f, **arrays))
+    if trajectory:
+        paths["trajectory"] = out_dir / "trajectory.npz"
+        _atomic(paths["trajectory"], lambda f: np.savez(f, **arrays))
     if result.scene.scenario.output.rrd:
         from hmas_mj.recording import write_recording
 

@@ -56,10 +56,13 @@ class Trajectory:
     eavesdrop_message: np.ndarray
     eavesdrop_private: np.ndarray
     eavesdrop_neighbour: np.ndarray
+    qpos: np.ndarray
     steps: int = 0  # how many rows are filled
 
     @classmethod
-    def allocate(cls, n_steps: int, n_agents: int, n_obstacles: int, n_edges: int = 0) -> Trajectory:
+    def allocate(
+        cls, n_steps: int, n_agents: int, n_obstacles: int, n_edges: int = 0, nq: int = 0
+    ) -> Trajectory:
         T, N, K, E = n_steps, n_agents, n_obstacles, n_edges
         return cls(
             time=np.zeros(T),
@@ -88,6 +91,7 @@ class Trajectory:
             eavesdrop_message=np.full((T, 4), np.nan),
             eavesdrop_private=np.full((T, 4), np.nan),
             eavesdrop_neighbour=np.full((T, 4), np.nan),
+            qpos=np.zeros((T, nq)),
         )
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -115,6 +119,7 @@ class StepSnapshot:
     eps: np.ndarray | None = None
     control: ControlRecord | None = None
     controller_time_us: float = 0.0
+    qpos: np.ndarray | None = None
 
 
 @dataclass
@@ -189,7 +194,7 @@ class Simulation:
         self._min_h = np.full(self.n_agents, np.inf)
         self.controller = make_controller(scenario, self.scene, self.groups)
         self.trajectory = Trajectory.allocate(
-            run.n_steps, self.n_agents, len(scenario.obstacles), self.channel.sender.size
+            run.n_steps, self.n_agents, len(scenario.obstacles), self.channel.sender.size, self.model.nq
         )
         self.k = 0
         self._obstacles = np.zeros((len(scenario.obstacles), 5, 2))
@@ -199,6 +204,7 @@ class Simulation:
 
     def _read_state(self, snap: StepSnapshot) -> None:
         d = self.data
+        snap.qpos = d.qpos.copy()
         snap.states = [g.read(d) for g in self.groups]
         n = self.n_agents
         snap.positions = np.empty((n, 3))
@@ -269,6 +275,7 @@ class Simulation:
         tr.head_on_offset[k] = c.offset
         tr.controller_time_us[k] = snap.controller_time_us
         tr.attitudes[k] = snap.sensing.theta
+        tr.qpos[k] = snap.qpos  # the full MuJoCo pose at t_k: what `hmas-mj render` replays
         msg = snap.messages
         if msg is not None:
             tr.mask_norms[k] = np.linalg.norm(msg.masks, axis=1)

@@ -1,4 +1,4 @@
-"""Command line: ``hmas-mj run FILE --out DIR``, ``hmas-mj validate FILE``, ``hmas-mj study NAME``.
+"""Command line: ``hmas-mj run | validate | render | view | study`` (``hmas-mj COMMAND -h`` for each).
 
 Exit status: 0 for a completed run (or a valid file), 1 for a run that failed, 2 for bad input
 (a scenario error or bad arguments), 130 for a run stopped with Ctrl-C.
@@ -13,6 +13,7 @@ from pathlib import Path
 
 from hmas_mj import __version__
 from hmas_mj.errors import HmasError, ScenarioError
+from hmas_mj.scenario import CAMERAS
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -35,6 +36,20 @@ def _parser() -> argparse.ArgumentParser:
     scenario_args(run)
     run.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    run.add_argument("--video", action="store_true", help="also write DIR/video.mp4 (as output.video = true)")
+    run.add_argument("--no-shadows", action="store_true", help="video without shadows (faster in software)")
+    ren = sub.add_parser("render", help="re-render a finished run's video from DIR/trajectory.npz")
+    ren.add_argument("run_dir", type=Path, help="a folder written by `hmas-mj run`")
+    ren.add_argument("--out", type=Path, default=None, help="video file (default: DIR/video.mp4)")
+    ren.add_argument("--camera", choices=CAMERAS, default=None, help="default: the run's output.camera")
+    ren.add_argument("--follow", default=None, metavar="AGENT", help="agent the follow camera looks at")
+    ren.add_argument("--size", type=_size, default=None, metavar="WxH", help="e.g. 1920x1080 (even numbers)")
+    ren.add_argument("--fps", type=_positive_int, default=None, help="frames per second")
+    ren.add_argument("--trail", type=float, default=None, help="seconds of path drawn behind each agent")
+    ren.add_argument("--no-shadows", action="store_true", help="no shadows (about 3x faster in software)")
+    ren.add_argument("--quiet", action="store_true", help="no progress bar")
+    view = sub.add_parser("view", help="open DIR/run.rrd in the Rerun viewer")
+    view.add_argument("run_dir", type=Path, help="a run folder, or an .rrd file")
     val = sub.add_parser("validate", help="check a scenario file and print its resolved form")
     scenario_args(val)
     val.add_argument("--print", dest="show", action="store_true", help="print the resolved scenario")
@@ -55,12 +70,38 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not WIDTHxHEIGHT, e.g. 1280x720") from None
+    if w <= 0 or h <= 0 or w % 2 or h % 2:
+        raise argparse.ArgumentTypeError(f"'{text}': width and height must be positive and even (H.264)")
+    return w, h
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a positive whole number")
+    return v
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from hmas_mj.scenario import load_scenario
 
     if args.command == "study":
         return _study(args)
+    if args.command == "render":
+        return _render(args)
+    if args.command == "view":
+        return _view(args)
+    if args.command == "run" and args.video:
+        args.overrides.append("output.video=true")
     try:
         scenario = load_scenario(args.scenario, args.overrides)
     except ScenarioError as e:
@@ -75,7 +116,66 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 0
-    return _run(scenario, args.out, quiet=args.quiet)
+    return _run(scenario, args.out, quiet=args.quiet, shadows=not args.no_shadows)
+
+
+def _frame_bar(quiet: bool, label: str):  # noqa: ANN202 - (progress callback, bar) or (None, None)
+    if quiet or not sys.stderr.isatty():
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(unit="frame", desc=label, file=sys.stderr, mininterval=0.25)
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    return progress, bar
+
+
+def _render(args: argparse.Namespace) -> int:
+    from hmas_mj.video import render_run
+
+    progress, bar = _frame_bar(args.quiet, "render")
+    try:
+        info = render_run(
+            args.run_dir,
+            args.out,
+            camera=args.camera,
+            size=args.size,
+            fps=args.fps,
+            follow=args.follow,
+            trail=args.trail,
+            shadows=not args.no_shadows,
+            progress=progress,
+        )
+    except (HmasError, ScenarioError) as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    finally:
+        if bar is not None:
+            bar.close()
+    if not args.quiet:
+        print(
+            f"video              {info.path} ({info.frames} frames, {info.size[0]}x{info.size[1]} at "
+            f"{info.fps} fps, camera {info.camera}; rendered in {info.wall_time:.1f} s)"
+        )
+    return 0
+
+
+def _view(args: argparse.Namespace) -> int:
+    import subprocess
+
+    path = args.run_dir / "run.rrd" if args.run_dir.is_dir() else args.run_dir
+    if not path.is_file():
+        print(
+            f"hmas-mj: error: {path}: no such recording (was the run made with output.rrd = false?)",
+            file=sys.stderr,
+        )
+        return 2
+    # The viewer ships with rerun-sdk; `python -m rerun FILE` is the same as the `rerun` command.
+    return subprocess.call([sys.executable, "-m", "rerun", str(path)])
 
 
 def _study(args: argparse.Namespace) -> int:
@@ -104,7 +204,7 @@ def _study(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run(scenario, out_dir: Path, quiet: bool) -> int:  # noqa: ANN001 - Scenario, imported lazily
+def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True) -> int:  # noqa: ANN001 - Scenario
     from hmas_mj.metrics import compute_metrics
     from hmas_mj.outputs import write_outputs
     from hmas_mj.runner import Simulation
@@ -133,8 +233,36 @@ def _run(scenario, out_dir: Path, quiet: bool) -> int:  # noqa: ANN001 - Scenari
         bar.close()
     metrics = compute_metrics(result)
     paths = write_outputs(out_dir, result, metrics)
+    times = {"simulation": result.wall_time}
+    if "recording" in paths:
+        import json
+
+        times["recording"] = json.loads(paths["metrics"].read_text()).get("recording_wall_time", 0.0)
+    if result.trajectory.steps and scenario.output.video:
+        from hmas_mj.outputs import trajectory_arrays
+        from hmas_mj.video import render_arrays
+
+        o = scenario.output
+        progress, frames = _frame_bar(quiet, "video")
+        info = render_arrays(
+            result.scene,
+            trajectory_arrays(result),
+            out_dir / "video.mp4",
+            camera=o.camera,
+            size=o.video_size,
+            fps=o.fps,
+            follow=o.follow,
+            trail=o.trail,
+            shadows=shadows,
+            progress=progress,
+        )
+        if frames is not None:
+            frames.close()
+        paths["video"] = info.path
+        times["video"] = info.wall_time
     if not quiet:
         _summary(metrics, paths)
+        print("wall time          " + ", ".join(f"{k} {v:.2f} s" for k, v in times.items()))
     if result.completed:
         return 0
     reason = "interrupted" if result.interrupted else f"failed: {result.error}"

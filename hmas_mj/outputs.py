@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -87,6 +88,8 @@ def write_outputs(
         from hmas_mj.recording import write_recording
 
         paths["recording"] = out_dir / "run.rrd"
+        t0 = time.perf_counter()
         write_recording(paths["recording"], arrays, result.scene.scenario.run.name)
+        metrics = {**metrics, "recording_wall_time": time.perf_counter() - t0}
     write_text(paths["metrics"], json.dumps(_finite(metrics), indent=2, allow_nan=False) + "\n")
     return paths

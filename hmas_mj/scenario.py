@@ -213,6 +213,9 @@ class OutputConfig:
     video_size: tuple[int, int]
     fps: int
     camera: str
+    follow: str | None  # the agent the "follow" camera tracks (None: the first agent)
+    trail: float  # [s] of past path drawn behind each agent in videos
+    figures: bool  # DIR/figures/*.png and .pdf after `hmas-mj run`
 
 
 @dataclass(frozen=True)
@@ -240,6 +243,10 @@ class Scenario:
         """The fully resolved scenario as plain TOML-ready data (``None`` entries left out)."""
         data = dataclasses.asdict(self)
         data.pop("source")
+        for obs in data[
+            "obstacles"
+        ]:  # only the keys of the motion's kind (defaults of others would be unknown)
+            obs["motion"] = {k: v for k, v in obs["motion"].items() if k in _MOTION[obs["motion"]["kind"]]}
         return _drop_none(data)
 
     def to_toml(self) -> str:
@@ -540,6 +547,9 @@ _OUTPUT = {
     "video_size": _Field(_vector(2, _positive_int), (1280, 720)),
     "fps": _Field(_positive_int, 30),
     "camera": _Field(_one_of(CAMERAS), "overview"),
+    "follow": _Field(_name, None),
+    "trail": _Field(_nonneg, 10.0),
+    "figures": _Field(_boolean, True),
 }
 
 
@@ -650,6 +660,7 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
             f"privacy.window: {privacy['window']} s is longer than privacy.period {privacy['period']} s"
         )
     output = _section(raw.get("output"), "output", _OUTPUT)
+    _check_output(output, names)
 
     return Scenario(
         run=RunConfig(**run),
@@ -665,6 +676,19 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
         output=OutputConfig(**output),
         source=source,
     )
+
+
+def _check_output(output: dict[str, Any], names: list[str]) -> None:
+    w, h = output["video_size"]
+    if w % 2 or h % 2 or w > 7680 or h > 4320:
+        raise ScenarioError(
+            f"output.video_size: [{w}, {h}] is not allowed; width and height must be even (H.264) "
+            f"and at most [7680, 4320]"
+        )
+    if output["follow"] is not None and output["follow"] not in names:
+        raise ScenarioError(
+            f"output.follow: unknown agent '{output['follow']}'; agents are {', '.join(names)}"
+        )
 
 
 def _check_timing(run: dict[str, Any]) -> None:

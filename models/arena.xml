@@ -17,7 +17,8 @@
     <geom name="floor" type="plane" size="80 80 0.1" material="grid" friction="1.0 0.005 0.0001"/>
     <light name="sun" pos="0 0 60" dir="0 0 -1" directional="true" diffuse="0.7 0.7 0.7" castshadow="true"/>
     <light name="fill" pos="20 -20 40" dir="-0.4 0.4 -0.8" directional="true" diffuse="0.25 0.25 0.25" castshadow="false"/>
-    <camera name="overview" pos="-32 -42 38" xyaxes="0.8 -0.6 0 0.37 0.5 0.78" fovy="45"/>
-    <camera name="top_down" pos="0 0 75" xyaxes="1 0 0 0 1 0" fovy="45"/>
+    <!-- Both frame the paper's workspace: the leader's 10 m circle plus the 3.5 m formation, UAVs at 20 m. -->
+    <camera name="overview" pos="-19.7 -26.2 32.1" xyaxes="0.8 -0.6 0 0.37 0.5 0.78" fovy="45"/>
+    <camera name="top_down" pos="0 0 52" xyaxes="1 0 0 0 1 0" fovy="45"/>
   </worldbody>
 </mujoco>

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import PAPER, minimal_raw, paper_raw
+from conftest import PAPER, ROOT, minimal_raw, paper_raw
 from hmas_mj.errors import ScenarioError
 from hmas_mj.scenario import apply_override, load_scenario, parse_scenario
 
@@ -156,8 +156,10 @@ def test_overrides_are_parsed_as_toml_and_validated() -> None:
         apply_override({}, "no-equals-sign")
 
 
-def test_resolved_config_round_trips(tmp_path: Path) -> None:
-    s = load_scenario(PAPER)
+@pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "scenarios").glob("*.toml")))
+def test_resolved_config_round_trips(tmp_path: Path, name: str) -> None:
+    """Every shipped scenario's config.toml loads back to the same scenario (render and sweeps rely on it)."""
+    s = load_scenario(ROOT / "scenarios" / name)
     path = tmp_path / "config.toml"
     path.write_text(s.to_toml())
     again = load_scenario(path)

@@ -1,0 +1,86 @@
+"""Offscreen video: frame count and size, frames that change, `render` replaying trajectory.npz."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mediapy
+import numpy as np
+import pytest
+
+from conftest import PAPER, ROOT
+from hmas_mj.cli import main
+from hmas_mj.video import RenderError, frame_steps, render_run, use_bundled_ffmpeg
+
+SHORT = ["run.duration=2.0", "run.eval_window=[0.0,2.0]", "output.rrd=false", "output.figures=false"]
+
+
+@pytest.fixture(scope="module")
+def video_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 2 s run of the head-on obstacle scenario with a small video (10 fps, 160x90)."""
+    out = tmp_path_factory.mktemp("video")
+    sets = [*SHORT, "output.video_size=[160,90]", "output.fps=10"]
+    argv = ["run", str(ROOT / "scenarios" / "obstacle_high_speed_headon.toml"), "--out", str(out), "--video"]
+    assert main([*argv, *(a for s in sets for a in ("--set", s)), "--quiet"]) == 0
+    use_bundled_ffmpeg()
+    return out
+
+
+def test_frame_steps_cover_the_run() -> None:
+    steps = frame_steps(200, 0.01, 30)  # 2 s of 10 ms steps at 30 fps
+    assert len(steps) == 60 and steps[0] == 0 and steps[-1] == 196  # frame 59 shows t = 1.9667 s
+    assert np.all(np.diff(steps) > 0)
+    assert list(frame_steps(3, 0.01, 30)) == [0]  # a run shorter than a frame still gives one
+
+
+def test_video_has_the_expected_frames_and_size(video_run: Path) -> None:
+    video = mediapy.read_video(video_run / "video.mp4")
+    assert video.shape == (20, 90, 160, 3)  # 2 s at 10 fps
+    assert video.metadata.fps == pytest.approx(10)
+    # The team and the obstacle move: consecutive frames differ, and the last differs from the first.
+    diffs = [np.abs(video[i + 1].astype(int) - video[i]).mean() for i in range(len(video) - 1)]
+    assert min(diffs) > 0
+    assert np.abs(video[-1].astype(int) - video[0]).mean() > 0.2
+    assert video.std() > 10  # not a blank frame
+
+
+def test_render_replays_the_run_from_the_trajectory(video_run: Path, tmp_path: Path) -> None:
+    """Same options -> the same frames as the video written during the run (no resimulation)."""
+    again = render_run(video_run, tmp_path / "again.mp4")
+    assert again.frames == 20
+    a, b = mediapy.read_video(video_run / "video.mp4"), mediapy.read_video(tmp_path / "again.mp4")
+    assert np.array_equal(a, b)
+    other = render_run(video_run, tmp_path / "top.mp4", camera="top_down", size=(128, 72), fps=5)
+    top = mediapy.read_video(tmp_path / "top.mp4")
+    assert other.frames == 10 and top.shape == (10, 72, 128, 3)
+    assert not np.array_equal(top[0], mediapy.resize_video(a[:1], (72, 128))[0])
+
+
+def test_follow_camera_keeps_its_agent_in_view(video_run: Path, tmp_path: Path) -> None:
+    render_run(video_run, tmp_path / "f.mp4", camera="follow", follow="uav1", size=(96, 64), fps=5)
+    assert mediapy.read_video(tmp_path / "f.mp4").shape == (10, 64, 96, 3)
+    with pytest.raises(RenderError, match="follow: unknown agent 'nobody'"):
+        render_run(video_run, tmp_path / "x.mp4", camera="follow", follow="nobody")
+    assert not (tmp_path / "x.mp4").exists()
+
+
+def test_render_errors_are_clear(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["render", str(tmp_path / "missing")]) == 2
+    assert "no config.toml" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["render", str(tmp_path), "--size", "161x90"])
+    assert "must be positive and even" in capsys.readouterr().err
+
+
+def test_trajectory_without_video_still_renders(tmp_path: Path) -> None:
+    """A plain run (video off) keeps what `render` needs: qpos for every step."""
+    sets = [*SHORT, "run.duration=0.5", "run.eval_window=[0.0,0.5]"]
+    assert (
+        main(["run", str(PAPER), "--out", str(tmp_path), "--quiet", *(a for s in sets for a in ("--set", s))])
+        == 0
+    )
+    assert not (tmp_path / "video.mp4").exists()
+    with np.load(tmp_path / "trajectory.npz") as f:
+        assert f["qpos"].shape[0] == 50
+    info = render_run(tmp_path, size=(64, 48), fps=4)
+    assert info.path == tmp_path / "video.mp4" and info.frames == 2

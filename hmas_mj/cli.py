@@ -1,4 +1,4 @@
-"""Command line: ``hmas-mj run | validate | render | view | study`` (``hmas-mj COMMAND -h`` for each).
+"""Command line: ``hmas-mj run | validate | render | figures | view | study`` (``hmas-mj COMMAND -h`` for each).
 
 Exit status: 0 for a completed run (or a valid file), 1 for a run that failed, 2 for bad input
 (a scenario error or bad arguments), 130 for a run stopped with Ctrl-C.
@@ -48,6 +48,12 @@ def _parser() -> argparse.ArgumentParser:
     ren.add_argument("--trail", type=float, default=None, help="seconds of path drawn behind each agent")
     ren.add_argument("--no-shadows", action="store_true", help="no shadows (about 3x faster in software)")
     ren.add_argument("--quiet", action="store_true", help="no progress bar")
+    fig = sub.add_parser("figures", help="(re)draw a finished run's figures into DIR/figures")
+    fig.add_argument("run_dir", type=Path, help="a folder written by `hmas-mj run`")
+    fig.add_argument(
+        "--format", dest="formats", action="append", choices=("png", "pdf", "svg"), default=None,
+        help="file format (repeatable; default png and pdf)",
+    )  # fmt: skip
     view = sub.add_parser("view", help="open DIR/run.rrd in the Rerun viewer")
     view.add_argument("run_dir", type=Path, help="a run folder, or an .rrd file")
     val = sub.add_parser("validate", help="check a scenario file and print its resolved form")
@@ -100,6 +106,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _render(args)
     if args.command == "view":
         return _view(args)
+    if args.command == "figures":
+        return _figures(args)
     if args.command == "run" and args.video:
         args.overrides.append("output.video=true")
     try:
@@ -161,6 +169,19 @@ def _render(args: argparse.Namespace) -> int:
             f"video              {info.path} ({info.frames} frames, {info.size[0]}x{info.size[1]} at "
             f"{info.fps} fps, camera {info.camera}; rendered in {info.wall_time:.1f} s)"
         )
+    return 0
+
+
+def _figures(args: argparse.Namespace) -> int:
+    from hmas_mj.figures import write_figures
+
+    try:
+        paths = write_figures(args.run_dir, args.formats or ("png", "pdf"))
+    except (FileNotFoundError, ValueError) as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    for path in paths:
+        print(path)
     return 0
 
 
@@ -238,6 +259,16 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True) -> int:  # 
         import json
 
         times["recording"] = json.loads(paths["metrics"].read_text()).get("recording_wall_time", 0.0)
+    if result.trajectory.steps and scenario.output.figures:
+        import time
+
+        from hmas_mj.figures import write_figures
+
+        t0 = time.perf_counter()
+        written = write_figures(out_dir)
+        if written:
+            paths["figures"] = written[0].parent
+        times["figures"] = time.perf_counter() - t0
     if result.trajectory.steps and scenario.output.video:
         from hmas_mj.outputs import trajectory_arrays
         from hmas_mj.video import render_arrays

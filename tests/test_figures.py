@@ -1,0 +1,249 @@
+"""The publication figures: which are written for which run, that the files are sound, and the numbers
+drawn agree with ``metrics.json``."""
+
+from __future__ import annotations
+
+import json
+import re
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from conftest import ROOT
+from hmas_mj import figures
+from hmas_mj.figures import (
+    DPI,
+    FIGSIZE,
+    closest_approaches,
+    load_run,
+    plot_errors,
+    plot_inputs,
+    plot_masks,
+    plot_privacy,
+    save_figure,
+    write_figures,
+)
+from hmas_mj.metrics import compute_metrics
+from hmas_mj.outputs import write_outputs
+from hmas_mj.runner import Simulation
+from hmas_mj.scenario import load_scenario
+
+ALWAYS = {"fig3_errors", "fig4_trajectories_3d", "fig5_inputs"}
+OBSTACLE = {"fig6_obstacles_3d", "fig6_obstacles_top"}
+
+
+def _run(out: Path, scenario: str, duration: float) -> Path:
+    sc = load_scenario(
+        ROOT / "scenarios" / f"{scenario}.toml",
+        [f"run.duration={duration}", f"run.eval_window=[1.0,{duration}]", "output.rrd=false"],
+    )
+    res = Simulation(sc).run()
+    write_outputs(out, res, compute_metrics(res))
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, list[Path]]]:
+    """Three short real runs, each with its figures written once: (run folder, written paths)."""
+    base = tmp_path_factory.mktemp("figures")
+    out = {}
+    for key, scenario, duration in (
+        ("privacy", "privacy_agent4", 3.0),
+        ("obstacle", "obstacle_high_speed_headon", 3.0),
+        ("paper", "paper_formation", 1.5),
+    ):
+        run_dir = _run(base / key, scenario, duration)
+        out[key] = (run_dir, write_figures(run_dir))
+    return out
+
+
+def _names(paths: list[Path]) -> set[str]:
+    return {p.stem for p in paths}
+
+
+def _pdf_streams(data: bytes) -> list[bytes]:
+    out = []
+    for raw in re.findall(rb"stream\r?\n(.*?)endstream", data, flags=re.S):
+        try:
+            out.append(zlib.decompress(raw))
+        except zlib.error:
+            out.append(raw)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("key", "expected"),
+    [
+        ("privacy", ALWAYS | {"masks", "privacy"}),
+        ("obstacle", ALWAYS | OBSTACLE),  # the true leader stands in for the observer: no masks, no tap
+        ("paper", ALWAYS | {"masks"}),  # no eavesdropper, no obstacle
+    ],
+)
+def test_each_run_gets_the_figures_its_data_supports(runs, key, expected):
+    run_dir, paths = runs[key]
+    assert _names(paths) == expected
+    assert sorted(paths) == sorted((run_dir / "figures").iterdir())  # no temporary files left
+    assert {p.suffix for p in paths} == {".png", ".pdf"}
+    assert all(p.parent == run_dir / "figures" and p.stat().st_size > 0 for p in paths)
+    # Written in FIGURES order, each name's formats together.
+    order = [n for n in figures.FIGURES if n in expected]
+    assert [p.stem for p in paths[::2]] == order
+
+
+def test_pngs_decode_at_the_stated_size_and_are_not_blank(runs):
+    for _, paths in runs.values():
+        for path in (p for p in paths if p.suffix == ".png"):
+            img = imread(path)
+            assert img.shape[:2] == (round(FIGSIZE[1] * DPI), round(FIGSIZE[0] * DPI)), path.name
+            rgb = img[..., :3]
+            assert rgb.std() > 0.01, path.name
+            assert (rgb.min(axis=2) < 0.5).mean() > 0.005, f"{path.name}: almost nothing drawn"
+
+
+def test_pdfs_are_vector_with_embedded_truetype_fonts(runs):
+    for _, paths in runs.values():
+        for path in (p for p in paths if p.suffix == ".pdf"):
+            data = path.read_bytes()
+            assert data.startswith(b"%PDF"), path.name
+            assert b"/Subtype /Image" not in data, f"{path.name} embeds a raster image"
+            assert b"/FontFile2" in data and b"/Type3" not in data, path.name
+            content = b"\n".join(_pdf_streams(data))
+            assert re.search(rb"\d m\n", content) and re.search(rb"\d l\n", content), path.name
+            assert len(data) < 400_000, path.name
+
+
+def test_rewriting_overwrites_cleanly_and_removes_a_stale_figure(runs):
+    run_dir, first = runs["paper"]
+    before = {p: p.read_bytes() for p in first}
+    stale = run_dir / "figures" / "privacy.png"  # as left by an earlier run with an eavesdropper
+    stale.write_bytes(b"old")
+    again = write_figures(run_dir)
+    assert again == first
+    assert not stale.exists()
+    assert sorted((run_dir / "figures").iterdir()) == sorted(first)
+    assert all(p.read_bytes() == before[p] for p in again), "the same run must give the same bytes"
+
+
+def test_formats_are_chosen_and_checked(runs, tmp_path):
+    run_dir, _ = runs["paper"]
+    arrays, _ = load_run(run_dir)
+    fig = plot_masks(arrays)
+    assert fig is not None
+    svg = save_figure(fig, tmp_path / "masks.svg")
+    assert svg.read_text().lstrip().startswith("<?xml")
+    with pytest.raises(ValueError, match=r"unknown figure format.*'eps'.*png, pdf, svg"):
+        write_figures(run_dir, formats=("png", "eps"))
+    with pytest.raises(ValueError, match="unknown format 'jpg'"):
+        save_figure(fig, tmp_path / "masks.jpg")
+
+
+def test_a_failed_save_leaves_the_old_file_and_no_temporary(runs, tmp_path, monkeypatch):
+    arrays, _ = load_run(runs["paper"][0])
+    fig = plot_masks(arrays)
+    target = tmp_path / "masks.png"
+    target.write_bytes(b"previous")
+
+    def broken(*args, **kwargs):
+        Path(args[0]).write_bytes(b"half")
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(fig, "savefig", broken)
+    with pytest.raises(RuntimeError, match="disk full"):
+        save_figure(fig, target)
+    assert target.read_bytes() == b"previous"
+    assert sorted(tmp_path.iterdir()) == [target]
+
+
+def test_a_missing_trajectory_names_the_path(tmp_path):
+    (tmp_path / "metrics.json").write_text("{}")
+    with pytest.raises(FileNotFoundError, match=re.escape(str(tmp_path / "trajectory.npz"))):
+        write_figures(tmp_path)
+    assert not (tmp_path / "figures").exists()
+    (tmp_path / "trajectory.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="not a readable trajectory"):
+        write_figures(tmp_path)
+
+
+def test_privacy_figure_matches_table_one_metrics(runs):
+    run_dir, _ = runs["privacy"]
+    arrays, metrics = load_run(run_dir)
+    window = tuple(metrics["eval_window"])
+    fig = plot_privacy(arrays, window, metrics["privacy"]["tapped_agent"])
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    ours = [float(re.search(r"RMSE ([0-9.]+) m", s).group(1)) for s in labels[:2]]
+    theirs = metrics["privacy"]["against_private"]
+    assert ours == pytest.approx([theirs["attacker_rmse"], theirs["neighbour_rmse"]], abs=1e-3)
+    assert "evaluation window" in labels
+    assert "ugv4" in ax.get_ylabel()
+    # NaN rows (steps without a message) are left out; with no eavesdropper at all, no figure.
+    tapped = dict(arrays)
+    tapped["eavesdrop_message"] = arrays["eavesdrop_message"].copy()
+    tapped["eavesdrop_message"][:10] = np.nan
+    assert len(plot_privacy(tapped).axes[0].get_lines()[0].get_xdata()) == len(arrays["time"]) - 10
+    tapped["eavesdrop_message"][:] = np.nan
+    assert plot_privacy(tapped) is None
+
+
+def test_masks_skipped_when_all_zero(runs):
+    arrays, _ = load_run(runs["privacy"][0])
+    zero = dict(arrays, mask_norms=np.zeros_like(arrays["mask_norms"]))
+    assert plot_masks(zero) is None
+    lines = plot_masks(arrays).axes[0].get_lines()
+    assert [ln.get_label() for ln in lines] == ["leader", *[str(n) for n in arrays["agent_names"]]]
+
+
+def test_closest_approaches_agree_with_metrics(runs):
+    run_dir, _ = runs["obstacle"]
+    arrays, metrics = load_run(run_dir)
+    approaches = closest_approaches(arrays)
+    assert [a["agent"] for a in approaches] == [str(n) for n in arrays["agent_names"]]  # layer "both"
+    assert min(a["distance"] for a in approaches) == pytest.approx(metrics["min_distance_obstacle"])
+    a = approaches[0]
+    gap = arrays["positions"][a["step"], 0, :2] - arrays["obstacle_positions"][a["step"], 0, :2]
+    assert np.linalg.norm(gap) == pytest.approx(a["distance"])
+    assert closest_approaches(load_run(runs["paper"][0])[0]) == []
+
+
+def test_agent_colours_and_limits_are_consistent(runs):
+    arrays, _ = load_run(runs["privacy"][0])
+    names = [str(n) for n in arrays["agent_names"]]
+    colour = {ln.get_label(): ln.get_color() for ln in plot_errors(arrays).axes[1].get_lines()}
+    assert list(colour) == names
+    fig5 = plot_inputs(arrays)
+    for ax in fig5.axes:
+        for ln in ax.get_lines():
+            if ln.get_label() in colour:
+                assert ln.get_color() == colour[ln.get_label()]
+    # Fig. 5's dashed lines are the bounds actually applied, one panel per kind.
+    limits = {
+        float(np.atleast_1d(ln.get_ydata())[0])
+        for ax in fig5.axes
+        for ln in ax.get_lines()
+        if ln.get_linestyle() == "--"
+    }
+    assert sorted(limits) == pytest.approx(np.unique(arrays["effective_input_limits"]))
+    assert [ax.get_ylabel().split("\n")[1].split()[0] for ax in fig5.axes] == ["UAV", "UGV"]
+
+
+def test_a_run_without_observer_says_so(runs):
+    arrays, _ = load_run(runs["obstacle"][0])
+    texts = [t.get_text() for t in plot_errors(arrays).axes[0].texts]
+    assert any("true leader" in t for t in texts)
+
+
+def test_metrics_json_is_optional(runs, tmp_path):
+    run_dir, _ = runs["privacy"]
+    (tmp_path / "trajectory.npz").write_bytes((run_dir / "trajectory.npz").read_bytes())
+    paths = write_figures(tmp_path, formats=("png",))
+    assert "privacy" in _names(paths)  # drawn without the window shading
+    assert json.loads((run_dir / "metrics.json").read_text())["eval_window"] == [1.0, 3.0]
+
+
+def test_a_run_with_no_steps_gets_no_figures(runs):
+    arrays, metrics = load_run(runs["privacy"][0])
+    empty = dict(arrays, time=arrays["time"][:0])
+    assert all(build(empty, metrics) is None for build in figures.FIGURES.values())

@@ -1,4 +1,4 @@
-"""Command line: ``hmas-mj run | validate | render | figures | view | study`` (``hmas-mj COMMAND -h`` for each).
+"""Command line: ``hmas-mj run | validate | render | figures | view | study`` (``COMMAND -h`` for each).
 
 Exit status: 0 for a completed run (or a valid file), 1 for a run that failed, 2 for bad input
 (a scenario error or bad arguments), 130 for a run stopped with Ctrl-C.

@@ -48,6 +48,29 @@ def _parser() -> argparse.ArgumentParser:
     ren.add_argument("--trail", type=float, default=None, help="seconds of path drawn behind each agent")
     ren.add_argument("--no-shadows", action="store_true", help="no shadows (about 3x faster in software)")
     ren.add_argument("--quiet", action="store_true", help="no progress bar")
+    rep = sub.add_parser(
+        "reproduce", help="the paper's Tables I-III measured here, beside the paper's values"
+    )
+    rep.add_argument(
+        "--table", dest="tables", action="append", choices=("1", "2", "3"), default=None,
+        help="a table to run (repeatable; default all three)",
+    )  # fmt: skip
+    rep.add_argument(
+        "--seeds", type=_positive_int, default=10, help="seeds per loss level (Table II; default 10)"
+    )
+    rep.add_argument(
+        "--workers", type=_positive_int, default=None, help="processes (default: the core count)"
+    )
+    rep.add_argument(
+        "--out", type=Path, default=Path("reproduce"), help="folder for tables.md and tables.csv"
+    )
+    rep.add_argument(
+        "--readme", type=Path, default=None, help="also paste the tables into this README's markers"
+    )
+    rep.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override applied to every run (e.g. a shorter run.duration for a quick look)",
+    )  # fmt: skip
     fig = sub.add_parser("figures", help="(re)draw a finished run's figures into DIR/figures")
     fig.add_argument("run_dir", type=Path, help="a folder written by `hmas-mj run`")
     fig.add_argument(
@@ -108,6 +131,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _view(args)
     if args.command == "figures":
         return _figures(args)
+    if args.command == "reproduce":
+        return _reproduce(args)
     if args.command == "run" and args.video:
         args.overrides.append("output.video=true")
     try:
@@ -169,6 +194,47 @@ def _render(args: argparse.Namespace) -> int:
             f"video              {info.path} ({info.frames} frames, {info.size[0]}x{info.size[1]} at "
             f"{info.fps} fps, camera {info.camera}; rendered in {info.wall_time:.1f} s)"
         )
+    return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    import time
+
+    from hmas_mj import reproduce, studies
+    from hmas_mj.outputs import write_text
+    from hmas_mj.scenario import load_scenario
+
+    tables = sorted(set(args.tables or reproduce.TABLES))
+    if "2" in tables and args.seeds < 2:
+        print("hmas-mj: error: --seeds: need at least 2 seeds for a standard deviation", file=sys.stderr)
+        return 2
+    try:  # fail fast on a bad override, before any worker starts
+        for name in ("privacy_agent4", *(f"obstacle_{c}" for c in reproduce.OBSTACLE_CASES)):
+            load_scenario(reproduce.SCENARIOS_DIR / f"{name}.toml", args.overrides)
+    except ScenarioError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+
+    def run(jobs: list[tuple[str, tuple[str, ...]]], label: str) -> list[dict]:
+        t0 = time.perf_counter()
+        out = studies.run_many(jobs, args.workers, studies.progress_printer(label))
+        print(f"{label}: {len(jobs)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        return out
+
+    rows = reproduce.reproduce(tables, run, reproduce.SCENARIOS_DIR, args.seeds, args.overrides)
+    args.out.mkdir(parents=True, exist_ok=True)
+    md = reproduce.tables_markdown(rows)
+    write_text(args.out / "tables.md", md)
+    write_text(args.out / "tables.csv", reproduce.tables_csv(rows))
+    print(md)
+    print(f"written            {args.out / 'tables.md'}, {args.out / 'tables.csv'}")
+    if args.readme is not None:
+        try:
+            done = reproduce.update_readme(args.readme, rows)
+        except (ValueError, OSError) as e:
+            print(f"hmas-mj: error: {e}", file=sys.stderr)
+            return 2
+        print(f"README             {args.readme}: table(s) {', '.join(done)} replaced")
     return 0
 
 

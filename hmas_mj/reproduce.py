@@ -1,0 +1,215 @@
+"""``hmas-mj reproduce``: the paper's Tables I-III measured here, beside the paper's values.
+
+Each table is a set of normal runs of the shipped scenario files (with ``--set`` overrides), run in
+parallel over the machine's cores; every figure is one :class:`Row` (table, item, metric, measured,
+spread over seeds, paper value), written to ``DIR/tables.csv`` and as Markdown to ``DIR/tables.md``. The
+README's tables are the same Markdown, pasted between ``<!-- reproduce:tableN:begin/end -->`` markers
+by ``--readme README.md``.
+
+Scenarios (``scenarios/``):
+    Table I    privacy_agent4.toml (ipp masks, eavesdropper on ugv4, window 25-75 s)
+    Table II   privacy_agent4.toml at the paper's four loss levels, ``seeds`` seeds each
+    Table III  obstacle_{low_speed_crossing, medium_speed_cutin, high_speed_headon}.toml, with the
+               CLF-ECBF QP and, for contrast, with the barriers off (``controller.kind = "nominal"``)
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hmas_mj.studies import LOSS_LEVELS, PAPER_TABLES
+
+# The shipped scenario files: inside the installed package, or beside it in a source checkout.
+SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
+if not SCENARIOS_DIR.is_dir():
+    SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+TABLES = ("1", "2", "3")
+TITLES = {
+    "1": "Table I: privacy of the tapped agent (ugv4), errors against the private value it sent",
+    "2": "Table II: observation and formation RMSE under packet loss",
+    "3": "Table III: dynamic obstacles (true leader state; see docs/cyber_layer.md, Known problem)",
+}
+OBSTACLE_CASES = ("low_speed_crossing", "medium_speed_cutin", "high_speed_headon")
+
+# (jobs, label) -> metrics of each job, in order. A job is (scenario path, overrides).
+Runner = Callable[[list[tuple[str, tuple[str, ...]]], str], list[dict[str, Any]]]
+
+
+@dataclass(frozen=True)
+class Row:
+    """One measured figure beside the paper's (``paper`` is None where the paper gives none)."""
+
+    table: str
+    item: str
+    metric: str
+    unit: str
+    measured: float | None
+    std: float | None  # over seeds (None for a single run)
+    runs: int
+    paper: float | None
+
+
+def _stats(values: Sequence[float | None]) -> tuple[float | None, float | None]:
+    a = np.array([np.nan if v is None else v for v in values], float)
+    if not np.isfinite(a).all():
+        return None, None
+    return float(a.mean()), (float(a.std(ddof=1)) if a.size > 1 else None)
+
+
+def table_i(scenarios: Path, run: Runner, base: Sequence[str] = ()) -> list[Row]:
+    path = str(scenarios / "privacy_agent4.toml")
+    (m,) = run([(path, tuple(base))], "table 1")
+    p = m["privacy"]["against_private"]
+    paper = PAPER_TABLES["table_I_privacy_agent4"]
+    item = f"ipp, window {m['eval_window'][0]:g}-{m['eval_window'][1]:g} s"
+    return [
+        Row("1", item, "attacker RMSE", "m", p["attacker_rmse"], None, 1, paper["attacker_rmse_m"]),
+        Row("1", item, "legitimate neighbour RMSE", "m", p["neighbour_rmse"], None, 1,
+            paper["legitimate_neighbour_rmse_m"]),
+        Row("1", item, "maximum attacker error", "m", p["attacker_max"], None, 1,
+            paper["max_attacker_error_m"]),
+        Row("1", item, "privacy gain", "x", p["privacy_gain"], None, 1, paper["privacy_gain"]),
+    ]  # fmt: skip
+
+
+def table_ii(scenarios: Path, run: Runner, seeds: int = 10, base: Sequence[str] = ()) -> list[Row]:
+    path = str(scenarios / "privacy_agent4.toml")
+    jobs = [
+        (path, (*base, f"comms.loss_leader={ll}", f"comms.loss_follower={lf}", f"run.seed={s}"))
+        for ll, lf in LOSS_LEVELS.values()
+        for s in range(seeds)
+    ]
+    metrics = run(jobs, "table 2")
+    paper = PAPER_TABLES["table_II_packet_loss"]
+    rows = []
+    for i, (name, (ll, lf)) in enumerate(LOSS_LEVELS.items()):
+        block = metrics[i * seeds : (i + 1) * seeds]
+        item = f"{name} ({ll:.0%} / {lf:.0%})"
+        for metric, key, ref in (
+            ("observation RMSE", "observer_rmse", "observation_rmse_m"),
+            ("formation RMSE", "formation_rmse", "formation_rmse_m"),
+        ):
+            mean, std = _stats([m[key] for m in block])
+            rows.append(Row("2", item, metric, "m", mean, std, len(block), paper[name][ref]))
+        mean, _ = _stats([m["comms"]["measured_loss_follower"] for m in block])
+        rows.append(Row("2", item, "measured follower loss", "-", mean, None, len(block), lf))
+    return rows
+
+
+def table_iii(scenarios: Path, run: Runner, base: Sequence[str] = ()) -> list[Row]:
+    jobs = [(str(scenarios / f"obstacle_{c}.toml"), tuple(base)) for c in OBSTACLE_CASES]
+    jobs += [(p, (*o, "controller.kind=nominal")) for p, o in jobs]
+    metrics = run(jobs, "table 3")
+    paper = PAPER_TABLES["table_III_dynamic_obstacles"]
+    rows = []
+    for c, m, off in zip(OBSTACLE_CASES, metrics[:3], metrics[3:], strict=True):
+        ref = paper[c]
+        label = c.replace("_", " ").replace("cutin", "cut-in").replace("headon", "head-on")
+        item = f"{label} ({ref['speed_mps']:g} m/s)"
+        rows += [
+            Row("3", item, "min distance to the obstacle", "m", m["min_distance_obstacle"], None, 1,
+                ref["min_distance_m"]),
+            Row("3", item, "mean formation error", "m", m["formation_error_mean"], None, 1,
+                ref["avg_formation_error_m"]),
+            Row("3", item, "unsafe steps", "-", float(m["safety_violations"]), None, 1, 0.0),
+            Row("3", item, "barriers off: min distance", "m", off["min_distance_obstacle"], None, 1, None),
+            Row("3", item, "barriers off: unsafe steps", "-", float(off["safety_violations"]), None, 1, None),
+        ]  # fmt: skip
+    return rows
+
+
+def reproduce(
+    tables: Sequence[str],
+    run: Runner,
+    scenarios: Path,
+    seeds: int = 10,
+    base: Sequence[str] = (),
+) -> list[Row]:
+    """Rows of the chosen tables (``"1"``, ``"2"``, ``"3"``), in table order."""
+    unknown = sorted(set(tables) - set(TABLES))
+    if unknown:
+        raise ValueError(f"--table: unknown {', '.join(unknown)}; choose from {', '.join(TABLES)}")
+    rows: list[Row] = []
+    for t in TABLES:
+        if t in tables:
+            if t == "1":
+                rows += table_i(scenarios, run, base)
+            elif t == "2":
+                rows += table_ii(scenarios, run, seeds, base)
+            else:
+                rows += table_iii(scenarios, run, base)
+    return rows
+
+
+def _fmt(x: float | None, unit: str) -> str:
+    if x is None:
+        return "-"
+    if unit == "-" and float(x).is_integer():
+        return f"{int(x)}"
+    return f"{x:.4g}" if abs(x) < 1e4 else f"{x:.3e}"
+
+
+def markdown(rows: Sequence[Row], table: str) -> str:
+    """One table's Markdown: measured (+- std over seeds) beside the paper's value."""
+    sel = [r for r in rows if r.table == table]
+    if not sel:
+        return ""
+    runs = {r.runs for r in sel}
+    lines = [
+        f"**{TITLES[table]}** ({'/'.join(str(n) for n in sorted(runs))} run(s) per item)",
+        "",
+        "| item | metric | measured | paper |",
+        "| --- | --- | --- | --- |",
+    ]
+    for r in sel:
+        unit = "" if r.unit == "-" else f" [{r.unit}]"
+        value = _fmt(r.measured, r.unit)
+        if r.std is not None:
+            value += f" +- {r.std:.2g}"
+        lines.append(f"| {r.item} | {r.metric}{unit} | {value} | {_fmt(r.paper, r.unit)} |")
+    return "\n".join(lines)
+
+
+def tables_csv(rows: Sequence[Row]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(Row.__dataclass_fields__), lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if v is None else v) for k, v in asdict(r).items()})
+    return buf.getvalue()
+
+
+def tables_markdown(rows: Sequence[Row]) -> str:
+    return "\n\n".join(md for t in TABLES if (md := markdown(rows, t))) + "\n"
+
+
+def update_readme(readme: Path, rows: Sequence[Row]) -> list[str]:
+    """Replace each measured table's block between its markers in ``readme``; returns the tables done.
+
+    Raises ValueError naming the missing marker (nothing is written then).
+    """
+    text = readme.read_text()
+    done = []
+    for t in TABLES:
+        md = markdown(rows, t)
+        if not md:
+            continue
+        begin, end = f"<!-- reproduce:table{t}:begin -->", f"<!-- reproduce:table{t}:end -->"
+        pattern = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.S)
+        if not pattern.search(text):
+            raise ValueError(f"{readme}: no '{begin}' ... '{end}' block to put table {t} in")
+        text = pattern.sub(lambda _m, md=md, b=begin, e=end: f"{b}\n{md}\n{e}", text)
+        done.append(t)
+    from hmas_mj.outputs import write_text
+
+    write_text(readme, text)
+    return done

@@ -153,7 +153,7 @@ class Simulation:
         self._f_step = transition(A_f, self.dt)
         self.eta = np.array(scenario.leader.initial_state, dtype=float)
         self.f = np.array(
-            [formation_initial_state(scenario.formation.radius, a.phase) for a in scenario.agents]
+            [formation_initial_state(scenario.formation_radius(a), a.phase) for a in scenario.agents]
         )
         # Independent seeded streams (losses, mask noise, clocks, initial estimates): the same seed gives
         # the same run, and one stream's use does not shift another's.

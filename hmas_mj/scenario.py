@@ -91,6 +91,7 @@ class AgentConfig:
     input_limit: float
     drive: str | None
     initial_heading: float | None
+    formation_radius: float | None = None  # [m] this agent's ring (None: formation.radius)
 
 
 @dataclass(frozen=True)
@@ -238,6 +239,10 @@ class Scenario:
     @property
     def agent_names(self) -> tuple[str, ...]:
         return tuple(a.name for a in self.agents)
+
+    def formation_radius(self, agent: AgentConfig) -> float:
+        """[m] the radius of the agent's ring: its own ``formation_radius``, else ``formation.radius``."""
+        return self.formation.radius if agent.formation_radius is None else agent.formation_radius
 
     def to_dict(self) -> dict[str, Any]:
         """The fully resolved scenario as plain TOML-ready data (``None`` entries left out)."""
@@ -464,6 +469,7 @@ _AGENT = {
     "input_limit": _Field(_positive, 15.0),
     "drive": _Field(_one_of(UGV_DRIVES), None),
     "initial_heading": _Field(_number, None),
+    "formation_radius": _Field(_nonneg, None),
 }
 _GRAPH = {"edges": _Field(lambda v: v)}
 _OBSTACLE = {

@@ -178,7 +178,7 @@ def initial_heading(scenario: Scenario, agent: AgentConfig) -> float:
     if agent.initial_heading is not None:
         return agent.initial_heading
     _, _, lvx, lvy = scenario.leader.initial_state
-    b, w = scenario.formation.radius, scenario.formation.omega
+    b, w = scenario.formation_radius(agent), scenario.formation.omega
     vx = lvx + b * w * math.cos(agent.phase)
     vy = lvy - b * w * math.sin(agent.phase)
     return math.atan2(vy, vx) if math.hypot(vx, vy) > 1e-9 else 0.0

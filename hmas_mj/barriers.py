@@ -72,6 +72,7 @@ class BarrierRows:
         a: (m, 2) row coefficients on u_i.
         b: (m,) right-hand side.
         h: (m,) barrier value |dp|^2 - D^2 [m^2].
+        slot: (m,) each row's place among its agent's barrier rows in the QP (None: not placed).
     """
 
     agent: np.ndarray
@@ -79,6 +80,7 @@ class BarrierRows:
     a: np.ndarray
     b: np.ndarray
     h: np.ndarray
+    slot: np.ndarray | None = None
 
     @staticmethod
     def empty() -> BarrierRows:

@@ -40,6 +40,7 @@ import numpy as np
 from hmas_mj.agents import PlatformGroup, UavGroup
 from hmas_mj.barriers import BarrierRows, dot2, ecbf_gains, psi_functions, uav_rows, ugv_rows
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
+from hmas_mj.neighbours import NeighbourRows
 from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpLayout, QpResult, reference_is_optimal
 from hmas_mj.scenario import Scenario
 from hmas_mj.scene import Scene
@@ -221,39 +222,26 @@ class QpController:
             self._tilt_A[:, 2 * axis, axis] = self.F[:, axis]
             self._tilt_A[:, 2 * axis + 1, axis] = -self.F[:, axis]
         self._tilt_reach = np.abs(self._tilt_A).sum(axis=2) * self.u_max[:, None]
-        # Candidate rows, fixed for the scene: same-layer agent pairs (i != j) and concerning obstacles.
-        # "Other" bodies index an extended table: agents 0..N-1, then obstacles N..N+K-1.
+        # Barrier rows: same-layer agents (i != j) and concerning obstacles within the sensing radius,
+        # found each step by a spatial query; each body keeps its row slot while in range. "Other"
+        # bodies index an extended table: agents 0..N-1, then obstacles N..N+K-1.
         D = scene.safe_distances
-        ii, jj = np.nonzero(np.isfinite(D))
         Do = scene.obstacle_safe_distances
         oi, ok = np.nonzero(np.isfinite(Do))
         self.obs_i, self.obs_k, self.obs_D = oi, ok, Do[oi, ok]
-        agent = np.concatenate([ii, oi])
-        other = np.concatenate([jj, n + ok])
-        dist = np.concatenate([D[ii, jj], Do[oi, ok]])
-        share = np.concatenate([self.u_max[ii] / (self.u_max[ii] + self.u_max[jj]), np.ones(oi.size)])
-        is_obs = np.concatenate([np.zeros(ii.size, bool), np.ones(oi.size, bool)])
-        uav = self.is_uav[agent]
-        # UAV rows first, then UGV rows: the layout order of every step.
-        order = np.concatenate([np.nonzero(uav)[0], np.nonzero(~uav)[0]])
-        self.row_agent, self.row_other = agent[order], other[order]
-        self.row_D, self.row_share, self.row_obs = dist[order], share[order], is_obs[order]
-        self.n_uav_rows = int(uav.sum())
-        nu = self.n_uav_rows
-        K4 = np.where(
-            self.row_obs[:nu, None], ecbf_gains(c.ecbf_poles_uav_obstacle), ecbf_gains(c.ecbf_poles_uav)
+        self._D_ext = np.concatenate([D, Do], axis=1)  # (N, N + K) safe distance of each (agent, body)
+        # d_ij = u_i_max / (u_i_max + u_j_max) splits a pair's condition (26)-(27); 1 for an obstacle.
+        self._share = np.concatenate(
+            [self.u_max[:, None] / (self.u_max[:, None] + self.u_max[None, :]), np.ones(Do.shape)], axis=1
         )
-        K2 = np.where(
-            self.row_obs[nu:, None], ecbf_gains(c.ecbf_poles_ugv_obstacle), ecbf_gains(c.ecbf_poles_ugv)
-        )
-        self.K4, self.K2 = K4, K2
-        P4 = np.where(self.row_obs[:nu, None], c.ecbf_poles_uav_obstacle, c.ecbf_poles_uav)
-        P2 = np.where(self.row_obs[nu:, None], c.ecbf_poles_ugv_obstacle, c.ecbf_poles_ugv)
-        self.P4, self.P2 = np.asarray(P4, float), np.asarray(P2, float)
-        self._far_before = np.ones(self.row_agent.size, dtype=bool)
+        self.neighbours = NeighbourRows(D, Do, c.sensing_radius, c.max_barrier_rows)
+        self._K4 = (ecbf_gains(c.ecbf_poles_uav), ecbf_gains(c.ecbf_poles_uav_obstacle))
+        self._K2 = (ecbf_gains(c.ecbf_poles_ugv), ecbf_gains(c.ecbf_poles_ugv_obstacle))
+        self._P4 = (np.asarray(c.ecbf_poles_uav, float), np.asarray(c.ecbf_poles_uav_obstacle, float))
+        self._P2 = (np.asarray(c.ecbf_poles_ugv, float), np.asarray(c.ecbf_poles_ugv_obstacle, float))
         self.psi_checks = 0  # rows that came into sensing range
         self.psi_negative = 0  # ... with some psi_k < 0 there (the barrier may then be violated)
-        self.layout = QpLayout(self.row_agent, self.is_uav)
+        self.layout = QpLayout(self.neighbours.capacity, self.is_uav)
         self.qps = [AgentQp(int(r), c.qp_tolerance) for r in self.layout.capacity]
         self.offset = np.zeros((n, 2))
         self.offset_rate = np.zeros((n, 2))
@@ -261,10 +249,17 @@ class QpController:
     # ---- per-step pieces ----------------------------------------------------------------------------
 
     def barrier_rows(self, s: Sensing) -> BarrierRows:
-        """Every candidate ECBF row of this step, in layout order; rows out of sensing range are neutral."""
+        """This step's ECBF rows: every same-layer agent and concerning obstacle in sensing range."""
         n = self.n
         G = np.array([self.g_accel, -self.g_accel])
         ob = s.obstacles
+        cand = self.neighbours.query(s.p, ob[:, 0])
+        # UAV rows first, then UGV rows (each block has its own formulas); (agent, other) order within.
+        uav_row = self.is_uav[cand.agent]
+        order = np.argsort(~uav_row, kind="stable")
+        i, o, entering = cand.agent[order], cand.other[order], cand.entering[order]
+        nu = int(uav_row.sum())
+        is_obs = o >= n
         # The extended body table: what each "other" contributes to the relative motion. A neighbour
         # UAV's acceleration and jerk are G theta_j, G q_j; its input is its own share, so its snap is
         # left out, as is a neighbour UGV's acceleration. Obstacles contribute their scripted motion.
@@ -273,50 +268,46 @@ class QpController:
         acc = np.concatenate([G * s.theta, ob[:, 2]])
         jerk = np.concatenate([G * s.q, ob[:, 3]])
         snap = np.concatenate([np.zeros((n, 2)), ob[:, 4]])
-        i, o, nu = self.row_agent, self.row_other, self.n_uav_rows
         dp = P[i] - P[o]
         dv = V[i] - V[o]
+        dist = self._D_ext[i, o]
+        share = self._share[i, o]
         a = np.empty((i.size, 2))
         b = np.empty(i.size)
         h = np.empty(i.size)
+        H4 = H2 = None
         if nu:
             iu, ou = i[:nu], o[:nu]
-            a[:nu], b[:nu], H = uav_rows(
+            K4 = np.where(is_obs[:nu, None], self._K4[1], self._K4[0])
+            a[:nu], b[:nu], H4 = uav_rows(
                 dp[:nu],
                 dv[:nu],
                 G * s.theta[iu] - acc[ou],
                 G * s.q[iu] - jerk[ou],
                 -snap[ou],
                 self.GF[iu],
-                self.row_D[:nu],
-                self.K4,
-                self.row_share[:nu],
+                dist[:nu],
+                K4,
+                share[:nu],
             )
-            h[:nu] = H[:, 0]
-            H4 = H
+            h[:nu] = H4[:, 0]
         if i.size > nu:
-            a[nu:], b[nu:], H = ugv_rows(
-                dp[nu:],
-                dv[nu:],
-                -acc[o[nu:]],
-                self.row_D[nu:],
-                self.K2,
-                self.row_share[nu:],
-            )
-            h[nu:] = H[:, 0]
-            H2 = H
-        far = dot2(dp, dp) > self.cfg.sensing_radius**2
-        a[far], b[far], h[far] = 0.0, 1.0, np.inf
+            K2 = np.where(is_obs[nu:, None], self._K2[1], self._K2[0])
+            a[nu:], b[nu:], H2 = ugv_rows(dp[nu:], dv[nu:], -acc[o[nu:]], dist[nu:], K2, share[nu:])
+            h[nu:] = H2[:, 0]
         # Errata 17: the ECBF keeps h >= 0 only from states where every psi_k >= 0. Check each row
         # when it comes into sensing range (rare, so the hot path pays one comparison).
-        entering = ~far & self._far_before
         for r in np.nonzero(entering)[0]:
-            # UAV rows come first in the layout, then UGV rows (each block has its own H and poles).
-            H_row, poles = (H4[r], self.P4[r]) if r < nu else (H2[r - nu], self.P2[r - nu])
+            if r < nu:
+                H_row, poles = H4[r], self._P4[int(is_obs[r])]
+            else:
+                H_row, poles = H2[r - nu], self._P2[int(is_obs[r])]
             self.psi_checks += 1
             self.psi_negative += int(np.any(psi_functions(H_row[None], poles)[0] < 0))
-        self._far_before = far
-        return BarrierRows(i, o, a, b, h)
+        keep, slot = self.neighbours.assign(i, o, h)
+        if not keep.all():
+            i, o, a, b, h = i[keep], o[keep], a[keep], b[keep], h[keep]
+        return BarrierRows(i, o, a, b, h, slot)
 
     def tilt_rows(self, s: Sensing) -> tuple[np.ndarray, np.ndarray]:
         """Relative-degree-2 tilt limits per UAV axis (errata 13): F u <= a (th_max - th) - b q, mirrored.
@@ -459,8 +450,9 @@ class QpController:
             solve = np.ones(n, dtype=bool)
         if solve.any():
             batch = self.layout.fill(
-                self.w1, self.w2, u_ref, clf_a, clf_b, rows.a, rows.b, tilt_a, tilt_b, self.u_max
-            )
+                self.w1, self.w2, u_ref, clf_a, clf_b, rows.agent, rows.slot, rows.a, rows.b, tilt_a,
+                tilt_b, self.u_max,
+            )  # fmt: skip
             if self.cfg.qp_fast_path:
                 solve &= ~reference_is_optimal(batch, u_ref)
             for i in np.nonzero(solve)[0]:

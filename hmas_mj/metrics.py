@@ -43,30 +43,35 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     obs_err = np.linalg.norm(tr["estimates"][:, :, :2] - tr["leader"][:, None, :2], axis=2)
     ew = err[window]
 
-    # Agent-agent (same layer) and agent-obstacle distances with their safe distances.
+    # Agent-agent (same layer) and agent-obstacle distances with their safe distances, a block of steps
+    # at a time: (steps, N, N) at once would need gigabytes for a team of hundreds.
     D = scene.safe_distances
-    margins: list[np.ndarray] = []
-    min_agents = None
-    if steps and np.isfinite(D).any():
-        dist = _pair_distances(p, p)
-        mask = np.isfinite(D)
-        pair = dist[:, mask]
-        min_agents = float(pair.min())
-        margins.append(pair - D[mask])
-    min_obstacle = None
     Do = scene.obstacle_safe_distances
-    if steps and Do.size and np.isfinite(Do).any():
-        dist = _pair_distances(p, tr["obstacle_positions"][:, :, :2])
-        mask = np.isfinite(Do)
-        pair = dist[:, mask]
-        min_obstacle = float(pair.min())
-        margins.append(pair - Do[mask])
-    if margins:
-        margin = np.concatenate(margins, axis=1)  # (T, pairs)
-        worst = float(margin.min())
-        violations = int(np.count_nonzero((margin < -SAFETY_TOLERANCE).any(axis=1)))
-    else:
-        worst, violations = None, 0
+    obstacles = tr["obstacle_positions"][:, :, :2]
+    pair_mask = np.isfinite(D)
+    obs_mask = np.isfinite(Do) if Do.size else np.zeros(Do.shape, bool)
+    min_agents = min_obstacle = worst = None
+    violations = 0
+    if steps and (pair_mask.any() or obs_mask.any()):
+        block = max(1, 2_000_000 // max(1, pair_mask.sum() + obs_mask.sum()))
+        lo_a, lo_o, lo_m = np.inf, np.inf, np.inf
+        for k in range(0, steps, block):
+            sl = slice(k, k + block)
+            parts = []
+            if pair_mask.any():
+                pair = _pair_distances(p[sl], p[sl])[:, pair_mask]
+                lo_a = min(lo_a, float(pair.min()))
+                parts.append(pair - D[pair_mask])
+            if obs_mask.any():
+                pair = _pair_distances(p[sl], obstacles[sl])[:, obs_mask]
+                lo_o = min(lo_o, float(pair.min()))
+                parts.append(pair - Do[obs_mask])
+            margin = np.concatenate(parts, axis=1)  # (block, pairs)
+            lo_m = min(lo_m, float(margin.min()))
+            violations += int(np.count_nonzero((margin < -SAFETY_TOLERANCE).any(axis=1)))
+        min_agents = lo_a if pair_mask.any() else None
+        min_obstacle = lo_o if obs_mask.any() else None
+        worst = lo_m
 
     u_inf = np.abs(tr["inputs"]).max(axis=2) if steps else np.zeros((0, len(names)))
     metrics: dict[str, Any] = {
@@ -95,6 +100,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "qp": _qp_metrics(tr),
         "ecbf_rows_entering_range": result.extra.get("psi_checks", 0),
         "ecbf_rows_entering_with_negative_psi": result.extra.get("psi_negative", 0),
+        "barrier_rows_dropped": result.extra.get("barrier_rows_dropped", 0),
         "ugv_torque_saturated_substeps": result.extra.get("ugv_torque_saturated_substeps", 0),
         "ugv_traction_control_substeps": result.extra.get("ugv_traction_control_substeps", 0),
     }

@@ -70,27 +70,20 @@ class QpBatch:
 
 
 class QpLayout:
-    """Where each row of each agent's QP lives: fixed for a scene, so the arrays are reused every step.
+    """Where each row of each agent's QP lives; the sizes are fixed for a scene, so solvers are reused.
 
-    Row 0 is the CLF row; then the agent's candidate barrier rows in the order given; then, for a UAV,
-    its four tilt rows. A candidate row out of sensing range is filled neutral (0 <= 1).
+    Row 0 is the CLF row; rows 1..capacity_i hold the agent's barrier rows (their slots, given each step:
+    a body keeps its slot while it stays in range, see :mod:`hmas_mj.neighbours`); then, for a UAV, its
+    four tilt rows. A slot with no row this step is neutral (0 <= 1).
     """
 
-    def __init__(self, row_agent: np.ndarray, is_uav: np.ndarray):
+    def __init__(self, barrier_capacity: np.ndarray, is_uav: np.ndarray):
         n = is_uav.size
-        self.row_agent = np.asarray(row_agent, dtype=int)
-        counts = np.bincount(self.row_agent, minlength=n)
-        self.capacity = 1 + counts + 4 * is_uav.astype(int)
+        self.barrier_capacity = np.asarray(barrier_capacity, dtype=int)
+        self.capacity = 1 + self.barrier_capacity + 4 * is_uav.astype(int)
         R = int(self.capacity.max())
-        order = np.argsort(self.row_agent, kind="stable")
-        slot = np.empty(self.row_agent.size, dtype=int)
-        first = np.searchsorted(self.row_agent[order], self.row_agent[order])
-        slot[order] = 1 + np.arange(self.row_agent.size) - first
-        self.row_slot = slot
         self.uav = np.nonzero(is_uav)[0]
-        self.tilt_slot = (1 + counts[self.uav])[:, None] + np.arange(4)
-        self.barrier = np.zeros((n, R), dtype=bool)
-        self.barrier[self.row_agent, self.row_slot] = True
+        self.tilt_slot = (1 + self.barrier_capacity[self.uav])[:, None] + np.arange(4)
         self.shape = (n, R)
 
     def fill(
@@ -100,6 +93,8 @@ class QpLayout:
         u_ref: np.ndarray,
         clf_a: np.ndarray,
         clf_b: np.ndarray,
+        row_agent: np.ndarray,
+        row_slot: np.ndarray,
         row_a: np.ndarray,
         row_b: np.ndarray,
         tilt_a: np.ndarray,
@@ -111,7 +106,8 @@ class QpLayout:
         Args:
             u_ref: (N, 2) the objective's target input (u_nom for ``filter``, 0 for ``paper``).
             clf_a, clf_b: (N, 2), (N,) the CLF rows clf_a^T u - delta <= clf_b.
-            row_a, row_b: (m, 2), (m,) the candidate barrier rows a^T u <= b, in layout order.
+            row_agent, row_slot: (m,) each barrier row's agent and its slot (0-based, < its capacity).
+            row_a, row_b: (m, 2), (m,) the barrier rows a^T u <= b.
             tilt_a, tilt_b: (N, 4, 2), (N, 4) tilt rows (used for UAVs).
             u_max: (N,) box bounds on u.
         """
@@ -127,8 +123,10 @@ class QpLayout:
         A[:, 0, 1] = clf_a[:, 1] / scale
         A[:, 0, 2] = -1.0
         b[:, 0] = clf_b / scale
-        A[self.row_agent, self.row_slot, :2] = row_a
-        b[self.row_agent, self.row_slot] = row_b
+        A[row_agent, row_slot + 1, :2] = row_a
+        b[row_agent, row_slot + 1] = row_b
+        barrier = np.zeros((n, R), dtype=bool)
+        barrier[row_agent, row_slot + 1] = True
         if self.uav.size:
             A[self.uav[:, None], self.tilt_slot, :2] = tilt_a[self.uav]
             b[self.uav[:, None], self.tilt_slot] = tilt_b[self.uav]
@@ -145,7 +143,7 @@ class QpLayout:
         ub = np.full((n, 3), _BIG)
         lb[:, 0] = lb[:, 1] = -u_max
         ub[:, 0] = ub[:, 1] = u_max
-        return QpBatch(H, g, A, b, lb, ub, self.barrier, self.capacity, raw_a, raw_b)
+        return QpBatch(H, g, A, b, lb, ub, barrier, self.capacity, raw_a, raw_b)
 
 
 def assemble(
@@ -162,9 +160,14 @@ def assemble(
     is_uav: np.ndarray,
     u_max: np.ndarray,
 ) -> QpBatch:
-    """One-off :class:`QpLayout` + :meth:`QpLayout.fill` (for tests and scripts)."""
-    layout = QpLayout(row_agent, is_uav)
-    return layout.fill(w1, w2, u_ref, clf_a, clf_b, row_a, row_b, tilt_a, tilt_b, u_max)
+    """One-off :class:`QpLayout` + :meth:`QpLayout.fill`, rows in slot order per agent (tests, scripts)."""
+    row_agent = np.asarray(row_agent, dtype=int)
+    counts = np.bincount(row_agent, minlength=is_uav.size)
+    order = np.argsort(row_agent, kind="stable")
+    slot = np.empty(row_agent.size, dtype=int)
+    slot[order] = np.arange(row_agent.size) - np.searchsorted(row_agent[order], row_agent[order])
+    layout = QpLayout(counts, is_uav)
+    return layout.fill(w1, w2, u_ref, clf_a, clf_b, row_agent, slot, row_a, row_b, tilt_a, tilt_b, u_max)
 
 
 def reference_is_optimal(batch: QpBatch, u_ref: np.ndarray, tol: float = 1e-12) -> np.ndarray:

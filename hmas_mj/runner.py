@@ -314,6 +314,7 @@ class Simulation:
             "effective_input_limits": self.effective_input_limits(),
             "psi_checks": getattr(self.controller, "psi_checks", 0),
             "psi_negative": getattr(self.controller, "psi_negative", 0),
+            "barrier_rows_dropped": getattr(getattr(self.controller, "neighbours", None), "dropped", 0),
         }
 
     def step(self) -> None:

@@ -152,6 +152,7 @@ class ControllerConfig:
     safe_distance_agents: float
     obstacle_margin: float
     sensing_radius: float
+    max_barrier_rows: int  # barrier rows an agent's QP holds; beyond, the largest h are left out
     anti_windup: bool
     tilt_limit: bool
     tilt_max: float
@@ -509,6 +510,7 @@ _CONTROLLER = {
     "safe_distance_agents": _Field(_positive, 2.0),
     "obstacle_margin": _Field(_nonneg, 2.5),
     "sensing_radius": _Field(_positive, 25.0),
+    "max_barrier_rows": _Field(_positive_int, 32),
     "anti_windup": _Field(_boolean, True),
     "tilt_limit": _Field(_boolean, True),
     "tilt_max": _Field(_positive, 0.35),

@@ -184,7 +184,9 @@ def test_raw_row_precheck_never_claims_more_than_the_exact_test() -> None:
         u_ref = rng.normal(scale=2.0, size=(6, 2))
         clf_a, clf_b = rng.normal(size=(6, 2)), rng.normal(size=6)
         cheap = c._reference_feasible(u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
-        batch = c.layout.fill(1.0, 1000.0, u_ref, clf_a, clf_b, rows.a, rows.b, tilt_a, tilt_b, c.u_max)
+        batch = c.layout.fill(
+            1.0, 1000.0, u_ref, clf_a, clf_b, rows.agent, rows.slot, rows.a, rows.b, tilt_a, tilt_b, c.u_max
+        )
         exact = reference_is_optimal(batch, u_ref)
         assert np.all(exact[cheap])
         agree += int(np.sum(cheap == exact))

@@ -71,6 +71,24 @@ def _parser() -> argparse.ArgumentParser:
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
         help="override applied to every run (e.g. a shorter run.duration for a quick look)",
     )  # fmt: skip
+    ben = sub.add_parser("bench", help="time per step by phase, against the bare physics + solver loop")
+    ben.add_argument("scenario", nargs="?", type=Path, default=None, help="default: the paper scenario")
+    ben.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override a scenario key (repeatable)",
+    )  # fmt: skip
+    ben.add_argument("--no-recording", action="store_true", help="leave out the run.rrd timing")
+    ben.add_argument(
+        "--peer",
+        action="store_true",
+        help="also the six-agent controller through cvxpy (needs hmas-mj[bench])",
+    )
+    ben.add_argument("--peer-steps", type=_positive_int, default=300, help="control steps of --peer")
+    ben.add_argument(
+        "--scaling", action="store_true",
+        help="bench scenarios/swarm_{16,64,256}.toml each in its own process (with --set applied)",
+    )  # fmt: skip
+    ben.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     fig = sub.add_parser("figures", help="(re)draw a finished run's figures into DIR/figures")
     fig.add_argument("run_dir", type=Path, help="a folder written by `hmas-mj run`")
     fig.add_argument(
@@ -133,6 +151,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _figures(args)
     if args.command == "reproduce":
         return _reproduce(args)
+    if args.command == "bench":
+        return _bench(args)
     if args.command == "run" and args.video:
         args.overrides.append("output.video=true")
     try:
@@ -235,6 +255,59 @@ def _reproduce(args: argparse.Namespace) -> int:
             print(f"hmas-mj: error: {e}", file=sys.stderr)
             return 2
         print(f"README             {args.readme}: table(s) {', '.join(done)} replaced")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    import json
+
+    from hmas_mj import bench
+    from hmas_mj.reproduce import SCENARIOS_DIR
+    from hmas_mj.scenario import load_scenario
+
+    path = args.scenario or SCENARIOS_DIR / "paper_formation.toml"
+    try:
+        load_scenario(path, args.overrides)
+    except ScenarioError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    out: dict = {}
+    if args.scaling:
+        rows = bench.scaling([SCENARIOS_DIR / f"swarm_{n}.toml" for n in (16, 64, 256)], args.overrides)
+        print(bench.scaling_report(rows))
+        out["scaling"] = rows
+    else:
+        r = bench.bench(path, args.overrides, recording=not args.no_recording)
+        print(bench.report(r))
+        print(f"  peak RSS       {bench.peak_rss_mib():9.0f} MiB")
+        out["bench"] = r.as_dict()
+    if args.peer:
+        from hmas_mj.cvxpy_qp import MissingExtraError, compare
+
+        try:
+            peer = compare(SCENARIOS_DIR / "paper_formation.toml", steps=args.peer_steps)
+        except MissingExtraError as e:
+            print(f"hmas-mj: error: {e}", file=sys.stderr)
+            return 2
+        runs, ratio = peer["runs"], peer["ratio"]
+        print(
+            f"peer (cvxpy {peer['cvxpy_version']}, {peer['solver']}), paper scenario, {peer['steps']} steps:"
+        )
+        for way in ("shipped", "proxsuite", "cvxpy"):
+            print(
+                f"  {way:<10} controller {runs[way]['median_us']:9.1f} us median, "
+                f"{runs[way]['mean_us']:9.1f} us mean per step"
+            )
+        for way in ("shipped", "proxsuite"):
+            print(
+                f"  cvxpy / {way:<10} {ratio[way]['median']:6.1f}x (median)  "
+                f"{ratio[way]['mean']:6.1f}x (mean)"
+            )
+        out["peer"] = peer
+    if args.json is not None:
+        from hmas_mj.outputs import write_text
+
+        write_text(args.json, json.dumps(out, indent=2, default=float) + "\n")
     return 0
 
 

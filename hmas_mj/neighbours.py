@@ -8,7 +8,9 @@ has slots, the rows with the smallest barrier values h are kept and the others d
 (counted in ``dropped``); with the default capacity a six-agent team never drops a row.
 
 The query costs O(N log N) per step (scipy's ``cKDTree`` per layer) instead of O(N^2) candidate rows, so
-a team's barrier work grows with the number of neighbours in range, not with the square of its size.
+a team's barrier work grows with the number of neighbours in range, not with the square of its size. A
+layer of at most ``BRUTE_FORCE_LAYER`` agents tests all its pairs in one array operation instead (cheaper
+than building a tree at that size); both give the same set of rows.
 """
 
 from __future__ import annotations
@@ -28,6 +30,9 @@ class Candidates:
     agent: np.ndarray
     other: np.ndarray
     entering: np.ndarray  # bool: the body was not in range at the previous step
+
+
+BRUTE_FORCE_LAYER = 24  # layers up to this size test all pairs instead of building a k-d tree
 
 
 class NeighbourRows:
@@ -58,6 +63,15 @@ class NeighbourRows:
             members = np.union1d(members, [i])
             seen[members] = True
             self.layers.append(members)
+        # Small layers: every pair's distance in one array operation beats building a tree each step.
+        self._pairs = []
+        for members in self.layers:
+            if members.size <= BRUTE_FORCE_LAYER:
+                a, b = np.nonzero(pairs[np.ix_(members, members)])
+                self._pairs.append((members[a], members[b]))
+        self._pair_i = np.concatenate([a for a, _ in self._pairs]) if self._pairs else np.zeros(0, int)
+        self._pair_o = np.concatenate([b for _, b in self._pairs]) if self._pairs else np.zeros(0, int)
+        self._tree_layers = [m for m in self.layers if m.size > BRUTE_FORCE_LAYER]
         self.obs_i, self.obs_k = np.nonzero(concerned)
         self.slot = np.full((n, n + k), -1, dtype=np.int32)  # slot of (agent, body), -1: none
         self.used = np.zeros((n, max(1, int(self.capacity.max(initial=0)))), dtype=bool)
@@ -70,9 +84,12 @@ class NeighbourRows:
         """Rows in range for agent positions p (N, 2) and obstacle positions (K, 2), UAV/UGV order kept
         by the caller. Sorted by (agent, other)."""
         ai, oi = [], []
-        for members in self.layers:
-            if members.size < 2:
-                continue
+        if self._pair_i.size:
+            d = p[self._pair_i] - p[self._pair_o]
+            near = dot2(d, d) <= self._r2
+            ai.append(self._pair_i[near])
+            oi.append(self._pair_o[near])
+        for members in self._tree_layers:
             tree = cKDTree(p[members])
             # A hair wider than the radius, then the exact test every other part of the controller uses.
             pr = tree.query_pairs(self.radius * (1 + 1e-9), output_type="ndarray")
@@ -112,6 +129,8 @@ class NeighbourRows:
             keep[worst] = False
             self.dropped += worst.size
         agent, other = agent[keep], other[keep]
+        if np.array_equal(agent, self.prev_agent) and np.array_equal(other, self.prev_other):
+            return keep, self.slot[agent, other].astype(int)  # the usual step: nobody came or went
         # Release the slots of bodies that left range (or were dropped).
         now = np.zeros((self.n, self.n + self.k), dtype=bool) if self.prev_agent.size else None
         if now is not None:

@@ -197,6 +197,8 @@ class Simulation:
             run.n_steps, self.n_agents, len(scenario.obstacles), self.channel.sender.size, self.model.nq
         )
         self.k = 0
+        self._phases = tuple(getattr(self, f"_{name}") for name in self.PHASES)
+        self.phase_times: np.ndarray | None = None
         self._obstacles = np.zeros((len(scenario.obstacles), 5, 2))
         self._move_obstacles(0.0)
 
@@ -317,16 +319,26 @@ class Simulation:
             "barrier_rows_dropped": getattr(getattr(self.controller, "neighbours", None), "dropped", 0),
         }
 
+    PHASES = ("read_state", "comms", "observe", "control", "actuate", "physics", "record")
+
+    def enable_phase_timing(self) -> np.ndarray:
+        """Accumulate wall time [s] per phase (in ``PHASES`` order) into the returned array, from now on."""
+        self.phase_times = np.zeros(len(self.PHASES))
+        return self.phase_times
+
     def step(self) -> None:
         """Advance one control step through every phase."""
         snap = StepSnapshot(k=self.k, t=self.k * self.dt, eta=self.eta, f=self.f)
-        self._read_state(snap)
-        self._comms(snap)
-        self._observe(snap)
-        self._control(snap)
-        self._actuate(snap)
-        self._physics(snap)
-        self._record(snap)  # the snapshot: the state at t_k and the input applied over [t_k, t_k+1)
+        if self.phase_times is None:
+            for phase in self._phases:
+                phase(snap)
+        else:
+            clock, acc = time.perf_counter, self.phase_times
+            for j, phase in enumerate(self._phases):
+                t0 = clock()
+                phase(snap)
+                acc[j] += clock() - t0
+        # (record, last: the snapshot holds the state at t_k and the input applied over [t_k, t_k+1))
         self.eta = self._eta_step @ self.eta
         self.f = self.f @ self._f_step.T
         self.k += 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hmas_mj.neighbours import NeighbourRows
 
@@ -32,12 +33,13 @@ def _brute(p: np.ndarray, ob: np.ndarray, D: np.ndarray, Do: np.ndarray, r: floa
     return out
 
 
-def test_query_finds_exactly_the_pairs_in_range() -> None:
+@pytest.mark.parametrize("sizes", [(30, 25), (10, 7), (40, 5)])  # k-d tree, all pairs, one of each
+def test_query_finds_exactly_the_pairs_in_range(sizes: tuple[int, int]) -> None:
     rng = np.random.default_rng(3)
-    D, Do = _layers(30, 25, 4)
+    D, Do = _layers(*sizes, 4)
     nb = NeighbourRows(D, Do, radius=6.0, max_rows=200)
     for _ in range(5):
-        p = rng.uniform(-20, 20, size=(55, 2))
+        p = rng.uniform(-20, 20, size=(sum(sizes), 2))
         ob = rng.uniform(-20, 20, size=(4, 2))
         c = nb.query(p, ob)
         got = set(zip(c.agent.tolist(), c.other.tolist(), strict=True))

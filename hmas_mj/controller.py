@@ -193,7 +193,7 @@ class Sensing:
 
 
 class QpController:
-    """The CLF-ECBF QP controller (44) with ProxSuite, one warm-started QP object per agent."""
+    """The CLF-ECBF QP controller (44) with ProxSuite, one kept QP object per agent."""
 
     def __init__(self, scenario: Scenario, scene: Scene, groups: list[PlatformGroup]):
         self.sc = scenario

@@ -1,4 +1,4 @@
-"""The agents' CLF-ECBF QPs: assembled together as arrays, solved by kept, warm-started ProxSuite objects.
+"""The agents' CLF-ECBF QPs: assembled together as arrays, solved by kept ProxSuite objects.
 
 Decision variables per agent x = (u_1, u_2, delta) [+ sigma in the fallback]:
 
@@ -13,7 +13,11 @@ are not in use this step are neutral (0 <= 1), so the ProxSuite objects are neve
 
 Solver hygiene: every inequality row is scaled to unit norm before it reaches ProxSuite (a feasible but
 badly scaled 3-variable problem has been seen reported PRIMAL_INFEASIBLE), the returned status is read
-every solve, and a "solved" answer is checked against the rows it must satisfy. A warm start can still
+every solve, and a "solved" answer is checked against the rows it must satisfy. Each solve starts cold
+(``NO_INITIAL_GUESS``) on the kept object: with ProxSuite 0.8's ``WARM_START_WITH_PREVIOUS_RESULT`` a
+box-constrained problem after ``update()`` was reported solved about 0.3% inside an active box bound
+(a UGV at 2.690 of its 2.699 m/s^2), which also hid the saturation from the anti-windup; cold starts
+reach the bound and cost 4-8 iterations instead of 2-4, about the same time. A solve can still
 report a feasible problem infeasible; such a solve is retried once on a fresh object.
 
 Exact fast path: when the objective's unconstrained minimiser (u_ref, delta = 0) already satisfies every
@@ -178,7 +182,7 @@ def reference_is_optimal(batch: QpBatch, u_ref: np.ndarray, tol: float = 1e-12) 
 
 
 class _Solver:
-    """A kept ProxSuite dense QP of fixed size, updated and warm-started every call."""
+    """A kept ProxSuite dense QP of fixed size, updated every call and solved from a cold start."""
 
     def __init__(self, nx: int, rows: int, tolerance: float):
         self.nx, self.rows, self.tolerance = nx, rows, tolerance
@@ -195,7 +199,7 @@ class _Solver:
         s.eps_rel = 0.0
         s.max_iter = 200
         s.verbose = False
-        s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        s.initial_guess = proxqp.InitialGuess.NO_INITIAL_GUESS  # see the module docstring
         return qp
 
     def solve(
@@ -209,7 +213,7 @@ class _Solver:
             self.qp.update(g=g, C=C, u=u, l_box=lb, u_box=ub, update_preconditioner=False)
         x, ok, iters, z = self._run(C, u, lb, ub)
         if not ok:
-            # A warm start from another step's preconditioner can report a feasible problem infeasible:
+            # A solve with another step's preconditioner can report a feasible problem infeasible:
             # retry once with a new object (fresh preconditioner, cold start) before calling it infeasible.
             self.retries += 1
             self.qp = self._new()

@@ -82,14 +82,12 @@ def test_batches_from_a_real_run_agree_with_proxsuite(captured) -> None:
     assert len(captured) == 10 and at_bound > 0  # the window has inputs on the box bound
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="proxsuite 0.8.0: a warm-started box-constrained dense QP (WARM_START_WITH_PREVIOUS_RESULT) "
-    "stops ~0.3 % inside an active box bound after update() (a plain proxsuite script shows it too; "
-    "possibly the box-scaling reset of Simple-Robotics/proxsuite PR #477)",
-)
-def test_warm_started_proxsuite_agrees_with_cvxpy_on_a_real_run(captured) -> None:
-    """The controller's use: one kept AgentQp per agent, fed the batches in step order."""
+def test_kept_proxsuite_objects_agree_with_cvxpy_on_a_real_run(captured) -> None:
+    """The controller's use: one kept AgentQp per agent, fed the batches in step order.
+
+    With ProxSuite 0.8's warm start (WARM_START_WITH_PREVIOUS_RESULT) this failed: answers stopped about
+    0.3% inside an active box bound after update(); the solvers now start cold (see hmas_mj.qp).
+    """
     capacity = captured[0][0].capacity
     kept = [AgentQp(int(r)) for r in capacity]
     worst = 0.0

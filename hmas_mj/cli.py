@@ -1,4 +1,6 @@
-"""Command line: ``hmas-mj run | validate | render | figures | view | study`` (``COMMAND -h`` for each).
+"""Command line: ``hmas-mj run | validate | render | figures | view | reproduce | bench | generate | ...``.
+
+``hmas-mj COMMAND -h`` describes each.
 
 Exit status: 0 for a completed run (or a valid file), 1 for a run that failed, 2 for bad input
 (a scenario error or bad arguments), 130 for a run stopped with Ctrl-C.
@@ -89,6 +91,9 @@ def _parser() -> argparse.ArgumentParser:
         help="bench scenarios/swarm_{16,64,256}.toml each in its own process (with --set applied)",
     )  # fmt: skip
     ben.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
+    from hmas_mj import generate
+
+    generate.add_parser(sub)
     fig = sub.add_parser("figures", help="(re)draw a finished run's figures into DIR/figures")
     fig.add_argument("run_dir", type=Path, help="a folder written by `hmas-mj run`")
     fig.add_argument(
@@ -153,6 +158,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _reproduce(args)
     if args.command == "bench":
         return _bench(args)
+    if args.command == "generate":
+        from hmas_mj import generate
+
+        return generate.command(args)
     if args.command == "run" and args.video:
         args.overrides.append("output.video=true")
     try:

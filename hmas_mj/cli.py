@@ -1,4 +1,4 @@
-"""Command line: ``hmas-mj run | validate | render | figures | view | reproduce | bench | generate | ...``.
+"""Command line: ``hmas-mj run | validate | render | figures | view | reproduce | sweep | bench | generate``.
 
 ``hmas-mj COMMAND -h`` describes each.
 
@@ -91,9 +91,10 @@ def _parser() -> argparse.ArgumentParser:
         help="bench scenarios/swarm_{16,64,256}.toml each in its own process (with --set applied)",
     )  # fmt: skip
     ben.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
-    from hmas_mj import generate
+    from hmas_mj import generate, sweep
 
     generate.add_parser(sub)
+    sweep.add_parser(sub)
     fig = sub.add_parser("figures", help="(re)draw a finished run's figures into DIR/figures")
     fig.add_argument("run_dir", type=Path, help="a folder written by `hmas-mj run`")
     fig.add_argument(
@@ -158,6 +159,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _reproduce(args)
     if args.command == "bench":
         return _bench(args)
+    if args.command == "sweep":
+        from hmas_mj import sweep
+
+        return sweep.command(args)
     if args.command == "generate":
         from hmas_mj import generate
 
@@ -244,13 +249,37 @@ def _reproduce(args: argparse.Namespace) -> int:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 2
 
-    def run(jobs: list[tuple[str, tuple[str, ...]]], label: str) -> list[dict]:
-        t0 = time.perf_counter()
-        out = studies.run_many(jobs, args.workers, studies.progress_printer(label))
-        print(f"{label}: {len(jobs)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-        return out
+    from hmas_mj import sweep
 
-    rows = reproduce.reproduce(tables, run, reproduce.SCENARIOS_DIR, args.seeds, args.overrides)
+    def run(path: Path, points: list[dict[str, str]], seeds: list[int], label: str) -> list[dict]:
+        t0 = time.perf_counter()
+        res = sweep.run_sweep(
+            path, points, seeds, args.out / "runs" / label, base=args.overrides, workers=args.workers,
+            progress=studies.progress_printer(label),
+        )  # fmt: skip
+        print(
+            f"{label}: {len(res.runs)} runs ({res.n_skipped} already done) "
+            f"in {time.perf_counter() - t0:.1f} s",
+            file=sys.stderr,
+        )
+        bad = [r for r in res.runs if r.status != "ok"]
+        if bad:
+            raise sweep.SweepError(
+                f"{len(bad)} run(s) of {label} did not complete (first: {bad[0].path}: {bad[0].error}); "
+                f"rerun the same command to redo only those"
+            )
+        return [r.metrics for r in res.runs]
+
+    try:
+        rows = reproduce.reproduce(tables, run, reproduce.SCENARIOS_DIR, args.seeds)
+    except sweep.SweepError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(
+            f"hmas-mj: interrupted; rerun the same command to resume ({args.out / 'runs'})", file=sys.stderr
+        )
+        return 130
     args.out.mkdir(parents=True, exist_ok=True)
     md = reproduce.tables_markdown(rows)
     write_text(args.out / "tables.md", md)

@@ -1,7 +1,8 @@
 """``hmas-mj reproduce``: the paper's Tables I-III measured here, beside the paper's values.
 
-Each table is a set of normal runs of the shipped scenario files (with ``--set`` overrides), run in
-parallel over the machine's cores; every figure is one :class:`Row` (table, item, metric, measured,
+Each table is a sweep (:mod:`hmas_mj.sweep`) of the shipped scenario files, run in parallel over the
+machine's cores into ``DIR/runs/TABLE/`` (so an interrupted ``reproduce`` resumes where it stopped, and
+every run's ``metrics.json`` is kept); every figure is one :class:`Row` (table, item, metric, measured,
 spread over seeds, paper value), written to ``DIR/tables.csv`` and as Markdown to ``DIR/tables.md``. The
 README's tables are the same Markdown, pasted between ``<!-- reproduce:tableN:begin/end -->`` markers
 by ``--readme README.md``.
@@ -40,8 +41,9 @@ TITLES = {
 }
 OBSTACLE_CASES = ("low_speed_crossing", "medium_speed_cutin", "high_speed_headon")
 
-# (jobs, label) -> metrics of each job, in order. A job is (scenario path, overrides).
-Runner = Callable[[list[tuple[str, tuple[str, ...]]], str], list[dict[str, Any]]]
+# (scenario path, points, seeds, label) -> metrics of every (point, seed), point by point, seeds in order.
+# A point is {dotted key: value text}; the CLI's runner is a resumable sweep (hmas_mj.sweep).
+Runner = Callable[[Path, list[dict[str, str]], list[int], str], list[dict[str, Any]]]
 
 
 @dataclass(frozen=True)
@@ -65,9 +67,8 @@ def _stats(values: Sequence[float | None]) -> tuple[float | None, float | None]:
     return float(a.mean()), (float(a.std(ddof=1)) if a.size > 1 else None)
 
 
-def table_i(scenarios: Path, run: Runner, base: Sequence[str] = ()) -> list[Row]:
-    path = str(scenarios / "privacy_agent4.toml")
-    (m,) = run([(path, tuple(base))], "table 1")
+def table_i(scenarios: Path, run: Runner) -> list[Row]:
+    (m,) = run(scenarios / "privacy_agent4.toml", [{}], [0], "table1")
     p = m["privacy"]["against_private"]
     paper = PAPER_TABLES["table_I_privacy_agent4"]
     item = f"ipp, window {m['eval_window'][0]:g}-{m['eval_window'][1]:g} s"
@@ -81,14 +82,11 @@ def table_i(scenarios: Path, run: Runner, base: Sequence[str] = ()) -> list[Row]
     ]  # fmt: skip
 
 
-def table_ii(scenarios: Path, run: Runner, seeds: int = 10, base: Sequence[str] = ()) -> list[Row]:
-    path = str(scenarios / "privacy_agent4.toml")
-    jobs = [
-        (path, (*base, f"comms.loss_leader={ll}", f"comms.loss_follower={lf}", f"run.seed={s}"))
-        for ll, lf in LOSS_LEVELS.values()
-        for s in range(seeds)
+def table_ii(scenarios: Path, run: Runner, seeds: int = 10) -> list[Row]:
+    points = [
+        {"comms.loss_leader": f"{ll}", "comms.loss_follower": f"{lf}"} for ll, lf in LOSS_LEVELS.values()
     ]
-    metrics = run(jobs, "table 2")
+    metrics = run(scenarios / "privacy_agent4.toml", points, list(range(seeds)), "table2")
     paper = PAPER_TABLES["table_II_packet_loss"]
     rows = []
     for i, (name, (ll, lf)) in enumerate(LOSS_LEVELS.items()):
@@ -105,13 +103,12 @@ def table_ii(scenarios: Path, run: Runner, seeds: int = 10, base: Sequence[str] 
     return rows
 
 
-def table_iii(scenarios: Path, run: Runner, base: Sequence[str] = ()) -> list[Row]:
-    jobs = [(str(scenarios / f"obstacle_{c}.toml"), tuple(base)) for c in OBSTACLE_CASES]
-    jobs += [(p, (*o, "controller.kind=nominal")) for p, o in jobs]
-    metrics = run(jobs, "table 3")
+def table_iii(scenarios: Path, run: Runner) -> list[Row]:
     paper = PAPER_TABLES["table_III_dynamic_obstacles"]
     rows = []
-    for c, m, off in zip(OBSTACLE_CASES, metrics[:3], metrics[3:], strict=True):
+    for c in OBSTACLE_CASES:  # each file with the CLF-ECBF QP and with the barriers off
+        points = [{}, {"controller.kind": "nominal"}]
+        m, off = run(scenarios / f"obstacle_{c}.toml", points, [0], f"table3_{c}")
         ref = paper[c]
         label = c.replace("_", " ").replace("cutin", "cut-in").replace("headon", "head-on")
         item = f"{label} ({ref['speed_mps']:g} m/s)"
@@ -127,13 +124,7 @@ def table_iii(scenarios: Path, run: Runner, base: Sequence[str] = ()) -> list[Ro
     return rows
 
 
-def reproduce(
-    tables: Sequence[str],
-    run: Runner,
-    scenarios: Path,
-    seeds: int = 10,
-    base: Sequence[str] = (),
-) -> list[Row]:
+def reproduce(tables: Sequence[str], run: Runner, scenarios: Path, seeds: int = 10) -> list[Row]:
     """Rows of the chosen tables (``"1"``, ``"2"``, ``"3"``), in table order."""
     unknown = sorted(set(tables) - set(TABLES))
     if unknown:
@@ -142,11 +133,11 @@ def reproduce(
     for t in TABLES:
         if t in tables:
             if t == "1":
-                rows += table_i(scenarios, run, base)
+                rows += table_i(scenarios, run)
             elif t == "2":
-                rows += table_ii(scenarios, run, seeds, base)
+                rows += table_ii(scenarios, run, seeds)
             else:
-                rows += table_iii(scenarios, run, base)
+                rows += table_iii(scenarios, run)
     return rows
 
 

@@ -14,11 +14,12 @@ from hmas_mj.studies import PAPER_TABLES
 QUICK = ["--set", "run.duration=6", "--set", "run.eval_window=[2.0,6.0]"]
 
 
-def _fake_runner(jobs: list[tuple[str, tuple[str, ...]]], label: str) -> list[dict]:
+def _fake_runner(path: Path, points: list[dict], seeds: list[int], label: str) -> list[dict]:
     """Metrics whose values encode the job, so the rows can be checked against their source."""
     out = []
-    for k, (path, overrides) in enumerate(jobs):
-        nominal = "controller.kind=nominal" in overrides
+    jobs = [(p, s) for p in points for s in seeds]
+    for k, (point, _seed) in enumerate(jobs):
+        nominal = point.get("controller.kind") == "nominal"
         out.append(
             {
                 "eval_window": [25.0, 75.0],
@@ -88,7 +89,16 @@ def test_reproduce_command_runs_real_scenarios(tmp_path: Path, capsys: pytest.Ca
     assert "Table I:" in md and "Table III:" in md and "Table II:" not in md
     gain = next(r for r in rows if r["metric"] == "privacy gain")
     assert float(gain["measured"]) > 1 and float(gain["paper"]) == 3.52
-    assert "table 3: 6 runs" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "table3_high_speed_headon: 2 runs (0 already done)" in err
+    assert (out / "runs" / "table1" / "results.csv").is_file()
+    # Rerun: every run is found done, nothing is simulated again, the same tables come out.
+    before = (out / "tables.csv").read_text()
+    assert (
+        main(["reproduce", "--table", "1", "--table", "3", "--out", str(out), "--workers", "2", *QUICK]) == 0
+    )
+    assert "table1: 1 runs (1 already done)" in capsys.readouterr().err
+    assert (out / "tables.csv").read_text() == before
 
 
 def test_reproduce_rejects_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

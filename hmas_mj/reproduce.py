@@ -146,7 +146,7 @@ def _fmt(x: float | None, unit: str) -> str:
         return "-"
     if unit == "-" and float(x).is_integer():
         return f"{int(x)}"
-    return f"{x:.4g}" if abs(x) < 1e4 else f"{x:.3e}"
+    return f"{x:#.4g}".rstrip(".") if abs(x) < 1e4 else f"{x:.3e}"  # 4 digits, trailing zeros kept
 
 
 def markdown(rows: Sequence[Row], table: str) -> str:
@@ -166,7 +166,8 @@ def markdown(rows: Sequence[Row], table: str) -> str:
         value = _fmt(r.measured, r.unit)
         if r.std is not None:
             value += f" +- {r.std:.2g}"
-        lines.append(f"| {r.item} | {r.metric}{unit} | {value} | {_fmt(r.paper, r.unit)} |")
+        paper = "-" if r.paper is None else f"{r.paper:g}"  # as the paper prints it
+        lines.append(f"| {r.item} | {r.metric}{unit} | {value} | {paper} |")
     return "\n".join(lines)
 
 

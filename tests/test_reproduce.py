@@ -51,7 +51,7 @@ def test_rows_put_each_measurement_beside_the_papers_value(tmp_path: Path) -> No
     assert len(t3) == 15
     md = reproduce.tables_markdown(rows)
     assert md.count("| item | metric | measured | paper |") == 3
-    assert "| high speed head-on (5 m/s) | min distance to the obstacle [m] | 4 | 4.82 |" in md
+    assert "| high speed head-on (5 m/s) | min distance to the obstacle [m] | 4.000 | 4.82 |" in md
     parsed = list(csv.DictReader(reproduce.tables_csv(rows).splitlines()))
     assert len(parsed) == len(rows) and parsed[0]["table"] == "1" and parsed[0]["std"] == ""
     with pytest.raises(ValueError, match="--table: unknown 4"):
@@ -64,7 +64,7 @@ def test_readme_blocks_are_replaced_and_missing_markers_refused(tmp_path: Path) 
     readme.write_text("intro\n<!-- reproduce:table1:begin -->\nold\n<!-- reproduce:table1:end -->\nend\n")
     assert reproduce.update_readme(readme, rows) == ["1"]
     text = readme.read_text()
-    assert "old" not in text and "| privacy gain [x] | 2 | 3.52 |" in text and text.endswith("end\n")
+    assert "old" not in text and "| privacy gain [x] | 2.000 | 3.52 |" in text and text.endswith("end\n")
     rows3 = reproduce.reproduce(["3"], _fake_runner, Path("scen"))
     with pytest.raises(ValueError, match="no '<!-- reproduce:table3:begin -->'"):
         reproduce.update_readme(readme, rows3)

@@ -22,6 +22,7 @@ from hmas_mj.dynamics import LinearModel, uav_model, ugv_model
 from hmas_mj.errors import ModelError
 from hmas_mj.scenario import AgentConfig
 
+SCALAR_GROUP = 8  # diff-drive groups up to this size run their inner loop in plain floats
 SLIP_SPEED = 0.05  # [m/s] wheel rim speed beyond the ground speed at which traction control acts
 
 
@@ -212,6 +213,12 @@ class DiffUgvGroup(PlatformGroup):
         return np.hstack([data.sensordata[self._pos_adr[:, :2]], data.sensordata[self._vel_adr[:, :2]]])
 
     def substep(self, data: mujoco.MjData) -> None:
+        if len(self) <= SCALAR_GROUP:
+            self._substep_scalar(data)
+        else:
+            self._substep_arrays(data)
+
+    def _substep_arrays(self, data: mujoco.MjData) -> None:
         # Heading from the chassis rotation matrix (current after mj_step1): e = first column, flattened.
         xm = data.xmat[self._chassis]
         c, s = xm[:, 0], xm[:, 3]
@@ -251,6 +258,52 @@ class DiffUgvGroup(PlatformGroup):
             self.saturated_substeps += 1
             torque[over] /= scale[over, None]
         data.ctrl[self._wheels] = torque
+
+    def _substep_scalar(self, data: mujoco.MjData) -> None:
+        """:meth:`_substep_arrays` for a few vehicles in plain floats: the same operations in the same
+        order (so the same IEEE results, bit for bit), without numpy's per-call cost on 2-element arrays;
+        this runs at every physics step."""
+        xm = data.xmat[self._chassis]
+        norm = np.hypot(xm[:, 0], xm[:, 3]).tolist()
+        cols = xm[:, [0, 3]].tolist()
+        qvs = data.qvel[self._twist].tolist()
+        wheels = data.qvel[self._wheel_dofs].tolist()
+        limits = self.torque_limit.tolist()
+        l, M, md, J, b, r = (
+            self.lookahead, self.M_eff, self.md, self.J_eff, self.half_track, self.wheel_radius,
+        )  # fmt: skip
+        k = 0.5 * r
+        out = []
+        traction = saturated = False
+        for (cx, sx), nrm, (vx, vy, w), (u0, u1), (wr, wl), (lim_r, lim_l) in zip(
+            cols, norm, qvs, self.u.tolist(), wheels, limits, strict=True
+        ):
+            c, s = cx / nrm, sx / nrm
+            v = vx * c + vy * s
+            ue = u0 * c + u1 * s
+            un = u1 * c - u0 * s
+            v_dot = ue + l * w * w
+            w_dot = (un - v * w) / l
+            f_sum = M * v_dot - md * w * w
+            f_diff = (J * w_dot + md * v * w) / b
+            tr, tl = k * (f_sum + f_diff), k * (f_sum - f_diff)
+            slip_r = r * wr - (v + b * w)
+            slip_l = r * wl - (v - b * w)
+            if abs(slip_r) > SLIP_SPEED and slip_r * tr > 0:
+                traction = True
+                tr *= SLIP_SPEED / abs(slip_r)
+            if abs(slip_l) > SLIP_SPEED and slip_l * tl > 0:
+                traction = True
+                tl *= SLIP_SPEED / abs(slip_l)
+            scale = max(abs(tr) / lim_r, abs(tl) / lim_l)
+            if scale > 1.0:
+                saturated = True
+                tr, tl = tr / scale, tl / scale
+            out += (tr, tl)
+        self.traction_substeps += traction
+        self.saturated_substeps += saturated
+        self._torque[:] = np.reshape(out, self._torque.shape)
+        data.ctrl[self._wheels] = self._torque
 
 
 def make_groups(model: mujoco.MjModel, agents: Sequence[AgentConfig]) -> list[PlatformGroup]:

@@ -6,9 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from conftest import make_scenario
+from conftest import ROOT, make_scenario
 from hmas_mj.dynamics import ugv_model, zoh
 from hmas_mj.runner import Simulation
+from hmas_mj.scenario import load_scenario
 
 
 def _sim(kind: str, drive: str | None = None) -> Simulation:
@@ -135,3 +136,31 @@ def test_uav_altitude_thrust_holds_vertical_force_balance() -> None:
     assert thrust * z_axis[2] == pytest.approx(g.mass[0] * 9.81, rel=1e-12)
     # Horizontal acceleration g tan(pitch) along x, as (22) linearises with G = diag(g, -g).
     assert thrust * z_axis[0] / g.mass[0] == pytest.approx(9.81 * np.tan(0.2), rel=1e-12)
+
+
+def test_diff_drive_inner_loop_in_floats_equals_the_array_version() -> None:
+    """The small-group path (plain floats) gives the same torques and counters bit for bit."""
+    from hmas_mj.agents import DiffUgvGroup
+    from hmas_mj.runner import Simulation
+
+    sim = Simulation(load_scenario(ROOT / "scenarios" / "obstacle_low_speed_crossing.toml"))
+    for _ in range(100):
+        sim.step()
+    g = next(g for g in sim.groups if isinstance(g, DiffUgvGroup))
+    d = sim.data
+    rng = np.random.default_rng(1)
+    qvel = d.qvel.copy()
+    hits = np.zeros(2, int)
+    for trial in range(200):  # random states and inputs, some spinning wheels and saturating torques
+        d.qvel[:] = qvel + rng.normal(scale=0.5, size=qvel.shape) * (trial % 3)
+        g.u = rng.normal(scale=3.0, size=g.u.shape)
+        before = np.array([g.traction_substeps, g.saturated_substeps])
+        g._substep_arrays(d)
+        arrays = d.ctrl[g._wheels].copy()
+        mid = np.array([g.traction_substeps, g.saturated_substeps])
+        g._substep_scalar(d)
+        assert np.array_equal(d.ctrl[g._wheels], arrays)
+        after = np.array([g.traction_substeps, g.saturated_substeps])
+        assert np.array_equal(after - mid, mid - before)
+        hits += mid - before
+    assert hits.min() > 0  # both traction control and saturation were exercised

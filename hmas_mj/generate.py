@@ -50,7 +50,8 @@ Design (lengths [m], times [s], rates [rad/s]; s is the spacing, default :data:`
   along. In a big team it is still inside the outer ring for a good part of the run (swarm_256 is 60 m
   across): that is the point of the benchmark, which exercises the obstacle rows.
 * **Defaults**: the paper's controller settings with ``sensing_radius`` = 2 s (10 m: each agent sees its
-  ring neighbours and the next rings, about a dozen rows, not the whole team; a larger radius made the
+  ring neighbours and the next rings, about a dozen rows, not the whole team, so ``max_barrier_rows`` is
+  16 instead of the default 32, which keeps each QP small; a larger radius made the
   obstacle encounters of swarm_64 worse, not better), the distributed observer, and privacy scheme
   "periodic": the paper's periodic masks (6) without the threat trigger. Measured on swarm_16 (100 s):
   with "ipp" (even with ``threat_directions = "spread"``) the obstacle crossing opens threat windows in
@@ -360,6 +361,9 @@ def generate(
             "safe_distance_agents": SAFE_DISTANCE,
             "obstacle_margin": OBSTACLE_MARGIN,
             "sensing_radius": sensing,
+            # About a dozen bodies are in range; 16 slots keep a margin and make each QP 21 rows, not the
+            # default 37 (ProxSuite's dense solve costs about in proportion). Beyond 16 the farthest drop.
+            "max_barrier_rows": 16,
         },
         "observer": {"kind": "distributed", "gain": 1.5, "initial_error_std": [0.5, 0.05]},
         "comms": {"loss_leader": 0.0, "loss_follower": 0.0},

@@ -33,14 +33,15 @@ import numpy as np
 
 from hmas_mj.errors import HmasError
 from hmas_mj.qp import (
+    _BIG,
     QP_FAILED,
     QP_FALLBACK,
     QP_SOLVED,
-    SOFT_WEIGHT,
     AgentQp,
     QpBatch,
     QpLayout,
     QpResult,
+    softened_problem,
 )
 from hmas_mj.runner import Simulation
 from hmas_mj.scenario import load_scenario
@@ -145,27 +146,12 @@ class CvxpyAgentQp:
         if x is not None:
             active = int(np.count_nonzero(z[bar] > _DUAL_ACTIVE))
             return QpResult(x[:2].copy(), QP_SOLVED, iters, float(x[2]), 0.0, active, spent)
-        raw_a, raw_b = batch.raw_a[i, :r], batch.raw_b[i, :r]
-        soft_rows = np.any(raw_a != 0, axis=1)
-        soft_rows[0] = False  # the CLF row keeps its own slack delta
+        soft = softened_problem(batch, i, r)
+        raw_a, raw_b, soft_rows = batch.raw_a[i, :r], batch.raw_b[i, :r], soft.rows
         u_max = ub[0]
         if fallback:
-            # x = (u_1, u_2, delta, sigma): CLF row [clf_a, -1, 0], softened rows [a, 0, -1], unit norm.
-            Cs = np.zeros((r, 4))
-            Cs[:, :2] = raw_a
-            Cs[0, 2] = -1.0
-            Cs[soft_rows, 3] = -1.0
-            us = raw_b.copy()
-            norm = np.linalg.norm(Cs, axis=1)
-            live = norm > 0
-            Cs[live] /= norm[live][:, None]
-            us[live] /= norm[live]
-            us[~live] = 1.0
-            Hs = np.zeros((4, 4))
-            Hs[:3, :3] = batch.H
-            Hs[3, 3] = 2 * SOFT_WEIGHT
-            gs = np.append(batch.g[i], 0.0)
-            xs, zs, iters_s, spent_s = self._solve(Hs, gs, Cs, us, np.append(lb, 0.0), np.append(ub, np.inf))
+            ubs = np.where(soft.ub >= _BIG, np.inf, soft.ub)  # cvxpy wants no bound, not 1e20
+            xs, zs, iters_s, spent_s = self._solve(soft.H, soft.g, soft.C, soft.u, soft.lb, ubs)
             spent += spent_s
             if xs is not None:
                 uu = np.clip(xs[:2], -u_max, u_max)

@@ -35,6 +35,11 @@ def write_text(path: Path, text: str) -> None:
     _atomic(path, lambda f: f.write(text.encode("utf-8")))
 
 
+def write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (a temporary name in the same folder, then a rename)."""
+    _atomic(path, lambda f: f.write(data))
+
+
 def trajectory_arrays(result: RunResult) -> dict[str, np.ndarray]:
     """Everything ``trajectory.npz`` holds: per-step arrays plus the static facts needed to read them."""
     sc = result.scene.scenario

@@ -243,6 +243,42 @@ _ACCEPTED = (
 
 
 @dataclass
+class SoftenedQp:
+    """Errata 13's fallback for one agent: x = (u_1, u_2, delta, sigma), every barrier and tilt row
+    softened by sigma >= 0 of weight :data:`SOFT_WEIGHT` (the CLF row keeps its own slack delta)."""
+
+    H: np.ndarray  # (4, 4)
+    g: np.ndarray  # (4,)
+    C: np.ndarray  # (rows, 4) unit rows (neutral rows 0 <= 1)
+    u: np.ndarray  # (rows,)
+    lb: np.ndarray  # (4,)
+    ub: np.ndarray  # (4,) (_BIG for "no bound")
+    rows: np.ndarray  # (rows,) bool: the softened rows
+
+
+def softened_problem(batch: QpBatch, i: int, r: int) -> SoftenedQp:
+    """The fallback QP of agent i, rebuilt from the unscaled rows: CLF [clf_a, -1, 0], softened [a, 0, -1]."""
+    raw_a, raw_b = batch.raw_a[i, :r], batch.raw_b[i, :r]
+    soft_rows = np.any(raw_a != 0, axis=1)
+    soft_rows[0] = False  # the CLF row keeps its own slack delta
+    Cs = np.zeros((r, 4))
+    Cs[:, :2] = raw_a
+    Cs[0, 2] = -1.0
+    Cs[soft_rows, 3] = -1.0
+    us = raw_b.copy()
+    norm = np.linalg.norm(Cs, axis=1)
+    live = norm > 0
+    Cs[live] /= norm[live][:, None]
+    us[live] /= norm[live]
+    us[~live] = 1.0
+    Hs = np.zeros((4, 4))
+    Hs[:3, :3] = batch.H
+    Hs[3, 3] = 2 * SOFT_WEIGHT
+    gs = np.append(batch.g[i], 0.0)
+    return SoftenedQp(Hs, gs, Cs, us, np.append(batch.lb[i], 0.0), np.append(batch.ub[i], _BIG), soft_rows)
+
+
+@dataclass
 class QpResult:
     u: np.ndarray
     status: int
@@ -271,27 +307,11 @@ class AgentQp:
         if ok:
             active = int(np.count_nonzero(z[:r][bar] > 1e-8))  # z also holds the box duals
             return QpResult(x[:2], QP_SOLVED, iters, float(x[2]), 0.0, active, spent)
-        raw_a, raw_b = batch.raw_a[i, :r], batch.raw_b[i, :r]
-        soft_rows = np.any(raw_a != 0, axis=1)
-        soft_rows[0] = False  # the CLF row keeps its own slack delta
+        soft = softened_problem(batch, i, r)
+        raw_a, raw_b, soft_rows = batch.raw_a[i, :r], batch.raw_b[i, :r], soft.rows
         u_max = ub[0]
         if fallback:
-            # Rows rebuilt from the unscaled ones: CLF [clf_a, -1, 0], softened [a, 0, -1], then unit norm.
-            Cs = np.zeros((r, 4))
-            Cs[:, :2] = raw_a
-            Cs[0, 2] = -1.0
-            Cs[soft_rows, 3] = -1.0
-            us = raw_b.copy()
-            norm = np.linalg.norm(Cs, axis=1)
-            live = norm > 0
-            Cs[live] /= norm[live][:, None]
-            us[live] /= norm[live]
-            us[~live] = 1.0
-            Hs = np.zeros((4, 4))
-            Hs[:3, :3] = batch.H
-            Hs[3, 3] = 2 * SOFT_WEIGHT
-            gs = np.append(batch.g[i], 0.0)
-            xs, ok_s, iters_s, zs = self.soft.solve(Hs, gs, Cs, us, np.append(lb, 0.0), np.append(ub, _BIG))
+            xs, ok_s, iters_s, zs = self.soft.solve(soft.H, soft.g, soft.C, soft.u, soft.lb, soft.ub)
             spent += self.soft.last_us
             if ok_s:
                 uu = np.clip(xs[:2], -u_max, u_max)

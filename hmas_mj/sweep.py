@@ -473,17 +473,9 @@ def _run_ray(
 
 
 def _write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: a temporary name in the same folder, then a rename."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        tmp.replace(path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    from hmas_mj.outputs import write_bytes  # imported late: outputs pulls in the runner and MuJoCo
+
+    write_bytes(path, data)
 
 
 def _write_json(path: Path, data: Any) -> None:

@@ -84,3 +84,18 @@ def test_trajectory_without_video_still_renders(tmp_path: Path) -> None:
         assert f["qpos"].shape[0] == 50
     info = render_run(tmp_path, size=(64, 48), fps=4)
     assert info.path == tmp_path / "video.mp4" and info.frames == 2
+
+
+def test_view_opens_the_recording_in_the_rerun_viewer(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import subprocess
+    import sys
+
+    calls = []
+    monkeypatch.setattr(subprocess, "call", lambda argv: calls.append(argv) or 0)
+    assert main(["view", str(tmp_path)]) == 2  # no run.rrd there
+    assert "no such recording" in capsys.readouterr().err and not calls
+    (tmp_path / "run.rrd").write_bytes(b"")
+    assert main(["view", str(tmp_path)]) == 0
+    assert calls == [[sys.executable, "-m", "rerun", str(tmp_path / "run.rrd")]]

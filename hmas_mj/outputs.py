@@ -56,6 +56,7 @@ def trajectory_arrays(result: RunResult) -> dict[str, np.ndarray]:
         obstacle_layers=np.array([o.layer for o in sc.obstacles], dtype=str),
         safe_distances=scene.safe_distances,
         obstacle_safe_distances=scene.obstacle_safe_distances,
+        graph_edges=np.array(sc.graph.edges, dtype=str).reshape(-1, 2),
         control_dt=np.array(sc.run.control_dt),
         completed=np.array(result.completed),
     )

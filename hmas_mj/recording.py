@@ -3,17 +3,24 @@
 Nothing here runs in the step loop: the recording is built from ``trajectory.npz``'s arrays with
 batched ``send_columns`` calls, one per entity, on the timelines ``sim_time`` [s] and ``step``.
 
-Entities:
-    world/agents/NAME         agent output points (3-D, UAVs at their altitude)
+Entities (static ones logged once):
+    world/arena               the floor's outline (static)
+    world/agents/NAME         agent output points (3-D, UAVs at their altitude); the 3-D view shows the
+                              last 10 s of every entity, so the points leave trails
+    world/safety/NAME         a disc of radius D/2 about each agent (D its smallest safe distance to a
+                              same-layer agent): two discs overlap exactly when the pair is too close
     world/references/NAME     reference positions (at the agent's height)
     world/estimates/NAME      each agent's leader-position estimate
     world/leader              the virtual leader
     world/obstacles/NAME      obstacle centres, drawn with their radius
     metrics/formation_error/NAME, metrics/observer_error/NAME     [m]
     inputs/NAME/x, inputs/NAME/y, inputs/NAME/limit               applied inputs and the bound
-    qp/slack/NAME, qp/solve_time_us/NAME, barrier/min_h/NAME
+    qp/slack/NAME, qp/status/NAME, qp/solve_time_us/NAME, barrier/min_h/NAME
     privacy/attacker_error, privacy/neighbour_error               (with an eavesdropper) [m]
+    comms/mask/SENDER                                            |delta_j| of each sender's mask
     comms/packets_lost                                           messages lost per step
+    comms/loss_events                                            the same, only at steps with a loss
+    graph                                                        the communication graph (static)
 
 A default blueprint (3-D view beside the error, input and privacy plots) is saved in the file.
 Open it with ``rerun DIR/run.rrd``.
@@ -41,10 +48,22 @@ def _scalars(rec: rr.RecordingStream, path: str, t: np.ndarray, values: np.ndarr
         rec.send_columns(path, indexes=_times(t[keep]), columns=rr.Scalars.columns(scalars=values[keep]))
 
 
+TRAIL = 10.0  # [s] of history the 3-D view shows behind the time cursor
+
+
 def blueprint() -> rrb.Blueprint:
+    trail = rrb.VisibleTimeRange(
+        "sim_time",
+        start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TRAIL),
+        end=rrb.TimeRangeBoundary.cursor_relative(),
+    )
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="world", name="team"),
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="world", name="team", time_ranges=trail),
+                rrb.GraphView(origin="graph", name="communication graph"),
+                row_shares=[3, 1],
+            ),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin="metrics", name="formation and observer errors [m]"),
                 rrb.TimeSeriesView(origin="inputs", name="inputs and limits"),
@@ -56,6 +75,13 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
+def _safety_radius(arrays: dict[str, np.ndarray]) -> np.ndarray:
+    """(N,) D/2 with D each agent's smallest safe distance to a same-layer agent (its extent if none)."""
+    D = np.where(np.isnan(arrays["safe_distances"]), np.inf, arrays["safe_distances"])
+    d = D.min(axis=1) if D.size else np.zeros(0)
+    return np.where(np.isfinite(d), 0.5 * d, arrays["agent_extents"])
+
+
 def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> None:
     """Write the run's recording to ``path`` (through a temporary name, then renamed)."""
     tmp = path.with_name(f".{path.name}.tmp")
@@ -65,6 +91,10 @@ def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> Non
     names = [str(n) for n in arrays["agent_names"]]
     kinds = [str(k) for k in arrays["agent_kinds"]]
     pos = arrays["positions"]
+    half = 80.0  # the arena floor's half-size [m] (models/arena.xml)
+    corners = [[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0], [-half, -half, 0]]
+    rec.log("world/arena", rr.LineStrips3D([corners], colors=[(120, 120, 120)]), static=True)
+    safety = _safety_radius(arrays)
     for i, (n, kind) in enumerate(zip(names, kinds, strict=True)):
         colour = _AGENT_COLOURS.get(kind, (200, 200, 200))
         rec.log(
@@ -74,6 +104,16 @@ def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> Non
         )
         rec.send_columns(
             f"world/agents/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=pos[:, i])
+        )
+        rec.log(
+            f"world/safety/{n}",
+            rr.Ellipsoids3D.from_fields(
+                half_sizes=[[safety[i], safety[i], 0.02]], colors=[(*colour, 60)], fill_mode="solid"
+            ),
+            static=True,
+        )
+        rec.send_columns(
+            f"world/safety/{n}", indexes=_times(t), columns=rr.Ellipsoids3D.columns(centers=pos[:, i])
         )
         ref = np.concatenate([arrays["references"][:, i], pos[:, i, 2:3]], axis=1)
         rec.send_columns(
@@ -91,6 +131,7 @@ def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> Non
             _scalars(rec, f"inputs/{n}/{label}", t, arrays["inputs"][:, i, axis])
         _scalars(rec, f"inputs/{n}/limit", t, np.full(len(t), float(arrays["effective_input_limits"][i])))
         _scalars(rec, f"qp/slack/{n}", t, arrays["qp_slack"][:, i])
+        _scalars(rec, f"qp/status/{n}", t, arrays["qp_status"][:, i])
         _scalars(rec, f"qp/solve_time_us/{n}", t, arrays["qp_solve_time_us"][:, i])
         _scalars(rec, f"barrier/min_h/{n}", t, arrays["barrier_min_h"][:, i])
     leader = np.concatenate([arrays["leader"][:, :2], np.zeros((len(t), 1))], axis=1)
@@ -116,8 +157,25 @@ def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> Non
             t,
             np.linalg.norm(arrays["eavesdrop_neighbour"][:, :2] - private[:, :2], axis=1),
         )
+    masks = arrays["mask_norms"]
+    if masks.size and np.any(masks):
+        for j, sender in enumerate(["leader", *names]):
+            _scalars(rec, f"comms/mask/{sender}", t, masks[:, j])
     if arrays["packets_lost"].size:
-        _scalars(rec, "comms/packets_lost", t, arrays["packets_lost"].sum(axis=1))
+        lost = arrays["packets_lost"].sum(axis=1)
+        _scalars(rec, "comms/packets_lost", t, lost)
+        events = lost > 0
+        if events.any():
+            rec.log("comms/loss_events", rr.SeriesPoints(markers="cross"), static=True)
+            _scalars(rec, "comms/loss_events", t[events], lost[events])
+    edges = [(str(a), str(b)) for a, b in arrays.get("graph_edges", np.zeros((0, 2), str))]
+    if edges:
+        rec.log(
+            "graph",
+            rr.GraphNodes(node_ids=["leader", *names], labels=["leader", *names]),
+            rr.GraphEdges(edges, graph_type="directed"),
+            static=True,
+        )
     rec.send_blueprint(blueprint())
     rec.flush()
     rec.disconnect()

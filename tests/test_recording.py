@@ -51,10 +51,17 @@ def test_run_writes_a_recording_rerun_verifies(tmp_path: Path) -> None:
         "/metrics/formation_error/ugv4",
         "/inputs/ugv2/limit",
         "/privacy/attacker_error",
+        "/world/safety/uav3",
+        "/qp/status/ugv2",
+        "/comms/mask/leader",
+        "/comms/mask/uav5",
     ):
         lines = [ln for ln in text.splitlines() if ln.rstrip().endswith(entity) or f" - {entity} -" in ln]
         assert lines, f"{entity} missing"
         assert any("with 300 rows" in ln for ln in lines), lines  # one row per control step
+    for static in ("/graph", "/world/arena"):  # logged once
+        assert any(f" - {static} -" in ln and "with 1 rows" in ln for ln in text.splitlines()), static
+    assert "GraphEdges:edges" in text and "Ellipsoids3D:half_sizes" in text
     assert not list(out.glob(".*.tmp"))
 
 

@@ -92,12 +92,15 @@ def _timed(fn, acc: np.ndarray, j: int):  # noqa: ANN001, ANN202 - wraps any bou
     return wrapper
 
 
-def bare_loop(sim: Simulation, steps: int, seed: int = 0) -> tuple[float, dict[str, float]]:
-    """Per control step [us]: ``substeps`` mj_step calls plus one warm ProxSuite solve per agent.
+def bare_loop(
+    sim: Simulation, steps: int, seed: int = 0, warm: bool = False
+) -> tuple[float, dict[str, float]]:
+    """Per control step [us]: ``substeps`` mj_step calls plus one ProxSuite solve per agent.
 
     The QPs have the controller's sizes (3 variables, each agent's row capacity) with random feasible
-    unit rows; each step changes the linear term a little, as a moving reference does, and warm-starts
-    from the previous answer, so ProxSuite does the work a live step asks of it.
+    unit rows, on kept objects updated every step as the controller's are; each step changes the linear
+    term a little, as a moving reference does. ``warm``: start from the previous answer instead of the
+    controller's cold start (see :mod:`hmas_mj.qp` for why the controller starts cold).
     """
     model = sim.model
     data = sim.scene.make_data()  # the scenario's initial state
@@ -113,7 +116,11 @@ def bare_loop(sim: Simulation, steps: int, seed: int = 0) -> tuple[float, dict[s
         qp.settings.eps_abs = 1e-6
         qp.settings.eps_rel = 0.0
         qp.settings.verbose = False
-        qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        qp.settings.initial_guess = (
+            proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            if warm
+            else proxqp.InitialGuess.NO_INITIAL_GUESS
+        )
         lb, ub = np.array([-15.0, -15.0, 0.0]), np.array([15.0, 15.0, _BIG])
         qp.init(H, np.zeros(3), None, None, C, np.full(int(r), -_BIG), u, lb, ub)
         qps.append((qp, C, u, lb, ub))
@@ -134,7 +141,7 @@ def bare_loop(sim: Simulation, steps: int, seed: int = 0) -> tuple[float, dict[s
         t_qp += clock() - t1
         t_phys += t1 - t0
     parts = {"physics": 1e6 * t_phys / steps, "qp": 1e6 * t_qp / steps}
-    return sum(parts.values()), parts
+    return parts["physics"] + parts["qp"], parts
 
 
 def bench(path: str | Path, overrides: Sequence[str] = (), recording: bool = True) -> BenchResult:
@@ -172,6 +179,7 @@ def bench(path: str | Path, overrides: Sequence[str] = (), recording: bool = Tru
             write_recording(Path(tmp) / "run.rrd", trajectory_arrays(result), scenario.run.name)
             rec_us = (time.perf_counter() - t0) * us
     bare, parts = bare_loop(sim, n)
+    parts["qp_warm_start"] = bare_loop(sim, n, warm=True)[1]["qp"]
     tr = result.trajectory.arrays()
     solves = int(np.count_nonzero(tr["qp_iterations"] > 0))
     return BenchResult(
@@ -205,8 +213,9 @@ def report(r: BenchResult) -> str:
     lines += [
         f"  recording      {r.recording_us:9.1f} us/step (run.rrd, after the run)",
         f"  bare loop      {r.bare_us:9.1f} us/step   (mj_step x substeps "
-        f"{r.bare_parts_us['physics']:.1f} us + one warm ProxSuite solve per agent "
-        f"{r.bare_parts_us['qp']:.1f} us)",
+        f"{r.bare_parts_us['physics']:.1f} us + one ProxSuite solve per agent "
+        f"{r.bare_parts_us['qp']:.1f} us, as the controller solves; warm-started "
+        f"{r.bare_parts_us['qp_warm_start']:.1f} us)",
         f"  full / bare    {r.ratio:9.2f}",
         f"  ProxSuite solves in the full loop: {r.qp_solves} ({r.qp_solves / (r.steps * r.agents):.1%} "
         f"of agent-steps; the rest took the exact fast path)",

@@ -422,3 +422,15 @@ def test_plot_handles_linked_and_categorical_keys() -> None:
     ]
     assert sweep._plot(categorical, ["privacy.scheme"], ["m"], "test")[:4] == b"\x89PNG"
     assert sweep._plot([], [], [], "empty")[:4] == b"\x89PNG"
+
+
+def test_the_hmas_mj_command_runs_a_sweep(tmp_path: Path) -> None:
+    """`hmas-mj sweep` is wired into the main command line."""
+    from hmas_mj.cli import main
+
+    out = tmp_path / "s"
+    argv = ["sweep", str(SCEN), "--grid", "comms.loss_follower=0,0.2", "--seeds", "1", "--out", str(out)]
+    argv += ["--set", "run.duration=0.5", "--set", "run.eval_window=[0.0,0.5]", "--workers", "1", "--quiet"]
+    assert main(argv) == 0
+    rows = list(csv.DictReader((out / "results.csv").read_text().splitlines()))
+    assert [r["comms.loss_follower"] for r in rows] == ["0", "0.2"] and {r["status"] for r in rows} == {"ok"}

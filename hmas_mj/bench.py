@@ -7,8 +7,9 @@ For one scenario, measured in one process on this machine:
   further split into barrier assembly (spatial query + ECBF rows + tilt rows), QP (batch fill + the
   ProxSuite solves) and the rest (tracker, CLF rows, fast-path checks); then the recording (``run.rrd``
   from the trajectory, after the run) as a per-step cost;
-* the bare loop on the same compiled model: ``mj_step`` for the same substeps plus one warm ProxSuite
-  solve per agent of the same QP size (3 variables, the agent's row capacity), nothing else. It is the
+* the bare loop on the same compiled model: ``mj_step`` for the same substeps plus one ProxSuite solve
+  per agent of the same QP size (3 variables, the agent's row capacity) on kept objects, started cold as
+  the controller's are (the warm-started time is reported too), nothing else. It is the
   floor a Python testbed built on MuJoCo and ProxSuite could reach with this design;
 * the ratio full / bare.
 

@@ -231,6 +231,10 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+class _IncompleteRunsError(Exception):
+    """Some runs of a reproduce sweep failed (a rerun redoes only those)."""
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     import time
 
@@ -262,9 +266,11 @@ def _reproduce(args: argparse.Namespace) -> int:
             f"in {time.perf_counter() - t0:.1f} s",
             file=sys.stderr,
         )
+        if res.interrupted:
+            raise KeyboardInterrupt
         bad = [r for r in res.runs if r.status != "ok"]
         if bad:
-            raise sweep.SweepError(
+            raise _IncompleteRunsError(
                 f"{len(bad)} run(s) of {label} did not complete (first: {bad[0].path}: {bad[0].error}); "
                 f"rerun the same command to redo only those"
             )
@@ -272,9 +278,12 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     try:
         rows = reproduce.reproduce(tables, run, reproduce.SCENARIOS_DIR, args.seeds)
-    except sweep.SweepError as e:
+    except _IncompleteRunsError as e:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 1
+    except HmasError as e:  # bad input found while planning (nothing was run)
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(
             f"hmas-mj: interrupted; rerun the same command to resume ({args.out / 'runs'})", file=sys.stderr
@@ -436,38 +445,17 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True) -> int:  # 
         import json
 
         times["recording"] = json.loads(paths["metrics"].read_text()).get("recording_wall_time", 0.0)
-    if result.trajectory.steps and scenario.output.figures:
-        import time
-
-        from hmas_mj.figures import write_figures
-
-        t0 = time.perf_counter()
-        written = write_figures(out_dir)
-        if written:
-            paths["figures"] = written[0].parent
-        times["figures"] = time.perf_counter() - t0
-    if result.trajectory.steps and scenario.output.video:
-        from hmas_mj.outputs import trajectory_arrays
-        from hmas_mj.video import render_arrays
-
-        o = scenario.output
-        progress, frames = _frame_bar(quiet, "video")
-        info = render_arrays(
-            result.scene,
-            trajectory_arrays(result),
-            out_dir / "video.mp4",
-            camera=o.camera,
-            size=o.video_size,
-            fps=o.fps,
-            follow=o.follow,
-            trail=o.trail,
-            shadows=shadows,
-            progress=progress,
-        )
-        if frames is not None:
-            frames.close()
-        paths["video"] = info.path
-        times["video"] = info.wall_time
+    # Figures and video only for a run that was not stopped by the user (a video can take minutes).
+    if result.trajectory.steps and not result.interrupted:
+        try:
+            _figures_and_video(scenario, result, out_dir, paths, times, quiet, shadows)
+        except (HmasError, OSError, RuntimeError, ValueError) as e:
+            print(f"hmas-mj: error: figures or video: {e} (the run's files are written)", file=sys.stderr)
+            if result.completed:
+                return 1
+        except KeyboardInterrupt:
+            print("hmas-mj: figures or video interrupted (the run's files are written)", file=sys.stderr)
+            return 130
     if not quiet:
         _summary(metrics, paths)
         print("wall time          " + ", ".join(f"{k} {v:.2f} s" for k, v in times.items()))
@@ -480,6 +468,44 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True) -> int:  # 
         file=sys.stderr,
     )
     return 130 if result.interrupted else 1
+
+
+def _figures_and_video(scenario, result, out_dir, paths, times, quiet, shadows) -> None:  # noqa: ANN001
+    """Write DIR/figures (``output.figures``) and DIR/video.mp4 (``output.video``) after a run."""
+    import time
+
+    if scenario.output.figures:
+        from hmas_mj.figures import write_figures
+
+        t0 = time.perf_counter()
+        written = write_figures(out_dir)
+        if written:
+            paths["figures"] = written[0].parent
+        times["figures"] = time.perf_counter() - t0
+    if scenario.output.video:
+        from hmas_mj.outputs import trajectory_arrays
+        from hmas_mj.video import render_arrays
+
+        o = scenario.output
+        progress, frames = _frame_bar(quiet, "video")
+        try:
+            info = render_arrays(
+                result.scene,
+                trajectory_arrays(result),
+                out_dir / "video.mp4",
+                camera=o.camera,
+                size=o.video_size,
+                fps=o.fps,
+                follow=o.follow,
+                trail=o.trail,
+                shadows=shadows,
+                progress=progress,
+            )
+        finally:
+            if frames is not None:
+                frames.close()
+        paths["video"] = info.path
+        times["video"] = info.wall_time
 
 
 def _fmt(x: float | None, unit: str = "m") -> str:

@@ -54,24 +54,24 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     violations = 0
     if steps and (pair_mask.any() or obs_mask.any()):
         block = max(1, 2_000_000 // max(1, pair_mask.sum() + obs_mask.sum()))
-        lo_a, lo_o, lo_m = np.inf, np.inf, np.inf
+        lo_a, lo_o, lo_m = [], [], []  # per block (np.min of them keeps a NaN, as one big min did)
         for k in range(0, steps, block):
             sl = slice(k, k + block)
             parts = []
             if pair_mask.any():
                 pair = _pair_distances(p[sl], p[sl])[:, pair_mask]
-                lo_a = min(lo_a, float(pair.min()))
+                lo_a.append(pair.min())
                 parts.append(pair - D[pair_mask])
             if obs_mask.any():
                 pair = _pair_distances(p[sl], obstacles[sl])[:, obs_mask]
-                lo_o = min(lo_o, float(pair.min()))
+                lo_o.append(pair.min())
                 parts.append(pair - Do[obs_mask])
             margin = np.concatenate(parts, axis=1)  # (block, pairs)
-            lo_m = min(lo_m, float(margin.min()))
+            lo_m.append(margin.min())
             violations += int(np.count_nonzero((margin < -SAFETY_TOLERANCE).any(axis=1)))
-        min_agents = lo_a if pair_mask.any() else None
-        min_obstacle = lo_o if obs_mask.any() else None
-        worst = lo_m
+        min_agents = float(np.min(lo_a)) if pair_mask.any() else None
+        min_obstacle = float(np.min(lo_o)) if obs_mask.any() else None
+        worst = float(np.min(lo_m))
 
     u_inf = np.abs(tr["inputs"]).max(axis=2) if steps else np.zeros((0, len(names)))
     metrics: dict[str, Any] = {

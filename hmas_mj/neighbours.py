@@ -3,12 +3,15 @@
 Each agent's QP has a fixed number of barrier slots (``capacity``), so its ProxSuite object is allocated
 once. A body (a same-layer agent or an obstacle of a concerning layer) that comes within the sensing
 radius takes the agent's lowest free slot and keeps it while it stays in range: a row keeps its place in
-the QP from step to step, so warm starts stay meaningful. When more bodies are in range than the agent
+the QP from step to step. When more bodies are in range than the agent
 has slots, the rows with the smallest barrier values h are kept and the others dropped for that step
-(counted in ``dropped``); with the default capacity a six-agent team never drops a row.
+(counted in ``dropped``); with the default capacity a six-agent team never drops a row. (h ranks by
+distance alone: a fast body just inside the radius can lose its slot to slow near ones; keep the
+capacity above the number of bodies in range.)
 
 The query costs O(N log N) per step (scipy's ``cKDTree`` per layer) instead of O(N^2) candidate rows, so
-a team's barrier work grows with the number of neighbours in range, not with the square of its size. A
+a team's barrier work grows with the number of neighbours in range, not with the square of its size
+(the slot table is an N x (N + K) array of small integers: 0.3 MB at 256 agents). A
 layer of at most ``BRUTE_FORCE_LAYER`` agents tests all its pairs in one array operation instead (cheaper
 than building a tree at that size); both give the same set of rows.
 """
@@ -75,8 +78,11 @@ class NeighbourRows:
         self.obs_i, self.obs_k = np.nonzero(concerned)
         self.slot = np.full((n, n + k), -1, dtype=np.int32)  # slot of (agent, body), -1: none
         self.used = np.zeros((n, max(1, int(self.capacity.max(initial=0)))), dtype=bool)
-        self.prev_agent = np.zeros(0, dtype=int)
+        self.prev_agent = np.zeros(0, dtype=int)  # rows kept (with a slot) at the previous step
         self.prev_other = np.zeros(0, dtype=int)
+        self._seen = np.zeros((n, n + k), dtype=bool)  # in range at the previous query
+        self._q_agent = np.zeros(0, dtype=int)
+        self._q_other = np.zeros(0, dtype=int)
         self.dropped = 0  # rows left out because an agent had more bodies in range than slots
         self._r2 = self.radius**2
 
@@ -112,7 +118,15 @@ class NeighbourRows:
         agent, other = agent[keep], other[keep]
         order = np.lexsort((other, agent))
         agent, other = agent[order], other[order]
-        entering = self.slot[agent, other] < 0
+        # "Entering" = not in range at the previous query (whether or not the row then had a slot: a row
+        # dropped for want of slots has not just come into range).
+        if np.array_equal(agent, self._q_agent) and np.array_equal(other, self._q_other):
+            entering = np.zeros(agent.size, dtype=bool)
+        else:
+            entering = ~self._seen[agent, other]
+            self._seen[self._q_agent, self._q_other] = False
+            self._seen[agent, other] = True
+            self._q_agent, self._q_other = agent, other
         return Candidates(agent, other, entering)
 
     def assign(self, agent: np.ndarray, other: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -202,6 +202,11 @@ def render_arrays(
         )
     if qpos.shape[0] == 0:
         raise RenderError("trajectory has no recorded steps: nothing to render")
+    path = Path(path)
+    if path.suffix.lower() != ".mp4":
+        raise RenderError(f"{path}: the video file must end in .mp4 (H.264 in an MP4 container)")
+    if not path.parent.is_dir():
+        raise RenderError(f"{path}: folder {path.parent} does not exist")
     names = [str(n) for n in arrays["agent_names"]]
     target = follow if follow is not None else names[0]
     if target not in names:
@@ -220,7 +225,13 @@ def render_arrays(
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")  # ffmpeg picks the container from the suffix
     try:
         with (
-            mujoco.Renderer(model, height=height, width=width) as renderer,
+            # Room for the model's geoms plus every agent's decorations (discs, reference, trail).
+            mujoco.Renderer(
+                model,
+                height=height,
+                width=width,
+                max_geom=max(10_000, model.ngeom + len(names) * (_TRAIL_SAMPLES + 4) + 16),
+            ) as renderer,
             mediapy.VideoWriter(tmp, shape=(height, width), fps=fps, codec="h264", crf=23) as writer,
         ):
             for f, k in enumerate(steps):

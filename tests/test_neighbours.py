@@ -84,3 +84,16 @@ def test_more_bodies_than_slots_keeps_the_smallest_h() -> None:
     assert {o for a, o in kept if a == 0} == {1, 2}  # agent 0's two nearest
     assert {o for a, o in kept if a == 2} == {1, 3}
     assert nb.dropped == 20 - 10 and np.all(slot < 2)
+
+
+def test_a_dropped_row_is_not_entering_again_while_it_stays_in_range() -> None:
+    D, Do = _layers(4, 0, 0)
+    nb = NeighbourRows(D, Do, radius=50.0, max_rows=1)
+    p = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
+    c = nb.query(p, np.zeros((0, 2)))
+    assert c.entering.all()
+    h = np.sum((p[c.agent] - p[c.other]) ** 2, axis=1)
+    nb.assign(c.agent, c.other, h)
+    assert nb.dropped > 0
+    again = nb.query(p, np.zeros((0, 2)))  # same bodies in range, some without a slot
+    assert not again.entering.any()

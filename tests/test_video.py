@@ -62,6 +62,10 @@ def test_follow_camera_keeps_its_agent_in_view(video_run: Path, tmp_path: Path) 
     with pytest.raises(RenderError, match="follow: unknown agent 'nobody'"):
         render_run(video_run, tmp_path / "x.mp4", camera="follow", follow="nobody")
     assert not (tmp_path / "x.mp4").exists()
+    with pytest.raises(RenderError, match=r"must end in \.mp4"):
+        render_run(video_run, tmp_path / "x.avi")
+    with pytest.raises(RenderError, match="does not exist"):
+        render_run(video_run, tmp_path / "no" / "x.mp4")
 
 
 def test_render_errors_are_clear(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -46,6 +46,14 @@ def minimal_raw(agents: list[dict[str, Any]] | None = None, **sections: Any) -> 
     return raw
 
 
+def default_sigint() -> None:
+    """``preexec_fn`` for a child that must see Ctrl-C: a shell's background job inherits SIGINT ignored,
+    and Python then installs no KeyboardInterrupt handler (CI started in the background would fail)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def make_scenario(agents: list[dict[str, Any]] | None = None, **sections: Any) -> Scenario:
     return parse_scenario(minimal_raw(agents, **sections), source="test")
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import PAPER, ROOT
+from conftest import PAPER, ROOT, default_sigint
 from hmas_mj.cli import main
 from hmas_mj.metrics import compute_metrics
 from hmas_mj.outputs import write_outputs
@@ -146,6 +146,7 @@ def test_ctrl_c_on_the_command_line_stops_cleanly(tmp_path: Path) -> None:
         stderr=subprocess.PIPE,
         env=env,
         cwd=tmp_path,
+        preexec_fn=default_sigint,
     )
     time.sleep(6.0)
     proc.send_signal(signal.SIGINT)

@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, default_sigint
 from hmas_mj import sweep
 from hmas_mj.errors import ScenarioError
 from hmas_mj.metrics import compute_metrics
@@ -224,7 +224,9 @@ def test_killed_sweep_is_completed_by_a_rerun_without_redoing_runs(tmp_path: Pat
     script.write_text(_KILLED_SCRIPT)
     argv = [*_short_args(out, "--seeds", "2", "--workers", "2", "--quiet"), *(f"--grid={g}" for g in GRID)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
-    proc = subprocess.Popen([sys.executable, str(script), *argv], env=env, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), *argv], env=env, start_new_session=True, preexec_fn=default_sigint
+    )
     try:
         deadline = time.monotonic() + 120
         while not list((out / "runs").glob("*/metrics.json")) and proc.poll() is None:
@@ -256,7 +258,9 @@ def test_ctrl_c_stops_the_pool_and_keeps_finished_runs(tmp_path: Path) -> None:
         "--grid=comms.loss_follower=0,0.1",
     ]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
-    proc = subprocess.Popen([sys.executable, str(script), *argv], env=env, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), *argv], env=env, start_new_session=True, preexec_fn=default_sigint
+    )
     try:
         deadline = time.monotonic() + 120
         while not list((out / "runs").glob("*/metrics.json")) and proc.poll() is None:

@@ -17,7 +17,10 @@ every solve, and a "solved" answer is checked against the rows it must satisfy. 
 (``NO_INITIAL_GUESS``) on the kept object: with ProxSuite 0.8's ``WARM_START_WITH_PREVIOUS_RESULT`` a
 box-constrained problem after ``update()`` was reported solved about 0.3% inside an active box bound
 (a UGV at 2.690 of its 2.699 m/s^2), which also hid the saturation from the anti-windup; cold starts
-reach the bound and cost 4-8 iterations instead of 2-4, about the same time. A solve can still
+reach the bound and cost 4-8 iterations instead of 2-4, about the same time. The softened fallback
+(below) keeps the warm start: from a cold start ProxSuite failed it far more often (swarm_64: 639 of 791
+infeasible steps left with no solution, even at 2000 iterations, against 2 of 272 warm), and a bound
+missed by 0.3% matters less than no answer on that emergency path. A solve can still
 report a feasible problem infeasible; such a solve is retried once on a fresh object.
 
 Exact fast path: when the objective's unconstrained minimiser (u_ref, delta = 0) already satisfies every
@@ -182,10 +185,11 @@ def reference_is_optimal(batch: QpBatch, u_ref: np.ndarray, tol: float = 1e-12) 
 
 
 class _Solver:
-    """A kept ProxSuite dense QP of fixed size, updated every call and solved from a cold start."""
+    """A kept ProxSuite dense QP of fixed size, updated every call; solved from a cold start, or from the
+    previous answer with ``warm`` (see the module docstring for which and why)."""
 
-    def __init__(self, nx: int, rows: int, tolerance: float):
-        self.nx, self.rows, self.tolerance = nx, rows, tolerance
+    def __init__(self, nx: int, rows: int, tolerance: float, warm: bool = False):
+        self.nx, self.rows, self.tolerance, self.warm = nx, rows, tolerance, warm
         self.qp = self._new()
         self.lower = np.full(rows, -_BIG)
         self.started = False
@@ -199,7 +203,11 @@ class _Solver:
         s.eps_rel = 0.0
         s.max_iter = 200
         s.verbose = False
-        s.initial_guess = proxqp.InitialGuess.NO_INITIAL_GUESS  # see the module docstring
+        s.initial_guess = (
+            proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            if self.warm
+            else proxqp.InitialGuess.NO_INITIAL_GUESS
+        )
         return qp
 
     def solve(
@@ -295,7 +303,7 @@ class AgentQp:
     def __init__(self, capacity: int, tolerance: float = 1e-6):
         self.capacity = capacity
         self.main = _Solver(3, capacity, tolerance)
-        self.soft = _Solver(4, capacity, tolerance)
+        self.soft = _Solver(4, capacity, tolerance, warm=True)  # the fallback: see the module docstring
 
     def solve(self, batch: QpBatch, i: int, u_ref: np.ndarray, fallback: bool = True) -> QpResult:
         """Solve agent i's QP of the batch (and its fallback if that is infeasible)."""

@@ -439,12 +439,8 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True) -> int:  # 
     if bar is not None:
         bar.close()
     metrics = compute_metrics(result)
-    paths = write_outputs(out_dir, result, metrics)
     times = {"simulation": result.wall_time}
-    if "recording" in paths:
-        import json
-
-        times["recording"] = json.loads(paths["metrics"].read_text()).get("recording_wall_time", 0.0)
+    paths = write_outputs(out_dir, result, metrics, times=times)
     # Figures and video only for a run that was not stopped by the user (a video can take minutes).
     if result.trajectory.steps and not result.interrupted:
         try:

@@ -75,12 +75,17 @@ def _finite(value: Any) -> Any:
 
 
 def write_outputs(
-    out_dir: Path, result: RunResult, metrics: dict[str, Any], trajectory: bool = True
+    out_dir: Path,
+    result: RunResult,
+    metrics: dict[str, Any],
+    trajectory: bool = True,
+    times: dict[str, float] | None = None,
 ) -> dict[str, Path]:
     """Write the run files into ``out_dir`` (created if needed); returns their paths.
 
     ``config.toml`` and ``metrics.json`` always; ``trajectory.npz`` unless ``trajectory`` is false (sweeps
-    keep only the metrics); ``run.rrd`` when the scenario's ``output.rrd`` is on. ``metrics.json`` is
+    keep only the metrics); ``run.rrd`` when the scenario's ``output.rrd`` is on (its wall time [s] goes
+    into ``times["recording"]`` when ``times`` is given, and into metrics.json). ``metrics.json`` is
     written last, so its presence means the other files are complete.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -96,6 +101,9 @@ def write_outputs(
         paths["recording"] = out_dir / "run.rrd"
         t0 = time.perf_counter()
         write_recording(paths["recording"], arrays, result.scene.scenario.run.name)
-        metrics = {**metrics, "recording_wall_time": time.perf_counter() - t0}
+        spent = time.perf_counter() - t0
+        metrics = {**metrics, "recording_wall_time": spent}
+        if times is not None:
+            times["recording"] = spent
     write_text(paths["metrics"], json.dumps(_finite(metrics), indent=2, allow_nan=False) + "\n")
     return paths

@@ -20,7 +20,10 @@ def video_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 2 s run of the head-on obstacle scenario with a small video (10 fps, 160x90)."""
     out = tmp_path_factory.mktemp("video")
     sets = [*SHORT, "output.video_size=[160,90]", "output.fps=10"]
+    # No shadows: the replay test below asks for identical frames, and one unexplained mismatch was seen
+    # in a full CI run (not reproduced in 30 reruns); the shadow pass is the suspect in software EGL.
     argv = ["run", str(ROOT / "scenarios" / "obstacle_high_speed_headon.toml"), "--out", str(out), "--video"]
+    argv.append("--no-shadows")
     assert main([*argv, *(a for s in sets for a in ("--set", s)), "--quiet"]) == 0
     use_bundled_ffmpeg()
     return out
@@ -46,7 +49,7 @@ def test_video_has_the_expected_frames_and_size(video_run: Path) -> None:
 
 def test_render_replays_the_run_from_the_trajectory(video_run: Path, tmp_path: Path) -> None:
     """Same options -> the same frames as the video written during the run (no resimulation)."""
-    again = render_run(video_run, tmp_path / "again.mp4")
+    again = render_run(video_run, tmp_path / "again.mp4", shadows=False)
     assert again.frames == 20
     a, b = mediapy.read_video(video_run / "video.mp4"), mediapy.read_video(tmp_path / "again.mp4")
     assert np.array_equal(a, b)

@@ -524,7 +524,11 @@ def _summary(m: dict, paths: dict[str, Path]) -> None:
     )
     limits = m.get("effective_input_limit", m["input_limit"])  # the bound applied (scenario's or platform's)
     worst = max((m["max_input"][n] or 0.0) / limits[n] for n in m["max_input"]) if m["max_input"] else 0
-    print(f"largest input      {worst:.0%} of its applied limit")
+    clipped = m.get("input_clipped_steps_total", 0)
+    print(
+        f"largest input      {worst:.0%} of its applied limit (controller output, before clipping); "
+        f"clipped in {clipped} steps"
+    )
     for name, path in paths.items():
         print(f"{name:<18} {path}")
 

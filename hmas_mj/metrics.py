@@ -73,7 +73,13 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         min_obstacle = float(np.min(lo_o)) if obs_mask.any() else None
         worst = float(np.min(lo_m))
 
-    u_inf = np.abs(tr["inputs"]).max(axis=2) if steps else np.zeros((0, len(names)))
+    # Inputs: the controller's output before the platforms clip it (u_qp), so a limit check can fail,
+    # beside what was applied.
+    u_out = tr["u_qp"]
+    u_inf = np.abs(u_out).max(axis=2) if steps else np.zeros((0, len(names)))
+    applied_inf = np.abs(tr["inputs"]).max(axis=2) if steps else np.zeros((0, len(names)))
+    clipped = np.any(u_out != tr["inputs"], axis=2)  # (T, N) steps where clipping changed the output
+    rate = _input_rates(u_out, window, sc.run.control_dt)  # (pairs, N, 2) du/dt inside the window
     metrics: dict[str, Any] = {
         "scenario": sc.run.name,
         "seed": sc.run.seed,
@@ -93,6 +99,11 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "safety_violations": violations,
         "worst_safety_margin": worst,
         "max_input": {n: float(u_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
+        "max_input_applied": {n: float(applied_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
+        "input_clipped_steps": {n: int(clipped[:, i].sum()) for i, n in enumerate(names)},
+        "input_clipped_steps_total": int(clipped.any(axis=1).sum()),
+        "input_rate_rms": _rms(rate),
+        "input_rate_rms_per_agent": {n: _rms(rate[:, i]) for i, n in enumerate(names)},
         "input_limit": {a.name: a.input_limit for a in sc.agents},
         "controller": sc.controller.kind,
         "observer": sc.observer.kind,
@@ -111,6 +122,12 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     if result.error is not None:
         metrics["error"] = result.error
     return metrics
+
+
+def _input_rates(u: np.ndarray, window: np.ndarray, dt: float) -> np.ndarray:
+    """(pairs, N, 2) du/dt = (u_k+1 - u_k) / dt over consecutive steps that are both in the window."""
+    both = window[1:] & window[:-1]
+    return np.diff(u, axis=0)[both] / dt
 
 
 def scene_limits(result: RunResult) -> np.ndarray:

@@ -35,6 +35,7 @@ class Trajectory:
     velocities: np.ndarray
     references: np.ndarray
     inputs: np.ndarray
+    u_qp: np.ndarray
     leader: np.ndarray
     estimates: np.ndarray
     obstacle_positions: np.ndarray
@@ -70,6 +71,7 @@ class Trajectory:
             velocities=np.zeros((T, N, 2)),
             references=np.zeros((T, N, 2)),
             inputs=np.zeros((T, N, 2)),
+            u_qp=np.zeros((T, N, 2)),
             leader=np.zeros((T, 4)),
             estimates=np.zeros((T, N, 4)),
             obstacle_positions=np.zeros((T, K, 3)),
@@ -112,6 +114,7 @@ class StepSnapshot:
     velocities: np.ndarray | None = None
     estimates: np.ndarray | None = None
     u: np.ndarray | None = None
+    u_qp: np.ndarray | None = None  # the controller's output before the platforms clip it
     obstacle_positions: np.ndarray | None = None
     obstacle_velocities: np.ndarray | None = None
     sensing: Sensing | None = None
@@ -237,6 +240,7 @@ class Simulation:
         eps = np.hstack([snap.eps, np.zeros_like(self.f)])  # f_i is known exactly
         t0 = time.perf_counter()
         snap.u, snap.control = self.controller.compute(snap.sensing, zeta_hat, eps)
+        snap.u_qp = snap.u.copy()
         self._min_h = snap.control.min_h  # the threat trigger of the next step's masks
         snap.controller_time_us = (time.perf_counter() - t0) * 1e6
 
@@ -261,6 +265,7 @@ class Simulation:
         tr.velocities[k] = snap.velocities
         tr.references[k] = snap.eta[:2] + snap.f
         tr.inputs[k] = snap.u
+        tr.u_qp[k] = snap.u_qp
         tr.leader[k] = snap.eta
         tr.estimates[k] = snap.estimates
         tr.obstacle_positions[k] = snap.obstacle_positions

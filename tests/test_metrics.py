@@ -29,7 +29,9 @@ def _result(positions: np.ndarray, references: np.ndarray, obstacle_xy: np.ndarr
     tr.positions[:, :, :2] = positions
     tr.references[:] = references
     tr.obstacle_positions[:, 0, :2] = obstacle_xy
-    tr.inputs[:, 1, 0] = np.linspace(-3.0, 2.0, T)
+    # Agent b's controller asks for -4 .. 2 (a ramp); its platform clips that to |u| <= 3.
+    tr.u_qp[:, 1, 0] = np.linspace(-4.0, 2.0, T)
+    tr.inputs[:] = np.clip(tr.u_qp, -3.0, 3.0)
     tr.steps = T
     return RunResult(scene=scene, trajectory=tr, completed=True, wall_time=0.5)
 
@@ -59,7 +61,16 @@ def test_formation_distances_and_violations() -> None:
     expected = np.count_nonzero((ab < 2.0 - 0.01) | (d_obs < scene_d - 0.01))
     assert m["safety_violations"] == expected
     assert m["worst_safety_margin"] == pytest.approx(min((ab - 2.0).min(), (d_obs - scene_d).min()))
-    assert m["max_input"]["b"] == pytest.approx(3.0) and m["max_input"]["a"] == 0.0
+    # Input figures read the unclipped output: b's 4 beyond its bound is seen, and counted.
+    assert m["max_input"]["b"] == pytest.approx(4.0) and m["max_input"]["a"] == 0.0
+    assert m["max_input_applied"]["b"] == pytest.approx(3.0)
+    ramp = np.linspace(-4.0, 2.0, T)
+    assert m["input_clipped_steps"] == {"a": 0, "b": int(np.count_nonzero(ramp < -3.0)), "c": 0}
+    assert m["input_clipped_steps_total"] == int(np.count_nonzero(ramp < -3.0))
+    slope = 6.0 / ((T - 1) * 0.01)  # du/dt of the ramp [1/s]
+    assert m["input_rate_rms_per_agent"]["b"] == pytest.approx(slope / np.sqrt(2))  # one of 2 axes
+    assert m["input_rate_rms_per_agent"]["a"] == 0.0
+    assert m["input_rate_rms"] == pytest.approx(slope / np.sqrt(6))  # one of 3 agents x 2 axes moves
     assert m["real_time_factor"] == pytest.approx(2.0)
     assert window.sum() == 50
 

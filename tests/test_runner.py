@@ -42,7 +42,11 @@ def test_paper_formation_converges_under_0p3_m(run: str, request: pytest.Fixture
     assert m["completed"] is True and m["steps"] == 10000 and m["sim_time"] == pytest.approx(100.0)
     assert m["formation_rmse"] < 0.3
     assert m["safety_violations"] == 0
-    assert all(m["max_input"][n] <= m["input_limit"][n] for n in m["max_input"])
+    # max_input is the controller's output before clipping, so this holds only if the controller
+    # itself respects the applied bound (the nominal tracker is not asked to: it may be clipped).
+    if run == "paper_run":
+        limits = m["effective_input_limit"]
+        assert all(m["max_input"][n] <= limits[n] * (1 + 1e-6) for n in m["max_input"])
     # Converging: the error shrinks from the start to 25 s to the end.
     tr = np.load(paper_run / "trajectory.npz")
     err = np.linalg.norm(tr["positions"][:, :, :2] - tr["references"], axis=2)
@@ -191,3 +195,23 @@ def test_validate_command(capsys: pytest.CaptureFixture) -> None:
     assert main(["validate", str(PAPER)]) == 0
     assert "valid (6 agents, 0 obstacles, 10000 control steps)" in capsys.readouterr().err
     assert main(["validate", str(PAPER), "--set", "graph.edges=[]"]) == 2
+
+
+def test_clip_counter_sees_an_output_beyond_the_limit() -> None:
+    """A tracker far from its target with a tight bound: its output exceeds the bound, the platform clips
+    it, and the metrics see the unclipped value and count the steps (they read u_qp, not the inputs)."""
+    from conftest import make_scenario
+
+    agents = [{"name": "a", "kind": "ugv", "drive": "holonomic", "initial_position": [4.0, 13.5],
+               "input_limit": 0.2}]  # fmt: skip
+    sc = make_scenario(agents, run={"duration": 1.0, "eval_window": [0.0, 1.0]}, controller={"kind": "nominal"},
+                       observer={"kind": "true_leader"})  # fmt: skip
+    result = Simulation(sc).run()
+    m = compute_metrics(result)
+    tr = result.trajectory.arrays()
+    beyond = np.any(np.abs(tr["u_qp"]) > 0.2, axis=2)[:, 0]
+    assert beyond.sum() > 10
+    assert m["input_clipped_steps"]["a"] == beyond.sum() == m["input_clipped_steps_total"]
+    assert m["max_input"]["a"] == pytest.approx(np.abs(tr["u_qp"]).max()) and m["max_input"]["a"] > 0.2
+    assert m["max_input_applied"]["a"] <= 0.2
+    np.testing.assert_array_equal(tr["inputs"], np.clip(tr["u_qp"], -0.2, 0.2))

@@ -35,6 +35,7 @@ of mu for the default 0.02). mu = (a_p, a_p, a_v, a_v) from ``privacy.amplitude`
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,6 +58,32 @@ def bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.
         L = t1[inside] - t0[inside]
         out[inside] = np.exp(sharpness * L * L / ((t0[inside] - t[inside]) * (t1[inside] - t[inside])))
     return out
+
+
+def zero_mean_bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.ndarray:
+    """The bump (6) reshaped so that its integral and its first moment over the window vanish.
+
+    b(t) (1 - c x^2), x = (t - t_mid) / L, with c = int b / int b x^2 over the window, scaled so that its
+    largest magnitude equals the bump's peak exp(-4 sharpness) (|delta| <= |mu| still holds). It is as smooth
+    as (6) and vanishes with every derivative at both ends. A pulse w(t) drives the observer's slow modes
+    mostly through int w and int (t - t_mid) w; with both zero, a window that nobody decodes leaves the
+    estimates almost where it found them (the remedy for the bias of threat windows, docs/cyber_layer.md).
+    """
+    c, scale = _zero_mean_constants(sharpness)
+    t, t0, t1 = np.broadcast_arrays(np.asarray(t, float), np.asarray(t0, float), np.asarray(t1, float))
+    b = bump(t, t0, t1, sharpness)
+    with np.errstate(invalid="ignore"):  # windows not open yet have t0 = -inf
+        x = np.where(b > 0, (t - 0.5 * (t0 + t1)) / np.where(b > 0, t1 - t0, 1.0), 0.0)
+    return b * (1.0 - c * x * x) * scale
+
+
+@functools.cache
+def _zero_mean_constants(sharpness: float) -> tuple[float, float]:
+    """(c, scale) of :func:`zero_mean_bump` for one sharpness, by quadrature on the unit window."""
+    x = np.linspace(-0.5, 0.5, 20001)[1:-1]
+    b = np.exp(sharpness / (x * x - 0.25))  # the bump (6) on a window of length 1, centred
+    c = float(np.trapezoid(b, x) / np.trapezoid(b * x * x, x))
+    return c, float(np.exp(-4 * sharpness) / np.abs(b * (1 - c * x * x)).max())
 
 
 def periodic_bump(t_local: np.ndarray, period: float, window: float, sharpness: float) -> np.ndarray:
@@ -170,7 +197,8 @@ class Channel:
             trigger = quiet & closed & (min_h < p.threat_threshold)
             self.threat_start[trigger] = t
             threat = t < self.threat_start + p.threat_window
-            bt = bump(t, self.threat_start, self.threat_start + p.threat_window, p.sharpness)
+            shape = zero_mean_bump if p.threat_shape == "zero_mean" else bump
+            bt = shape(t, self.threat_start, self.threat_start + p.threat_window, p.sharpness)
             delta[1:] += self.scales[1:, None] * self.threat_mu * bt[:, None]
         return delta, threat
 

@@ -21,7 +21,10 @@ Two controllers share one regulation core (:class:`NominalTracker`):
   head-on handling of errata 18, each a scenario setting (``[controller]``), on by default.
 
 Head-on handling (errata 18). A squared-distance barrier pushes only along the line of sight, so an
-obstacle aimed straight at an agent pushes it back into its neighbours. While an obstacle is on a course
+obstacle aimed straight at an agent pushes it back into its neighbours. The handling acts only in such a
+line-of-sight deadlock: the obstacle moves against the agent's reference velocity (within
+``head_on_angle`` of exactly head-on) or stands nearly still (under a tenth of the reference speed) in the
+agent's path; crossings and cut-ins from the side are left to the barriers. While an obstacle is on a course
 whose predicted miss distance from the agent's *reference* is under the safe distance plus
 ``head_on_margin``, with the closest approach at most ``head_on_horizon`` ahead, the agent's regulation
 target is shifted sideways by an offset o_i: toward the side the obstacle will miss on (counter-clockwise
@@ -83,6 +86,8 @@ class NominalTracker:
             M = d.P @ d.A_chi + d.A_chi.T @ d.P + beta * d.P
             self.laws.append(_GroupLaw(d, Ad, Bd, np.zeros((len(g), d.n_z)), M, d.P @ d.B_chi, d.P @ d.Pi))
         self._e_hat: list[np.ndarray] = []
+        self.error_clamp = c.error_clamp  # [m]; 0: off
+        self.clamped = np.zeros(len(scenario.agents), dtype=bool)  # agents whose error was clamped this step
 
     def regulate(
         self, states: list[np.ndarray], zeta_hat: np.ndarray, offset: np.ndarray | None = None
@@ -95,6 +100,7 @@ class NominalTracker:
             offset: optional (N, 2) shift [m] of each agent's target position (head-on handling).
         """
         u = np.zeros((zeta_hat.shape[0], 2))
+        self.clamped = np.zeros(zeta_hat.shape[0], dtype=bool)
         chis: list[np.ndarray] = []
         self._e_hat = []
         for g, law, x in zip(self.groups, self.laws, states, strict=True):
@@ -106,18 +112,30 @@ class NominalTracker:
             if offset is not None:
                 chi_tilde[:, 0:2] -= offset[g.indices]
                 e_hat = e_hat - offset[g.indices]
+            if self.error_clamp > 0:
+                # Clamp the position error the feedback sees: a saturated chain of four integrators (the
+                # UAV under its tilt limit) cannot be stabilised globally by linear feedback, and after a
+                # large displacement (an obstacle pushing an agent metres off) the LQR gain drove it into
+                # a growing tilt-limit cycle. With the clamp a far agent approaches at a bounded speed.
+                norm = np.sqrt(chi_tilde[:, 0] ** 2 + chi_tilde[:, 1] ** 2)
+                over = norm > self.error_clamp
+                if over.any():
+                    chi_tilde[over, 0:2] *= (self.error_clamp / norm[over])[:, None]
+                    self.clamped[g.indices[over]] = True
             u[g.indices] = chi_tilde @ d.K.T + zh @ d.U.T
             chis.append(chi_tilde)
             self._e_hat.append(e_hat)
         return u, chis
 
     def advance(self, freeze: np.ndarray | None = None) -> None:
-        """Move every internal model one step with this step's e^; agents with freeze[i] keep z."""
+        """Move every internal model one step with this step's e^; agents with freeze[i] keep z, and so do
+        agents whose error was clamped this step (a large transient is not a steady error to integrate)."""
         for g, law, e_hat in zip(self.groups, self.laws, self._e_hat, strict=True):
             z_new = law.z @ law.Ad.T + e_hat @ law.Bd.T
+            keep = self.clamped[g.indices]
             if freeze is not None:
-                keep = freeze[g.indices]
-                z_new[keep] = law.z[keep]
+                keep = keep | freeze[g.indices]
+            z_new[keep] = law.z[keep]
             law.z = z_new
 
 
@@ -207,6 +225,10 @@ class QpController:
         for g in groups:
             self.u_max[g.indices] = g.input_limit
         self.w1, self.w2 = c.weights
+        # The observer's correction eps moves the target: errata 11's row asks u to cancel its effect
+        # -2 chi~^T P Pi eps within the step; it is not matched to the input, so the row then demands
+        # large, sign-flipping inputs (spikes at every mask edge). "iss" leaves it as a disturbance.
+        self._cancel_eps = c.clf_observer_term == "cancel"
         self.dt = scenario.run.control_dt
         # G F per UAV (diagonal); the UGVs' input enters their barriers directly.
         self.GF = np.zeros((n, 2))
@@ -225,8 +247,10 @@ class QpController:
         # Barrier rows: same-layer agents (i != j) and concerning obstacles within the sensing radius,
         # found each step by a spatial query; each body keeps its row slot while in range. "Other"
         # bodies index an extended table: agents 0..N-1, then obstacles N..N+K-1.
-        D = scene.safe_distances
-        Do = scene.obstacle_safe_distances
+        # The rows keep a small buffer beyond the required distances: the barrier holds h >= 0 in
+        # continuous time, and the input held over a control step lets it dip ~1 cm under the boundary.
+        D = scene.safe_distances + c.barrier_buffer
+        Do = scene.obstacle_safe_distances + c.barrier_buffer
         oi, ok = np.nonzero(np.isfinite(Do))
         self.obs_i, self.obs_k, self.obs_D = oi, ok, Do[oi, ok]
         self._D_ext = np.concatenate([D, Do], axis=1)  # (N, N + K) safe distance of each (agent, body)
@@ -345,6 +369,13 @@ class QpController:
                 miss_d = np.sqrt(dot2(miss, miss))
                 need = D + c.head_on_margin - miss_d
                 threat &= (need > 0) & (t_star <= c.head_on_horizon)
+                # Only a line-of-sight deadlock: the obstacle comes against the agent's own motion (within
+                # head_on_angle of head-on), or stands (nearly) still in its path. A crossing or a cut-in
+                # from the side turns the line of sight by itself, and the barrier alone resolves it.
+                v_ref, v_ob = ref_velocity[i], ob[:, 1]
+                s_ref, s_ob = np.sqrt(dot2(v_ref, v_ref)), np.sqrt(dot2(v_ob, v_ob))
+                against = -dot2(v_ref, v_ob) >= np.cos(np.radians(c.head_on_angle)) * s_ref * s_ob
+                threat &= against | (s_ob <= 0.1 * s_ref)
             if threat.any():
                 side = np.where(
                     (miss_d > 1e-3)[:, None],
@@ -353,6 +384,7 @@ class QpController:
                 )
                 shift = np.minimum(need, c.head_on_max)[:, None] * side
                 np.add.at(target, i[threat], shift[threat])
+            if target.any():
                 norm = np.linalg.norm(target, axis=1, keepdims=True)
                 target *= np.minimum(1.0, c.head_on_max / np.maximum(norm, 1e-12))
         if not target.any():
@@ -428,7 +460,8 @@ class QpController:
             zh = zeta_hat[g.indices]
             cvec = 2 * chi @ law.PB  # (n, 2)
             rhs = -np.einsum("ij,jk,ik->i", chi, law.M_clf, chi) + np.einsum("ij,ij->i", cvec, zh @ d.U.T)
-            rhs += 2 * np.einsum("ij,jk,ik->i", chi, law.PPi, eps[g.indices])
+            if self._cancel_eps:
+                rhs += 2 * np.einsum("ij,jk,ik->i", chi, law.PPi, eps[g.indices])
             clf_a[g.indices] = cvec
             clf_b[g.indices] = rhs
 
@@ -463,6 +496,8 @@ class QpController:
         # addition) while its input sits on the box bound.
         if self.cfg.anti_windup:
             at_bound = np.any(np.abs(u) >= self.u_max[:, None] * (1 - 1e-6), axis=1)
+            if self.cfg.tilt_limit:  # a UAV held at its tilt limit is saturated too
+                at_bound |= np.any(np.abs(s.theta) >= 0.95 * self.cfg.tilt_max, axis=1) & self.is_uav
             self.tracker.advance((rec.active_rows > 0) | at_bound)
         else:
             self.tracker.advance()

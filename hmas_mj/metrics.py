@@ -15,6 +15,9 @@ import numpy as np
 from hmas_mj.runner import RunResult
 
 SAFETY_TOLERANCE = 0.01  # [m]
+# A clip smaller than this fraction of the limit is ProxSuite's tolerance on the box (answers come back up
+# to 4e-7 of the limit outside it), not a controller asking for more than the platform can do.
+CLIP_TOLERANCE = 1e-6
 
 
 def _rms(x: np.ndarray) -> float | None:
@@ -50,11 +53,11 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     obstacles = tr["obstacle_positions"][:, :, :2]
     pair_mask = np.isfinite(D)
     obs_mask = np.isfinite(Do) if Do.size else np.zeros(Do.shape, bool)
-    min_agents = min_obstacle = worst = None
+    min_agents = min_obstacle = worst = worst_obs = None
     violations = 0
     if steps and (pair_mask.any() or obs_mask.any()):
         block = max(1, 2_000_000 // max(1, pair_mask.sum() + obs_mask.sum()))
-        lo_a, lo_o, lo_m = [], [], []  # per block (np.min of them keeps a NaN, as one big min did)
+        lo_a, lo_o, lo_m, lo_om = [], [], [], []  # per block (np.min of them keeps a NaN, as one big min did)
         for k in range(0, steps, block):
             sl = slice(k, k + block)
             parts = []
@@ -66,11 +69,13 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
                 pair = _pair_distances(p[sl], obstacles[sl])[:, obs_mask]
                 lo_o.append(pair.min())
                 parts.append(pair - Do[obs_mask])
+                lo_om.append(parts[-1].min())
             margin = np.concatenate(parts, axis=1)  # (block, pairs)
             lo_m.append(margin.min())
             violations += int(np.count_nonzero((margin < -SAFETY_TOLERANCE).any(axis=1)))
         min_agents = float(np.min(lo_a)) if pair_mask.any() else None
         min_obstacle = float(np.min(lo_o)) if obs_mask.any() else None
+        worst_obs = float(np.min(lo_om)) if obs_mask.any() else None
         worst = float(np.min(lo_m))
 
     # Inputs: the controller's output before the platforms clip it (u_qp), so a limit check can fail,
@@ -78,7 +83,9 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     u_out = tr["u_qp"]
     u_inf = np.abs(u_out).max(axis=2) if steps else np.zeros((0, len(names)))
     applied_inf = np.abs(tr["inputs"]).max(axis=2) if steps else np.zeros((0, len(names)))
-    clipped = np.any(u_out != tr["inputs"], axis=2)  # (T, N) steps where clipping changed the output
+    # (T, N) steps where clipping changed the output by more than the QP's own tolerance on its box
+    limits = scene_limits(result)
+    clipped = np.any(np.abs(u_out - tr["inputs"]) > CLIP_TOLERANCE * limits[None, :, None], axis=2)
     rate = _input_rates(u_out, window, sc.run.control_dt)  # (pairs, N, 2) du/dt inside the window
     metrics: dict[str, Any] = {
         "scenario": sc.run.name,
@@ -91,6 +98,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "eval_window": [t0, t1],
         "formation_rmse": _rms(ew),
         "formation_error_mean": float(ew.mean()) if ew.size else None,
+        "formation_error_max": float(ew.max()) if ew.size else None,
         "formation_rmse_per_agent": {n: _rms(ew[:, i]) for i, n in enumerate(names)},
         "formation_error_at": _errors_at(t, err, names),
         "observer_rmse": _rms(obs_err[window]),
@@ -98,6 +106,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "min_distance_agents": min_agents,
         "safety_violations": violations,
         "worst_safety_margin": worst,
+        "worst_obstacle_margin": worst_obs,
         "max_input": {n: float(u_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
         "max_input_applied": {n: float(applied_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
         "input_clipped_steps": {n: int(clipped[:, i].sum()) for i, n in enumerate(names)},

@@ -37,7 +37,7 @@ TABLES = ("1", "2", "3")
 TITLES = {
     "1": "Table I: privacy of the tapped agent (ugv4), errors against the private value it sent",
     "2": "Table II: observation and formation RMSE under packet loss",
-    "3": "Table III: dynamic obstacles (true leader state; see docs/cyber_layer.md, Known problem)",
+    "3": "Table III: dynamic obstacles, the full design (distributed observer, ipp masks, threat trigger)",
 }
 OBSTACLE_CASES = ("low_speed_crossing", "medium_speed_cutin", "high_speed_headon")
 
@@ -115,8 +115,14 @@ def table_iii(scenarios: Path, run: Runner) -> list[Row]:
         rows += [
             Row("3", item, "min distance to the obstacle", "m", m["min_distance_obstacle"], None, 1,
                 ref["min_distance_m"]),
+            Row("3", item, "min distance minus the required one", "m", m.get("worst_obstacle_margin"), None, 1,
+                None),
             Row("3", item, "mean formation error", "m", m["formation_error_mean"], None, 1,
                 ref["avg_formation_error_m"]),
+            Row("3", item, "formation RMSE", "m", m["formation_rmse"], None, 1, None),
+            Row("3", item, "peak formation error", "m", m.get("formation_error_max"), None, 1, None),
+            Row("3", item, "observation RMSE", "m", m["observer_rmse"], None, 1, None),
+            Row("3", item, "infeasible steps", "-", float(m["qp"]["infeasible_steps"]), None, 1, None),
             Row("3", item, "unsafe steps", "-", float(m["safety_violations"]), None, 1, 0.0),
             Row("3", item, "barriers off: min distance", "m", off["min_distance_obstacle"], None, 1, None),
             Row("3", item, "barriers off: unsafe steps", "-", float(off["safety_violations"]), None, 1, None),

@@ -145,6 +145,7 @@ class ControllerConfig:
     objective: str
     weights: tuple[float, float]
     clf_rate: float | str
+    clf_observer_term: str  # "iss": the observer's correction is a disturbance the CLF row tolerates; "cancel"
     ecbf_poles_uav: tuple[float, float, float, float]
     ecbf_poles_ugv: tuple[float, float]
     ecbf_poles_uav_obstacle: tuple[float, float, float, float]
@@ -152,8 +153,10 @@ class ControllerConfig:
     safe_distance_agents: float
     obstacle_margin: float
     sensing_radius: float
+    barrier_buffer: float  # [m] added to every safe distance inside the barrier rows (not in the metrics)
     max_barrier_rows: int  # barrier rows an agent's QP holds; beyond, the largest h are left out
     anti_windup: bool
+    error_clamp: float  # [m] the position error the tracker's feedback sees is clamped to this (0: off)
     tilt_limit: bool
     tilt_max: float
     tilt_gains: tuple[float, float]
@@ -163,6 +166,7 @@ class ControllerConfig:
     head_on_rate: float
     head_on_max: float
     head_on_horizon: float
+    head_on_angle: float  # [deg] act only on obstacles within this of head-on (or nearly still in the path)
     qp_tolerance: float
     qp_fast_path: bool
 
@@ -204,6 +208,7 @@ class PrivacyConfig:
     decay: float
     noise_std: tuple[float, float]
     threat_directions: str
+    threat_shape: str  # "zero_mean": bump (6) times (1 - c x^2), no integral or first moment; "bump": (6)
 
 
 @dataclass(frozen=True)
@@ -304,6 +309,13 @@ def _probability(v: Any) -> float:
     x = _number(v)
     if not 0.0 <= x < 1.0:
         raise _CheckError(f"expected a probability in [0, 1), got {_show(v)}")
+    return x
+
+
+def _angle_deg(v: Any) -> float:
+    x = _number(v)
+    if not 0.0 <= x <= 180.0:
+        raise _CheckError(f"expected an angle in [0, 180] degrees, got {_show(v)}")
     return x
 
 
@@ -503,6 +515,7 @@ _CONTROLLER = {
     "objective": _Field(_one_of(OBJECTIVES), "filter"),
     "weights": _Field(_vector(2, _positive), (1.0, 1000.0)),
     "clf_rate": _Field(_auto_or_positive, "auto"),
+    "clf_observer_term": _Field(_one_of(("iss", "cancel")), "iss"),
     "ecbf_poles_uav": _Field(_vector(4, _positive), (3.0, 3.0, 3.0, 3.0)),
     "ecbf_poles_ugv": _Field(_vector(2, _positive), (1.5, 1.5)),
     "ecbf_poles_uav_obstacle": _Field(_vector(4, _positive), (2.0, 2.0, 2.0, 2.0)),
@@ -510,8 +523,10 @@ _CONTROLLER = {
     "safe_distance_agents": _Field(_positive, 2.0),
     "obstacle_margin": _Field(_nonneg, 2.5),
     "sensing_radius": _Field(_positive, 25.0),
+    "barrier_buffer": _Field(_nonneg, 0.05),
     "max_barrier_rows": _Field(_positive_int, 32),
     "anti_windup": _Field(_boolean, True),
+    "error_clamp": _Field(_nonneg, 2.0),
     "tilt_limit": _Field(_boolean, True),
     "tilt_max": _Field(_positive, 0.35),
     "tilt_gains": _Field(_vector(2, _positive), (25.0, 10.0)),
@@ -521,6 +536,7 @@ _CONTROLLER = {
     "head_on_rate": _Field(_positive, 1.0),
     "head_on_max": _Field(_positive, 4.0),
     "head_on_horizon": _Field(_positive, 10.0),
+    "head_on_angle": _Field(_angle_deg, 45.0),
     "qp_tolerance": _Field(_positive, 1e-6),
     "qp_fast_path": _Field(_boolean, True),
 }
@@ -547,7 +563,8 @@ _PRIVACY = {
     "scales": _Field(_scale_list, None),
     "decay": _Field(_positive, 0.05),
     "noise_std": _Field(_vector(2, _nonneg), (0.5, 0.05)),
-    "threat_directions": _Field(_one_of(("aligned", "spread")), "aligned"),
+    "threat_directions": _Field(_one_of(("aligned", "spread")), "spread"),
+    "threat_shape": _Field(_one_of(("zero_mean", "bump")), "zero_mean"),
 }
 _OUTPUT = {
     "rrd": _Field(_boolean, True),

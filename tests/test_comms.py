@@ -186,7 +186,7 @@ def test_spread_threat_masks_keep_their_size_and_cancel_when_all_open() -> None:
     ch = _channel(raw)
     assert np.linalg.norm(ch.threat_mu, axis=1) == pytest.approx(np.full(6, np.linalg.norm(ch.mu)))
     assert np.abs(ch.threat_mu.sum(axis=0)).max() < 1e-12
-    aligned = _channel(paper_raw() | {"privacy": {"scheme": "ipp"}})
+    aligned = _channel(paper_raw() | {"privacy": {"scheme": "ipp", "threat_directions": "aligned"}})
     assert np.allclose(aligned.threat_mu, aligned.mu)
     # All six open a window at once at 9.5 s (between periodic windows); at 9.9 s each mask is on, and
     # the spread masks sum to zero.
@@ -194,3 +194,18 @@ def test_spread_threat_masks_keep_their_size_and_cancel_when_all_open() -> None:
     delta, threat = ch.masks(9.9, np.zeros(6))
     assert threat.all() and np.all(np.linalg.norm(delta[1:], axis=1) > 0.01)
     assert np.abs(delta[1:].sum(axis=0)).max() < 1e-12
+
+
+def test_zero_mean_threat_shape_has_no_integral_and_no_first_moment() -> None:
+    """The threat-window shape: int and int (t - t_mid) vanish over the window, |shape| peaks at the bump's
+    peak exp(-4 sharpness), it is zero outside, and a window not yet opened (t0 = -inf) gives zero."""
+    from hmas_mj.comms import bump, zero_mean_bump
+
+    t = np.linspace(0.0, 10.0, 200001)
+    z = zero_mean_bump(t, 3.0, 7.0, 0.02)
+    b = bump(t, 3.0, 7.0, 0.02)
+    assert abs(np.trapezoid(z, t)) < 1e-6 * np.trapezoid(b, t)
+    assert abs(np.trapezoid(z * (t - 5.0), t)) < 1e-6 * np.trapezoid(b, t)
+    assert np.abs(z).max() == pytest.approx(np.exp(-4 * 0.02), rel=1e-3)
+    assert np.all(z[(t <= 3.0) | (t >= 7.0)] == 0.0)
+    assert zero_mean_bump(np.array([1.0]), np.array([-np.inf]), np.array([-np.inf]), 0.02)[0] == 0.0

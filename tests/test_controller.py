@@ -51,14 +51,16 @@ OBSTACLE_SCENARIOS = ["low_speed_crossing", "medium_speed_cutin", "high_speed_he
 
 @pytest.mark.parametrize("name", OBSTACLE_SCENARIOS)
 def test_obstacle_scenarios_are_safe_and_track(name: str) -> None:
-    m, _ = _run(SCEN / f"obstacle_{name}.toml")
+    m, tr = _run(SCEN / f"obstacle_{name}.toml")
+    assert m["observer"] == "distributed" and m["privacy"]["scheme"] == "ipp"  # the full cyber layer
     assert m["completed"] and m["safety_violations"] == 0
     assert m["worst_safety_margin"] > -0.01  # the discrete-time tolerance
-    assert m["qp"]["infeasible_steps"] == 0
+    assert m["qp"]["infeasible_steps"] == 0 and m["qp"]["failed_solves"] == 0
+    assert m["observer_rmse"] <= 0.30
     paper = PAPER_TABLE_III[name]["avg_formation_error_m"]
     assert m["formation_error_mean"] <= 1.5 * paper
     for agent, umax in m["effective_input_limit"].items():
-        assert m["max_input"][agent] <= umax + 1e-9
+        assert m["max_input"][agent] <= umax * (1 + 1e-6)  # the QP's output, before clipping
 
 
 @pytest.mark.parametrize("name", OBSTACLE_SCENARIOS)
@@ -68,10 +70,12 @@ def test_obstacle_scenarios_collide_without_barriers(name: str) -> None:
 
 
 def test_anti_windup_prevents_divergence_after_an_encounter() -> None:
-    on, _ = _run(SCEN / "obstacle_low_speed_crossing.toml")
-    off, _ = _run(SCEN / "obstacle_low_speed_crossing.toml", "controller.anti_windup=false")
+    # The error clamp also freezes z (and bounds the transient): switch it off to see the anti-windup's
+    # own effect.
+    on, _ = _run(SCEN / "obstacle_low_speed_crossing.toml", "controller.error_clamp=0")
+    off, _ = _run(SCEN / "obstacle_low_speed_crossing.toml", "controller.error_clamp=0", "controller.anti_windup=false")
     assert on["safety_violations"] == 0 and on["formation_rmse"] < 2.0
-    # Measured: without it 729 unsafe steps and 3.3 times the formation RMSE (lqr_input_weight 40).
+    # Measured (full cyber layer): without it 1444 unsafe steps and the formation lost (RMSE 275 m).
     assert off["safety_violations"] > 0
     assert off["formation_rmse"] > 2 * on["formation_rmse"]
 
@@ -206,3 +210,24 @@ def test_rows_entering_range_with_negative_psi_are_counted() -> None:
     assert fast["ecbf_rows_entering_range"] == slow["ecbf_rows_entering_range"] > 0
     assert fast["ecbf_rows_entering_with_negative_psi"] == 0
     assert slow["ecbf_rows_entering_with_negative_psi"] > 0
+
+
+def test_head_on_handling_acts_only_in_the_head_on() -> None:
+    """The target shift is for a line-of-sight deadlock: idle all along the cut-in and the crossing, where
+    no obstacle comes against an agent's motion, and at work in the exact head-on."""
+    for name in ("medium_speed_cutin", "low_speed_crossing"):
+        _, tr = _run(SCEN / f"obstacle_{name}.toml")
+        assert np.abs(tr["head_on_offset"]).max() == 0.0, name
+    _, tr = _run(SCEN / "obstacle_high_speed_headon.toml")
+    assert np.abs(tr["head_on_offset"]).max() > 1.0
+
+
+def test_threat_window_remedy_keeps_the_estimates() -> None:
+    """The printed threat windows (bump (6), all along mu) bias every estimate when they open together in
+    the crossing; the zero-mean, spread windows do not (observer RMSE over 25-100 s)."""
+    remedy, _ = _run(SCEN / "obstacle_low_speed_crossing.toml")
+    printed, tr = _run(
+        SCEN / "obstacle_low_speed_crossing.toml", "privacy.threat_shape=bump", "privacy.threat_directions=aligned"
+    )
+    assert tr["threat_open"].any()  # the windows did open
+    assert printed["observer_rmse"] > 3 * remedy["observer_rmse"]

@@ -35,10 +35,10 @@ ALWAYS = {"fig3_errors", "fig4_trajectories_3d", "fig5_inputs"}
 OBSTACLE = {"fig6_obstacles_3d", "fig6_obstacles_top"}
 
 
-def _run(out: Path, scenario: str, duration: float) -> Path:
+def _run(out: Path, scenario: str, duration: float, *extra: str) -> Path:
     sc = load_scenario(
         ROOT / "scenarios" / f"{scenario}.toml",
-        [f"run.duration={duration}", f"run.eval_window=[1.0,{duration}]", "output.rrd=false"],
+        [f"run.duration={duration}", f"run.eval_window=[1.0,{duration}]", "output.rrd=false", *extra],
     )
     res = Simulation(sc).run()
     write_outputs(out, res, compute_metrics(res))
@@ -50,12 +50,12 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, list
     """Three short real runs, each with its figures written once: (run folder, written paths)."""
     base = tmp_path_factory.mktemp("figures")
     out = {}
-    for key, scenario, duration in (
-        ("privacy", "privacy_agent4", 3.0),
-        ("obstacle", "obstacle_high_speed_headon", 3.0),
-        ("paper", "paper_formation", 1.5),
+    for key, scenario, duration, extra in (
+        ("privacy", "privacy_agent4", 3.0, ()),
+        ("obstacle", "obstacle_high_speed_headon", 3.0, ("observer.kind=true_leader",)),  # the ablation
+        ("paper", "paper_formation", 1.5, ()),
     ):
-        run_dir = _run(base / key, scenario, duration)
+        run_dir = _run(base / key, scenario, duration, *extra)
         out[key] = (run_dir, write_figures(run_dir))
     return out
 

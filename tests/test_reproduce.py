@@ -30,6 +30,9 @@ def _fake_runner(path: Path, points: list[dict], seeds: list[int], label: str) -
                 "comms": {"measured_loss_follower": 0.05},
                 "min_distance_obstacle": 0.5 if nominal else 4.0,
                 "formation_error_mean": 0.3,
+                "formation_error_max": 1.5,
+                "worst_obstacle_margin": -3.0 if nominal else 0.05,
+                "qp": {"infeasible_steps": 0},
                 "safety_violations": 100 if nominal else 0,
                 "path": path,
             }
@@ -48,7 +51,8 @@ def test_rows_put_each_measurement_beside_the_papers_value(tmp_path: Path) -> No
                                      PAPER_TABLES["table_II_packet_loss"].items() if k != "note"]  # fmt: skip
     t3 = [r for r in rows if r.table == "3"]
     assert {r.measured for r in t3 if r.metric == "barriers off: min distance"} == {0.5}
-    assert len(t3) == 15
+    assert len(t3) == 3 * 10
+    assert {r.measured for r in t3 if r.metric == "min distance minus the required one"} == {0.05}
     md = reproduce.tables_markdown(rows)
     assert md.count("| item | metric | measured | paper |") == 3
     assert "| high speed head-on (5 m/s) | min distance to the obstacle [m] | 4.000 | 4.82 |" in md
@@ -84,7 +88,7 @@ def test_reproduce_command_runs_real_scenarios(tmp_path: Path, capsys: pytest.Ca
         main(["reproduce", "--table", "1", "--table", "3", "--out", str(out), "--workers", "2", *QUICK]) == 0
     )
     rows = list(csv.DictReader((out / "tables.csv").read_text().splitlines()))
-    assert {r["table"] for r in rows} == {"1", "3"} and len(rows) == 4 + 15
+    assert {r["table"] for r in rows} == {"1", "3"} and len(rows) == 4 + 30
     md = (out / "tables.md").read_text()
     assert "Table I:" in md and "Table III:" in md and "Table II:" not in md
     gain = next(r for r in rows if r["metric"] == "privacy gain")

@@ -215,3 +215,20 @@ def test_clip_counter_sees_an_output_beyond_the_limit() -> None:
     assert m["max_input"]["a"] == pytest.approx(np.abs(tr["u_qp"]).max()) and m["max_input"]["a"] > 0.2
     assert m["max_input_applied"]["a"] <= 0.2
     np.testing.assert_array_equal(tr["inputs"], np.clip(tr["u_qp"], -0.2, 0.2))
+
+
+def test_qp_inputs_are_as_smooth_as_the_trackers_where_no_barrier_binds() -> None:
+    """Paper scenario, 25-40 s (no barrier binds): the QP's input-rate RMS is within 2x of the plain
+    tracker's; errata 11's CLF row that cancels the observer's correction chatters (> 10x)."""
+    over = ["run.duration=40", "run.eval_window=[25.0,40.0]"]
+    rate = {}
+    for name, extra in (("nominal", ["controller.kind=nominal"]), ("iss", []),
+                        ("cancel", ["controller.clf_observer_term=cancel"])):  # fmt: skip
+        result = Simulation(load_scenario(PAPER, over + extra)).run()
+        m = compute_metrics(result)
+        if name == "iss":
+            k = int(25.0 / result.scene.scenario.run.control_dt)
+            assert not result.trajectory.arrays()["barrier_active"][k:].any()
+        rate[name] = m["input_rate_rms"]
+    assert rate["iss"] <= 2 * rate["nominal"]
+    assert rate["cancel"] > 10 * rate["nominal"]

@@ -100,7 +100,7 @@ class NominalTracker:
             offset: optional (N, 2) shift [m] of each agent's target position (head-on handling).
         """
         u = np.zeros((zeta_hat.shape[0], 2))
-        self.clamped = np.zeros(zeta_hat.shape[0], dtype=bool)
+        self.clamped[:] = False
         chis: list[np.ndarray] = []
         self._e_hat = []
         for g, law, x in zip(self.groups, self.laws, states, strict=True):
@@ -269,6 +269,7 @@ class QpController:
         self.qps = [AgentQp(int(r), c.qp_tolerance) for r in self.layout.capacity]
         self.offset = np.zeros((n, 2))
         self.offset_rate = np.zeros((n, 2))
+        self._head_on_cos = float(np.cos(np.radians(c.head_on_angle)))
 
     # ---- per-step pieces ----------------------------------------------------------------------------
 
@@ -374,7 +375,7 @@ class QpController:
                 # from the side turns the line of sight by itself, and the barrier alone resolves it.
                 v_ref, v_ob = ref_velocity[i], ob[:, 1]
                 s_ref, s_ob = np.sqrt(dot2(v_ref, v_ref)), np.sqrt(dot2(v_ob, v_ob))
-                against = -dot2(v_ref, v_ob) >= np.cos(np.radians(c.head_on_angle)) * s_ref * s_ob
+                against = -dot2(v_ref, v_ob) >= self._head_on_cos * s_ref * s_ob
                 threat &= against | (s_ob <= 0.1 * s_ref)
             if threat.any():
                 side = np.where(

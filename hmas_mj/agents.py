@@ -202,6 +202,7 @@ class DiffUgvGroup(PlatformGroup):
         # What the vehicle can deliver in any direction: half the straight-line acceleration of both motors
         # at their limit (the other half stays free for the yaw the look-ahead point needs).
         self.accel_capability = float(self.torque_limit.min() / (r * self.M_eff))
+
         # The scenario's input limit (the paper's 15) may exceed what the vehicle can do: command no more.
         self.input_limit = np.minimum(self.input_limit, self.accel_capability)
         self.saturated_substeps = 0
@@ -258,6 +259,65 @@ class DiffUgvGroup(PlatformGroup):
             self.saturated_substeps += 1
             torque[over] /= scale[over, None]
         data.ctrl[self._wheels] = torque
+
+    def drive_rows(
+        self, data: mujoco.MjData, yaw_rate_max: float = 0.0, yaw_gain: float = 5.0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The wheel-torque limits and a yaw-rate limit as rows on the commanded point acceleration u:
+        (n, 6, 2) and (n, 6).
+
+        Rows 0-3 are the motors' torque limits (:meth:`torque_rows`). Rows 4-5 keep |w| <= ``yaw_rate_max``
+        [rad/s] by w' <= yaw_gain (w_max - w) and its mirror, with w' = (n.u - v w) / l: a vehicle spinning
+        at 2.6 rad/s to swing its look-ahead point lost tyre contact and grip in swarm_64. Zero
+        ``yaw_rate_max``: rows 4-5 neutral.
+        """
+        limit = self.torque_limit
+        A4, b4 = self.torque_rows(data, limit)
+        n = len(self)
+        A = np.zeros((n, 6, 2))
+        b = np.ones((n, 6))
+        A[:, :4], b[:, :4] = A4, b4
+        if yaw_rate_max > 0:
+            c, s, v, w = self._heading_speed(data)
+            nrm = np.stack([-s, c], axis=1)
+            l = self.lookahead
+            A[:, 4], b[:, 4] = nrm, l * yaw_gain * (yaw_rate_max - w) + v * w
+            A[:, 5], b[:, 5] = -nrm, l * yaw_gain * (yaw_rate_max + w) - v * w
+        return A, b
+
+    def _heading_speed(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(cos psi, sin psi, forward speed v [m/s], yaw rate w [rad/s]) per vehicle."""
+        xm = data.xmat[self._chassis]
+        c, s = xm[:, 0], xm[:, 3]
+        norm = np.hypot(c, s)
+        c, s = c / norm, s / norm
+        qv = data.qvel[self._twist]
+        return c, s, qv[:, 0] * c + qv[:, 1] * s, qv[:, 2]
+
+    def torque_rows(self, data: mujoco.MjData, limit: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The wheel-torque limits as rows on the commanded point acceleration u: (n, 4, 2) and (n, 4).
+
+        ``limit``: (n, 2) the |torque| bound [N m] per wheel (right, left); default the motors' ctrlrange.
+
+        The torques of :meth:`substep` are affine in u at the current heading, speed v and yaw rate w:
+        tau_R,L = k (M e +- J / (l b) n)^T u + k (M l w^2 - m d w^2 +- (m d - J / l) v w / b), k = r / 2,
+        so |tau| <= limit is four linear rows. With them the QP asks only for what the motors can
+        deliver now (the 2.7 m/s^2 box is the worst case over headings; the w^2 and v w terms take
+        part of it while the vehicle turns).
+        """
+        c, s, v, w = self._heading_speed(data)
+        l, b, k = self.lookahead, self.half_track, 0.5 * self.wheel_radius
+        e = np.stack([c, s], axis=1)
+        nrm = np.stack([-s, c], axis=1)
+        common = k * (self.M_eff * e)
+        turn = k * (self.J_eff / (l * b)) * nrm
+        base = k * (self.M_eff * l * w * w - self.md * w * w)
+        cross = k * (self.md - self.J_eff / l) * v * w / b
+        A = np.stack([common + turn, -(common + turn), common - turn, -(common - turn)], axis=1)
+        limit = self.torque_limit if limit is None else limit
+        lim_r, lim_l = limit[:, 0], limit[:, 1]
+        rhs = np.stack([lim_r - base - cross, lim_r + base + cross, lim_l - base + cross, lim_l + base - cross], axis=1)
+        return A, rhs
 
     def _substep_scalar(self, data: mujoco.MjData) -> None:
         """:meth:`_substep_arrays` for a few vehicles in plain floats: the same operations in the same

@@ -150,6 +150,42 @@ def ugv_rows(
     return -2 * dp, share * (drift + _gain(H, K)), H
 
 
+def braking_rows(
+    dp: np.ndarray,
+    dv: np.ndarray,
+    a_known: np.ndarray,
+    D: np.ndarray,
+    accel: np.ndarray,
+    gamma: float,
+    share: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Braking-distance rows for m double-integrator pairs (Wang, Ames and Egerstedt, T-RO 2017).
+
+    With d = |dp|, n = dp / d and the radial rate s = n.dv, the barrier
+
+        h_b = sqrt(2 a (d - D)) + s   >= 0
+
+    says the pair can still stop closing before d = D by braking at a [m/s^2] (a = a_i + a_j for two
+    agents that both brake, a_i for an obstacle that does not). It has relative degree 1:
+
+        h_b' = a s / sqrt(2 a (d - D)) + (|dv|^2 - s^2) / d + n.(u_i - a_o)
+
+    and the row h_b' >= -gamma h_b, split by ``share``, is -n^T u_i <= d (gamma h_b + the known terms).
+    Unlike |dp|^2 - D^2 with fixed poles, it asks for braking exactly when the limit a requires it, so it
+    is safe under that limit from every state with h_b >= 0 (and fails, usefully, when a is overstated).
+
+    Returns a (m, 2), b (m,), h_b (m,).
+    """
+    d = np.sqrt(dot2(dp, dp))
+    n = dp / np.maximum(d, 1e-9)[:, None]
+    s = dot2(n, dv)
+    gap = np.maximum(d - D, 1e-6)
+    root = np.sqrt(2 * accel * gap)
+    hb = root + s
+    known = accel * s / root + (dot2(dv, dv) - s * s) / np.maximum(d, 1e-9) + dot2(n, a_known)
+    return -n, share * (known + gamma * hb), hb
+
+
 def dot2(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Row-wise dot product of (m, 2) arrays (cheaper than einsum at these sizes)."""
     return x[:, 0] * y[:, 0] + x[:, 1] * y[:, 1]

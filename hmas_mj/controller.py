@@ -40,8 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hmas_mj.agents import PlatformGroup, UavGroup
-from hmas_mj.barriers import BarrierRows, dot2, ecbf_gains, psi_functions, uav_rows, ugv_rows
+from hmas_mj.agents import DiffUgvGroup, PlatformGroup, UavGroup
+from hmas_mj.barriers import BarrierRows, braking_rows, dot2, ecbf_gains, psi_functions, uav_rows, ugv_rows
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
 from hmas_mj.neighbours import NeighbourRows
 from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpLayout, QpResult, reference_is_optimal
@@ -200,6 +200,8 @@ class Sensing:
         p, v: (N, 2) every agent's output-point position [m] and velocity [m/s].
         theta, q: (N, 2) UAV tilt angles [rad] and rates [rad/s] (zero rows for UGVs).
         obstacles: (K, 5, 2) obstacle position and its first four time derivatives.
+        drive_rows: the diff-drive UGVs' wheel-torque limits as rows on u (zero rows for other agents),
+            when ``controller.wheel_torque_rows`` is on (see :meth:`hmas_mj.agents.DiffUgvGroup.torque_rows`).
     """
 
     states: list[np.ndarray]
@@ -208,6 +210,7 @@ class Sensing:
     theta: np.ndarray
     q: np.ndarray
     obstacles: np.ndarray
+    drive_rows: tuple[np.ndarray, np.ndarray] | None = None  # (N, 6, 2), (N, 6) diff UGV drive rows
 
 
 class QpController:
@@ -224,6 +227,10 @@ class QpController:
         self.u_max = np.zeros(n)  # effective limits: the scenario's, capped by what a platform can do
         for g in groups:
             self.u_max[g.indices] = g.input_limit
+        if c.barrier_limits == "scenario":
+            # The deliberately weakened ablation: the QP plans with the scenario's input_limit (the paper's
+            # 15) where the platform can deliver less (a diff-drive UGV's 2.7); the platform still clips.
+            self.u_max = np.array([a.input_limit for a in scenario.agents], dtype=float)
         self.w1, self.w2 = c.weights
         # The observer's correction eps moves the target: errata 11's row asks u to cancel its effect
         # -2 chi~^T P Pi eps within the step; it is not matched to the input, so the row then demands
@@ -239,7 +246,7 @@ class QpController:
                 self.GF[g.indices] = g.F * np.array([g.g, -g.g])
         self.g_accel = next((g.g for g in groups if isinstance(g, UavGroup)), 9.81)
         # Tilt rows: +-F_axis on u_axis (static), and the most |F u| can reach.
-        self._tilt_A = np.zeros((n, 4, 2))
+        self._tilt_A = np.zeros((n, 6, 2))  # a UAV's 4 tilt rows (the diff UGVs' 6 drive rows come per step)
         for axis in range(2):
             self._tilt_A[:, 2 * axis, axis] = self.F[:, axis]
             self._tilt_A[:, 2 * axis + 1, axis] = -self.F[:, axis]
@@ -259,13 +266,25 @@ class QpController:
             [self.u_max[:, None] / (self.u_max[:, None] + self.u_max[None, :]), np.ones(Do.shape)], axis=1
         )
         self.neighbours = NeighbourRows(D, Do, c.sensing_radius, c.max_barrier_rows)
+        # What the braking-distance barriers assume each agent can brake with [m/s^2 for UGVs]: its box
+        # bound (see barrier_limits above). Obstacles do not brake for anyone.
+        self._a_ext = np.concatenate([c.braking_share * self.u_max, np.zeros(Do.shape[1])])
+        self._Do_ext = Do
+        self._u_prev = np.zeros((n, 2))  # last step's inputs: a busy neighbour's acceleration
         self._K4 = (ecbf_gains(c.ecbf_poles_uav), ecbf_gains(c.ecbf_poles_uav_obstacle))
         self._K2 = (ecbf_gains(c.ecbf_poles_ugv), ecbf_gains(c.ecbf_poles_ugv_obstacle))
         self._P4 = (np.asarray(c.ecbf_poles_uav, float), np.asarray(c.ecbf_poles_uav_obstacle, float))
         self._P2 = (np.asarray(c.ecbf_poles_ugv, float), np.asarray(c.ecbf_poles_ugv_obstacle, float))
         self.psi_checks = 0  # rows that came into sensing range
         self.psi_negative = 0  # ... with some psi_k < 0 there (the barrier may then be violated)
-        self.layout = QpLayout(self.neighbours.capacity, self.is_uav)
+        self.is_diff = np.zeros(n, dtype=bool)
+        for g in groups:
+            if isinstance(g, DiffUgvGroup):
+                self.is_diff[g.indices] = True
+        self.wheel_rows = c.wheel_torque_rows and c.barrier_limits == "platform" and bool(self.is_diff.any())
+        self.layout = QpLayout(
+            self.neighbours.capacity, 4 * self.is_uav + 6 * (self.is_diff & self.wheel_rows)
+        )
         self.qps = [AgentQp(int(r), c.qp_tolerance) for r in self.layout.capacity]
         self.offset = np.zeros((n, 2))
         self.offset_rate = np.zeros((n, 2))
@@ -297,6 +316,28 @@ class QpController:
         dv = V[i] - V[o]
         dist = self._D_ext[i, o]
         share = self._share[i, o]
+        # Give way (our addition): an agent close to an obstacle's safe distance is busy evading it; each
+        # free neighbour then takes the whole pair condition, with the busy agent's last input as known
+        # acceleration, and the busy agent leaves the pair to it (the fixed split would ask the busy agent
+        # for a share it has no input left for: two UGVs squeezed by an obstacle in swarm_64).
+        acc_o, jerk_o, snap_o = acc[o], jerk[o], snap[o]  # per row: what the other body contributes
+        yields = None
+        if self.cfg.give_way_distance > 0 and ob.shape[0]:
+            gap = np.linalg.norm(s.p[:, None] - ob[None, :, 0], axis=2) - self._Do_ext
+            busy = np.any(gap < self.cfg.give_way_distance, axis=1)
+            if busy.any():
+                o_agent = np.minimum(o, n - 1)
+                takes = ~is_obs & busy[o_agent] & ~busy[i]
+                yields = ~is_obs & busy[i] & ~busy[o_agent]
+                if takes.any():
+                    share = np.where(takes, 1.0, share)
+                    t_rows = np.nonzero(takes)[0]
+                    j = o[t_rows]
+                    ugv_j = ~self.is_uav[j]
+                    acc_o = acc_o.copy()
+                    snap_o = snap_o.copy()
+                    acc_o[t_rows[ugv_j]] += self._u_prev[j[ugv_j]]
+                    snap_o[t_rows[~ugv_j]] = self.GF[j[~ugv_j]] * self._u_prev[j[~ugv_j]]
         a = np.empty((i.size, 2))
         b = np.empty(i.size)
         h = np.empty(i.size)
@@ -307,9 +348,9 @@ class QpController:
             a[:nu], b[:nu], H4 = uav_rows(
                 dp[:nu],
                 dv[:nu],
-                G * s.theta[iu] - acc[ou],
-                G * s.q[iu] - jerk[ou],
-                -snap[ou],
+                G * s.theta[iu] - acc_o[:nu],
+                G * s.q[iu] - jerk_o[:nu],
+                -snap_o[:nu],
                 self.GF[iu],
                 dist[:nu],
                 K4,
@@ -318,8 +359,21 @@ class QpController:
             h[:nu] = H4[:, 0]
         if i.size > nu:
             K2 = np.where(is_obs[nu:, None], self._K2[1], self._K2[0])
-            a[nu:], b[nu:], H2 = ugv_rows(dp[nu:], dv[nu:], -acc[o[nu:]], dist[nu:], K2, share[nu:])
+            a[nu:], b[nu:], H2 = ugv_rows(dp[nu:], dv[nu:], -acc_o[nu:], dist[nu:], K2, share[nu:])
             h[nu:] = H2[:, 0]
+            if self.cfg.ugv_barrier != "squared":
+                # braking-distance rows for UGV pairs ("braking_pairs") or for every UGV row ("braking")
+                sel = np.arange(nu, i.size)
+                if self.cfg.ugv_barrier == "braking_pairs":
+                    sel = sel[~is_obs[nu:]]
+                if sel.size:
+                    ig, og = i[sel], o[sel]
+                    a[sel], b[sel], _ = braking_rows(
+                        dp[sel], dv[sel], -acc_o[sel], dist[sel], self._a_ext[ig] + self._a_ext[og],
+                        self.cfg.braking_gain, share[sel],
+                    )  # fmt: skip
+        if yields is not None and yields.any():
+            a[yields], b[yields] = 0.0, 1.0  # the free neighbour holds this pair's whole condition
         # Errata 17: the ECBF keeps h >= 0 only from states where every psi_k >= 0. Check each row
         # when it comes into sensing range (rare, so the hot path pays one comparison).
         for r in np.nonzero(entering)[0]:
@@ -335,22 +389,32 @@ class QpController:
         return BarrierRows(i, o, a, b, h, slot)
 
     def tilt_rows(self, s: Sensing) -> tuple[np.ndarray, np.ndarray]:
-        """Relative-degree-2 tilt limits per UAV axis (errata 13): F u <= a (th_max - th) - b q, mirrored.
+        """Platform rows: relative-degree-2 tilt limits per UAV axis (errata 13), F u <= a (th_max - th) - b q,
+        mirrored; for a diff-drive UGV its four wheel-torque limits (``wheel_torque_rows``).
 
-        Returns (N, 4, 2) coefficients and (N, 4) right-hand sides (rows for UGVs are neutral).
+        Returns (N, 6, 2) coefficients and (N, 6) right-hand sides (rows an agent does not use are neutral).
         """
         c = self.cfg
-        if not c.tilt_limit:
-            return np.zeros((self.n, 4, 2)), np.ones((self.n, 4))
-        a_gain, b_gain = c.tilt_gains
-        th, q = s.theta, s.q
-        rhs = np.empty((self.n, 4))
-        rhs[:, 0::2] = a_gain * (c.tilt_max - th) - b_gain * q  # F u <= ...   (axes x, y)
-        rhs[:, 1::2] = a_gain * (c.tilt_max + th) + b_gain * q  # -F u <= ...
+        A = self._tilt_A
+        reach = self._tilt_reach
+        rhs = np.ones((self.n, 6))
+        live = np.zeros((self.n, 6), dtype=bool)
+        if c.tilt_limit:
+            a_gain, b_gain = c.tilt_gains
+            th, q = s.theta, s.q
+            rhs[:, 0:4:2] = a_gain * (c.tilt_max - th) - b_gain * q  # F u <= ...   (axes x, y)
+            rhs[:, 1:4:2] = a_gain * (c.tilt_max + th) + b_gain * q  # -F u <= ...
+            live[:, :4] |= self.is_uav[:, None]
+        if self.wheel_rows and s.drive_rows is not None:
+            # The diff-drive UGVs' wheel torques (their rows replace the zero tilt rows of a UGV).
+            wa, wb = s.drive_rows
+            A = np.where(self.is_diff[:, None, None], wa, A)
+            reach = np.where(self.is_diff[:, None], np.abs(wa).sum(axis=2) * self.u_max[:, None], reach)
+            rhs = np.where(self.is_diff[:, None], wb, rhs)
+            live |= self.is_diff[:, None]
         # A row that even the largest input cannot reach is neutral: drop it (cheaper, same solution).
-        idle = (self._tilt_reach <= rhs) | ~self.is_uav[:, None]
-        A = np.where(idle[:, :, None], 0.0, self._tilt_A)
-        return A, np.where(idle, 1.0, rhs)
+        idle = (reach <= rhs) | ~live
+        return np.where(idle[:, :, None], 0.0, A), np.where(idle, 1.0, rhs)
 
     def update_offset(self, s: Sensing, references: np.ndarray, ref_velocity: np.ndarray) -> None:
         """Advance the head-on offsets o_i one step toward their targets (see the module docstring)."""
@@ -493,6 +557,7 @@ class QpController:
                 res = self.qps[i].solve(batch, i, u_ref[i], fallback=self.cfg.fallback)
                 u[i] = res.u
                 rec.put(i, res)
+        np.clip(u, -self.u_max[:, None], self.u_max[:, None], out=self._u_prev)
         # Anti-windup (errata 13): no e^ into z while any of the agent's barrier rows binds, nor (our
         # addition) while its input sits on the box bound.
         if self.cfg.anti_windup:

@@ -214,3 +214,28 @@ def design_regulator(
     P = scipy.linalg.solve_continuous_are(A_chi, B_chi, Q, R)
     K = -np.linalg.solve(R, B_chi.T @ P)
     return RegulatorDesign(model, A_zeta, C_zeta, Phi1, Phi2, A_chi, B_chi, B_zeta, C_chi, Pi, U, Q, R, P, K)
+
+
+def reference_track(
+    leader_omega: float,
+    leader_state: tuple[float, float, float, float] | np.ndarray,
+    formation_omega: float,
+    formation_radius: float,
+    phase: float,
+    t: float | np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """An agent's reference eta(t) + f_i(t) in closed form: position [m] and velocity [m/s], shape (..., 2).
+
+    The leader (52) is a harmonic oscillator per axis, x(t) = x0 cos wt + (v0 / w) sin wt; the formation
+    offset (53) is f = b^f (sin(w^f t + phase), cos(w^f t + phase)).
+    """
+    t = np.asarray(t, float)[..., None]
+    s0 = np.asarray(leader_state, float)
+    w, wf, b = leader_omega, formation_omega, formation_radius
+    c, s = np.cos(w * t), np.sin(w * t)
+    p = s0[0:2] * c + s0[2:4] / w * s
+    v = -s0[0:2] * w * s + s0[2:4] * c
+    ang = wf * t + phase
+    p = p + b * np.concatenate([np.sin(ang), np.cos(ang)], axis=-1)
+    v = v + b * wf * np.concatenate([np.cos(ang), -np.sin(ang)], axis=-1)
+    return p, v

@@ -124,6 +124,9 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "ugv_torque_saturated_substeps": result.extra.get("ugv_torque_saturated_substeps", 0),
         "ugv_traction_control_substeps": result.extra.get("ugv_traction_control_substeps", 0),
     }
+    metrics["obstacle_margin_per_obstacle"] = _per_obstacle_margins(p, obstacles, Do, sc)
+    if "envelope" in result.extra:
+        metrics["envelope"] = result.extra["envelope"]
     metrics["privacy"] = _privacy_metrics(sc, tr, window)
     metrics["comms"] = _comms_metrics(result, tr)
     if result.interrupted:
@@ -131,6 +134,21 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     if result.error is not None:
         metrics["error"] = result.error
     return metrics
+
+
+def _per_obstacle_margins(
+    p: np.ndarray, obstacles: np.ndarray, Do: np.ndarray, sc: Any
+) -> dict[str, float | None]:
+    """Per obstacle, the smallest distance minus the required one over its layer's agents and all steps [m]."""
+    out: dict[str, float | None] = {}
+    for k, o in enumerate(sc.obstacles):
+        cols = np.nonzero(np.isfinite(Do[:, k]))[0]
+        if not cols.size or not len(p):
+            out[o.name] = None
+            continue
+        d = np.linalg.norm(p[:, cols] - obstacles[:, k, None], axis=2) - Do[cols, k]
+        out[o.name] = float(d.min())
+    return out
 
 
 def _input_rates(u: np.ndarray, window: np.ndarray, dt: float) -> np.ndarray:

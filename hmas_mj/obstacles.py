@@ -3,6 +3,8 @@
 Motions (all planar, [m], [s]):
     static:    p = position.
     line:      p = start + velocity t.
+    encounter: a line, its start and velocity computed from a closest approach to an agent's reference
+               (:func:`hmas_mj.scenario._resolve_encounter`).
     waypoints: constant ``speed`` along the polyline ``points``; stops at the last point, or with
                ``loop = true`` goes back to the first and repeats. Acceleration is zero on each segment
                (the corners are instantaneous turns).
@@ -24,7 +26,7 @@ def motion_state(m: MotionConfig, t: float) -> tuple[np.ndarray, np.ndarray, np.
     zero = np.zeros(2)
     if m.kind == "static":
         return np.array(m.position, float), zero, zero
-    if m.kind == "line":
+    if m.kind in ("line", "encounter"):
         v = np.array(m.velocity, float)
         return np.array(m.start, float) + v * t, v, zero
     if m.kind == "circle":

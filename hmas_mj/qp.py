@@ -5,10 +5,10 @@ Decision variables per agent x = (u_1, u_2, delta) [+ sigma in the fallback]:
     min  w1 |u - u_ref|^2 + w2 delta^2                     (+ w_soft sigma^2)
     s.t. (clf_a^T u - clf_b) / |clf_a| <= delta            CLF row (errata 11), row 0, delta in input units
          a_r^T u <= b_r                                    barrier rows   (- sigma in the fallback)
-         tilt rows (UAVs)                                  (- sigma in the fallback)
+         platform rows (UAV tilt, diff UGV wheels)         (- sigma in the fallback)
          -u_max <= u <= u_max, delta >= 0 (, sigma >= 0)   box bounds
 
-Every agent has a fixed row capacity (CLF + its possible barrier rows + 4 tilt rows for a UAV); rows that
+Every agent has a fixed row capacity (CLF + its possible barrier rows + its platform rows); rows that
 are not in use this step are neutral (0 <= 1), so the ProxSuite objects are never re-allocated.
 
 Solver hygiene: every inequality row is scaled to unit norm before it reaches ProxSuite (a feasible but
@@ -29,7 +29,8 @@ row and bound, it is the QP's solution (all multipliers zero), and ProxSuite is 
 
 Infeasibility (Assumption 4 fails): the fallback of errata 13 softens every barrier and tilt row by one
 slack sigma >= 0 of weight 1e6 and solves again; the step is counted (``QP_FALLBACK``). If even that fails,
-the reference input clipped to the box is applied and the step is marked ``QP_FAILED``.
+the evasive :func:`backup_input` is applied (the box corner that best clears the agent's worst barrier row,
+or the clipped reference input if that is better) and the step is marked ``QP_FAILED``.
 """
 
 from __future__ import annotations
@@ -80,17 +81,30 @@ class QpLayout:
     """Where each row of each agent's QP lives; the sizes are fixed for a scene, so solvers are reused.
 
     Row 0 is the CLF row; rows 1..capacity_i hold the agent's barrier rows (their slots, given each step:
-    a body keeps its slot while it stays in range, see :mod:`hmas_mj.neighbours`); then, for a UAV, its
-    four tilt rows. A slot with no row this step is neutral (0 <= 1).
+    a body keeps its slot while it stays in range, see :mod:`hmas_mj.neighbours`); then, for an agent with
+    platform rows (a UAV's four tilt rows, a diff-drive UGV's four wheel-torque and two yaw-rate rows), those. A slot with no
+    row this step is neutral (0 <= 1).
     """
 
-    def __init__(self, barrier_capacity: np.ndarray, is_uav: np.ndarray):
-        n = is_uav.size
+    def __init__(self, barrier_capacity: np.ndarray, platform_rows: np.ndarray):
+        """
+        Args:
+            barrier_capacity: (N,) barrier slots per agent.
+            platform_rows: (N,) platform rows per agent (0, 4 for a UAV's tilt rows, 6 for a diff-drive
+                UGV's wheel-torque and yaw-rate rows); a bool array means 4 where True.
+        """
+        pr = np.asarray(platform_rows)
+        pr = pr.astype(int) * 4 if pr.dtype == bool else pr.astype(int)
+        n = pr.size
         self.barrier_capacity = np.asarray(barrier_capacity, dtype=int)
-        self.capacity = 1 + self.barrier_capacity + 4 * is_uav.astype(int)
+        self.capacity = 1 + self.barrier_capacity + pr
         R = int(self.capacity.max())
-        self.uav = np.nonzero(is_uav)[0]
-        self.tilt_slot = (1 + self.barrier_capacity[self.uav])[:, None] + np.arange(4)
+        # agents with platform rows, grouped by their count: (agents, their row slots, count)
+        self.platform = [
+            (idx, (1 + self.barrier_capacity[idx])[:, None] + np.arange(c), int(c))
+            for c in np.unique(pr[pr > 0])
+            for idx in [np.nonzero(pr == c)[0]]
+        ]
         self.shape = (n, R)
 
     def fill(
@@ -115,7 +129,8 @@ class QpLayout:
             clf_a, clf_b: (N, 2), (N,) the CLF rows clf_a^T u - delta <= clf_b.
             row_agent, row_slot: (m,) each barrier row's agent and its slot (0-based, < its capacity).
             row_a, row_b: (m, 2), (m,) the barrier rows a^T u <= b.
-            tilt_a, tilt_b: (N, 4, 2), (N, 4) tilt rows (used for UAVs).
+            tilt_a, tilt_b: (N, P, 2), (N, P) platform rows (tilt for UAVs, wheel torques and yaw rate for
+                diff UGVs; an agent uses its first ``platform_rows`` of them).
             u_max: (N,) box bounds on u.
         """
         n, R = self.shape
@@ -134,9 +149,9 @@ class QpLayout:
         b[row_agent, row_slot + 1] = row_b
         barrier = np.zeros((n, R), dtype=bool)
         barrier[row_agent, row_slot + 1] = True
-        if self.uav.size:
-            A[self.uav[:, None], self.tilt_slot, :2] = tilt_a[self.uav]
-            b[self.uav[:, None], self.tilt_slot] = tilt_b[self.uav]
+        for idx, slots, c in self.platform:
+            A[idx[:, None], slots, :2] = tilt_a[idx, :c]
+            b[idx[:, None], slots] = tilt_b[idx, :c]
         raw_a, raw_b = A[:, :, :2].copy(), b.copy()
         norm = np.sqrt(np.einsum("nrk,nrk->nr", A, A))
         live = norm > 0
@@ -297,6 +312,29 @@ class QpResult:
     solver_us: float = 0.0  # time inside ProxSuite (update + solve) [us]
 
 
+def backup_input(a: np.ndarray, b: np.ndarray, u_ref: np.ndarray, u_max: float) -> np.ndarray:
+    """The input applied when no QP gives an answer: evasive, not the reference.
+
+    Candidates are the reference input clipped to the box and, per barrier row a^T u <= b, the box
+    corner -u_max sign(a) that moves the agent hardest out of that row's way; the candidate whose worst
+    row slack (b - a^T u) / |a| is largest wins. A clipped reference that meets every row (or no rows at
+    all) is kept.
+    """
+    ref = np.clip(u_ref, -u_max, u_max)
+    if a.shape[0] == 0:
+        return ref
+    norm = np.sqrt(a[:, 0] ** 2 + a[:, 1] ** 2)
+    live = norm > 0
+    if not live.any():
+        return ref
+    a, b, norm = a[live], b[live], norm[live]
+    if np.all(a @ ref <= b):
+        return ref  # the solver failed, not the rows: the reference already clears them all
+    cand = np.vstack([ref[None], -u_max * np.sign(a)])
+    worst = ((b[None, :] - cand @ a.T) / norm[None, :]).min(axis=1)
+    return cand[int(np.argmax(worst))].copy()
+
+
 class AgentQp:
     """The QP objects of one agent: the main problem and its softened fallback, both kept alive."""
 
@@ -326,6 +364,6 @@ class AgentQp:
                 violation = float(np.max(raw_a[soft_rows] @ uu - raw_b[soft_rows], initial=0.0))
                 active = max(int(np.count_nonzero(zs[:r][bar] > 1e-8)), 1)
                 return QpResult(uu, QP_FALLBACK, iters + iters_s, float(xs[2]), violation, active, spent)
-        uu = np.clip(u_ref, -u_max, u_max)
+        uu = backup_input(raw_a[bar], raw_b[bar], u_ref, u_max)
         violation = float(np.max(raw_a[soft_rows] @ uu - raw_b[soft_rows], initial=0.0))
         return QpResult(uu, QP_FAILED, iters, 0.0, violation, 1, spent)

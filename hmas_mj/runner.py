@@ -16,9 +16,10 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from hmas_mj.agents import PlatformGroup, UavGroup, make_groups
+from hmas_mj.agents import DiffUgvGroup, PlatformGroup, UavGroup, make_groups
 from hmas_mj.comms import Channel, Eavesdropper, Messages
 from hmas_mj.controller import ControlRecord, Sensing, make_controller
+from hmas_mj.envelope import assess
 from hmas_mj.dynamics import formation_initial_state, formation_matrices, leader_matrices, transition
 from hmas_mj.observer import DistributedObserver, TrueLeaderObserver
 from hmas_mj.obstacles import obstacle_derivatives
@@ -196,6 +197,7 @@ class Simulation:
             self.eavesdrop_edge = int(out[np.argmin(self.channel.receiver[out])]) if out.size else None
         self._min_h = np.full(self.n_agents, np.inf)
         self.controller = make_controller(scenario, self.scene, self.groups)
+        self._wheel_rows = bool(getattr(self.controller, "wheel_rows", False))
         self.trajectory = Trajectory.allocate(
             run.n_steps, self.n_agents, len(scenario.obstacles), self.channel.sender.size, self.model.nq
         )
@@ -204,6 +206,8 @@ class Simulation:
         self.phase_times: np.ndarray | None = None
         self._obstacles = np.zeros((len(scenario.obstacles), 5, 2))
         self._move_obstacles(0.0)
+        # Decided before the first step, from the scenario and the platforms' limits alone.
+        self.envelope = assess(scenario, self.scene, self.groups)
 
     # ---- phases -------------------------------------------------------------------------------------
 
@@ -222,7 +226,17 @@ class Simulation:
                 theta[g.indices], q[g.indices] = x[:, 4:6], x[:, 6:8]
         snap.obstacle_positions = self._obstacle_pos
         snap.obstacle_velocities = self._obstacles[:, 1]
-        snap.sensing = Sensing(snap.states, snap.positions[:, :2], snap.velocities, theta, q, self._obstacles)
+        drive_rows = None
+        if self._wheel_rows:
+            wa, wb = np.zeros((n, 6, 2)), np.ones((n, 6))
+            c = self.scenario.controller
+            for g in self.groups:
+                if isinstance(g, DiffUgvGroup):
+                    wa[g.indices], wb[g.indices] = g.drive_rows(d, c.yaw_rate_max)
+            drive_rows = (wa, wb)
+        snap.sensing = Sensing(
+            snap.states, snap.positions[:, :2], snap.velocities, theta, q, self._obstacles, drive_rows
+        )
 
     def _comms(self, snap: StepSnapshot) -> None:
         if isinstance(self.observer, DistributedObserver):
@@ -322,6 +336,7 @@ class Simulation:
             "psi_checks": getattr(self.controller, "psi_checks", 0),
             "psi_negative": getattr(self.controller, "psi_negative", 0),
             "barrier_rows_dropped": getattr(getattr(self.controller, "neighbours", None), "dropped", 0),
+            "envelope": self.envelope.to_dict(),
         }
 
     PHASES = ("read_state", "comms", "observe", "control", "actuate", "physics", "record")

@@ -17,14 +17,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import tomli_w
 
+from hmas_mj.dynamics import reference_track
 from hmas_mj.errors import ScenarioError
 
 AGENT_KINDS = ("uav", "ugv")
 UGV_DRIVES = ("diff", "holonomic")
 OBSTACLE_LAYERS = ("air", "ground", "both")
-MOTION_KINDS = ("static", "line", "waypoints", "circle")
+MOTION_KINDS = ("static", "line", "waypoints", "circle", "encounter")
+ENCOUNTER_MASKS = ("open", "closed", "any")
 CONTROLLER_KINDS = ("qp", "nominal")
 OBJECTIVES = ("paper", "filter")
 PRIVACY_SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise")
@@ -116,6 +119,12 @@ class MotionConfig:
     radius: float | None = None
     omega: float | None = None
     phase: float = 0.0
+    # encounter: a straight line set by its closest approach to an agent's reference (start and velocity
+    # above are then computed from these; see README, "Obstacles")
+    target: str | None = None
+    angle: float | None = None  # [deg] heading relative to the target's reference velocity; 180 = head-on
+    miss: float | None = None  # [m] signed miss distance, positive on the left of the relative velocity
+    time: float | None = None  # [s] time of closest approach
 
 
 @dataclass(frozen=True)
@@ -154,6 +163,13 @@ class ControllerConfig:
     obstacle_margin: float
     sensing_radius: float
     barrier_buffer: float  # [m] added to every safe distance inside the barrier rows (not in the metrics)
+    ugv_barrier: str  # "braking": braking-distance barrier from the UGVs' limits; "squared": |dp|^2 - D^2
+    braking_gain: float  # [1/s] gamma of the braking-distance barrier's row h_b' >= -gamma h_b
+    braking_share: float  # the share of each agent's limit the braking-distance barrier counts on
+    barrier_limits: str  # "platform": barriers assume what the platform applies; "scenario": input_limit
+    give_way_distance: float  # [m] an agent this close to an obstacle's safe distance hands its pair shares on
+    wheel_torque_rows: bool  # diff-drive UGVs: the QP keeps the wheel torques within their limits (4 rows)
+    yaw_rate_max: float  # [rad/s] diff-drive UGVs: the QP keeps |yaw rate| under this (0: no limit)
     max_barrier_rows: int  # barrier rows an agent's QP holds; beyond, the largest h are left out
     anti_windup: bool
     error_clamp: float  # [m] the position error the tracker's feedback sees is clamped to this (0: off)
@@ -389,6 +405,18 @@ def _vector(n: int, item: Check = _number) -> Check:
     return check
 
 
+def _options_list(options: Sequence[str]) -> Check:
+    def check(v: Any) -> tuple[str, ...]:
+        if not isinstance(v, list) or not v or any(x not in options for x in v) or len(set(v)) < len(v):
+            raise _CheckError(
+                f"expected a non-empty list of distinct values from {', '.join(repr(o) for o in options)}, "
+                f"got {_show(v)}"
+            )
+        return tuple(v)
+
+    return check
+
+
 def _point_list(v: Any) -> tuple[tuple[float, float], ...]:
     if not isinstance(v, list) or len(v) < 2:
         raise _CheckError(f"expected a list of at least two [x, y] points, got {_show(v)}")
@@ -454,6 +482,7 @@ _TOP_LEVEL = (
     "comms",
     "privacy",
     "output",
+    "encounters",
 )
 
 _RUN = {
@@ -507,6 +536,14 @@ _MOTION: dict[str, dict[str, _Field]] = {
         "omega": _Field(_number),
         "phase": _Field(_number, 0.0),
     },
+    "encounter": {
+        "kind": _Field(_string),
+        "target": _Field(_name),
+        "speed": _Field(_positive),
+        "angle": _Field(_number),
+        "miss": _Field(_number, 0.0),
+        "time": _Field(_nonneg),
+    },
 }
 _CONTROLLER = {
     "kind": _Field(_one_of(CONTROLLER_KINDS), "qp"),
@@ -524,6 +561,13 @@ _CONTROLLER = {
     "obstacle_margin": _Field(_nonneg, 2.5),
     "sensing_radius": _Field(_positive, 25.0),
     "barrier_buffer": _Field(_nonneg, 0.05),
+    "ugv_barrier": _Field(_one_of(("squared", "braking_pairs", "braking")), "braking_pairs"),
+    "braking_gain": _Field(_positive, 1.5),
+    "braking_share": _Field(_positive, 0.25),
+    "barrier_limits": _Field(_one_of(("platform", "scenario")), "platform"),
+    "give_way_distance": _Field(_nonneg, 3.0),
+    "wheel_torque_rows": _Field(_boolean, True),
+    "yaw_rate_max": _Field(_nonneg, 1.5),
     "max_barrier_rows": _Field(_positive_int, 32),
     "anti_windup": _Field(_boolean, True),
     "error_clamp": _Field(_nonneg, 2.0),
@@ -565,6 +609,17 @@ _PRIVACY = {
     "noise_std": _Field(_vector(2, _nonneg), (0.5, 0.05)),
     "threat_directions": _Field(_one_of(("aligned", "spread")), "spread"),
     "threat_shape": _Field(_one_of(("zero_mean", "bump")), "zero_mean"),
+}
+_ENCOUNTERS = {
+    "count": _Field(_vector(2, _positive_int), (1, 3)),
+    "speed": _Field(_vector(2, _positive), (0.5, 5.0)),
+    "angle": _Field(_vector(2), (0.0, 360.0)),
+    "miss": _Field(_vector(2, _nonneg), (0.0, 2.0)),
+    "time": _Field(_vector(2, _nonneg), (40.0, 70.0)),
+    "layers": _Field(_options_list(OBSTACLE_LAYERS), OBSTACLE_LAYERS),
+    "masks": _Field(_options_list(ENCOUNTER_MASKS), ("open", "closed")),
+    "radius": _Field(_positive, 1.0),
+    "min_closing_speed": _Field(_positive, 0.3),
 }
 _OUTPUT = {
     "rrd": _Field(_boolean, True),
@@ -668,6 +723,12 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
     names = [a.name for a in agents]
     graph = _parse_graph(raw.get("graph"), names)
     obstacles = _parse_obstacles(raw.get("obstacles"), names)
+    if "encounters" in raw:
+        enc = _section(raw["encounters"], "encounters", _ENCOUNTERS)
+        obstacles += _draw_encounters(
+            enc, run, leader, formation, agents, raw.get("privacy"), set(names) | {o.name for o in obstacles}
+        )
+    obstacles = [_resolve_encounter(o, i, agents, leader, formation) for i, o in enumerate(obstacles)]
     observer = _section(raw.get("observer"), "observer", _OBSERVER)
     comms = _section(raw.get("comms"), "comms", _COMMS)
     privacy = _section(raw.get("privacy"), "privacy", _PRIVACY)
@@ -839,6 +900,120 @@ def _parse_graph(raw: Any, names: list[str]) -> GraphConfig:
             f"'{names[0]}'), as Assumption 3 requires"
         )
     return GraphConfig(edges=tuple(edges))
+
+
+def _resolve_encounter(
+    o: ObstacleConfig, i: int, agents: list[AgentConfig], leader: dict[str, Any], formation: dict[str, Any]
+) -> ObstacleConfig:
+    """An ``encounter`` motion's straight line: at ``time`` the obstacle is ``miss`` beside the target's
+    reference, across the relative velocity, and moves at ``speed`` at ``angle`` to the reference velocity
+    (so ``time`` is exactly the closest approach of the obstacle to that reference, to first order)."""
+    m = o.motion
+    if m.kind != "encounter":
+        return o
+    where = f"obstacles[{i}].motion"
+    target = next((a for a in agents if a.name == m.target), None)
+    if target is None:
+        raise ScenarioError(
+            f"{where}.target: unknown agent '{m.target}'; agents are {', '.join(a.name for a in agents)}"
+        )
+    radius = formation["radius"] if target.formation_radius is None else target.formation_radius
+    p_ref, v_ref = reference_track(
+        leader["omega"], leader["initial_state"], formation["omega"], radius, target.phase, m.time
+    )
+    sv = np.hypot(*v_ref)
+    heading = (v_ref / sv if sv > 1e-9 else np.array([1.0, 0.0])) @ _rotation(math.radians(m.angle)).T
+    v_ob = m.speed * heading
+    dv = v_ob - v_ref
+    closing = float(np.hypot(*dv))
+    if closing < 1e-3:
+        raise ScenarioError(
+            f"{where}: speed {m.speed} m/s at angle {m.angle} deg moves with the target's reference "
+            f"(relative speed {closing:.2g} m/s): the obstacle never reaches it; change speed or angle"
+        )
+    left = np.array([-dv[1], dv[0]]) / closing
+    p_ca = p_ref + m.miss * left  # where the obstacle is at its closest approach
+    start = p_ca - v_ob * m.time
+    motion = dataclasses.replace(
+        m, start=(float(start[0]), float(start[1])), velocity=(float(v_ob[0]), float(v_ob[1]))
+    )
+    return dataclasses.replace(o, motion=motion)
+
+
+def _rotation(a: float) -> np.ndarray:
+    return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+
+
+def _draw_encounters(
+    enc: dict[str, Any],
+    run: dict[str, Any],
+    leader: dict[str, Any],
+    formation: dict[str, Any],
+    agents: list[AgentConfig],
+    privacy: Any,
+    taken: set[str],
+) -> list[ObstacleConfig]:
+    """Random encounters from the ``[encounters]`` ranges, seeded by ``run.seed`` (its own stream).
+
+    Each obstacle draws its layer, a target agent in that layer, speed, heading angle, a miss distance of
+    random sign and a time of closest approach; ``masks`` then moves that time into a periodic mask window
+    ("open") or the gap between two ("closed") of the scenario's privacy schedule (global clock).
+    """
+    for key in ("count", "speed", "angle", "miss", "time"):
+        lo, hi = enc[key]
+        if lo > hi:
+            raise ScenarioError(f"encounters.{key}: [{lo}, {hi}] must be [low, high] with low <= high")
+    if enc["time"][1] > run["duration"]:
+        raise ScenarioError(
+            f"encounters.time: {enc['time'][1]} s is after the end of the run (run.duration = {run['duration']} s)"
+        )
+    prv = privacy if isinstance(privacy, dict) else {}
+    period = float(prv.get("period", _PRIVACY["period"].default))
+    window = float(prv.get("window", _PRIVACY["window"].default))
+    rng = np.random.default_rng(np.random.SeedSequence([run["seed"], 0x0E7C0]))
+    out: list[ObstacleConfig] = []
+    n_obs = int(rng.integers(enc["count"][0], enc["count"][1] + 1))
+    for k in range(n_obs):
+        layer = str(enc["layers"][int(rng.integers(len(enc["layers"])))])
+        pool = [a for a in agents if layer == "both" or (layer == "air") == (a.kind == "uav")]
+        if not pool:
+            raise ScenarioError(f"encounters.layers: no agent is in layer '{layer}'")
+        target = pool[int(rng.integers(len(pool)))]
+        radius = formation["radius"] if target.formation_radius is None else target.formation_radius
+        for _ in range(1000):  # redraw speed and heading until the obstacle closes on the reference
+            speed = float(rng.uniform(*enc["speed"]))
+            angle = float(rng.uniform(*enc["angle"]))
+            miss = float(rng.uniform(*enc["miss"]) * rng.choice([-1.0, 1.0]))
+            t = float(rng.uniform(*enc["time"]))
+            mask = str(enc["masks"][int(rng.integers(len(enc["masks"])))])
+            if mask != "any" and window < period:
+                base = math.floor(t / period) * period
+                lo, hi = (base + 0.5, base + window - 0.5) if mask == "open" else (base + window, base + period)
+                lo, hi = max(lo, enc["time"][0]), min(hi, enc["time"][1])
+                if hi <= lo:  # that window or gap lies outside the time range: draw again
+                    continue
+                t = float(rng.uniform(lo, hi))
+            _, v_ref = reference_track(
+                leader["omega"], leader["initial_state"], formation["omega"], radius, target.phase, t
+            )
+            heading = v_ref / max(float(np.hypot(*v_ref)), 1e-9) @ _rotation(math.radians(angle)).T
+            if np.hypot(*(speed * heading - v_ref)) >= enc["min_closing_speed"]:
+                break
+        else:
+            raise ScenarioError(
+                f"encounters.min_closing_speed: {enc['min_closing_speed']} m/s cannot be reached with "
+                f"speeds {list(enc['speed'])} m/s against the agents' reference speeds"
+            )
+        name = f"encounter{k + 1}"
+        while name in taken:
+            name += "_"
+        taken.add(name)
+        motion = MotionConfig(
+            kind="encounter", target=target.name, speed=round(speed, 4), angle=round(angle, 3),
+            miss=round(miss, 4), time=round(t, 4),
+        )  # fmt: skip
+        out.append(ObstacleConfig(name=name, layer=layer, radius=enc["radius"], motion=motion))
+    return out
 
 
 def _parse_obstacles(raw: Any, agent_names: list[str]) -> list[ObstacleConfig]:

@@ -939,6 +939,7 @@ def _finish(
     except Exception as e:  # noqa: BLE001 - the tables are written; a plotting problem must not hide them
         notes.append(f"summary.png not written: {type(e).__name__}: {e}")
         del paths["plot"]
+    _write_campaign(out_dir, records, paths, notes)
     n_ok = sum(r.status == "ok" for r in records)
     n_failed = sum(r.status == "failed" for r in records)
     return SweepResult(
@@ -953,6 +954,25 @@ def _finish(
         wall_time=time.perf_counter() - t_start,
         notes=notes,
     )
+
+
+def _write_campaign(out_dir: Path, records: list[RunRecord], paths: dict[str, Path], notes: list[str]) -> None:
+    """campaign.csv, campaign.md and campaign.png when the runs have encounters (:mod:`hmas_mj.campaign`)."""
+    from hmas_mj import campaign
+    from hmas_mj.outputs import write_text
+
+    rows = campaign.encounter_rows(records)
+    if not rows:
+        return
+    paths["campaign_table"] = out_dir / "campaign.csv"
+    paths["campaign"] = out_dir / "campaign.md"
+    write_text(paths["campaign_table"], campaign.csv_text(rows))
+    write_text(paths["campaign"], campaign.markdown(records, rows) + "\n")
+    try:
+        _write_bytes(out_dir / "campaign.png", campaign.plot(rows))
+        paths["campaign_plot"] = out_dir / "campaign.png"
+    except Exception as e:  # noqa: BLE001 - the tables are written; a plotting problem must not hide them
+        notes.append(f"campaign.png not written: {type(e).__name__}: {e}")
 
 
 # --------------------------------------------------------------------------------------------------

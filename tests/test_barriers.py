@@ -153,3 +153,33 @@ def test_rows_are_the_decoupled_ecbf_condition() -> None:
         u = a[r] * b[r] / (a[r] @ a[r])
         h4 = 6 * da[r] @ da[r] + 8 * dv[r] @ dj[r] + 2 * dp[r] @ (GF * u)
         assert h4 + K @ H[r] == pytest.approx(0.0, abs=1e-9 * max(1.0, abs(b[r])))
+
+
+def test_braking_barrier_derivative_matches_finite_differences() -> None:
+    """h_b' = (known terms) + n.u_i of the braking-distance row, against a central difference of
+    h_b = sqrt(2 a (|dp| - D)) + dp.dv / |dp| along exact double-integrator motion."""
+    from hmas_mj.barriers import braking_rows
+
+    rng = np.random.default_rng(3)
+    D, acc, gamma = np.array([2.0]), np.array([1.7]), 1.3
+
+    def hb(dp: np.ndarray, dv: np.ndarray) -> float:
+        d = np.linalg.norm(dp)
+        return float(np.sqrt(2 * acc[0] * (d - D[0])) + dp @ dv / d)
+
+    for _ in range(20):
+        dp = rng.normal(size=2)
+        dp *= rng.uniform(2.5, 8.0) / np.linalg.norm(dp)
+        dv, a_o, u = rng.normal(size=2), rng.normal(size=2), rng.normal(size=2)
+        a, b, h = braking_rows(dp[None], dv[None], -a_o[None], D, acc, gamma, np.ones(1))
+        assert h[0] == pytest.approx(hb(dp, dv), rel=1e-12)
+        rel = u - a_o  # relative acceleration
+        e = 1e-5
+        fwd = hb(dp + dv * e + 0.5 * rel * e * e, dv + rel * e)
+        back = hb(dp - dv * e + 0.5 * rel * e * e, dv - rel * e)
+        fd = (fwd - back) / (2 * e)
+        # the row is -n.u <= known + gamma h_b, so h_b' = (b - gamma h_b) + n.u with n = -a
+        assert (b[0] - gamma * h[0]) - a[0] @ u == pytest.approx(fd, rel=1e-6, abs=1e-7)
+        # with the share d the right-hand side scales: the pair's condition split between two agents
+        _, b_half, _ = braking_rows(dp[None], dv[None], -a_o[None], D, acc, gamma, np.full(1, 0.25))
+        assert b_half[0] == pytest.approx(0.25 * b[0])

@@ -95,7 +95,7 @@ def test_tilt_limit_keeps_the_uav_under_its_tilt() -> None:
     assert tilts[False] > 0.35
 
 
-def _exact_head_on(head_on: bool) -> dict:
+def _exact_head_on(head_on: bool, *extra: str) -> dict:
     """An obstacle at 5 m/s flying exactly against pair 1/2's reference, meeting it at t = 25 s."""
     w, b, bf, T = 0.07, 10.0, 3.5, 25.0
     r = np.array([(b + bf) * math.sin(w * T), (b + bf) * math.cos(w * T)])
@@ -110,6 +110,7 @@ def _exact_head_on(head_on: bool) -> dict:
         "run.eval_window=[0.0,35.0]",
         f"obstacles.0.motion={motion}",
         f"controller.head_on={str(head_on).lower()}",
+        *extra,
     )
     return m
 
@@ -118,6 +119,18 @@ def test_head_on_handling_resolves_the_exact_head_on_deadlock() -> None:
     on, off = _exact_head_on(True), _exact_head_on(False)
     assert on["safety_violations"] == 0 and on["qp"]["infeasible_steps"] == 0
     assert off["safety_violations"] > 0 and off["qp"]["infeasible_steps"] > 0
+
+
+def test_a_barrier_that_ignores_the_platform_limit_collides() -> None:
+    """The exact head-on against the diff-drive UGV: the QP planning with the scenario's input_limit (15)
+    instead of the 2.7 m/s^2 the vehicle delivers (barrier_limits = "scenario": the box, the shares and the
+    braking-distance rows all from 15, no wheel-torque rows) finds every step feasible, is clipped by the
+    platform, and the obstacle comes inside the safe distance; the default plans with the real limit."""
+    weak = _exact_head_on(True, "controller.barrier_limits=scenario")
+    ok = _exact_head_on(True)
+    assert weak["qp"]["infeasible_steps"] == 0 and weak["input_clipped_steps_total"] > 0
+    assert weak["safety_violations"] > 0 and weak["worst_obstacle_margin"] < -0.1
+    assert ok["safety_violations"] == 0 and ok["worst_obstacle_margin"] > 0
 
 
 def test_an_unavoidable_obstacle_is_counted_not_a_crash() -> None:

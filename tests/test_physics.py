@@ -164,3 +164,37 @@ def test_diff_drive_inner_loop_in_floats_equals_the_array_version() -> None:
         assert np.array_equal(after - mid, mid - before)
         hits += mid - before
     assert hits.min() > 0  # both traction control and saturation were exercised
+
+
+def test_drive_rows_are_the_inner_loops_wheel_torques_and_yaw_rate() -> None:
+    """The diff-drive rows on u are exact: A u + (limit - b) is the torque the inner loop commands (no
+    traction cut, no saturation), and the yaw rows are w' <= gain (w_max - w) with w' = (n.u - v w) / l."""
+    from hmas_mj.agents import DiffUgvGroup
+    from hmas_mj.runner import Simulation
+
+    sim = Simulation(load_scenario(ROOT / "scenarios" / "obstacle_low_speed_crossing.toml"))
+    for _ in range(50):
+        sim.step()
+    g = next(g for g in sim.groups if isinstance(g, DiffUgvGroup))
+    d = sim.data
+    rng = np.random.default_rng(2)
+    limit = g.torque_limit.copy()
+    for _ in range(20):
+        d.qvel[g._twist] = rng.normal(scale=0.8, size=(len(g), 3))
+        c, s, v, w = g._heading_speed(d)
+        # wheels rolling with the ground: traction control stays out of it
+        d.qvel[g._wheel_dofs] = np.stack([v + g.half_track * w, v - g.half_track * w], 1) / g.wheel_radius
+        A, b = g.drive_rows(d, yaw_rate_max=1.5, yaw_gain=5.0)
+        u = rng.normal(scale=2.0, size=(len(g), 2))
+        g.u = u.copy()
+        g.torque_limit = limit * 1e6  # no saturation: see the unclipped torques
+        g._substep_arrays(d)
+        g.torque_limit = limit
+        tau = g._torque.copy()
+        right = np.einsum("nk,nk->n", A[:, 0], u) - (b[:, 0] - limit[:, 0])
+        left = np.einsum("nk,nk->n", A[:, 2], u) - (b[:, 2] - limit[:, 1])
+        np.testing.assert_allclose(tau[:, 0], right, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(tau[:, 1], left, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(np.einsum("nk,nk->n", A[:, 1], u) - b[:, 1], -tau[:, 0] - limit[:, 0], atol=1e-10)
+        w_dot = (np.einsum("nk,nk->n", A[:, 4], u) - v * w) / g.lookahead
+        np.testing.assert_allclose(np.einsum("nk,nk->n", A[:, 4], u) - b[:, 4], g.lookahead * (w_dot - 5.0 * (1.5 - w)), atol=1e-10)

@@ -116,3 +116,19 @@ def test_box_bounds_hold_under_saturation() -> None:
     batch, qp = _batch([40.0, -3.0], [[0.0, 1.0]], [10.0], u_max=15.0)
     res = qp.solve(batch, 0, np.array([40.0, -3.0]))
     assert res.u == pytest.approx([15.0, -3.0], abs=1e-5)
+
+
+def test_backup_input_clears_the_worst_row_not_the_reference() -> None:
+    """When no QP answers: of the clipped reference and the box corners -u_max sign(a_r), the one with the
+    largest worst-row slack; here an obstacle row pushing +x wins over a reference driving into it."""
+    from hmas_mj.qp import backup_input
+
+    a = np.array([[1.0, 0.0], [0.0, 0.0]])  # x <= -1 (the agent must move -x), an unused row
+    b = np.array([-1.0, 1.0])
+    u = backup_input(a, b, np.array([3.0, 0.5]), 2.0)
+    np.testing.assert_array_equal(u, [-2.0, -0.0])
+    # no barrier rows: the clipped reference
+    np.testing.assert_array_equal(backup_input(np.zeros((0, 2)), np.zeros(0), np.array([3.0, -0.5]), 2.0),
+                                  [2.0, -0.5])  # fmt: skip
+    # a reference already clear of every row is kept
+    np.testing.assert_array_equal(backup_input(a, np.array([5.0, 1.0]), np.array([0.3, 0.1]), 2.0), [0.3, 0.1])

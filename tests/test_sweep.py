@@ -438,3 +438,36 @@ def test_the_hmas_mj_command_runs_a_sweep(tmp_path: Path) -> None:
     assert main(argv) == 0
     rows = list(csv.DictReader((out / "results.csv").read_text().splitlines()))
     assert [r["comms.loss_follower"] for r in rows] == ["0", "0.2"] and {r["status"] for r in rows} == {"ok"}
+
+
+def test_a_campaign_sweep_writes_one_row_per_encounter_with_its_class(tmp_path: Path) -> None:
+    """Runs with drawn encounters get campaign.csv/md/png: a row per obstacle of each run's own draw,
+    classified as the run's metrics say, and the table counts the runs."""
+    from hmas_mj import campaign
+
+    scen = ROOT / "scenarios" / "encounter_campaign.toml"
+    base = ("run.duration=6.0", "run.eval_window=[0.0,6.0]", "encounters.time=[3.0,5.0]")
+    out = tmp_path / "campaign"
+    res = sweep.run_sweep(scen, [{}], (0, 1), out, base=base, workers=2)
+    assert res.n_ok == 2
+    rows = _csv_rows(out / "campaign.csv")
+    expected = [
+        (run_name(0, s), o.name, o.motion.target)
+        for s in (0, 1)
+        for o in load_scenario(scen, [*base, f"run.seed={s}"]).obstacles
+    ]
+    assert [(r["run"], r["obstacle"], r["target"]) for r in rows] == expected
+    for r in rows:
+        m = json.loads((out / "runs" / r["run"] / "metrics.json").read_text())
+        reasons = [x for x in m["envelope"]["reasons"] if r["obstacle"] in x.split()]
+        assert (r["inside"] == "True") == (not reasons)
+        assert float(r["obstacle_margin"]) == pytest.approx(m["obstacle_margin_per_obstacle"][r["obstacle"]])
+        assert int(r["run_unsafe_steps"]) == m["safety_violations"]
+    md = (out / "campaign.md").read_text()
+    assert "| all | 2 |" in md
+    assert (out / "campaign.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert campaign.encounter_rows([]) == []
+
+
+def run_name(point: int, seed: int) -> str:
+    return sweep.run_name(point, seed, 1)

@@ -1,0 +1,139 @@
+"""The feasibility envelope and the random encounters: closed forms and the scenario's own geometry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, make_scenario, minimal_raw
+from hmas_mj.agents import make_groups
+from hmas_mj.dynamics import reference_track
+from hmas_mj.envelope import CAPABILITY_SHARE, TRACKING_MARGIN, assess, max_closing_speed
+from hmas_mj.errors import ScenarioError
+from hmas_mj.obstacles import motion_state
+from hmas_mj.scenario import load_scenario, parse_scenario
+from hmas_mj.scene import build_scene
+
+CAMPAIGN = ROOT / "scenarios" / "encounter_campaign.toml"
+UGV = [{"name": "g", "kind": "ugv", "drive": "holonomic", "initial_position": [0.0, 13.5], "input_limit": 2.0}]
+
+
+def _encounter(speed: float, angle: float, miss: float, t: float, **controller: float) -> dict:
+    return minimal_raw(
+        UGV,
+        run={"duration": t + 10.0, "eval_window": [0.0, t + 10.0]},
+        controller=controller,
+        obstacles=[
+            {
+                "name": "o",
+                "layer": "ground",
+                "radius": 1.0,
+                "motion": {"kind": "encounter", "target": "g", "speed": speed, "angle": angle, "miss": miss,
+                           "time": t},
+            }
+        ],
+    )  # fmt: skip
+
+
+def test_encounter_line_meets_the_target_reference_at_its_time_and_miss() -> None:
+    """The resolved line's closest approach to the target's reference (sampled) is |miss| near ``time``,
+    and its heading is ``angle`` from the reference velocity there."""
+    sc = parse_scenario(_encounter(3.0, 150.0, -1.2, 20.0))
+    m = sc.obstacles[0].motion
+    lead, a = sc.leader, sc.agents[0]
+    t = np.arange(0.0, 30.0, 0.001)
+    ref, _ = reference_track(lead.omega, lead.initial_state, sc.formation.omega, sc.formation_radius(a), a.phase, t)
+    ob = np.array(m.start) + np.outer(t, m.velocity)
+    d = np.linalg.norm(ob - ref, axis=1)
+    k = int(np.argmin(d))
+    assert d[k] == pytest.approx(1.2, abs=2e-3)  # the reference curves: second order in the offset
+    assert t[k] == pytest.approx(20.0, abs=0.05)
+    _, v_ref = reference_track(lead.omega, lead.initial_state, sc.formation.omega, sc.formation_radius(a), a.phase, 20.0)
+    cos = np.dot(v_ref, m.velocity) / np.linalg.norm(v_ref) / np.linalg.norm(m.velocity)
+    assert math.degrees(math.acos(cos)) == pytest.approx(150.0, abs=1e-6)
+    assert np.linalg.norm(m.velocity) == pytest.approx(3.0)
+    np.testing.assert_allclose(motion_state(m, 20.0)[0], ob[20000], atol=1e-9)
+    # the resolved form keeps the encounter, not the line, and reads back to the same obstacle
+    again = parse_scenario(sc.to_dict())
+    assert again.obstacles == sc.obstacles
+    assert "start" not in sc.to_dict()["obstacles"][0]["motion"]
+
+
+def test_encounter_errors_name_the_key() -> None:
+    raw = _encounter(3.0, 150.0, 0.5, 20.0)
+    raw["obstacles"][0]["motion"]["target"] = "nobody"
+    with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.motion\.target: unknown agent 'nobody'"):
+        parse_scenario(raw)
+    raw = minimal_raw(UGV, encounters={"speed": [3.0, 1.0]})
+    with pytest.raises(ScenarioError, match=r"encounters\.speed: \[3\.0, 1\.0\] must be \[low, high\]"):
+        parse_scenario(raw)
+    raw = minimal_raw(UGV, encounters={"time": [1.0, 50.0]})
+    with pytest.raises(ScenarioError, match="encounters.time: 50.0 s is after the end of the run"):
+        parse_scenario(raw)
+    raw = minimal_raw(UGV, encounters={"layers": ["air", "water"]})
+    with pytest.raises(ScenarioError, match="encounters.layers: expected a non-empty list"):
+        parse_scenario(raw)
+
+
+def test_random_encounters_are_seeded_and_within_their_ranges() -> None:
+    def draw(seed: int):
+        return load_scenario(CAMPAIGN, [f"run.seed={seed}"]).obstacles
+
+    assert draw(3) == draw(3)
+    seen = [draw(s) for s in range(30)]
+    assert len({tuple(o) for o in seen}) == 30  # every seed its own draw
+    counts = {len(o) for o in seen}
+    assert counts == {1, 2, 3}
+    layers, masks = set(), {"open": 0, "closed": 0}
+    for obs in seen:
+        for o in obs:
+            m = o.motion
+            assert m.kind == "encounter" and 0.5 <= m.speed <= 5.0 and 0.0 <= abs(m.miss) <= 2.0
+            assert 35.0 <= m.time <= 65.0 and 0.0 <= m.angle <= 360.0
+            layers.add(o.layer)
+            # closest approach inside a periodic window (0.5 s from its edges) or in the 1 s gap
+            masks["open" if (m.time % 10.0) < 9.0 else "closed"] += 1
+    assert layers == {"air", "ground", "both"}
+    assert masks["open"] > 0 and masks["closed"] > 0
+    # the drawn obstacles are ordinary obstacles: the resolved scenario has no [encounters] left
+    sc = load_scenario(CAMPAIGN, ["run.seed=4"])
+    assert "encounters" not in sc.to_dict() and parse_scenario(sc.to_dict()).obstacles == sc.obstacles
+
+
+def _assess(raw: dict):
+    sc = parse_scenario(raw)
+    scene = build_scene(sc)
+    return assess(sc, scene, make_groups(scene.model, sc.agents)), sc, scene
+
+
+def test_envelope_boundary_is_the_closed_form_escape() -> None:
+    """A head-on encounter just under max_closing_speed is inside, just over it outside."""
+    R = 6.0  # a short sensing radius puts the boundary inside the speed range
+    env, sc, scene = _assess(_encounter(1.0, 180.0, 0.0, 25.0, sensing_radius=R))
+    th = env.threats[0]
+    need = th.required + TRACKING_MARGIN - th.miss
+    v_max = max_closing_speed(th.accel, th.lag, R, need, th.miss)
+    assert th.accel == pytest.approx(2.0) and th.lag == pytest.approx(sc.run.control_dt)
+    assert v_max == pytest.approx(math.sqrt(R**2 - th.miss**2) / (th.lag + math.sqrt(2 * need / (CAPABILITY_SHARE * 2.0))))
+    v_ref = th.closing_speed - 1.0  # the reference's own speed along the line (head-on: they add)
+    verdicts = {}
+    for factor in (0.9, 1.1):
+        env, _, _ = _assess(_encounter(factor * v_max - v_ref, 180.0, 0.0, 25.0, sensing_radius=R))
+        verdicts[factor] = env.inside
+        # the measured margin is (T - tau)^2 over the closed form's: under 1 outside, over 1 inside
+    assert verdicts == {0.9: True, 1.1: False}
+    env, _, _ = _assess(_encounter(1.1 * v_max - v_ref, 180.0, 0.0, 25.0, sensing_radius=R))
+    assert "cannot clear o" in env.reasons[0]
+
+
+def test_two_obstacles_on_one_agent_at_once_are_outside() -> None:
+    raw = _encounter(2.0, 180.0, 0.0, 25.0)
+    second = dict(raw["obstacles"][0], name="p", motion=dict(raw["obstacles"][0]["motion"], angle=90.0, time=25.5))
+    raw["obstacles"].append(second)
+    env, _, _ = _assess(raw)
+    assert not env.inside and any("o and p threaten g together" in r for r in env.reasons)
+    raw["obstacles"][1]["motion"]["time"] = 33.0  # far apart in time: each alone is inside
+    env, _, _ = _assess(raw)
+    assert env.inside, env.reasons

@@ -20,6 +20,13 @@ Two controllers share one regulation core (:class:`NominalTracker`):
   plus the three additions of errata 13 (anti-windup, tilt limit, softened-barrier fallback) and the
   head-on handling of errata 18, each a scenario setting (``[controller]``), on by default.
 
+Under the platforms' real limits (issue 11, docs/physical_layer.md): UGV rows are braking-distance
+barriers from a quarter of the limits (``ugv_barrier``, ``braking_share``; :func:`braking_rows`); a
+diff-drive UGV's QP also holds its four wheel-torque rows and two yaw-rate rows (``wheel_torque_rows``,
+``yaw_rate_max``), in the slots a UAV uses for its tilt rows; an agent within ``give_way_distance`` of an
+obstacle's safe distance leaves its pair rows to free neighbours, which take the whole condition; and
+``barrier_limits = "scenario"`` is the weakened ablation that plans with ``input_limit`` instead.
+
 Head-on handling (errata 18). A squared-distance barrier pushes only along the line of sight, so an
 obstacle aimed straight at an agent pushes it back into its neighbours. The handling acts only in such a
 line-of-sight deadlock: the obstacle moves against the agent's reference velocity (within
@@ -365,7 +372,12 @@ class QpController:
                 # braking-distance rows for UGV pairs ("braking_pairs") or for every UGV row ("braking")
                 sel = np.arange(nu, i.size)
                 if self.cfg.ugv_barrier == "braking_pairs":
-                    sel = sel[~is_obs[nu:]]
+                    sel = sel[~is_obs[sel]]
+                # h_b is defined outside the safe distance only; a pair already inside the required
+                # distance itself (not only its buffer) keeps the ECBF row, which pushes it out (h_b would
+                # only ask it to stop closing).
+                inner = dist[sel] - self.cfg.barrier_buffer
+                sel = sel[dot2(dp[sel], dp[sel]) > inner * inner]
                 if sel.size:
                     ig, og = i[sel], o[sel]
                     a[sel], b[sel], _ = braking_rows(

@@ -561,7 +561,7 @@ _CONTROLLER = {
     "obstacle_margin": _Field(_nonneg, 2.5),
     "sensing_radius": _Field(_positive, 25.0),
     "barrier_buffer": _Field(_nonneg, 0.05),
-    "ugv_barrier": _Field(_one_of(("squared", "braking_pairs", "braking")), "braking_pairs"),
+    "ugv_barrier": _Field(_one_of(("squared", "braking_pairs", "braking")), "braking"),
     "braking_gain": _Field(_positive, 1.5),
     "braking_share": _Field(_positive, 0.25),
     "barrier_limits": _Field(_one_of(("platform", "scenario")), "platform"),

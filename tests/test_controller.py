@@ -55,10 +55,12 @@ def test_obstacle_scenarios_are_safe_and_track(name: str) -> None:
     assert m["observer"] == "distributed" and m["privacy"]["scheme"] == "ipp"  # the full cyber layer
     assert m["completed"] and m["safety_violations"] == 0
     assert m["worst_safety_margin"] > -0.01  # the discrete-time tolerance
-    assert m["qp"]["infeasible_steps"] == 0 and m["qp"]["failed_solves"] == 0
+    # Every solve answered; infeasible steps (the softened fallback) are allowed: the braking-distance rows
+    # count on a quarter of the limits, so a fast head-on is "infeasible" for them long before it is unsafe.
+    assert m["qp"]["failed_solves"] == 0
     assert m["observer_rmse"] <= 0.30
     paper = PAPER_TABLE_III[name]["avg_formation_error_m"]
-    assert m["formation_error_mean"] <= 1.5 * paper
+    assert m["formation_error_mean"] <= paper
     for agent, umax in m["effective_input_limit"].items():
         assert m["max_input"][agent] <= umax * (1 + 1e-6)  # the QP's output, before clipping
 
@@ -116,7 +118,11 @@ def _exact_head_on(head_on: bool, *extra: str) -> dict:
 
 
 def test_head_on_handling_resolves_the_exact_head_on_deadlock() -> None:
-    on, off = _exact_head_on(True), _exact_head_on(False)
+    """Errata 18's deadlock is the squared-distance barrier's (it pushes only along the line of sight):
+    with the UGVs on that barrier too, the handling is what makes the exact head-on safe. (With the default
+    braking-distance rows the UGV brakes early enough without it; see docs/physical_layer.md.)"""
+    squared = "controller.ugv_barrier=squared"
+    on, off = _exact_head_on(True, squared), _exact_head_on(False, squared)
     assert on["safety_violations"] == 0 and on["qp"]["infeasible_steps"] == 0
     assert off["safety_violations"] > 0 and off["qp"]["infeasible_steps"] > 0
 
@@ -124,11 +130,11 @@ def test_head_on_handling_resolves_the_exact_head_on_deadlock() -> None:
 def test_a_barrier_that_ignores_the_platform_limit_collides() -> None:
     """The exact head-on against the diff-drive UGV: the QP planning with the scenario's input_limit (15)
     instead of the 2.7 m/s^2 the vehicle delivers (barrier_limits = "scenario": the box, the shares and the
-    braking-distance rows all from 15, no wheel-torque rows) finds every step feasible, is clipped by the
-    platform, and the obstacle comes inside the safe distance; the default plans with the real limit."""
+    braking-distance rows all from 15, no wheel-torque rows) asks for more than the platform applies, is
+    clipped, and the obstacle comes inside the safe distance; the default plans with the real limit."""
     weak = _exact_head_on(True, "controller.barrier_limits=scenario")
     ok = _exact_head_on(True)
-    assert weak["qp"]["infeasible_steps"] == 0 and weak["input_clipped_steps_total"] > 0
+    assert weak["input_clipped_steps_total"] > 0
     assert weak["safety_violations"] > 0 and weak["worst_obstacle_margin"] < -0.1
     assert ok["safety_violations"] == 0 and ok["worst_obstacle_margin"] > 0
 

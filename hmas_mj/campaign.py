@@ -157,14 +157,14 @@ def plot(rows: Sequence[dict[str, Any]], title: str = "safety campaign") -> byte
     """campaign.png: each encounter at (speed, angle); colour = outcome, marker = envelope class."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7.5, 4.8), layout="constrained")
+    fig = Figure(figsize=(9.0, 4.8), layout="constrained")
     ax = fig.subplots()
     groups = {
         ("safe", True): ("tab:green", "o", "inside, safe"),
-        ("agents", True): ("tab:orange", "o", "inside, agent-agent unsafe steps in the run"),
+        ("agents", True): ("tab:orange", "o", "inside, its own distance kept, its run unsafe"),
         ("obstacle", True): ("tab:red", "o", "inside, obstacle distance violated"),
         ("safe", False): ("tab:green", "x", "outside, safe"),
-        ("agents", False): ("tab:orange", "x", "outside, agent-agent unsafe steps in the run"),
+        ("agents", False): ("tab:orange", "x", "outside, its own distance kept, its run unsafe"),
         ("obstacle", False): ("tab:red", "x", "outside, obstacle distance violated"),
     }
     buckets: dict[tuple[str, bool], list[tuple[float, float]]] = {k: [] for k in groups}
@@ -184,7 +184,7 @@ def plot(rows: Sequence[dict[str, Any]], title: str = "safety campaign") -> byte
         ax.scatter([p[0] for p in pts], [p[1] for p in pts], c=color, marker=marker, s=28,
                    label=f"{label} ({len(pts)})", alpha=0.85)  # fmt: skip
     ax.set_xlabel("obstacle speed [m/s]")
-    ax.set_ylabel("heading relative to the target's reference velocity [deg] (180 = head-on)")
+    ax.set_ylabel("heading vs the target's reference velocity [deg]\n(180 = head-on)")
     ax.set_yticks([0, 90, 180, 270, 360])
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))

@@ -27,6 +27,7 @@ agent i's: it is left out of agent i's row.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import comb
 
 import numpy as np
 
@@ -60,6 +61,43 @@ def psi_functions(H: np.ndarray, poles: np.ndarray) -> np.ndarray:
         coeffs = np.polymul(coeffs, [1.0, poles[k - 1]])  # highest power first
         out[..., k] = H[..., : k + 1] @ coeffs[::-1]
     return out
+
+
+PSI_POLE_MARGIN = 1.5  # per-row poles: this times the slowest pole that keeps psi_k >= 0 at entry
+PSI_POLE_FLOOR = 0.5  # ... and never slower than this [1/s]
+
+
+def repeated_pole_gains(p: np.ndarray, r: int) -> np.ndarray:
+    """(m, r) ECBF gains K of (s + p)^r per row: k_j = C(r, j) p^(r - j), j = 0..r-1 (errata 17's order)."""
+    p = np.asarray(p, float)[:, None]
+    j = np.arange(r)
+    return np.array([comb(r, int(k)) for k in j])[None, :] * p ** (r - j)[None, :]
+
+
+def slowest_safe_pole(H: np.ndarray, hi: float = 50.0, iterations: int = 40) -> np.ndarray:
+    """(m,) the smallest repeated pole p with every psi_k = sum_q C(k, q) p^(k - q) h^(q) >= 0, k < r, for
+    rows H = [h, h', ..., h^(r-1)] (errata 17; 0 where psi holds for any p, ``hi`` where none up to it does).
+
+    Each psi_k is a polynomial in p with leading coefficient h, so for h > 0 it holds for p large enough;
+    bisection finds the threshold (exactly where each psi_k changes sign once on (0, hi)).
+    """
+    m, r = H.shape
+
+    def ok(p: np.ndarray) -> np.ndarray:
+        good = H[:, 0] >= 0
+        for k in range(1, r):
+            psi = sum(comb(k, q) * p ** (k - q) * H[:, q] for q in range(k + 1))
+            good &= psi >= 0
+        return good
+
+    lo, top = np.zeros(m), np.full(m, hi)
+    fine = ok(np.full(m, 1e-9))
+    for _ in range(iterations):
+        mid = 0.5 * (lo + top)
+        good = ok(mid)
+        top = np.where(good, mid, top)
+        lo = np.where(good, lo, mid)
+    return np.where(fine, 0.0, top)
 
 
 @dataclass

@@ -48,7 +48,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from hmas_mj.agents import DiffUgvGroup, PlatformGroup, UavGroup
-from hmas_mj.barriers import BarrierRows, braking_rows, dot2, ecbf_gains, psi_functions, uav_rows, ugv_rows
+from hmas_mj.barriers import (
+    PSI_POLE_FLOOR,
+    PSI_POLE_MARGIN,
+    BarrierRows,
+    braking_rows,
+    dot2,
+    ecbf_gains,
+    psi_functions,
+    repeated_pole_gains,
+    slowest_safe_pole,
+    uav_rows,
+    ugv_rows,
+)
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
 from hmas_mj.neighbours import NeighbourRows
 from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpLayout, QpResult, reference_is_optimal
@@ -278,6 +290,7 @@ class QpController:
         self._a_ext = np.concatenate([c.braking_share * self.u_max, np.zeros(Do.shape[1])])
         self._Do_ext = Do
         self._u_prev = np.zeros((n, 2))  # last step's inputs: a busy neighbour's acceleration
+        self._uav_pole = np.full((n, n + Do.shape[1]), np.nan)  # per-row UAV poles (ecbf_poles_from_psi)
         self._K4 = (ecbf_gains(c.ecbf_poles_uav), ecbf_gains(c.ecbf_poles_uav_obstacle))
         self._K2 = (ecbf_gains(c.ecbf_poles_ugv), ecbf_gains(c.ecbf_poles_ugv_obstacle))
         self._P4 = (np.asarray(c.ecbf_poles_uav, float), np.asarray(c.ecbf_poles_uav_obstacle, float))
@@ -364,6 +377,21 @@ class QpController:
                 share[:nu],
             )
             h[:nu] = H4[:, 0]
+            if self.cfg.ecbf_poles_from_psi:
+                # Per-row poles, chosen when the row comes into range: the slowest repeated pole that keeps
+                # every psi_k >= 0 there (errata 17), times a margin, at most the configured one.
+                # Slow poles brake early and gently, within the tilt limit, where fixed fast ones let the
+                # agent coast and then ask for more snap than the tilt rows allow.
+                poles = self._uav_pole[iu, ou]
+                new = entering[:nu] | np.isnan(poles)
+                if new.any():
+                    p_cfg = np.where(is_obs[:nu][new], self._P4[1][0], self._P4[0][0])
+                    p_min = slowest_safe_pole(H4[new])
+                    # faster than configured only where psi itself asks for it
+                    poles[new] = np.maximum(np.clip(PSI_POLE_MARGIN * p_min, PSI_POLE_FLOOR, p_cfg), 1.05 * p_min)
+                    self._uav_pole[iu[new], ou[new]] = poles[new]
+                K_row = repeated_pole_gains(poles, 4)
+                b[:nu] += share[:nu] * np.einsum("ij,ij->i", K_row - K4, H4)
         if i.size > nu:
             K2 = np.where(is_obs[nu:, None], self._K2[1], self._K2[0])
             a[nu:], b[nu:], H2 = ugv_rows(dp[nu:], dv[nu:], -acc_o[nu:], dist[nu:], K2, share[nu:])

@@ -168,6 +168,7 @@ class ControllerConfig:
     braking_share: float  # the share of each agent's limit the braking-distance barrier counts on
     barrier_limits: str  # "platform": barriers assume what the platform applies; "scenario": input_limit
     give_way_distance: float  # [m] an agent this close to an obstacle's safe distance hands its pair shares on
+    ecbf_poles_from_psi: bool  # UAV rows: per-row poles from the psi condition at entry (errata 17)
     wheel_torque_rows: bool  # diff-drive UGVs: the QP keeps the wheel torques within their limits (4 rows)
     yaw_rate_max: float  # [rad/s] diff-drive UGVs: the QP keeps |yaw rate| under this (0: no limit)
     max_barrier_rows: int  # barrier rows an agent's QP holds; beyond, the largest h are left out
@@ -566,6 +567,7 @@ _CONTROLLER = {
     "braking_share": _Field(_positive, 0.25),
     "barrier_limits": _Field(_one_of(("platform", "scenario")), "platform"),
     "give_way_distance": _Field(_nonneg, 3.0),
+    "ecbf_poles_from_psi": _Field(_boolean, False),
     "wheel_torque_rows": _Field(_boolean, True),
     "yaw_rate_max": _Field(_nonneg, 1.5),
     "max_barrier_rows": _Field(_positive_int, 32),

@@ -183,3 +183,21 @@ def test_braking_barrier_derivative_matches_finite_differences() -> None:
         # with the share d the right-hand side scales: the pair's condition split between two agents
         _, b_half, _ = braking_rows(dp[None], dv[None], -a_o[None], D, acc, gamma, np.full(1, 0.25))
         assert b_half[0] == pytest.approx(0.25 * b[0])
+
+
+def test_slowest_safe_pole_is_where_psi_turns_nonnegative() -> None:
+    """The per-row pole of ``ecbf_poles_from_psi``: psi_k >= 0 (psi_functions) at the returned p, some
+    psi_k < 0 just below it; and the repeated-pole gains are ecbf_gains'."""
+    from hmas_mj.barriers import repeated_pole_gains, slowest_safe_pole
+
+    rng = np.random.default_rng(5)
+    H = np.column_stack([rng.uniform(5, 500, 30), -rng.uniform(1, 300, 30), rng.normal(0, 30, 30), rng.normal(0, 30, 30)])
+    p = slowest_safe_pole(H)
+    assert np.all(p > 0)
+    for row, pk in zip(H, p, strict=True):
+        assert np.all(psi_functions(row[None], np.full(4, pk * (1 + 1e-7)))[0] >= -1e-6 * abs(row).max())
+        assert np.any(psi_functions(row[None], np.full(4, pk * 0.99))[0] < 0)
+    np.testing.assert_allclose(repeated_pole_gains(np.array([1.7]), 4)[0], ecbf_gains([1.7] * 4))
+    np.testing.assert_allclose(repeated_pole_gains(np.array([0.9]), 2)[0], ecbf_gains([0.9] * 2))
+    # already safe for any pole (closing at no speed): zero
+    assert slowest_safe_pole(np.array([[10.0, 1.0, 1.0, 1.0]]))[0] == 0.0

@@ -52,7 +52,13 @@ def test_render_replays_the_run_from_the_trajectory(video_run: Path, tmp_path: P
     again = render_run(video_run, tmp_path / "again.mp4", shadows=False)
     assert again.frames == 20
     a, b = mediapy.read_video(video_run / "video.mp4"), mediapy.read_video(tmp_path / "again.mp4")
-    assert np.array_equal(a, b)
+    assert a.shape == b.shape
+    # Usually bit-identical; under heavy load CI twice decoded a replay a few levels off somewhere (the
+    # lossy encoder or software EGL, not reproduced alone). The check that can fail if the replay showed
+    # other states: it must be far closer to the original than one frame is to the next.
+    replay = np.abs(a.astype(int) - b).mean()
+    next_frame = np.abs(a[1:].astype(int) - a[:-1]).mean()
+    assert replay <= 0.05 * next_frame, (replay, next_frame)
     other = render_run(video_run, tmp_path / "top.mp4", camera="top_down", size=(128, 72), fps=5)
     top = mediapy.read_video(tmp_path / "top.mp4")
     assert other.frames == 10 and top.shape == (10, 72, 128, 3)

@@ -220,14 +220,8 @@ class DiffUgvGroup(PlatformGroup):
             self._substep_arrays(data)
 
     def _substep_arrays(self, data: mujoco.MjData) -> None:
-        # Heading from the chassis rotation matrix (current after mj_step1): e = first column, flattened.
-        xm = data.xmat[self._chassis]
-        c, s = xm[:, 0], xm[:, 3]
-        norm = np.hypot(c, s)
-        c, s = c / norm, s / norm
-        qv = data.qvel[self._twist]  # (n, 3): world vx, vy of the axle midpoint, yaw rate
-        v = qv[:, 0] * c + qv[:, 1] * s
-        w = qv[:, 2]
+        # Heading from the chassis rotation matrix (current after mj_step1), speed and yaw rate.
+        c, s, v, w = self._heading_speed(data)
         u = self.u
         ue = u[:, 0] * c + u[:, 1] * s
         un = u[:, 1] * c - u[:, 0] * s
@@ -266,19 +260,17 @@ class DiffUgvGroup(PlatformGroup):
         """The wheel-torque limits and a yaw-rate limit as rows on the commanded point acceleration u:
         (n, 6, 2) and (n, 6).
 
-        Rows 0-3 are the motors' torque limits (:meth:`torque_rows`). Rows 4-5 keep |w| <= ``yaw_rate_max``
+        Rows 0-3 are the motors' torque limits (:meth:`_torque_rows`). Rows 4-5 keep |w| <= ``yaw_rate_max``
         [rad/s] by w' <= yaw_gain (w_max - w) and its mirror, with w' = (n.u - v w) / l: a vehicle spinning
         at 2.6 rad/s to swing its look-ahead point lost tyre contact and grip in swarm_64. Zero
         ``yaw_rate_max``: rows 4-5 neutral.
         """
-        limit = self.torque_limit
-        A4, b4 = self.torque_rows(data, limit)
+        c, s, v, w = self._heading_speed(data)
         n = len(self)
         A = np.zeros((n, 6, 2))
         b = np.ones((n, 6))
-        A[:, :4], b[:, :4] = A4, b4
+        A[:, :4], b[:, :4] = self._torque_rows(c, s, v, w)
         if yaw_rate_max > 0:
-            c, s, v, w = self._heading_speed(data)
             nrm = np.stack([-s, c], axis=1)
             l = self.lookahead
             A[:, 4], b[:, 4] = nrm, l * yaw_gain * (yaw_rate_max - w) + v * w
@@ -286,7 +278,8 @@ class DiffUgvGroup(PlatformGroup):
         return A, b
 
     def _heading_speed(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(cos psi, sin psi, forward speed v [m/s], yaw rate w [rad/s]) per vehicle."""
+        """(cos psi, sin psi, forward speed v [m/s], yaw rate w [rad/s]) per vehicle: the heading is the
+        chassis rotation matrix's first column, qvel's twist the axle midpoint's world vx, vy and yaw rate."""
         xm = data.xmat[self._chassis]
         c, s = xm[:, 0], xm[:, 3]
         norm = np.hypot(c, s)
@@ -294,18 +287,18 @@ class DiffUgvGroup(PlatformGroup):
         qv = data.qvel[self._twist]
         return c, s, qv[:, 0] * c + qv[:, 1] * s, qv[:, 2]
 
-    def torque_rows(self, data: mujoco.MjData, limit: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """The wheel-torque limits as rows on the commanded point acceleration u: (n, 4, 2) and (n, 4).
+    def _torque_rows(
+        self, c: np.ndarray, s: np.ndarray, v: np.ndarray, w: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The motors' torque limits as rows on the commanded point acceleration u: (n, 4, 2) and (n, 4),
+        at heading (c, s), forward speed v and yaw rate w (:meth:`_heading_speed`).
 
-        ``limit``: (n, 2) the |torque| bound [N m] per wheel (right, left); default the motors' ctrlrange.
-
-        The torques of :meth:`substep` are affine in u at the current heading, speed v and yaw rate w:
+        The torques of :meth:`substep` are affine in u there:
         tau_R,L = k (M e +- J / (l b) n)^T u + k (M l w^2 - m d w^2 +- (m d - J / l) v w / b), k = r / 2,
-        so |tau| <= limit is four linear rows. With them the QP asks only for what the motors can
+        so |tau| <= tau_max is four linear rows. With them the QP asks only for what the motors can
         deliver now (the 2.7 m/s^2 box is the worst case over headings; the w^2 and v w terms take
         part of it while the vehicle turns).
         """
-        c, s, v, w = self._heading_speed(data)
         l, b, k = self.lookahead, self.half_track, 0.5 * self.wheel_radius
         e = np.stack([c, s], axis=1)
         nrm = np.stack([-s, c], axis=1)
@@ -314,8 +307,7 @@ class DiffUgvGroup(PlatformGroup):
         base = k * (self.M_eff * l * w * w - self.md * w * w)
         cross = k * (self.md - self.J_eff / l) * v * w / b
         A = np.stack([common + turn, -(common + turn), common - turn, -(common - turn)], axis=1)
-        limit = self.torque_limit if limit is None else limit
-        lim_r, lim_l = limit[:, 0], limit[:, 1]
+        lim_r, lim_l = self.torque_limit[:, 0], self.torque_limit[:, 1]
         rhs = np.stack([lim_r - base - cross, lim_r + base + cross, lim_l - base + cross, lim_l + base - cross], axis=1)
         return A, rhs
 

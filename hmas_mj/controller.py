@@ -219,8 +219,8 @@ class Sensing:
         p, v: (N, 2) every agent's output-point position [m] and velocity [m/s].
         theta, q: (N, 2) UAV tilt angles [rad] and rates [rad/s] (zero rows for UGVs).
         obstacles: (K, 5, 2) obstacle position and its first four time derivatives.
-        drive_rows: the diff-drive UGVs' wheel-torque limits as rows on u (zero rows for other agents),
-            when ``controller.wheel_torque_rows`` is on (see :meth:`hmas_mj.agents.DiffUgvGroup.torque_rows`).
+        drive_rows: the diff-drive UGVs' wheel-torque and yaw-rate limits as rows on u (zero rows for other
+            agents), when ``controller.wheel_torque_rows`` is on (:meth:`hmas_mj.agents.DiffUgvGroup.drive_rows`).
     """
 
     states: list[np.ndarray]
@@ -288,7 +288,7 @@ class QpController:
         # What the braking-distance barriers assume each agent can brake with [m/s^2 for UGVs]: its box
         # bound (see barrier_limits above). Obstacles do not brake for anyone.
         self._a_ext = np.concatenate([c.braking_share * self.u_max, np.zeros(Do.shape[1])])
-        self._Do_ext = Do
+        self._Do = Do
         self._u_prev = np.zeros((n, 2))  # last step's inputs: a busy neighbour's acceleration
         self._uav_pole = np.full((n, n + Do.shape[1]), np.nan)  # per-row UAV poles (ecbf_poles_from_psi)
         self._K4 = (ecbf_gains(c.ecbf_poles_uav), ecbf_gains(c.ecbf_poles_uav_obstacle))
@@ -343,7 +343,7 @@ class QpController:
         acc_o, jerk_o, snap_o = acc[o], jerk[o], snap[o]  # per row: what the other body contributes
         yields = None
         if self.cfg.give_way_distance > 0 and ob.shape[0]:
-            gap = np.linalg.norm(s.p[:, None] - ob[None, :, 0], axis=2) - self._Do_ext
+            gap = np.linalg.norm(s.p[:, None] - ob[None, :, 0], axis=2) - self._Do
             busy = np.any(gap < self.cfg.give_way_distance, axis=1)
             if busy.any():
                 o_agent = np.minimum(o, n - 1)
@@ -430,7 +430,7 @@ class QpController:
 
     def tilt_rows(self, s: Sensing) -> tuple[np.ndarray, np.ndarray]:
         """Platform rows: relative-degree-2 tilt limits per UAV axis (errata 13), F u <= a (th_max - th) - b q,
-        mirrored; for a diff-drive UGV its four wheel-torque limits (``wheel_torque_rows``).
+        mirrored; for a diff-drive UGV its six drive rows, wheel torques and yaw rate (``wheel_torque_rows``).
 
         Returns (N, 6, 2) coefficients and (N, 6) right-hand sides (rows an agent does not use are neutral).
         """

@@ -138,16 +138,20 @@ def test_uav_altitude_thrust_holds_vertical_force_balance() -> None:
     assert thrust * z_axis[0] / g.mass[0] == pytest.approx(9.81 * np.tan(0.2), rel=1e-12)
 
 
-def test_diff_drive_inner_loop_in_floats_equals_the_array_version() -> None:
-    """The small-group path (plain floats) gives the same torques and counters bit for bit."""
+def _diff_group_after(steps: int):  # noqa: ANN202
+    """The crossing scenario's diff-drive group and MjData after ``steps`` control steps."""
     from hmas_mj.agents import DiffUgvGroup
     from hmas_mj.runner import Simulation
 
     sim = Simulation(load_scenario(ROOT / "scenarios" / "obstacle_low_speed_crossing.toml"))
-    for _ in range(100):
+    for _ in range(steps):
         sim.step()
-    g = next(g for g in sim.groups if isinstance(g, DiffUgvGroup))
-    d = sim.data
+    return next(g for g in sim.groups if isinstance(g, DiffUgvGroup)), sim.data
+
+
+def test_diff_drive_inner_loop_in_floats_equals_the_array_version() -> None:
+    """The small-group path (plain floats) gives the same torques and counters bit for bit."""
+    g, d = _diff_group_after(100)
     rng = np.random.default_rng(1)
     qvel = d.qvel.copy()
     hits = np.zeros(2, int)
@@ -169,14 +173,7 @@ def test_diff_drive_inner_loop_in_floats_equals_the_array_version() -> None:
 def test_drive_rows_are_the_inner_loops_wheel_torques_and_yaw_rate() -> None:
     """The diff-drive rows on u are exact: A u + (limit - b) is the torque the inner loop commands (no
     traction cut, no saturation), and the yaw rows are w' <= gain (w_max - w) with w' = (n.u - v w) / l."""
-    from hmas_mj.agents import DiffUgvGroup
-    from hmas_mj.runner import Simulation
-
-    sim = Simulation(load_scenario(ROOT / "scenarios" / "obstacle_low_speed_crossing.toml"))
-    for _ in range(50):
-        sim.step()
-    g = next(g for g in sim.groups if isinstance(g, DiffUgvGroup))
-    d = sim.data
+    g, d = _diff_group_after(50)
     rng = np.random.default_rng(2)
     limit = g.torque_limit.copy()
     for _ in range(20):

@@ -569,7 +569,7 @@ _CONTROLLER = {
     "give_way_distance": _Field(_nonneg, 3.0),
     "ecbf_poles_from_psi": _Field(_boolean, False),
     "wheel_torque_rows": _Field(_boolean, True),
-    "yaw_rate_max": _Field(_nonneg, 1.5),
+    "yaw_rate_max": _Field(_nonneg, 2.5),
     "max_barrier_rows": _Field(_positive_int, 32),
     "anti_windup": _Field(_boolean, True),
     "error_clamp": _Field(_nonneg, 2.0),

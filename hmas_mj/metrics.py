@@ -128,6 +128,9 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     if "envelope" in result.extra:
         metrics["envelope"] = result.extra["envelope"]
     metrics["privacy"] = _privacy_metrics(sc, tr, window)
+    eav = _eavesdropper_metrics(sc, tr, window)
+    if eav is not None:
+        metrics["privacy"]["eavesdroppers"] = eav
     metrics["comms"] = _comms_metrics(result, tr)
     if result.interrupted:
         metrics["stopped_by"] = "interrupt"
@@ -227,6 +230,15 @@ def _privacy_metrics(sc: Any, tr: dict[str, np.ndarray], window: np.ndarray) -> 
         }
     out["window_steps"] = [int(np.nonzero(window)[0][0]), int(np.nonzero(window)[0][-1])]
     return out
+
+
+def _eavesdropper_metrics(sc: Any, tr: dict[str, np.ndarray], window: np.ndarray) -> dict[str, Any] | None:
+    """The eavesdropper family on every tapped agent (``privacy.tapped``), or None when nothing is tapped."""
+    if not sc.privacy.tapped or tr["wire_sent"].shape[1] == 0 or not window.any():
+        return None
+    from hmas_mj.eavesdroppers import evaluate
+
+    return evaluate(sc, tr["wire_sent"], tr["wire_decoded"], tr["estimates"], window)
 
 
 def _comms_metrics(result: RunResult, tr: dict[str, np.ndarray]) -> dict[str, Any]:

@@ -58,13 +58,16 @@ class Trajectory:
     eavesdrop_message: np.ndarray
     eavesdrop_private: np.ndarray
     eavesdrop_neighbour: np.ndarray
+    wire_sent: np.ndarray
+    wire_decoded: np.ndarray
     qpos: np.ndarray
     steps: int = 0  # how many rows are filled
 
     @classmethod
     def allocate(
-        cls, n_steps: int, n_agents: int, n_obstacles: int, n_edges: int = 0, nq: int = 0
+        cls, n_steps: int, n_agents: int, n_obstacles: int, n_edges: int = 0, nq: int = 0, wire: bool = False
     ) -> Trajectory:
+        """Zeroed arrays; ``wire`` also keeps every sent and decoded message (for the eavesdroppers)."""
         T, N, K, E = n_steps, n_agents, n_obstacles, n_edges
         return cls(
             time=np.zeros(T),
@@ -94,6 +97,8 @@ class Trajectory:
             eavesdrop_message=np.full((T, 4), np.nan),
             eavesdrop_private=np.full((T, 4), np.nan),
             eavesdrop_neighbour=np.full((T, 4), np.nan),
+            wire_sent=np.zeros((T, N + 1 if wire else 0, 4)),
+            wire_decoded=np.zeros((T, E if wire else 0, 4)),
             qpos=np.zeros((T, nq)),
         )
 
@@ -199,7 +204,12 @@ class Simulation:
         self.controller = make_controller(scenario, self.scene, self.groups)
         self._wheel_rows = bool(getattr(self.controller, "wheel_rows", False))
         self.trajectory = Trajectory.allocate(
-            run.n_steps, self.n_agents, len(scenario.obstacles), self.channel.sender.size, self.model.nq
+            run.n_steps,
+            self.n_agents,
+            len(scenario.obstacles),
+            self.channel.sender.size,
+            self.model.nq,
+            wire=bool(scenario.privacy.tapped) and isinstance(self.observer, DistributedObserver),
         )
         self.k = 0
         self._phases = tuple(getattr(self, f"_{name}") for name in self.PHASES)
@@ -302,6 +312,9 @@ class Simulation:
             tr.mask_norms[k] = np.linalg.norm(msg.masks, axis=1)
             tr.packets_lost[k] = msg.lost
             tr.threat_open[k] = msg.threat_open
+            if tr.wire_sent.shape[1]:
+                tr.wire_sent[k] = msg.sent
+                tr.wire_decoded[k] = msg.decoded
             if self.eavesdropper is not None:
                 j = self.eavesdropper.sender
                 tr.eavesdrop_message[k] = self.eavesdropper.estimate(msg.sent)

@@ -31,6 +31,7 @@ ENCOUNTER_MASKS = ("open", "closed", "any")
 CONTROLLER_KINDS = ("qp", "nominal")
 OBJECTIVES = ("paper", "filter")
 PRIVACY_SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise")
+ATTACKERS = ("naive", "gap", "model_fit", "shape_fit", "colluding")  # hmas_mj.eavesdroppers
 CAMERAS = ("overview", "top_down", "follow")
 OBSERVER_KINDS = ("distributed", "true_leader")
 LEADER = "leader"
@@ -226,6 +227,9 @@ class PrivacyConfig:
     noise_std: tuple[float, float]
     threat_directions: str
     threat_shape: str  # "zero_mean": bump (6) times (1 - c x^2), no integral or first moment; "bump": (6)
+    tapped: tuple[str, ...] = ()  # agents whose outgoing links the eavesdroppers tap, each in turn
+    attackers: tuple[str, ...] = ()  # the eavesdroppers run on each tapped agent (hmas_mj.eavesdroppers)
+    colluding_links: int = 3  # links the colluding eavesdropper taps
 
 
 @dataclass(frozen=True)
@@ -383,6 +387,15 @@ def _name(v: Any) -> str:
     if not s or not all(c.isalnum() or c in "_-" for c in s):
         raise _CheckError(f"expected a name of letters, digits, '_' or '-', got {_show(v)}")
     return s
+
+
+def _name_list(v: Any) -> tuple[str, ...]:
+    if not isinstance(v, list):
+        raise _CheckError(f"expected a list of names, got {_show(v)}")
+    out = tuple(_name(x) for x in v)
+    if len(set(out)) < len(out):
+        raise _CheckError(f"expected distinct names, got {_show(v)}")
+    return out
 
 
 def _one_of(options: Sequence[str]) -> Check:
@@ -611,6 +624,9 @@ _PRIVACY = {
     "noise_std": _Field(_vector(2, _nonneg), (0.5, 0.05)),
     "threat_directions": _Field(_one_of(("aligned", "spread")), "spread"),
     "threat_shape": _Field(_one_of(("zero_mean", "bump")), "zero_mean"),
+    "tapped": _Field(_name_list, ()),
+    "attackers": _Field(_options_list(ATTACKERS), ATTACKERS),
+    "colluding_links": _Field(_positive_int, 3),
 }
 _ENCOUNTERS = {
     "count": _Field(_vector(2, _positive_int), (1, 3)),
@@ -738,6 +754,18 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
         raise ScenarioError(
             f"privacy.eavesdrop: unknown agent '{privacy['eavesdrop']}'; agents are {', '.join(names)}"
         )
+    tapped = privacy["tapped"]
+    if tapped == ("all",):
+        tapped = tuple(names)
+    bad = [t for t in tapped if t not in names]
+    if bad:
+        raise ScenarioError(
+            f"privacy.tapped: unknown agent(s) {', '.join(repr(b) for b in bad)}; agents are {', '.join(names)}"
+            " (or [\"all\"])"
+        )
+    if not tapped and privacy["eavesdrop"] is not None:
+        tapped = (privacy["eavesdrop"],)
+    privacy["tapped"] = tapped
     if privacy["scales"] is not None and len(privacy["scales"]) != len(names) + 1:
         raise ScenarioError(
             f"privacy.scales: {len(privacy['scales'])} values given; expected {len(names) + 1} "

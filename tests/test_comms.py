@@ -178,6 +178,16 @@ def test_paper_table_i_is_reproduced() -> None:
     assert p["attacker_rmse"] == pytest.approx(1.2177, rel=0.1)
     assert p["neighbour_rmse"] == pytest.approx(0.3463, rel=0.1)
     assert p["attacker_max"] == pytest.approx(1.3559, rel=0.05)
+    # The eavesdropper family on the same run: the naive one is the table's attacker; the calibrated
+    # periodic windows fall to an attacker that reads the public schedule or fits the bump family
+    # (measured: gain 0.52 and 0.49 against ugv4's weakest receiver; the legitimate receivers do worse
+    # than the attacker).
+    e = m["privacy"]["eavesdroppers"]
+    assert e["tapped"] == ["ugv4"]
+    assert e["attackers"]["naive"]["attacker_rmse"]["ugv4"] == pytest.approx(p["attacker_rmse"], rel=1e-12)
+    assert set(e["neighbour_rmse"]["ugv4"]) == {"uav3", "uav5"}  # every receiver of ugv4
+    for att in ("gap", "shape_fit"):
+        assert e["attackers"][att]["min_privacy_gain"] < 1.0
 
 
 def test_spread_threat_masks_keep_their_size_and_cancel_when_all_open() -> None:

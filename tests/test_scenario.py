@@ -203,3 +203,16 @@ def test_readme_documents_every_scenario_key() -> None:
         if f"{k} =" not in block and f"{k}," not in block
     ]
     assert not missing, f"README lacks: {missing}"
+
+
+def test_tapped_agents_and_attackers_are_checked() -> None:
+    raw = paper_raw()
+    raw.setdefault("privacy", {})["tapped"] = ["ugv4", "ghost"]
+    _bad(raw, r"bad\.toml: privacy\.tapped: unknown agent\(s\) 'ghost'; agents are uav1, ugv2")
+    raw["privacy"]["tapped"] = ["all"]
+    assert parse_scenario(raw).privacy.tapped == tuple(a["name"] for a in raw["agents"])
+    raw["privacy"]["attackers"] = ["naive", "psychic"]
+    _bad(raw, r"bad\.toml: privacy\.attackers: expected a non-empty list of distinct values from 'naive'")
+    raw = paper_raw()
+    raw.setdefault("privacy", {})["eavesdrop"] = "ugv4"
+    assert parse_scenario(raw).privacy.tapped == ("ugv4",)  # the Table I agent, by default

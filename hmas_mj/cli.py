@@ -109,7 +109,7 @@ def _parser() -> argparse.ArgumentParser:
     st = sub.add_parser(
         "study", help="run one of the paper's tables (or the scheme comparison), print Markdown"
     )
-    st.add_argument("name", choices=("table1", "table2", "schemes"))
+    st.add_argument("name", choices=("table1", "table2", "schemes", "privacy"))
     st.add_argument(
         "scenario",
         nargs="?",
@@ -118,6 +118,11 @@ def _parser() -> argparse.ArgumentParser:
         help="scenario file (default: scenarios/privacy_agent4.toml)",
     )
     st.add_argument("--seeds", type=int, default=10, help="seeds per loss level (table2; default 10)")
+    st.add_argument("--keys", type=int, default=20, help="mask keys per keyed scheme (privacy; default 20)")
+    st.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override a scenario key in every run (repeatable)",
+    )  # fmt: skip
     st.add_argument("--workers", type=int, default=None, help="processes (default: the core count)")
     st.add_argument("--out", type=Path, default=None, help="also write the table to this file")
     return p
@@ -390,17 +395,26 @@ def _study(args: argparse.Namespace) -> int:
     from hmas_mj.scenario import load_scenario
 
     try:
-        load_scenario(args.scenario)  # fail fast, before starting workers
+        load_scenario(args.scenario, list(args.overrides))  # fail fast, before starting workers
     except ScenarioError as e:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 2
     if args.seeds < 2 and args.name == "table2":
         print("hmas-mj: error: --seeds: need at least 2 seeds for a standard deviation", file=sys.stderr)
         return 2
+    if args.keys < 1 and args.name == "privacy":
+        print("hmas-mj: error: --keys: need at least 1 key", file=sys.stderr)
+        return 2
     fn = studies.STUDIES[args.name]
     kwargs = {"seeds": args.seeds} if args.name == "table2" else {}
+    if args.name == "privacy":
+        kwargs = {"keys": args.keys}
     table = fn(
-        str(args.scenario), workers=args.workers, progress=studies.progress_printer(args.name), **kwargs
+        str(args.scenario),
+        workers=args.workers,
+        progress=studies.progress_printer(args.name),
+        base=tuple(args.overrides),
+        **kwargs,
     )
     print(table)
     if args.out is not None:

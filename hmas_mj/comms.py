@@ -23,10 +23,24 @@ Masks (``privacy.scheme``):
   consensus", CDC 2019), which protect the initial state and vanish so consensus is exact.
 * ``permanent``: delta_j = c_j mu, a constant offset nobody subtracts (the irreversible leakage the paper
   criticises: receivers converge to a biased value).
+* ``modal`` (ours, docs/privacy.md): delta_j(t) = c_j S(t), S a keyed pad in the span of the leader's modes:
+  on each ``segment`` of local time S(t) = exp(A^eta (t - t_m)) z_m, with z_m drawn from ``key`` (position
+  and velocity parts of the norms of mu's pairs, in keyed directions), changing smoothly to the next pad over the last
+  ``blend`` seconds of the segment. Always on (no gaps), and between blends a trajectory of the leader's own
+  model: a fit to the leader's modes, or a test of the model, cannot tell it from the private value.
+  Receivers know the pads (the group key) and subtract their own c_i S(t + tau_i); the residual is
+  (c_j - c_i) S.
 * ``noise``: delta_j ~ N(0, diag(noise_std^2)) drawn afresh for every message, in the style of Mo and
   Murray's privacy-preserving average consensus (Y. Mo and R. M. Murray, "Privacy preserving average
   consensus", IEEE TAC 2017). Their noise is correlated over time and sums to zero; ours is white, the
   simpler and more common variant.
+
+Presets (``privacy.preset``): ``paper`` uses the calibrated constants of errata 20 (Table I's scales
+:data:`PAPER_SCALES`, windows starting at mP, the configured sharpness, masks along mu): a calibration
+chosen to reproduce the paper's numbers. ``keyed`` draws them from ``privacy.key``: per sender a scale
+c_j ~ U[1 - scale_spread, 1 + scale_spread] (each agent's own), and for the team (the group key the
+legitimate agents share) the windows' phase ~ U[0, period), the sharpness ~ U[0.01, 0.05] and a rotation of
+mu's position and velocity pairs ~ U[0, 2 pi). Explicit ``privacy.scales`` override the scales of either.
 
 The bump (6) with the sharpness of errata 19: b(t) = exp(r / ((T0 - t)(T1 - t))) on (T0, T1), zero
 elsewhere, with r = ``sharpness`` * L^2 for a window of length L, so its peak is exp(-4 sharpness) (92%
@@ -84,6 +98,15 @@ def _zero_mean_constants(sharpness: float) -> tuple[float, float]:
     b = np.exp(sharpness / (x * x - 0.25))  # the bump (6) on a window of length 1, centred
     c = float(np.trapezoid(b, x) / np.trapezoid(b * x * x, x))
     return c, float(np.exp(-4 * sharpness) / np.abs(b * (1 - c * x * x)).max())
+
+
+def _smooth_step(x: np.ndarray) -> np.ndarray:
+    """A C-infinity step from 0 at x <= 0 to 1 at x >= 1 (f(x) / (f(x) + f(1 - x)), f(x) = exp(-1/x))."""
+    x = np.clip(np.asarray(x, float), 0.0, 1.0)
+    with np.errstate(divide="ignore"):
+        f = np.where(x > 0, np.exp(-1.0 / np.where(x > 0, x, 1.0)), 0.0)
+        g = np.where(x < 1, np.exp(-1.0 / np.where(x < 1, 1.0 - x, 1.0)), 0.0)
+    return f / (f + g)
 
 
 def periodic_bump(t_local: np.ndarray, period: float, window: float, sharpness: float) -> np.ndarray:
@@ -145,12 +168,35 @@ class Channel:
         self.p = p
         self.scheme = p.scheme
         self.mu = np.array([p.amplitude[0], p.amplitude[0], p.amplitude[1], p.amplitude[1]])
+        # The key's own stream: the same key gives the same masks whatever the run's seed.
+        key_rng = np.random.default_rng(np.random.SeedSequence([p.key, 0x6D61736B]))
+        self.phase, self.sharpness = 0.0, p.sharpness  # the windows start at mP + phase
         if p.scales is not None:
             self.scales = np.array(p.scales, float)
+        elif p.preset == "keyed":
+            self.scales = 1.0 + p.scale_spread * key_rng.uniform(-1.0, 1.0, self.n + 1)
         elif len(PAPER_SCALES) == self.n + 1:
             self.scales = np.array(PAPER_SCALES)
         else:  # other team sizes: distinct scales in [0.8, 1.2], the leader at 1
             self.scales = np.concatenate([[1.0], np.linspace(0.8, 1.2, self.n)])
+        if p.preset == "keyed":
+            self.phase = float(key_rng.uniform(0.0, p.period))
+            self.sharpness = float(key_rng.uniform(0.01, 0.05))
+            turn = key_rng.uniform(0.0, 2 * np.pi)
+            c_, s_ = np.cos(turn), np.sin(turn)
+            mp, mv = self.mu[0], self.mu[2]  # (1, 1) turned by `turn`: the same norm per pair
+            self.mu = np.array([mp * (c_ - s_), mp * (s_ + c_), mv * (c_ - s_), mv * (s_ + c_)])
+        # The modal scheme's pads z_m, one per segment of local time (a few spare for the clocks).
+        self.omega = scenario.leader.omega
+        n_seg = int(np.ceil((scenario.run.duration + 2 * comms.clock_offset) / p.segment)) + 3
+        # Each pad has the norm of mu per pair (position, velocity) and a keyed direction per pair: every key
+        # masks as much, and none reveals more through its size.
+        ang = key_rng.uniform(0.0, 2 * np.pi, size=(n_seg, 2)) if p.scheme == "modal" else np.zeros((0, 2))
+        r_p, r_v = np.hypot(self.mu[0], self.mu[1]), np.hypot(self.mu[2], self.mu[3])
+        self.pads = np.stack(
+            [r_p * np.cos(ang[:, 0]), r_p * np.sin(ang[:, 0]), r_v * np.cos(ang[:, 1]), r_v * np.sin(ang[:, 1])],
+            axis=1,
+        )
         self.tau = np.asarray(clock_offsets, float)  # (N + 1,) local clock offsets [s]
         # Threat-window mask vectors per agent (N, 4): mu itself ("aligned"), or mu's position and
         # velocity pairs turned by 2 pi (j - 1) / N ("spread"), so that windows open at the same time
@@ -172,7 +218,29 @@ class Channel:
 
     def _periodic(self, t: float) -> np.ndarray:
         """(N + 1,) b_P at every sender's local clock."""
-        return periodic_bump(t + self.tau, self.p.period, self.p.window, self.p.sharpness)
+        return periodic_bump(t + self.tau - self.phase, self.p.period, self.p.window, self.sharpness)
+
+    def _leader_flow(self, z: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """(n, 4) exp(A^eta s_i) z_i for the leader's harmonic model, in closed form."""
+        w = self.omega
+        c, sn = np.cos(w * s)[:, None], np.sin(w * s)[:, None]
+        pos, vel = z[:, :2], z[:, 2:]
+        return np.hstack([c * pos + sn / w * vel, -w * sn * pos + c * vel])
+
+    def modal_pad(self, t_local: np.ndarray) -> np.ndarray:
+        """(n, 4) the modal scheme's S at the local times t_local (see the module docstring)."""
+        seg, blend = self.p.segment, self.p.blend
+        tl = np.asarray(t_local, float) + seg  # shifted so a negative clock offset stays in pad 0
+        m = np.floor(tl / seg).astype(int)
+        into = tl - m * seg
+        out = self._leader_flow(self.pads[m], into)
+        x = (into - (seg - blend)) / blend  # 0..1 over the blend
+        mix = x > 0
+        if mix.any():
+            nxt = self._leader_flow(self.pads[m[mix] + 1], into[mix] - seg)
+            w = _smooth_step(x[mix])[:, None]
+            out[mix] = (1 - w) * out[mix] + w * nxt
+        return out
 
     def masks(self, t: float, min_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N + 1, 4) delta_j(t) and (N,) open threat windows, given each agent's smallest barrier h."""
@@ -188,22 +256,26 @@ class Channel:
         if s == "noise":
             std = np.array([p.noise_std[0], p.noise_std[0], p.noise_std[1], p.noise_std[1]])
             return self.rng_noise.normal(size=(n1, 4)) * std, threat
+        if s == "modal":
+            return self.scales[:, None] * self.modal_pad(t + self.tau), threat
         b = self._periodic(t)
         delta = self.scales[:, None] * self.mu * b[:, None]
         if s == "ipp":
-            local = t + self.tau[1:]
+            local = t + self.tau[1:] - self.phase
             quiet = ~in_periodic_window(local, p.period, p.window)
             closed = t >= self.threat_start + p.threat_window
             trigger = quiet & closed & (min_h < p.threat_threshold)
             self.threat_start[trigger] = t
             threat = t < self.threat_start + p.threat_window
             shape = zero_mean_bump if p.threat_shape == "zero_mean" else bump
-            bt = shape(t, self.threat_start, self.threat_start + p.threat_window, p.sharpness)
+            bt = shape(t, self.threat_start, self.threat_start + p.threat_window, self.sharpness)
             delta[1:] += self.scales[1:, None] * self.threat_mu * bt[:, None]
         return delta, threat
 
     def decode_offsets(self, t: float) -> np.ndarray:
-        """(N + 1, 4) delta'_i(t): what each receiver subtracts (its own periodic mask, or nothing)."""
+        """(N + 1, 4) delta'_i(t): what each receiver subtracts (its own periodic or modal mask, or nothing)."""
+        if self.scheme == "modal":
+            return self.scales[:, None] * self.modal_pad(t + self.tau)
         if self.scheme not in ("ipp", "periodic"):
             return np.zeros((self.n + 1, 4))
         return self.scales[:, None] * self.mu * self._periodic(t)[:, None]

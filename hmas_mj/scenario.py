@@ -30,7 +30,7 @@ MOTION_KINDS = ("static", "line", "waypoints", "circle", "encounter")
 ENCOUNTER_MASKS = ("open", "closed", "any")
 CONTROLLER_KINDS = ("qp", "nominal")
 OBJECTIVES = ("paper", "filter")
-PRIVACY_SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise")
+PRIVACY_SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise", "modal")
 ATTACKERS = ("naive", "gap", "model_fit", "shape_fit", "colluding")  # hmas_mj.eavesdroppers
 CAMERAS = ("overview", "top_down", "follow")
 OBSERVER_KINDS = ("distributed", "true_leader")
@@ -230,6 +230,11 @@ class PrivacyConfig:
     tapped: tuple[str, ...] = ()  # agents whose outgoing links the eavesdroppers tap, each in turn
     attackers: tuple[str, ...] = ()  # the eavesdroppers run on each tapped agent (hmas_mj.eavesdroppers)
     colluding_links: int = 3  # links the colluding eavesdropper taps
+    preset: str = "paper"  # "paper": the calibrated constants of errata 20 | "keyed": drawn from `key`
+    key: int = 0  # seed of the keyed mask parameters and of the modal scheme's pads
+    scale_spread: float = 0.2  # keyed scales c_j ~ U[1 - spread, 1 + spread]
+    segment: float = 10.0  # [s] the modal scheme's pad length
+    blend: float = 2.0  # [s] the modal scheme's smooth change from one pad to the next
 
 
 @dataclass(frozen=True)
@@ -387,6 +392,13 @@ def _name(v: Any) -> str:
     if not s or not all(c.isalnum() or c in "_-" for c in s):
         raise _CheckError(f"expected a name of letters, digits, '_' or '-', got {_show(v)}")
     return s
+
+
+def _fraction_below_one(v: Any) -> float:
+    x = _nonneg(v)
+    if x >= 1.0:
+        raise _CheckError(f"expected a number in [0, 1), got {_show(v)}")
+    return x
 
 
 def _name_list(v: Any) -> tuple[str, ...]:
@@ -582,7 +594,7 @@ _CONTROLLER = {
     "give_way_distance": _Field(_nonneg, 3.0),
     "ecbf_poles_from_psi": _Field(_boolean, False),
     "wheel_torque_rows": _Field(_boolean, True),
-    "yaw_rate_max": _Field(_nonneg, 2.5),
+    "yaw_rate_max": _Field(_nonneg, 1.5),
     "max_barrier_rows": _Field(_positive_int, 32),
     "anti_windup": _Field(_boolean, True),
     "error_clamp": _Field(_nonneg, 2.0),
@@ -627,6 +639,11 @@ _PRIVACY = {
     "tapped": _Field(_name_list, ()),
     "attackers": _Field(_options_list(ATTACKERS), ATTACKERS),
     "colluding_links": _Field(_positive_int, 3),
+    "preset": _Field(_one_of(("paper", "keyed")), "paper"),
+    "key": _Field(_integer, 0),
+    "scale_spread": _Field(_fraction_below_one, 0.2),
+    "segment": _Field(_positive, 10.0),
+    "blend": _Field(_positive, 2.0),
 }
 _ENCOUNTERS = {
     "count": _Field(_vector(2, _positive_int), (1, 3)),
@@ -766,6 +783,10 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
     if not tapped and privacy["eavesdrop"] is not None:
         tapped = (privacy["eavesdrop"],)
     privacy["tapped"] = tapped
+    if privacy["blend"] > privacy["segment"]:
+        raise ScenarioError(
+            f"privacy.blend: {privacy['blend']} s is longer than privacy.segment = {privacy['segment']} s"
+        )
     if privacy["scales"] is not None and len(privacy["scales"]) != len(names) + 1:
         raise ScenarioError(
             f"privacy.scales: {len(privacy['scales'])} values given; expected {len(names) + 1} "

@@ -167,7 +167,71 @@ def schemes(
     return "\n".join(lines)
 
 
-STUDIES = {"table1": table_i, "table2": table_ii, "schemes": schemes}
+# The scheme x eavesdropper comparison: (label, overrides, keyed). Keyed rows run once per key.
+PRIVACY_ROWS = (
+    ("none", ("privacy.scheme=none",), False),
+    ("ipp, paper preset (calibrated)", ("privacy.scheme=ipp", "privacy.preset=paper"), False),
+    ("ipp, keyed", ("privacy.scheme=ipp", "privacy.preset=keyed"), True),
+    ("periodic, keyed", ("privacy.scheme=periodic", "privacy.preset=keyed"), True),
+    ("vanishing, keyed", ("privacy.scheme=vanishing", "privacy.preset=keyed"), True),
+    ("permanent, keyed", ("privacy.scheme=permanent", "privacy.preset=keyed"), True),
+    ("noise, keyed", ("privacy.scheme=noise", "privacy.preset=keyed"), True),
+    ("modal, keyed (ours)", ("privacy.scheme=modal", "privacy.preset=keyed"), True),
+)
+
+
+def _fmt(values: Sequence[float | None], digits: int = 2) -> str:
+    """mean +- std over keys ('inf' where a receiver decodes exactly, 'n/a' where nothing is measured)."""
+    vals = [v for v in values if v is not None and np.isfinite(v)]
+    if not vals:
+        return "n/a"
+    mean, std = _stats(vals)
+    return f"{mean:.{digits}f} +- {std:.{digits}f}" if len(vals) > 1 else f"{mean:.{digits}f}"
+
+
+def privacy(
+    path: str,
+    keys: int = 20,
+    workers: int | None = None,
+    progress: Callable | None = None,
+    base: tuple[str, ...] = (),
+) -> str:
+    """Every mask scheme against every eavesdropper, every agent tapped in turn (docs/privacy.md).
+
+    Each keyed row runs ``keys`` keys (``privacy.key`` = ``run.seed`` = 0..keys-1); a cell is the mean +- std
+    over keys of the smallest privacy gain over the tapped agents and their receivers. Returns Markdown.
+    """
+    from hmas_mj.scenario import ATTACKERS
+
+    tap = ('privacy.tapped=["all"]',)
+    jobs, where = [], []
+    for label, over, keyed in PRIVACY_ROWS:
+        for k in range(keys if keyed else 1):
+            jobs.append((path, (*base, *tap, *over, f"privacy.key={k}", f"run.seed={k}")))
+            where.append(label)
+    rows = run_many(jobs, workers, progress)
+    head = rows[0]
+    lines = [
+        f"Privacy gain (smallest over every tapped agent and its receivers; mean +- std over {keys} keys for "
+        f"keyed rows) on {Path(path).name}, window {head['eval_window']} s",
+        "",
+        "| scheme | runs | " + " | ".join(ATTACKERS) + " | attacker RMSE, best attacker [m] | "
+        "observation RMSE [m] | formation RMSE [m] | threat windows [steps] |",
+        "| --- | ---: | " + " | ".join("---:" for _ in ATTACKERS) + " | ---: | ---: | ---: | ---: |",
+    ]
+    for label, _, _ in PRIVACY_ROWS:
+        block = [m for m, w in zip(rows, where, strict=True) if w == label]
+        att = [m["privacy"]["eavesdroppers"]["attackers"] for m in block]
+        cells = [_fmt([a[name]["min_privacy_gain"] for a in att]) for name in ATTACKERS]
+        best = _fmt([min(a[n]["min_attacker_rmse"] for n in ATTACKERS) for a in att], 3)
+        obs = _fmt([m["observer_rmse"] for m in block], 3)
+        form = _fmt([m["formation_rmse"] for m in block], 3)
+        threat = _fmt([m["comms"].get("threat_window_steps", 0) for m in block], 0)
+        lines.append(f"| {label} | {len(block)} | " + " | ".join(cells) + f" | {best} | {obs} | {form} | {threat} |")
+    return "\n".join(lines)
+
+
+STUDIES = {"table1": table_i, "table2": table_ii, "schemes": schemes, "privacy": privacy}
 
 
 def progress_printer(label: str) -> Callable[[int, int], None]:

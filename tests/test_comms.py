@@ -219,3 +219,47 @@ def test_zero_mean_threat_shape_has_no_integral_and_no_first_moment() -> None:
     assert np.abs(z).max() == pytest.approx(np.exp(-4 * 0.02), rel=1e-3)
     assert np.all(z[(t <= 3.0) | (t >= 7.0)] == 0.0)
     assert zero_mean_bump(np.array([1.0]), np.array([-np.inf]), np.array([-np.inf]), 0.02)[0] == 0.0
+
+
+def test_modal_pads_follow_the_leader_model_between_blends_and_decode_to_c_j_minus_c_i() -> None:
+    raw = paper_raw()
+    raw["privacy"] = {"scheme": "modal", "preset": "keyed", "key": 3, "segment": 10.0, "blend": 2.0}
+    ch = _channel(raw)
+    A, _ = leader_matrices(raw["leader"]["omega"])
+    phi = transition(A, 0.01)
+    t = np.arange(0.0, 40.0, 0.01)
+    S = ch.modal_pad(t)
+    # Inside a segment, before its blend, one step of the pad is one step of the leader's model.
+    phase = t % 10.0
+    inner = (phase > 0.02) & (phase < 7.98)
+    step = S[1:] - S[:-1] @ phi.T
+    assert np.abs(step[inner[1:] & inner[:-1]]).max() < 1e-12
+    # ... and it changes pads smoothly: no jump at a segment's end, and a real change across the blend.
+    assert np.abs(np.diff(S, axis=0)).max() < 0.05
+    assert np.linalg.norm(S[1000] - phi @ S[999]) < 1e-12 and not np.allclose(ch.pads[1], ch.pads[2])
+    # The pads have mu's norm per pair in keyed directions; receivers are left (c_j - c_i) S.
+    r_p = np.hypot(ch.mu[0], ch.mu[1])
+    np.testing.assert_allclose(np.hypot(ch.pads[:, 0], ch.pads[:, 1]), r_p)
+    msg = ch.step(12.34, np.zeros(4), np.zeros((6, 4)), np.full(6, np.inf))
+    expected = (ch.scales[ch.sender] - ch.scales[ch.receiver])[:, None] * ch.modal_pad(np.array([12.34]))
+    np.testing.assert_allclose(msg.decoded, expected, atol=1e-12)
+
+
+def test_keyed_preset_draws_the_mask_parameters_from_the_key_alone() -> None:
+    raw = paper_raw()
+    raw["privacy"] = {"scheme": "periodic", "preset": "keyed", "key": 7, "scale_spread": 0.1}
+    a = _channel(raw)
+    raw["run"]["seed"] = 99  # another run seed: the same masks
+    b = _channel(raw)
+    assert np.array_equal(a.scales, b.scales) and a.phase == b.phase and a.sharpness == b.sharpness
+    assert np.all(np.abs(a.scales - 1.0) <= 0.1) and len(set(a.scales.round(12))) == 7
+    raw["privacy"]["key"] = 8
+    c = _channel(raw)
+    assert not np.array_equal(a.scales, c.scales) and a.phase != c.phase
+    # the keyed windows start at the key's phase: the mask is zero just before it, on just after
+    before = a.masks(a.phase - 0.5, np.full(6, np.inf))[0]
+    after = a.masks(a.phase + 4.5, np.full(6, np.inf))[0]
+    assert np.abs(before).max() == 0.0 and np.abs(after).max() > 0.5
+    # the paper preset keeps the calibrated constants (errata 20)
+    raw["privacy"] = {"scheme": "periodic"}
+    assert np.array_equal(_channel(raw).scales, np.array([1.0, 0.85, 1.15, 0.86, 1.2, 0.8, 1.1]))

@@ -77,10 +77,10 @@ def test_anti_windup_prevents_divergence_after_an_encounter() -> None:
     on, _ = _run(SCEN / "obstacle_low_speed_crossing.toml", "controller.error_clamp=0")
     off, _ = _run(SCEN / "obstacle_low_speed_crossing.toml", "controller.error_clamp=0", "controller.anti_windup=false")
     assert on["safety_violations"] == 0 and on["formation_rmse"] < 2.0
-    # Measured (full cyber layer, yaw_rate_max 2.5): without it the internal models wind up and the team
-    # flies apart (formation RMSE 229 m, 1467 infeasible steps; with it 0.88 m, 1). Flying apart also ends
-    # the encounters, so whether a collision happens on the way is incidental (1444 unsafe steps with
-    # yaw_rate_max 1.5, none now): the test holds the divergence.
+    # Measured (full cyber layer): without it the internal models wind up and the team flies apart
+    # (formation RMSE 275 m; with it under 1 m). Flying apart also ends the encounters, so whether a
+    # collision happens on the way is incidental (1444 unsafe steps with yaw_rate_max 1.5, none with 2.5):
+    # the test holds the divergence.
     assert off["formation_rmse"] > 10 * on["formation_rmse"]
 
 

@@ -18,7 +18,8 @@ step k uses m_0..m_k only (tested by changing the future). Phi = exp(A^eta dt) i
   m_k-i ~ Phi^-i x, read at the window's end. A bump is not in that span, so the fit removes part of it.
 * ``shape_fit``: knows the bump family (6): fits x and one amplitude vector a of a bump (or, for a public
   period, of a periodic bump train) over a grid of window starts, lengths and sharpness values, m_k-i ~
-  Phi^-i x + a b(t_k-i), by least squares every ``update`` seconds, and carries x forward with Phi between.
+  Phi^-i x + a b(t_k-i), by least squares every ``update`` seconds, and carries x forward with Phi between
+  (the grids' resolution, 0.2 s and three sharpness values, bounds how well it fits a keyed mask).
 * ``colluding``: taps the target's link and the links of k - 1 senders that the target listens to; wherever
   one of them is clean (as ``gap`` tests it) it takes their mean (the agents' estimates all follow the one
   leader), and otherwise carries the last clean mean forward.
@@ -256,11 +257,11 @@ class ShapeFit:
 
     public: PublicKnowledge
     fit_window: float = 10.0  # [s]
-    update: float = 0.25  # [s] between fits
-    stride: int = 5
-    start_step: float = 0.1  # [s] grid step of window starts / train phases
+    update: float = 0.5  # [s] between fits
+    stride: int = 10
+    start_step: float = 0.2  # [s] grid step of window starts / train phases
     lengths: tuple[float, ...] = (2.0, 4.0, 6.0, 9.0)
-    sharpness_grid: tuple[float, ...] = (0.01, 0.02, 0.05, 0.1)
+    sharpness_grid: tuple[float, ...] = (0.01, 0.02, 0.04)
     name: str = "shape_fit"
     fits: int = field(default=0, init=False)
 
@@ -370,7 +371,8 @@ class Colluding:
 
 def public_knowledge(scenario: Scenario) -> PublicKnowledge:
     """What a scenario makes public about its masks: the scheme, and for ``ipp`` and ``periodic`` the
-    bump family, its sharpness and the schedule (the paper's windows (mP, mP + W), a clock tolerance)."""
+    bump family, the window and period, and with the paper preset also the sharpness and the windows'
+    start (mP, mP + W), up to a clock tolerance; the keyed preset keeps those two secret."""
     p = scenario.privacy
     index = {n: i for i, n in enumerate([LEADER, *scenario.agent_names])}
     edges = tuple((index[a], index[b]) for a, b in scenario.graph.edges)
@@ -378,19 +380,10 @@ def public_knowledge(scenario: Scenario) -> PublicKnowledge:
     dt = scenario.run.control_dt
     if p.scheme in ("ipp", "periodic"):
         threat = p.threat_window if p.scheme == "ipp" else None
-        return PublicKnowledge(
-            dt,
-            A,
-            p.scheme,
-            "bump",
-            p.sharpness,
-            p.window,
-            p.period,
-            0.0,
-            scenario.comms.clock_offset,
-            threat,
-            edges,
-        )
+        # keyed: the sharpness and the windows' phase are the team's secret (hmas_mj.comms)
+        sharp, phase = (None, None) if p.preset == "keyed" else (p.sharpness, 0.0)
+        tol = scenario.comms.clock_offset
+        return PublicKnowledge(dt, A, p.scheme, "bump", sharp, p.window, p.period, phase, tol, threat, edges)
     return PublicKnowledge(dt, A, p.scheme, edges=edges)
 
 

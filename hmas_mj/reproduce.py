@@ -8,8 +8,10 @@ README's tables are the same Markdown, pasted between ``<!-- reproduce:tableN:be
 by ``--readme README.md``.
 
 Scenarios (``scenarios/``):
-    Table I    privacy_agent4.toml (ipp masks, eavesdropper on ugv4, window 25-75 s)
-    Table II   privacy_agent4.toml at the paper's four loss levels, ``seeds`` seeds each
+    Table I    privacy_agent4.toml (ipp masks, eavesdropper on ugv4, window 25-75 s), the eavesdropper family
+               on the same run, and keyed ipp / modal masks over ``KEYED_KEYS`` keys
+    Table II   privacy_agent4.toml at the paper's four loss levels, ``seeds`` seeds each, masked and with
+               the masks off
     Table III  obstacle_{low_speed_crossing, medium_speed_cutin, high_speed_headon}.toml, with the
                CLF-ECBF QP and, for contrast, with the barriers off (``controller.kind = "nominal"``)
 """
@@ -39,6 +41,15 @@ TITLES = {
     "2": "Table II: observation and formation RMSE under packet loss",
     "3": "Table III: dynamic obstacles, the full design (distributed observer, ipp masks, threat trigger)",
 }
+NOTES = {
+    "1": "The paper-preset rows are a calibration: the scales of errata 20 were chosen to give the paper's "
+    "numbers, and the gain is their ratio c_4 / |c_4 - c_3| for any controller or plant (the closed-form row). "
+    "The eavesdropper rows are measurements against attackers that use the public schedule and mask family "
+    "(docs/privacy.md); the keyed rows draw the constants from a key instead.",
+    "2": "The masked observation RMSE does not move with loss: it is the residual (c_j - c_i) mu b of the "
+    "masks, which a held message (evolving with the leader model) carries as well as a fresh one; the "
+    "masks-off rows show what loss alone does to the observer.",
+}
 OBSTACLE_CASES = ("low_speed_crossing", "medium_speed_cutin", "high_speed_headon")
 
 # (scenario path, points, seeds, label) -> metrics of every (point, seed), point by point, seeds in order.
@@ -67,19 +78,55 @@ def _stats(values: Sequence[float | None]) -> tuple[float | None, float | None]:
     return float(a.mean()), (float(a.std(ddof=1)) if a.size > 1 else None)
 
 
+KEYED_KEYS = 5  # keys per keyed scheme in Table I (the full comparison: ``hmas-mj study privacy``)
+KEYED_SPREAD = "0.1"  # keyed scales c_j ~ U[0.9, 1.1]: the naive gain is then at least 0.9 / 0.2 = 4.5
+
+
+def _attacker_rows(block: Sequence[dict[str, Any]], item: str, agent: str) -> list[Row]:
+    """Per eavesdropper, the privacy gain on ``agent`` against its weakest receiver, mean over the runs."""
+    rows = []
+    from hmas_mj.scenario import ATTACKERS
+
+    for att in ATTACKERS:
+        gains = [m["privacy"].get("eavesdroppers", {}).get("attackers", {}).get(att, {}).get("privacy_gain", {})
+                 .get(agent) for m in block]  # fmt: skip
+        mean, std = _stats(gains)
+        rows.append(Row("1", item, f"privacy gain, {att} eavesdropper", "x", mean, std, len(block), None))
+    return rows
+
+
 def table_i(scenarios: Path, run: Runner) -> list[Row]:
+    from hmas_mj.comms import PAPER_SCALES
+
     (m,) = run(scenarios / "privacy_agent4.toml", [{}], [0], "table1")
     p = m["privacy"]["against_private"]
     paper = PAPER_TABLES["table_I_privacy_agent4"]
-    item = f"ipp, window {m['eval_window'][0]:g}-{m['eval_window'][1]:g} s"
-    return [
+    item = f"ipp, paper preset (calibrated), {m['eval_window'][0]:g}-{m['eval_window'][1]:g} s"
+    c4, c3 = PAPER_SCALES[4], PAPER_SCALES[3]
+    rows = [
         Row("1", item, "attacker RMSE", "m", p["attacker_rmse"], None, 1, paper["attacker_rmse_m"]),
         Row("1", item, "legitimate neighbour RMSE", "m", p["neighbour_rmse"], None, 1,
             paper["legitimate_neighbour_rmse_m"]),
         Row("1", item, "maximum attacker error", "m", p["attacker_max"], None, 1,
             paper["max_attacker_error_m"]),
         Row("1", item, "privacy gain", "x", p["privacy_gain"], None, 1, paper["privacy_gain"]),
+        Row("1", item, "privacy gain, closed form c_4 / |c_4 - c_3| of the scales", "x", c4 / abs(c4 - c3), None,
+            1, paper["privacy_gain"]),
     ]  # fmt: skip
+    rows += _attacker_rows([m], "ipp, paper preset: ugv4 against its weakest receiver", "ugv4")
+    # Keyed masks: the scales, phase, sharpness and direction drawn from privacy.key.
+    for scheme in ("ipp", "modal"):
+        points = [
+            {"privacy.scheme": scheme, "privacy.preset": "keyed", "privacy.key": str(k),
+             "privacy.scale_spread": KEYED_SPREAD}
+            for k in range(KEYED_KEYS)
+        ]  # fmt: skip
+        block = run(scenarios / "privacy_agent4.toml", points, [0], f"table1_{scheme}_keyed")
+        label = f"{scheme}, keyed (spread {KEYED_SPREAD}, {KEYED_KEYS} keys): ugv4 against its weakest receiver"
+        rows += _attacker_rows(block, label, "ugv4")
+        mean, std = _stats([b["observer_rmse"] for b in block])
+        rows.append(Row("1", label, "observation RMSE", "m", mean, std, len(block), None))
+    return rows
 
 
 def table_ii(scenarios: Path, run: Runner, seeds: int = 10) -> list[Row]:
@@ -87,6 +134,9 @@ def table_ii(scenarios: Path, run: Runner, seeds: int = 10) -> list[Row]:
         {"comms.loss_leader": f"{ll}", "comms.loss_follower": f"{lf}"} for ll, lf in LOSS_LEVELS.values()
     ]
     metrics = run(scenarios / "privacy_agent4.toml", points, list(range(seeds)), "table2")
+    # The same levels with the masks off: what packet loss does by itself.
+    bare = run(scenarios / "privacy_agent4.toml", [{**pt, "privacy.scheme": "none"} for pt in points],
+               list(range(seeds)), "table2_none")  # fmt: skip
     paper = PAPER_TABLES["table_II_packet_loss"]
     rows = []
     for i, (name, (ll, lf)) in enumerate(LOSS_LEVELS.items()):
@@ -98,6 +148,10 @@ def table_ii(scenarios: Path, run: Runner, seeds: int = 10) -> list[Row]:
         ):
             mean, std = _stats([m[key] for m in block])
             rows.append(Row("2", item, metric, "m", mean, std, len(block), paper[name][ref]))
+        for metric, key in (("masks off: observation RMSE", "observer_rmse"), ("masks off: formation RMSE",
+                                                                                  "formation_rmse")):
+            mean, std = _stats([m[key] for m in bare[i * seeds : (i + 1) * seeds]])
+            rows.append(Row("2", item, metric, "m", mean, std, seeds, None))
         mean, _ = _stats([m["comms"]["measured_loss_follower"] for m in block])
         rows.append(Row("2", item, "measured follower loss", "-", mean, None, len(block), lf))
     return rows
@@ -174,6 +228,8 @@ def markdown(rows: Sequence[Row], table: str) -> str:
             value += f" +- {r.std:.2g}"
         paper = "-" if r.paper is None else f"{r.paper:g}"  # as the paper prints it
         lines.append(f"| {r.item} | {r.metric}{unit} | {value} | {paper} |")
+    if table in NOTES:
+        lines += ["", NOTES[table]]
     return "\n".join(lines)
 
 

@@ -24,7 +24,8 @@ def _fake_runner(path: Path, points: list[dict], seeds: list[int], label: str) -
             {
                 "eval_window": [25.0, 75.0],
                 "privacy": {"against_private": {"attacker_rmse": 1.0, "neighbour_rmse": 0.5,
-                                                "attacker_max": 2.0, "privacy_gain": 2.0}},
+                                                "attacker_max": 2.0, "privacy_gain": 2.0},
+                            "eavesdroppers": {"attackers": {"gap": {"privacy_gain": {"ugv4": 0.5 + k}}}}},
                 "observer_rmse": 0.1 + k,
                 "formation_rmse": 0.2 + k,
                 "comms": {"measured_loss_follower": 0.05},
@@ -42,8 +43,19 @@ def _fake_runner(path: Path, points: list[dict], seeds: list[int], label: str) -
 
 def test_rows_put_each_measurement_beside_the_papers_value(tmp_path: Path) -> None:
     rows = reproduce.reproduce(["1", "2", "3"], _fake_runner, Path("scen"), seeds=3)
-    t1 = {r.metric: r for r in rows if r.table == "1"}
-    assert t1["privacy gain"].paper == PAPER_TABLES["table_I_privacy_agent4"]["privacy_gain"]
+    t1 = {(r.item.split(":")[0], r.metric): r for r in rows if r.table == "1"}
+    paper_gain = PAPER_TABLES["table_I_privacy_agent4"]["privacy_gain"]
+    calibrated = "ipp, paper preset (calibrated), 25-75 s"
+    assert t1[(calibrated, "privacy gain")].paper == paper_gain
+    # the calibration's closed form, from errata 20's scales c_4 = 1.2, c_3 = 0.86
+    assert t1[(calibrated, "privacy gain, closed form c_4 / |c_4 - c_3| of the scales")].measured == pytest.approx(
+        1.2 / 0.34
+    )
+    # keyed rows: one run per key (jobs 0-4 of each scheme), the gap gain of each is 0.5 + job index
+    keyed = t1[("modal, keyed (spread 0.1, 5 keys)", "privacy gain, gap eavesdropper")]
+    assert keyed.runs == 5 and keyed.measured == pytest.approx(2.5) and keyed.std is not None
+    assert t1[("ipp, paper preset", "privacy gain, gap eavesdropper")].measured == 0.5
+    assert t1[("ipp, paper preset", "privacy gain, naive eavesdropper")].measured is None  # not in the fake
     t2 = [r for r in rows if r.table == "2" and r.metric == "observation RMSE"]
     # Seeds 0-2 of the first level are jobs 0-2: mean of 0.1, 1.1, 2.1, sample std 1.
     assert t2[0].measured == pytest.approx(1.1) and t2[0].std == pytest.approx(1.0) and t2[0].runs == 3
@@ -55,6 +67,7 @@ def test_rows_put_each_measurement_beside_the_papers_value(tmp_path: Path) -> No
     assert {r.measured for r in t3 if r.metric == "min distance minus the required one"} == {0.05}
     md = reproduce.tables_markdown(rows)
     assert md.count("| item | metric | measured | paper |") == 3
+    assert "are a calibration" in md and "masks-off rows" in md
     assert "| high speed head-on (5 m/s) | min distance to the obstacle [m] | 4.000 | 4.82 |" in md
     parsed = list(csv.DictReader(reproduce.tables_csv(rows).splitlines()))
     assert len(parsed) == len(rows) and parsed[0]["table"] == "1" and parsed[0]["std"] == ""
@@ -88,7 +101,7 @@ def test_reproduce_command_runs_real_scenarios(tmp_path: Path, capsys: pytest.Ca
         main(["reproduce", "--table", "1", "--table", "3", "--out", str(out), "--workers", "2", *QUICK]) == 0
     )
     rows = list(csv.DictReader((out / "tables.csv").read_text().splitlines()))
-    assert {r["table"] for r in rows} == {"1", "3"} and len(rows) == 4 + 30
+    assert {r["table"] for r in rows} == {"1", "3"} and len(rows) == 22 + 30
     md = (out / "tables.md").read_text()
     assert "Table I:" in md and "Table III:" in md and "Table II:" not in md
     gain = next(r for r in rows if r["metric"] == "privacy gain")

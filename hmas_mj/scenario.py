@@ -845,8 +845,15 @@ def _check_timing(run: dict[str, Any]) -> None:
         run["eval_window"] = (min(25.0, 0.25 * run["duration"]), run["duration"])
     t0, t1 = run["eval_window"]
     if not 0 <= t0 < t1 <= run["duration"] + 1e-9:
+        d = run["duration"]
+        hint = ""
+        if 0 <= t0 < t1 and t1 > d:  # a window that fitted the file's duration, not the new one
+            hint = (
+                f"; for a {d:g} s run set --set run.eval_window=[{min(25.0, 0.25 * d):g},{d:g}] "
+                f"(the default rule [min(25, duration / 4), duration]) or remove eval_window from the file"
+            )
         raise ScenarioError(
-            f"run.eval_window: [{t0}, {t1}] must satisfy 0 <= t0 < t1 <= run.duration = {run['duration']} s"
+            f"run.eval_window: [{t0}, {t1}] must satisfy 0 <= t0 < t1 <= run.duration = {d} s{hint}"
         )
 
 

@@ -215,19 +215,27 @@ def privacy(
         f"Privacy gain (smallest over every tapped agent and its receivers; mean +- std over {keys} keys for "
         f"keyed rows) on {Path(path).name}, window {head['eval_window']} s",
         "",
-        "| scheme | runs | " + " | ".join(ATTACKERS) + " | attacker RMSE, best attacker [m] | "
-        "observation RMSE [m] | formation RMSE [m] | threat windows [steps] |",
-        "| --- | ---: | " + " | ".join("---:" for _ in ATTACKERS) + " | ---: | ---: | ---: | ---: |",
+        "| scheme | runs | " + " | ".join(ATTACKERS) + " | worst key, any attacker | attacker RMSE, best "
+        "attacker [m] | observation RMSE [m] | formation RMSE [m] | threat windows [steps] |",
+        "| --- | ---: | " + " | ".join("---:" for _ in ATTACKERS) + " | ---: | ---: | ---: | ---: | ---: |",
     ]
     for label, _, _ in PRIVACY_ROWS:
         block = [m for m, w in zip(rows, where, strict=True) if w == label]
         att = [m["privacy"]["eavesdroppers"]["attackers"] for m in block]
         cells = [_fmt([a[name]["min_privacy_gain"] for a in att]) for name in ATTACKERS]
+        # the weakest key against its strongest attacker
+        key_mins = [min(g) for a in att if (g := [a[n]["min_privacy_gain"] for n in ATTACKERS
+                                                  if a[n]["min_privacy_gain"] is not None])]  # fmt: skip
+        worst = _fmt([min(key_mins)]) if key_mins else "n/a"
         best = _fmt([min(a[n]["min_attacker_rmse"] for n in ATTACKERS) for a in att], 3)
         obs = _fmt([m["observer_rmse"] for m in block], 3)
         form = _fmt([m["formation_rmse"] for m in block], 3)
         threat = _fmt([m["comms"].get("threat_window_steps", 0) for m in block], 0)
-        lines.append(f"| {label} | {len(block)} | " + " | ".join(cells) + f" | {best} | {obs} | {form} | {threat} |")
+        lines.append(
+            f"| {label} | {len(block)} | "
+            + " | ".join(cells)
+            + f" | {worst} | {best} | {obs} | {form} | {threat} |"
+        )
     return "\n".join(lines)
 
 

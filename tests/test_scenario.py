@@ -216,3 +216,10 @@ def test_tapped_agents_and_attackers_are_checked() -> None:
     raw = paper_raw()
     raw.setdefault("privacy", {})["eavesdrop"] = "ugv4"
     assert parse_scenario(raw).privacy.tapped == ("ugv4",)  # the Table I agent, by default
+
+
+def test_a_shortened_run_says_which_eval_window_to_set() -> None:
+    with pytest.raises(ScenarioError, match=r"set --set run\.eval_window=\[5,20\] \(the default rule") as e:
+        load_scenario(PAPER, ["run.duration=20"])
+    hint = str(e.value).split("--set ")[1].split(" ")[0]
+    assert load_scenario(PAPER, ["run.duration=20", hint]).run.eval_window == (5.0, 20.0)  # the hint works

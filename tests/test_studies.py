@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from conftest import ROOT
 from hmas_mj import studies
 
@@ -26,7 +28,6 @@ def test_tables_render_with_the_papers_values() -> None:
 
 
 def test_privacy_study_reports_mean_spread_and_worst_key(monkeypatch: pytest.MonkeyPatch) -> None:
-    from hmas_mj import studies
     from hmas_mj.scenario import ATTACKERS
 
     seen = []

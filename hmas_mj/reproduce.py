@@ -110,7 +110,7 @@ def table_i(scenarios: Path, run: Runner) -> list[Row]:
         Row("1", item, "maximum attacker error", "m", p["attacker_max"], None, 1,
             paper["max_attacker_error_m"]),
         Row("1", item, "privacy gain", "x", p["privacy_gain"], None, 1, paper["privacy_gain"]),
-        Row("1", item, "privacy gain, closed form c_4 / |c_4 - c_3| of the scales", "x", c4 / abs(c4 - c3), None,
+        Row("1", item, "privacy gain, closed form c_4 / abs(c_4 - c_3) of the scales", "x", c4 / abs(c4 - c3), None,
             1, paper["privacy_gain"]),
     ]  # fmt: skip
     rows += _attacker_rows([m], "ipp, paper preset: ugv4 against its weakest receiver", "ugv4")

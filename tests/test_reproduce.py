@@ -48,7 +48,7 @@ def test_rows_put_each_measurement_beside_the_papers_value(tmp_path: Path) -> No
     calibrated = "ipp, paper preset (calibrated), 25-75 s"
     assert t1[(calibrated, "privacy gain")].paper == paper_gain
     # the calibration's closed form, from errata 20's scales c_4 = 1.2, c_3 = 0.86
-    assert t1[(calibrated, "privacy gain, closed form c_4 / |c_4 - c_3| of the scales")].measured == pytest.approx(
+    assert t1[(calibrated, "privacy gain, closed form c_4 / abs(c_4 - c_3) of the scales")].measured == pytest.approx(
         1.2 / 0.34
     )
     # keyed rows: one run per key (jobs 0-4 of each scheme), the gap gain of each is 0.5 + job index

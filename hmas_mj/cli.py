@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from hmas_mj import __version__
-from hmas_mj.errors import HmasError, ScenarioError
+from hmas_mj.errors import HmasError, ScenarioError, Terminated
 from hmas_mj.scenario import CAMERAS
 
 
@@ -148,7 +148,31 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command line; SIGTERM is handled like Ctrl-C (outputs kept), and neither prints a traceback."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    else:  # called from a worker thread (tests): signals stay as they are
+        previous = None
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as e:  # outside a run's own handling: start-up, planning, writing
+        term = isinstance(e, Terminated)
+        print(f"hmas-mj: {'terminated' if term else 'interrupted'}", file=sys.stderr)
+        return 143 if term else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from hmas_mj.scenario import load_scenario
 
@@ -427,11 +451,12 @@ def _study(args: argparse.Namespace) -> int:
 
 def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True) -> int:  # noqa: ANN001 - Scenario
     from hmas_mj.metrics import compute_metrics
-    from hmas_mj.outputs import write_outputs
+    from hmas_mj.outputs import check_out_dir, write_outputs
     from hmas_mj.runner import Simulation
 
     try:
         sim = Simulation(scenario)
+        check_out_dir(out_dir)  # before the simulation: a bad --out is found in a second, not after it
     except HmasError as e:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 2
@@ -471,13 +496,17 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True) -> int:  # 
         print("wall time          " + ", ".join(f"{k} {v:.2f} s" for k, v in times.items()))
     if result.completed:
         return 0
-    reason = "interrupted" if result.interrupted else f"failed: {result.error}"
+    terminated = metrics.get("stopped_by") == "terminate"
+    stop = "terminated" if terminated else "interrupted"
+    reason = stop if result.interrupted else f"failed: {result.error}"
     print(
         f"hmas-mj: run {reason} at t = {metrics['sim_time']:.2f} s; "
         f'kept what was recorded ({metrics["steps"]} steps, "completed": false) in {out_dir}',
         file=sys.stderr,
     )
-    return 130 if result.interrupted else 1
+    if result.interrupted:
+        return 143 if terminated else 130
+    return 1
 
 
 def _figures_and_video(scenario, result, out_dir, paths, times, quiet, shadows) -> None:  # noqa: ANN001

@@ -11,3 +11,12 @@ class ScenarioError(HmasError, ValueError):
 
 class ModelError(HmasError):
     """An MJCF model lacks an element the testbed relies on, or has unusable parameters."""
+
+
+class OutputError(HmasError):
+    """A run's output folder cannot be created or written."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C would be (``hmas_mj.cli`` installs the handler): handled like Ctrl-C,
+    reported as ``"stopped_by": "terminate"`` and exit status 143."""

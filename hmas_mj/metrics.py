@@ -133,7 +133,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         metrics["privacy"]["eavesdroppers"] = eav
     metrics["comms"] = _comms_metrics(result, tr)
     if result.interrupted:
-        metrics["stopped_by"] = "interrupt"
+        metrics["stopped_by"] = result.extra.get("stopped_by") or "interrupt"
     if result.error is not None:
         metrics["error"] = result.error
     return metrics

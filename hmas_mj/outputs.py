@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from hmas_mj.errors import OutputError
 from hmas_mj.metrics import scene_limits
 from hmas_mj.runner import RunResult
 
@@ -72,6 +73,20 @@ def _finite(value: Any) -> Any:
     if isinstance(value, float) and not np.isfinite(value):
         return None
     return value
+
+
+def check_out_dir(out_dir: Path) -> None:
+    """Make sure ``out_dir`` can take a run's files, before any simulation: create it (and its parents)
+    and write and remove a probe file. Raises :class:`~hmas_mj.errors.OutputError` saying why not."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError(f"--out {out_dir}: exists and is not a folder")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / f".probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise OutputError(f"--out {out_dir}: cannot write there ({e.strerror or e})") from None
 
 
 def write_outputs(

@@ -19,8 +19,9 @@ import numpy as np
 from hmas_mj.agents import DiffUgvGroup, PlatformGroup, UavGroup, make_groups
 from hmas_mj.comms import Channel, Eavesdropper, Messages
 from hmas_mj.controller import ControlRecord, Sensing, make_controller
-from hmas_mj.envelope import assess
 from hmas_mj.dynamics import formation_initial_state, formation_matrices, leader_matrices, transition
+from hmas_mj.envelope import assess
+from hmas_mj.errors import Terminated
 from hmas_mj.observer import DistributedObserver, TrueLeaderObserver
 from hmas_mj.obstacles import obstacle_derivatives
 from hmas_mj.scenario import Scenario
@@ -382,13 +383,15 @@ class Simulation:
         start = time.perf_counter()
         error: str | None = None
         interrupted = False
+        stopped_by = None
         try:
             while self.k < n:
                 self.step()
                 if progress is not None:
                     progress(self.k)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as e:
             interrupted = True
+            stopped_by = "terminate" if isinstance(e, Terminated) else "interrupt"
         except Exception as e:  # noqa: BLE001 - recorded, reported, and the run marked incomplete
             error = f"{type(e).__name__}: {e}"
         wall = time.perf_counter() - start
@@ -399,5 +402,5 @@ class Simulation:
             wall_time=wall,
             error=error,
             interrupted=interrupted,
-            extra=self._extra(),
+            extra={**self._extra(), "stopped_by": stopped_by},
         )

@@ -129,7 +129,13 @@ def test_interrupted_run_keeps_valid_incomplete_outputs(tmp_path: Path) -> None:
     assert np.all(np.isfinite(tr["positions"]))
 
 
-def test_ctrl_c_on_the_command_line_stops_cleanly(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("sig", "code", "word", "stopped_by"), [
+    (signal.SIGINT, 130, b"interrupted", "interrupt"),
+    (signal.SIGTERM, 143, b"terminated", "terminate"),
+])  # fmt: skip
+def test_ctrl_c_and_sigterm_on_the_command_line_stop_cleanly(
+    tmp_path: Path, sig: signal.Signals, code: int, word: bytes, stopped_by: str
+) -> None:
     out = tmp_path / "run"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(
@@ -153,13 +159,28 @@ def test_ctrl_c_on_the_command_line_stops_cleanly(tmp_path: Path) -> None:
         preexec_fn=default_sigint,
     )
     time.sleep(6.0)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err.decode()
+    assert proc.returncode == code, err.decode()
     m = json.loads((out / "metrics.json").read_text())
-    assert m["completed"] is False and 0 < m["steps"] < 200000
-    assert b"interrupted" in err and b'completed": false' in err
+    assert m["completed"] is False and 0 < m["steps"] < 200000 and m["stopped_by"] == stopped_by
+    assert word in err and b'completed": false' in err and b"Traceback" not in err
     assert np.load(out / "trajectory.npz")["time"].shape == (m["steps"],)
+
+
+def test_a_signal_during_start_up_prints_one_line(tmp_path: Path) -> None:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "hmas_mj.cli", "run", str(PAPER), "--out", str(tmp_path / "run")]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, env=env, cwd=tmp_path)
+    time.sleep(2.0)  # past the interpreter start, the scene being built: no run yet
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    text = err.decode()
+    assert b"Traceback" not in err, text
+    if proc.returncode == 143 and not (tmp_path / "run" / "metrics.json").exists():
+        assert text.strip().splitlines()[-1] == "hmas-mj: terminated"
+    else:  # a fast machine was already simulating: the run's own handling, tested above
+        assert proc.returncode == 143 and "terminated" in text
 
 
 def test_error_mid_run_is_recorded_and_exits_1(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -232,3 +253,18 @@ def test_qp_inputs_are_as_smooth_as_the_trackers_where_no_barrier_binds() -> Non
         rate[name] = m["input_rate_rms"]
     assert rate["iss"] <= 2 * rate["nominal"]
     assert rate["cancel"] > 10 * rate["nominal"]
+
+
+def test_a_bad_out_folder_is_refused_before_the_simulation(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    from hmas_mj.cli import main
+
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    assert main(["run", str(PAPER), "--out", str(a_file)]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {a_file}: exists and is not a folder" in err and "wall time" not in err  # nothing ran
+    assert main(["run", str(PAPER), "--out", str(a_file / "under")]) == 2
+    assert "cannot write there" in capsys.readouterr().err
+    assert a_file.read_text() == "x"

@@ -62,6 +62,7 @@ from hmas_mj.barriers import (
     ugv_rows,
 )
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
+from hmas_mj.errors import NonFiniteError
 from hmas_mj.neighbours import NeighbourRows
 from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpLayout, QpResult, reference_is_optimal
 from hmas_mj.scenario import Scenario
@@ -587,6 +588,15 @@ class QpController:
         else:
             solve = np.ones(n, dtype=bool)
         if solve.any():
+            # Nothing non-finite reaches ProxSuite (it can loop forever on one): stop the run, naming it.
+            for name, arr in (("the objective's input", u_ref), ("the CLF row", clf_a),
+                              ("the CLF bound", clf_b), ("a barrier row", rows.a), ("a barrier bound", rows.b),
+                              ("a platform row", tilt_a), ("a platform bound", tilt_b)):  # fmt: skip
+                if not np.isfinite(arr).all():
+                    bad = np.nonzero(~np.isfinite(arr.reshape(arr.shape[0], -1)).all(axis=1))[0]
+                    who = rows.agent[bad] if arr is rows.a or arr is rows.b else bad
+                    names = ", ".join(self.sc.agent_names[int(i)] for i in np.unique(who)[:4])
+                    raise NonFiniteError(f"{name} of the QP is not finite (agent {names})")
             batch = self.layout.fill(
                 self.w1, self.w2, u_ref, clf_a, clf_b, rows.agent, rows.slot, rows.a, rows.b, tilt_a,
                 tilt_b, self.u_max,

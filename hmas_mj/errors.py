@@ -13,6 +13,10 @@ class ModelError(HmasError):
     """An MJCF model lacks an element the testbed relies on, or has unusable parameters."""
 
 
+class NonFiniteError(HmasError):
+    """A non-finite number reached the solver's input or the physics state: the run stops there."""
+
+
 class OutputError(HmasError):
     """A run's output folder cannot be created or written."""
 

@@ -21,7 +21,7 @@ from hmas_mj.comms import Channel, Eavesdropper, Messages
 from hmas_mj.controller import ControlRecord, Sensing, make_controller
 from hmas_mj.dynamics import formation_initial_state, formation_matrices, leader_matrices, transition
 from hmas_mj.envelope import assess
-from hmas_mj.errors import Terminated
+from hmas_mj.errors import NonFiniteError, Terminated
 from hmas_mj.observer import DistributedObserver, TrueLeaderObserver
 from hmas_mj.obstacles import obstacle_derivatives
 from hmas_mj.scenario import Scenario
@@ -141,6 +141,10 @@ class RunResult:
     error: str | None = None
     interrupted: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+_W = mujoco.mjtWarning
+_BAD_STATE = (_W.mjWARN_BADQPOS, _W.mjWARN_BADQVEL, _W.mjWARN_BADQACC)
 
 
 class Simulation:
@@ -281,6 +285,12 @@ class Simulation:
             # step2 then step1 (as dm_control does): positions, velocities and sensors stay current.
             mujoco.mj_step2(m, d)
             mujoco.mj_step1(m, d)
+        # MuJoCo resets the state itself on a non-finite position, velocity or acceleration (its BADQPOS,
+        # BADQVEL, BADQACC warnings) and goes on: a run that continued from there would be silently wrong.
+        if any(d.warning[w].number for w in _BAD_STATE) or not (
+            np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()
+        ):
+            raise NonFiniteError(f"the physics state is not finite after step {snap.k} (t = {snap.t:.2f} s)")
         self._move_obstacles((snap.k + 1) * self.dt)
 
     def _record(self, snap: StepSnapshot) -> None:

@@ -309,11 +309,21 @@ class _CheckError(Exception):
 Check = Callable[[Any], Any]
 
 
+# Every number of a scenario is a physical quantity, a gain or a tolerance of this testbed: none needs a
+# magnitude beyond 1e9 or a positive value under 1e-9, and such values (1e300, 1e-300) overflow the design
+# or the solver instead of meaning anything.
+_MAX_MAGNITUDE = 1e9
+_MIN_POSITIVE = 1e-9
+_MAX_STEPS = 2_000_000  # control steps per run (5.6 h at 100 Hz): the trajectory is kept in memory
+
+
 def _number(v: Any) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise _CheckError(f"expected a number, got {_show(v)}")
     if not math.isfinite(v):
         raise _CheckError(f"expected a finite number, got {v}")
+    if abs(v) > _MAX_MAGNITUDE:
+        raise _CheckError(f"expected a number of magnitude at most {_MAX_MAGNITUDE:g}, got {_show(v)}")
     return float(v)
 
 
@@ -321,6 +331,8 @@ def _positive(v: Any) -> float:
     x = _number(v)
     if x <= 0:
         raise _CheckError(f"expected a positive number, got {_show(v)}")
+    if x < _MIN_POSITIVE:
+        raise _CheckError(f"expected a positive number of at least {_MIN_POSITIVE:g}, got {_show(v)}")
     return x
 
 
@@ -349,6 +361,13 @@ def _integer(v: Any) -> int:
     if isinstance(v, bool) or not isinstance(v, int):
         raise _CheckError(f"expected an integer, got {_show(v)}")
     return v
+
+
+def _nonneg_int(v: Any) -> int:
+    x = _integer(v)
+    if x < 0:
+        raise _CheckError(f"expected an integer >= 0, got {_show(v)}")
+    return x
 
 
 def _positive_int(v: Any) -> int:
@@ -516,7 +535,7 @@ _RUN = {
     "duration": _Field(_positive, 100.0),
     "physics_dt": _Field(_positive, 0.002),
     "control_dt": _Field(_positive, 0.01),
-    "seed": _Field(_integer, 0),
+    "seed": _Field(_nonneg_int, 0),
     "eval_window": _Field(_vector(2, _nonneg), None),
 }
 _LEADER = {
@@ -640,7 +659,7 @@ _PRIVACY = {
     "attackers": _Field(_options_list(ATTACKERS), ATTACKERS),
     "colluding_links": _Field(_positive_int, 3),
     "preset": _Field(_one_of(("paper", "keyed")), "paper"),
-    "key": _Field(_integer, 0),
+    "key": _Field(_nonneg_int, 0),
     "scale_spread": _Field(_fraction_below_one, 0.2),
     "segment": _Field(_positive, 10.0),
     "blend": _Field(_positive, 2.0),
@@ -777,8 +796,8 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
     bad = [t for t in tapped if t not in names]
     if bad:
         raise ScenarioError(
-            f"privacy.tapped: unknown agent(s) {', '.join(repr(b) for b in bad)}; agents are {', '.join(names)}"
-            " (or [\"all\"])"
+            f"privacy.tapped: unknown agent(s) {', '.join(repr(b) for b in bad)}; "
+            f"agents are {', '.join(names)} (or [\"all\"])"
         )
     if not tapped and privacy["eavesdrop"] is not None:
         tapped = (privacy["eavesdrop"],)
@@ -836,6 +855,11 @@ def _check_timing(run: dict[str, Any]) -> None:
             f"run.physics_dt = {run['physics_dt']} s (ratio {ratio:.6g})"
         )
     steps = run["duration"] / run["control_dt"]
+    if steps > _MAX_STEPS:
+        raise ScenarioError(
+            f"run.duration: {run['duration']} s is {steps:.3g} control steps of {run['control_dt']} s; "
+            f"at most {_MAX_STEPS} are allowed (the trajectory is kept in memory)"
+        )
     if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
         raise ScenarioError(
             f"run.duration: {run['duration']} s is not a whole number of "

@@ -268,3 +268,44 @@ def test_a_bad_out_folder_is_refused_before_the_simulation(
     assert main(["run", str(PAPER), "--out", str(a_file / "under")]) == 2
     assert "cannot write there" in capsys.readouterr().err
     assert a_file.read_text() == "x"
+
+
+def test_a_non_finite_qp_input_stops_the_run_before_proxsuite(monkeypatch: pytest.MonkeyPatch) -> None:
+    # ProxSuite can loop on a NaN: the controller refuses to hand it one and the run stops with an error.
+    from hmas_mj import controller, qp
+
+    real = controller.NominalTracker.regulate
+    calls = {"n": 0, "solves_after": 0}
+
+    def poisoned(self, *a, **k):  # noqa: ANN001, ANN002, ANN003
+        calls["n"] += 1
+        u, chis = real(self, *a, **k)
+        if calls["n"] > 30:
+            u = u.copy()
+            u[1] = np.nan
+        return u, chis
+
+    real_solve = qp.AgentQp.solve
+
+    def counting(self, *a, **k):  # noqa: ANN001, ANN002, ANN003
+        if calls["n"] > 30:
+            calls["solves_after"] += 1
+        return real_solve(self, *a, **k)
+
+    monkeypatch.setattr(controller.NominalTracker, "regulate", poisoned)
+    monkeypatch.setattr(qp.AgentQp, "solve", counting)
+    sc = load_scenario(PAPER, ["run.duration=2", "run.eval_window=[0.0,2.0]", "controller.objective=filter"])
+    result = Simulation(sc).run()
+    assert not result.completed and result.trajectory.steps == 30
+    assert "NonFiniteError" in result.error and "ugv2" in result.error
+    assert calls["solves_after"] == 0
+
+
+def test_a_non_finite_physics_state_stops_the_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    sc = load_scenario(PAPER, ["run.duration=2", "run.eval_window=[0.0,2.0]"])
+    sim = Simulation(sc)
+    for _ in range(10):
+        sim.step()
+    sim.data.qvel[0] = np.inf
+    result = sim.run()
+    assert not result.completed and "physics state is not finite" in result.error

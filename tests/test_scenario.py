@@ -223,3 +223,19 @@ def test_a_shortened_run_says_which_eval_window_to_set() -> None:
         load_scenario(PAPER, ["run.duration=20"])
     hint = str(e.value).split("--set ")[1].split(" ")[0]
     assert load_scenario(PAPER, ["run.duration=20", hint]).run.eval_window == (5.0, 20.0)  # the hint works
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("observer.gain=1e300", r"observer\.gain: expected a number of magnitude at most 1e\+09, got 1e\+300"),
+        ("controller.sensing_radius=1e300", r"controller\.sensing_radius: expected a number of magnitude"),
+        ("controller.lqr_input_weight=1e-300", r"lqr_input_weight: expected a positive number of at least 1e-09"),
+        ("run.seed=-1", r"run\.seed: expected an integer >= 0, got -1"),
+        ("run.duration=1e8", r"run\.duration: 100000000\.0 s is 1e\+10 control steps of 0\.01 s; at most 2000000"),
+    ],
+)
+def test_magnitudes_that_only_overflow_are_refused(override: str, message: str) -> None:
+    # each of these used to validate and then hang in ProxSuite or crash with a traceback (issue 13)
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(PAPER, [override, "run.eval_window=[0.0,1.0]"])

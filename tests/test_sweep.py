@@ -281,18 +281,19 @@ def test_ctrl_c_stops_the_pool_and_keeps_finished_runs(tmp_path: Path) -> None:
 def test_failing_point_is_recorded_and_the_others_complete(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    # A tiny input weight passes validation but the LQR Riccati solve raises in the worker.
+    # A formation rotating at 1e9 rad/s passes validation but the regulator design raises in the worker
+    # (until validation runs the design step, issue 13).
     out = tmp_path / "failing"
-    grid = "--grid=controller.lqr_input_weight=40,1e-320"
+    grid = "--grid=formation.omega=0.2,1e9"
     assert _cli(_short_args(out, grid, "--grid=observer.gain=1.5,3.0", "--workers=2")) == 1
     err = capsys.readouterr().err
-    assert "run p002_s00 failed: LinAlgError" in err and "run p003_s00 failed: LinAlgError" in err
+    assert "run p002_s00 failed: ValueError" in err and "run p003_s00 failed: ValueError" in err
     rows = _csv_rows(out / "results.csv")
     assert [r["status"] for r in rows] == ["ok", "ok", "failed", "failed"]
-    assert rows[2]["error"].startswith("LinAlgError") and rows[2]["formation_rmse"] == ""
+    assert rows[2]["error"].startswith("ValueError") and rows[2]["formation_rmse"] == ""
     failed = json.loads((out / "runs" / "p002_s00" / "failed.json").read_text())
-    assert failed["error"].startswith("LinAlgError") and "Traceback" in failed["traceback"]
-    assert "controller.lqr_input_weight=1e-320" in failed["overrides"]
+    assert failed["error"].startswith("ValueError") and "Traceback" in failed["traceback"]
+    assert "formation.omega=1e9" in failed["overrides"]
     summary = _csv_rows(out / "summary.csv")
     assert [(s["n_ok"], s["n_failed"]) for s in summary] == [("1", "0")] * 2 + [("0", "1")] * 2
     # A rerun redoes only the failed runs (which fail again).

@@ -37,6 +37,7 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a scenario headless and write its outputs")
     scenario_args(run)
     run.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
+    run.add_argument("--overwrite", action="store_true", help="replace the run DIR already holds")
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     run.add_argument("--video", action="store_true", help="also write DIR/video.mp4 (as output.video = true)")
     run.add_argument("--no-shadows", action="store_true", help="video without shadows (faster in software)")
@@ -212,7 +213,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 0
-    return _run(scenario, args.out, quiet=args.quiet, shadows=not args.no_shadows)
+    return _run(scenario, args.out, quiet=args.quiet, shadows=not args.no_shadows, overwrite=args.overwrite)
 
 
 def _frame_bar(quiet: bool, label: str):  # noqa: ANN202 - (progress callback, bar) or (None, None)
@@ -449,14 +450,14 @@ def _study(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True) -> int:  # noqa: ANN001 - Scenario
+def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: bool = False) -> int:  # noqa: ANN001
     from hmas_mj.metrics import compute_metrics
     from hmas_mj.outputs import check_out_dir, write_outputs
     from hmas_mj.runner import Simulation
 
     try:
         sim = Simulation(scenario)
-        check_out_dir(out_dir)  # before the simulation: a bad --out is found in a second, not after it
+        check_out_dir(out_dir, overwrite)  # before the simulation: a bad --out is found at once
     except HmasError as e:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 2

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -75,11 +76,35 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def check_out_dir(out_dir: Path) -> None:
-    """Make sure ``out_dir`` can take a run's files, before any simulation: create it (and its parents)
-    and write and remove a probe file. Raises :class:`~hmas_mj.errors.OutputError` saying why not."""
+# What a run folder holds (besides what the user put there): the files a new run replaces or removes.
+RUN_FILES = ("config.toml", "trajectory.npz", "run.rrd", "metrics.json", "video.mp4")
+RUN_DIRS = ("figures",)
+PARTIAL = ".partial"
+
+
+def describe_run(out_dir: Path) -> str | None:
+    """A line saying which run ``out_dir`` holds, or None when it holds none."""
+    if not any((out_dir / f).exists() for f in RUN_FILES):
+        return None
+    try:
+        m = json.loads((out_dir / "metrics.json").read_text())
+        done = "completed" if m.get("completed") else "incomplete"
+        return f"the run '{m.get('scenario', '?')}' ({done}, {m.get('steps', '?')} steps)"
+    except (OSError, ValueError):
+        return "the files of an unfinished run (no readable metrics.json)"
+
+
+def check_out_dir(out_dir: Path, overwrite: bool = False) -> None:
+    """Make sure ``out_dir`` can take a run's files, before any simulation: not holding another run
+    (unless ``overwrite``), created (with its parents), and writable (a probe file written and removed).
+    Raises :class:`~hmas_mj.errors.OutputError` saying why not."""
     if out_dir.exists() and not out_dir.is_dir():
         raise OutputError(f"--out {out_dir}: exists and is not a folder")
+    held = describe_run(out_dir) if out_dir.is_dir() else None
+    if held and not overwrite:
+        raise OutputError(
+            f"--out {out_dir}: holds {held}; pass --overwrite to replace it, or choose another folder"
+        )
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         probe = out_dir / f".probe-{os.getpid()}"
@@ -87,6 +112,24 @@ def check_out_dir(out_dir: Path) -> None:
         probe.unlink()
     except OSError as e:
         raise OutputError(f"--out {out_dir}: cannot write there ({e.strerror or e})") from None
+
+
+def _commit(stage: Path, out_dir: Path, names: list[str]) -> None:
+    """Move a staged run into ``out_dir`` so that a reader never sees two runs: the old metrics.json goes
+    first (no complete run is visible), then every file of the old run the new one does not write, then
+    the new files, metrics.json last."""
+    (out_dir / "metrics.json").unlink(missing_ok=True)
+    for f in RUN_FILES:
+        if f not in names:
+            (out_dir / f).unlink(missing_ok=True)
+    for d in RUN_DIRS:  # figures of the old run: the new run's are drawn after this
+        if (out_dir / d).is_dir():
+            shutil.rmtree(out_dir / d)
+    for f in names:
+        if f != "metrics.json":
+            os.replace(stage / f, out_dir / f)
+    os.replace(stage / "metrics.json", out_dir / "metrics.json")
+    shutil.rmtree(stage, ignore_errors=True)
 
 
 def write_outputs(
@@ -100,25 +143,34 @@ def write_outputs(
 
     ``config.toml`` and ``metrics.json`` always; ``trajectory.npz`` unless ``trajectory`` is false (sweeps
     keep only the metrics); ``run.rrd`` when the scenario's ``output.rrd`` is on (its wall time [s] goes
-    into ``times["recording"]`` when ``times`` is given, and into metrics.json). ``metrics.json`` is
-    written last, so its presence means the other files are complete.
+    into ``times["recording"]`` when ``times`` is given, and into metrics.json). The files are staged in
+    ``DIR/.partial/`` and moved into place with ``metrics.json`` last, after the previous run's files
+    (and figures) are gone: ``metrics.json`` present means every other file is of the same run.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {"config": out_dir / "config.toml", "metrics": out_dir / "metrics.json"}
-    write_text(paths["config"], result.scene.scenario.to_toml())
+    # Everything is written into DIR/.partial/ first (temporary files included) and moved into place
+    # at the end (see _commit): a run interrupted while writing leaves the previous run or nothing.
+    stage = out_dir / PARTIAL
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir()
+    staged = {"config": stage / "config.toml", "metrics": stage / "metrics.json"}
+    write_text(staged["config"], result.scene.scenario.to_toml())
     arrays = trajectory_arrays(result)
     if trajectory:
-        paths["trajectory"] = out_dir / "trajectory.npz"
-        _atomic(paths["trajectory"], lambda f: np.savez(f, **arrays))
+        staged["trajectory"] = stage / "trajectory.npz"
+        _atomic(staged["trajectory"], lambda f: np.savez(f, **arrays))
     if result.scene.scenario.output.rrd:
         from hmas_mj.recording import write_recording
 
-        paths["recording"] = out_dir / "run.rrd"
+        staged["recording"] = stage / "run.rrd"
         t0 = time.perf_counter()
-        write_recording(paths["recording"], arrays, result.scene.scenario.run.name)
+        write_recording(staged["recording"], arrays, result.scene.scenario.run.name)
         spent = time.perf_counter() - t0
         metrics = {**metrics, "recording_wall_time": spent}
         if times is not None:
             times["recording"] = spent
-    write_text(paths["metrics"], json.dumps(_finite(metrics), indent=2, allow_nan=False) + "\n")
+    write_text(staged["metrics"], json.dumps(_finite(metrics), indent=2, allow_nan=False) + "\n")
+    _commit(stage, out_dir, [p.name for p in staged.values()])
+    paths = {k: out_dir / p.name for k, p in staged.items()}
     return paths

@@ -270,7 +270,9 @@ def test_a_bad_out_folder_is_refused_before_the_simulation(
     assert a_file.read_text() == "x"
 
 
-def test_a_non_finite_qp_input_stops_the_run_before_proxsuite(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_non_finite_qp_input_stops_the_run_before_proxsuite(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     # ProxSuite can loop on a NaN: the controller refuses to hand it one and the run stops with an error.
     from hmas_mj import controller, qp
 
@@ -309,3 +311,59 @@ def test_a_non_finite_physics_state_stops_the_run(monkeypatch: pytest.MonkeyPatc
     sim.data.qvel[0] = np.inf
     result = sim.run()
     assert not result.completed and "physics state is not finite" in result.error
+
+
+def test_a_folder_holding_a_run_is_refused_unless_overwrite(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    out = tmp_path / "run"
+    short = ["--set", "run.duration=2", "--set", "run.eval_window=[0.5,2.0]", "--quiet"]
+    assert main(["run", str(PAPER), "--out", str(out), *short]) == 0
+    assert (out / "run.rrd").is_file() and (out / "figures").is_dir()
+    before = (out / "metrics.json").read_text()
+    assert main(["run", str(PAPER), "--out", str(out), *short]) == 2
+    err = capsys.readouterr().err
+    assert "holds the run 'paper_formation' (completed, 200 steps); pass --overwrite" in err
+    assert (out / "metrics.json").read_text() == before  # untouched
+    # --overwrite: the new run replaces the old, and what it does not write is gone (no mix of two runs)
+    again = ["--set", "run.duration=1", "--set", "run.eval_window=[0.5,1.0]", "--set", "output.rrd=false",
+             "--set", "output.figures=false", "--quiet", "--overwrite"]  # fmt: skip
+    assert main(["run", str(PAPER), "--out", str(out), *again]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["config.toml", "metrics.json", "trajectory.npz"]
+    assert json.loads((out / "metrics.json").read_text())["steps"] == 100
+    assert np.load(out / "trajectory.npz")["time"].shape == (100,)
+
+
+def test_a_crash_while_writing_never_leaves_metrics_beside_another_runs_files(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Fail the k-th rename of the commit, for every k: whenever metrics.json is there, every file is its
+    # run's.
+    from hmas_mj import outputs
+
+    sc = load_scenario(PAPER, ["run.duration=1", "run.eval_window=[0.5,1.0]", "output.rrd=false"])
+    old = Simulation(sc).run()
+    sc2 = load_scenario(PAPER, ["run.duration=2", "run.eval_window=[0.5,2.0]", "output.rrd=false"])
+    new = Simulation(sc2).run()
+    real = os.replace
+    for k in range(4):
+        out = tmp_path / f"k{k}"
+        write_outputs(out, old, compute_metrics(old))
+        calls = {"n": 0}
+
+        def failing(a, b, calls=calls, k=k):  # noqa: ANN001, ANN202
+            calls["n"] += 1
+            if calls["n"] > k:
+                raise OSError("disk full (injected)")
+            return real(a, b)
+
+        monkeypatch.setattr(outputs.os, "replace", failing)
+        with pytest.raises(OSError, match="injected"):
+            write_outputs(out, new, compute_metrics(new))
+        monkeypatch.setattr(outputs.os, "replace", real)
+        if (out / "metrics.json").exists():
+            steps = json.loads((out / "metrics.json").read_text())["steps"]
+            assert np.load(out / "trajectory.npz")["time"].shape == (steps,)
+            assert f"duration = {steps / 100:.1f}" in (out / "config.toml").read_text()
+        stray = [p for p in out.rglob("*.tmp") if ".partial" not in p.parts]
+        assert not stray

@@ -104,6 +104,10 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     view = sub.add_parser("view", help="open DIR/run.rrd in the Rerun viewer")
     view.add_argument("run_dir", type=Path, help="a run folder, or an .rrd file")
+    view.add_argument(
+        "--web", action="store_true", help="serve Rerun's web viewer on 127.0.0.1 (no display needed)"
+    )
+    view.add_argument("--port", type=int, default=9090, help="the web viewer's port (--web; default 9090)")
     val = sub.add_parser("validate", help="check a scenario file and print its resolved form")
     scenario_args(val)
     val.add_argument("--print", dest="show", action="store_true", help="print the resolved scenario")
@@ -411,8 +415,35 @@ def _view(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    if not args.web and not _has_display():
+        print(
+            "hmas-mj: error: no display to open the viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
+            f"use `hmas-mj view {args.run_dir} --web` and open the printed address in a browser",
+            file=sys.stderr,
+        )
+        return 2
+    if args.web:
+        print(
+            f"serving the Rerun web viewer at http://127.0.0.1:{args.port} (Ctrl-C to stop)", file=sys.stderr
+        )
     # The viewer ships with rerun-sdk; `python -m rerun FILE` is the same as the `rerun` command.
-    return subprocess.call([sys.executable, "-m", "rerun", str(path)])
+    return subprocess.call(viewer_command(path, args.web, args.port))
+
+
+def _has_display() -> bool:
+    import os
+
+    return sys.platform in ("darwin", "win32") or bool(
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    )
+
+
+def viewer_command(path: Path, web: bool = False, port: int = 9090) -> list[str]:
+    """The Rerun viewer command for a recording: native, or its web viewer served on 127.0.0.1:port."""
+    cmd = [sys.executable, "-m", "rerun"]
+    if web:
+        cmd += ["--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(port)]
+    return [*cmd, str(path)]
 
 
 def _study(args: argparse.Namespace) -> int:

@@ -110,5 +110,17 @@ def test_view_opens_the_recording_in_the_rerun_viewer(
     assert main(["view", str(tmp_path)]) == 2  # no run.rrd there
     assert "no such recording" in capsys.readouterr().err and not calls
     (tmp_path / "run.rrd").write_bytes(b"")
+    rrd = str(tmp_path / "run.rrd")
+    monkeypatch.setenv("DISPLAY", ":0")
     assert main(["view", str(tmp_path)]) == 0
-    assert calls == [[sys.executable, "-m", "rerun", str(tmp_path / "run.rrd")]]
+    assert calls == [[sys.executable, "-m", "rerun", rrd]]
+    # No display: the native viewer would fail with a raw windowing error; say to use --web instead.
+    monkeypatch.delenv("DISPLAY")
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    assert main(["view", str(tmp_path)]) == 2
+    assert f"use `hmas-mj view {tmp_path} --web`" in capsys.readouterr().err and len(calls) == 1
+    assert main(["view", str(tmp_path), "--web", "--port", "9321"]) == 0
+    assert calls[-1] == [sys.executable, "-m", "rerun", "--serve-web", "--bind", "127.0.0.1",
+                         "--web-viewer-port", "9321", rrd]  # fmt: skip
+    assert "http://127.0.0.1:9321" in capsys.readouterr().err

@@ -209,6 +209,13 @@ def _main(argv: Sequence[str] | None = None) -> int:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 2
     if args.command == "validate":
+        from hmas_mj.scene import build_scene
+
+        try:  # the scene too: its geometry (extents from the MJCF) decides some checks
+            build_scene(scenario)
+        except HmasError as e:
+            print(f"hmas-mj: error: {e}", file=sys.stderr)
+            return 2
         if args.show:
             print(scenario.to_toml(), end="")
         print(

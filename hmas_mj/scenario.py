@@ -136,6 +136,7 @@ class ObstacleConfig:
     layer: str
     radius: float
     motion: MotionConfig
+    start_inside: bool = False  # allowed to start inside an agent's required distance (fallback studies)
 
 
 @dataclass(frozen=True)
@@ -564,6 +565,7 @@ _OBSTACLE = {
     "layer": _Field(_one_of(OBSTACLE_LAYERS)),
     "radius": _Field(_positive),
     "motion": _Field(lambda v: v),
+    "start_inside": _Field(_boolean, False),
 }
 _MOTION: dict[str, dict[str, _Field]] = {
     "static": {"kind": _Field(_string), "position": _Field(_vector(2))},

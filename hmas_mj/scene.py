@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
-from hmas_mj.errors import ModelError
+from hmas_mj.errors import ModelError, ScenarioError
 from hmas_mj.obstacles import obstacle_derivatives
 from hmas_mj.scenario import AgentConfig, Scenario
 
@@ -148,7 +148,34 @@ def build_scene(scenario: Scenario) -> Scene:
         for kk, o in enumerate(scenario.obstacles):
             if o.layer == "both" or (o.layer == "air") == (a.kind == "uav"):
                 scene.obstacle_safe_distances[i, kk] = o.radius + c.obstacle_margin + scene.agent_extents[i]
+    _check_geometry(scene)
     return scene
+
+
+def _check_geometry(scene: Scene) -> None:
+    """Refuse obstacles larger than the arena, and obstacles starting inside an agent's required distance
+    (every step would be unsafe from the first) unless the obstacle says ``start_inside = true``."""
+    sc, model = scene.scenario, scene.model
+    half = float(model.geom("floor").size[0])  # the arena's half-size [m] (models/arena.xml)
+    for o in sc.obstacles:
+        if o.radius > half:
+            raise ScenarioError(
+                f"{sc.source}: obstacle '{o.name}': radius {o.radius:g} m is larger than the arena "
+                f"(half-size {half:g} m, models/arena.xml)"
+            )
+    if not sc.obstacles:
+        return
+    start = obstacle_derivatives(sc.obstacles, 0.0)[:, 0]
+    for i, a in enumerate(sc.agents):
+        for k, o in enumerate(sc.obstacles):
+            need = scene.obstacle_safe_distances[i, k]
+            d = float(np.hypot(*(np.asarray(a.initial_position) - start[k])))
+            if np.isfinite(need) and d < need and not o.start_inside:
+                raise ScenarioError(
+                    f"{sc.source}: obstacle '{o.name}' starts {d:.2f} m from {a.name}, inside their required "
+                    f"distance {need:.2f} m (its radius + controller.obstacle_margin + the agent's extent); "
+                    f"set start_inside = true on the obstacle to study that on purpose"
+                )
 
 
 def _agent_extents(model: mujoco.MjModel, data: mujoco.MjData, scenario: Scenario) -> np.ndarray:

@@ -61,6 +61,7 @@ OBSTACLE = [
         "layer": "both",
         "radius": 1.0,
         "motion": {"kind": "circle", "center": [3.0, 11.0], "radius": 4.0, "omega": 0.6},
+        "start_inside": True,  # the derivatives are checked inside the barrier's range too
     }
 ]
 

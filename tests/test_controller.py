@@ -150,6 +150,7 @@ def test_an_unavoidable_obstacle_is_counted_not_a_crash() -> None:
             "layer": "ground",
             "radius": 1.0,
             "motion": {"kind": "line", "start": [0.5, 13.5], "velocity": [0.0, 0.0]},
+            "start_inside": True,  # on purpose: refused otherwise
         }
     ]
     sc = make_scenario(agents, obstacles=obstacle, run={"duration": 3.0, "eval_window": [0.0, 3.0]})

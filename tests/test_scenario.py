@@ -239,3 +239,21 @@ def test_magnitudes_that_only_overflow_are_refused(override: str, message: str) 
     # each of these used to validate and then hang in ProxSuite or crash with a traceback (issue 13)
     with pytest.raises(ScenarioError, match=message):
         load_scenario(PAPER, [override, "run.eval_window=[0.0,1.0]"])
+
+
+def test_obstacles_that_start_inside_an_agent_or_exceed_the_arena_are_refused(
+    capsys: pytest.CaptureFixture,
+) -> None:
+    from hmas_mj.cli import main
+    from hmas_mj.scene import build_scene
+
+    crossing = ROOT / "scenarios" / "obstacle_low_speed_crossing.toml"
+    at_uav1 = ['obstacles.0.motion={kind = "static", position = [1.0, 12.5]}']  # where uav1 starts
+    with pytest.raises(ScenarioError, match=r"obstacle 'intruder' starts 0\.00 m from uav1, inside their"):
+        build_scene(load_scenario(crossing, at_uav1))
+    assert main(["validate", str(crossing), "--set", at_uav1[0]]) == 2
+    assert "starts 0.00 m from uav1" in capsys.readouterr().err
+    build_scene(load_scenario(crossing, [*at_uav1, "obstacles.0.start_inside=true"]))  # on purpose: allowed
+    with pytest.raises(ScenarioError, match=r"obstacle 'intruder': radius 500 m is larger than the arena"):
+        build_scene(load_scenario(crossing, ["obstacles.0.radius=500"]))
+    build_scene(load_scenario(crossing))  # the shipped file itself is fine

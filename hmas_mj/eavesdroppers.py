@@ -214,21 +214,25 @@ class ModelFit:
     stride: int = 5  # use every stride-th sample of the window
     name: str = "model_fit"
 
-    def operator(self) -> np.ndarray:
-        """(n, 4, 4) G_i with x^ = sum_i G_i m_k-i stride for a full window (the closed form of the fit)."""
-        n = max(2, int(round(self.fit_window / (self.public.dt * self.stride))))
-        P = _back_maps(self.public, n, self.stride)
+    def _window(self) -> int:
+        return max(2, int(round(self.fit_window / (self.public.dt * self.stride))))
+
+    def operator(self, P: np.ndarray | None = None) -> np.ndarray:
+        """(n, 4, 4) G_i with x^ = sum_i G_i m_k-i stride for a full window (the closed form of the fit);
+        ``P`` the window's back maps, when the caller has them."""
+        if P is None:
+            P = _back_maps(self.public, self._window(), self.stride)
         N = np.einsum("nji,njk->ik", P, P)
         return np.einsum("ij,nkj->nik", np.linalg.inv(N), P)
 
     def estimate(self, m: np.ndarray) -> np.ndarray:
         m = np.asarray(m, float)
         T = m.shape[0]
-        n = max(2, int(round(self.fit_window / (self.public.dt * self.stride))))
+        n = self._window()
         P = _back_maps(self.public, n, self.stride)
         out = np.empty_like(m)
         # Steps with a full window: one tensor contraction per chunk of steps.
-        G = self.operator()
+        G = self.operator(P)
         span = (n - 1) * self.stride
         for a in range(span, T, 2048):
             b = min(T, a + 2048)

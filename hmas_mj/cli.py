@@ -209,10 +209,12 @@ def _main(argv: Sequence[str] | None = None) -> int:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 2
     if args.command == "validate":
-        from hmas_mj.scene import build_scene
+        from hmas_mj.runner import Simulation
 
-        try:  # the scene too: its geometry (extents from the MJCF) decides some checks
-            build_scene(scenario)
+        # The scene (its geometry decides some checks), the design (regulator, LQR, gains, masks) and the
+        # first control step: what has no finite solution is refused here, not minutes into a run.
+        try:
+            Simulation(scenario).step()
         except HmasError as e:
             print(f"hmas-mj: error: {e}", file=sys.stderr)
             return 2

@@ -54,6 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hmas_mj.errors import DesignError
 from hmas_mj.scenario import LEADER, Scenario
 
 # Table I's per-sender scales (errata 20): leader first, then agents 1..6.
@@ -98,6 +99,10 @@ def _zero_mean_constants(sharpness: float) -> tuple[float, float]:
     b = np.exp(sharpness / (x * x - 0.25))  # the bump (6) on a window of length 1, centred
     c = float(np.trapezoid(b, x) / np.trapezoid(b * x * x, x))
     return c, float(np.exp(-4 * sharpness) / np.abs(b * (1 - c * x * x)).max())
+
+
+# A bump whose peak is below this fraction of its amplitude masks nothing (and its quadrature underflows).
+_MIN_PEAK = 1e-12
 
 
 def _smooth_step(x: np.ndarray) -> np.ndarray:
@@ -186,6 +191,8 @@ class Channel:
             c_, s_ = np.cos(turn), np.sin(turn)
             mp, mv = self.mu[0], self.mu[2]  # (1, 1) turned by `turn`: the same norm per pair
             self.mu = np.array([mp * (c_ - s_), mp * (s_ + c_), mv * (c_ - s_), mv * (s_ + c_)])
+        if self.scheme in ("ipp", "periodic"):  # the schemes built from the bump (6)
+            self._check_masks(scenario.source)
         # The modal scheme's pads z_m, one per segment of local time (a few spare for the clocks).
         self.omega = scenario.leader.omega
         n_seg = int(np.ceil((scenario.run.duration + 2 * comms.clock_offset) / p.segment)) + 3
@@ -215,6 +222,19 @@ class Channel:
         self.hold_step = leader_step if comms.hold == "model" else np.eye(4)
 
     # ---- masks --------------------------------------------------------------------------------------
+
+
+    def _check_masks(self, source: str) -> None:
+        """Refuse a sharpness whose bump (6) has no finite, non-zero peak (the mask would be 0 or NaN)."""
+        peak = float(np.exp(-4 * self.sharpness))  # the bump's largest value, on a window of any length
+        with np.errstate(all="ignore"):
+            c, scale = _zero_mean_constants(self.sharpness)
+        if not (peak > _MIN_PEAK and np.isfinite(c) and np.isfinite(scale)):
+            raise DesignError(
+                f"{source}: privacy.sharpness = {self.sharpness:g} gives masks whose peak "
+                f"exp(-4 sharpness) = {peak:.3g} is below {_MIN_PEAK:g} of privacy.amplitude: the masks "
+                f"would vanish; the paper uses 0.02, and sharpness <= {-np.log(_MIN_PEAK) / 4:.3g} keeps a mask"
+            )
 
     def _periodic(self, t: float) -> np.ndarray:
         """(N + 1,) b_P at every sender's local clock."""

@@ -62,7 +62,7 @@ from hmas_mj.barriers import (
     ugv_rows,
 )
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
-from hmas_mj.errors import NonFiniteError
+from hmas_mj.errors import DesignError, NonFiniteError
 from hmas_mj.neighbours import NeighbourRows
 from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpLayout, QpResult, reference_is_optimal
 from hmas_mj.scenario import Scenario
@@ -72,6 +72,30 @@ from hmas_mj.scene import Scene
 def clf_rate_bound(d: RegulatorDesign) -> float:
     """lambda_min(Q + K^T R K) / lambda_max(P): the largest beta the LQR input meets without slack."""
     return float(np.linalg.eigvalsh(d.Q + d.K.T @ d.R @ d.K).min() / np.linalg.eigvalsh(d.P).max())
+
+
+def _design_message(scenario: Scenario, group: PlatformGroup, why: str) -> str:
+    """Which keys the failed regulator/LQR design of a platform group was built from, with their values."""
+    c = scenario.controller
+    keys = {
+        "leader.omega": scenario.leader.omega,
+        "formation.omega": scenario.formation.omega,
+        "controller.lqr_state_weight": c.lqr_state_weight,
+        "controller.lqr_input_weight": c.lqr_input_weight,
+        "controller.clf_rate": c.clf_rate,
+    }
+    names = ", ".join(scenario.agents[i].name for i in group.indices)
+    inputs = ", ".join(f"{k} = {v!r}" if isinstance(v, str) else f"{k} = {v:g}" for k, v in keys.items())
+    return (
+        f"{scenario.source}: the output-regulation design (regulator equations, LQR) has no finite solution "
+        f"for {names}: {why}; it is built from {inputs}"
+    )
+
+
+def _finite(scenario: Scenario, group: PlatformGroup, **parts: np.ndarray | float) -> None:
+    bad = [name for name, v in parts.items() if not np.all(np.isfinite(v))]
+    if bad:
+        raise DesignError(_design_message(scenario, group, f"{', '.join(bad)} not finite"))
 
 
 @dataclass
@@ -99,11 +123,16 @@ class NominalTracker:
         self.laws: list[_GroupLaw] = []
         self.clf_rates: list[float] = []
         for g in groups:
-            d = design_regulator(g.linear_model(), A_zeta, C_zeta, c.lqr_state_weight, c.lqr_input_weight)
-            Ad, Bd = zoh(d.Phi1, d.Phi2, scenario.run.control_dt)
-            beta = clf_rate_bound(d) * 0.9 if c.clf_rate == "auto" else c.clf_rate
+            try:  # scipy's Sylvester and Riccati solvers raise ValueError or LinAlgError, or give NaN
+                d = design_regulator(g.linear_model(), A_zeta, C_zeta, c.lqr_state_weight, c.lqr_input_weight)
+                _finite(scenario, g, P=d.P, K=d.K, Pi=d.Pi, U=d.U)
+                Ad, Bd = zoh(d.Phi1, d.Phi2, scenario.run.control_dt)
+                beta = clf_rate_bound(d) * 0.9 if c.clf_rate == "auto" else c.clf_rate
+                M = d.P @ d.A_chi + d.A_chi.T @ d.P + beta * d.P
+                _finite(scenario, g, internal_model=Ad, clf_rate=beta, M=M)
+            except (ValueError, np.linalg.LinAlgError) as e:
+                raise DesignError(_design_message(scenario, g, str(e).rstrip("."))) from None
             self.clf_rates.append(beta)
-            M = d.P @ d.A_chi + d.A_chi.T @ d.P + beta * d.P
             self.laws.append(_GroupLaw(d, Ad, Bd, np.zeros((len(g), d.n_z)), M, d.P @ d.B_chi, d.P @ d.Pi))
         self._e_hat: list[np.ndarray] = []
         self.error_clamp = c.error_clamp  # [m]; 0: off

@@ -9,6 +9,11 @@ class ScenarioError(HmasError, ValueError):
     """A scenario file (or an override) is missing, malformed or describes something impossible."""
 
 
+class DesignError(ScenarioError):
+    """The scenario's controller or cyber-layer design (regulator, LQR, gains, masks) has no finite
+    solution; the message names the keys it was built from."""
+
+
 class ModelError(HmasError):
     """An MJCF model lacks an element the testbed relies on, or has unusable parameters."""
 

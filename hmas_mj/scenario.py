@@ -775,6 +775,7 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
     _check_leader(leader)
     formation = _section(raw.get("formation"), "formation", _FORMATION)
     controller = _section(raw.get("controller"), "controller", _CONTROLLER)
+    _check_rates(run, leader, formation, controller)
     agents = _parse_agents(raw.get("agents"), controller["safe_distance_agents"])
     names = [a.name for a in agents]
     graph = _parse_graph(raw.get("graph"), names)
@@ -880,6 +881,26 @@ def _check_timing(run: dict[str, Any]) -> None:
             )
         raise ScenarioError(
             f"run.eval_window: [{t0}, {t1}] must satisfy 0 <= t0 < t1 <= run.duration = {d} s{hint}"
+        )
+
+
+def _check_rates(
+    run: dict[str, Any], leader: dict[str, Any], formation: dict[str, Any], controller: dict[str, Any]
+) -> None:
+    """Rates the controller, sampled every control_dt, can represent: reference frequencies below the
+    Nyquist frequency pi / control_dt, and a CLF decay rate of at most 1 / control_dt."""
+    dt = run["control_dt"]
+    for key, w in (("leader.omega", leader["omega"]), ("formation.omega", formation["omega"])):
+        if w * dt >= math.pi:
+            raise ScenarioError(
+                f"{key}: {w:g} rad/s is at or above the Nyquist frequency of the control step, "
+                f"pi / run.control_dt = {math.pi / dt:.4g} rad/s: the sampled reference would alias"
+            )
+    beta = controller["clf_rate"]
+    if beta != "auto" and beta * dt > 1.0:
+        raise ScenarioError(
+            f"controller.clf_rate: {beta:g} 1/s decays faster than one control step can act "
+            f"(at most 1 / run.control_dt = {1 / dt:g} 1/s), or use \"auto\""
         )
 
 

@@ -153,10 +153,52 @@ def build_scene(scenario: Scenario) -> Scene:
 
 
 def _check_geometry(scene: Scene) -> None:
-    """Refuse obstacles larger than the arena, and obstacles starting inside an agent's required distance
-    (every step would be unsafe from the first) unless the obstacle says ``start_inside = true``."""
+    """Refuse what would make every step unsafe, or the numbers meaningless, from the first step.
+
+    - an agent starting, or a formation ring (leader circle + the agent's ring) reaching, outside the
+      arena; an initial estimate error larger than the arena;
+    - two same-layer agents starting inside their barrier (safe distance + ``barrier_buffer``);
+    - obstacles larger than the arena, and obstacles starting inside an agent's barrier, unless the
+      obstacle says ``start_inside = true``.
+    """
     sc, model = scene.scenario, scene.model
+    c = sc.controller
     half = float(model.geom("floor").size[0])  # the arena's half-size [m] (models/arena.xml)
+    arena = f"the arena (half-size {half:g} m, models/arena.xml)"
+    for i, a in enumerate(sc.agents):
+        x, y = a.initial_position
+        if max(abs(x), abs(y)) > half:
+            raise ScenarioError(f"{sc.source}: agents[{i}].initial_position {[x, y]} is outside {arena}")
+        reach = sc.leader.radius + sc.formation_radius(a)
+        if reach > half:
+            key = "formation.radius" if a.formation_radius is None else f"agents[{i}].formation_radius"
+            raise ScenarioError(
+                f"{sc.source}: {key} = {sc.formation_radius(a):g} m on leader.radius = {sc.leader.radius:g} m"
+                f" puts {a.name}'s reference up to {reach:g} m from the centre, outside {arena}"
+            )
+    # Estimate errors and masks [m, m/s] beyond the arena (crossing it in a second) hide or test nothing
+    # more than ones of its size, and drive the QP to numbers it solves slowly or not at all.
+    sizes = {
+        "observer.initial_error_std": sc.observer.initial_error_std,
+        "privacy.amplitude": sc.privacy.amplitude,
+        "privacy.noise_std": sc.privacy.noise_std,
+    }
+    for key, (pos, vel) in sizes.items():
+        if pos > half or vel > half:
+            raise ScenarioError(
+                f"{sc.source}: {key} = {[pos, vel]} is larger than {arena}: "
+                f"at most {half:g} m and {half:g} m/s"
+            )
+    for i, a in enumerate(sc.agents):
+        for j in range(i):
+            need = scene.safe_distances[i, j] + c.barrier_buffer
+            d = math.dist(a.initial_position, sc.agents[j].initial_position)
+            if np.isfinite(need) and d < need:
+                raise ScenarioError(
+                    f"{sc.source}: agents '{sc.agents[j].name}' and '{a.name}' start {d:.3g} m apart, inside "
+                    f"their barrier {need:.3g} m (controller.safe_distance_agents or their extents, "
+                    f"+ controller.barrier_buffer = {c.barrier_buffer:g} m)"
+                )
     for o in sc.obstacles:
         if o.radius > half:
             raise ScenarioError(
@@ -168,12 +210,13 @@ def _check_geometry(scene: Scene) -> None:
     start = obstacle_derivatives(sc.obstacles, 0.0)[:, 0]
     for i, a in enumerate(sc.agents):
         for k, o in enumerate(sc.obstacles):
-            need = scene.obstacle_safe_distances[i, k]
+            need = scene.obstacle_safe_distances[i, k] + c.barrier_buffer
             d = float(np.hypot(*(np.asarray(a.initial_position) - start[k])))
             if np.isfinite(need) and d < need and not o.start_inside:
                 raise ScenarioError(
-                    f"{sc.source}: obstacle '{o.name}' starts {d:.2f} m from {a.name}, inside their required "
-                    f"distance {need:.2f} m (its radius + controller.obstacle_margin + the agent's extent); "
+                    f"{sc.source}: obstacle '{o.name}' starts {d:.2f} m from {a.name}, inside their barrier "
+                    f"{need:.2f} m (its radius + controller.obstacle_margin + the agent's extent "
+                    f"+ controller.barrier_buffer); "
                     f"set start_inside = true on the obstacle to study that on purpose"
                 )
 

@@ -253,3 +253,25 @@ def test_threat_window_remedy_keeps_the_estimates() -> None:
     )
     assert tr["threat_open"].any()  # the windows did open
     assert printed["observer_rmse"] > 3 * remedy["observer_rmse"]
+
+
+@pytest.mark.parametrize("failure", ["raises", "nan"])
+def test_a_design_without_finite_solution_is_refused_naming_its_keys(
+    monkeypatch: pytest.MonkeyPatch, failure: str
+) -> None:
+    """scipy's Riccati solver raising (formation.omega = 1e9 did) or returning NaN gives a DesignError that
+    names the agents and the keys the design came from, not a traceback or a NaN QP later."""
+    import scipy.linalg
+
+    from hmas_mj.errors import DesignError
+
+    def broken(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+        if failure == "raises":
+            raise ValueError("Reordering of (A, B) failed")
+        return np.full_like(Q, np.nan)
+
+    monkeypatch.setattr(scipy.linalg, "solve_continuous_are", broken)
+    why = "Reordering of \\(A, B\\) failed" if failure == "raises" else "P, K not finite"
+    match = rf"no finite solution for uav1, uav3, uav5: {why}; it is built from .*formation\.omega = 0\.07"
+    with pytest.raises(DesignError, match=match):
+        Simulation(load_scenario(SCEN / "paper_formation.toml"))

@@ -257,3 +257,60 @@ def test_obstacles_that_start_inside_an_agent_or_exceed_the_arena_are_refused(
     with pytest.raises(ScenarioError, match=r"obstacle 'intruder': radius 500 m is larger than the arena"):
         build_scene(load_scenario(crossing, ["obstacles.0.radius=500"]))
     build_scene(load_scenario(crossing))  # the shipped file itself is fine
+
+
+_NYQUIST = r"is at or above the Nyquist frequency of the control step, pi / run\.control_dt = 314\.2 rad/s"
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["formation.omega=400"], r"formation\.omega: 400 rad/s " + _NYQUIST),
+        (
+            ["leader.omega=400", "leader.initial_state=[0.0,10.0,4e3,0.0]"],
+            r"leader\.omega: 400 rad/s " + _NYQUIST,
+        ),
+        (["controller.clf_rate=101"], r"controller\.clf_rate: 101 1/s .* 1 / run\.control_dt = 100 1/s"),
+    ],
+)
+def test_rates_the_control_step_cannot_represent_are_refused(overrides: list[str], message: str) -> None:
+    # formation.omega = 1e9 used to reach scipy's Riccati solver and end in a traceback; clf_rate = 1e9
+    # made every QP so badly scaled that ProxSuite took ~30000 iterations a solve (hours for 100 s)
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(PAPER, overrides)
+    load_scenario(PAPER, ["formation.omega=314", "controller.clf_rate=100"])  # just inside: accepted
+
+
+_ARENA = r"the arena \(half-size 80 m"
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("formation.radius=71", r"formation\.radius = 71 m on leader\.radius = 10 m puts uav1's reference up "
+         r"to 81 m from the centre, outside " + _ARENA),
+        ("agents.2.formation_radius=75", r"agents\[2\]\.formation_radius = 75 m"),
+        ("agents.0.initial_position=[81.0,0.0]", r"agents\[0\]\.initial_position \[81\.0, 0\.0\] is outside"),
+        ("observer.initial_error_std=[81.0,0.05]", r"initial_error_std = \[81\.0, 0\.05\] is larger than "),
+        ("privacy.amplitude=[0.87,1e9]", r"privacy\.amplitude = \[0\.87, 1000000000\.0\] is larger than "),
+        ("controller.barrier_buffer=2.62", r"agents 'uav1' and 'uav3' start 4\.61 m apart, inside their "
+         r"barrier 4\.62 m .*controller\.barrier_buffer = 2\.62 m"),
+    ],
+)
+def test_geometry_leaving_the_arena_or_starting_in_a_barrier_is_refused(override: str, message: str) -> None:
+    from hmas_mj.scene import build_scene
+
+    sc = load_scenario(PAPER, [override])  # each parses: the limits come from the compiled arena and extents
+    with pytest.raises(ScenarioError, match=message):
+        build_scene(sc)
+
+
+def test_validate_runs_the_design_and_refuses_masks_that_vanish(capsys: pytest.CaptureFixture) -> None:
+    from hmas_mj.cli import main
+
+    ipp = ["--set", "privacy.scheme='ipp'"]
+    assert main(["validate", str(PAPER), *ipp, "--set", "privacy.sharpness=1e9"]) == 2  # peak exp(-4e9) = 0
+    err = capsys.readouterr().err
+    assert "privacy.sharpness = 1e+09 gives masks whose peak exp(-4 sharpness) = 0 is below 1e-12" in err
+    assert "Traceback" not in err
+    assert main(["validate", str(PAPER), *ipp, "--set", "privacy.sharpness=6.9"]) == 0

@@ -281,24 +281,26 @@ def test_ctrl_c_stops_the_pool_and_keeps_finished_runs(tmp_path: Path) -> None:
 def test_failing_point_is_recorded_and_the_others_complete(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    # A formation rotating at 1e9 rad/s passes validation but the regulator design raises in the worker
-    # (until validation runs the design step, issue 13).
+    # A mask sharpness of 1e9 parses, but the masks' design (built with the Simulation, in the worker)
+    # refuses it: the bump's peak exp(-4e9) is 0.
     out = tmp_path / "failing"
-    grid = "--grid=formation.omega=0.2,1e9"
-    assert _cli(_short_args(out, grid, "--grid=observer.gain=1.5,3.0", "--workers=2")) == 1
+    grid = "--grid=privacy.sharpness=0.02,1e9"
+    args = [*_short_args(out, grid, "--grid=observer.gain=1.5,3.0"), "--set=privacy.scheme='ipp'"]
+    assert _cli([*args, "--workers=2"]) == 1
     err = capsys.readouterr().err
-    assert "run p002_s00 failed: ValueError" in err and "run p003_s00 failed: ValueError" in err
+    assert "run p002_s00 failed: DesignError" in err and "run p003_s00 failed: DesignError" in err
     rows = _csv_rows(out / "results.csv")
     assert [r["status"] for r in rows] == ["ok", "ok", "failed", "failed"]
-    assert rows[2]["error"].startswith("ValueError") and rows[2]["formation_rmse"] == ""
+    assert rows[2]["error"].startswith("DesignError") and rows[2]["formation_rmse"] == ""
+    assert "privacy.sharpness = 1e+09" in rows[2]["error"]
     failed = json.loads((out / "runs" / "p002_s00" / "failed.json").read_text())
-    assert failed["error"].startswith("ValueError") and "Traceback" in failed["traceback"]
-    assert "formation.omega=1e9" in failed["overrides"]
+    assert failed["error"].startswith("DesignError") and "Traceback" in failed["traceback"]
+    assert "privacy.sharpness=1e9" in failed["overrides"]
     summary = _csv_rows(out / "summary.csv")
     assert [(s["n_ok"], s["n_failed"]) for s in summary] == [("1", "0")] * 2 + [("0", "1")] * 2
     # A rerun redoes only the failed runs (which fail again).
     before = _mtimes(out)
-    assert _cli(_short_args(out, grid, "--grid=observer.gain=1.5,3.0", "--workers=1")) == 1
+    assert _cli([*args, "--workers=1"]) == 1
     assert "2 ok (2 already done), 2 failed" in capsys.readouterr().err
     assert _mtimes(out) == before
 

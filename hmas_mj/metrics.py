@@ -134,6 +134,8 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     metrics["comms"] = _comms_metrics(result, tr)
     if result.interrupted:
         metrics["stopped_by"] = result.extra.get("stopped_by") or "interrupt"
+    elif result.extra.get("stopped_by"):  # "timeout": a sweep's per-run time limit
+        metrics["stopped_by"] = result.extra["stopped_by"]
     if result.error is not None:
         metrics["error"] = result.error
     return metrics

@@ -387,8 +387,16 @@ class Simulation:
         self.f = self.f @ self._f_step.T
         self.k += 1
 
-    def run(self, progress: Callable[[int], None] | None = None) -> RunResult:
-        """Run to the scenario's duration. Ctrl-C or an error stops cleanly with what was recorded."""
+    def run(
+        self, progress: Callable[[int], None] | None = None, time_limit: float | None = None
+    ) -> RunResult:
+        """Run to the scenario's duration. Ctrl-C or an error stops cleanly with what was recorded.
+
+        Args:
+            progress: called with the step count after every control step.
+            time_limit: wall-clock seconds [s] after which the run stops where it is, as failed with
+                ``"stopped_by": "timeout"`` (a sweep's ``--timeout``); ``None``: no limit.
+        """
         n = self.scenario.run.n_steps
         start = time.perf_counter()
         error: str | None = None
@@ -399,6 +407,13 @@ class Simulation:
                 self.step()
                 if progress is not None:
                     progress(self.k)
+                if time_limit is not None and time.perf_counter() - start > time_limit:
+                    stopped_by = "timeout"
+                    error = (
+                        f"time limit of {time_limit:g} s reached at t = {self.k * self.dt:.2f} s "
+                        f"of {self.scenario.run.duration:g} s"
+                    )
+                    break
         except KeyboardInterrupt as e:
             interrupted = True
             stopped_by = "terminate" if isinstance(e, Terminated) else "interrupt"

@@ -44,8 +44,6 @@ import time
 import tomllib
 import traceback
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -235,7 +233,8 @@ class RunRecord:
         name: its folder name under ``DIR/runs``.
         point: the swept ``{key: value text}``.
         seed: its ``run.seed``.
-        status: ``"ok"``, ``"failed"`` or ``"pending"`` (not run: the sweep was interrupted first).
+        status: ``"ok"``, ``"failed"``, ``"timeout"`` (stopped by its time limit) or ``"pending"`` (not
+            run: the sweep was interrupted first).
         error: why it failed (``None`` when ok).
         metrics: its ``metrics.json`` (also for a failed run that got that far), else ``None``.
         path: its folder.
@@ -269,6 +268,7 @@ class SweepResult:
     paths: dict[str, Path]
     wall_time: float  # [s]
     notes: list[str] = field(default_factory=list)
+    n_timeout: int = 0  # runs stopped by their time limit
 
 
 # --------------------------------------------------------------------------------------------------
@@ -280,8 +280,11 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def run_job(scenario: Scenario, trajectory: bool = False) -> dict[str, Any]:
+def run_job(scenario: Scenario, trajectory: bool = False, time_limit: float | None = None) -> dict[str, Any]:
     """Simulate one run and return its files as bytes (the function every executor's worker runs).
+
+    ``time_limit`` [s] stops the simulation where it is once that much wall-clock time has passed (status
+    ``"timeout"``; the files say ``"stopped_by": "timeout"``).
 
     The files are the ones ``hmas-mj run`` writes (via :func:`hmas_mj.outputs.write_outputs` into a
     temporary folder, and ``video.mp4`` when the scenario's ``output.video`` is on), so a sweep's run
@@ -289,7 +292,8 @@ def run_job(scenario: Scenario, trajectory: bool = False) -> dict[str, Any]:
     share the parent's disk (a Ray cluster).
 
     Returns:
-        ``status`` ("ok", "failed" or "interrupted"), ``error`` and ``traceback`` (``None`` when ok),
+        ``status`` ("ok", "failed", "timeout" or "interrupted"), ``error`` and ``traceback`` (``None``
+        when ok),
         ``files`` ({file name: bytes}; empty when the run raised before it had metrics) and
         ``wall_time`` [s].
     """
@@ -301,7 +305,7 @@ def run_job(scenario: Scenario, trajectory: bool = False) -> dict[str, Any]:
 
     start = time.perf_counter()
     try:
-        result = Simulation(scenario).run()
+        result = Simulation(scenario).run(time_limit=time_limit)
         metrics = compute_metrics(result)
         with tempfile.TemporaryDirectory(prefix="hmas-sweep-") as tmp:
             paths = write_outputs(Path(tmp), result, metrics, trajectory=trajectory)
@@ -316,7 +320,12 @@ def run_job(scenario: Scenario, trajectory: bool = False) -> dict[str, Any]:
             "files": {},
             "wall_time": time.perf_counter() - start,
         }
-    status = "interrupted" if result.interrupted else "ok" if result.completed else "failed"
+    if result.interrupted:
+        status = "interrupted"
+    elif result.completed:
+        status = "ok"
+    else:
+        status = "timeout" if result.extra.get("stopped_by") == "timeout" else "failed"
     return {
         "status": status,
         "error": None if status == "ok" else (result.error or "run did not complete"),
@@ -353,7 +362,22 @@ def _failure(error: str) -> dict[str, Any]:
 # Executors: each runs jobs, hands every payload to `handle` as it arrives, returns True if interrupted.
 
 Handle = Callable[[int, dict[str, Any]], None]
-Job = tuple[Scenario, bool]
+Job = tuple[Scenario, bool, float | None]  # (scenario, keep the trajectory, soft time limit [s])
+
+
+def default_timeout(scenario: Scenario) -> float:
+    """A sweep run's default time limit [s]: 60 s + 2 ms per agent and control step.
+
+    About ten times what a run takes on one core of a laptop (the paper's 100 s scenario: 180 s for
+    ~15 s; ``swarm_256``: 5180 s for ~720 s), so only a run that hangs or crawls reaches it.
+    """
+    return 60.0 + 2e-3 * scenario.run.n_steps * len(scenario.agents)
+
+
+def hard_limit(soft: float | None) -> float | None:
+    """When the parent kills a worker that has not answered [s]: the soft limit, then time to write
+    the run's files (which the soft limit does not cover)."""
+    return None if soft is None else soft + 60.0 + 0.25 * soft
 
 
 def _cores() -> int:
@@ -364,7 +388,7 @@ def _cores() -> int:
 
 
 def _run_local(jobs: Sequence[Job], workers: int, handle: Handle) -> bool:
-    if workers == 1:  # in-process: no pool start-up; Simulation.run turns Ctrl-C into "interrupted"
+    if workers == 1:  # in-process: no worker start-up; the soft time limit only
         try:
             for k, job in enumerate(jobs):
                 payload = run_job(*job)
@@ -374,46 +398,20 @@ def _run_local(jobs: Sequence[Job], workers: int, handle: Handle) -> bool:
         except KeyboardInterrupt:
             return True
         return False
-    import multiprocessing
+    from hmas_mj.workers import Outcome, WorkerPool
 
-    pool = ProcessPoolExecutor(
-        max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_sigint
-    )
-    futures: dict[Future, int] = {}
-    handled: set[int] = set()
+    def take(k: int, outcome: Outcome) -> None:
+        if outcome.kind == "answer":
+            handle(k, outcome.value)
+        elif outcome.kind == "timeout":
+            handle(k, {**_failure(outcome.error or "timeout"), "status": "timeout"})
+        elif outcome.kind == "died":
+            handle(k, _failure(_DIED))
+        else:
+            handle(k, _failure(outcome.error or "the worker raised"))
 
-    def take(fut: Future) -> None:
-        k = futures[fut]
-        try:
-            payload = fut.result()
-        except BrokenProcessPool:
-            payload = _failure(_DIED)
-        except Exception as e:  # noqa: BLE001 - e.g. a result that could not be sent back
-            payload = _failure(f"{type(e).__name__}: {e}")
-        handle(k, payload)
-        handled.add(k)
-
-    try:
-        for k, job in enumerate(jobs):
-            futures[pool.submit(run_job, *job)] = k
-        for fut in as_completed(futures):
-            take(fut)
-    except KeyboardInterrupt:
-        # Stop the running simulations now (3.11 has no public call for it; 3.14 adds terminate_workers).
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.join(5.0)
-        # Keep what finished before the interrupt but was not yet written.
-        for fut, k in futures.items():
-            if k not in handled and fut.done() and not fut.cancelled() and fut.exception() is None:
-                take(fut)
-        return True
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-    return False
+    pool = WorkerPool(run_job, workers, limit=lambda k: hard_limit(jobs[k][2]))
+    return pool.run(jobs, take)
 
 
 def _import_ray() -> Any:
@@ -620,7 +618,10 @@ def _summary(
         entry: dict[str, Any] = {k: first.point.get(k) for k in keys}
         ok = [rows[i] for i in members if runs[i].status == "ok"]
         entry.update(
-            n_runs=len(members), n_ok=len(ok), n_failed=sum(runs[i].status == "failed" for i in members)
+            n_runs=len(members),
+            n_ok=len(ok),
+            n_failed=sum(runs[i].status == "failed" for i in members),
+            n_timeout=sum(runs[i].status == "timeout" for i in members),
         )
         for c in metric_cols:
             vals = [x for x in (_number(row.get(c)) for row in ok) if x is not None]
@@ -637,7 +638,7 @@ def _summary(
             )
         out.append(entry)
     stats = [f"{c}.{s}" for c in metric_cols for s in ("mean", "std", "min", "max")]
-    return out, [*keys, "n_runs", "n_ok", "n_failed", *stats]
+    return out, [*keys, "n_runs", "n_ok", "n_failed", "n_timeout", *stats]
 
 
 def _toml_number(text: str) -> float | None:
@@ -751,6 +752,7 @@ def run_sweep(
     on_run: Callable[[RunRecord], None] | None = None,
     plot_metrics: Sequence[str] | None = None,
     ray_init: Mapping[str, Any] | None = None,
+    timeout: float | None = None,
 ) -> SweepResult:
     """Run every (point, seed) of a sweep into ``out_dir``, skipping runs finished by an earlier call.
 
@@ -771,6 +773,10 @@ def run_sweep(
         plot_metrics: the metrics in ``summary.png`` (flattened names); default
             :data:`DEFAULT_PLOT_METRICS` that have values.
         ray_init: extra keyword arguments for ``ray.init`` when the sweep starts Ray itself.
+        timeout: each run's wall-clock limit [s]: ``None`` the rule of :func:`default_timeout`, 0 none.
+            A run that reaches it stops where it is and is recorded as ``timeout`` (its files kept); a
+            local worker that does not answer by :func:`hard_limit` is killed and replaced (a run that
+            hangs inside a solver); ``workers=1`` runs in-process, so there only the first applies.
 
     Returns:
         The records, ``results.csv``'s rows and the counts; the tables and the plot are written also
@@ -799,6 +805,8 @@ def run_sweep(
         raise SweepError(f"executor: unknown '{executor}'; choose from {', '.join(EXECUTORS)}")
     if workers is not None and workers < 1:
         raise SweepError(f"workers: expected a positive number, got {workers}")
+    if timeout is not None and not (math.isfinite(timeout) and timeout >= 0):
+        raise SweepError(f"timeout: expected seconds >= 0 (0: no limit), got {timeout}")
     for item in base:
         _check_key(item.partition("=")[0].strip(), f"--set '{item}'")
     for p in points:
@@ -887,7 +895,10 @@ def run_sweep(
         if progress is not None:
             progress(done, total)
 
-    jobs = [(specs[k].scenario, "trajectory" in keep) for k in todo]
+    def limit(sc: Scenario) -> float | None:
+        return default_timeout(sc) if timeout is None else (float(timeout) or None)
+
+    jobs = [(specs[k].scenario, "trajectory" in keep, limit(specs[k].scenario)) for k in todo]
     interrupted = False
     if jobs:
         if executor == "ray":
@@ -942,13 +953,15 @@ def _finish(
     _write_campaign(out_dir, records, paths, notes)
     n_ok = sum(r.status == "ok" for r in records)
     n_failed = sum(r.status == "failed" for r in records)
+    n_timeout = sum(r.status == "timeout" for r in records)
     return SweepResult(
         rows=rows,
         runs=records,
         n_ok=n_ok,
         n_failed=n_failed,
         n_skipped=n_skipped,
-        n_pending=len(records) - n_ok - n_failed,
+        n_pending=len(records) - n_ok - n_failed - n_timeout,
+        n_timeout=n_timeout,
         interrupted=interrupted,
         paths=paths,
         wall_time=time.perf_counter() - t_start,
@@ -1023,6 +1036,14 @@ def add_parser(subparsers: Any) -> None:
         metavar="NAME[,NAME...]",
         help="metrics to plot in summary.png (flattened names, e.g. privacy.against_private.attacker_rmse)",
     )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="each run's wall-clock limit in seconds; a run reaching it is recorded as 'timeout' and the "
+        "sweep goes on (default: 60 s + 2 ms per agent and control step; 0: no limit)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress and no summary (failures still shown)")
     p.set_defaults(handler=command)
 
@@ -1035,6 +1056,8 @@ def command(args: argparse.Namespace) -> int:
             raise SweepError(f"--seeds: expected at least 1, got {args.seeds}")
         if args.seed_start < 0:
             raise SweepError(f"--seed-start: expected a seed >= 0, got {args.seed_start}")
+        if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout >= 0):
+            raise SweepError(f"--timeout: expected seconds >= 0 (0: no limit), got {args.timeout:g}")
         if args.address is not None and args.executor != "ray":
             raise SweepError("--address: only with --executor ray")
         points = grid_points(parse_grid(args.grid))
@@ -1055,6 +1078,7 @@ def command(args: argparse.Namespace) -> int:
                 progress=reporter.progress,
                 on_run=reporter.on_run,
                 plot_metrics=metrics,
+                timeout=args.timeout,
             )
         finally:
             reporter.close()
@@ -1069,13 +1093,15 @@ def command(args: argparse.Namespace) -> int:
         return 1
     for note in result.notes:
         print(f"hmas-mj: note: {note}", file=err)
-    failed = [r for r in result.runs if r.status == "failed"]
+    failed = [r for r in result.runs if r.status in ("failed", "timeout")]
     for r in failed:
-        print(f"hmas-mj: run {r.name} failed: {r.error} ({r.path / 'failed.json'})", file=err)
+        what = "timed out" if r.status == "timeout" else "failed"
+        print(f"hmas-mj: run {r.name} {what}: {r.error} ({r.path / 'failed.json'})", file=err)
     if not args.quiet:
+        timeouts = f"{result.n_timeout} timed out, " if result.n_timeout else ""
         print(
             f"sweep: {len(result.runs)} runs: {result.n_ok} ok ({result.n_skipped} already done), "
-            f"{result.n_failed} failed, {result.n_pending} not run, in {result.wall_time:.1f} s",
+            f"{result.n_failed} failed, {timeouts}{result.n_pending} not run, in {result.wall_time:.1f} s",
             file=err,
         )
         for name, path in result.paths.items():
@@ -1088,7 +1114,9 @@ def command(args: argparse.Namespace) -> int:
         )
         return 130
     if failed:
-        print(f"hmas-mj: {len(failed)} run(s) failed; rerun the same command to redo them", file=err)
+        print(
+            f"hmas-mj: {len(failed)} run(s) failed or timed out; rerun the same command to redo them", file=err
+        )
         return 1
     return 0
 

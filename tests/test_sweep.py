@@ -474,3 +474,72 @@ def test_a_campaign_sweep_writes_one_row_per_encounter_with_its_class(tmp_path: 
 
 def run_name(point: int, seed: int) -> str:
     return sweep.run_name(point, seed, 1)
+
+
+def test_a_run_past_its_time_limit_is_recorded_as_timeout_and_the_sweep_goes_on(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The second point asks for 400 s of simulation (about a minute here) under a 2 s limit.
+    out = tmp_path / "timeout"
+    long_point = "--grid=run.duration+run.eval_window=1.0:[0.0,1.0],400.0:[0.0,400.0]"
+    t0 = time.monotonic()
+    assert _cli([str(SCEN), "--out", str(out), long_point, "--workers=2", "--timeout=2", "--quiet"]) == 1
+    assert time.monotonic() - t0 < 60
+    assert "run p001_s00 timed out: time limit of 2 s reached at t = " in capsys.readouterr().err
+    rows = _csv_rows(out / "results.csv")
+    assert [r["status"] for r in rows] == ["ok", "timeout"]
+    stopped = json.loads((out / "runs" / "p001_s00" / "metrics.json").read_text())
+    assert stopped["stopped_by"] == "timeout" and not stopped["completed"] and 0 < stopped["sim_time"] < 400
+    assert [s["n_timeout"] for s in _csv_rows(out / "summary.csv")] == ["0", "1"]
+
+
+def _children(pid: int) -> list[int]:
+    """Pool workers whose parent is pid (from /proc; not multiprocessing's resource tracker)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            cmd = (stat.parent / "cmdline").read_bytes()
+            if b"spawn_main" in cmd and b"resource_tracker" not in cmd:
+                out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc (Linux)")
+def test_no_worker_outlives_a_killed_sweep_by_10_s(tmp_path: Path) -> None:
+    out = tmp_path / "kill9"
+    script = tmp_path / "sweep_script.py"
+    script.write_text(_KILLED_SCRIPT)
+    long = ["--set=run.duration=500.0", "--set=run.eval_window=[0.0,500.0]"]  # a minute or more a run
+    argv = [str(SCEN), "--out", str(out), *long, "--seeds=4", "--workers=2", "--quiet"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
+    proc = subprocess.Popen([sys.executable, str(script), *argv], env=env, start_new_session=True)
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 60
+        while len(workers) < 2:
+            assert time.monotonic() < deadline and proc.poll() is None, "the sweep started no workers"
+            time.sleep(0.1)
+            workers = _children(proc.pid)
+        time.sleep(2.0)  # the workers are simulating
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 10.0
+        while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [p for p in workers if _alive(p)], "a worker was still running 10 s after kill -9"
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass

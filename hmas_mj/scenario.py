@@ -676,6 +676,7 @@ _ENCOUNTERS = {
     "masks": _Field(_options_list(ENCOUNTER_MASKS), ("open", "closed")),
     "radius": _Field(_positive, 1.0),
     "min_closing_speed": _Field(_positive, 0.3),
+    "start_clearance": _Field(_nonneg, 1.0),
 }
 _OUTPUT = {
     "rrd": _Field(_boolean, True),
@@ -783,8 +784,9 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
     if "encounters" in raw:
         enc = _section(raw["encounters"], "encounters", _ENCOUNTERS)
         obstacles += _draw_encounters(
-            enc, run, leader, formation, agents, raw.get("privacy"), set(names) | {o.name for o in obstacles}
-        )
+            enc, run, leader, formation, controller, agents, raw.get("privacy"),
+            set(names) | {o.name for o in obstacles},
+        )  # fmt: skip
     obstacles = [_resolve_encounter(o, i, agents, leader, formation) for i, o in enumerate(obstacles)]
     observer = _section(raw.get("observer"), "observer", _OBSERVER)
     comms = _section(raw.get("comms"), "comms", _COMMS)
@@ -1054,6 +1056,7 @@ def _draw_encounters(
     run: dict[str, Any],
     leader: dict[str, Any],
     formation: dict[str, Any],
+    controller: dict[str, Any],
     agents: list[AgentConfig],
     privacy: Any,
     taken: set[str],
@@ -1062,7 +1065,11 @@ def _draw_encounters(
 
     Each obstacle draws its layer, a target agent in that layer, speed, heading angle, a miss distance of
     random sign and a time of closest approach; ``masks`` then moves that time into a periodic mask window
-    ("open") or the gap between two ("closed") of the scenario's privacy schedule (global clock).
+    ("open") or the gap between two ("closed") of the scenario's privacy schedule (global clock). A draw
+    that barely closes on the reference (``min_closing_speed``), or whose line would start within
+    radius + obstacle_margin + barrier_buffer + ``start_clearance`` of an agent of its layer (the scene
+    refuses obstacles starting inside an agent's barrier; the clearance covers the agent's own extent,
+    at most 0.62 m for the shipped models), is drawn again.
     """
     for key in ("count", "speed", "angle", "miss", "time"):
         lo, hi = enc[key]
@@ -1076,6 +1083,8 @@ def _draw_encounters(
     period = float(prv.get("period", _PRIVACY["period"].default))
     window = float(prv.get("window", _PRIVACY["window"].default))
     rng = np.random.default_rng(np.random.SeedSequence([run["seed"], 0x0E7C0]))
+    margins = controller["obstacle_margin"] + controller["barrier_buffer"]
+    clear = enc["radius"] + margins + enc["start_clearance"]  # [m] the least start distance to an agent
     out: list[ObstacleConfig] = []
     n_obs = int(rng.integers(enc["count"][0], enc["count"][1] + 1))
     for k in range(n_obs):
@@ -1085,7 +1094,8 @@ def _draw_encounters(
             raise ScenarioError(f"encounters.layers: no agent is in layer '{layer}'")
         target = pool[int(rng.integers(len(pool)))]
         radius = formation["radius"] if target.formation_radius is None else target.formation_radius
-        for _ in range(1000):  # redraw speed and heading until the obstacle closes on the reference
+        closing_ok = False
+        for _ in range(1000):  # redraw until the obstacle closes on the reference and starts clear
             speed = float(rng.uniform(*enc["speed"]))
             angle = float(rng.uniform(*enc["angle"]))
             miss = float(rng.uniform(*enc["miss"]) * rng.choice([-1.0, 1.0]))
@@ -1102,21 +1112,32 @@ def _draw_encounters(
                 leader["omega"], leader["initial_state"], formation["omega"], radius, target.phase, t
             )
             heading = v_ref / max(float(np.hypot(*v_ref)), 1e-9) @ _rotation(math.radians(angle)).T
-            if np.hypot(*(speed * heading - v_ref)) >= enc["min_closing_speed"]:
+            if np.hypot(*(speed * heading - v_ref)) < enc["min_closing_speed"]:
+                continue
+            closing_ok = True
+            motion = MotionConfig(
+                kind="encounter", target=target.name, speed=round(speed, 4), angle=round(angle, 3),
+                miss=round(miss, 4), time=round(t, 4),
+            )  # fmt: skip
+            candidate = ObstacleConfig(name="", layer=layer, radius=enc["radius"], motion=motion)
+            start = np.array(_resolve_encounter(candidate, k, agents, leader, formation).motion.start)
+            if min((math.dist(a.initial_position, start) for a in pool), default=math.inf) >= clear:
                 break
         else:
+            if not closing_ok:
+                raise ScenarioError(
+                    f"encounters.min_closing_speed: {enc['min_closing_speed']} m/s cannot be reached with "
+                    f"speeds {list(enc['speed'])} m/s against the agents' reference speeds"
+                )
             raise ScenarioError(
-                f"encounters.min_closing_speed: {enc['min_closing_speed']} m/s cannot be reached with "
-                f"speeds {list(enc['speed'])} m/s against the agents' reference speeds"
+                f"encounters: no draw of obstacle {k + 1} in 1000 starts {clear:g} m or more from every "
+                f"'{layer}' agent (encounters.radius + controller.obstacle_margin + barrier_buffer + "
+                f"encounters.start_clearance); lower start_clearance or widen encounters.time"
             )
         name = f"encounter{k + 1}"
         while name in taken:
             name += "_"
         taken.add(name)
-        motion = MotionConfig(
-            kind="encounter", target=target.name, speed=round(speed, 4), angle=round(angle, 3),
-            miss=round(miss, 4), time=round(t, 4),
-        )  # fmt: skip
         out.append(ObstacleConfig(name=name, layer=layer, radius=enc["radius"], motion=motion))
     return out
 

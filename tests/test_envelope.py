@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import ROOT, make_scenario, minimal_raw
+from conftest import ROOT, minimal_raw
 from hmas_mj.agents import make_groups
 from hmas_mj.dynamics import reference_track
 from hmas_mj.envelope import CAPABILITY_SHARE, TRACKING_MARGIN, assess, max_closing_speed
@@ -100,6 +100,22 @@ def test_random_encounters_are_seeded_and_within_their_ranges() -> None:
     # the drawn obstacles are ordinary obstacles: the resolved scenario has no [encounters] left
     sc = load_scenario(CAMPAIGN, ["run.seed=4"])
     assert "encounters" not in sc.to_dict() and parse_scenario(sc.to_dict()).obstacles == sc.obstacles
+
+
+def test_an_encounter_that_would_start_inside_an_agent_is_drawn_again() -> None:
+    # Seeds 233 and 436 first drew an obstacle starting 3.69 m and 3.37 m from uav5, inside their barrier
+    # (3.91 m): the scene refused the whole run. Now such a draw is redrawn (seeds 0-199 draw as before).
+    for seed in (233, 436):
+        sc = load_scenario(CAMPAIGN, [f"run.seed={seed}"])
+        build_scene(sc)  # no longer refused
+        c = sc.controller
+        clear = 1.0 + c.obstacle_margin + c.barrier_buffer + 1.0  # radius, margins, start_clearance
+        for o in sc.obstacles:
+            agents = [a for a in sc.agents if o.layer == "both" or (o.layer == "air") == (a.kind == "uav")]
+            assert min(math.dist(a.initial_position, o.motion.start) for a in agents) >= clear
+    # (a line starts at most ~5 m/s x 70 s from its closest approach: 1000 m more is never clear)
+    with pytest.raises(ScenarioError, match=r"no draw of obstacle 1 in 1000 starts 1003\.55 m or more"):
+        load_scenario(CAMPAIGN, ["encounters.start_clearance=1000.0"])
 
 
 def _assess(raw: dict):

@@ -492,7 +492,7 @@ def _study(args: argparse.Namespace) -> int:
 
 def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: bool = False) -> int:  # noqa: ANN001
     from hmas_mj.metrics import compute_metrics
-    from hmas_mj.outputs import check_out_dir, write_outputs
+    from hmas_mj.outputs import check_out_dir, stage_outputs
     from hmas_mj.runner import Simulation
 
     try:
@@ -520,18 +520,26 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: 
         bar.close()
     metrics = compute_metrics(result)
     times = {"simulation": result.wall_time}
-    paths = write_outputs(out_dir, result, metrics, times=times)
-    # Figures and video only for a run that was not stopped by the user (a video can take minutes).
-    if result.trajectory.steps and not result.interrupted:
-        try:
-            _figures_and_video(scenario, result, out_dir, paths, times, quiet, shadows)
-        except (HmasError, OSError, RuntimeError, ValueError) as e:
-            print(f"hmas-mj: error: figures or video: {e} (the run's files are written)", file=sys.stderr)
-            if result.completed:
-                return 1
-        except KeyboardInterrupt:
-            print("hmas-mj: figures or video interrupted (the run's files are written)", file=sys.stderr)
-            return 130
+    # Everything, figures and video included, goes into a staging folder that replaces DIR's content in
+    # one step at the end (outputs.StagedRun): a reader or a kill sees the previous run or this one.
+    staged = stage_outputs(out_dir, result, metrics, times=times)
+    stop: int | None = None
+    try:
+        # Figures and video only for a run that was not stopped by the user (a video can take minutes).
+        if result.trajectory.steps and not result.interrupted:
+            try:
+                folder, paths = staged.folder, staged.paths
+                _figures_and_video(scenario, result, folder, out_dir, paths, times, quiet, shadows)
+            except (HmasError, OSError, RuntimeError, ValueError) as e:
+                print(f"hmas-mj: error: figures or video: {e} (the run's files are written)", file=sys.stderr)
+                stop = 1 if result.completed else None
+            except KeyboardInterrupt:
+                print("hmas-mj: figures or video interrupted (the run's files are written)", file=sys.stderr)
+                stop = 130
+    finally:
+        paths = staged.commit()
+    if stop is not None:
+        return stop
     if not quiet:
         _summary(metrics, paths)
         print("wall time          " + ", ".join(f"{k} {v:.2f} s" for k, v in times.items()))
@@ -550,17 +558,18 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: 
     return 1
 
 
-def _figures_and_video(scenario, result, out_dir, paths, times, quiet, shadows) -> None:  # noqa: ANN001
-    """Write DIR/figures (``output.figures``) and DIR/video.mp4 (``output.video``) after a run."""
+def _figures_and_video(scenario, result, folder, out_dir, paths, times, quiet, shadows) -> None:  # noqa: ANN001
+    """Write ``figures/`` (``output.figures``) and ``video.mp4`` (``output.video``) of a run into the folder
+    holding its files (the staging folder); ``paths`` gets where they will be in ``out_dir``."""
     import time
 
     if scenario.output.figures:
         from hmas_mj.figures import write_figures
 
         t0 = time.perf_counter()
-        written = write_figures(out_dir)
+        written = write_figures(folder)
         if written:
-            paths["figures"] = written[0].parent
+            paths["figures"] = out_dir / "figures"
         times["figures"] = time.perf_counter() - t0
     if scenario.output.video:
         from hmas_mj.outputs import trajectory_arrays
@@ -572,7 +581,7 @@ def _figures_and_video(scenario, result, out_dir, paths, times, quiet, shadows) 
             info = render_arrays(
                 result.scene,
                 trajectory_arrays(result),
-                out_dir / "video.mp4",
+                folder / "video.mp4",
                 camera=o.camera,
                 size=o.video_size,
                 fps=o.fps,
@@ -584,7 +593,7 @@ def _figures_and_video(scenario, result, out_dir, paths, times, quiet, shadows) 
         finally:
             if frames is not None:
                 frames.close()
-        paths["video"] = info.path
+        paths["video"] = out_dir / "video.mp4"
         times["video"] = info.wall_time
 
 

@@ -1,15 +1,23 @@
-"""Run outputs: ``config.toml``, ``metrics.json``, ``trajectory.npz`` and ``run.rrd``, each atomically.
+"""Run outputs: ``config.toml``, ``metrics.json``, ``trajectory.npz`` and ``run.rrd``, one run per folder.
 
-Every file goes to a temporary name in the output folder first and is renamed into place, so a reader
-(or a crash) never sees half a file. See the README's "Outputs" section for every field and unit.
+A run's files (and its figures and video) are written into a staging folder and replace what the output
+folder held in one atomic exchange where the system has one (Linux, macOS; see :class:`StagedRun`), so a
+reader, or a crash at any moment, sees the previous run or the new one, never a mix. Every file inside the
+stage is itself written to a temporary name and renamed. See the README's "Outputs" section for every
+field and unit.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
+import signal
+import threading
 import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -96,7 +104,8 @@ def describe_run(out_dir: Path) -> str | None:
 
 def check_out_dir(out_dir: Path, overwrite: bool = False) -> None:
     """Make sure ``out_dir`` can take a run's files, before any simulation: not holding another run
-    (unless ``overwrite``), created (with its parents), and writable (a probe file written and removed).
+    (unless ``overwrite``), created (with its parents), and writable (a probe folder ``DIR/.partial/``
+    made and removed, so that not even a kill here leaves a stray file outside it).
     Raises :class:`~hmas_mj.errors.OutputError` saying why not."""
     if out_dir.exists() and not out_dir.is_dir():
         raise OutputError(f"--out {out_dir}: exists and is not a folder")
@@ -107,29 +116,214 @@ def check_out_dir(out_dir: Path, overwrite: bool = False) -> None:
         )
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
-        probe = out_dir / f".probe-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
+        probe = out_dir / PARTIAL
+        if probe.exists():
+            shutil.rmtree(probe)
+        probe.mkdir()
+        (probe / "probe").write_bytes(b"")
+        shutil.rmtree(probe)
     except OSError as e:
         raise OutputError(f"--out {out_dir}: cannot write there ({e.strerror or e})") from None
 
 
-def _commit(stage: Path, out_dir: Path, names: list[str]) -> None:
-    """Move a staged run into ``out_dir`` so that a reader never sees two runs: the old metrics.json goes
-    first (no complete run is visible), then every file of the old run the new one does not write, then
-    the new files, metrics.json last."""
-    (out_dir / "metrics.json").unlink(missing_ok=True)
-    for f in RUN_FILES:
-        if f not in names:
-            (out_dir / f).unlink(missing_ok=True)
-    for d in RUN_DIRS:  # figures of the old run: the new run's are drawn after this
-        if (out_dir / d).is_dir():
-            shutil.rmtree(out_dir / d)
-    for f in names:
-        if f != "metrics.json":
-            os.replace(stage / f, out_dir / f)
-    os.replace(stage / "metrics.json", out_dir / "metrics.json")
-    shutil.rmtree(stage, ignore_errors=True)
+# --------------------------------------------------------------------------------------------------
+# Replacing a run folder: one atomic exchange of two folders where the system has it.
+
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2  # linux/fs.h: renameat2 flag
+_RENAME_SWAP = 2  # macOS stdio.h: renamex_np flag
+
+
+def _exchange_call() -> Any:
+    """A function ``(a, b) -> None`` swapping two paths atomically, or None where libc has none."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+    except OSError:
+        return None
+
+    def check(rc: int, a: Path, b: Path) -> None:
+        if rc != 0:
+            err = ctypes.get_errno()
+            raise OSError(err, os.strerror(err), str(a), None, str(b))
+
+    if hasattr(libc, "renameat2"):  # Linux, glibc >= 2.28
+        f = libc.renameat2
+        f.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+        return lambda a, b: check(
+            f(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE), a, b
+        )
+    if hasattr(libc, "renamex_np"):  # macOS >= 10.12
+        g = libc.renamex_np
+        g.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint]
+        return lambda a, b: check(g(os.fsencode(a), os.fsencode(b), _RENAME_SWAP), a, b)
+    return None
+
+
+_EXCHANGE = _exchange_call()
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    return path == folder or folder in path.parents
+
+
+def _stage_for(out_dir: Path) -> tuple[Path, bool]:
+    """Where a run for ``out_dir`` is staged, and whether it can replace the folder in one exchange.
+
+    Atomic: ``.NAME.partial/`` beside the folder, when the system swaps two paths atomically, the folder is
+    no mount point, the parent is writable on the same file system, and this process does not work inside
+    the folder (its working directory would be swapped away). Otherwise ``DIR/.partial/``, moved in file by
+    file (metrics.json last).
+    """
+    real = out_dir.resolve()
+    inside = real / PARTIAL
+    try:
+        cwd = Path.cwd().resolve()
+    except OSError:  # the working directory was deleted
+        cwd = Path("/nonexistent")
+    if _EXCHANGE is None or os.path.ismount(real) or _inside(cwd, real):
+        return inside, False
+    beside = real.parent / f".{real.name}{PARTIAL}"
+    try:
+        if beside.exists():  # what a killed run left: a half-written run, or the run it replaced
+            shutil.rmtree(beside)
+        beside.mkdir()
+        if beside.stat().st_dev != real.stat().st_dev:
+            shutil.rmtree(beside)
+            return inside, False
+    except OSError:
+        return inside, False
+    shutil.rmtree(beside)
+    return beside, True
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold Ctrl-C and SIGTERM until the block is done, then deliver them (main thread only: elsewhere
+    Python runs no handlers, so there is nothing to hold)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    held = (signal.SIGINT, signal.SIGTERM)
+    old = {s: signal.signal(s, lambda n, _frame: got.append(n)) for s in held}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if got:
+            signal.raise_signal(got[0])
+
+
+def _link_tree(src: Path, dst: Path) -> None:
+    """Hard-link (files) or re-create (folders, symlinks) ``src`` at ``dst``: the user's own files in a run
+    folder come along with the exchange while the originals stay untouched until it has happened."""
+    if src.is_symlink():
+        os.symlink(os.readlink(src), dst)
+    elif src.is_dir():
+        shutil.copytree(src, dst, symlinks=True, copy_function=os.link)
+    else:
+        os.link(src, dst)
+
+
+@dataclass
+class StagedRun:
+    """A run's files written into a staging folder, not yet visible in ``out_dir`` (see :meth:`commit`).
+
+    More files may be added to ``folder`` before the commit (figures, the video): they arrive with the rest.
+    """
+
+    out_dir: Path
+    folder: Path
+    atomic: bool
+    paths: dict[str, Path] = field(default_factory=dict)  # name -> final path in out_dir
+
+    def commit(self) -> dict[str, Path]:
+        """Replace what ``out_dir`` holds with the staged run; returns the final paths.
+
+        Atomic case: the user's own files (anything but the run files, ``figures/`` and ``.partial/``) are
+        hard-linked into the stage, then one exchange swaps the two folders, so a reader, or a kill at any
+        moment, sees the previous run or the new one. Otherwise (or if the exchange is refused) the files
+        move in one by one after the old run's metrics.json and files are gone, metrics.json last: a kill
+        then can leave no metrics.json, never one beside another run's files. Ctrl-C and SIGTERM wait
+        until the commit is done.
+        """
+        with _signals_deferred():
+            if not (self.atomic and self._exchange()):
+                self._move_in()
+        return dict(self.paths)
+
+    def _exchange(self) -> bool:
+        real = self.out_dir.resolve()
+        try:
+            for entry in real.iterdir():
+                if entry.name in (*RUN_FILES, *RUN_DIRS, PARTIAL) or (self.folder / entry.name).exists():
+                    continue
+                _link_tree(entry, self.folder / entry.name)
+            _EXCHANGE(self.folder, real)
+        except OSError:
+            return False  # e.g. a file system without the exchange, or links: move in file by file
+        shutil.rmtree(self.folder, ignore_errors=True)  # now the previous run
+        return True
+
+    def _move_in(self) -> None:
+        out_dir, stage = self.out_dir, self.folder
+        names = [p.name for p in stage.iterdir() if p.name in (*RUN_FILES, *RUN_DIRS)]
+        (out_dir / "metrics.json").unlink(missing_ok=True)
+        for f in RUN_FILES:
+            if f not in names:
+                (out_dir / f).unlink(missing_ok=True)
+        for d in RUN_DIRS:
+            if (out_dir / d).is_dir():
+                shutil.rmtree(out_dir / d)
+        for f in names:
+            if f != "metrics.json":
+                os.replace(stage / f, out_dir / f)
+        if "metrics.json" in names:
+            os.replace(stage / "metrics.json", out_dir / "metrics.json")
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def stage_outputs(
+    out_dir: Path,
+    result: RunResult,
+    metrics: dict[str, Any],
+    trajectory: bool = True,
+    times: dict[str, float] | None = None,
+) -> StagedRun:
+    """Write the run files into a staging folder for ``out_dir`` (created if needed); see :class:`StagedRun`.
+
+    ``config.toml`` and ``metrics.json`` always; ``trajectory.npz`` unless ``trajectory`` is false (sweeps
+    keep only the metrics); ``run.rrd`` when the scenario's ``output.rrd`` is on (its wall time [s] goes
+    into ``times["recording"]`` when ``times`` is given, and into metrics.json).
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stage, atomic = _stage_for(out_dir)
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir()
+    staged = StagedRun(out_dir, stage, atomic)
+    names = {"config": "config.toml", "metrics": "metrics.json"}
+    write_text(stage / "config.toml", result.scene.scenario.to_toml())
+    arrays = trajectory_arrays(result)
+    if trajectory:
+        names["trajectory"] = "trajectory.npz"
+        _atomic(stage / "trajectory.npz", lambda f: np.savez(f, **arrays))
+    if result.scene.scenario.output.rrd:
+        from hmas_mj.recording import write_recording
+
+        names["recording"] = "run.rrd"
+        t0 = time.perf_counter()
+        write_recording(stage / "run.rrd", arrays, result.scene.scenario.run.name)
+        spent = time.perf_counter() - t0
+        metrics = {**metrics, "recording_wall_time": spent}
+        if times is not None:
+            times["recording"] = spent
+    write_text(stage / "metrics.json", json.dumps(_finite(metrics), indent=2, allow_nan=False) + "\n")
+    staged.paths = {k: out_dir / n for k, n in names.items()}
+    return staged
 
 
 def write_outputs(
@@ -139,38 +333,6 @@ def write_outputs(
     trajectory: bool = True,
     times: dict[str, float] | None = None,
 ) -> dict[str, Path]:
-    """Write the run files into ``out_dir`` (created if needed); returns their paths.
-
-    ``config.toml`` and ``metrics.json`` always; ``trajectory.npz`` unless ``trajectory`` is false (sweeps
-    keep only the metrics); ``run.rrd`` when the scenario's ``output.rrd`` is on (its wall time [s] goes
-    into ``times["recording"]`` when ``times`` is given, and into metrics.json). The files are staged in
-    ``DIR/.partial/`` and moved into place with ``metrics.json`` last, after the previous run's files
-    (and figures) are gone: ``metrics.json`` present means every other file is of the same run.
-    """
-    out_dir.mkdir(parents=True, exist_ok=True)
-    # Everything is written into DIR/.partial/ first (temporary files included) and moved into place
-    # at the end (see _commit): a run interrupted while writing leaves the previous run or nothing.
-    stage = out_dir / PARTIAL
-    if stage.exists():
-        shutil.rmtree(stage)
-    stage.mkdir()
-    staged = {"config": stage / "config.toml", "metrics": stage / "metrics.json"}
-    write_text(staged["config"], result.scene.scenario.to_toml())
-    arrays = trajectory_arrays(result)
-    if trajectory:
-        staged["trajectory"] = stage / "trajectory.npz"
-        _atomic(staged["trajectory"], lambda f: np.savez(f, **arrays))
-    if result.scene.scenario.output.rrd:
-        from hmas_mj.recording import write_recording
-
-        staged["recording"] = stage / "run.rrd"
-        t0 = time.perf_counter()
-        write_recording(staged["recording"], arrays, result.scene.scenario.run.name)
-        spent = time.perf_counter() - t0
-        metrics = {**metrics, "recording_wall_time": spent}
-        if times is not None:
-            times["recording"] = spent
-    write_text(staged["metrics"], json.dumps(_finite(metrics), indent=2, allow_nan=False) + "\n")
-    _commit(stage, out_dir, [p.name for p in staged.values()])
-    paths = {k: out_dir / p.name for k, p in staged.items()}
-    return paths
+    """:func:`stage_outputs` then :meth:`StagedRun.commit`: the run replaces what ``out_dir`` held (its
+    previous run's files and figures included) in one step; returns the files' paths."""
+    return stage_outputs(out_dir, result, metrics, trajectory, times).commit()

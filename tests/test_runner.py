@@ -334,19 +334,24 @@ def test_a_folder_holding_a_run_is_refused_unless_overwrite(
     assert np.load(out / "trajectory.npz")["time"].shape == (100,)
 
 
+@pytest.mark.parametrize("exchange", [True, False])
 def test_a_crash_while_writing_never_leaves_metrics_beside_another_runs_files(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, exchange: bool
 ) -> None:
-    # Fail the k-th rename of the commit, for every k: whenever metrics.json is there, every file is its
-    # run's.
+    # Fail the k-th rename, for every k: whenever metrics.json is there, every file is its run's. Without
+    # the folder exchange (a system or file system that lacks it) the commit moves files one by one.
     from hmas_mj import outputs
+
+    if not exchange:
+        monkeypatch.setattr(outputs, "_EXCHANGE", None)
 
     sc = load_scenario(PAPER, ["run.duration=1", "run.eval_window=[0.5,1.0]", "output.rrd=false"])
     old = Simulation(sc).run()
     sc2 = load_scenario(PAPER, ["run.duration=2", "run.eval_window=[0.5,2.0]", "output.rrd=false"])
     new = Simulation(sc2).run()
     real = os.replace
-    for k in range(4):
+    # renames: 3 staged files (config, trajectory, metrics), then, without the exchange, 3 moves into place
+    for k in range(3 if exchange else 6):
         out = tmp_path / f"k{k}"
         write_outputs(out, old, compute_metrics(old))
         calls = {"n": 0}

@@ -208,6 +208,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
     except ScenarioError as e:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 2
+    for note in scenario.notes:
+        print(f"hmas-mj: note: {note}", file=sys.stderr)
     if args.command == "validate":
         from hmas_mj.runner import Simulation
 

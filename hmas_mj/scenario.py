@@ -268,6 +268,8 @@ class Scenario:
     privacy: PrivacyConfig
     output: OutputConfig
     source: str = field(default="<memory>", compare=False)
+    # What loading decided on the user's behalf (e.g. an eval_window following a shortened run), to tell.
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     @property
     def agent_names(self) -> tuple[str, ...]:
@@ -281,6 +283,7 @@ class Scenario:
         """The fully resolved scenario as plain TOML-ready data (``None`` entries left out)."""
         data = dataclasses.asdict(self)
         data.pop("source")
+        data.pop("notes")
         for obs in data[
             "obstacles"
         ]:  # only the keys of the motion's kind (defaults of others would be unknown)
@@ -718,7 +721,32 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
     for item in overrides:
         apply_override(raw, item, source=str(path))
-    return parse_scenario(raw, source=str(path))
+    notes = _window_follows_duration(raw, overrides)
+    sc = parse_scenario(raw, source=str(path))
+    return dataclasses.replace(sc, notes=notes) if notes else sc
+
+
+def _window_follows_duration(raw: dict[str, Any], overrides: Sequence[str]) -> tuple[str, ...]:
+    """The rule for ``--set run.duration=D`` without ``--set run.eval_window``: a file's eval_window that
+    ends after D is dropped, so the default [min(25, D / 4), D] applies (returns the note saying so)."""
+    keys = {item.partition("=")[0].strip() for item in overrides}
+    run = raw.get("run")
+    if "run.duration" not in keys or "run.eval_window" in keys or not isinstance(run, dict):
+        return ()
+    window, d = run.get("eval_window"), run.get("duration")
+    numbers = isinstance(window, list) and len(window) == 2 and all(_is_real(x) for x in (*window, d))
+    if not numbers or not 0 < d < window[1] or not math.isfinite(d):
+        return ()  # nothing to follow, or left to validation to refuse
+    del run["eval_window"]
+    return (
+        f"run.eval_window {list(window)} of the file ends after run.duration = {d:g} s (--set); the window "
+        f"follows the default rule [min(25, duration / 4), duration] = [{min(25.0, 0.25 * d):g}, {d:g}] "
+        f"(--set run.eval_window=[T0,T1] to choose another)",
+    )
+
+
+def _is_real(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 def apply_override(raw: dict[str, Any], item: str, source: str = "--set") -> None:

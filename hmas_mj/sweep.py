@@ -824,7 +824,7 @@ def run_sweep(
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     _write_json(out_dir / "sweep.json", desc)
-    notes: list[str] = []
+    notes: list[str] = list(dict.fromkeys(n for spec in specs for n in spec.scenario.notes))
     records: list[RunRecord] = []
     todo: list[int] = []
     stale = 0

@@ -218,11 +218,23 @@ def test_tapped_agents_and_attackers_are_checked() -> None:
     assert parse_scenario(raw).privacy.tapped == ("ugv4",)  # the Table I agent, by default
 
 
-def test_a_shortened_run_says_which_eval_window_to_set() -> None:
-    with pytest.raises(ScenarioError, match=r"set --set run\.eval_window=\[5,20\] \(the default rule") as e:
-        load_scenario(PAPER, ["run.duration=20"])
-    hint = str(e.value).split("--set ")[1].split(" ")[0]
-    assert load_scenario(PAPER, ["run.duration=20", hint]).run.eval_window == (5.0, 20.0)  # the hint works
+def test_a_shortened_run_has_its_eval_window_follow_the_default_rule() -> None:
+    # --set run.duration=20 on a file whose window is [25, 100]: the README's example runs as printed
+    s = load_scenario(PAPER, ["run.duration=20"])
+    assert s.run.eval_window == (5.0, 20.0)
+    assert len(s.notes) == 1
+    assert "follows the default rule [min(25, duration / 4), duration] = [5, 20]" in s.notes[0]
+    assert "notes" not in s.to_dict()
+    assert load_scenario(PAPER, ["run.duration=60"]).run.eval_window == (15.0, 60.0)
+    # a window that still fits, or one given with the duration, is kept, without a note
+    assert load_scenario(PAPER, ["run.duration=100"]).notes == ()
+    kept = load_scenario(PAPER, ["run.duration=20", "run.eval_window=[2.0,20.0]"])
+    assert kept.run.eval_window == (2.0, 20.0) and kept.notes == ()
+    # a window that does not fit the file's own duration is still refused, with the window to set
+    raw = paper_raw()
+    raw["run"]["duration"] = 20.0
+    with pytest.raises(ScenarioError, match=r"set --set run\.eval_window=\[5,20\] \(the default rule"):
+        parse_scenario(raw)
 
 
 @pytest.mark.parametrize(

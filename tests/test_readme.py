@@ -1,0 +1,129 @@
+"""The README's commands run as printed: every ```bash block, line by line, from the repository's layout.
+
+A few are not run here, each for a stated reason: ``pip install`` (the CI installs the project exactly so
+before this suite runs), ``pytest`` (this suite), and the subcommands in :data:`PARSE_ONLY`, which take
+3-15 minutes each; those are parsed by the real command-line parser and the scenario files they name are
+validated. ``hmas-mj view --web`` is started, answered over HTTP, then stopped with Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+
+README = ROOT / "README.md"
+PARSE_ONLY = {
+    "reproduce": "reruns Tables I-III (about 10 minutes on 2 cores) and rewrites README.md",
+    "study": "each study takes 3-15 minutes on 2 cores",
+}
+NOT_HERE = {"pip": "the CI installs the project this way before the suite", "pytest": "this suite"}
+ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONPATH": str(ROOT)}
+
+
+def readme_commands(text: str) -> list[list[str]]:
+    """Every command of every ```bash block: comments dropped, continuations joined, `&&` chains split."""
+    out = []
+    for block in re.findall(r"```bash\n(.*?)```", text, re.S):
+        for line in block.replace("\\\n", " ").splitlines():
+            words = shlex.split(line, comments=True)
+            while words:
+                cut = words.index("&&") if "&&" in words else len(words)
+                out.append(words[:cut])
+                words = words[cut + 1 :]
+    return out
+
+
+def _hmas(argv: list[str]) -> list[str]:
+    return [sys.executable, "-m", "hmas_mj.cli", *argv]
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A folder laid out like the repository root for the commands' relative paths (outputs go here)."""
+    d = tmp_path_factory.mktemp("readme")
+    (d / "scenarios").symlink_to(ROOT / "scenarios")
+    (d / "README.md").write_text(README.read_text())
+    return d
+
+
+def test_the_readme_has_the_commands_this_test_expects() -> None:
+    cmds = readme_commands(README.read_text())
+    subcommands = {c[1] for c in cmds if c[0] == "hmas-mj"}
+    # every subcommand appears in a runnable block, so none is left untried
+    assert {"run", "validate", "render", "figures", "view", "sweep", "bench", "generate"} <= subcommands
+    assert ["pip", "install", "."] in cmds and ["pytest"] in cmds  # the two commands of the brief
+    assert all(c[0] in ("hmas-mj", *NOT_HERE) for c in cmds), [c for c in cmds if c[0] != "hmas-mj"]
+
+
+def test_every_readme_command_runs_as_printed(workdir: Path) -> None:
+    failures = []
+    for cmd in readme_commands(README.read_text()):
+        if cmd[0] != "hmas-mj" or cmd[1] in PARSE_ONLY or cmd[1] == "view":
+            continue
+        t0 = time.monotonic()
+        proc = subprocess.run(_hmas(cmd[1:]), cwd=workdir, env=ENV, capture_output=True, text=True)
+        took = time.monotonic() - t0
+        if proc.returncode != 0 or "Traceback" in proc.stderr:
+            what = f"{shlex.join(cmd)}: exit {proc.returncode} after {took:.0f} s"
+            failures.append(f"{what}\n{proc.stderr[-2000:]}")
+    assert not failures, "\n\n".join(failures)
+    assert (workdir / "runs" / "paper" / "metrics.json").is_file()  # the brief's main job, as printed
+
+
+def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
+    views = [c for c in readme_commands(README.read_text()) if c[:2] == ["hmas-mj", "view"]]
+    assert views
+    for cmd in views:
+        run_dir = workdir / cmd[2]
+        if not (run_dir / "run.rrd").is_file():  # made by the command block before it
+            subprocess.run(
+                _hmas(["run", "scenarios/paper_formation.toml", "--out", cmd[2], "--set", "run.duration=2",
+                       "--quiet"]),
+                cwd=workdir, env=ENV, check=True,
+            )  # fmt: skip
+        port = int(cmd[cmd.index("--port") + 1]) if "--port" in cmd else 9090
+        proc = subprocess.Popen(
+            _hmas(cmd[1:]), cwd=workdir, env=ENV, stderr=subprocess.PIPE, text=True, start_new_session=True
+        )
+        try:
+            status, deadline = None, time.monotonic() + 90
+            while status is None and time.monotonic() < deadline and proc.poll() is None:
+                try:
+                    with urllib.request.urlopen(f"http://127.0.0.1:{port}", timeout=2) as r:
+                        status = r.status
+                except OSError:
+                    time.sleep(0.5)
+            assert status == 200, f"{shlex.join(cmd)}: no web viewer on port {port}"
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(timeout=30)
+            err = proc.stderr.read()
+            assert f"http://127.0.0.1:{port}" in err and "Traceback" not in err
+        finally:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def test_long_readme_commands_parse_and_name_valid_scenarios(workdir: Path) -> None:
+    from hmas_mj.cli import _parser
+    from hmas_mj.scenario import load_scenario
+
+    long = [c for c in readme_commands(README.read_text()) if c[0] == "hmas-mj" and c[1] in PARSE_ONLY]
+    assert long
+    for cmd in long:
+        args = _parser().parse_args(cmd[1:])  # argparse exits (SystemExit) on a bad command line
+        scenario = getattr(args, "scenario", None)
+        if scenario is not None:
+            load_scenario(workdir / scenario, getattr(args, "overrides", []))

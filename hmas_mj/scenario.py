@@ -715,6 +715,11 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
         raise ScenarioError(f"{path}: scenario file not found") from None
     except OSError as e:
         raise ScenarioError(f"{path}: cannot read scenario file: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError(
+            f"{path}: not a text file in UTF-8 (byte {e.start}: {e.object[e.start:e.start + 1]!r}); "
+            f"a scenario is a TOML text file"
+        ) from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -1,0 +1,191 @@
+"""Fuzz campaign: every numeric scenario key at 0, -1, 1e300, 1e-300, nan and inf, and at the largest
+magnitude allowed (1e9), wrong types, and broken files. Each is run as a user would (``hmas-mj run``,
+in-process): none may end in a traceback, none may run longer than 30 s, and a refused one (exit 2)
+leaves nothing on disk.
+
+The keys come from the scenario schema itself (``hmas_mj.scenario``), so a key added later is fuzzed too.
+Runs are 3 s of simulation (as in the issue that found the hangs), without recording or figures: the
+failures looked for (overflow into the solver, a design without solution, a crash) show in the first steps.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+from hmas_mj import scenario as schema
+from hmas_mj.cli import main
+
+SCEN = ROOT / "scenarios"
+BASES = {  # which file exercises which sections
+    "paper_formation.toml": (
+        "run", "leader", "formation", "controller", "observer", "comms", "privacy", "agents",
+    ),  # fmt: skip
+    "obstacle_low_speed_crossing.toml": ("obstacles",),
+    "encounter_campaign.toml": ("encounters",),
+}
+SECTIONS = {
+    "run": schema._RUN,
+    "leader": schema._LEADER,
+    "formation": schema._FORMATION,
+    "controller": schema._CONTROLLER,
+    "observer": schema._OBSERVER,
+    "comms": schema._COMMS,
+    "privacy": schema._PRIVACY,
+    "encounters": schema._ENCOUNTERS,
+    "agents.0": schema._AGENT,
+    "agents.1": schema._AGENT,  # a UGV (initial_heading, drive)
+    "obstacles.0": schema._OBSTACLE,
+    "obstacles.0.motion": schema._MOTION["line"],
+}
+VALUES = ("0", "-1", "1e300", "1e-300", "nan", "inf", "1e9")
+WRONG_TYPES = ('"text"', "true", "[1, 2, 3]", "{ a = 1 }")
+SHORT = ["run.duration=3.0", "run.eval_window=[0.0,3.0]", "output.rrd=false", "output.figures=false"]
+LIMIT = 30.0  # [s] per run
+
+
+def _numeric_fields() -> list[tuple[str, str, int]]:
+    """(base file, dotted key, vector length or 0) for every numeric key the base files use."""
+    out = []
+    for base, sections in BASES.items():
+        for path, fields in SECTIONS.items():
+            if path.split(".")[0] not in sections:
+                continue
+            for key, f in fields.items():
+                if key in ("kind", "name"):  # strings that pick a table's shape
+                    continue
+                probe = _example(path, key)
+                if probe is None:
+                    probe = None if f.default is schema._REQUIRED else f.default
+                if isinstance(probe, (bool, str)) or probe is None or probe == ():
+                    continue
+                if isinstance(probe, tuple):
+                    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in probe):
+                        continue
+                    out.append((base, f"{path}.{key}", len(probe)))
+                elif isinstance(probe, (int, float)):
+                    out.append((base, f"{path}.{key}", 0))
+    return out
+
+
+def _example(path: str, key: str) -> object:
+    """A value of the right shape for keys without a default (required, or None by default)."""
+    vectors = {"initial_position": (0.0, 0.0), "initial_state": (0.0, 10.0, 0.7, 0.0), "start": (0.0, 0.0),
+               "velocity": (0.0, 0.0), "eval_window": (0.0, 3.0)}  # fmt: skip
+    scalars = {"radius": 1.0, "formation_radius": 3.5, "initial_heading": 0.0, "clf_rate": 1.0}
+    return vectors.get(key, scalars.get(key))
+
+
+def _mutations() -> list[tuple[str, list[str]]]:
+    out = []
+    for base, key, n in _numeric_fields():
+        for v in VALUES:
+            value = f"[{', '.join([v] * n)}]" if n else v
+            out.append((base, [f"{key}={value}"]))
+        if n:  # one bad item among good ones
+            out.append((base, [f"{key}=[{', '.join(['1.0'] * (n - 1) + ['nan'])}]"]))
+    for base, key, _ in _numeric_fields()[::4]:
+        for wrong in WRONG_TYPES:
+            out.append((base, [f"{key}={wrong}"]))
+    out += [
+        ("paper_formation.toml", ["agents.9.phase=0"]),
+        ("paper_formation.toml", ["run.nosuchkey=1"]),
+        ("paper_formation.toml", ["privacy.scheme=martian"]),
+        ("paper_formation.toml", ["graph.edges=[[\"leader\", \"nobody\"]]"]),
+        ("paper_formation.toml", ["=1"]),
+        ("paper_formation.toml", ["run"]),
+    ]
+    return out
+
+
+MUTATIONS = _mutations()
+
+
+class _OverranError(Exception):
+    pass
+
+
+def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, float]:
+    def overran(*_: object) -> None:
+        raise _OverranError()
+
+    old = signal.signal(signal.SIGALRM, overran)
+    signal.alarm(int(3 * LIMIT))  # a hang fails this run instead of the whole suite
+    t0 = time.perf_counter()
+    try:
+        rc = main(argv)
+    except _OverranError:
+        rc = -1
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    wall = time.perf_counter() - t0
+    return rc, capsys.readouterr().err, wall
+
+
+def test_the_campaign_is_as_large_as_promised() -> None:
+    assert len(MUTATIONS) >= 150, len(MUTATIONS)
+    keys = {m[1][0].partition("=")[0] for m in MUTATIONS}
+    for must in ("observer.gain", "controller.clf_rate", "privacy.amplitude", "formation.radius",
+                 "obstacles.0.radius", "controller.obstacle_margin", "controller.tilt_gains",
+                 "controller.weights", "encounters.speed", "obstacles.0.motion.velocity",
+                 "agents.1.initial_heading"):  # fmt: skip
+        assert must in keys, must
+
+
+def test_no_mutation_ends_in_a_traceback_or_runs_longer_than_30_s(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    problems = []
+    codes: dict[int, int] = {}
+    slowest = (0.0, "")
+    for k, (base, over) in enumerate(MUTATIONS):
+        out = tmp_path / f"m{k}"
+        sets = [x for o in [*SHORT, *over] for x in ("--set", o)]
+        argv = ["run", str(SCEN / base), "--out", str(out), "--quiet", *sets]
+        rc, err, wall = _run(argv, capsys)
+        codes[rc] = codes.get(rc, 0) + 1
+        what = f"{base} --set {over[0]}"
+        slowest = max(slowest, (wall, what))
+        if rc not in (0, 1, 2) or "Traceback" in err or wall > LIMIT:
+            problems.append(f"{what}: exit {rc} in {wall:.1f} s: {err.strip()[-300:]}")
+        elif rc == 2 and out.exists():
+            problems.append(f"{what}: refused (exit 2) but {out} was created")
+        elif rc == 2 and "error: " not in err:
+            problems.append(f"{what}: refused without an error message: {err!r}")
+    assert not problems, "\n".join(problems)
+    print(f"exit codes: {dict(sorted(codes.items()))}")
+    assert math.isfinite(slowest[0])
+    print(f"{len(MUTATIONS)} mutations; slowest {slowest[0]:.1f} s: {slowest[1]}")
+
+
+@pytest.mark.parametrize(
+    ("name", "content"),
+    [
+        ("binary.toml", bytes(range(256)) * 20),
+        ("truncated.toml", (SCEN / "paper_formation.toml").read_bytes()[:1234]),
+        ("empty.toml", b""),
+        ("latin1.toml", "[run]\nname = \"caf\xe9\"\n".encode("latin-1")),
+        ("nul.toml", b"[run]\x00duration = 1\n"),
+    ],
+)
+def test_broken_files_are_refused_naming_the_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, content: bytes
+) -> None:
+    path = tmp_path / name
+    path.write_bytes(content)
+    for cmd in (["validate", str(path)], ["run", str(path), "--out", str(tmp_path / "out")]):
+        rc, err, _ = _run(cmd, capsys)
+        assert rc == 2 and "Traceback" not in err and str(path) in err, err
+        assert not (tmp_path / "out").exists()
+
+
+def test_missing_and_folder_scenarios_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for path in (tmp_path / "none.toml", tmp_path):
+        rc, err, _ = _run(["validate", str(path)], capsys)
+        assert rc == 2 and "Traceback" not in err and str(path) in err, err

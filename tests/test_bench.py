@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from conftest import PAPER
-from hmas_mj.bench import bench, peak_rss_mib, report
+from hmas_mj.bench import bench, report
 from hmas_mj.cli import main
 
 SHORT = ["run.duration=0.5", "run.eval_window=[0.0,0.5]", "output.rrd=false"]
@@ -27,7 +27,25 @@ def test_phases_account_for_the_step_loop() -> None:
     assert r.recording_us > 0
     text = report(r)
     assert "full / bare" in text and "barrier_assembly" in text
-    assert peak_rss_mib() > 10
+
+
+def test_peak_rss_follows_an_allocation() -> None:
+    """After a fresh process writes 300 MiB the peak is at least that, and it is the kernel's own VmHWM
+    (/proc), in MiB."""
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, pathlib; from hmas_mj.bench import peak_rss_mib\n"
+        "a = peak_rss_mib(); x = np.ones(300 * 2**20 // 8); b = peak_rss_mib()\n"
+        "st = pathlib.Path('/proc/self/status')\n"
+        "hwm = [l for l in st.read_text().splitlines() if l.startswith('VmHWM')] if st.exists() else []\n"
+        "print(a, b, int(hwm[0].split()[1]) / 1024 if hwm else b)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    before, after, kernel = map(float, out.split())
+    assert after >= 300 and after >= before
+    assert after == pytest.approx(kernel, abs=2.0)
 
 
 def test_bench_command_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

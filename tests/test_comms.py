@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import inspect
 
 import numpy as np
 import pytest
 import scipy.linalg
 
 from conftest import PAPER, paper_raw
-from hmas_mj.comms import Channel, Eavesdropper, bump, periodic_bump
+from hmas_mj.comms import PAPER_SCALES, Channel, bump, periodic_bump
 from hmas_mj.dynamics import leader_matrices, transition
 from hmas_mj.runner import Simulation
 from hmas_mj.scenario import load_scenario, parse_scenario
@@ -156,13 +155,22 @@ def test_observer_error_stays_bounded_under_masks_and_loss() -> None:
     assert err[2000:].max() < 1.0  # masks of 0.87-1.2 m do not accumulate
 
 
-def test_the_eavesdropper_has_no_access_to_mask_parameters() -> None:
-    params = inspect.signature(Eavesdropper.__init__).parameters
-    assert list(params) == ["self", "sender"]
-    spy = Eavesdropper(4)
-    assert vars(spy) == {"sender": 4}
-    sent = np.arange(28.0).reshape(7, 4)
-    assert np.array_equal(spy.estimate(sent), sent[4])
+def test_what_the_eavesdropper_reads_is_the_private_value_plus_the_printed_mask() -> None:
+    """On ugv4's link, message - private value is exactly scale_4 mu b_P(t), with b_P the bump (6) of
+    sharpness r = sharpness L^2 on the windows [mP, mP + window] (written out here, not taken from comms)."""
+    over = ["privacy.scheme=periodic", "run.duration=12", "run.eval_window=[0.0,12.0]", "output.rrd=false"]
+    sc = load_scenario(PAPER.parent / "privacy_agent4.toml", over)
+    tr = Simulation(sc).run().trajectory.arrays()
+    t, p = tr["time"], sc.privacy
+    seen = tr["eavesdrop_message"] - tr["eavesdrop_private"]
+    local, L = np.mod(t, p.period), p.window
+    inside = (local > 0) & (local < L)
+    b = np.zeros_like(t)
+    b[inside] = np.exp(p.sharpness * L * L / ((0.0 - local[inside]) * (L - local[inside])))
+    mu = np.array([p.amplitude[0], p.amplitude[0], p.amplitude[1], p.amplitude[1]])
+    expected = PAPER_SCALES[4] * mu * b[:, None]
+    assert np.abs(expected).max() > 0.9  # the window's peak is in the run
+    assert np.allclose(seen, expected, rtol=0, atol=1e-12)
 
 
 def test_paper_table_i_is_reproduced() -> None:

@@ -82,13 +82,17 @@ def test_every_element_is_named(name: str) -> None:
             assert getattr(model, kind)(i).name, f"unnamed {kind} #{i}"
 
 
-def test_robot_files_compile_alone_with_their_keyframes() -> None:
+def test_robot_files_compile_alone_and_the_hover_keyframe_balances_gravity() -> None:
     for path in sorted(MODELS_DIR.glob("*.xml")):
-        model = mujoco.MjModel.from_xml_path(str(path))
-        data = mujoco.MjData(model)
-        for k in range(model.nkey):
-            mujoco.mj_resetDataKeyframe(model, data, k)
-            mujoco.mj_forward(model, data)
+        mujoco.MjModel.from_xml_path(str(path))  # every file compiles on its own
+    model = mujoco.MjModel.from_xml_path(str(MODELS_DIR / "uav.xml"))
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("hover").id)
+    mujoco.mj_forward(model, data)
+    weight = float(model.body_subtreemass[model.body("body").id] * np.linalg.norm(model.opt.gravity))
+    thrust = data.actuator_force[model.actuator("thrust").id]
+    assert thrust == pytest.approx(weight, rel=1e-4)  # the keyframe's thrust holds the UAV's weight
+    assert np.allclose(data.qacc, 0.0, atol=1e-9)  # level, no torque: nothing moves
 
 
 def test_scene_has_named_cameras_and_a_1080p_offscreen_buffer() -> None:

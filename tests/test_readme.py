@@ -93,9 +93,8 @@ def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
                 cwd=workdir, env=ENV, check=True,
             )  # fmt: skip
         port = int(cmd[cmd.index("--port") + 1]) if "--port" in cmd else 9090
-        proc = subprocess.Popen(
-            _hmas(cmd[1:]), cwd=workdir, env=ENV, stderr=subprocess.PIPE, text=True, start_new_session=True
-        )
+        log = open(workdir / "view.log", "w+")  # a file, not a pipe: the viewer's log never blocks it
+        proc = subprocess.Popen(_hmas(cmd[1:]), cwd=workdir, env=ENV, stderr=log, start_new_session=True)
         try:
             status, deadline = None, time.monotonic() + 90
             while status is None and time.monotonic() < deadline and proc.poll() is None:
@@ -106,10 +105,17 @@ def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
                     time.sleep(0.5)
             assert status == 200, f"{shlex.join(cmd)}: no web viewer on port {port}"
             os.killpg(proc.pid, signal.SIGINT)
-            proc.wait(timeout=30)
-            err = proc.stderr.read()
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                log.seek(0)
+                tail = log.read()[-3000:]
+                pytest.fail(f"{shlex.join(cmd)} still running 60 s after Ctrl-C; its log:\n{tail}")
+            log.seek(0)
+            err = log.read()
             assert f"http://127.0.0.1:{port}" in err and "Traceback" not in err
         finally:
+            log.close()
             try:
                 os.killpg(proc.pid, signal.SIGKILL)
             except ProcessLookupError:

@@ -47,7 +47,7 @@ def test_run_writes_a_recording_rerun_verifies(tmp_path: Path) -> None:
     text = listing.stdout + listing.stderr
     for entity in (
         "/world/agents/uav1",
-        "/world/obstacles" if False else "/world/leader",
+        "/world/leader",
         "/metrics/formation_error/ugv4",
         "/inputs/ugv2/limit",
         "/privacy/attacker_error",
@@ -63,6 +63,18 @@ def test_run_writes_a_recording_rerun_verifies(tmp_path: Path) -> None:
         assert any(f" - {static} -" in ln and "with 1 rows" in ln for ln in text.splitlines()), static
     assert "GraphEdges:edges" in text and "Ellipsoids3D:half_sizes" in text
     assert not list(out.glob(".*.tmp"))
+
+
+def test_obstacles_are_recorded_with_one_row_per_step(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    crossing = ROOT / "scenarios" / "obstacle_low_speed_crossing.toml"
+    short = ["--set", "run.duration=1", "--set", "run.eval_window=[0.0,1.0]", "--set", "output.figures=false"]
+    assert main(["run", str(crossing), "--out", str(out), "--quiet", *short]) == 0
+    listing = subprocess.run(
+        [_rerun(), "rrd", "print", str(out / "run.rrd")], capture_output=True, text=True, timeout=120
+    )
+    lines = [ln for ln in (listing.stdout + listing.stderr).splitlines() if "/world/obstacles/intruder" in ln]
+    assert any("with 100 rows" in ln for ln in lines), lines
 
 
 def test_recording_can_be_switched_off(tmp_path: Path) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import pytest
@@ -105,7 +106,9 @@ def test_reproduce_command_runs_real_scenarios(tmp_path: Path, capsys: pytest.Ca
     md = (out / "tables.md").read_text()
     assert "Table I:" in md and "Table III:" in md and "Table II:" not in md
     gain = next(r for r in rows if r["metric"] == "privacy gain")
-    assert float(gain["measured"]) > 1 and float(gain["paper"]) == 3.52
+    (run_metrics,) = (out / "runs" / "table1" / "runs").glob("*/metrics.json")
+    measured = json.loads(run_metrics.read_text())["privacy"]["against_private"]["privacy_gain"]
+    assert float(gain["measured"]) == pytest.approx(measured, rel=1e-12)  # the table is the run's figure
     err = capsys.readouterr().err
     assert "table3_high_speed_headon: 2 runs (0 already done)" in err
     assert (out / "runs" / "table1" / "results.csv").is_file()

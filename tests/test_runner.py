@@ -42,15 +42,27 @@ def test_paper_formation_converges_under_0p3_m(run: str, request: pytest.Fixture
     assert m["completed"] is True and m["steps"] == 10000 and m["sim_time"] == pytest.approx(100.0)
     assert m["formation_rmse"] < 0.3
     assert m["safety_violations"] == 0
-    # max_input is the controller's output before clipping, so this holds only if the controller
-    # itself respects the applied bound (the nominal tracker is not asked to: it may be clipped).
+    # max_input is the controller's output before clipping, so this holds only if the controller itself
+    # respects the applied bound: the QP does; the plain tracker asks a UGV for more (4.46 > 2.70 m/s^2 on
+    # ugv2 here) and is clipped, which shows the check can fail.
+    limits = m["effective_input_limit"]
+    within = [m["max_input"][n] <= limits[n] * (1 + 1e-6) for n in m["max_input"]]
     if run == "paper_run":
-        limits = m["effective_input_limit"]
-        assert all(m["max_input"][n] <= limits[n] * (1 + 1e-6) for n in m["max_input"])
+        assert all(within) and m["input_clipped_steps_total"] == 0
+    else:
+        assert not all(within) and m["input_clipped_steps_total"] > 0
     # Converging: the error shrinks from the start to 25 s to the end.
     tr = np.load(paper_run / "trajectory.npz")
     err = np.linalg.norm(tr["positions"][:, :, :2] - tr["references"], axis=2)
     assert err[0].max() > 1.0 > err[2500].max() >= err[-1].max()
+
+
+def test_uavs_fly_at_the_scenarios_altitude() -> None:
+    # The altitude is where the scene attaches each UAV (it has no z joint): another value must move them.
+    over = ["run.duration=0.5", "run.eval_window=[0.0,0.5]", "formation.uav_altitude=12.5"]
+    sc = load_scenario(PAPER, over)
+    pos = Simulation(sc).run().trajectory.arrays()["positions"]
+    assert pos[:, 0::2, 2] == pytest.approx(12.5) and np.all(pos[:, 1::2, 2] < 0.2)
 
 
 def test_outputs_follow_the_contract(paper_run: Path) -> None:
@@ -70,7 +82,7 @@ def test_outputs_follow_the_contract(paper_run: Path) -> None:
         assert tr[key].shape == shape, key
     assert list(tr["agent_names"]) == ["uav1", "ugv2", "uav3", "ugv4", "uav5", "ugv6"]
     assert list(tr["agent_kinds"]) == ["uav", "ugv"] * 3
-    assert tr["positions"][:, 0::2, 2] == pytest.approx(20.0)  # UAVs at the altitude
+    assert tr["positions"][:, 0::2, 2] == pytest.approx(20.0)  # UAVs at formation.uav_altitude
     assert np.all(tr["positions"][:, 1::2, 2] < 0.2)  # UGV look-ahead points near the floor
     m = json.loads((paper_run / "metrics.json").read_text())
     for key in (

@@ -1,9 +1,80 @@
-"""hmas-mj: a MuJoCo testbed for secure, collision-free time-varying formation control of UAV/UGV teams."""
+"""hmas-mj: a MuJoCo testbed for secure, collision-free time-varying formation control of UAV/UGV teams.
 
+The public API (imported on first use, so ``import hmas_mj`` stays light)::
+
+    import hmas_mj
+    sc = hmas_mj.load_scenario("scenarios/paper_formation.toml", ["run.duration=20"])  # or parse_scenario(d)
+    sim = hmas_mj.Simulation(sc)             # scene, design, observer, channel, controller
+    sim.add_hook("after_control", fn)        # fn(sim, snap) around any phase (Simulation.HOOKS)
+    result = sim.run()                       # or sim.step() k times; result.trajectory.arrays()
+    metrics = hmas_mj.compute_metrics(result)
+    hmas_mj.write_outputs(Path("runs/api"), result, metrics)   # config.toml, metrics.json, ...
+
+A plug-in controller is any class built as ``Name(scenario, scene, groups)`` with the :class:`Controller`
+protocol's ``compute``; name it in a scenario as ``controller.kind = "package.module:Name"``
+(``examples/centralised_barrier.py``).
+"""
+
+from __future__ import annotations
+
+import importlib
 import os
+from typing import TYPE_CHECKING, Any
 
 # MuJoCo and dm_control pick their GL backend at import time; offscreen EGL works without a display (and
 # on GPUs). A backend the user chose is kept.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 __version__ = "0.1.0"
+
+# name -> the module that defines it
+_API = {
+    "load_scenario": "hmas_mj.scenario",
+    "parse_scenario": "hmas_mj.scenario",
+    "Scenario": "hmas_mj.scenario",
+    "Simulation": "hmas_mj.runner",
+    "RunResult": "hmas_mj.runner",
+    "StepSnapshot": "hmas_mj.runner",
+    "Trajectory": "hmas_mj.runner",
+    "compute_metrics": "hmas_mj.metrics",
+    "write_outputs": "hmas_mj.outputs",
+    "Controller": "hmas_mj.controller",
+    "ControlRecord": "hmas_mj.controller",
+    "Sensing": "hmas_mj.controller",
+    "HmasError": "hmas_mj.errors",
+    "ScenarioError": "hmas_mj.errors",
+}
+__all__ = [
+    "ControlRecord",
+    "Controller",
+    "HmasError",
+    "RunResult",
+    "Scenario",
+    "ScenarioError",
+    "Sensing",
+    "Simulation",
+    "StepSnapshot",
+    "Trajectory",
+    "compute_metrics",
+    "load_scenario",
+    "parse_scenario",
+    "write_outputs",
+]
+
+if TYPE_CHECKING:
+    from hmas_mj.controller import Controller, ControlRecord, Sensing
+    from hmas_mj.errors import HmasError, ScenarioError
+    from hmas_mj.metrics import compute_metrics
+    from hmas_mj.outputs import write_outputs
+    from hmas_mj.runner import RunResult, Simulation, StepSnapshot, Trajectory
+    from hmas_mj.scenario import Scenario, load_scenario, parse_scenario
+
+
+def __getattr__(name: str) -> Any:
+    if name in _API:
+        return getattr(importlib.import_module(_API[name]), name)
+    raise AttributeError(f"module 'hmas_mj' has no attribute '{name}'")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_API])

@@ -44,6 +44,7 @@ offset only steers; safety still comes from the barriers.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -62,7 +63,7 @@ from hmas_mj.barriers import (
     ugv_rows,
 )
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
-from hmas_mj.errors import DesignError, NonFiniteError
+from hmas_mj.errors import DesignError, NonFiniteError, ScenarioError
 from hmas_mj.neighbours import NeighbourRows
 from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpLayout, QpResult, reference_is_optimal
 from hmas_mj.scenario import Scenario
@@ -649,11 +650,59 @@ class QpController:
         return u, rec
 
 
-def make_controller(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]):  # noqa: ANN201
-    """The controller named by ``controller.kind``."""
-    if scenario.controller.kind == "nominal":
+class Controller(Protocol):
+    """What the run loop asks of a controller (the built-in ones, or a plug-in named by its import path in
+    ``controller.kind = "package.module:Name"``).
+
+    It is built once per run as ``Name(scenario, scene, groups)`` and asked every control step for every
+    agent's input. ``compute`` gets the step's :class:`Sensing` (positions, velocities, tilts, obstacle
+    motion, drive rows), the estimated reference state zeta^ = (eta^_i, f_i) per agent (N, 6) and the
+    observer's correction eps (N, 6); it returns the (N, 2) inputs in each platform's units (a UAV's
+    normalised torques, a UGV's point acceleration [m/s^2]; the platforms clip them to their limits) and
+    a :class:`ControlRecord` (:meth:`ControlRecord.start` gives one for a controller without a QP).
+    """
+
+    def compute(
+        self, sense: Sensing, zeta_hat: np.ndarray, eps: np.ndarray
+    ) -> tuple[np.ndarray, ControlRecord]: ...
+
+
+def make_controller(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Controller:
+    """The controller named by ``controller.kind``: ``qp``, ``nominal`` or a plug-in's import path."""
+    kind = scenario.controller.kind
+    if kind == "nominal":
         return NominalController(scenario, scene, groups)
-    return QpController(scenario, scene, groups)
+    if kind == "qp":
+        return QpController(scenario, scene, groups)
+    cls = load_plugin(kind, "controller.kind", scenario.source)
+    ctrl = cls(scenario, scene, groups)
+    if not callable(getattr(ctrl, "compute", None)):
+        raise ScenarioError(
+            f"{scenario.source}: controller.kind: {kind} has no compute(sense, zeta_hat, eps)"
+        )
+    return ctrl
+
+
+def load_plugin(path: str, key: str, source: str) -> Any:
+    """The object at ``package.module:Name`` (installed, on PYTHONPATH, or under the current directory); a
+    ScenarioError naming ``key`` if it cannot be imported."""
+    import importlib
+    import os
+    import sys
+
+    module, _, name = path.partition(":")
+    here = os.getcwd()
+    if here not in sys.path:  # as `python -m` does: a plug-in beside the scenarios needs no install
+        sys.path.append(here)
+    try:
+        obj = getattr(importlib.import_module(module), name)
+    except ImportError as e:
+        raise ScenarioError(f"{source}: {key}: cannot import '{module}' ({e})") from None
+    except AttributeError:
+        raise ScenarioError(f"{source}: {key}: module '{module}' has no '{name}'") from None
+    if not callable(obj):
+        raise ScenarioError(f"{source}: {key}: '{path}' is not a class or function")
+    return obj
 
 
 __all__ = [
@@ -661,9 +710,11 @@ __all__ = [
     "QP_FALLBACK",
     "QP_SOLVED",
     "ControlRecord",
+    "Controller",
     "NominalController",
     "NominalTracker",
     "QpController",
     "Sensing",
+    "load_plugin",
     "make_controller",
 ]

@@ -218,6 +218,7 @@ class Simulation:
         )
         self.k = 0
         self._phases = tuple(getattr(self, f"_{name}") for name in self.PHASES)
+        self._hooks: dict[str, list[Callable[[Simulation, StepSnapshot], None]]] = {}
         self.phase_times: np.ndarray | None = None
         self._obstacles = np.zeros((len(scenario.obstacles), 5, 2))
         self._move_obstacles(0.0)
@@ -364,6 +365,22 @@ class Simulation:
         }
 
     PHASES = ("read_state", "comms", "observe", "control", "actuate", "physics", "record")
+    HOOKS = tuple(f"{when}_{name}" for name in PHASES for when in ("before", "after"))
+
+    def add_hook(self, name: str, fn: Callable[[Simulation, StepSnapshot], None]) -> None:
+        """Call ``fn(sim, snap)`` before or after a phase of every step (``"after_control"``, ...).
+
+        ``snap`` is the step's :class:`StepSnapshot` (time ``t`` [s], step ``k``, and what the phases so
+        far have put on it: ``positions``, ``estimates``, ``u``, ``u_qp``, ``control``, ...); a hook may
+        read anything and log it, and whatever it changes on ``snap`` or ``sim`` the next phases see.
+        Hooks of one name run in the order they were added.
+
+        Raises:
+            ValueError: ``name`` is not one of :attr:`HOOKS`.
+        """
+        if name not in self.HOOKS:
+            raise ValueError(f"unknown hook '{name}'; hooks are {', '.join(self.HOOKS)}")
+        self._hooks.setdefault(name, []).append(fn)
 
     def enable_phase_timing(self) -> np.ndarray:
         """Accumulate wall time [s] per phase (in ``PHASES`` order) into the returned array, from now on."""
@@ -371,9 +388,17 @@ class Simulation:
         return self.phase_times
 
     def step(self) -> None:
-        """Advance one control step through every phase."""
+        """Advance one control step through every phase (and the hooks around them, if any)."""
         snap = StepSnapshot(k=self.k, t=self.k * self.dt, eta=self.eta, f=self.f)
-        if self.phase_times is None:
+        if self._hooks:
+            hooks = self._hooks
+            for name, phase in zip(self.PHASES, self._phases, strict=True):
+                for fn in hooks.get(f"before_{name}", ()):
+                    fn(self, snap)
+                phase(snap)
+                for fn in hooks.get(f"after_{name}", ()):
+                    fn(self, snap)
+        elif self.phase_times is None:
             for phase in self._phases:
                 phase(snap)
         else:

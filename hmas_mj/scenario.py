@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -433,6 +434,24 @@ def _name_list(v: Any) -> tuple[str, ...]:
     return out
 
 
+_IMPORT_PATH = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*$")
+
+
+def _builtin_or_import(options: Sequence[str]) -> Check:
+    """A built-in name, or a plug-in's import path ``package.module:Name`` (imported when the run is
+    built)."""
+
+    def check(v: Any) -> str:
+        if v in options or (isinstance(v, str) and _IMPORT_PATH.match(v)):
+            return v
+        raise _CheckError(
+            f"expected one of {', '.join(repr(o) for o in options)} or an import path "
+            f"'package.module:Name', got {_show(v)}"
+        )
+
+    return check
+
+
 def _one_of(options: Sequence[str]) -> Check:
     def check(v: Any) -> str:
         if v not in options:
@@ -596,7 +615,7 @@ _MOTION: dict[str, dict[str, _Field]] = {
     },
 }
 _CONTROLLER = {
-    "kind": _Field(_one_of(CONTROLLER_KINDS), "qp"),
+    "kind": _Field(_builtin_or_import(CONTROLLER_KINDS), "qp"),
     "lqr_state_weight": _Field(_positive, 1.0),
     "lqr_input_weight": _Field(_positive, 40.0),
     "objective": _Field(_one_of(OBJECTIVES), "filter"),

@@ -1,6 +1,7 @@
 """The README's commands run as printed: every ```bash block, line by line, from the repository's layout.
 
-A few are not run here, each for a stated reason: ``pip install`` (the CI installs the project exactly so
+Every ```python block runs too, in the same folder after the commands. A few commands are not run here,
+each for a stated reason: ``pip install`` (the CI installs the project exactly so
 before this suite runs), ``pytest`` (this suite), and the subcommands in :data:`PARSE_ONLY`, which take
 3-15 minutes each; those are parsed by the real command-line parser and the scenario files they name are
 validated. ``hmas-mj view --web`` is started, answered over HTTP, then stopped with Ctrl-C.
@@ -20,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, default_sigint
 
 README = ROOT / "README.md"
 PARSE_ONLY = {
@@ -81,6 +82,18 @@ def test_every_readme_command_runs_as_printed(workdir: Path) -> None:
     assert (workdir / "runs" / "paper" / "metrics.json").is_file()  # the brief's main job, as printed
 
 
+def test_every_readme_python_block_runs(workdir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """After the commands (the last block reads the main job's runs/paper), in the same folder."""
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+    assert blocks, "the README has no Python example"
+    if not (workdir / "examples").exists():
+        (workdir / "examples").symlink_to(ROOT / "examples")
+    monkeypatch.chdir(workdir)
+    for code in blocks:
+        exec(compile(code, "README.md", "exec"), {"__name__": "readme"})  # noqa: S102 - our own README
+    assert (workdir / "runs" / "api" / "metrics.json").is_file()
+
+
 def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
     views = [c for c in readme_commands(README.read_text()) if c[:2] == ["hmas-mj", "view"]]
     assert views
@@ -94,7 +107,10 @@ def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
             )  # fmt: skip
         port = int(cmd[cmd.index("--port") + 1]) if "--port" in cmd else 9090
         log = open(workdir / "view.log", "w+")  # a file, not a pipe: the viewer's log never blocks it
-        proc = subprocess.Popen(_hmas(cmd[1:]), cwd=workdir, env=ENV, stderr=log, start_new_session=True)
+        proc = subprocess.Popen(  # SIGINT as in a terminal, even where the suite started with it ignored
+            _hmas(cmd[1:]), cwd=workdir, env=ENV, stderr=log, start_new_session=True,
+            preexec_fn=default_sigint,
+        )  # fmt: skip
         try:
             status, deadline = None, time.monotonic() + 90
             while status is None and time.monotonic() < deadline and proc.poll() is None:

@@ -1,0 +1,62 @@
+"""Record the golden trajectory hashes of every shipped scenario: ``python tests/golden/record.py``.
+
+The test ``tests/test_golden.py`` reruns each scenario (shortened as listed in ``RUNS``) and compares the
+SHA-256 of every deterministic trajectory array with the file this writes. Rerecord only for a change
+that is meant to alter the simulation, and say so in the commit: a refactor must leave them bit-identical.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+FILE = Path(__file__).with_name("trajectories.json")
+# Scenario -> the overrides of its golden run (long enough to reach what the scenario is for, short
+# enough for the suite: about a minute in all on 2 cores).
+RUNS = {
+    "paper_formation.toml": ["run.duration=20"],
+    "privacy_agent4.toml": ["run.duration=20"],
+    "obstacle_low_speed_crossing.toml": ["run.duration=60"],
+    "obstacle_medium_speed_cutin.toml": ["run.duration=60"],
+    "obstacle_high_speed_headon.toml": ["run.duration=60"],
+    "encounter_campaign.toml": ["run.duration=60", "run.seed=3"],
+    "swarm_16.toml": ["run.duration=20"],
+    "swarm_64.toml": ["run.duration=10"],
+    "swarm_256.toml": ["run.duration=2"],
+}
+# Wall-clock figures, not simulation: left out.
+TIMING = {"qp_solve_time_us", "controller_time_us"}
+
+
+def digests(name: str) -> dict[str, str]:
+    """SHA-256 of each deterministic trajectory array of one golden run (dtype and shape included)."""
+    sys.path.insert(0, str(ROOT))
+    from hmas_mj.runner import Simulation
+    from hmas_mj.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / name, [*RUNS[name], "output.rrd=false"])
+    arrays = Simulation(sc).run().trajectory.arrays()
+    out = {}
+    for key in sorted(arrays):
+        if key in TIMING:
+            continue
+        a = np.ascontiguousarray(arrays[key])
+        h = hashlib.sha256(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+        out[key] = h.hexdigest()
+    return out
+
+
+def main() -> None:
+    data = {name: {"overrides": RUNS[name], "sha256": digests(name)} for name in RUNS}
+    FILE.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {FILE}")
+
+
+if __name__ == "__main__":
+    main()

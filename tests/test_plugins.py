@@ -1,0 +1,90 @@
+"""The public API, run-loop hooks and plug-in controllers (examples/ run as a user would run them)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import hmas_mj
+from conftest import PAPER, ROOT
+from hmas_mj.errors import ScenarioError
+
+SHORT = ["run.duration=2", "run.eval_window=[0.5,2.0]", "output.rrd=false"]
+PLUGIN = "controller.kind=examples.centralised_barrier:CentralisedBarrier"
+CROSSING = ROOT / "scenarios" / "obstacle_low_speed_crossing.toml"
+
+
+def test_hooks_run_around_their_phase_in_order_and_unknown_names_are_refused() -> None:
+    sim = hmas_mj.Simulation(hmas_mj.load_scenario(PAPER, SHORT))
+    seen: list[tuple[str, int]] = []
+    sim.add_hook("before_control", lambda s, snap: seen.append(("before", snap.k)))
+    sim.add_hook("after_control", lambda s, snap: seen.append(("after", snap.k)))
+    sim.add_hook("after_control", lambda s, snap: seen.append(("second", snap.k)))
+    for _ in range(3):
+        sim.step()
+    assert seen == [(w, k) for k in range(3) for w in ("before", "after", "second")]
+    with pytest.raises(ValueError, match="unknown hook 'after_controll'; hooks are before_read_state, "):
+        sim.add_hook("after_controll", print)
+
+
+def test_a_read_only_hook_leaves_the_run_bit_identical() -> None:
+    plain = hmas_mj.Simulation(hmas_mj.load_scenario(PAPER, SHORT)).run().trajectory.arrays()
+    sim = hmas_mj.Simulation(hmas_mj.load_scenario(PAPER, SHORT))
+    inputs: list[np.ndarray] = []
+    sim.add_hook("after_control", lambda s, snap: inputs.append(snap.u_qp.copy()))
+    hooked = sim.run().trajectory.arrays()
+    for key in ("positions", "inputs", "u_qp", "estimates"):
+        assert np.array_equal(plain[key], hooked[key]), key
+    assert np.array_equal(np.array(inputs), hooked["u_qp"])  # the hook saw what was recorded
+
+
+def test_the_hook_example_logs_what_the_trajectory_confirms() -> None:
+    out = subprocess.run(
+        [sys.executable, "examples/log_separation.py"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout
+    logged = float(out.split("closest UGV pair: ")[1].split(" m")[0])
+    sc = hmas_mj.load_scenario(PAPER, ["run.duration=20"])
+    p = hmas_mj.Simulation(sc).run().trajectory.arrays()["positions"][:, 1::2, :2]  # ugv2, ugv4, ugv6
+    gaps = [np.linalg.norm(p[:, i] - p[:, j], axis=1) for i in range(3) for j in range(i + 1, 3)]
+    assert logged == pytest.approx(float(np.min(gaps)), abs=5e-4)  # printed with 3 decimals
+
+
+def test_the_plugin_controller_keeps_the_ugvs_clear_where_the_plain_tracker_collides(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The crossing obstacle passes through the ground layer: the centralised barrier keeps both UGVs it
+    meets outside their required distance; the tracker alone drives them 3 m inside (the UAVs, which the
+    example leaves to the tracker, are not judged)."""
+    monkeypatch.chdir(ROOT)  # plug-ins are searched under the current directory too
+    over = ["run.duration=70", "run.eval_window=[17.5,70.0]", "output.rrd=false"]
+    margins = {}
+    for kind in (PLUGIN, "controller.kind=nominal"):
+        sc = hmas_mj.load_scenario(CROSSING, [*over, kind])
+        result = hmas_mj.Simulation(sc).run()
+        tr = result.trajectory.arrays()
+        ugv = [i for i, a in enumerate(sc.agents) if a.kind == "ugv"]
+        d = np.linalg.norm(tr["positions"][:, ugv, :2] - tr["obstacle_positions"][:, None, 0, :2], axis=2)
+        margins[kind] = (d - result.scene.obstacle_safe_distances[ugv, 0]).min()
+    assert margins[PLUGIN] > -0.01  # the discrete-time tolerance of the shipped controller's tests
+    assert margins["controller.kind=nominal"] < -1.0
+
+
+def test_the_plugin_runs_through_the_command_line_and_bad_paths_name_the_key(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hmas_mj.cli import main
+
+    monkeypatch.chdir(ROOT)
+    assert main(["validate", str(PAPER), "--set", PLUGIN]) == 0  # builds it and takes the first step
+    for kind, message in [
+        ("nosuchpackage.ctrl:Mine", "controller.kind: cannot import 'nosuchpackage.ctrl'"),
+        ("hmas_mj.controller:Nope", "controller.kind: module 'hmas_mj.controller' has no 'Nope'"),
+        ("hmas_mj.controller:QP_SOLVED", "controller.kind: 'hmas_mj.controller:QP_SOLVED' is not a class"),
+    ]:
+        assert main(["validate", str(PAPER), "--set", f"controller.kind={kind}"]) == 2
+        assert message in capsys.readouterr().err
+    with pytest.raises(ScenarioError, match=r"controller\.kind: expected one of 'qp', 'nominal' or an"):
+        hmas_mj.load_scenario(PAPER, ["controller.kind=not a path"])

@@ -1,10 +1,16 @@
 """Every shipped scenario's trajectory is bit-identical to the one recorded in tests/golden/ (issue 14: the
-package may be reorganised, the simulation must not change). See tests/golden/record.py."""
+package may be reorganised, the simulation must not change). See tests/golden/record.py.
+
+Bits are compared where the packages they depend on (MuJoCo, numpy, scipy, ProxSuite) are the versions
+the recording was made with; with other versions (the pins allow minor updates) each array's sum, sum of
+magnitudes and largest magnitude must agree to 1e-6 instead, and the test says so.
+"""
 
 from __future__ import annotations
 
 import json
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -17,13 +23,23 @@ GOLDEN = json.loads(record.FILE.read_text())
 
 def test_every_shipped_scenario_has_a_golden_run() -> None:
     shipped = {p.name for p in (record.ROOT / "scenarios").glob("*.toml")}
-    assert shipped == set(GOLDEN) == set(record.RUNS)
+    assert shipped == set(GOLDEN) - {"versions"} == set(record.RUNS)
 
 
 @pytest.mark.parametrize("name", sorted(record.RUNS))
 def test_trajectory_is_bit_identical_to_the_recorded_one(name: str) -> None:
     want = GOLDEN[name]
     assert want["overrides"] == record.RUNS[name]
-    got = record.digests(name)
-    changed = sorted(k for k in set(want["sha256"]) | set(got) if want["sha256"].get(k) != got.get(k))
-    assert not changed, f"{name}: arrays differ from the recording: {changed}"
+    sha, stats = record.digests(name)
+    assert set(sha) == set(want["sha256"]), "the trajectory's arrays changed"
+    if record.versions() == GOLDEN["versions"]:
+        changed = sorted(k for k in sha if want["sha256"][k] != sha[k])
+        assert not changed, f"{name}: arrays differ bit for bit from the recording: {changed}"
+        return
+    warnings.warn(
+        f"packages {record.versions()} differ from the recording's {GOLDEN['versions']}: "
+        f"comparing to 1e-6, not bit for bit",
+        stacklevel=1,
+    )
+    for k, got in stats.items():
+        assert got == pytest.approx(want["stats"][k], rel=1e-6, abs=1e-9), f"{name}: {k} changed"

@@ -24,7 +24,7 @@ RUNS = {
     "obstacle_low_speed_crossing.toml": ["run.duration=60"],
     "obstacle_medium_speed_cutin.toml": ["run.duration=60"],
     "obstacle_high_speed_headon.toml": ["run.duration=60"],
-    "encounter_campaign.toml": ["run.duration=60", "run.seed=3"],
+    "encounter_campaign.toml": ["run.duration=70", "run.seed=3"],
     "swarm_16.toml": ["run.duration=20"],
     "swarm_64.toml": ["run.duration=10"],
     "swarm_256.toml": ["run.duration=2"],
@@ -33,15 +33,23 @@ RUNS = {
 TIMING = {"qp_solve_time_us", "controller_time_us"}
 
 
-def digests(name: str) -> dict[str, str]:
-    """SHA-256 of each deterministic trajectory array of one golden run (dtype and shape included)."""
+def versions() -> dict[str, str]:
+    """The packages the bits depend on (a newer numpy, scipy, MuJoCo or ProxSuite may round differently)."""
+    from importlib.metadata import version
+
+    return {p: version(p) for p in ("mujoco", "numpy", "scipy", "proxsuite")}
+
+
+def digests(name: str) -> tuple[dict[str, str], dict[str, list[float]]]:
+    """SHA-256 of each deterministic trajectory array of one golden run (dtype and shape included), and
+    its (sum, sum of |x|, max |x|) over finite entries, for a comparison across package versions."""
     sys.path.insert(0, str(ROOT))
     from hmas_mj.runner import Simulation
     from hmas_mj.scenario import load_scenario
 
     sc = load_scenario(ROOT / "scenarios" / name, [*RUNS[name], "output.rrd=false"])
     arrays = Simulation(sc).run().trajectory.arrays()
-    out = {}
+    out, stats = {}, {}
     for key in sorted(arrays):
         if key in TIMING:
             continue
@@ -49,11 +57,16 @@ def digests(name: str) -> dict[str, str]:
         h = hashlib.sha256(f"{a.dtype.str}{a.shape}".encode())
         h.update(a.tobytes())
         out[key] = h.hexdigest()
-    return out
+        x = a[np.isfinite(a)].astype(float) if a.dtype.kind in "fiub" else np.zeros(0)
+        stats[key] = [float(x.sum()), float(np.abs(x).sum()), float(np.abs(x).max(initial=0.0))]
+    return out, stats
 
 
 def main() -> None:
-    data = {name: {"overrides": RUNS[name], "sha256": digests(name)} for name in RUNS}
+    data: dict = {"versions": versions()}
+    for name in RUNS:
+        sha, stats = digests(name)
+        data[name] = {"overrides": RUNS[name], "sha256": sha, "stats": stats}
     FILE.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
     print(f"wrote {FILE}")
 

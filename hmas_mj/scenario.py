@@ -728,6 +728,15 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
         ScenarioError: the file is missing or unreadable, an override is malformed, or any key is bad.
     """
     path = Path(path)
+    raw = _read_with_base(path, ())
+    for item in overrides:
+        apply_override(raw, item, source=str(path))
+    notes = _window_follows_duration(raw, overrides)
+    sc = parse_scenario(raw, source=str(path))
+    return dataclasses.replace(sc, notes=notes) if notes else sc
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -740,14 +749,37 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
             f"a scenario is a TOML text file"
         ) from None
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
-    for item in overrides:
-        apply_override(raw, item, source=str(path))
-    notes = _window_follows_duration(raw, overrides)
-    sc = parse_scenario(raw, source=str(path))
-    return dataclasses.replace(sc, notes=notes) if notes else sc
+
+
+def _read_with_base(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
+    """A scenario file with its ``base`` resolved: the base file (relative to this one's folder, itself
+    possibly with a base) and this file's keys on top. Tables merge key by key; any other value, arrays
+    of tables ([[agents]], [[obstacles]]) included, replaces the base's whole."""
+    raw = _read_toml(path)
+    if "base" not in raw:
+        return raw
+    name = raw.pop("base")
+    if not isinstance(name, str) or not name:
+        raise ScenarioError(f"{path}: base: expected the file name of a scenario, got {_show(name)}")
+    base = (path.parent / name).resolve()
+    if base in chain or base == path.resolve():
+        loop = " -> ".join(str(p) for p in (*chain, path.resolve(), base))
+        raise ScenarioError(f"{path}: base: '{name}' includes itself ({loop})")
+    try:
+        under = _read_with_base(base, (*chain, path.resolve()))
+    except ScenarioError as e:
+        raise ScenarioError(f"{path}: base '{name}': {e}") from None
+    return _merge(under, raw)
+
+
+def _merge(under: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(under)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def _window_follows_duration(raw: dict[str, Any], overrides: Sequence[str]) -> tuple[str, ...]:
@@ -820,7 +852,13 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<memory>") -> Scenario
 def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
     unknown = sorted(set(raw) - set(_TOP_LEVEL))
     if unknown:
-        raise ScenarioError(f"{unknown[0]}: unknown section; allowed are {', '.join(_TOP_LEVEL)}")
+        if unknown[0] == "base":
+            raise ScenarioError(
+                "base: a file's base is read by load_scenario; pass parse_scenario the merged data"
+            )
+        raise ScenarioError(
+            f"{unknown[0]}: unknown section; allowed are {', '.join(_TOP_LEVEL)} (and base = \"file.toml\")"
+        )
 
     run = _section(raw.get("run"), "run", _RUN)
     _check_timing(run)

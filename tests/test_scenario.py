@@ -326,3 +326,45 @@ def test_validate_runs_the_design_and_refuses_masks_that_vanish(capsys: pytest.C
     assert "privacy.sharpness = 1e+09 gives masks whose peak exp(-4 sharpness) = 0 is below 1e-12" in err
     assert "Traceback" not in err
     assert main(["validate", str(PAPER), *ipp, "--set", "privacy.sharpness=6.9"]) == 0
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
+def test_a_scenario_file_can_build_on_a_base() -> None:
+    paper = _flat(load_scenario(PAPER).to_dict())
+    table1 = _flat(load_scenario(PAPER.parent / "privacy_agent4.toml").to_dict())
+    changed = {k for k in paper.keys() | table1.keys() if paper.get(k) != table1.get(k)}
+    assert changed == {"run.name", "run.eval_window", "privacy.eavesdrop", "privacy.tapped"}
+    assert table1["privacy.tapped"] == ["ugv4"] and table1["run.eval_window"] == [25.0, 75.0]
+
+
+def test_bases_chain_merge_tables_and_replace_arrays_and_loops_are_refused(tmp_path: Path) -> None:
+    a = f'base = "{PAPER}"\n[run]\nseed = 7\n[controller]\nweights = [2.0, 500.0]\n'
+    (tmp_path / "a.toml").write_text(a)
+    (tmp_path / "b.toml").write_text(
+        'base = "a.toml"\n[run]\nname = "b"\n[[agents]]\nname = "solo"\nkind = "uav"\n'
+        "initial_position = [0.0, 13.5]\n[graph]\nedges = [[\"leader\", \"solo\"]]\n"
+    )
+    b = load_scenario(tmp_path / "b.toml")
+    assert (b.run.seed, b.run.name, b.run.duration) == (7, "b", 100.0)  # tables merge key by key
+    assert b.controller.weights == (2.0, 500.0) and b.controller.kind == "qp"
+    assert b.agent_names == ("solo",)  # an array of tables replaces the base's whole
+    (tmp_path / "c.toml").write_text('base = "d.toml"\n')
+    (tmp_path / "d.toml").write_text('base = "c.toml"\n')
+    with pytest.raises(ScenarioError, match=r"base: 'c\.toml' includes itself"):
+        load_scenario(tmp_path / "c.toml")
+    (tmp_path / "e.toml").write_text('base = "missing.toml"\n')
+    with pytest.raises(ScenarioError, match=r"e\.toml: base 'missing\.toml': .*missing\.toml: scenario file"):
+        load_scenario(tmp_path / "e.toml")
+    (tmp_path / "f.toml").write_text("base = 3\n")
+    with pytest.raises(ScenarioError, match=r"f\.toml: base: expected the file name of a scenario, got 3"):
+        load_scenario(tmp_path / "f.toml")
+    raw = paper_raw()
+    raw["base"] = "paper_formation.toml"
+    with pytest.raises(ScenarioError, match=r"base: a file's base is read by load_scenario"):
+        parse_scenario(raw)

@@ -44,7 +44,7 @@ offset only steers; safety still comes from the barriers.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -65,6 +65,7 @@ from hmas_mj.barriers import (
 from hmas_mj.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
 from hmas_mj.errors import DesignError, NonFiniteError, ScenarioError
 from hmas_mj.neighbours import NeighbourRows
+from hmas_mj.plugins import load_plugin
 from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpLayout, QpResult, reference_is_optimal
 from hmas_mj.scenario import Scenario
 from hmas_mj.scene import Scene
@@ -683,28 +684,6 @@ def make_controller(scenario: Scenario, scene: Scene, groups: list[PlatformGroup
     return ctrl
 
 
-def load_plugin(path: str, key: str, source: str) -> Any:
-    """The object at ``package.module:Name`` (installed, on PYTHONPATH, or under the current directory); a
-    ScenarioError naming ``key`` if it cannot be imported."""
-    import importlib
-    import os
-    import sys
-
-    module, _, name = path.partition(":")
-    here = os.getcwd()
-    if here not in sys.path:  # as `python -m` does: a plug-in beside the scenarios needs no install
-        sys.path.append(here)
-    try:
-        obj = getattr(importlib.import_module(module), name)
-    except ImportError as e:
-        raise ScenarioError(f"{source}: {key}: cannot import '{module}' ({e})") from None
-    except AttributeError:
-        raise ScenarioError(f"{source}: {key}: module '{module}' has no '{name}'") from None
-    if not callable(obj):
-        raise ScenarioError(f"{source}: {key}: '{path}' is not a class or function")
-    return obj
-
-
 __all__ = [
     "QP_FAILED",
     "QP_FALLBACK",
@@ -715,6 +694,5 @@ __all__ = [
     "NominalTracker",
     "QpController",
     "Sensing",
-    "load_plugin",
     "make_controller",
 ]

@@ -30,13 +30,15 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import scipy.linalg
 
 from hmas_mj.comms import bump, zero_mean_bump
 from hmas_mj.dynamics import leader_matrices
+from hmas_mj.errors import ScenarioError
+from hmas_mj.plugins import is_import_path, load_plugin
 from hmas_mj.scenario import ATTACKERS, LEADER, Scenario
 
 
@@ -450,10 +452,24 @@ def evaluate(
     return out
 
 
-def make_attacker(
-    name: str, public: PublicKnowledge, **params: float
-) -> Naive | Gap | ModelFit | ShapeFit | Colluding:
-    """The eavesdropper called ``name`` (one of :data:`ATTACKERS`) with its parameters."""
+class Attacker(Protocol):
+    """What :func:`evaluate` asks of an eavesdropper: built as ``Name(public)`` from
+    :class:`PublicKnowledge` alone (never the scenario, the channel or a key), it turns one tapped stream
+    into estimates of the sender's private value, causally (estimate k from messages 0..k)."""
+
+    def estimate(self, m: np.ndarray) -> np.ndarray:
+        """(T, 4) estimates from the (T, 4) tapped stream m."""
+        ...
+
+
+def make_attacker(name: str, public: PublicKnowledge, **params: float) -> Attacker:
+    """The eavesdropper called ``name`` (one of :data:`ATTACKERS`, or a plug-in's import path
+    ``package.module:Name``, built as ``Name(public)``) with its parameters."""
+    if is_import_path(name):
+        attacker = load_plugin(name, "privacy.attackers", "the scenario")(public, **params)
+        if not callable(getattr(attacker, "estimate", None)):
+            raise ScenarioError(f"privacy.attackers: {name} has no estimate(m)")
+        return attacker
     cls = {"naive": Naive, "gap": Gap, "model_fit": ModelFit, "shape_fit": ShapeFit, "colluding": Colluding}
     if name not in cls:
         raise ValueError(f"unknown eavesdropper '{name}'; known: {', '.join(ATTACKERS)}")
@@ -468,6 +484,7 @@ def make_attacker(
 
 __all__ = [
     "ATTACKERS",
+    "Attacker",
     "Colluding",
     "Gap",
     "ModelFit",

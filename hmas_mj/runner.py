@@ -207,6 +207,7 @@ class Simulation:
             self.eavesdrop_edge = int(out[np.argmin(self.channel.receiver[out])]) if out.size else None
         self._min_h = np.full(self.n_agents, np.inf)
         self.controller = make_controller(scenario, self.scene, self.groups)
+        self._check_attackers()
         self._wheel_rows = bool(getattr(self.controller, "wheel_rows", False))
         self.trajectory = Trajectory.allocate(
             run.n_steps,
@@ -224,6 +225,17 @@ class Simulation:
         self._move_obstacles(0.0)
         # Decided before the first step, from the scenario and the platforms' limits alone.
         self.envelope = assess(scenario, self.scene, self.groups)
+
+    def _check_attackers(self) -> None:
+        """Build every plug-in eavesdropper now: they run after the run, a bad import path must not wait."""
+        p = self.scenario.privacy
+        plugins = [a for a in p.attackers if ":" in a]
+        if p.tapped and plugins:
+            from hmas_mj.eavesdroppers import make_attacker, public_knowledge
+
+            public = public_knowledge(self.scenario)
+            for name in plugins:
+                make_attacker(name, public)
 
     # ---- phases -------------------------------------------------------------------------------------
 

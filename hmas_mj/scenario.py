@@ -473,12 +473,18 @@ def _vector(n: int, item: Check = _number) -> Check:
     return check
 
 
-def _options_list(options: Sequence[str]) -> Check:
+def _options_list(options: Sequence[str], plugins: bool = False) -> Check:
+    """A non-empty list of distinct values from ``options`` (or, with ``plugins``, import paths)."""
+
+    def allowed(x: Any) -> bool:
+        return x in options or (plugins and isinstance(x, str) and bool(_IMPORT_PATH.match(x)))
+
     def check(v: Any) -> tuple[str, ...]:
-        if not isinstance(v, list) or not v or any(x not in options for x in v) or len(set(v)) < len(v):
+        if not isinstance(v, list) or not v or not all(allowed(x) for x in v) or len(set(v)) < len(v):
+            extra = " or import paths 'package.module:Name'" if plugins else ""
             raise _CheckError(
-                f"expected a non-empty list of distinct values from {', '.join(repr(o) for o in options)}, "
-                f"got {_show(v)}"
+                f"expected a non-empty list of distinct values from {', '.join(repr(o) for o in options)}"
+                f"{extra}, got {_show(v)}"
             )
         return tuple(v)
 
@@ -680,7 +686,7 @@ _PRIVACY = {
     "threat_directions": _Field(_one_of(("aligned", "spread")), "spread"),
     "threat_shape": _Field(_one_of(("zero_mean", "bump")), "zero_mean"),
     "tapped": _Field(_name_list, ()),
-    "attackers": _Field(_options_list(ATTACKERS), ATTACKERS),
+    "attackers": _Field(_options_list(ATTACKERS, plugins=True), ATTACKERS),
     "colluding_links": _Field(_positive_int, 3),
     "preset": _Field(_one_of(("paper", "keyed")), "paper"),
     "key": _Field(_nonneg_int, 0),

@@ -88,3 +88,49 @@ def test_the_plugin_runs_through_the_command_line_and_bad_paths_name_the_key(
         assert message in capsys.readouterr().err
     with pytest.raises(ScenarioError, match=r"controller\.kind: expected one of 'qp', 'nominal' or an"):
         hmas_mj.load_scenario(PAPER, ["controller.kind=not a path"])
+
+
+ATTACKER = "examples.aligned_mean:AlignedMean"
+
+
+def test_the_plugin_eavesdropper_passes_a_model_consistent_stream_unchanged(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from hmas_mj.eavesdroppers import make_attacker, public_knowledge
+
+    monkeypatch.chdir(ROOT)
+    sc = hmas_mj.load_scenario(PAPER.parent / "privacy_agent4.toml")
+    public = public_knowledge(sc)
+    a = make_attacker(ATTACKER, public, window=2.0)
+    phi = a.phi
+    x = [np.array([0.0, 10.0, 0.7, 0.0])]
+    for _ in range(999):
+        x.append(phi @ x[-1])
+    x = np.array(x)
+    assert np.allclose(a.estimate(x), x, atol=1e-9)  # the leader's own motion is not averaged away
+    pulse = np.zeros_like(x)
+    pulse[500:700, :2] = np.sin(np.linspace(0, 2 * np.pi, 200, endpoint=False))[:, None]  # zero sum, [m]
+    err = np.abs(a.estimate(x + pulse) - x).max(axis=1)
+    assert err[500:690].max() > 0.1  # while the 2 s window holds part of the pulse, it shows
+    assert err[699] < 0.05  # the window holds it whole: averaged away (up to Phi's turn over 2 s)
+    assert err[899:].max() < 1e-9  # and once it has left the window, nothing of it remains
+
+
+def test_the_plugin_eavesdropper_runs_through_scenario_keys_beside_the_built_in_ones(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hmas_mj.cli import main
+
+    monkeypatch.chdir(ROOT)
+    table1 = PAPER.parent / "privacy_agent4.toml"
+    over = ["run.duration=20", "run.eval_window=[5.0,20.0]", "output.rrd=false"]
+    both = hmas_mj.load_scenario(table1, [*over, f'privacy.attackers=["naive", "{ATTACKER}"]'])
+    m = hmas_mj.compute_metrics(hmas_mj.Simulation(both).run())["privacy"]["eavesdroppers"]["attackers"]
+    alone = hmas_mj.load_scenario(table1, [*over, 'privacy.attackers=["naive"]'])
+    naive = hmas_mj.compute_metrics(hmas_mj.Simulation(alone).run())["privacy"]["eavesdroppers"]["attackers"]
+    assert m["naive"] == naive["naive"]  # the plug-in changes nothing else
+    rmse = m[ATTACKER]["attacker_rmse"]["ugv4"]
+    assert np.isfinite(rmse) and rmse != m["naive"]["attacker_rmse"]["ugv4"]
+    bad = 'privacy.attackers=["naive", "examples.aligned_mean:Nope"]'
+    assert main(["validate", str(table1), "--set", bad]) == 2  # refused before the run, not after it
+    assert "privacy.attackers: module 'examples.aligned_mean' has no 'Nope'" in capsys.readouterr().err

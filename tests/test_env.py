@@ -1,0 +1,56 @@
+"""hmas_mj.env: a scenario as a dm_env environment, checked with dm_env's own test mixin."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from absl.testing import absltest
+from dm_env import test_utils
+
+from conftest import PAPER
+from hmas_mj.env import FormationEnv, make
+from hmas_mj.runner import Simulation
+from hmas_mj.scenario import load_scenario
+
+SHORT = ["run.duration=0.2", "run.eval_window=[0.0,0.2]", "output.rrd=false"]  # 20 control steps
+
+
+class FormationEnvTest(test_utils.EnvironmentTestMixin, absltest.TestCase):
+    def make_object_under_test(self) -> FormationEnv:
+        return make(PAPER, SHORT)
+
+    def make_action_sequence(self):  # noqa: ANN201 - long enough to end an episode (20 steps) and start again
+        for _ in range(45):
+            yield self.make_action()
+
+
+def test_actions_replay_a_run_bit_for_bit() -> None:
+    """Fed the QP controller's own outputs, the environment moves the team exactly as the run did: the
+    action replaces the controller phase and nothing else."""
+    over = ["run.duration=2", "run.eval_window=[0.0,2.0]", "output.rrd=false"]
+    tr = Simulation(load_scenario(PAPER, over)).run().trajectory.arrays()
+    env = make(PAPER, over)
+    ts = env.reset()
+    for k in range(tr["u_qp"].shape[0]):
+        ts = env.step({n: tr["u_qp"][k, i] for i, n in enumerate(env.names)})
+    assert ts.last()
+    mine = env._sim.trajectory.arrays()
+    assert np.array_equal(mine["positions"], tr["positions"]) and np.array_equal(mine["inputs"], tr["inputs"])
+    # and the observation is the state after the last step, as the trajectory's reference rule gives it
+    ref = ts.observation["uav1"]["reference"]
+    assert np.allclose(ref, env._sim.eta[:2] + env._sim.f[0], atol=0)
+
+
+def test_the_reward_is_minus_the_squared_formation_error_and_optional() -> None:
+    env = make(PAPER, SHORT)
+    env.reset()
+    ts = env.step({n: np.zeros(2) for n in env.names})
+    err = sum(
+        float(np.sum((o["state"][:2] - o["reference"]) ** 2)) for o in ts.observation.values()
+    )  # the UAV state's and the UGV state's first two entries are the output point
+    assert ts.reward == pytest.approx(-err, rel=1e-12)
+    quiet = make(PAPER, SHORT, reward=None)
+    quiet.reset()
+    assert quiet.step({n: np.zeros(2) for n in quiet.names}).reward == 0.0
+    with pytest.raises(ValueError, match="reward: expected one of"):
+        make(PAPER, SHORT, reward="speed")

@@ -9,7 +9,7 @@ sign) is averaged away; the printed bump, positive throughout, is not. Name it i
     attackers = ["naive", "gap", "examples.aligned_mean:AlignedMean"]
 
 and metrics.json's ``privacy.eavesdroppers.attackers`` reports it beside the built-in ones. It is built
-from :class:`hmas_mj.eavesdroppers.PublicKnowledge` alone, like them.
+from :class:`hmas_mj.cyber.eavesdroppers.PublicKnowledge` alone, like them.
 """
 
 from __future__ import annotations

@@ -24,26 +24,29 @@ from __future__ import annotations
 import numpy as np
 import proxsuite
 
-from hmas_mj.barriers import ecbf_gains
-from hmas_mj.controller import QP_FAILED, QP_SOLVED, ControlRecord, NominalTracker, Sensing
+from hmas_mj.config.scenario import Scenario
+from hmas_mj.control.barriers import ecbf_gains
+from hmas_mj.control.controller import QP_FAILED, QP_SOLVED, ControlRecord, NominalTracker, Sensing
+from hmas_mj.control.platform import Plant
 
 
 class CentralisedBarrier:
-    """Built once per run as ``CentralisedBarrier(scenario, scene, groups)`` (the plug-in contract)."""
+    """Built once per run as ``CentralisedBarrier(scenario, plant)`` (the plug-in contract): ``plant`` is the
+    scene as plain arrays (:class:`hmas_mj.control.platform.Plant`), its platform groups and distances."""
 
-    def __init__(self, scenario, scene, groups) -> None:  # noqa: ANN001 - the Controller protocol's arguments
-        self.tracker = NominalTracker(scenario, groups)
+    def __init__(self, scenario: Scenario, plant: Plant) -> None:
+        self.tracker = NominalTracker(scenario, list(plant.platforms))
         agents = scenario.agents
         self.n = len(agents)
         self.ugv = np.array([i for i, a in enumerate(agents) if a.kind == "ugv"], dtype=int)
         self.u_max = np.zeros(self.n)
-        for g in groups:
+        for g in plant.platforms:
             self.u_max[g.indices] = g.input_limit  # what each platform applies (the scene's, not 15)
         self.k0, self.k1 = ecbf_gains(scenario.controller.ecbf_poles_ugv)
-        D = scene.safe_distances + scenario.controller.barrier_buffer
+        D = plant.safe_distances + scenario.controller.barrier_buffer
         idx = list(enumerate(self.ugv))
         self.pairs = [(a, b, D[i, j]) for a, i in idx for b, j in idx if a < b]
-        Do = scene.obstacle_safe_distances + scenario.controller.barrier_buffer
+        Do = plant.obstacle_safe_distances + scenario.controller.barrier_buffer
         self.obstacles = [(a, k, Do[i, k]) for a, i in enumerate(self.ugv) for k in range(Do.shape[1])
                           if np.isfinite(Do[i, k])]  # fmt: skip
         self.sensing_radius = scenario.controller.sensing_radius

@@ -10,9 +10,9 @@ The public API (imported on first use, so ``import hmas_mj`` stays light)::
     metrics = hmas_mj.compute_metrics(result)
     hmas_mj.write_outputs(Path("runs/api"), result, metrics)   # config.toml, metrics.json, ...
 
-A plug-in controller is any class built as ``Name(scenario, scene, groups)`` with the :class:`Controller`
-protocol's ``compute``; name it in a scenario as ``controller.kind = "package.module:Name"``
-(``examples/centralised_barrier.py``).
+A plug-in controller is any class built as ``Name(scenario, plant)`` (``plant``: the scene as plain arrays,
+:class:`hmas_mj.control.platform.Plant`) with the :class:`Controller` protocol's ``compute``; name it in a
+scenario as ``controller.kind = "package.module:Name"`` (``examples/centralised_barrier.py``).
 """
 
 from __future__ import annotations
@@ -29,18 +29,20 @@ __version__ = "0.1.0"
 
 # name -> the module that defines it
 _API = {
-    "load_scenario": "hmas_mj.scenario",
-    "parse_scenario": "hmas_mj.scenario",
-    "Scenario": "hmas_mj.scenario",
-    "Simulation": "hmas_mj.runner",
-    "RunResult": "hmas_mj.runner",
-    "StepSnapshot": "hmas_mj.runner",
-    "Trajectory": "hmas_mj.runner",
-    "compute_metrics": "hmas_mj.metrics",
+    "load_scenario": "hmas_mj.config.scenario",
+    "parse_scenario": "hmas_mj.config.scenario",
+    "Scenario": "hmas_mj.config.scenario",
+    "Simulation": "hmas_mj.sim.runner",
+    "RunResult": "hmas_mj.sim.trajectory",
+    "StepSnapshot": "hmas_mj.sim.trajectory",
+    "Trajectory": "hmas_mj.sim.trajectory",
+    "Plant": "hmas_mj.control.platform",
+    "PlatformSpec": "hmas_mj.control.platform",
+    "compute_metrics": "hmas_mj.analysis.metrics",
     "write_outputs": "hmas_mj.outputs",
-    "Controller": "hmas_mj.controller",
-    "ControlRecord": "hmas_mj.controller",
-    "Sensing": "hmas_mj.controller",
+    "Controller": "hmas_mj.control.interface",
+    "ControlRecord": "hmas_mj.control.interface",
+    "Sensing": "hmas_mj.control.interface",
     "HmasError": "hmas_mj.errors",
     "ScenarioError": "hmas_mj.errors",
 }
@@ -48,6 +50,8 @@ __all__ = [
     "ControlRecord",
     "Controller",
     "HmasError",
+    "PlatformSpec",
+    "Plant",
     "RunResult",
     "Scenario",
     "ScenarioError",
@@ -62,12 +66,14 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from hmas_mj.controller import Controller, ControlRecord, Sensing
+    from hmas_mj.analysis.metrics import compute_metrics
+    from hmas_mj.config.scenario import Scenario, load_scenario, parse_scenario
+    from hmas_mj.control.interface import Controller, ControlRecord, Sensing
+    from hmas_mj.control.platform import Plant, PlatformSpec
     from hmas_mj.errors import HmasError, ScenarioError
-    from hmas_mj.metrics import compute_metrics
     from hmas_mj.outputs import write_outputs
-    from hmas_mj.runner import RunResult, Simulation, StepSnapshot, Trajectory
-    from hmas_mj.scenario import Scenario, load_scenario, parse_scenario
+    from hmas_mj.sim.runner import Simulation
+    from hmas_mj.sim.trajectory import RunResult, StepSnapshot, Trajectory
 
 
 def __getattr__(name: str) -> Any:

@@ -28,11 +28,12 @@ import dm_env
 import numpy as np
 from dm_env import specs
 
-from hmas_mj.controller import ControlRecord, Sensing
+from hmas_mj.config.scenario import Scenario, load_scenario
+from hmas_mj.control.controller import ControlRecord, Sensing
 from hmas_mj.errors import NonFiniteError
-from hmas_mj.runner import Simulation, StepSnapshot
-from hmas_mj.scenario import Scenario, load_scenario
-from hmas_mj.scene import build_scene
+from hmas_mj.sim.runner import Simulation
+from hmas_mj.sim.scene import build_scene
+from hmas_mj.sim.trajectory import StepSnapshot
 
 REWARDS = ("formation", None)
 

@@ -27,5 +27,5 @@ class OutputError(HmasError):
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where Ctrl-C would be (``hmas_mj.cli`` installs the handler): handled like Ctrl-C,
+    """SIGTERM, raised where Ctrl-C would be (``hmas_mj.cli.main`` installs the handler): handled like Ctrl-C,
     reported as ``"stopped_by": "terminate"`` and exit status 143."""

@@ -12,7 +12,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
-from hmas_mj.scenario import Scenario, parse_scenario  # noqa: E402
+from hmas_mj.config.scenario import Scenario, parse_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper_formation.toml"

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from conftest import make_scenario
-from hmas_mj.barriers import ecbf_gains, psi_functions, uav_rows, ugv_rows
-from hmas_mj.runner import Simulation, StepSnapshot
+from hmas_mj.control.barriers import ecbf_gains, psi_functions, uav_rows, ugv_rows
+from hmas_mj.sim.runner import Simulation, StepSnapshot
 
 
 def test_ecbf_gains_from_poles() -> None:
@@ -159,7 +159,7 @@ def test_rows_are_the_decoupled_ecbf_condition() -> None:
 def test_braking_barrier_derivative_matches_finite_differences() -> None:
     """h_b' = (known terms) + n.u_i of the braking-distance row, against a central difference of
     h_b = sqrt(2 a (|dp| - D)) + dp.dv / |dp| along exact double-integrator motion."""
-    from hmas_mj.barriers import braking_rows
+    from hmas_mj.control.barriers import braking_rows
 
     rng = np.random.default_rng(3)
     D, acc, gamma = np.array([2.0]), np.array([1.7]), 1.3
@@ -189,7 +189,7 @@ def test_braking_barrier_derivative_matches_finite_differences() -> None:
 def test_slowest_safe_pole_is_where_psi_turns_nonnegative() -> None:
     """The per-row pole of ``ecbf_poles_from_psi``: psi_k >= 0 (psi_functions) at the returned p, some
     psi_k < 0 just below it; and the repeated-pole gains are ecbf_gains'."""
-    from hmas_mj.barriers import repeated_pole_gains, slowest_safe_pole
+    from hmas_mj.control.barriers import repeated_pole_gains, slowest_safe_pole
 
     rng = np.random.default_rng(5)
     H = np.column_stack([rng.uniform(5, 500, 30), -rng.uniform(1, 300, 30), rng.normal(0, 30, 30), rng.normal(0, 30, 30)])

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from conftest import PAPER
-from hmas_mj.bench import bench, report
-from hmas_mj.cli import main
+from hmas_mj.cli.main import main
+from hmas_mj.experiments.bench import bench, report
 
 SHORT = ["run.duration=0.5", "run.eval_window=[0.0,0.5]", "output.rrd=false"]
 
@@ -36,7 +36,7 @@ def test_peak_rss_follows_an_allocation() -> None:
     import sys
 
     code = (
-        "import numpy as np, pathlib; from hmas_mj.bench import peak_rss_mib\n"
+        "import numpy as np, pathlib; from hmas_mj.experiments.bench import peak_rss_mib\n"
         "a = peak_rss_mib(); x = np.ones(300 * 2**20 // 8); b = peak_rss_mib()\n"
         "st = pathlib.Path('/proc/self/status')\n"
         "hwm = [l for l in st.read_text().splitlines() if l.startswith('VmHWM')] if st.exists() else []\n"

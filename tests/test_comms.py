@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 import scipy.linalg
 
 from conftest import PAPER, paper_raw
-from hmas_mj.comms import PAPER_SCALES, Channel, bump, periodic_bump
-from hmas_mj.dynamics import leader_matrices, transition
-from hmas_mj.runner import Simulation
-from hmas_mj.scenario import load_scenario, parse_scenario
+from hmas_mj.config.scenario import load_scenario, parse_scenario
+from hmas_mj.control.dynamics import leader_matrices, transition
+from hmas_mj.cyber.comms import PAPER_SCALES, Channel, bump, periodic_bump
+from hmas_mj.sim.runner import Simulation
 
 
 def _derivatives(f, t: float, h: float, order: int = 4) -> list[float]:
@@ -175,7 +174,7 @@ def test_what_the_eavesdropper_reads_is_the_private_value_plus_the_printed_mask(
 
 def test_paper_table_i_is_reproduced() -> None:
     """Eavesdropper on agent 4, steps 2500-7501: the paper's 1.2177, 0.3463, 1.3559, 3.52."""
-    from hmas_mj.metrics import compute_metrics
+    from hmas_mj.analysis.metrics import compute_metrics
 
     sc = load_scenario(
         PAPER.parent / "privacy_agent4.toml", ["run.duration=76", "run.eval_window=[25.0,75.0]"]
@@ -217,7 +216,7 @@ def test_spread_threat_masks_keep_their_size_and_cancel_when_all_open() -> None:
 def test_zero_mean_threat_shape_has_no_integral_and_no_first_moment() -> None:
     """The threat-window shape: int and int (t - t_mid) vanish over the window, |shape| peaks at the bump's
     peak exp(-4 sharpness), it is zero outside, and a window not yet opened (t0 = -inf) gives zero."""
-    from hmas_mj.comms import bump, zero_mean_bump
+    from hmas_mj.cyber.comms import bump, zero_mean_bump
 
     t = np.linspace(0.0, 10.0, 200001)
     z = zero_mean_bump(t, 3.0, 7.0, 0.02)

@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, make_scenario
-from hmas_mj.controller import QpController, clf_rate_bound
-from hmas_mj.metrics import compute_metrics
-from hmas_mj.runner import Simulation
-from hmas_mj.scenario import load_scenario
+from hmas_mj.analysis.metrics import compute_metrics
+from hmas_mj.config.scenario import load_scenario
+from hmas_mj.control.controller import QpController, clf_rate_bound
+from hmas_mj.sim.runner import Simulation
 
 SCEN = ROOT / "scenarios"
-PAPER_TABLE_III = json.loads((ROOT / "hmas_mj" / "paper_tables.json").read_text())[
+PAPER_TABLE_III = json.loads((ROOT / "hmas_mj" / "experiments" / "paper_tables.json").read_text())[
     "table_III_dynamic_obstacles"
 ]
 
@@ -169,7 +169,7 @@ def test_an_unavoidable_obstacle_is_counted_not_a_crash() -> None:
 def test_obstacle_meets_a_converged_formation_near_45_s_within_1_m(name: str) -> None:
     """Each scenario's obstacle passes within 1 m of some agent's reference, closest around t = 45 s."""
     sc = load_scenario(SCEN / f"obstacle_{name}.toml")
-    from hmas_mj.obstacles import motion_state
+    from hmas_mj.sim.obstacles import motion_state
 
     t = np.arange(0.0, sc.run.duration, 0.01)
     b, w, bf, wf = sc.leader.radius, sc.leader.omega, sc.formation.radius, sc.formation.omega
@@ -193,8 +193,8 @@ def test_obstacle_meets_a_converged_formation_near_45_s_within_1_m(name: str) ->
 
 def test_raw_row_precheck_never_claims_more_than_the_exact_test() -> None:
     """An agent the cheap pre-check passes is one the scaled-row optimality test passes too."""
-    from hmas_mj.qp import reference_is_optimal
-    from hmas_mj.runner import StepSnapshot
+    from hmas_mj.control.qp import reference_is_optimal
+    from hmas_mj.sim.runner import StepSnapshot
 
     sim = Simulation(load_scenario(SCEN / "obstacle_low_speed_crossing.toml"))
     for _ in range(4400):  # into the encounter: barrier rows in range

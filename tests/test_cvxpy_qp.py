@@ -11,15 +11,15 @@ pytest.importorskip("cvxpy", reason="the bench extra is not installed (pip insta
 
 from conftest import PAPER, make_scenario  # noqa: E402
 from hmas_mj import cvxpy_qp  # noqa: E402
-from hmas_mj.cvxpy_qp import (  # noqa: E402
+from hmas_mj.control.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpBatch, assemble  # noqa: E402
+from hmas_mj.experiments.cvxpy_qp import (  # noqa: E402
     CvxpyAgentQp,
     MissingExtraError,
     capture_batches,
     compare,
     use_cvxpy,
 )
-from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpBatch, assemble  # noqa: E402
-from hmas_mj.runner import Simulation  # noqa: E402
+from hmas_mj.sim.runner import Simulation  # noqa: E402
 
 TOL = 1e-4  # two solvers, two tolerances (ProxSuite eps_abs 1e-6; OSQP 1e-5 then polished)
 
@@ -86,7 +86,7 @@ def test_kept_proxsuite_objects_agree_with_cvxpy_on_a_real_run(captured) -> None
     """The controller's use: one kept AgentQp per agent, fed the batches in step order.
 
     With ProxSuite 0.8's warm start (WARM_START_WITH_PREVIOUS_RESULT) this failed: answers stopped about
-    0.3% inside an active box bound after update(); the solvers now start cold (see hmas_mj.qp).
+    0.3% inside an active box bound after update(); the solvers now start cold (see hmas_mj.control.qp).
     """
     capacity = captured[0][0].capacity
     kept = [AgentQp(int(r)) for r in capacity]

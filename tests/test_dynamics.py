@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from hmas_mj.dynamics import (
+from hmas_mj.control.dynamics import (
     design_regulator,
     formation_initial_state,
     formation_matrices,

@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hmas_mj.comms import periodic_bump
-from hmas_mj.dynamics import leader_matrices, transition
-from hmas_mj.eavesdroppers import (
+from hmas_mj.control.dynamics import leader_matrices, transition
+from hmas_mj.cyber.comms import periodic_bump
+from hmas_mj.cyber.eavesdroppers import (
     ATTACKERS,
     Colluding,
     Gap,
@@ -176,9 +176,9 @@ def _walk(obj, seen=None):
 
 
 def test_no_eavesdropper_can_reach_a_key_or_the_channel() -> None:
-    from hmas_mj.eavesdroppers import public_knowledge
-    from hmas_mj.runner import Simulation
-    from hmas_mj.scenario import load_scenario
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.cyber.eavesdroppers import public_knowledge
+    from hmas_mj.sim.runner import Simulation
 
     sc = load_scenario(
         "scenarios/privacy_agent4.toml",

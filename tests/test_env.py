@@ -8,9 +8,9 @@ from absl.testing import absltest
 from dm_env import test_utils
 
 from conftest import PAPER
+from hmas_mj.config.scenario import load_scenario
 from hmas_mj.env import FormationEnv, make
-from hmas_mj.runner import Simulation
-from hmas_mj.scenario import load_scenario
+from hmas_mj.sim.runner import Simulation
 
 SHORT = ["run.duration=0.2", "run.eval_window=[0.0,0.2]", "output.rrd=false"]  # 20 control steps
 

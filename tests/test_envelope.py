@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, minimal_raw
-from hmas_mj.agents import make_groups
-from hmas_mj.dynamics import reference_track
-from hmas_mj.envelope import CAPABILITY_SHARE, TRACKING_MARGIN, assess, max_closing_speed
+from hmas_mj.config.scenario import load_scenario, parse_scenario
+from hmas_mj.control.dynamics import reference_track
 from hmas_mj.errors import ScenarioError
-from hmas_mj.obstacles import motion_state
-from hmas_mj.scenario import load_scenario, parse_scenario
-from hmas_mj.scene import build_scene
+from hmas_mj.sim.envelope import CAPABILITY_SHARE, TRACKING_MARGIN, assess, max_closing_speed
+from hmas_mj.sim.obstacles import motion_state
+from hmas_mj.sim.platforms import make_groups
+from hmas_mj.sim.scene import build_scene
 
 CAMPAIGN = ROOT / "scenarios" / "encounter_campaign.toml"
 UGV = [{"name": "g", "kind": "ugv", "drive": "holonomic", "initial_position": [0.0, 13.5], "input_limit": 2.0}]

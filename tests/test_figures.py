@@ -13,12 +13,16 @@ import pytest
 from matplotlib.image import imread
 
 from conftest import ROOT
-from hmas_mj import figures
-from hmas_mj.figures import (
+from hmas_mj.analysis.metrics import compute_metrics
+from hmas_mj.analysis.rundir import load_run as _load_run
+from hmas_mj.config.scenario import load_scenario
+from hmas_mj.outputs import write_outputs
+from hmas_mj.sim.runner import Simulation
+from hmas_mj.viz import figures
+from hmas_mj.viz.figures import (
     DPI,
     FIGSIZE,
     closest_approaches,
-    load_run,
     plot_errors,
     plot_inputs,
     plot_masks,
@@ -26,13 +30,14 @@ from hmas_mj.figures import (
     save_figure,
     write_figures,
 )
-from hmas_mj.metrics import compute_metrics
-from hmas_mj.outputs import write_outputs
-from hmas_mj.runner import Simulation
-from hmas_mj.scenario import load_scenario
 
 ALWAYS = {"fig3_errors", "fig4_trajectories_3d", "fig5_inputs"}
 OBSTACLE = {"fig6_obstacles_3d", "fig6_obstacles_top"}
+
+
+def _load(run_dir: Path) -> tuple[dict, dict | None]:
+    run = _load_run(run_dir)
+    return run.arrays, run.metrics
 
 
 def _run(out: Path, scenario: str, duration: float, *extra: str) -> Path:
@@ -129,7 +134,7 @@ def test_rewriting_overwrites_cleanly_and_removes_a_stale_figure(runs):
 
 def test_formats_are_chosen_and_checked(runs, tmp_path):
     run_dir, _ = runs["paper"]
-    arrays, _ = load_run(run_dir)
+    arrays, _ = _load(run_dir)
     fig = plot_masks(arrays)
     assert fig is not None
     svg = save_figure(fig, tmp_path / "masks.svg")
@@ -141,7 +146,7 @@ def test_formats_are_chosen_and_checked(runs, tmp_path):
 
 
 def test_a_failed_save_leaves_the_old_file_and_no_temporary(runs, tmp_path, monkeypatch):
-    arrays, _ = load_run(runs["paper"][0])
+    arrays, _ = _load(runs["paper"][0])
     fig = plot_masks(arrays)
     target = tmp_path / "masks.png"
     target.write_bytes(b"previous")
@@ -169,7 +174,7 @@ def test_a_missing_trajectory_names_the_path(tmp_path):
 
 def test_privacy_figure_matches_table_one_metrics(runs):
     run_dir, _ = runs["privacy"]
-    arrays, metrics = load_run(run_dir)
+    arrays, metrics = _load(run_dir)
     window = tuple(metrics["eval_window"])
     fig = plot_privacy(arrays, window, metrics["privacy"]["tapped_agent"])
     ax = fig.axes[0]
@@ -189,7 +194,7 @@ def test_privacy_figure_matches_table_one_metrics(runs):
 
 
 def test_masks_skipped_when_all_zero(runs):
-    arrays, _ = load_run(runs["privacy"][0])
+    arrays, _ = _load(runs["privacy"][0])
     zero = dict(arrays, mask_norms=np.zeros_like(arrays["mask_norms"]))
     assert plot_masks(zero) is None
     lines = plot_masks(arrays).axes[0].get_lines()
@@ -198,18 +203,18 @@ def test_masks_skipped_when_all_zero(runs):
 
 def test_closest_approaches_agree_with_metrics(runs):
     run_dir, _ = runs["obstacle"]
-    arrays, metrics = load_run(run_dir)
+    arrays, metrics = _load(run_dir)
     approaches = closest_approaches(arrays)
     assert [a["agent"] for a in approaches] == [str(n) for n in arrays["agent_names"]]  # layer "both"
     assert min(a["distance"] for a in approaches) == pytest.approx(metrics["min_distance_obstacle"])
     a = approaches[0]
     gap = arrays["positions"][a["step"], 0, :2] - arrays["obstacle_positions"][a["step"], 0, :2]
     assert np.linalg.norm(gap) == pytest.approx(a["distance"])
-    assert closest_approaches(load_run(runs["paper"][0])[0]) == []
+    assert closest_approaches(_load(runs["paper"][0])[0]) == []
 
 
 def test_agent_colours_and_limits_are_consistent(runs):
-    arrays, _ = load_run(runs["privacy"][0])
+    arrays, _ = _load(runs["privacy"][0])
     names = [str(n) for n in arrays["agent_names"]]
     colour = {ln.get_label(): ln.get_color() for ln in plot_errors(arrays).axes[1].get_lines()}
     assert list(colour) == names
@@ -230,7 +235,7 @@ def test_agent_colours_and_limits_are_consistent(runs):
 
 
 def test_a_run_without_observer_says_so(runs):
-    arrays, _ = load_run(runs["obstacle"][0])
+    arrays, _ = _load(runs["obstacle"][0])
     texts = [t.get_text() for t in plot_errors(arrays).axes[0].texts]
     assert any("true leader" in t for t in texts)
 
@@ -244,6 +249,6 @@ def test_metrics_json_is_optional(runs, tmp_path):
 
 
 def test_a_run_with_no_steps_gets_no_figures(runs):
-    arrays, metrics = load_run(runs["privacy"][0])
+    arrays, metrics = _load(runs["privacy"][0])
     empty = dict(arrays, time=arrays["time"][:0])
     assert all(build(empty, metrics) is None for build in figures.FIGURES.values())

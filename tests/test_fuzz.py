@@ -3,7 +3,7 @@ magnitude allowed (1e9), wrong types, and broken files. Each is run as a user wo
 in-process): none may end in a traceback, none may run longer than 30 s, and a refused one (exit 2)
 leaves nothing on disk.
 
-The keys come from the scenario schema itself (``hmas_mj.scenario``), so a key added later is fuzzed too.
+The keys come from the scenario schema itself (``hmas_mj.config.scenario``), so a key added later is fuzzed too.
 Runs are 3 s of simulation (as in the issue that found the hangs), without recording or figures: the
 failures looked for (overflow into the solver, a design without solution, a crash) show in the first steps.
 """
@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT
-from hmas_mj import scenario as schema
-from hmas_mj.cli import main
+from hmas_mj.cli.main import main
+from hmas_mj.config import scenario as schema
 
 SCEN = ROOT / "scenarios"
 BASES = {  # which file exercises which sections

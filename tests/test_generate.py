@@ -1,4 +1,4 @@
-"""hmas_mj.generate: layered-ring teams, their graph, obstacles, the committed swarm files and the command."""
+"""hmas_mj.experiments.generate: layered-ring teams, their graph, obstacles, the committed swarm files and the command."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ from typing import Any
 import pytest
 
 from conftest import ROOT
-from hmas_mj import generate as gen
+from hmas_mj.config.scenario import LEADER, Scenario, load_scenario, parse_scenario
 from hmas_mj.errors import ScenarioError
-from hmas_mj.runner import Simulation
-from hmas_mj.scenario import LEADER, Scenario, load_scenario, parse_scenario
+from hmas_mj.experiments import generate as gen
+from hmas_mj.sim.runner import Simulation
 
 SWARMS = {"swarm_16": (8, 8), "swarm_64": (32, 32), "swarm_256": (128, 128)}
 SIZES = [(8, 8), (32, 32), (128, 128), (5, 0), (0, 7), (3, 20)]

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from conftest import make_scenario
-from hmas_mj.metrics import compute_metrics
-from hmas_mj.runner import RunResult, Trajectory
-from hmas_mj.scene import build_scene
+from hmas_mj.analysis.metrics import compute_metrics
+from hmas_mj.sim.runner import RunResult, Trajectory
+from hmas_mj.sim.scene import build_scene
 
 AGENTS = [
     {"name": "a", "kind": "uav", "initial_position": [0.0, 10.0]},

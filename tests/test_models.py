@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from conftest import make_scenario, paper_raw
-from hmas_mj.scenario import parse_scenario
-from hmas_mj.scene import MODELS_DIR, build_scene
+from hmas_mj.config.scenario import parse_scenario
+from hmas_mj.sim.scene import MODELS_DIR, build_scene
 
 OBSTACLES = [
     {

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hmas_mj.neighbours import NeighbourRows
+from hmas_mj.control.neighbours import NeighbourRows
 
 
 def _layers(n_a: int, n_b: int, k: int) -> tuple[np.ndarray, np.ndarray]:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hmas_mj.obstacles import motion_state
-from hmas_mj.scenario import MotionConfig
+from hmas_mj.config.scenario import MotionConfig
+from hmas_mj.sim.obstacles import motion_state
 
 MOTIONS = {
     "static": MotionConfig(kind="static", position=(3.0, -2.0)),

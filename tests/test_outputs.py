@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from conftest import PAPER, ROOT
-from hmas_mj import outputs
+from hmas_mj.analysis import rundir as outputs
 
 SHORT = ["--set", "run.eval_window=[0.5,1.0]", "--quiet"]
 RUNS = {  # two runs that differ in every file: name (config, metrics, recording), length (trajectory)

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, make_scenario
-from hmas_mj.dynamics import ugv_model, zoh
-from hmas_mj.runner import Simulation
-from hmas_mj.scenario import load_scenario
+from hmas_mj.config.scenario import load_scenario
+from hmas_mj.control.dynamics import ugv_model, zoh
+from hmas_mj.sim.runner import Simulation
 
 
 def _sim(kind: str, drive: str | None = None) -> Simulation:
@@ -140,8 +140,8 @@ def test_uav_altitude_thrust_holds_vertical_force_balance() -> None:
 
 def _diff_group_after(steps: int):  # noqa: ANN202
     """The crossing scenario's diff-drive group and MjData after ``steps`` control steps."""
-    from hmas_mj.agents import DiffUgvGroup
-    from hmas_mj.runner import Simulation
+    from hmas_mj.sim.platforms import DiffUgvGroup
+    from hmas_mj.sim.runner import Simulation
 
     sim = Simulation(load_scenario(ROOT / "scenarios" / "obstacle_low_speed_crossing.toml"))
     for _ in range(steps):

@@ -75,14 +75,14 @@ def test_the_plugin_controller_keeps_the_ugvs_clear_where_the_plain_tracker_coll
 def test_the_plugin_runs_through_the_command_line_and_bad_paths_name_the_key(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from hmas_mj.cli import main
+    from hmas_mj.cli.main import main
 
     monkeypatch.chdir(ROOT)
     assert main(["validate", str(PAPER), "--set", PLUGIN]) == 0  # builds it and takes the first step
     for kind, message in [
         ("nosuchpackage.ctrl:Mine", "controller.kind: cannot import 'nosuchpackage.ctrl'"),
-        ("hmas_mj.controller:Nope", "controller.kind: module 'hmas_mj.controller' has no 'Nope'"),
-        ("hmas_mj.controller:QP_SOLVED", "controller.kind: 'hmas_mj.controller:QP_SOLVED' is not a class"),
+        ("hmas_mj.control.controller:Nope", "controller.kind: module 'hmas_mj.control.controller' has no 'Nope'"),
+        ("hmas_mj.control.controller:QP_SOLVED", "controller.kind: 'hmas_mj.control.controller:QP_SOLVED' is not a class"),
     ]:
         assert main(["validate", str(PAPER), "--set", f"controller.kind={kind}"]) == 2
         assert message in capsys.readouterr().err
@@ -96,7 +96,7 @@ ATTACKER = "examples.aligned_mean:AlignedMean"
 def test_the_plugin_eavesdropper_passes_a_model_consistent_stream_unchanged(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    from hmas_mj.eavesdroppers import make_attacker, public_knowledge
+    from hmas_mj.cyber.eavesdroppers import make_attacker, public_knowledge
 
     monkeypatch.chdir(ROOT)
     sc = hmas_mj.load_scenario(PAPER.parent / "privacy_agent4.toml")
@@ -119,7 +119,7 @@ def test_the_plugin_eavesdropper_passes_a_model_consistent_stream_unchanged(
 def test_the_plugin_eavesdropper_runs_through_scenario_keys_beside_the_built_in_ones(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from hmas_mj.cli import main
+    from hmas_mj.cli.main import main
 
     monkeypatch.chdir(ROOT)
     table1 = PAPER.parent / "privacy_agent4.toml"

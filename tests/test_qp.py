@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from hmas_mj.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, assemble, reference_is_optimal
+from hmas_mj.control.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, assemble, reference_is_optimal
 
 
 def _batch(u_ref, rows_a, rows_b, clf_a=(0.0, 0.0), clf_b=1.0, u_max=15.0, w=(1.0, 1000.0), tilt=None):
@@ -120,7 +120,7 @@ def test_box_bounds_hold_under_saturation() -> None:
 def test_backup_input_clears_the_worst_row_not_the_reference() -> None:
     """When no QP answers: of the clipped reference and the box corners -u_max sign(a_r), the one with the
     largest worst-row slack; here an obstacle row pushing +x wins over a reference driving into it."""
-    from hmas_mj.qp import backup_input
+    from hmas_mj.control.qp import backup_input
 
     a = np.array([[1.0, 0.0], [0.0, 0.0]])  # x <= -1 (the agent must move -x), an unused row
     b = np.array([-1.0, 1.0])

@@ -139,8 +139,8 @@ def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
 
 
 def test_long_readme_commands_parse_and_name_valid_scenarios(workdir: Path) -> None:
-    from hmas_mj.cli import _parser
-    from hmas_mj.scenario import load_scenario
+    from hmas_mj.cli.main import _parser
+    from hmas_mj.config.scenario import load_scenario
 
     long = [c for c in readme_commands(README.read_text()) if c[0] == "hmas-mj" and c[1] in PARSE_ONLY]
     assert long

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT
-from hmas_mj.cli import main
+from hmas_mj.cli.main import main
 
 
 def _rerun() -> str:

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from hmas_mj import reproduce
-from hmas_mj.cli import main
-from hmas_mj.studies import PAPER_TABLES
+from hmas_mj.cli.main import main
+from hmas_mj.experiments import reproduce
+from hmas_mj.experiments.studies import PAPER_TABLES
 
 QUICK = ["--set", "run.duration=6", "--set", "run.eval_window=[2.0,6.0]"]
 

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from conftest import PAPER, ROOT, default_sigint
-from hmas_mj.cli import main
-from hmas_mj.metrics import compute_metrics
+from hmas_mj.analysis.metrics import compute_metrics
+from hmas_mj.cli.main import main
+from hmas_mj.config.scenario import load_scenario
 from hmas_mj.outputs import write_outputs
-from hmas_mj.runner import Simulation
-from hmas_mj.scenario import load_scenario
+from hmas_mj.sim.runner import Simulation
 
 
 @pytest.fixture(scope="module")
@@ -154,7 +154,7 @@ def test_ctrl_c_and_sigterm_on_the_command_line_stop_cleanly(
         [
             sys.executable,
             "-m",
-            "hmas_mj.cli",
+            "hmas_mj.cli.main",
             "run",
             str(PAPER),
             "--out",
@@ -182,7 +182,7 @@ def test_ctrl_c_and_sigterm_on_the_command_line_stop_cleanly(
 
 def test_a_signal_during_start_up_prints_one_line(tmp_path: Path) -> None:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "hmas_mj.cli", "run", str(PAPER), "--out", str(tmp_path / "run")]
+    cmd = [sys.executable, "-m", "hmas_mj.cli.main", "run", str(PAPER), "--out", str(tmp_path / "run")]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, env=env, cwd=tmp_path)
     time.sleep(2.0)  # past the interpreter start, the scene being built: no run yet
     proc.send_signal(signal.SIGTERM)
@@ -196,7 +196,7 @@ def test_a_signal_during_start_up_prints_one_line(tmp_path: Path) -> None:
 
 
 def test_error_mid_run_is_recorded_and_exits_1(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from hmas_mj import controller
+    from hmas_mj.control import controller
 
     real = controller.NominalTracker.regulate
     calls = {"n": 0}
@@ -270,7 +270,7 @@ def test_qp_inputs_are_as_smooth_as_the_trackers_where_no_barrier_binds() -> Non
 def test_a_bad_out_folder_is_refused_before_the_simulation(
     tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
-    from hmas_mj.cli import main
+    from hmas_mj.cli.main import main
 
     a_file = tmp_path / "file"
     a_file.write_text("x")
@@ -286,7 +286,7 @@ def test_a_non_finite_qp_input_stops_the_run_before_proxsuite(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     # ProxSuite can loop on a NaN: the controller refuses to hand it one and the run stops with an error.
-    from hmas_mj import controller, qp
+    from hmas_mj.control import controller, qp
 
     real = controller.NominalTracker.regulate
     calls = {"n": 0, "solves_after": 0}
@@ -352,7 +352,7 @@ def test_a_crash_while_writing_never_leaves_metrics_beside_another_runs_files(
 ) -> None:
     # Fail the k-th rename, for every k: whenever metrics.json is there, every file is its run's. Without
     # the folder exchange (a system or file system that lacks it) the commit moves files one by one.
-    from hmas_mj import outputs
+    from hmas_mj.analysis import rundir as outputs
 
     if not exchange:
         monkeypatch.setattr(outputs, "_EXCHANGE", None)

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from conftest import PAPER, ROOT, minimal_raw, paper_raw
+from hmas_mj.config.scenario import apply_override, load_scenario, parse_scenario
 from hmas_mj.errors import ScenarioError
-from hmas_mj.scenario import apply_override, load_scenario, parse_scenario
 
 
 def _bad(raw: dict, match: str) -> None:
@@ -179,7 +179,7 @@ def test_defaults_fill_a_minimal_file(tmp_path: Path) -> None:
 
 def test_readme_documents_every_scenario_key() -> None:
     """The README's scenario block names every key the validator accepts (docs match the code)."""
-    from hmas_mj import scenario as sch
+    from hmas_mj.config import scenario as sch
 
     readme = (PAPER.parent.parent / "README.md").read_text()
     block = readme[readme.index("## Scenario format") : readme.index("## Outputs")]
@@ -256,8 +256,8 @@ def test_magnitudes_that_only_overflow_are_refused(override: str, message: str) 
 def test_obstacles_that_start_inside_an_agent_or_exceed_the_arena_are_refused(
     capsys: pytest.CaptureFixture,
 ) -> None:
-    from hmas_mj.cli import main
-    from hmas_mj.scene import build_scene
+    from hmas_mj.cli.main import main
+    from hmas_mj.sim.scene import build_scene
 
     crossing = ROOT / "scenarios" / "obstacle_low_speed_crossing.toml"
     at_uav1 = ['obstacles.0.motion={kind = "static", position = [1.0, 12.5]}']  # where uav1 starts
@@ -310,7 +310,7 @@ _ARENA = r"the arena \(half-size 80 m"
     ],
 )
 def test_geometry_leaving_the_arena_or_starting_in_a_barrier_is_refused(override: str, message: str) -> None:
-    from hmas_mj.scene import build_scene
+    from hmas_mj.sim.scene import build_scene
 
     sc = load_scenario(PAPER, [override])  # each parses: the limits come from the compiled arena and extents
     with pytest.raises(ScenarioError, match=message):
@@ -318,7 +318,7 @@ def test_geometry_leaving_the_arena_or_starting_in_a_barrier_is_refused(override
 
 
 def test_validate_runs_the_design_and_refuses_masks_that_vanish(capsys: pytest.CaptureFixture) -> None:
-    from hmas_mj.cli import main
+    from hmas_mj.cli.main import main
 
     ipp = ["--set", "privacy.scheme='ipp'"]
     assert main(["validate", str(PAPER), *ipp, "--set", "privacy.sharpness=1e9"]) == 2  # peak exp(-4e9) = 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from conftest import ROOT
-from hmas_mj import studies
+from hmas_mj.experiments import studies
 
 SCEN = str(ROOT / "scenarios" / "privacy_agent4.toml")
 SHORT = ("run.duration=12", "run.eval_window=[2.0,12.0]")
@@ -28,7 +28,7 @@ def test_tables_render_with_the_papers_values() -> None:
 
 
 def test_privacy_study_reports_mean_spread_and_worst_key(monkeypatch: pytest.MonkeyPatch) -> None:
-    from hmas_mj.scenario import ATTACKERS
+    from hmas_mj.config.scenario import ATTACKERS
 
     seen = []
 

@@ -17,11 +17,11 @@ from typing import Any
 import pytest
 
 from conftest import ROOT, default_sigint
-from hmas_mj import sweep
+from hmas_mj.analysis.metrics import compute_metrics
+from hmas_mj.config.scenario import load_scenario
 from hmas_mj.errors import ScenarioError
-from hmas_mj.metrics import compute_metrics
-from hmas_mj.runner import Simulation
-from hmas_mj.scenario import load_scenario
+from hmas_mj.experiments import sweep
+from hmas_mj.sim.runner import Simulation
 
 SCEN = ROOT / "scenarios" / "privacy_agent4.toml"
 SHORT = ("run.duration=1.0", "run.eval_window=[0.0,1.0]")
@@ -433,7 +433,7 @@ def test_plot_handles_linked_and_categorical_keys() -> None:
 
 def test_the_hmas_mj_command_runs_a_sweep(tmp_path: Path) -> None:
     """`hmas-mj sweep` is wired into the main command line."""
-    from hmas_mj.cli import main
+    from hmas_mj.cli.main import main
 
     out = tmp_path / "s"
     argv = ["sweep", str(SCEN), "--grid", "comms.loss_follower=0,0.2", "--seeds", "1", "--out", str(out)]
@@ -446,7 +446,7 @@ def test_the_hmas_mj_command_runs_a_sweep(tmp_path: Path) -> None:
 def test_a_campaign_sweep_writes_one_row_per_encounter_with_its_class(tmp_path: Path) -> None:
     """Runs with drawn encounters get campaign.csv/md/png: a row per obstacle of each run's own draw,
     classified as the run's metrics say, and the table counts the runs."""
-    from hmas_mj import campaign
+    from hmas_mj.experiments import campaign
 
     scen = ROOT / "scenarios" / "encounter_campaign.toml"
     base = ("run.duration=6.0", "run.eval_window=[0.0,6.0]", "encounters.time=[3.0,5.0]")

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from conftest import PAPER, ROOT
-from hmas_mj.cli import main
-from hmas_mj.video import RenderError, frame_steps, render_run, use_bundled_ffmpeg
+from hmas_mj.cli.main import main
+from hmas_mj.viz.video import RenderError, frame_steps, render_run, use_bundled_ffmpeg
 
 SHORT = ["run.duration=2.0", "run.eval_window=[0.0,2.0]", "output.rrd=false", "output.figures=false"]
 
@@ -79,7 +79,7 @@ def test_follow_camera_keeps_its_agent_in_view(video_run: Path, tmp_path: Path) 
 
 def test_render_errors_are_clear(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["render", str(tmp_path / "missing")]) == 2
-    assert "no config.toml" in capsys.readouterr().err
+    assert "trajectory.npz does not exist; is" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["render", str(tmp_path), "--size", "161x90"])
     assert "must be positive and even" in capsys.readouterr().err

@@ -44,8 +44,8 @@ def digests(name: str) -> tuple[dict[str, str], dict[str, list[float]]]:
     """SHA-256 of each deterministic trajectory array of one golden run (dtype and shape included), and
     its (sum, sum of |x|, max |x|) over finite entries, for a comparison across package versions."""
     sys.path.insert(0, str(ROOT))
-    from hmas_mj.runner import Simulation
-    from hmas_mj.scenario import load_scenario
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.sim.runner import Simulation
 
     sc = load_scenario(ROOT / "scenarios" / name, [*RUNS[name], "output.rrd=false"])
     arrays = Simulation(sc).run().trajectory.arrays()

@@ -1,0 +1,273 @@
+"""Run metrics: formation and observer errors, distances and safety, input saturation.
+
+Every figure is computed from the recorded trajectory (MuJoCo positions), never from controller internals.
+Distances are planar and centre to centre (agent output point to agent output point or obstacle centre);
+a control step is a safety violation when any distance is more than ``SAFETY_TOLERANCE`` under its safe
+distance (the discrete-time tolerance).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from hmas_mj.sim.trajectory import RunResult
+
+SAFETY_TOLERANCE = 0.01  # [m]
+# A clip smaller than this fraction of the limit is ProxSuite's tolerance on the box (answers come back up
+# to 4e-7 of the limit outside it), not a controller asking for more than the platform can do.
+CLIP_TOLERANCE = 1e-6
+
+
+def _rms(x: np.ndarray) -> float | None:
+    return float(np.sqrt(np.mean(x**2))) if x.size else None
+
+
+def _pair_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(T, n, m) planar distances between the (T, n, 2) and (T, m, 2) point sets."""
+    return np.linalg.norm(a[:, :, None, :] - b[:, None, :, :], axis=-1)
+
+
+def compute_metrics(result: RunResult) -> dict[str, Any]:
+    """The ``metrics.json`` dictionary of a (possibly incomplete) run."""
+    sc = result.scene.scenario
+    scene = result.scene
+    tr = result.trajectory.arrays()
+    t = tr["time"]
+    steps = len(t)
+    sim_time = steps * sc.run.control_dt
+    names = sc.agent_names
+    t0, t1 = sc.run.eval_window
+    window = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+
+    p = tr["positions"][:, :, :2]
+    err = np.linalg.norm(p - tr["references"], axis=2)  # (T, N) ||e_i|| [m]
+    obs_err = np.linalg.norm(tr["estimates"][:, :, :2] - tr["leader"][:, None, :2], axis=2)
+    ew = err[window]
+
+    # Agent-agent (same layer) and agent-obstacle distances with their safe distances, a block of steps
+    # at a time: (steps, N, N) at once would need gigabytes for a team of hundreds.
+    D = scene.safe_distances
+    Do = scene.obstacle_safe_distances
+    obstacles = tr["obstacle_positions"][:, :, :2]
+    pair_mask = np.isfinite(D)
+    obs_mask = np.isfinite(Do) if Do.size else np.zeros(Do.shape, bool)
+    min_agents = min_obstacle = worst = worst_obs = None
+    violations = 0
+    if steps and (pair_mask.any() or obs_mask.any()):
+        block = max(1, 2_000_000 // max(1, pair_mask.sum() + obs_mask.sum()))
+        lo_a, lo_o, lo_m, lo_om = [], [], [], []  # per block (np.min of them keeps a NaN, as one big min did)
+        for k in range(0, steps, block):
+            sl = slice(k, k + block)
+            parts = []
+            if pair_mask.any():
+                pair = _pair_distances(p[sl], p[sl])[:, pair_mask]
+                lo_a.append(pair.min())
+                parts.append(pair - D[pair_mask])
+            if obs_mask.any():
+                pair = _pair_distances(p[sl], obstacles[sl])[:, obs_mask]
+                lo_o.append(pair.min())
+                parts.append(pair - Do[obs_mask])
+                lo_om.append(parts[-1].min())
+            margin = np.concatenate(parts, axis=1)  # (block, pairs)
+            lo_m.append(margin.min())
+            violations += int(np.count_nonzero((margin < -SAFETY_TOLERANCE).any(axis=1)))
+        min_agents = float(np.min(lo_a)) if pair_mask.any() else None
+        min_obstacle = float(np.min(lo_o)) if obs_mask.any() else None
+        worst_obs = float(np.min(lo_om)) if obs_mask.any() else None
+        worst = float(np.min(lo_m))
+
+    # Inputs: the controller's output before the platforms clip it (u_qp), so a limit check can fail,
+    # beside what was applied.
+    u_out = tr["u_qp"]
+    u_inf = np.abs(u_out).max(axis=2) if steps else np.zeros((0, len(names)))
+    applied_inf = np.abs(tr["inputs"]).max(axis=2) if steps else np.zeros((0, len(names)))
+    # (T, N) steps where clipping changed the output by more than the QP's own tolerance on its box
+    limits = scene_limits(result)
+    clipped = np.any(np.abs(u_out - tr["inputs"]) > CLIP_TOLERANCE * limits[None, :, None], axis=2)
+    rate = _input_rates(u_out, window, sc.run.control_dt)  # (pairs, N, 2) du/dt inside the window
+    metrics: dict[str, Any] = {
+        "scenario": sc.run.name,
+        "seed": sc.run.seed,
+        "completed": result.completed,
+        "sim_time": sim_time,
+        "steps": steps,
+        "wall_time": result.wall_time,
+        "real_time_factor": sim_time / result.wall_time if result.wall_time > 0 else None,
+        "eval_window": [t0, t1],
+        "formation_rmse": _rms(ew),
+        "formation_error_mean": float(ew.mean()) if ew.size else None,
+        "formation_error_max": float(ew.max()) if ew.size else None,
+        "formation_rmse_per_agent": {n: _rms(ew[:, i]) for i, n in enumerate(names)},
+        "formation_error_at": _errors_at(t, err, names),
+        "observer_rmse": _rms(obs_err[window]),
+        "min_distance_obstacle": min_obstacle,
+        "min_distance_agents": min_agents,
+        "safety_violations": violations,
+        "worst_safety_margin": worst,
+        "worst_obstacle_margin": worst_obs,
+        "max_input": {n: float(u_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
+        "max_input_applied": {n: float(applied_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
+        "input_clipped_steps": {n: int(clipped[:, i].sum()) for i, n in enumerate(names)},
+        "input_clipped_steps_total": int(clipped.any(axis=1).sum()),
+        "input_rate_rms": _rms(rate),
+        "input_rate_rms_per_agent": {n: _rms(rate[:, i]) for i, n in enumerate(names)},
+        "input_limit": {a.name: a.input_limit for a in sc.agents},
+        "controller": sc.controller.kind,
+        "observer": sc.observer.kind,
+        "effective_input_limit": {n: float(v) for n, v in zip(names, scene_limits(result), strict=True)},
+        "qp": _qp_metrics(tr),
+        "ecbf_rows_entering_range": result.extra.get("psi_checks", 0),
+        "ecbf_rows_entering_with_negative_psi": result.extra.get("psi_negative", 0),
+        "barrier_rows_dropped": result.extra.get("barrier_rows_dropped", 0),
+        "ugv_torque_saturated_substeps": result.extra.get("ugv_torque_saturated_substeps", 0),
+        "ugv_traction_control_substeps": result.extra.get("ugv_traction_control_substeps", 0),
+    }
+    metrics["obstacle_margin_per_obstacle"] = _per_obstacle_margins(p, obstacles, Do, sc)
+    if "envelope" in result.extra:
+        metrics["envelope"] = result.extra["envelope"]
+    metrics["privacy"] = _privacy_metrics(sc, tr, window)
+    eav = _eavesdropper_metrics(sc, tr, window)
+    if eav is not None:
+        metrics["privacy"]["eavesdroppers"] = eav
+    metrics["comms"] = _comms_metrics(result, tr)
+    if result.interrupted:
+        metrics["stopped_by"] = result.extra.get("stopped_by") or "interrupt"
+    elif result.extra.get("stopped_by"):  # "timeout": a sweep's per-run time limit
+        metrics["stopped_by"] = result.extra["stopped_by"]
+    if result.error is not None:
+        metrics["error"] = result.error
+    return metrics
+
+
+def _per_obstacle_margins(
+    p: np.ndarray, obstacles: np.ndarray, Do: np.ndarray, sc: Any
+) -> dict[str, float | None]:
+    """Per obstacle, the smallest distance minus the required one over its layer's agents and all steps [m]."""
+    out: dict[str, float | None] = {}
+    for k, o in enumerate(sc.obstacles):
+        cols = np.nonzero(np.isfinite(Do[:, k]))[0]
+        if not cols.size or not len(p):
+            out[o.name] = None
+            continue
+        d = np.linalg.norm(p[:, cols] - obstacles[:, k, None], axis=2) - Do[cols, k]
+        out[o.name] = float(d.min())
+    return out
+
+
+def _input_rates(u: np.ndarray, window: np.ndarray, dt: float) -> np.ndarray:
+    """(pairs, N, 2) du/dt = (u_k+1 - u_k) / dt over consecutive steps that are both in the window."""
+    both = window[1:] & window[:-1]
+    return np.diff(u, axis=0)[both] / dt
+
+
+def scene_limits(result: RunResult) -> np.ndarray:
+    """(N,) the |u|_inf bounds actually applied (the scenario's, capped by what a platform can deliver)."""
+    return np.asarray(
+        result.extra.get("effective_input_limits", [a.input_limit for a in result.scene.scenario.agents])
+    )
+
+
+def _qp_metrics(tr: dict[str, np.ndarray]) -> dict[str, Any]:
+    """QP statistics: infeasible steps (fallback or failed), solve times, the share inside ProxSuite."""
+    status = tr["qp_status"]
+    ran = status >= 0
+    if not ran.any():  # the nominal controller: no QP
+        return {
+            "infeasible_steps": 0,
+            "fallback_solves": 0,
+            "failed_solves": 0,
+            "solve_time_us_median": None,
+            "solve_time_us_p99": None,
+            "iterations_median": None,
+            "controller_time_us_median": _pct(tr["controller_time_us"], 50),
+            "controller_time_us_p99": _pct(tr["controller_time_us"], 99),
+            "proxsuite_share": None,
+        }
+    called = ran & (tr["qp_solve_time_us"] > 0)  # the rest took the exact fast path
+    solve = tr["qp_solve_time_us"][called]
+    ctrl = tr["controller_time_us"]
+    return {
+        "infeasible_steps": int(np.count_nonzero((status > 0).any(axis=1))),
+        "fallback_solves": int(np.count_nonzero(status == 1)),
+        "failed_solves": int(np.count_nonzero(status == 2)),
+        "proxsuite_solves": int(np.count_nonzero(called)),
+        "fast_path_solves": int(np.count_nonzero(ran & ~called)),
+        "solve_time_us_median": _pct(solve, 50),
+        "solve_time_us_p99": _pct(solve, 99),
+        "iterations_median": _pct(tr["qp_iterations"][called], 50),
+        "controller_time_us_median": _pct(ctrl, 50),
+        "controller_time_us_p99": _pct(ctrl, 99),
+        "proxsuite_share": float(tr["qp_solve_time_us"].sum() / ctrl.sum()) if ctrl.sum() > 0 else None,
+        "max_clf_slack": float(tr["qp_slack"].max()),
+        "max_softened_violation": float(tr["qp_soft_slack"].max()),
+        "steps_with_active_barrier": int(np.count_nonzero((tr["barrier_active"] > 0).any(axis=1))),
+    }
+
+
+def _privacy_metrics(sc: Any, tr: dict[str, np.ndarray], window: np.ndarray) -> dict[str, Any]:
+    """Table I's figures for the tapped agent over the evaluation window (errata 22).
+
+    Attacker error |C (eta_bar_j - ref)|, neighbour error |C (eta_bar_j - delta'_i - ref)| for the
+    tapped agent's first legitimate receiver i, against ref = eta^_j (the private value it sent) and
+    against ref = eta (the true leader state); the privacy gain is the ratio of their RMS values.
+    """
+    out: dict[str, Any] = {"scheme": sc.privacy.scheme, "tapped_agent": sc.privacy.eavesdrop}
+    msg = tr["eavesdrop_message"][window]
+    if sc.privacy.eavesdrop is None or not msg.size or np.isnan(msg).all():
+        return out
+    private = tr["eavesdrop_private"][window]
+    neighbour = tr["eavesdrop_neighbour"][window]
+    leader = tr["leader"][window]
+    for name, ref in (("against_private", private), ("against_leader", leader)):
+        att = np.linalg.norm(msg[:, :2] - ref[:, :2], axis=1)
+        nb = np.linalg.norm(neighbour[:, :2] - ref[:, :2], axis=1)
+        a_rms, n_rms = _rms(att), _rms(nb)
+        out[name] = {
+            "attacker_rmse": a_rms,
+            "neighbour_rmse": n_rms,
+            "attacker_max": float(att.max()),
+            "privacy_gain": a_rms / n_rms if n_rms else None,
+        }
+    out["window_steps"] = [int(np.nonzero(window)[0][0]), int(np.nonzero(window)[0][-1])]
+    return out
+
+
+def _eavesdropper_metrics(sc: Any, tr: dict[str, np.ndarray], window: np.ndarray) -> dict[str, Any] | None:
+    """The eavesdropper family on every tapped agent (``privacy.tapped``), or None when nothing is tapped."""
+    if not sc.privacy.tapped or tr["wire_sent"].shape[1] == 0 or not window.any():
+        return None
+    from hmas_mj.cyber.eavesdroppers import evaluate
+
+    return evaluate(sc, tr["wire_sent"], tr["wire_decoded"], tr["estimates"], window)
+
+
+def _comms_metrics(result: RunResult, tr: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Packet losses per link class, measured, beside the configured rates."""
+    sc = result.scene.scenario
+    lost = tr["packets_lost"]
+    leader_edge = np.array([a == "leader" for a, _ in sc.graph.edges])
+    out: dict[str, Any] = {"loss_leader": sc.comms.loss_leader, "loss_follower": sc.comms.loss_follower}
+    if lost.size and sc.observer.kind == "distributed":
+        out["lost_messages"] = int(lost.sum())
+        out["measured_loss_leader"] = float(lost[:, leader_edge].mean()) if leader_edge.any() else None
+        out["measured_loss_follower"] = float(lost[:, ~leader_edge].mean()) if (~leader_edge).any() else None
+        out["threat_window_steps"] = int(tr["threat_open"].any(axis=1).sum())
+    return out
+
+
+def _pct(x: np.ndarray, q: float) -> float | None:
+    return float(np.percentile(x, q)) if x.size else None
+
+
+def _errors_at(t: np.ndarray, err: np.ndarray, names: tuple[str, ...]) -> dict[str, dict[str, float]]:
+    """Formation error ||e_i|| [m] at a few round times (and at the last recorded step)."""
+    out: dict[str, dict[str, float]] = {}
+    if not len(t):
+        return out
+    marks = [m for m in (10.0, 25.0, 50.0, 75.0) if m <= t[-1]] + [float(t[-1])]
+    for m in marks:
+        k = int(np.argmin(np.abs(t - m)))
+        out[f"{t[k]:g}"] = {n: float(err[k, i]) for i, n in enumerate(names)}
+    return out

@@ -1,0 +1,633 @@
+"""Command line: ``hmas-mj run | validate | render | figures | view | reproduce | sweep | bench | generate``.
+
+``hmas-mj COMMAND -h`` describes each.
+
+Exit status: 0 for a completed run (or a valid file), 1 for a run that failed, 2 for bad input
+(a scenario error or bad arguments), 130 for a run stopped with Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from hmas_mj import __version__
+from hmas_mj.config.files import SCENARIOS_DIR
+from hmas_mj.config.scenario import CAMERAS
+from hmas_mj.errors import HmasError, ScenarioError, Terminated
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hmas-mj", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"hmas-mj {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def scenario_args(q: argparse.ArgumentParser) -> None:
+        q.add_argument("scenario", type=Path, help="scenario file (TOML)")
+        q.add_argument(
+            "--set",
+            dest="overrides",
+            action="append",
+            default=[],
+            metavar="KEY=VALUE",
+            help="override a scenario key, e.g. --set run.duration=20 (repeatable; value read as TOML)",
+        )
+
+    run = sub.add_parser("run", help="run a scenario headless and write its outputs")
+    scenario_args(run)
+    run.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
+    run.add_argument("--overwrite", action="store_true", help="replace the run DIR already holds")
+    run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    run.add_argument("--video", action="store_true", help="also write DIR/video.mp4 (as output.video = true)")
+    run.add_argument("--no-shadows", action="store_true", help="video without shadows (faster in software)")
+    ren = sub.add_parser("render", help="re-render a finished run's video from DIR/trajectory.npz")
+    ren.add_argument("run_dir", type=Path, help="a folder written by `hmas-mj run`")
+    ren.add_argument("--out", type=Path, default=None, help="video file (default: DIR/video.mp4)")
+    ren.add_argument("--camera", choices=CAMERAS, default=None, help="default: the run's output.camera")
+    ren.add_argument("--follow", default=None, metavar="AGENT", help="agent the follow camera looks at")
+    ren.add_argument("--size", type=_size, default=None, metavar="WxH", help="e.g. 1920x1080 (even numbers)")
+    ren.add_argument("--fps", type=_positive_int, default=None, help="frames per second")
+    ren.add_argument("--trail", type=float, default=None, help="seconds of path drawn behind each agent")
+    ren.add_argument("--no-shadows", action="store_true", help="no shadows (about 3x faster in software)")
+    ren.add_argument("--quiet", action="store_true", help="no progress bar")
+    rep = sub.add_parser(
+        "reproduce", help="the paper's Tables I-III measured here, beside the paper's values"
+    )
+    rep.add_argument(
+        "--table", dest="tables", action="append", choices=("1", "2", "3"), default=None,
+        help="a table to run (repeatable; default all three)",
+    )  # fmt: skip
+    rep.add_argument(
+        "--seeds", type=_positive_int, default=10, help="seeds per loss level (Table II; default 10)"
+    )
+    rep.add_argument(
+        "--workers", type=_positive_int, default=None, help="processes (default: the core count)"
+    )
+    rep.add_argument(
+        "--out", type=Path, default=Path("reproduce"), help="folder for tables.md and tables.csv"
+    )
+    rep.add_argument(
+        "--readme", type=Path, default=None, help="also paste the tables into this README's markers"
+    )
+    rep.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override applied to every run (e.g. a shorter run.duration for a quick look)",
+    )  # fmt: skip
+    ben = sub.add_parser("bench", help="time per step by phase, against the bare physics + solver loop")
+    ben.add_argument("scenario", nargs="?", type=Path, default=None, help="default: the paper scenario")
+    ben.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override a scenario key (repeatable)",
+    )  # fmt: skip
+    ben.add_argument("--no-recording", action="store_true", help="leave out the run.rrd timing")
+    ben.add_argument(
+        "--peer",
+        action="store_true",
+        help="also the six-agent controller through cvxpy (needs hmas-mj[bench])",
+    )
+    ben.add_argument("--peer-steps", type=_positive_int, default=300, help="control steps of --peer")
+    ben.add_argument(
+        "--scaling", action="store_true",
+        help="bench scenarios/swarm_{16,64,256}.toml each in its own process (with --set applied)",
+    )  # fmt: skip
+    ben.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
+    from hmas_mj.experiments import generate, sweep
+
+    generate.add_parser(sub)
+    sweep.add_parser(sub)
+    fig = sub.add_parser("figures", help="(re)draw a finished run's figures into DIR/figures")
+    fig.add_argument("run_dir", type=Path, help="a folder written by `hmas-mj run`")
+    fig.add_argument(
+        "--format", dest="formats", action="append", choices=("png", "pdf", "svg"), default=None,
+        help="file format (repeatable; default png and pdf)",
+    )  # fmt: skip
+    view = sub.add_parser("view", help="open DIR/run.rrd in the Rerun viewer")
+    view.add_argument("run_dir", type=Path, help="a run folder, or an .rrd file")
+    view.add_argument(
+        "--web", action="store_true", help="serve Rerun's web viewer on 127.0.0.1 (no display needed)"
+    )
+    view.add_argument("--port", type=int, default=9090, help="the web viewer's port (--web; default 9090)")
+    val = sub.add_parser("validate", help="check a scenario file and print its resolved form")
+    scenario_args(val)
+    val.add_argument("--print", dest="show", action="store_true", help="print the resolved scenario")
+    st = sub.add_parser(
+        "study", help="run one of the paper's tables (or the scheme comparison), print Markdown"
+    )
+    st.add_argument("name", choices=("table1", "table2", "schemes", "privacy"))
+    st.add_argument(
+        "scenario",
+        nargs="?",
+        type=Path,
+        default=Path("scenarios/privacy_agent4.toml"),
+        help="scenario file (default: scenarios/privacy_agent4.toml)",
+    )
+    st.add_argument("--seeds", type=int, default=10, help="seeds per loss level (table2; default 10)")
+    st.add_argument("--keys", type=int, default=20, help="mask keys per keyed scheme (privacy; default 20)")
+    st.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override a scenario key in every run (repeatable)",
+    )  # fmt: skip
+    st.add_argument("--workers", type=int, default=None, help="processes (default: the core count)")
+    st.add_argument("--out", type=Path, default=None, help="also write the table to this file")
+    return p
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not WIDTHxHEIGHT, e.g. 1280x720") from None
+    if w <= 0 or h <= 0 or w % 2 or h % 2:
+        raise argparse.ArgumentTypeError(f"'{text}': width and height must be positive and even (H.264)")
+    return w, h
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a positive whole number")
+    return v
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line; SIGTERM is handled like Ctrl-C (outputs kept), and neither prints a traceback."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    else:  # called from a worker thread (tests): signals stay as they are
+        previous = None
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as e:  # outside a run's own handling: start-up, planning, writing
+        term = isinstance(e, Terminated)
+        print(f"hmas-mj: {'terminated' if term else 'interrupted'}", file=sys.stderr)
+        return 143 if term else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    from hmas_mj.config.scenario import load_scenario
+
+    if args.command == "study":
+        return _study(args)
+    if args.command == "render":
+        return _render(args)
+    if args.command == "view":
+        return _view(args)
+    if args.command == "figures":
+        return _figures(args)
+    if args.command == "reproduce":
+        return _reproduce(args)
+    if args.command == "bench":
+        return _bench(args)
+    if args.command == "sweep":
+        from hmas_mj.experiments import sweep
+
+        return sweep.command(args)
+    if args.command == "generate":
+        from hmas_mj.experiments import generate
+
+        return generate.command(args)
+    if args.command == "run" and args.video:
+        args.overrides.append("output.video=true")
+    try:
+        scenario = load_scenario(args.scenario, args.overrides)
+    except ScenarioError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    for note in scenario.notes:
+        print(f"hmas-mj: note: {note}", file=sys.stderr)
+    if args.command == "validate":
+        from hmas_mj.sim.runner import Simulation
+
+        # The scene (its geometry decides some checks), the design (regulator, LQR, gains, masks) and the
+        # first control step: what has no finite solution is refused here, not minutes into a run.
+        try:
+            Simulation(scenario).step()
+        except HmasError as e:
+            print(f"hmas-mj: error: {e}", file=sys.stderr)
+            return 2
+        if args.show:
+            print(scenario.to_toml(), end="")
+        print(
+            f"{args.scenario}: valid ({len(scenario.agents)} agents, {len(scenario.obstacles)} obstacles, "
+            f"{scenario.run.n_steps} control steps)",
+            file=sys.stderr,
+        )
+        return 0
+    return _run(scenario, args.out, quiet=args.quiet, shadows=not args.no_shadows, overwrite=args.overwrite)
+
+
+def _frame_bar(quiet: bool, label: str):  # noqa: ANN202 - (progress callback, bar) or (None, None)
+    if quiet or not sys.stderr.isatty():
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(unit="frame", desc=label, file=sys.stderr, mininterval=0.25)
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    return progress, bar
+
+
+def _render(args: argparse.Namespace) -> int:
+    from hmas_mj.viz.video import render_run
+
+    progress, bar = _frame_bar(args.quiet, "render")
+    try:
+        info = render_run(
+            args.run_dir,
+            args.out,
+            camera=args.camera,
+            size=args.size,
+            fps=args.fps,
+            follow=args.follow,
+            trail=args.trail,
+            shadows=not args.no_shadows,
+            progress=progress,
+        )
+    except (HmasError, ScenarioError) as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    finally:
+        if bar is not None:
+            bar.close()
+    if not args.quiet:
+        print(
+            f"video              {info.path} ({info.frames} frames, {info.size[0]}x{info.size[1]} at "
+            f"{info.fps} fps, camera {info.camera}; rendered in {info.wall_time:.1f} s)"
+        )
+    return 0
+
+
+class _IncompleteRunsError(Exception):
+    """Some runs of a reproduce sweep failed (a rerun redoes only those)."""
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    import time
+
+    from hmas_mj.analysis.rundir import write_text
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.experiments import reproduce, studies
+
+    tables = sorted(set(args.tables or reproduce.TABLES))
+    if "2" in tables and args.seeds < 2:
+        print("hmas-mj: error: --seeds: need at least 2 seeds for a standard deviation", file=sys.stderr)
+        return 2
+    try:  # fail fast on a bad override, before any worker starts
+        for name in ("privacy_agent4", *(f"obstacle_{c}" for c in reproduce.OBSTACLE_CASES)):
+            load_scenario(SCENARIOS_DIR / f"{name}.toml", args.overrides)
+    except ScenarioError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+
+    from hmas_mj.experiments import sweep
+
+    def run(path: Path, points: list[dict[str, str]], seeds: list[int], label: str) -> list[dict]:
+        t0 = time.perf_counter()
+        res = sweep.run_sweep(
+            path, points, seeds, args.out / "runs" / label, base=args.overrides, workers=args.workers,
+            progress=studies.progress_printer(label),
+        )  # fmt: skip
+        print(
+            f"{label}: {len(res.runs)} runs ({res.n_skipped} already done) "
+            f"in {time.perf_counter() - t0:.1f} s",
+            file=sys.stderr,
+        )
+        if res.interrupted:
+            raise KeyboardInterrupt
+        bad = [r for r in res.runs if r.status != "ok"]
+        if bad:
+            raise _IncompleteRunsError(
+                f"{len(bad)} run(s) of {label} did not complete (first: {bad[0].path}: {bad[0].error}); "
+                f"rerun the same command to redo only those"
+            )
+        return [r.metrics for r in res.runs]
+
+    try:
+        rows = reproduce.reproduce(tables, run, SCENARIOS_DIR, args.seeds)
+    except _IncompleteRunsError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 1
+    except HmasError as e:  # bad input found while planning (nothing was run)
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            f"hmas-mj: interrupted; rerun the same command to resume ({args.out / 'runs'})", file=sys.stderr
+        )
+        return 130
+    args.out.mkdir(parents=True, exist_ok=True)
+    md = reproduce.tables_markdown(rows)
+    write_text(args.out / "tables.md", md)
+    write_text(args.out / "tables.csv", reproduce.tables_csv(rows))
+    print(md)
+    print(f"written            {args.out / 'tables.md'}, {args.out / 'tables.csv'}")
+    if args.readme is not None:
+        try:
+            done = reproduce.update_readme(args.readme, rows)
+        except (ValueError, OSError) as e:
+            print(f"hmas-mj: error: {e}", file=sys.stderr)
+            return 2
+        print(f"README             {args.readme}: table(s) {', '.join(done)} replaced")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    import json
+
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.experiments import bench
+
+    path = args.scenario or SCENARIOS_DIR / "paper_formation.toml"
+    try:
+        load_scenario(path, args.overrides)
+    except ScenarioError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    out: dict = {}
+    if args.scaling:
+        rows = bench.scaling([SCENARIOS_DIR / f"swarm_{n}.toml" for n in (16, 64, 256)], args.overrides)
+        print(bench.scaling_report(rows))
+        out["scaling"] = rows
+    else:
+        r = bench.bench(path, args.overrides, recording=not args.no_recording)
+        print(bench.report(r))
+        print(f"  peak RSS       {bench.peak_rss_mib():9.0f} MiB")
+        out["bench"] = r.as_dict()
+    if args.peer:
+        from hmas_mj.experiments.cvxpy_qp import MissingExtraError, compare
+
+        try:
+            peer = compare(SCENARIOS_DIR / "paper_formation.toml", steps=args.peer_steps)
+        except MissingExtraError as e:
+            print(f"hmas-mj: error: {e}", file=sys.stderr)
+            return 2
+        runs, ratio = peer["runs"], peer["ratio"]
+        print(
+            f"peer (cvxpy {peer['cvxpy_version']}, {peer['solver']}), paper scenario, {peer['steps']} steps:"
+        )
+        for way in ("shipped", "proxsuite", "cvxpy"):
+            print(
+                f"  {way:<10} controller {runs[way]['median_us']:9.1f} us median, "
+                f"{runs[way]['mean_us']:9.1f} us mean per step"
+            )
+        for way in ("shipped", "proxsuite"):
+            print(
+                f"  cvxpy / {way:<10} {ratio[way]['median']:6.1f}x (median)  "
+                f"{ratio[way]['mean']:6.1f}x (mean)"
+            )
+        out["peer"] = peer
+    if args.json is not None:
+        from hmas_mj.analysis.rundir import write_text
+
+        write_text(args.json, json.dumps(out, indent=2, default=float) + "\n")
+    return 0
+
+
+def _figures(args: argparse.Namespace) -> int:
+    from hmas_mj.viz.figures import write_figures
+
+    try:
+        paths = write_figures(args.run_dir, args.formats or ("png", "pdf"))
+    except (FileNotFoundError, ValueError) as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    for path in paths:
+        print(path)
+    return 0
+
+
+def _view(args: argparse.Namespace) -> int:
+    import subprocess
+
+    path = args.run_dir / "run.rrd" if args.run_dir.is_dir() else args.run_dir
+    if not path.is_file():
+        print(
+            f"hmas-mj: error: {path}: no such recording (was the run made with output.rrd = false?)",
+            file=sys.stderr,
+        )
+        return 2
+    if not args.web and not _has_display():
+        print(
+            "hmas-mj: error: no display to open the viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
+            f"use `hmas-mj view {args.run_dir} --web` and open the printed address in a browser",
+            file=sys.stderr,
+        )
+        return 2
+    if args.web:
+        print(
+            f"serving the Rerun web viewer at http://127.0.0.1:{args.port} (Ctrl-C to stop)", file=sys.stderr
+        )
+    # The viewer ships with rerun-sdk; `python -m rerun FILE` is the same as the `rerun` command.
+    return subprocess.call(viewer_command(path, args.web, args.port))
+
+
+def _has_display() -> bool:
+    import os
+
+    return sys.platform in ("darwin", "win32") or bool(
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    )
+
+
+def viewer_command(path: Path, web: bool = False, port: int = 9090) -> list[str]:
+    """The Rerun viewer command for a recording: native, or its web viewer served on 127.0.0.1:port."""
+    cmd = [sys.executable, "-m", "rerun"]
+    if web:
+        cmd += ["--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(port)]
+    return [*cmd, str(path)]
+
+
+def _study(args: argparse.Namespace) -> int:
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.experiments import studies
+
+    try:
+        load_scenario(args.scenario, list(args.overrides))  # fail fast, before starting workers
+    except ScenarioError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    if args.seeds < 2 and args.name == "table2":
+        print("hmas-mj: error: --seeds: need at least 2 seeds for a standard deviation", file=sys.stderr)
+        return 2
+    if args.keys < 1 and args.name == "privacy":
+        print("hmas-mj: error: --keys: need at least 1 key", file=sys.stderr)
+        return 2
+    fn = studies.STUDIES[args.name]
+    kwargs = {"seeds": args.seeds} if args.name == "table2" else {}
+    if args.name == "privacy":
+        kwargs = {"keys": args.keys}
+    table = fn(
+        str(args.scenario),
+        workers=args.workers,
+        progress=studies.progress_printer(args.name),
+        base=tuple(args.overrides),
+        **kwargs,
+    )
+    print(table)
+    if args.out is not None:
+        from hmas_mj.analysis.rundir import write_text
+
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        write_text(args.out, table + "\n")
+    return 0
+
+
+def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: bool = False) -> int:  # noqa: ANN001
+    from hmas_mj.analysis.metrics import compute_metrics
+    from hmas_mj.analysis.rundir import check_out_dir
+    from hmas_mj.outputs import stage_outputs
+    from hmas_mj.sim.runner import Simulation
+
+    try:
+        sim = Simulation(scenario)
+        check_out_dir(out_dir, overwrite)  # before the simulation: a bad --out is found at once
+    except HmasError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    n = scenario.run.n_steps
+    bar = None
+    progress = None
+    if not quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, unit="step", desc=scenario.run.name, file=sys.stderr, mininterval=0.25)
+        every = max(1, n // 200)
+
+        def progress(k: int) -> None:
+            if k % every == 0 or k == n:
+                bar.n = k
+                bar.refresh()
+
+    result = sim.run(progress)
+    if bar is not None:
+        bar.close()
+    metrics = compute_metrics(result)
+    times = {"simulation": result.wall_time}
+    # Everything, figures and video included, goes into a staging folder that replaces DIR's content in
+    # one step at the end (outputs.StagedRun): a reader or a kill sees the previous run or this one.
+    staged = stage_outputs(out_dir, result, metrics, times=times)
+    stop: int | None = None
+    try:
+        # Figures and video only for a run that was not stopped by the user (a video can take minutes).
+        if result.trajectory.steps and not result.interrupted:
+            try:
+                folder, paths = staged.folder, staged.paths
+                _figures_and_video(scenario, result, folder, out_dir, paths, times, quiet, shadows)
+            except (HmasError, OSError, RuntimeError, ValueError) as e:
+                print(f"hmas-mj: error: figures or video: {e} (the run's files are written)", file=sys.stderr)
+                stop = 1 if result.completed else None
+            except KeyboardInterrupt:
+                print("hmas-mj: figures or video interrupted (the run's files are written)", file=sys.stderr)
+                stop = 130
+    finally:
+        paths = staged.commit()
+    if stop is not None:
+        return stop
+    if not quiet:
+        _summary(metrics, paths)
+        print("wall time          " + ", ".join(f"{k} {v:.2f} s" for k, v in times.items()))
+    if result.completed:
+        return 0
+    terminated = metrics.get("stopped_by") == "terminate"
+    stop = "terminated" if terminated else "interrupted"
+    reason = stop if result.interrupted else f"failed: {result.error}"
+    print(
+        f"hmas-mj: run {reason} at t = {metrics['sim_time']:.2f} s; "
+        f'kept what was recorded ({metrics["steps"]} steps, "completed": false) in {out_dir}',
+        file=sys.stderr,
+    )
+    if result.interrupted:
+        return 143 if terminated else 130
+    return 1
+
+
+def _figures_and_video(scenario, result, folder, out_dir, paths, times, quiet, shadows) -> None:  # noqa: ANN001
+    """Write ``figures/`` (``output.figures``) and ``video.mp4`` (``output.video``) of a run into the folder
+    holding its files (the staging folder); ``paths`` gets where they will be in ``out_dir``."""
+    import time
+
+    if scenario.output.figures:
+        from hmas_mj.viz.figures import write_figures
+
+        t0 = time.perf_counter()
+        written = write_figures(folder)
+        if written:
+            paths["figures"] = out_dir / "figures"
+        times["figures"] = time.perf_counter() - t0
+    if scenario.output.video:
+        from hmas_mj.analysis.rundir import trajectory_arrays
+        from hmas_mj.viz.video import render_arrays
+
+        o = scenario.output
+        progress, frames = _frame_bar(quiet, "video")
+        try:
+            info = render_arrays(
+                result.scene,
+                trajectory_arrays(result),
+                folder / "video.mp4",
+                camera=o.camera,
+                size=o.video_size,
+                fps=o.fps,
+                follow=o.follow,
+                trail=o.trail,
+                shadows=shadows,
+                progress=progress,
+            )
+        finally:
+            if frames is not None:
+                frames.close()
+        paths["video"] = out_dir / "video.mp4"
+        times["video"] = info.wall_time
+
+
+def _fmt(x: float | None, unit: str = "m") -> str:
+    return "n/a" if x is None else f"{x:.4g} {unit}"
+
+
+def _summary(m: dict, paths: dict[str, Path]) -> None:
+    print(
+        f"scenario           {m['scenario']} (seed {m['seed']}), {m['sim_time']:.2f} s simulated "
+        f"in {m['wall_time']:.2f} s ({m['real_time_factor']:.1f}x real time)"
+    )
+    print(
+        f"formation RMSE     {_fmt(m['formation_rmse'])} over {m['eval_window']} s "
+        f"(mean {_fmt(m['formation_error_mean'])})"
+    )
+    print(f"observer RMSE      {_fmt(m['observer_rmse'])}")
+    print(
+        f"min distance       agents {_fmt(m['min_distance_agents'])}, obstacles "
+        f"{_fmt(m['min_distance_obstacle'])}; safety violations {m['safety_violations']}"
+    )
+    limits = m.get("effective_input_limit", m["input_limit"])  # the bound applied (scenario's or platform's)
+    worst = max((m["max_input"][n] or 0.0) / limits[n] for n in m["max_input"]) if m["max_input"] else 0
+    clipped = m.get("input_clipped_steps_total", 0)
+    print(
+        f"largest input      {worst:.0%} of its applied limit (controller output, before clipping); "
+        f"clipped in {clipped} steps"
+    )
+    for name, path in paths.items():
+        print(f"{name:<18} {path}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""The platform rows of an agent's QP: a UAV's tilt limits (errata 13), a diff-drive UGV's wheel torques
+and yaw rate (``controller.wheel_torque_rows``), six row slots per agent."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hmas_mj.config.scenario import ControllerConfig
+from hmas_mj.control.interface import Sensing
+from hmas_mj.control.limits import AgentLimits
+
+
+class PlatformRows:
+    """Builds each step's (N, 6, 2) coefficients and (N, 6) right-hand sides."""
+
+    def __init__(self, cfg: ControllerConfig, lim: AgentLimits):
+        self.cfg = cfg
+        self.lim = lim
+        n = lim.n
+        # Tilt rows: +-F_axis on u_axis (static), and the most |F u| can reach.
+        self._tilt_A = np.zeros((n, 6, 2))  # a UAV's 4 tilt rows (the diff UGVs' 6 drive rows come per step)
+        for axis in range(2):
+            self._tilt_A[:, 2 * axis, axis] = lim.F[:, axis]
+            self._tilt_A[:, 2 * axis + 1, axis] = -lim.F[:, axis]
+        self._tilt_reach = np.abs(self._tilt_A).sum(axis=2) * lim.u_max[:, None]
+        self.wheel_rows = (
+            cfg.wheel_torque_rows and cfg.barrier_limits == "platform" and bool(lim.is_diff.any())
+        )
+        # rows each agent's QP holds: 4 tilt rows per UAV, 6 drive rows per diff UGV (when on)
+        self.count = 4 * lim.is_uav + 6 * (lim.is_diff & self.wheel_rows)
+
+    def __call__(self, s: Sensing) -> tuple[np.ndarray, np.ndarray]:
+        """Relative-degree-2 tilt limits per UAV axis, F u <= a (th_max - th) - b q, mirrored; for a
+        diff-drive UGV its six drive rows (:meth:`hmas_mj.sim.platforms.DiffUgvGroup.drive_rows`).
+
+        Returns (N, 6, 2) coefficients and (N, 6) right-hand sides (rows an agent does not use are neutral).
+        """
+        c, lim = self.cfg, self.lim
+        A = self._tilt_A
+        reach = self._tilt_reach
+        rhs = np.ones((lim.n, 6))
+        live = np.zeros((lim.n, 6), dtype=bool)
+        if c.tilt_limit:
+            a_gain, b_gain = c.tilt_gains
+            th, q = s.theta, s.q
+            rhs[:, 0:4:2] = a_gain * (c.tilt_max - th) - b_gain * q  # F u <= ...   (axes x, y)
+            rhs[:, 1:4:2] = a_gain * (c.tilt_max + th) + b_gain * q  # -F u <= ...
+            live[:, :4] |= lim.is_uav[:, None]
+        if self.wheel_rows and s.drive_rows is not None:
+            # The diff-drive UGVs' wheel torques (their rows replace the zero tilt rows of a UGV).
+            wa, wb = s.drive_rows
+            A = np.where(lim.is_diff[:, None, None], wa, A)
+            reach = np.where(lim.is_diff[:, None], np.abs(wa).sum(axis=2) * lim.u_max[:, None], reach)
+            rhs = np.where(lim.is_diff[:, None], wb, rhs)
+            live |= lim.is_diff[:, None]
+        # A row that even the largest input cannot reach is neutral: drop it (cheaper, same solution).
+        idle = (reach <= rhs) | ~live
+        return np.where(idle[:, :, None], 0.0, A), np.where(idle, 1.0, rhs)

@@ -1,0 +1,226 @@
+"""The ``qp`` controller: the CLF-ECBF quadratic program (44) per agent, solved with ProxSuite (see
+:mod:`hmas_mj.control.qp`)::
+
+    min  w1 |u - u_ref|^2 + w2 delta^2          (``filter``: u_ref = u_nom; ``paper``: u_ref = 0)
+    s.t. 2 chi~^T P B u - delta <= -chi~^T (P A + A^T P + beta P) chi~ + 2 chi~^T P B U zeta^
+                                   + 2 chi~^T P Pi eps                     (errata 11)
+         -c_io^T u <= d_io (drift_io + K H_io)   for every agent/obstacle o in sensing range
+         platform rows (UAV tilt, diff UGV wheels), |u|_inf <= u_max, delta >= 0
+
+The pieces, one module each: the nominal tracker (:mod:`hmas_mj.control.tracker`), the barrier rows
+(:mod:`hmas_mj.control.barrier_assembly`), the platform rows (:mod:`hmas_mj.control.platform_rows`) and
+the head-on offset (:mod:`hmas_mj.control.head_on`); this class adds the CLF rows, the exact fast path,
+the dispatch to the kept QP objects and the anti-windup of errata 13.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from hmas_mj.config.scenario import Scenario
+from hmas_mj.control.barrier_assembly import BarrierAssembler
+from hmas_mj.control.barriers import BarrierRows, dot2
+from hmas_mj.control.head_on import HeadOnOffset
+from hmas_mj.control.interface import ControlRecord, Sensing
+from hmas_mj.control.limits import AgentLimits
+from hmas_mj.control.platform import Plant
+from hmas_mj.control.platform_rows import PlatformRows
+from hmas_mj.control.qp import QP_SOLVED, AgentQp, QpLayout, reference_is_optimal
+from hmas_mj.control.tracker import NominalTracker
+from hmas_mj.errors import NonFiniteError
+
+
+class QpController:
+    """The CLF-ECBF QP controller (44) with ProxSuite, one kept QP object per agent."""
+
+    def __init__(self, scenario: Scenario, plant: Plant):
+        self.sc = scenario
+        self.cfg = c = scenario.controller
+        self.groups = plant.platforms
+        self.tracker = NominalTracker(scenario, list(plant.platforms))
+        self.lim = lim = AgentLimits.of(scenario, plant)
+        self.n = lim.n
+        self.is_uav, self.is_diff, self.u_max = lim.is_uav, lim.is_diff, lim.u_max
+        self.w1, self.w2 = c.weights
+        # The observer's correction eps moves the target: errata 11's row asks u to cancel its effect
+        # -2 chi~^T P Pi eps within the step; it is not matched to the input, so the row then demands
+        # large, sign-flipping inputs (spikes at every mask edge). "iss" leaves it as a disturbance.
+        self._cancel_eps = c.clf_observer_term == "cancel"
+        self.dt = scenario.run.control_dt
+        self.barriers = BarrierAssembler(scenario, plant, lim)
+        self.platform_rows = PlatformRows(c, lim)
+        self.wheel_rows = self.platform_rows.wheel_rows  # the run loop then senses the diff UGVs' drive rows
+        self.head_on = HeadOnOffset(scenario, plant)
+        self.layout = QpLayout(self.barriers.neighbours.capacity, self.platform_rows.count)
+        self.qps = [AgentQp(int(r), c.qp_tolerance) for r in self.layout.capacity]
+        self.timing: np.ndarray | None = None  # [row assembly, QP fill + solves] [s], when enabled
+
+    # ---- the pieces, by their names -------------------------------------------------------------------
+
+    @property
+    def offset(self) -> np.ndarray:
+        """(N, 2) this step's head-on target offsets [m]."""
+        return self.head_on.offset
+
+    @property
+    def neighbours(self):  # noqa: ANN201 - NeighbourRows
+        return self.barriers.neighbours
+
+    def barrier_rows(self, s: Sensing) -> BarrierRows:
+        """This step's ECBF rows (:meth:`BarrierAssembler.rows`)."""
+        return self.barriers.rows(s)
+
+    def tilt_rows(self, s: Sensing) -> tuple[np.ndarray, np.ndarray]:
+        """This step's platform rows, (N, 6, 2) and (N, 6) (:class:`PlatformRows`)."""
+        return self.platform_rows(s)
+
+    def stats(self) -> dict[str, int]:
+        """Counts for the run's metrics: ECBF rows that entered range, and those with some psi_k < 0."""
+        b = self.barriers
+        return {"psi_checks": b.psi_checks, "psi_negative": b.psi_negative, "barrier_rows_dropped": b.neighbours.dropped}
+
+    def enable_timing(self) -> np.ndarray:
+        """Accumulate wall time [s] of row assembly (barrier and platform rows) and of the QP (fill and
+        solves) into the returned array, every step from now on (for ``hmas-mj bench``)."""
+        self.timing = np.zeros(2)
+        return self.timing
+
+    def _reference_feasible(
+        self,
+        u_ref: np.ndarray,
+        clf_a: np.ndarray,
+        clf_b: np.ndarray,
+        rows: BarrierRows,
+        tilt_a: np.ndarray,
+        tilt_b: np.ndarray,
+    ) -> np.ndarray:
+        """(N,) True where (u_ref, delta = 0) meets every row and bound (a cheap, conservative test).
+
+        Each row's slack must be at least 1e-9 times its norm, a margin far above the 1e-12 of
+        :func:`hmas_mj.control.qp.reference_is_optimal` on the scaled rows: an agent that passes here passes
+        there; an agent near a row's edge goes on to the exact test.
+        """
+        ok = np.all(np.abs(u_ref) <= self.u_max[:, None], axis=1)
+        ok &= dot2(clf_a, u_ref) - clf_b <= -1e-9 * np.sqrt(dot2(clf_a, clf_a) + 1.0)
+        if rows.agent.size:
+            slack = rows.b - dot2(rows.a, u_ref[rows.agent])
+            bad = slack < 1e-9 * np.sqrt(dot2(rows.a, rows.a))
+            ok[rows.agent[bad]] = False
+        t_slack = tilt_b - np.einsum("nrk,nk->nr", tilt_a, u_ref)
+        ok &= np.all(t_slack >= 1e-9 * np.linalg.norm(tilt_a, axis=2), axis=1)
+        return ok
+
+    # ---- the step -------------------------------------------------------------------------------------
+
+    # ---- the step -------------------------------------------------------------------------------------
+
+    def compute(
+        self,
+        s: Sensing,
+        zeta_hat: np.ndarray,
+        eps: np.ndarray,
+        references: np.ndarray | None = None,
+        ref_velocity: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, ControlRecord]:
+        """Inputs (N, 2) and the step's record.
+
+        Args:
+            s: this step's measurements.
+            zeta_hat: (N, 6) estimated reference states (eta^_i, f_i).
+            eps: (N, 6) zeta^' - A^zeta zeta^ (the observer's own correction; zero with the true leader).
+            references, ref_velocity: (N, 2) each agent's estimated reference position and velocity,
+                used by the head-on handling (defaults: from zeta_hat).
+        """
+        n = self.n
+        if references is None:
+            references = zeta_hat[:, 0:2] + zeta_hat[:, 4:6]
+        if ref_velocity is None:
+            w_f = self.sc.formation.omega
+            f = zeta_hat[:, 4:6]
+            ref_velocity = zeta_hat[:, 2:4] + w_f * np.stack([f[:, 1], -f[:, 0]], axis=1)
+        self.head_on.update(s, references, ref_velocity)
+        offset = self.offset if self.cfg.head_on else None
+        u_nom, chis = self.tracker.regulate(s.states, zeta_hat, offset)
+        clf_a, clf_b = self._clf_rows(zeta_hat, eps, chis)
+        t0 = time.perf_counter() if self.timing is not None else 0.0
+        rows = self.barrier_rows(s)
+        tilt_a, tilt_b = self.tilt_rows(s)
+        if self.timing is not None:
+            self.timing[0] += time.perf_counter() - t0
+        # The paper objective has no nominal input (u_ref = 0); the head-on offset then acts through
+        # chi~ in the CLF row alone.
+        u_ref = u_nom if self.cfg.objective == "filter" else np.zeros((n, 2))
+
+        u = u_ref.copy()
+        rec = ControlRecord.start(u_nom, status=QP_SOLVED, offset=self.offset)
+        if rows.agent.size:
+            np.minimum.at(rec.min_h, rows.agent, rows.h)
+        if self.cfg.qp_fast_path:
+            # The exact fast path, checked on the raw rows first: the QP record is built only for
+            # agents whose reference input breaks a row or a bound (the usual step has none).
+            solve = ~self._reference_feasible(u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
+        else:
+            solve = np.ones(n, dtype=bool)
+        if solve.any():
+            self._solve(solve, u, rec, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
+        np.clip(u, -self.u_max[:, None], self.u_max[:, None], out=self.barriers.u_prev)
+        self._advance(s, u, rec)
+        return u, rec
+
+    def _clf_rows(
+        self, zeta_hat: np.ndarray, eps: np.ndarray, chis: list[np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """CLF rows (vectorised per group): c^T u - delta <= rhs; (N, 2) c and (N,) rhs."""
+        clf_a = np.zeros((self.n, 2))
+        clf_b = np.zeros(self.n)
+        for g, law, chi in zip(self.groups, self.tracker.laws, chis, strict=True):
+            d = law.design
+            zh = zeta_hat[g.indices]
+            cvec = 2 * chi @ law.PB  # (n, 2)
+            rhs = -np.einsum("ij,jk,ik->i", chi, law.M_clf, chi) + np.einsum("ij,ij->i", cvec, zh @ d.U.T)
+            if self._cancel_eps:
+                rhs += 2 * np.einsum("ij,jk,ik->i", chi, law.PPi, eps[g.indices])
+            clf_a[g.indices] = cvec
+            clf_b[g.indices] = rhs
+        return clf_a, clf_b
+
+    def _solve(
+        self, solve: np.ndarray, u: np.ndarray, rec: ControlRecord, u_ref: np.ndarray, clf_a: np.ndarray,
+        clf_b: np.ndarray, rows: BarrierRows, tilt_a: np.ndarray, tilt_b: np.ndarray,
+    ) -> None:  # fmt: skip
+        """Solve the QP of each agent in ``solve`` (the fast path could not settle them); fills u and rec."""
+        # Nothing non-finite reaches ProxSuite (it can loop forever on one): stop the run, naming it.
+        for name, arr in (("the objective's input", u_ref), ("the CLF row", clf_a),
+                          ("the CLF bound", clf_b), ("a barrier row", rows.a), ("a barrier bound", rows.b),
+                          ("a platform row", tilt_a), ("a platform bound", tilt_b)):  # fmt: skip
+            if not np.isfinite(arr).all():
+                bad = np.nonzero(~np.isfinite(arr.reshape(arr.shape[0], -1)).all(axis=1))[0]
+                who = rows.agent[bad] if arr is rows.a or arr is rows.b else bad
+                names = ", ".join(self.sc.agent_names[int(i)] for i in np.unique(who)[:4])
+                raise NonFiniteError(f"{name} of the QP is not finite (agent {names})")
+        t0 = time.perf_counter() if self.timing is not None else 0.0
+        batch = self.layout.fill(
+            self.w1, self.w2, u_ref, clf_a, clf_b, rows.agent, rows.slot, rows.a, rows.b, tilt_a,
+            tilt_b, self.u_max,
+        )  # fmt: skip
+        if self.cfg.qp_fast_path:
+            solve &= ~reference_is_optimal(batch, u_ref)
+        for i in np.nonzero(solve)[0]:
+            res = self.qps[i].solve(batch, i, u_ref[i], fallback=self.cfg.fallback)
+            u[i] = res.u
+            rec.put(i, res)
+        if self.timing is not None:
+            self.timing[1] += time.perf_counter() - t0
+
+    def _advance(self, s: Sensing, u: np.ndarray, rec: ControlRecord) -> None:
+        # Anti-windup (errata 13): no e^ into z while any of the agent's barrier rows binds, nor (our
+        # addition) while its input sits on the box bound.
+        if self.cfg.anti_windup:
+            at_bound = np.any(np.abs(u) >= self.u_max[:, None] * (1 - 1e-6), axis=1)
+            if self.cfg.tilt_limit:  # a UAV held at its tilt limit is saturated too
+                at_bound |= np.any(np.abs(s.theta) >= 0.95 * self.cfg.tilt_max, axis=1) & self.is_uav
+            self.tracker.advance((rec.active_rows > 0) | at_bound)
+        else:
+            self.tracker.advance()

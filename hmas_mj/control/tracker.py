@@ -1,0 +1,139 @@
+"""The output-regulation core every controller shares: per platform group, the regulator design
+(:func:`hmas_mj.control.dynamics.design_regulator`), the internal models and the nominal input.
+
+With zeta^ = (eta^_i, f_i), chi = (x_i, z_i):
+
+    e^_i = C x_i - C^zeta zeta^_i                                (15)
+    u_i  = K (chi_i - Pi zeta^_i) + U zeta^_i, clipped to |u|_inf <= u_max
+    z_i' = Phi_1 z_i + Phi_2 e^_i                                 (14), discretised exactly (ZOH)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hmas_mj.config.scenario import Scenario
+from hmas_mj.control.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
+from hmas_mj.control.platform import PlatformSpec
+from hmas_mj.errors import DesignError
+
+
+def clf_rate_bound(d: RegulatorDesign) -> float:
+    """lambda_min(Q + K^T R K) / lambda_max(P): the largest beta the LQR input meets without slack."""
+    return float(np.linalg.eigvalsh(d.Q + d.K.T @ d.R @ d.K).min() / np.linalg.eigvalsh(d.P).max())
+
+
+def _design_message(scenario: Scenario, group: PlatformSpec, why: str) -> str:
+    """Which keys the failed regulator/LQR design of a platform group was built from, with their values."""
+    c = scenario.controller
+    keys = {
+        "leader.omega": scenario.leader.omega,
+        "formation.omega": scenario.formation.omega,
+        "controller.lqr_state_weight": c.lqr_state_weight,
+        "controller.lqr_input_weight": c.lqr_input_weight,
+        "controller.clf_rate": c.clf_rate,
+    }
+    names = ", ".join(scenario.agents[i].name for i in group.indices)
+    inputs = ", ".join(f"{k} = {v!r}" if isinstance(v, str) else f"{k} = {v:g}" for k, v in keys.items())
+    return (
+        f"{scenario.source}: the output-regulation design (regulator equations, LQR) has no finite solution "
+        f"for {names}: {why}; it is built from {inputs}"
+    )
+
+
+def _finite(scenario: Scenario, group: PlatformSpec, **parts: np.ndarray | float) -> None:
+    bad = [name for name, v in parts.items() if not np.all(np.isfinite(v))]
+    if bad:
+        raise DesignError(_design_message(scenario, group, f"{', '.join(bad)} not finite"))
+
+
+@dataclass
+class _GroupLaw:
+    design: RegulatorDesign
+    Ad: np.ndarray  # internal-model transition over one control step
+    Bd: np.ndarray
+    z: np.ndarray  # (n, n_z) internal-model states
+    M_clf: np.ndarray  # P A + A^T P + beta P
+    PB: np.ndarray  # P B_chi
+    PPi: np.ndarray  # P Pi
+
+
+class NominalTracker:
+    """The output-regulation core for every agent group of a scene.
+
+    :meth:`regulate` computes chi~ and u_nom for the step; :meth:`advance` then moves the internal models
+    one control step (optionally frozen per agent: the anti-windup of errata 13).
+    """
+
+    def __init__(self, scenario: Scenario, groups: list[PlatformSpec]):
+        A_zeta, C_zeta = reference_matrices(scenario.leader.omega, scenario.formation.omega)
+        c = scenario.controller
+        self.groups = groups
+        self.laws: list[_GroupLaw] = []
+        self.clf_rates: list[float] = []
+        for g in groups:
+            try:  # scipy's Sylvester and Riccati solvers raise ValueError or LinAlgError, or give NaN
+                d = design_regulator(g.linear_model(), A_zeta, C_zeta, c.lqr_state_weight, c.lqr_input_weight)
+                _finite(scenario, g, P=d.P, K=d.K, Pi=d.Pi, U=d.U)
+                Ad, Bd = zoh(d.Phi1, d.Phi2, scenario.run.control_dt)
+                beta = clf_rate_bound(d) * 0.9 if c.clf_rate == "auto" else c.clf_rate
+                M = d.P @ d.A_chi + d.A_chi.T @ d.P + beta * d.P
+                _finite(scenario, g, internal_model=Ad, clf_rate=beta, M=M)
+            except (ValueError, np.linalg.LinAlgError) as e:
+                raise DesignError(_design_message(scenario, g, str(e).rstrip("."))) from None
+            self.clf_rates.append(beta)
+            self.laws.append(_GroupLaw(d, Ad, Bd, np.zeros((len(g), d.n_z)), M, d.P @ d.B_chi, d.P @ d.Pi))
+        self._e_hat: list[np.ndarray] = []
+        self.error_clamp = c.error_clamp  # [m]; 0: off
+        self.clamped = np.zeros(len(scenario.agents), dtype=bool)  # agents whose error was clamped this step
+
+    def regulate(
+        self, states: list[np.ndarray], zeta_hat: np.ndarray, offset: np.ndarray | None = None
+    ) -> tuple[np.ndarray, list[np.ndarray]]:
+        """u_nom (N, 2) and, per group, chi~ (n, n_chi) for this step.
+
+        Args:
+            states: per group, the (n, state_dim) linear states.
+            zeta_hat: (N, 6) estimated reference states (eta^_i, f_i) in scenario order.
+            offset: optional (N, 2) shift [m] of each agent's target position (head-on handling).
+        """
+        u = np.zeros((zeta_hat.shape[0], 2))
+        self.clamped[:] = False
+        chis: list[np.ndarray] = []
+        self._e_hat = []
+        for g, law, x in zip(self.groups, self.laws, states, strict=True):
+            d = law.design
+            zh = zeta_hat[g.indices]
+            nx = d.n_x
+            chi_tilde = np.hstack([x - zh @ d.Pi[:nx].T, law.z - zh @ d.Pi[nx:].T])
+            e_hat = x @ d.model.C.T - zh @ d.C_zeta.T
+            if offset is not None:
+                chi_tilde[:, 0:2] -= offset[g.indices]
+                e_hat = e_hat - offset[g.indices]
+            if self.error_clamp > 0:
+                # Clamp the position error the feedback sees: a saturated chain of four integrators (the
+                # UAV under its tilt limit) cannot be stabilised globally by linear feedback, and after a
+                # large displacement (an obstacle pushing an agent metres off) the LQR gain drove it into
+                # a growing tilt-limit cycle. With the clamp a far agent approaches at a bounded speed.
+                norm = np.sqrt(chi_tilde[:, 0] ** 2 + chi_tilde[:, 1] ** 2)
+                over = norm > self.error_clamp
+                if over.any():
+                    chi_tilde[over, 0:2] *= (self.error_clamp / norm[over])[:, None]
+                    self.clamped[g.indices[over]] = True
+            u[g.indices] = chi_tilde @ d.K.T + zh @ d.U.T
+            chis.append(chi_tilde)
+            self._e_hat.append(e_hat)
+        return u, chis
+
+    def advance(self, freeze: np.ndarray | None = None) -> None:
+        """Move every internal model one step with this step's e^; agents with freeze[i] keep z, and so do
+        agents whose error was clamped this step (a large transient is not a steady error to integrate)."""
+        for g, law, e_hat in zip(self.groups, self.laws, self._e_hat, strict=True):
+            z_new = law.z @ law.Ad.T + e_hat @ law.Bd.T
+            keep = self.clamped[g.indices]
+            if freeze is not None:
+                keep = keep | freeze[g.indices]
+            z_new[keep] = law.z[keep]
+            law.z = z_new

@@ -1,0 +1,509 @@
+"""Eavesdroppers: attackers that read masked messages off the wire and estimate the private value.
+
+Every attacker sees only what a passive listener on its tapped links can see, plus what is public
+(:class:`PublicKnowledge`): the control step, the leader's dynamics A^eta, the graph, the name of the mask
+scheme and, where the scheme makes them public, its mask family's shape parameters and its schedule. It is
+never handed the channel, a scenario, a seed or a key: ``tests/test_eavesdroppers.py`` walks every object
+an attacker holds.
+
+The private value of sender j is what it masks, x_j = eta^_j (its leader estimate); the tapped stream is
+m_k = x_j(t_k) + delta_j(t_k). Attackers run after the run on the recorded stream, causally: the estimate at
+step k uses m_0..m_k only (tested by changing the future). Phi = exp(A^eta dt) is the public one-step map.
+
+* ``naive``: m_k itself (the paper's eavesdropper).
+* ``gap``: finds the samples between the periodic windows, where the paper's masks are zero (from the
+  public schedule and the one-step residual |C (m_i - Phi m_i-1)| / dt, :class:`Gap`), and carries the last
+  such sample forward with Phi.
+* ``model_fit``: the least-squares fit of the last ``fit_window`` seconds to the span of the leader's modes,
+  m_k-i ~ Phi^-i x, read at the window's end. A bump is not in that span, so the fit removes part of it.
+* ``shape_fit``: knows the bump family (6): fits x and one amplitude vector a of a bump (or, for a public
+  period, of a periodic bump train) over a grid of window starts, lengths and sharpness values, m_k-i ~
+  Phi^-i x + a b(t_k-i), by least squares every ``update`` seconds, and carries x forward with Phi between
+  (the grids' resolution, 0.2 s and three sharpness values, bounds how well it fits a keyed mask).
+* ``colluding``: taps the target's link and the links of k - 1 senders that the target listens to; wherever
+  one of them is clean (as ``gap`` tests it) it takes their mean (the agents' estimates all follow the one
+  leader), and otherwise carries the last clean mean forward.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import scipy.linalg
+
+from hmas_mj.config.plugins import is_import_path, load_plugin
+from hmas_mj.config.scenario import ATTACKERS, LEADER, Scenario
+from hmas_mj.control.dynamics import leader_matrices
+from hmas_mj.cyber.comms import bump, zero_mean_bump
+from hmas_mj.errors import ScenarioError
+
+
+@dataclass(frozen=True)
+class PublicKnowledge:
+    """What every eavesdropper may know. None marks what the scheme keeps secret.
+
+    Attributes:
+        dt: the control step [s] (one message per step).
+        leader_dynamics: (4, 4) the leader's dynamics A^eta.
+        scheme: the mask scheme's name.
+        shape: the mask family, "bump" or "zero_mean_bump" (the ipp and periodic schemes), or None.
+        sharpness: the bump's sharpness, or None where keyed.
+        window: the periodic window length [s], or None.
+        period: the schedule's period [s], or None.
+        phase: where the schedule's windows start within the period [s] (0 for the paper's windows
+            (mP, mP + W)), or None where keyed.
+        clock_offset: the largest clock offset between senders [s] (the schedule's tolerance).
+        threat_window: the threat-triggered window length [s], or None.
+        edges: the communication graph (sender, receiver), 0 the leader.
+    """
+
+    dt: float
+    leader_dynamics: np.ndarray
+    scheme: str
+    shape: str | None = None
+    sharpness: float | None = None
+    window: float | None = None
+    period: float | None = None
+    phase: float | None = None
+    clock_offset: float = 0.0
+    threat_window: float | None = None
+    edges: tuple[tuple[int, int], ...] = ()
+
+    @property
+    def step(self) -> np.ndarray:
+        """Phi = exp(A^eta dt)."""
+        return scipy.linalg.expm(self.leader_dynamics * self.dt)
+
+
+def _back_maps(public: PublicKnowledge, n: int, stride: int) -> np.ndarray:
+    """(n, 4, 4) Phi^-(i stride), i = 0..n-1: a state at the window's end mapped back i samples."""
+    back = np.linalg.inv(public.step)
+    if stride > 1:
+        back = np.linalg.matrix_power(back, stride)
+    out = np.empty((n, 4, 4))
+    out[0] = np.eye(4)
+    for i in range(1, n):
+        out[i] = back @ out[i - 1]
+    return out
+
+
+def residual_rate(public: PublicKnowledge, m: np.ndarray) -> np.ndarray:
+    """(T,) |C (m_k - Phi m_k-1)| / dt [m/s]: how far the position part leaves the leader model per step
+    (0 at k = 0)."""
+    r = np.zeros(m.shape[0])
+    if m.shape[0] > 1:
+        d = m[1:] - m[:-1] @ public.step.T
+        r[1:] = np.hypot(d[:, 0], d[:, 1]) / public.dt
+    return r
+
+
+def _causal_mean(x: np.ndarray, n: int) -> np.ndarray:
+    """Mean of the last n samples (fewer at the start), along axis 0."""
+    c = np.cumsum(x, axis=0)
+    out = c.copy()
+    out[n:] = c[n:] - c[:-n]
+    counts = np.minimum(np.arange(1, x.shape[0] + 1), n)
+    return out / counts.reshape((-1,) + (1,) * (x.ndim - 1))
+
+
+def _carry(public: PublicKnowledge, m: np.ndarray, clean: np.ndarray) -> np.ndarray:
+    """m_k where clean, else Phi^(k - c) m_c from the last clean step c (m_k before any clean step)."""
+    est = m.copy()
+    phi = public.step
+    last = None
+    for k in range(m.shape[0]):
+        if clean[k]:
+            last = est[k] = m[k]
+        elif last is not None:
+            last = phi @ last
+            est[k] = last
+    return est
+
+
+@dataclass
+class Naive:
+    """The raw message."""
+
+    public: PublicKnowledge
+    name: str = "naive"
+
+    def estimate(self, m: np.ndarray) -> np.ndarray:
+        """(T, 4) estimates of the private value from the (T, 4) tapped stream."""
+        return np.array(m, dtype=float)
+
+
+@dataclass
+class Gap:
+    """Carries the last sample that it takes as unmasked forward with Phi (see the module docstring).
+
+    With a public schedule (period P, window W and phase) the gaps are where the schedule says, shrunk by
+    the clock tolerance at both ends. With a public P and W but a secret phase, the attacker folds the
+    stream's distance from its own :class:`ModelFit` over P (everything heard so far) and takes as the gap
+    the P - W long stretch of phases where that distance is smallest (updated every ``update`` seconds).
+    Without a public schedule a sample is clean where the one-step residual's mean over ``smooth``
+    seconds is under ``threshold`` [m/s] (a flat mask passes that test: it is the weakest of the three).
+    """
+
+    public: PublicKnowledge
+    threshold: float = 0.02  # [m/s]
+    smooth: float = 0.2  # [s]
+    update: float = 1.0  # [s]
+    name: str = "gap"
+
+    def clean(self, m: np.ndarray) -> np.ndarray:
+        """(T,) the samples this attacker takes as unmasked."""
+        pub = self.public
+        if pub.period and pub.window and pub.window < pub.period:
+            if pub.phase is not None:
+                t = np.arange(m.shape[0]) * pub.dt
+                phase = (t - pub.phase - pub.window) % pub.period
+                tol = pub.clock_offset
+                return (phase > tol) & (phase < pub.period - pub.window - tol)
+            return self._folded(m)
+        n = max(1, int(round(self.smooth / pub.dt)))
+        ok = _causal_mean(residual_rate(pub, m), n) < self.threshold
+        ok[0] = False  # no residual before the second sample
+        return ok
+
+    def _folded(self, m: np.ndarray) -> np.ndarray:
+        """Secret phase: the stream's deviation from a least-squares fit of everything heard so far to the
+        leader's modes, along its principal direction, folded over P. A flat bump over W of every P seconds
+        leaves the fold near one level most of the period; the gap is the P - W long stretch farthest from
+        that level (the median)."""
+        pub = self.public
+        bins = max(1, int(round(pub.period / pub.dt)))
+        gap = max(1, int(round((pub.period - pub.window) / pub.dt)))
+        every = max(1, int(round(self.update / pub.dt)))
+        T = m.shape[0]
+        ok = np.zeros(T, dtype=bool)
+        phi = pub.step
+        # Psi_k = Phi^k maps x_0 to step k: the fit of m_0..m_a-1 is x_0 = (sum Psi^T Psi)^-1 sum Psi^T m.
+        Psi = np.empty((T, 4, 4))
+        Psi[0] = np.eye(4)
+        for k in range(1, T):
+            Psi[k] = phi @ Psi[k - 1]
+        N = np.cumsum(np.einsum("kji,kjl->kil", Psi, Psi), axis=0)
+        R = np.cumsum(np.einsum("kji,kj->ki", Psi, m), axis=0)
+        for a in range(2 * bins, T, every):
+            x0 = np.linalg.solve(N[a - 1], R[a - 1])
+            dev = m[:a, :2] - np.einsum("kij,j->ki", Psi[:a, :2], x0)
+            u = np.linalg.svd(dev - dev.mean(axis=0), full_matrices=False)[2][0]
+            s = dev @ u
+            total = np.bincount(np.arange(a) % bins, s, minlength=bins)
+            count = np.bincount(np.arange(a) % bins, minlength=bins)
+            prof = np.abs(total / np.maximum(count, 1) - np.median(s))
+            run = np.convolve(np.concatenate([prof, prof[: gap - 1]]), np.ones(gap), "valid")[:bins]
+            start = int(np.argmax(run))
+            b = min(T, a + every)
+            ok[a:b] = (np.arange(a, b) - start) % bins < gap
+        return ok
+
+    def estimate(self, m: np.ndarray) -> np.ndarray:
+        m = np.asarray(m, float)
+        return _carry(self.public, m, self.clean(m))
+
+
+@dataclass
+class ModelFit:
+    """The least-squares fit of the last ``fit_window`` seconds to the leader's modes (module docstring)."""
+
+    public: PublicKnowledge
+    fit_window: float = 10.0  # [s]
+    stride: int = 5  # use every stride-th sample of the window
+    name: str = "model_fit"
+
+    def _window(self) -> int:
+        return max(2, int(round(self.fit_window / (self.public.dt * self.stride))))
+
+    def operator(self, P: np.ndarray | None = None) -> np.ndarray:
+        """(n, 4, 4) G_i with x^ = sum_i G_i m_k-i stride for a full window (the closed form of the fit);
+        ``P`` the window's back maps, when the caller has them."""
+        if P is None:
+            P = _back_maps(self.public, self._window(), self.stride)
+        N = np.einsum("nji,njk->ik", P, P)
+        return np.einsum("ij,nkj->nik", np.linalg.inv(N), P)
+
+    def estimate(self, m: np.ndarray) -> np.ndarray:
+        m = np.asarray(m, float)
+        T = m.shape[0]
+        n = self._window()
+        P = _back_maps(self.public, n, self.stride)
+        out = np.empty_like(m)
+        # Steps with a full window: one tensor contraction per chunk of steps.
+        G = self.operator(P)
+        span = (n - 1) * self.stride
+        for a in range(span, T, 2048):
+            b = min(T, a + 2048)
+            idx = np.arange(a, b)[:, None] - self.stride * np.arange(n)[None, :]
+            out[a:b] = np.einsum("nik,tnk->ti", G, m[idx])
+        # The first steps: the samples there are.
+        for k in range(min(span, T)):
+            cnt = k // self.stride + 1
+            if cnt < 2:
+                out[k] = m[k]
+                continue
+            Pk = P[:cnt]
+            Nk = np.einsum("nji,njk->ik", Pk, Pk)
+            rhs = np.einsum("nji,nj->i", Pk, m[k - self.stride * np.arange(cnt)])
+            out[k] = np.linalg.solve(Nk, rhs)
+        return out
+
+
+@dataclass
+class ShapeFit:
+    """Fits the private trajectory plus one bump (or bump train) of the family (6) (module docstring).
+
+    Where the scheme keeps a shape parameter secret (None in :class:`PublicKnowledge`), the grid covers
+    ``lengths`` [s] and ``sharpness_grid``.
+    """
+
+    public: PublicKnowledge
+    fit_window: float = 10.0  # [s]
+    update: float = 0.5  # [s] between fits
+    stride: int = 10
+    start_step: float = 0.2  # [s] grid step of window starts / train phases
+    lengths: tuple[float, ...] = (2.0, 4.0, 6.0, 9.0)
+    sharpness_grid: tuple[float, ...] = (0.01, 0.02, 0.04)
+    name: str = "shape_fit"
+    fits: int = field(default=0, init=False)
+
+    def _candidates(self, t: np.ndarray, t_end: float) -> np.ndarray:
+        """(G, n) candidate mask shapes at the window's sample times t (descending from t_end)."""
+        pub = self.public
+        shape = zero_mean_bump if pub.shape == "zero_mean_bump" else bump
+        sharp = (pub.sharpness,) if pub.sharpness is not None else self.sharpness_grid
+        out = []
+        single = [L for L in ((pub.window, pub.threat_window) if pub.window else self.lengths) if L]
+        for s in sharp:
+            for L in single:
+                t0 = np.arange(t_end - self.fit_window - L, t_end, self.start_step)
+                out.append(shape(t[None, :], t0[:, None], t0[:, None] + L, s))
+            if pub.period and pub.window:
+                # the periodic train with its public period and window, over a grid of phases
+                ph = np.arange(0.0, pub.period, self.start_step)
+                local = t[None, :] - ph[:, None]
+                start = np.floor(local / pub.period) * pub.period
+                out.append(shape(local, start, start + pub.window, s))
+        return np.vstack(out)
+
+    def estimate(self, m: np.ndarray) -> np.ndarray:
+        m = np.asarray(m, float)
+        pub = self.public
+        T = m.shape[0]
+        n = max(3, int(round(self.fit_window / (pub.dt * self.stride))))
+        P = _back_maps(pub, n, self.stride)
+        N0 = np.einsum("nji,njk->ik", P, P)
+        every = max(1, int(round(self.update / pub.dt)))
+        span = (n - 1) * self.stride
+        out = m.copy()
+        phi = pub.step
+        x = None
+        for k in range(T):
+            if k >= span and (k - span) % every == 0:
+                x = self._fit(m, k, n, P, N0)
+            elif x is not None:
+                x = phi @ x
+            if x is not None:
+                out[k] = x
+        return out
+
+    def _fit(self, m: np.ndarray, k: int, n: int, P: np.ndarray, N0: np.ndarray) -> np.ndarray:
+        """x at step k from the window ending there: the best of no mask and every candidate shape."""
+        self.fits += 1
+        dt = self.public.dt
+        idx = k - self.stride * np.arange(n)
+        y = m[idx]  # (n, 4)
+        t = idx * dt
+        B = self._candidates(t, k * dt)  # (G, n)
+        r0 = np.einsum("nji,nj->i", P, y)  # sum P_i^T y_i
+        yy = float(np.einsum("nj,nj->", y, y))
+        x0 = np.linalg.solve(N0, r0)
+        best_rss, best_x = yy - r0 @ x0, x0
+        keep = np.einsum("gn,gn->g", B, B) > 1e-12
+        B = B[keep]
+        if B.shape[0]:
+            # normal equations of [P_i, b_i I] (x, a): [[N0, S^T], [S, bb I]] and [r0, sum b_i y_i]
+            S = np.einsum("gn,nij->gij", B, P)  # sum b_i P_i (G, 4, 4)
+            bb = np.einsum("gn,gn->g", B, B)
+            by = B @ y  # (G, 4)
+            G = B.shape[0]
+            Nm = np.zeros((G, 8, 8))
+            Nm[:, :4, :4] = N0
+            Nm[:, :4, 4:] = np.transpose(S, (0, 2, 1))
+            Nm[:, 4:, :4] = S
+            Nm[:, 4:, 4:] = bb[:, None, None] * np.eye(4)
+            rhs = np.concatenate([np.broadcast_to(r0, (G, 4)), by], axis=1)
+            sol = np.linalg.solve(Nm, rhs[:, :, None])[:, :, 0]
+            rss = yy - np.einsum("gi,gi->g", rhs, sol)
+            g = int(np.argmin(rss))
+            if rss[g] < best_rss:
+                best_x = sol[g, :4]
+        return best_x
+
+
+@dataclass
+class Colluding:
+    """Combines k tapped streams (the target's first) as the module docstring says."""
+
+    public: PublicKnowledge
+    k: int = 3
+    threshold: float = 0.02  # [m/s]
+    smooth: float = 0.2  # [s]
+    name: str = "colluding"
+
+    def links(self, target: int) -> list[int]:
+        """The senders tapped: the target, then up to k - 1 of the senders it listens to (public graph)."""
+        ins = sorted({a for a, b in self.public.edges if b == target and a != target})
+        return [target, *ins[: max(0, self.k - 1)]]
+
+    def estimate_many(self, streams: Sequence[np.ndarray]) -> np.ndarray:
+        """(T, 4) estimates of the first stream's private value from the (T, 4) streams."""
+        ms = [np.asarray(s, float) for s in streams]
+        det = Gap(self.public, self.threshold, self.smooth)  # per stream: each sender has its own phase
+        clean = np.stack([det.clean(s) for s in ms])  # (k, T)
+        stack = np.stack(ms)  # (k, T, 4)
+        cnt = clean.sum(axis=0)
+        mean_clean = np.einsum("kt,kti->ti", clean, stack) / np.maximum(cnt, 1)[:, None]
+        est = _carry(self.public, np.where((cnt > 0)[:, None], mean_clean, ms[0]), cnt > 0)
+        return est
+
+    def estimate(self, m: np.ndarray) -> np.ndarray:
+        return self.estimate_many([m])
+
+
+def public_knowledge(scenario: Scenario) -> PublicKnowledge:
+    """What a scenario makes public about its masks: the scheme, and for ``ipp`` and ``periodic`` the
+    bump family, the window and period, and with the paper preset also the sharpness and the windows'
+    start (mP, mP + W), up to a clock tolerance; the keyed preset keeps those two secret."""
+    p = scenario.privacy
+    index = {n: i for i, n in enumerate([LEADER, *scenario.agent_names])}
+    edges = tuple((index[a], index[b]) for a, b in scenario.graph.edges)
+    A, _ = leader_matrices(scenario.leader.omega)
+    dt = scenario.run.control_dt
+    if p.scheme in ("ipp", "periodic"):
+        threat = p.threat_window if p.scheme == "ipp" else None
+        # keyed: the sharpness and the windows' phase are the team's secret (hmas_mj.cyber.comms)
+        sharp, phase = (None, None) if p.preset == "keyed" else (p.sharpness, 0.0)
+        tol = scenario.comms.clock_offset
+        return PublicKnowledge(dt, A, p.scheme, "bump", sharp, p.window, p.period, phase, tol, threat, edges)
+    return PublicKnowledge(dt, A, p.scheme, edges=edges)
+
+
+def _rmse(err: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(err[:, :2] ** 2, axis=1)))) if err.size else float("nan")
+
+
+def evaluate(
+    scenario: Scenario,
+    wire_sent: np.ndarray,
+    wire_decoded: np.ndarray,
+    estimates: np.ndarray,
+    window: np.ndarray,
+) -> dict[str, Any]:
+    """Every configured eavesdropper against every tapped agent and every legitimate receiver of it.
+
+    Args:
+        wire_sent: (T, N + 1, 4) every sender's messages (row 0 the leader); wire_decoded: (T, E, 4) what
+            each edge's receiver holds; estimates: (T, N, 4) the agents' private values eta^_j.
+        window: (T,) the evaluation steps (errata 22); the attackers run causally over the whole run.
+
+    Returns the ``privacy.eavesdroppers`` block of metrics.json: per attacker and tapped agent its RMSE
+    against the private value [m] and the privacy gain against its weakest receiver (the one whose own
+    decoding error is largest), and per attacker the smallest gain over the tapped agents.
+    """
+    p = scenario.privacy
+    names = list(scenario.agent_names)
+    public = public_knowledge(scenario)
+    receivers = {n: {} for n in p.tapped}
+    out: dict[str, Any] = {"tapped": list(p.tapped), "attackers": {}, "neighbour_rmse": receivers}
+    sender = np.array([e[0] for e in public.edges])
+    recv = np.array([e[1] for e in public.edges])
+    for name in p.tapped:
+        j = names.index(name) + 1
+        private = estimates[:, j - 1]
+        for e in np.nonzero(sender == j)[0]:
+            rname = ([LEADER, *names])[recv[e]]
+            receivers[name][rname] = _rmse((wire_decoded[:, e] - private)[window])
+    for att in p.attackers:
+        params = {"k": p.colluding_links} if att == "colluding" else {}
+        a = make_attacker(att, public, **params)
+        rm, gains = {}, {}
+        for name in p.tapped:
+            j = names.index(name) + 1
+            private = estimates[:, j - 1]
+            if isinstance(a, Colluding):
+                est = a.estimate_many([wire_sent[:, s] for s in a.links(j)])
+            else:
+                est = a.estimate(wire_sent[:, j])
+            rm[name] = _rmse((est - private)[window])
+            worst = max(receivers[name].values(), default=float("nan"))
+            gains[name] = rm[name] / worst if worst > 0 else None
+        valid = [g for g in gains.values() if g is not None]
+        out["attackers"][att] = {
+            "attacker_rmse": rm,
+            "privacy_gain": gains,
+            "min_privacy_gain": min(valid) if valid else None,
+            "min_attacker_rmse": min(rm.values()) if rm else None,
+        }
+    return out
+
+
+class Attacker(Protocol):
+    """What :func:`evaluate` asks of an eavesdropper: built as ``Name(public)`` from
+    :class:`PublicKnowledge` alone (never the scenario, the channel or a key), it turns one tapped stream
+    into estimates of the sender's private value, causally (estimate k from messages 0..k)."""
+
+    def estimate(self, m: np.ndarray) -> np.ndarray:
+        """(T, 4) estimates from the (T, 4) tapped stream m."""
+        ...
+
+
+def make_attacker(name: str, public: PublicKnowledge, **params: float) -> Attacker:
+    """The eavesdropper called ``name`` (one of :data:`ATTACKERS`, or a plug-in's import path
+    ``package.module:Name``, built as ``Name(public)``) with its parameters."""
+    if is_import_path(name):
+        attacker = load_plugin(name, "privacy.attackers", "the scenario")(public, **params)
+        if not callable(getattr(attacker, "estimate", None)):
+            raise ScenarioError(f"privacy.attackers: {name} has no estimate(m)")
+        return attacker
+    cls = {"naive": Naive, "gap": Gap, "model_fit": ModelFit, "shape_fit": ShapeFit, "colluding": Colluding}
+    if name not in cls:
+        raise ValueError(f"unknown eavesdropper '{name}'; known: {', '.join(ATTACKERS)}")
+    known = {f.name for f in dataclasses.fields(cls[name]) if f.init} - {"public", "name"}
+    bad = set(params) - known
+    if bad:
+        raise ValueError(
+            f"eavesdropper '{name}': unknown parameter(s) {sorted(bad)}; allowed: {sorted(known)}"
+        )
+    return cls[name](public, **params)
+
+
+__all__ = [
+    "ATTACKERS",
+    "Attacker",
+    "Colluding",
+    "Gap",
+    "ModelFit",
+    "Naive",
+    "PublicKnowledge",
+    "ShapeFit",
+    "evaluate",
+    "make_attacker",
+    "public_knowledge",
+    "residual_rate",
+]
+
+
+def check_attackers(scenario: Scenario) -> None:
+    """Build every plug-in attacker ``privacy.attackers`` names, raising ScenarioError on a bad one (they
+    run after the run: a wrong import path must be found before it, not after minutes of simulation)."""
+    p = scenario.privacy
+    plugins = [a for a in p.attackers if is_import_path(a)]
+    if p.tapped and plugins:
+        public = public_knowledge(scenario)
+        for name in plugins:
+            make_attacker(name, public)

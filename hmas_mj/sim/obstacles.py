@@ -1,0 +1,90 @@
+"""Scripted obstacle motions: position, velocity and acceleration at time t, from the scenario.
+
+Motions (all planar, [m], [s]):
+    static:    p = position.
+    line:      p = start + velocity t.
+    encounter: a line, its start and velocity computed from a closest approach to an agent's reference
+               (:func:`hmas_mj.config.scenario._resolve_encounter`).
+    waypoints: constant ``speed`` along the polyline ``points``; stops at the last point, or with
+               ``loop = true`` goes back to the first and repeats. Acceleration is zero on each segment
+               (the corners are instantaneous turns).
+    circle:    p = center + radius (cos(omega t + phase), sin(omega t + phase)).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from hmas_mj.config.scenario import MotionConfig, ObstacleConfig
+
+
+def motion_state(m: MotionConfig, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position [m], velocity [m/s] and acceleration [m/s^2] of one motion at time t [s]."""
+    zero = np.zeros(2)
+    if m.kind == "static":
+        return np.array(m.position, float), zero, zero
+    if m.kind in ("line", "encounter"):
+        v = np.array(m.velocity, float)
+        return np.array(m.start, float) + v * t, v, zero
+    if m.kind == "circle":
+        ang = m.omega * t + m.phase
+        c, s = math.cos(ang), math.sin(ang)
+        r, w = m.radius, m.omega
+        return (
+            np.array(m.center, float) + r * np.array([c, s]),
+            r * w * np.array([-s, c]),
+            -r * w * w * np.array([c, s]),
+        )
+    if m.kind == "waypoints":
+        pts = np.array(m.points, float)
+        if m.loop:
+            pts = np.vstack([pts, pts[:1]])
+        seg = np.diff(pts, axis=0)
+        lengths = np.linalg.norm(seg, axis=1)
+        total = float(lengths.sum())
+        if total == 0.0:
+            return pts[0].copy(), zero, zero
+        s_along = m.speed * t
+        if m.loop:
+            s_along %= total
+        elif s_along >= total:
+            return pts[-1].copy(), zero, zero
+        ends = np.cumsum(lengths)
+        k = int(np.searchsorted(ends, s_along, side="right"))
+        k = min(k, len(lengths) - 1)
+        while lengths[k] == 0.0:  # repeated points: skip zero-length segments
+            k += 1
+        start = ends[k] - lengths[k]
+        direction = seg[k] / lengths[k]
+        return pts[k] + direction * (s_along - start), direction * m.speed, zero
+    raise ValueError(f"unknown motion kind {m.kind!r}")
+
+
+def motion_derivatives(m: MotionConfig, t: float, order: int = 4) -> np.ndarray:
+    """(order + 1, 2): position [m] and its time derivatives up to ``order`` at time t [s].
+
+    Needed by the UAV's relative-degree-4 barriers, which use the obstacle's acceleration, jerk and snap.
+    """
+    out = np.zeros((order + 1, 2))
+    if m.kind == "circle":
+        ang = m.omega * t + m.phase
+        out[0] = m.center
+        for k in range(order + 1):
+            phase = ang + k * math.pi / 2
+            out[k] += m.radius * m.omega**k * np.array([math.cos(phase), math.sin(phase)])
+        return out
+    p, v, a = motion_state(m, t)
+    out[0], out[1] = p, v
+    if order >= 2:
+        out[2] = a
+    return out
+
+
+def obstacle_derivatives(obstacles: Sequence[ObstacleConfig], t: float, order: int = 4) -> np.ndarray:
+    """(K, order + 1, 2) positions and derivatives of all obstacles at time t [s]."""
+    if not obstacles:
+        return np.zeros((0, order + 1, 2))
+    return np.stack([motion_derivatives(o.motion, t, order) for o in obstacles])

@@ -1,0 +1,414 @@
+"""Agent platforms: read each agent's linear state from MjData and turn inputs u_i into actuator commands.
+
+Agents of one platform (UAV, diff-drive UGV, holonomic UGV) are handled together as a group, with index
+arrays resolved once from the compiled model, so every per-step operation is a numpy array operation.
+Every physical parameter (mass, inertia, gear, wheel radius, track, look-ahead distance) is read from the
+compiled model, never repeated here.
+
+State read each control step (all from MuJoCo, after ``mj_step1`` so derived quantities match qpos):
+    UAV: p, v from the ``position``/``velocity`` site sensors; theta = (pitch, roll) and q from the hinges.
+    UGV: p, v of the look-ahead point from its site sensors; the diff drive's inner loop also reads the
+         chassis yaw, forward speed and yaw rate from its free joint.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from hmas_mj.config.scenario import AgentConfig
+from hmas_mj.control.dynamics import LinearModel, uav_model, ugv_model
+from hmas_mj.control.interface import Sensing
+from hmas_mj.control.platform import PlatformSpec
+from hmas_mj.errors import ModelError
+
+SCALAR_GROUP = 8  # diff-drive groups up to this size run their inner loop in plain floats
+SLIP_SPEED = 0.05  # [m/s] wheel rim speed beyond the ground speed at which traction control acts
+
+
+class PlatformGroup:
+    """Common part of the agent groups: sensor indices, input limits, the output point."""
+
+    kind: str = ""
+    drive: str = ""
+    state_dim: int = 0
+
+    def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
+        self.model = model
+        self.agents = tuple(agents)
+        self.names = tuple(a.name for a in agents)
+        self.indices = np.asarray(indices, dtype=int)  # positions of these agents in the scenario order
+        # |u|_inf bound the group accepts (the scenario's, or less where the platform cannot deliver it).
+        self.input_limit = np.array([a.input_limit for a in agents])
+        self._pos_adr = self._sensor_adr("position")
+        self._vel_adr = self._sensor_adr("velocity")
+        self.u = np.zeros((len(agents), 2))
+
+    def __len__(self) -> int:
+        return len(self.agents)
+
+    def _sensor_adr(self, sensor: str) -> np.ndarray:
+        adr = [self.model.sensor_adr[self.model.sensor(f"{n}/{sensor}").id] for n in self.names]
+        return np.asarray(adr)[:, None] + np.arange(3)
+
+    def _dof(self, joint: str) -> np.ndarray:
+        return np.array([self.model.jnt_dofadr[self.model.joint(f"{n}/{joint}").id] for n in self.names])
+
+    def _qpos(self, joint: str) -> np.ndarray:
+        return np.array([self.model.jnt_qposadr[self.model.joint(f"{n}/{joint}").id] for n in self.names])
+
+    def _actuators(self, actuator: str) -> np.ndarray:
+        return np.array([self.model.actuator(f"{n}/{actuator}").id for n in self.names])
+
+    def positions(self, data: mujoco.MjData) -> np.ndarray:
+        """(n, 3) world positions [m] of the output points (UAV centre, UGV look-ahead point)."""
+        return data.sensordata[self._pos_adr]
+
+    def velocities(self, data: mujoco.MjData) -> np.ndarray:
+        """(n, 3) world velocities [m/s] of the output points."""
+        return data.sensordata[self._vel_adr]
+
+    def linear_model(self) -> LinearModel:
+        raise NotImplementedError
+
+    def spec(self) -> PlatformSpec:
+        """The group as the control layer sees it (no MuJoCo): indices, limits, linear model, gains."""
+        F = getattr(self, "F", np.zeros((len(self), 2)))
+        g = float(-self.model.opt.gravity[2])
+        return PlatformSpec(self.kind, self.drive, self.indices, self.input_limit, self.linear_model(), F, g)
+
+    def read(self, data: mujoco.MjData) -> np.ndarray:
+        """(n, state_dim) linear-model states x_i."""
+        raise NotImplementedError
+
+    def command(self, data: mujoco.MjData, u: np.ndarray) -> np.ndarray:
+        """Hold the inputs u (n, 2) for the coming control step; returns them clipped to the limits."""
+        self.u = np.clip(u, -self.input_limit[:, None], self.input_limit[:, None])
+        return self.u
+
+    def substep(self, data: mujoco.MjData) -> None:
+        """Low-level actuation before every physics step (altitude thrust, wheel inner loop)."""
+
+
+class UavGroup(PlatformGroup):
+    """Quadrotor-like UAVs in the altitude plane: torque inputs on pitch and roll, thrust holds altitude."""
+
+    kind = "uav"
+    drive = "torque"
+    state_dim = 8
+
+    def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
+        super().__init__(model, agents, indices)
+        self._slide = np.stack([self._dof("x"), self._dof("y")], axis=1)
+        self._angle_q = np.stack([self._qpos("pitch"), self._qpos("roll")], axis=1)
+        self._angle_v = np.stack([self._dof("pitch"), self._dof("roll")], axis=1)
+        self._torque = np.stack([self._actuators("pitch_torque"), self._actuators("roll_torque")], axis=1)
+        self._thrust = self._actuators("thrust")
+        body = [model.body(f"{n}/body").id for n in self.names]
+        self.mass = model.body_subtreemass[body].copy()
+        self.g = float(-model.opt.gravity[2])
+        gear = model.actuator_gear[self._torque, 0]  # k_m L [N m per unit input]
+        inertia = model.dof_M0[self._angle_v]  # about the pitch and roll axes [kg m^2]
+        self.F = gear / inertia  # (n, 2) diagonal of F [rad/s^2 per unit]
+        if not np.allclose(self.F, self.F[0]):
+            raise ModelError("all UAVs of a scene must share one airframe (one F)")
+
+    def linear_model(self) -> LinearModel:
+        return uav_model(self.g, self.F[0])
+
+    def read(self, data: mujoco.MjData) -> np.ndarray:
+        x = np.empty((len(self), 8))
+        x[:, 0:2] = data.sensordata[self._pos_adr[:, :2]]
+        x[:, 2:4] = data.sensordata[self._vel_adr[:, :2]]
+        x[:, 4:6] = data.qpos[self._angle_q]
+        x[:, 6:8] = data.qvel[self._angle_v]
+        return x
+
+    def command(self, data: mujoco.MjData, u: np.ndarray) -> np.ndarray:
+        applied = super().command(data, u)
+        data.ctrl[self._torque] = applied
+        return applied
+
+    def substep(self, data: mujoco.MjData) -> None:
+        ang = data.qpos[self._angle_q]
+        data.ctrl[self._thrust] = self.mass * self.g / (np.cos(ang[:, 0]) * np.cos(ang[:, 1]))
+
+
+class HolonomicUgvGroup(PlatformGroup):
+    """UGVs on planar slide joints: ctrl is the point acceleration (gear = mass), the exact model (30)."""
+
+    kind = "ugv"
+    drive = "holonomic"
+    state_dim = 4
+
+    def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
+        super().__init__(model, agents, indices)
+        self._force = np.stack([self._actuators("force_x"), self._actuators("force_y")], axis=1)
+
+    def linear_model(self) -> LinearModel:
+        return ugv_model()
+
+    def read(self, data: mujoco.MjData) -> np.ndarray:
+        return np.hstack([data.sensordata[self._pos_adr[:, :2]], data.sensordata[self._vel_adr[:, :2]]])
+
+    def command(self, data: mujoco.MjData, u: np.ndarray) -> np.ndarray:
+        applied = super().command(data, u)
+        data.ctrl[self._force] = applied
+        return applied
+
+
+class DiffUgvGroup(PlatformGroup):
+    """Differential-drive UGVs whose look-ahead point is feedback-linearised into the double integrator.
+
+    With axle midpoint a, heading e = (cos psi, sin psi), normal n, forward speed v, yaw rate w and
+    look-ahead distance l, the point p = a + l e has p'' = (v' - l w^2) e + (v w + l w') n. For a commanded
+    p'' = u the loop asks v' = u.e + l w^2 and w' = (u.n - v w) / l, and the rigid-body equations of the
+    vehicle (COM a distance d ahead of the axle, no lateral slip)
+        M v' - m d w^2 = (F_r + F_l),   J w' + m d v w = b (F_r - F_l),
+    with M = m + 2 I_w / r^2 and J = I_axle + 2 I_w b^2 / r^2, give the wheel forces and so the torques
+    r F; a pair over the motors' ctrlrange is scaled down together. m, I_axle and m d are read from
+    MuJoCo's mass matrix at rest.
+    """
+
+    kind = "ugv"
+    drive = "diff"
+    state_dim = 4
+
+    def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
+        super().__init__(model, agents, indices)
+        frames = [model.body(f"{n}/").id for n in self.names]
+        joints = [model.body_jntadr[b] for b in frames]
+        if any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE for j in joints):
+            raise ModelError("a diff-drive UGV needs a free joint on its attachment frame")
+        self._qadr = np.array([model.jnt_qposadr[j] for j in joints])
+        self._vadr = np.array([model.jnt_dofadr[j] for j in joints])
+        self._wheels = np.stack(
+            [self._actuators("right_wheel_torque"), self._actuators("left_wheel_torque")], axis=1
+        )
+        self.torque_limit = model.actuator_ctrlrange[self._wheels, 1].copy()
+        self._chassis = np.array([model.body(f"{n}/chassis").id for n in self.names])
+        self._twist = self._vadr[:, None] + np.array([0, 1, 5])
+        self._torque = np.zeros((len(self), 2))
+        self._wheel_dofs = np.stack([self._dof("right_wheel"), self._dof("left_wheel")], axis=1)
+        self.traction_substeps = 0
+        # Geometry and inertia of the first vehicle (all UGVs of a scene share one model file).
+        n0 = self.names[0]
+        self.wheel_radius = float(model.geom_size[model.geom(f"{n0}/right_tyre").id, 0])
+        self.half_track = float(abs(model.body_pos[model.body(f"{n0}/right_wheel").id, 1]))
+        self.lookahead = float(model.site_pos[model.site(f"{n0}/lookahead").id, 0])
+        data0 = mujoco.MjData(model)
+        mujoco.mj_forward(model, data0)
+        M = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data0, M)
+        v0 = self._vadr[0]
+        wheel_dof = model.jnt_dofadr[model.joint(f"{n0}/right_wheel").id]
+        self.mass = float(M[v0, v0])
+        self.md = float(M[v0 + 1, v0 + 5])  # mass x COM offset ahead of the axle [kg m]
+        i_axle = float(M[v0 + 5, v0 + 5])
+        i_wheel = float(M[wheel_dof, wheel_dof])
+        r, b = self.wheel_radius, self.half_track
+        self.M_eff = self.mass + 2 * i_wheel / r**2
+        self.J_eff = i_axle + 2 * i_wheel * b**2 / r**2
+        # What the vehicle can deliver in any direction: half the straight-line acceleration of both motors
+        # at their limit (the other half stays free for the yaw the look-ahead point needs).
+        self.accel_capability = float(self.torque_limit.min() / (r * self.M_eff))
+
+        # The scenario's input limit (the paper's 15) may exceed what the vehicle can do: command no more.
+        self.input_limit = np.minimum(self.input_limit, self.accel_capability)
+        self.saturated_substeps = 0
+
+    def linear_model(self) -> LinearModel:
+        return ugv_model()
+
+    def read(self, data: mujoco.MjData) -> np.ndarray:
+        return np.hstack([data.sensordata[self._pos_adr[:, :2]], data.sensordata[self._vel_adr[:, :2]]])
+
+    def substep(self, data: mujoco.MjData) -> None:
+        if len(self) <= SCALAR_GROUP:
+            self._substep_scalar(data)
+        else:
+            self._substep_arrays(data)
+
+    def _substep_arrays(self, data: mujoco.MjData) -> None:
+        # Heading from the chassis rotation matrix (current after mj_step1), speed and yaw rate.
+        c, s, v, w = self._heading_speed(data)
+        u = self.u
+        ue = u[:, 0] * c + u[:, 1] * s
+        un = u[:, 1] * c - u[:, 0] * s
+        l = self.lookahead
+        v_dot = ue + l * w * w
+        w_dot = (un - v * w) / l
+        f_sum = self.M_eff * v_dot - self.md * w * w
+        f_diff = (self.J_eff * w_dot + self.md * v * w) / self.half_track
+        k = 0.5 * self.wheel_radius
+        torque = self._torque
+        torque[:, 0] = k * (f_sum + f_diff)
+        torque[:, 1] = k * (f_sum - f_diff)
+        # Traction control: a wheel whose rim speed runs ahead of the ground under it (slip beyond
+        # SLIP_SPEED, in the direction of its torque) gets its torque cut in proportion, as a motor
+        # controller would; otherwise a lightly loaded wheel spins up and the vehicle loses the command.
+        rim = self.wheel_radius * data.qvel[self._wheel_dofs]
+        ground = np.stack([v + self.half_track * w, v - self.half_track * w], axis=1)
+        slip = rim - ground
+        driving = (np.abs(slip) > SLIP_SPEED) & (slip * torque > 0)
+        if driving.any():
+            self.traction_substeps += 1
+            torque[driving] *= SLIP_SPEED / np.abs(slip[driving])
+        # Saturation scales both torques of a vehicle together, so the commanded ratio of forward to yaw
+        # acceleration (the direction of the point's acceleration) survives; clipping each wheel alone
+        # would turn the vehicle the wrong way.
+        scale = np.max(np.abs(torque) / self.torque_limit, axis=1)
+        over = scale > 1.0
+        if over.any():
+            self.saturated_substeps += 1
+            torque[over] /= scale[over, None]
+        data.ctrl[self._wheels] = torque
+
+    def drive_rows(
+        self, data: mujoco.MjData, yaw_rate_max: float = 0.0, yaw_gain: float = 5.0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The wheel-torque limits and a yaw-rate limit as rows on the commanded point acceleration u:
+        (n, 6, 2) and (n, 6).
+
+        Rows 0-3 are the motors' torque limits (:meth:`_torque_rows`). Rows 4-5 keep |w| <= ``yaw_rate_max``
+        [rad/s] by w' <= yaw_gain (w_max - w) and its mirror, with w' = (n.u - v w) / l: a vehicle spinning
+        at 2.6 rad/s to swing its look-ahead point lost tyre contact and grip in swarm_64. Zero
+        ``yaw_rate_max``: rows 4-5 neutral.
+        """
+        c, s, v, w = self._heading_speed(data)
+        n = len(self)
+        A = np.zeros((n, 6, 2))
+        b = np.ones((n, 6))
+        A[:, :4], b[:, :4] = self._torque_rows(c, s, v, w)
+        if yaw_rate_max > 0:
+            nrm = np.stack([-s, c], axis=1)
+            l = self.lookahead
+            A[:, 4], b[:, 4] = nrm, l * yaw_gain * (yaw_rate_max - w) + v * w
+            A[:, 5], b[:, 5] = -nrm, l * yaw_gain * (yaw_rate_max + w) - v * w
+        return A, b
+
+    def _heading_speed(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(cos psi, sin psi, forward speed v [m/s], yaw rate w [rad/s]) per vehicle: the heading is the
+        chassis rotation matrix's first column, qvel's twist the axle midpoint's world vx, vy and yaw rate."""
+        xm = data.xmat[self._chassis]
+        c, s = xm[:, 0], xm[:, 3]
+        norm = np.hypot(c, s)
+        c, s = c / norm, s / norm
+        qv = data.qvel[self._twist]
+        return c, s, qv[:, 0] * c + qv[:, 1] * s, qv[:, 2]
+
+    def _torque_rows(
+        self, c: np.ndarray, s: np.ndarray, v: np.ndarray, w: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The motors' torque limits as rows on the commanded point acceleration u: (n, 4, 2) and (n, 4),
+        at heading (c, s), forward speed v and yaw rate w (:meth:`_heading_speed`).
+
+        The torques of :meth:`substep` are affine in u there:
+        tau_R,L = k (M e +- J / (l b) n)^T u + k (M l w^2 - m d w^2 +- (m d - J / l) v w / b), k = r / 2,
+        so |tau| <= tau_max is four linear rows. With them the QP asks only for what the motors can
+        deliver now (the 2.7 m/s^2 box is the worst case over headings; the w^2 and v w terms take
+        part of it while the vehicle turns).
+        """
+        l, b, k = self.lookahead, self.half_track, 0.5 * self.wheel_radius
+        e = np.stack([c, s], axis=1)
+        nrm = np.stack([-s, c], axis=1)
+        common = k * (self.M_eff * e)
+        turn = k * (self.J_eff / (l * b)) * nrm
+        base = k * (self.M_eff * l * w * w - self.md * w * w)
+        cross = k * (self.md - self.J_eff / l) * v * w / b
+        A = np.stack([common + turn, -(common + turn), common - turn, -(common - turn)], axis=1)
+        lim_r, lim_l = self.torque_limit[:, 0], self.torque_limit[:, 1]
+        rhs = np.stack([lim_r - base - cross, lim_r + base + cross, lim_l - base + cross, lim_l + base - cross], axis=1)
+        return A, rhs
+
+    def _substep_scalar(self, data: mujoco.MjData) -> None:
+        """:meth:`_substep_arrays` for a few vehicles in plain floats: the same operations in the same
+        order (so the same IEEE results, bit for bit), without numpy's per-call cost on 2-element arrays;
+        this runs at every physics step."""
+        xm = data.xmat[self._chassis]
+        norm = np.hypot(xm[:, 0], xm[:, 3]).tolist()
+        cols = xm[:, [0, 3]].tolist()
+        qvs = data.qvel[self._twist].tolist()
+        wheels = data.qvel[self._wheel_dofs].tolist()
+        limits = self.torque_limit.tolist()
+        l, M, md, J, b, r = (
+            self.lookahead, self.M_eff, self.md, self.J_eff, self.half_track, self.wheel_radius,
+        )  # fmt: skip
+        k = 0.5 * r
+        out = []
+        traction = saturated = False
+        for (cx, sx), nrm, (vx, vy, w), (u0, u1), (wr, wl), (lim_r, lim_l) in zip(
+            cols, norm, qvs, self.u.tolist(), wheels, limits, strict=True
+        ):
+            c, s = cx / nrm, sx / nrm
+            v = vx * c + vy * s
+            ue = u0 * c + u1 * s
+            un = u1 * c - u0 * s
+            v_dot = ue + l * w * w
+            w_dot = (un - v * w) / l
+            f_sum = M * v_dot - md * w * w
+            f_diff = (J * w_dot + md * v * w) / b
+            tr, tl = k * (f_sum + f_diff), k * (f_sum - f_diff)
+            slip_r = r * wr - (v + b * w)
+            slip_l = r * wl - (v - b * w)
+            if abs(slip_r) > SLIP_SPEED and slip_r * tr > 0:
+                traction = True
+                tr *= SLIP_SPEED / abs(slip_r)
+            if abs(slip_l) > SLIP_SPEED and slip_l * tl > 0:
+                traction = True
+                tl *= SLIP_SPEED / abs(slip_l)
+            scale = max(abs(tr) / lim_r, abs(tl) / lim_l)
+            if scale > 1.0:
+                saturated = True
+                tr, tl = tr / scale, tl / scale
+            out += (tr, tl)
+        self.traction_substeps += traction
+        self.saturated_substeps += saturated
+        self._torque[:] = np.reshape(out, self._torque.shape)
+        data.ctrl[self._wheels] = self._torque
+
+
+def make_groups(model: mujoco.MjModel, agents: Sequence[AgentConfig]) -> list[PlatformGroup]:
+    """One group per platform present in the scene, in a fixed order (UAV, diff UGV, holonomic UGV)."""
+    groups: list[PlatformGroup] = []
+    for cls, pick in (
+        (UavGroup, lambda a: a.kind == "uav"),
+        (DiffUgvGroup, lambda a: a.kind == "ugv" and a.drive == "diff"),
+        (HolonomicUgvGroup, lambda a: a.kind == "ugv" and a.drive == "holonomic"),
+    ):
+        idx = [i for i, a in enumerate(agents) if pick(a)]
+        if idx:
+            groups.append(cls(model, [agents[i] for i in idx], idx))
+    return groups
+
+
+def sense(
+    groups: Sequence[PlatformGroup], data: mujoco.MjData, obstacles: np.ndarray, yaw_rate_max: float | None
+) -> tuple[Sensing, np.ndarray]:
+    """This step's measurements of every agent, in scenario order, and the (N, 3) output-point positions.
+
+    Args:
+        obstacles: (K, 5, 2) the obstacles' scripted position and first four derivatives.
+        yaw_rate_max: with a value, the diff-drive UGVs' six drive rows are included
+            (:meth:`DiffUgvGroup.drive_rows`, yaw rate limit [rad/s]); ``None``: no drive rows.
+    """
+    states = [g.read(data) for g in groups]
+    n = sum(len(g) for g in groups)
+    positions = np.empty((n, 3))
+    velocities = np.empty((n, 2))
+    theta, q = np.zeros((n, 2)), np.zeros((n, 2))
+    for g, x in zip(groups, states, strict=True):
+        positions[g.indices] = g.positions(data)
+        velocities[g.indices] = x[:, 2:4]
+        if isinstance(g, UavGroup):
+            theta[g.indices], q[g.indices] = x[:, 4:6], x[:, 6:8]
+    drive_rows = None
+    if yaw_rate_max is not None:
+        wa, wb = np.zeros((n, 6, 2)), np.ones((n, 6))
+        for g in groups:
+            if isinstance(g, DiffUgvGroup):
+                wa[g.indices], wb[g.indices] = g.drive_rows(data, yaw_rate_max)
+        drive_rows = (wa, wb)
+    return Sensing(states, positions[:, :2], velocities, theta, q, obstacles, drive_rows), positions

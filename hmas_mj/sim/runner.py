@@ -1,0 +1,239 @@
+"""The step loop: one control step = named phases in a fixed order.
+
+    read state -> comms -> observer -> controller -> actuators -> physics (substeps) -> record
+
+Each phase is a method, so recording, metrics and later layers attach without touching control code.
+The loop is deterministic: the same scenario (and seed) gives the same trajectory, bit for bit.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from hmas_mj.config.scenario import Scenario
+from hmas_mj.control.controller import make_controller
+from hmas_mj.control.dynamics import formation_initial_state, formation_matrices, leader_matrices, transition
+from hmas_mj.control.platform import Plant
+from hmas_mj.cyber.comms import Channel, draw_clocks, tap
+from hmas_mj.cyber.eavesdroppers import check_attackers
+from hmas_mj.cyber.observer import DistributedObserver, make_observer
+from hmas_mj.errors import NonFiniteError, Terminated
+from hmas_mj.sim.envelope import assess
+from hmas_mj.sim.obstacles import obstacle_derivatives
+from hmas_mj.sim.phases import PhasedLoop, hook_names
+from hmas_mj.sim.platforms import PlatformGroup, make_groups, sense
+from hmas_mj.sim.scene import Scene, build_scene
+from hmas_mj.sim.trajectory import RunResult, StepSnapshot, Trajectory
+
+__all__ = ["RunResult", "Simulation", "StepSnapshot", "Trajectory"]
+
+
+_W = mujoco.mjtWarning
+_BAD_STATE = (_W.mjWARN_BADQPOS, _W.mjWARN_BADQVEL, _W.mjWARN_BADQACC)
+
+
+class Simulation(PhasedLoop):
+    """A scenario's scene, state and per-step phases."""
+
+    PHASES = ("read_state", "comms", "observe", "control", "actuate", "physics", "record")
+    HOOKS = hook_names(PHASES)
+
+    def __init__(self, scenario: Scenario, scene: Scene | None = None):
+        self.scenario = scenario
+        self.scene = scene if scene is not None else build_scene(scenario)
+        self.model = self.scene.model
+        self.data = self.scene.make_data()
+        self.groups: list[PlatformGroup] = make_groups(self.model, scenario.agents)
+        self.n_agents = len(scenario.agents)
+        run = scenario.run
+        self.dt = run.control_dt
+        self.substeps = run.substeps
+        # Reference systems, advanced exactly (transition matrices) at the control rate.
+        A_eta, self.C_eta = leader_matrices(scenario.leader.omega)
+        A_f, _ = formation_matrices(scenario.formation.omega)
+        self._eta_step = transition(A_eta, self.dt)
+        self._f_step = transition(A_f, self.dt)
+        self.eta = np.array(scenario.leader.initial_state, dtype=float)
+        self.f = np.array(
+            [formation_initial_state(scenario.formation_radius(a), a.phase) for a in scenario.agents]
+        )
+        # Independent seeded streams (losses, mask noise, clocks, initial estimates): the same seed gives
+        # the same run, and one stream's use does not shift another's.
+        rng_loss, rng_noise, rng_clock, rng_init = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(run.seed).spawn(4)
+        )
+        clocks = draw_clocks(scenario, rng_clock)
+        self.channel = Channel(scenario, rng_loss, rng_noise, clocks, self._eta_step)
+        self.observer = make_observer(scenario, self.channel.sender, self.channel.receiver, self.eta, rng_init)
+        self.eavesdropper, self.eavesdrop_edge = tap(scenario, self.channel)
+        self._min_h = np.full(self.n_agents, np.inf)
+        # The controller sees the scene as a plain description, never MuJoCo (hmas_mj.control.platform).
+        self.plant = Plant(
+            tuple(g.spec() for g in self.groups), self.scene.safe_distances, self.scene.obstacle_safe_distances
+        )
+        self.controller = make_controller(scenario, self.plant)
+        check_attackers(scenario)  # plug-in eavesdroppers run after the run: a bad import path must not wait
+        # Diff-drive rows in the sensing only for a controller that asks for them (``wheel_rows``).
+        wants = bool(getattr(self.controller, "wheel_rows", False))
+        self._yaw_rate_max = scenario.controller.yaw_rate_max if wants else None
+        self.trajectory = Trajectory.allocate(
+            run.n_steps,
+            self.n_agents,
+            len(scenario.obstacles),
+            self.channel.sender.size,
+            self.model.nq,
+            wire=bool(scenario.privacy.tapped) and isinstance(self.observer, DistributedObserver),
+        )
+        self.k = 0
+        self._init_phases()
+        self._obstacles = np.zeros((len(scenario.obstacles), 5, 2))
+        self._move_obstacles(0.0)
+        # Decided before the first step, from the scenario and the platforms' limits alone.
+        self.envelope = assess(scenario, self.scene, self.groups)
+
+    # ---- phases -------------------------------------------------------------------------------------
+
+    def _read_state(self, snap: StepSnapshot) -> None:
+        snap.qpos = self.data.qpos.copy()
+        snap.sensing, snap.positions = sense(self.groups, self.data, self._obstacles, self._yaw_rate_max)
+        snap.states, snap.velocities = snap.sensing.states, snap.sensing.v
+        snap.obstacle_positions = self._obstacle_pos
+        snap.obstacle_velocities = self._obstacles[:, 1]
+
+    def _comms(self, snap: StepSnapshot) -> None:
+        if isinstance(self.observer, DistributedObserver):
+            snap.messages = self.channel.step(snap.t, self.eta, self.observer.eta_hat, self._min_h)
+
+    def _observe(self, snap: StepSnapshot) -> None:
+        if snap.messages is None:  # the true-leader observer: exact, so it obeys A^eta (eps = 0)
+            snap.estimates = self.observer.update(self.eta)
+            snap.eps = np.zeros_like(snap.estimates)
+        else:
+            snap.estimates, snap.eps = self.observer.update(snap.messages.decoded)
+
+    def _control(self, snap: StepSnapshot) -> None:
+        zeta_hat = np.hstack([snap.estimates, self.f])
+        eps = np.hstack([snap.eps, np.zeros_like(self.f)])  # f_i is known exactly
+        t0 = time.perf_counter()
+        snap.u, snap.control = self.controller.compute(snap.sensing, zeta_hat, eps)
+        snap.u_qp = snap.u.copy()
+        self._min_h = snap.control.min_h  # the threat trigger of the next step's masks
+        snap.controller_time_us = (time.perf_counter() - t0) * 1e6
+
+    def _actuate(self, snap: StepSnapshot) -> None:
+        for g in self.groups:
+            snap.u[g.indices] = g.command(self.data, snap.u[g.indices])
+
+    def _physics(self, snap: StepSnapshot) -> None:
+        m, d = self.model, self.data
+        for _ in range(self.substeps):
+            for g in self.groups:
+                g.substep(d)
+            # step2 then step1 (as dm_control does): positions, velocities and sensors stay current.
+            mujoco.mj_step2(m, d)
+            mujoco.mj_step1(m, d)
+        # MuJoCo resets the state itself on a non-finite position, velocity or acceleration (its BADQPOS,
+        # BADQVEL, BADQACC warnings) and goes on: a run that continued from there would be silently wrong.
+        if any(d.warning[w].number for w in _BAD_STATE) or not (
+            np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()
+        ):
+            raise NonFiniteError(f"the physics state is not finite after step {snap.k} (t = {snap.t:.2f} s)")
+        self._move_obstacles((snap.k + 1) * self.dt)
+
+    def _record(self, snap: StepSnapshot) -> None:
+        tr, k = self.trajectory, snap.k
+        tr.record(snap)
+        if snap.messages is not None and self.eavesdropper is not None:
+            j = self.eavesdropper.sender
+            tr.eavesdrop_message[k] = self.eavesdropper.estimate(snap.messages.sent)
+            tr.eavesdrop_private[k] = snap.estimates[j - 1]
+            if self.eavesdrop_edge is not None:
+                tr.eavesdrop_neighbour[k] = snap.messages.decoded[self.eavesdrop_edge]
+
+    # ---- helpers --------------------------------------------------------------------------------------
+
+    def _move_obstacles(self, t: float) -> None:
+        """Kinematic obstacles: put each mocap body at its scripted position for time t [s]."""
+        if not self.scenario.obstacles:
+            self._obstacle_pos = np.zeros((0, 3))
+            return
+        self._obstacles = obstacle_derivatives(self.scenario.obstacles, t)
+        self.data.mocap_pos[self.scene.obstacle_mocap, :2] = self._obstacles[:, 0]
+        self._obstacle_pos = self.data.mocap_pos[self.scene.obstacle_mocap].copy()
+
+    def effective_input_limits(self) -> np.ndarray:
+        """(N,) the |u|_inf bound each agent's platform applies."""
+        out = np.zeros(self.n_agents)
+        for g in self.groups:
+            out[g.indices] = g.input_limit
+        return out
+
+    def _extra(self) -> dict[str, Any]:
+        return {
+            "ugv_torque_saturated_substeps": sum(getattr(g, "saturated_substeps", 0) for g in self.groups),
+            "ugv_traction_control_substeps": sum(getattr(g, "traction_substeps", 0) for g in self.groups),
+            "effective_input_limits": self.effective_input_limits(),
+            "psi_checks": 0,
+            "psi_negative": 0,
+            "barrier_rows_dropped": 0,
+            # a controller may report counters of its own (the QP controller: ECBF rows, dropped rows)
+            **(self.controller.stats() if callable(getattr(self.controller, "stats", None)) else {}),
+            "envelope": self.envelope.to_dict(),
+        }
+
+    def step(self) -> None:
+        """Advance one control step through every phase (and the hooks around them, if any)."""
+        snap = StepSnapshot(k=self.k, t=self.k * self.dt, eta=self.eta, f=self.f)
+        self._run_phases(snap)
+        # (record, last: the snapshot holds the state at t_k and the input applied over [t_k, t_k+1))
+        self.eta = self._eta_step @ self.eta
+        self.f = self.f @ self._f_step.T
+        self.k += 1
+
+    def run(
+        self, progress: Callable[[int], None] | None = None, time_limit: float | None = None
+    ) -> RunResult:
+        """Run to the scenario's duration. Ctrl-C or an error stops cleanly with what was recorded.
+
+        Args:
+            progress: called with the step count after every control step.
+            time_limit: wall-clock seconds [s] after which the run stops where it is, as failed with
+                ``"stopped_by": "timeout"`` (a sweep's ``--timeout``); ``None``: no limit.
+        """
+        n = self.scenario.run.n_steps
+        start = time.perf_counter()
+        error: str | None = None
+        interrupted = False
+        stopped_by = None
+        try:
+            while self.k < n:
+                self.step()
+                if progress is not None:
+                    progress(self.k)
+                if time_limit is not None and time.perf_counter() - start > time_limit:
+                    stopped_by = "timeout"
+                    error = (
+                        f"time limit of {time_limit:g} s reached at t = {self.k * self.dt:.2f} s "
+                        f"of {self.scenario.run.duration:g} s"
+                    )
+                    break
+        except KeyboardInterrupt as e:
+            interrupted = True
+            stopped_by = "terminate" if isinstance(e, Terminated) else "interrupt"
+        except Exception as e:  # noqa: BLE001 - recorded, reported, and the run marked incomplete
+            error = f"{type(e).__name__}: {e}"
+        wall = time.perf_counter() - start
+        return RunResult(
+            scene=self.scene,
+            trajectory=self.trajectory,
+            completed=self.k == n and error is None and not interrupted,
+            wall_time=wall,
+            error=error,
+            interrupted=interrupted,
+            extra={**self._extra(), "stopped_by": stopped_by},
+        )

@@ -1,0 +1,281 @@
+"""Scene composition: scenario + ``models/`` -> compiled MuJoCo model and name -> index maps.
+
+Each agent's MJCF file is attached to the arena under its own name prefix (``uav1/pitch``) with
+:mod:`dm_control.mjcf`. Obstacles are mocap bodies made here (MuJoCo requires mocap bodies to be children
+of the world body, which an attachment frame is not). Nothing in this module runs the simulation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from dm_control import mjcf
+
+from hmas_mj.config.files import MODELS_DIR
+from hmas_mj.config.scenario import AgentConfig, Scenario
+from hmas_mj.errors import ModelError, ScenarioError
+from hmas_mj.sim.obstacles import obstacle_derivatives
+
+# Rendering colours of obstacles per layer (RGBA).
+_LAYER_RGBA = {
+    "air": (0.2, 0.5, 0.95, 0.55),
+    "ground": (0.95, 0.55, 0.1, 0.6),
+    "both": (0.9, 0.15, 0.15, 0.5),
+}
+# Height [m] of ground obstacles' cylinders; air obstacles are discs of this thickness at the UAV altitude.
+_OBSTACLE_HEIGHT = 1.0
+
+
+def model_file(agent: AgentConfig) -> Path:
+    """The MJCF file for an agent's kind and drive."""
+    name = "uav" if agent.kind == "uav" else f"ugv_{agent.drive}"
+    return MODELS_DIR / f"{name}.xml"
+
+
+@dataclass
+class Scene:
+    """A compiled scene and the facts about it the rest of the testbed needs.
+
+    Attributes:
+        model: the compiled MuJoCo model.
+        scenario: the scenario it was built from.
+        agent_extents: (N,) radius [m] of a horizontal disc about each agent's output point that covers
+            its body (from the geoms' bounding spheres at the initial pose).
+        safe_distances: (N, N) centre-to-centre safe distances [m] between same-layer agents
+            (``nan`` for pairs in different layers and on the diagonal).
+        obstacle_safe_distances: (N, K) required centre distance [m] from each agent's output point to
+            each obstacle's centre (``nan`` where the obstacle's layer does not concern the agent).
+        obstacle_mocap: (K,) mocap indices of the obstacles.
+    """
+
+    model: mujoco.MjModel
+    scenario: Scenario
+    agent_extents: np.ndarray
+    safe_distances: np.ndarray
+    obstacle_safe_distances: np.ndarray
+    obstacle_mocap: np.ndarray
+    xml: str
+
+    def make_data(self) -> mujoco.MjData:
+        """Fresh MjData at the scenario's initial state, with derived quantities computed."""
+        data = mujoco.MjData(self.model)
+        set_initial_state(self, data)
+        return data
+
+    def step_physics(self, data: mujoco.MjData, n: int) -> None:
+        """``n`` bare ``mj_step`` calls: the physics alone, without platforms or control (the bench floor)."""
+        for _ in range(n):
+            mujoco.mj_step(self.model, data)
+
+
+def compose(scenario: Scenario) -> mjcf.RootElement:
+    """Build the MJCF tree of a scenario (not compiled)."""
+    arena = mjcf.from_path(str(MODELS_DIR / "arena.xml"))
+    arena.model = scenario.run.name.replace(" ", "_") or "scene"
+    arena.option.timestep = scenario.run.physics_dt
+    alt = scenario.formation.uav_altitude
+    for agent in scenario.agents:
+        robot = mjcf.from_path(str(model_file(agent)))
+        robot.model = agent.name
+        limit = agent.input_limit
+        if agent.kind == "uav":
+            for act in ("pitch_torque", "roll_torque"):
+                robot.find("actuator", act).ctrlrange = [-limit, limit]
+            frame = arena.worldbody.attach(robot)
+            frame.pos = [0.0, 0.0, alt]
+        elif agent.drive == "holonomic":
+            mass = _standalone_mass(model_file(agent))
+            for act in ("force_x", "force_y"):
+                a = robot.find("actuator", act)
+                a.gear = [mass]
+                a.ctrlrange = [-limit, limit]
+            arena.worldbody.attach(robot)
+        else:
+            frame = arena.worldbody.attach(robot)
+            frame.add("freejoint", name="root")
+    for obs in scenario.obstacles:
+        body = arena.worldbody.add("body", name=obs.name, mocap=True)
+        if obs.layer == "ground":
+            size, z = [obs.radius, 0.5 * _OBSTACLE_HEIGHT], 0.5 * _OBSTACLE_HEIGHT
+        elif obs.layer == "air":
+            size, z = [obs.radius, 0.15], alt
+        else:  # a column from the floor through the UAVs' plane
+            size, z = [obs.radius, 0.5 * (alt + 2.0)], 0.5 * (alt + 2.0)
+        body.pos = [0.0, 0.0, z]
+        body.add(
+            "geom",
+            name=f"{obs.name}_shape",
+            type="cylinder",
+            size=size,
+            rgba=_LAYER_RGBA[obs.layer],
+            contype=0,
+            conaffinity=0,
+            group=2,
+            mass=0,
+        )
+        body.add("site", name=f"{obs.name}_center", size=[0.05], group=5)
+    return arena
+
+
+def _standalone_mass(path: Path) -> float:
+    """Total mass [kg] of a robot file compiled on its own (its single source of truth)."""
+    m = mujoco.MjModel.from_xml_path(str(path))
+    return float(m.body_subtreemass[0])
+
+
+def build_scene(scenario: Scenario) -> Scene:
+    """Compose and compile the scene of a scenario, and derive its safety geometry."""
+    root = compose(scenario)
+    xml = root.to_xml_string()
+    try:
+        model = mujoco.MjModel.from_xml_string(xml, root.get_assets())
+    except ValueError as e:
+        raise ModelError(f"scene for {scenario.source} does not compile: {e}") from None
+    n, k = len(scenario.agents), len(scenario.obstacles)
+    mocap = np.array([model.body_mocapid[model.body(o.name).id] for o in scenario.obstacles], dtype=int)
+    scene = Scene(model, scenario, np.zeros(n), np.full((n, n), np.nan), np.full((n, k), np.nan), mocap, xml)
+    data = scene.make_data()
+    scene.agent_extents = _agent_extents(model, data, scenario)
+    c = scenario.controller
+    for i, a in enumerate(scenario.agents):
+        for j, b in enumerate(scenario.agents):
+            if i != j and a.kind == b.kind:
+                scene.safe_distances[i, j] = max(
+                    c.safe_distance_agents, scene.agent_extents[i] + scene.agent_extents[j]
+                )
+        for kk, o in enumerate(scenario.obstacles):
+            if o.layer == "both" or (o.layer == "air") == (a.kind == "uav"):
+                scene.obstacle_safe_distances[i, kk] = o.radius + c.obstacle_margin + scene.agent_extents[i]
+    _check_geometry(scene)
+    return scene
+
+
+def _check_geometry(scene: Scene) -> None:
+    """Refuse what would make every step unsafe, or the numbers meaningless, from the first step.
+
+    - an agent starting, or a formation ring (leader circle + the agent's ring) reaching, outside the
+      arena; an initial estimate error larger than the arena;
+    - two same-layer agents starting inside their barrier (safe distance + ``barrier_buffer``);
+    - obstacles larger than the arena, and obstacles starting inside an agent's barrier, unless the
+      obstacle says ``start_inside = true``.
+    """
+    sc, model = scene.scenario, scene.model
+    c = sc.controller
+    half = float(model.geom("floor").size[0])  # the arena's half-size [m] (models/arena.xml)
+    arena = f"the arena (half-size {half:g} m, models/arena.xml)"
+    for i, a in enumerate(sc.agents):
+        x, y = a.initial_position
+        if max(abs(x), abs(y)) > half:
+            raise ScenarioError(f"{sc.source}: agents[{i}].initial_position {[x, y]} is outside {arena}")
+        reach = sc.leader.radius + sc.formation_radius(a)
+        if reach > half:
+            key = "formation.radius" if a.formation_radius is None else f"agents[{i}].formation_radius"
+            raise ScenarioError(
+                f"{sc.source}: {key} = {sc.formation_radius(a):g} m on leader.radius = {sc.leader.radius:g} m"
+                f" puts {a.name}'s reference up to {reach:g} m from the centre, outside {arena}"
+            )
+    # Estimate errors and masks [m, m/s] beyond the arena (crossing it in a second) hide or test nothing
+    # more than ones of its size, and drive the QP to numbers it solves slowly or not at all.
+    sizes = {
+        "observer.initial_error_std": sc.observer.initial_error_std,
+        "privacy.amplitude": sc.privacy.amplitude,
+        "privacy.noise_std": sc.privacy.noise_std,
+    }
+    for key, (pos, vel) in sizes.items():
+        if pos > half or vel > half:
+            raise ScenarioError(
+                f"{sc.source}: {key} = {[pos, vel]} is larger than {arena}: "
+                f"at most {half:g} m and {half:g} m/s"
+            )
+    for i, a in enumerate(sc.agents):
+        for j in range(i):
+            need = scene.safe_distances[i, j] + c.barrier_buffer
+            d = math.dist(a.initial_position, sc.agents[j].initial_position)
+            if np.isfinite(need) and d < need:
+                raise ScenarioError(
+                    f"{sc.source}: agents '{sc.agents[j].name}' and '{a.name}' start {d:.3g} m apart, inside "
+                    f"their barrier {need:.3g} m (controller.safe_distance_agents or their extents, "
+                    f"+ controller.barrier_buffer = {c.barrier_buffer:g} m)"
+                )
+    for o in sc.obstacles:
+        if o.radius > half:
+            raise ScenarioError(
+                f"{sc.source}: obstacle '{o.name}': radius {o.radius:g} m is larger than the arena "
+                f"(half-size {half:g} m, models/arena.xml)"
+            )
+    if not sc.obstacles:
+        return
+    start = obstacle_derivatives(sc.obstacles, 0.0)[:, 0]
+    for i, a in enumerate(sc.agents):
+        for k, o in enumerate(sc.obstacles):
+            need = scene.obstacle_safe_distances[i, k] + c.barrier_buffer
+            d = float(np.hypot(*(np.asarray(a.initial_position) - start[k])))
+            if np.isfinite(need) and d < need and not o.start_inside:
+                raise ScenarioError(
+                    f"{sc.source}: obstacle '{o.name}' starts {d:.2f} m from {a.name}, inside their barrier "
+                    f"{need:.2f} m (its radius + controller.obstacle_margin + the agent's extent "
+                    f"+ controller.barrier_buffer); "
+                    f"set start_inside = true on the obstacle to study that on purpose"
+                )
+
+
+def _agent_extents(model: mujoco.MjModel, data: mujoco.MjData, scenario: Scenario) -> np.ndarray:
+    """Radius [m] about each agent's output point that covers all its geoms (horizontal plane)."""
+    out = np.zeros(len(scenario.agents))
+    for i, a in enumerate(scenario.agents):
+        point = data.site_xpos[model.site(f"{a.name}/{output_site(a)}").id, :2]
+        prefix = f"{a.name}/"
+        r = 0.0
+        for g in range(model.ngeom):
+            body = model.geom_bodyid[g]
+            if not model.body(body).name.startswith(prefix):
+                continue
+            d = np.linalg.norm(data.geom_xpos[g, :2] - point) + model.geom_rbound[g]
+            r = max(r, float(d))
+        out[i] = r
+    return out
+
+
+def output_site(agent: AgentConfig) -> str:
+    """Name (without prefix) of the site whose position is the agent's output p_i."""
+    return "center" if agent.kind == "uav" else "lookahead"
+
+
+def initial_heading(scenario: Scenario, agent: AgentConfig) -> float:
+    """A UGV's initial yaw [rad]: the scenario's, else the direction of its reference velocity at t=0."""
+    if agent.initial_heading is not None:
+        return agent.initial_heading
+    _, _, lvx, lvy = scenario.leader.initial_state
+    b, w = scenario.formation_radius(agent), scenario.formation.omega
+    vx = lvx + b * w * math.cos(agent.phase)
+    vy = lvy - b * w * math.sin(agent.phase)
+    return math.atan2(vy, vx) if math.hypot(vx, vy) > 1e-9 else 0.0
+
+
+def set_initial_state(scene: Scene, data: mujoco.MjData) -> None:
+    """Put every agent at its initial position (output point), at rest, and obstacles at t = 0."""
+    model, sc = scene.model, scene.scenario
+    mujoco.mj_resetData(model, data)
+    for a in sc.agents:
+        x0, y0 = a.initial_position
+        if a.kind == "uav" or a.drive == "holonomic":
+            data.qpos[model.joint(f"{a.name}/x").qposadr[0]] = x0
+            data.qpos[model.joint(f"{a.name}/y").qposadr[0]] = y0
+            if a.kind == "uav":
+                data.ctrl[model.actuator(f"{a.name}/thrust").id] = (
+                    model.body_subtreemass[model.body(f"{a.name}/body").id] * -model.opt.gravity[2]
+                )
+            continue
+        frame = model.body(f"{a.name}/")
+        adr = model.jnt_qposadr[frame.jntadr[0]]
+        lookahead = model.site_pos[model.site(f"{a.name}/lookahead").id, 0]
+        psi = initial_heading(sc, a)
+        data.qpos[adr : adr + 3] = [x0 - lookahead * math.cos(psi), y0 - lookahead * math.sin(psi), 0.0]
+        data.qpos[adr + 3 : adr + 7] = [math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)]
+    if sc.obstacles:
+        data.mocap_pos[scene.obstacle_mocap, :2] = obstacle_derivatives(sc.obstacles, 0.0)[:, 0]
+    mujoco.mj_forward(model, data)

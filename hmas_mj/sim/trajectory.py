@@ -1,0 +1,170 @@
+"""What a run produces, step by step: the per-step arrays (:class:`Trajectory`), one step's working
+record (:class:`StepSnapshot`) and the finished run (:class:`RunResult`). Plain numpy: reading a run needs
+no MuJoCo."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hmas_mj.control.interface import ControlRecord, Sensing
+from hmas_mj.cyber.comms import Messages
+
+if TYPE_CHECKING:
+    from hmas_mj.sim.scene import Scene
+
+
+@dataclass
+class Trajectory:
+    """Per-control-step arrays (see README, "Outputs", for every field and its unit)."""
+
+    time: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    references: np.ndarray
+    inputs: np.ndarray
+    u_qp: np.ndarray
+    leader: np.ndarray
+    estimates: np.ndarray
+    obstacle_positions: np.ndarray
+    obstacle_velocities: np.ndarray
+    u_nominal: np.ndarray
+    qp_status: np.ndarray
+    qp_iterations: np.ndarray
+    qp_slack: np.ndarray
+    qp_soft_slack: np.ndarray
+    barrier_active: np.ndarray
+    barrier_min_h: np.ndarray
+    qp_solve_time_us: np.ndarray
+    head_on_offset: np.ndarray
+    controller_time_us: np.ndarray
+    attitudes: np.ndarray
+    mask_norms: np.ndarray
+    packets_lost: np.ndarray
+    threat_open: np.ndarray
+    eavesdrop_message: np.ndarray
+    eavesdrop_private: np.ndarray
+    eavesdrop_neighbour: np.ndarray
+    wire_sent: np.ndarray
+    wire_decoded: np.ndarray
+    qpos: np.ndarray
+    steps: int = 0  # how many rows are filled
+
+    @classmethod
+    def allocate(
+        cls, n_steps: int, n_agents: int, n_obstacles: int, n_edges: int = 0, nq: int = 0, wire: bool = False
+    ) -> Trajectory:
+        """Zeroed arrays; ``wire`` also keeps every sent and decoded message (for the eavesdroppers)."""
+        T, N, K, E = n_steps, n_agents, n_obstacles, n_edges
+        return cls(
+            time=np.zeros(T),
+            positions=np.zeros((T, N, 3)),
+            velocities=np.zeros((T, N, 2)),
+            references=np.zeros((T, N, 2)),
+            inputs=np.zeros((T, N, 2)),
+            u_qp=np.zeros((T, N, 2)),
+            leader=np.zeros((T, 4)),
+            estimates=np.zeros((T, N, 4)),
+            obstacle_positions=np.zeros((T, K, 3)),
+            obstacle_velocities=np.zeros((T, K, 2)),
+            u_nominal=np.zeros((T, N, 2)),
+            qp_status=np.zeros((T, N), dtype=np.int8),
+            qp_iterations=np.zeros((T, N), dtype=np.int32),
+            qp_slack=np.zeros((T, N)),
+            qp_soft_slack=np.zeros((T, N)),
+            barrier_active=np.zeros((T, N), dtype=np.int16),
+            barrier_min_h=np.zeros((T, N)),
+            qp_solve_time_us=np.zeros((T, N)),
+            head_on_offset=np.zeros((T, N, 2)),
+            controller_time_us=np.zeros(T),
+            attitudes=np.zeros((T, N, 2)),
+            mask_norms=np.zeros((T, N + 1)),
+            packets_lost=np.zeros((T, E), dtype=bool),
+            threat_open=np.zeros((T, N), dtype=bool),
+            eavesdrop_message=np.full((T, 4), np.nan),
+            eavesdrop_private=np.full((T, 4), np.nan),
+            eavesdrop_neighbour=np.full((T, 4), np.nan),
+            wire_sent=np.zeros((T, N + 1 if wire else 0, 4)),
+            wire_decoded=np.zeros((T, E if wire else 0, 4)),
+            qpos=np.zeros((T, nq)),
+        )
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The filled rows of every per-step array."""
+        return {f.name: getattr(self, f.name)[: self.steps] for f in fields(self) if f.name != "steps"}
+
+    def record(self, snap: StepSnapshot) -> None:
+        """Enter step ``snap.k`` (the eavesdropper's columns are the run loop's to fill)."""
+        k = snap.k
+        self.time[k] = snap.t
+        self.positions[k] = snap.positions
+        self.velocities[k] = snap.velocities
+        self.references[k] = snap.eta[:2] + snap.f
+        self.inputs[k] = snap.u
+        self.u_qp[k] = snap.u_qp
+        self.leader[k] = snap.eta
+        self.estimates[k] = snap.estimates
+        self.obstacle_positions[k] = snap.obstacle_positions
+        self.obstacle_velocities[k] = snap.obstacle_velocities
+        c = snap.control
+        self.u_nominal[k] = c.u_nominal
+        self.qp_status[k] = c.status
+        self.qp_iterations[k] = c.iterations
+        self.qp_slack[k] = c.slack
+        self.qp_soft_slack[k] = c.soft_slack
+        self.barrier_active[k] = c.active_rows
+        self.barrier_min_h[k] = c.min_h
+        self.qp_solve_time_us[k] = c.solve_time_us
+        self.head_on_offset[k] = c.offset
+        self.controller_time_us[k] = snap.controller_time_us
+        self.attitudes[k] = snap.sensing.theta
+        self.qpos[k] = snap.qpos  # the full MuJoCo pose at t_k: what `hmas-mj render` replays
+        msg = snap.messages
+        if msg is not None:
+            self.mask_norms[k] = np.linalg.norm(msg.masks, axis=1)
+            self.packets_lost[k] = msg.lost
+            self.threat_open[k] = msg.threat_open
+            if self.wire_sent.shape[1]:
+                self.wire_sent[k] = msg.sent
+                self.wire_decoded[k] = msg.decoded
+        self.steps = k + 1
+
+
+@dataclass
+class StepSnapshot:
+    """What one control step saw and did (filled phase by phase)."""
+
+    k: int = 0
+    t: float = 0.0
+    eta: np.ndarray | None = None  # true leader state at t
+    f: np.ndarray | None = None  # (N, 2) formation states at t
+    states: list[np.ndarray] = field(default_factory=list)
+    positions: np.ndarray | None = None
+    velocities: np.ndarray | None = None
+    estimates: np.ndarray | None = None
+    u: np.ndarray | None = None
+    u_qp: np.ndarray | None = None  # the controller's output before the platforms clip it
+    obstacle_positions: np.ndarray | None = None
+    obstacle_velocities: np.ndarray | None = None
+    sensing: Sensing | None = None
+    messages: Messages | None = None
+    eps: np.ndarray | None = None
+    control: ControlRecord | None = None
+    controller_time_us: float = 0.0
+    qpos: np.ndarray | None = None
+
+
+@dataclass
+class RunResult:
+    """A finished (or stopped) run: its scene, trajectory and how it ended (``extra``: counters and the
+    design-envelope verdict, see :meth:`hmas_mj.sim.runner.Simulation.run`)."""
+
+    scene: Scene
+    trajectory: Trajectory
+    completed: bool
+    wall_time: float
+    error: str | None = None
+    interrupted: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)

@@ -1,0 +1,660 @@
+"""Publication figures of a run, drawn from ``trajectory.npz`` (and ``metrics.json``): the paper's Fig. 3-6.
+
+``write_figures(run_dir)`` writes ``run_dir/figures/NAME.png`` (200 dpi) and ``NAME.pdf`` (vector) for:
+
+* ``fig3_errors`` (paper Fig. 3): observation error |C^eta (eta^_i - eta)| and formation error
+  |e_i| = |p_i - r_i| per agent over time [m], two stacked panels;
+* ``fig4_trajectories_3d`` (Fig. 4): the team in 3-D (UAVs at altitude, UGVs on the ground), references
+  dashed, start/end markers, the virtual leader, obstacle paths where they cross the team's area;
+* ``fig5_inputs`` (Fig. 5): |u_i|_inf per agent over time under the applied bound (dashed), one panel
+  per platform kind (UAV torque command [-], UGV acceleration [m/s^2]);
+* ``fig6_obstacles_3d`` (Fig. 6): the 3-D view of an obstacle run with each agent's closest approach;
+* ``fig6_obstacles_top`` (Fig. 6, from above): planar paths with the safe-distance circle at each
+  closest approach;
+* ``masks`` (the masks (6)): |delta_j(t)| per sender, the leader and each agent, threat windows shaded;
+* ``privacy`` (Table I over time): attacker vs legitimate-neighbour error on the tapped agent's message.
+
+A figure whose data is absent is skipped (and a stale file of that name from an earlier run in the same
+folder removed): ``fig6_*`` without obstacles, ``masks`` when every mask is zero, ``privacy`` without an
+eavesdropper. Colours are fixed per agent index in every figure; the leader is black, obstacles red.
+
+Each ``plot_*`` function takes the loaded arrays (:func:`hmas_mj.analysis.rundir.load_run`) and returns a ``matplotlib.figure.Figure``
+(or ``None`` when its data is absent). No pyplot: figures are plain ``Figure``
+objects drawn by the Agg (PNG) and PDF backends, every line vector, never rasterised; the style is applied
+with ``matplotlib.rc_context`` only while a figure is drawn or saved. Files are written
+atomically (``.NAME.png.tmp`` in the same folder, then renamed).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Patch
+from mpl_toolkits.mplot3d.axes3d import Axes3D
+
+from hmas_mj.analysis.rundir import atomic_path, load_run
+
+Arrays = Mapping[str, np.ndarray]
+
+FIGSIZE = (6.4, 4.0)  # [in]
+DPI = 200  # PNG resolution [dots per inch]
+FORMATS = ("png", "pdf", "svg")  # what ``write_figures`` accepts
+
+LEADER_COLOUR = "black"
+OBSTACLE_COLOUR = "#d62728"
+ATTACKER_COLOUR = "#d62728"
+NEIGHBOUR_COLOUR = "black"
+# Agent colours: tab10 without its red (obstacles, attacker) and grey (limits, shading).
+_AGENT_PALETTE = (
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#bcbd22",
+    "#17becf",
+)
+
+_STYLE = {
+    "font.size": 9.0,
+    "axes.labelsize": 9.0,
+    "axes.titlesize": 9.0,
+    "legend.fontsize": 7.5,
+    "xtick.labelsize": 8.0,
+    "ytick.labelsize": 8.0,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "grid.linewidth": 0.5,
+    "lines.linewidth": 1.1,
+    "legend.framealpha": 0.85,
+    "pdf.fonttype": 42,  # embed TrueType, not Type 3: text stays editable and searchable
+    "svg.fonttype": "none",
+}
+
+
+@contextlib.contextmanager
+def _style() -> Iterator[None]:
+    """The figures' rcParams, for the duration of one figure (restored afterwards)."""
+    with matplotlib.rc_context(_STYLE):
+        yield
+
+
+def agent_colours(n: int) -> list[str]:
+    """The colour of agent i in every figure (index order of ``agent_names``)."""
+    if n <= len(_AGENT_PALETTE):
+        return list(_AGENT_PALETTE[:n])
+    tab20 = [matplotlib.colors.to_hex(c) for c in matplotlib.colormaps["tab20"].colors]
+    return [tab20[i % len(tab20)] for i in range(n)]
+
+
+# --------------------------------------------------------------------------------------------- loading
+
+
+def _eval_window(metrics: Mapping[str, Any] | None) -> tuple[float, float] | None:
+    """``metrics["eval_window"]`` as (t0, t1) [s], or ``None`` if absent or malformed."""
+    if not metrics:
+        return None
+    w = metrics.get("eval_window")
+    try:
+        t0, t1 = (float(v) for v in w)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        return None
+    return (t0, t1) if np.isfinite([t0, t1]).all() and t1 > t0 else None
+
+
+def _tapped_agent(metrics: Mapping[str, Any] | None) -> str | None:
+    privacy = (metrics or {}).get("privacy")
+    tapped = privacy.get("tapped_agent") if isinstance(privacy, dict) else None
+    return str(tapped) if tapped else None
+
+
+def _has(arrays: Arrays, *keys: str) -> bool:
+    return all(k in arrays for k in keys) and len(arrays["time"]) > 0
+
+
+def _names(arrays: Arrays) -> list[str]:
+    return [str(n) for n in arrays["agent_names"]]
+
+
+def _kinds(arrays: Arrays) -> list[str]:
+    return [str(k) for k in arrays["agent_kinds"]]
+
+
+def _time_axis(ax: Axes, t: np.ndarray) -> None:
+    ax.set_xlabel("time [s]")
+    if len(t) > 1:
+        ax.set_xlim(float(t[0]), float(t[-1]))
+
+
+def _legend_cols(n: int) -> int:
+    return min(n, 7)
+
+
+# ---------------------------------------------------------------------------------------- time series
+
+
+def plot_errors(arrays: Arrays) -> Figure | None:
+    """Fig. 3: observation and formation tracking errors per agent over time.
+
+    Top: |C^eta (eta^_i - eta)| [m], the distance from agent i's estimate of the leader position to the
+    true one. Bottom: |e_i| = |p_i - r_i| [m], the planar distance from the agent's output point (from
+    MuJoCo) to its reference r_i = leader position + f_i. A run without the observer
+    (``observer.kind = "true_leader"``) has a zero top panel, and says so. ``None`` without positions or
+    references.
+    """
+    if not _has(arrays, "positions", "references", "agent_names"):
+        return None
+    t = arrays["time"]
+    names = _names(arrays)
+    colours = agent_colours(len(names))
+    formation = np.linalg.norm(arrays["positions"][:, :, :2] - arrays["references"], axis=2)
+    observation = None
+    if _has(arrays, "estimates", "leader"):
+        observation = np.linalg.norm(arrays["estimates"][:, :, :2] - arrays["leader"][:, None, :2], axis=2)
+    with _style():
+        fig = Figure(figsize=FIGSIZE, layout="constrained")
+        panels = [observation, formation] if observation is not None else [formation]
+        axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+        labels = [r"$\|C^\eta(\hat\eta_i - \eta)\|$ [m]", r"$\|e_i\| = \|p_i - r_i\|$ [m]"]
+        titles = ["(a) observation error", "(b) formation tracking error"]
+        if observation is None:
+            labels, titles = labels[1:], titles[1:]
+        for ax, data, label, title in zip(axes, panels, labels, titles, strict=True):
+            for i, name in enumerate(names):
+                ax.plot(t, data[:, i], color=colours[i], label=name)
+            ax.set_ylabel(label)
+            ax.set_title(title, loc="left")
+            ax.set_ylim(bottom=0.0)
+            if data is observation and not np.any(np.nan_to_num(data)):
+                ax.text(
+                    0.5,
+                    0.5,
+                    "zero: the agents use the true leader state (no observer)",
+                    transform=ax.transAxes,
+                    ha="center",
+                    va="center",
+                    color="0.3",
+                )
+        _time_axis(axes[-1], t)
+        fig.legend(handles=axes[0].get_lines(), loc="outside upper center", ncols=_legend_cols(len(names)))
+    return fig
+
+
+def plot_inputs(arrays: Arrays) -> Figure | None:
+    """Fig. 5: control input magnitude |u_i|_inf = max(|u_x|, |u_y|) per agent over time.
+
+    One panel per platform kind, since their inputs differ in meaning and unit: the UAV's is the torque
+    command of model (22) (q' = F u) [-], the UGV's the output-point acceleration of model (30) [m/s^2].
+    The dashed horizontal lines are the bounds actually applied (``effective_input_limits``: the
+    scenario's, capped by what the platform can deliver), so every curve must stay under its line.
+    """
+    if not _has(arrays, "inputs", "agent_names", "agent_kinds"):
+        return None
+    t = arrays["time"]
+    names, kinds = _names(arrays), _kinds(arrays)
+    colours = agent_colours(len(names))
+    u_inf = np.abs(arrays["inputs"]).max(axis=2)  # (T, N)
+    limits = arrays.get("effective_input_limits", arrays.get("input_limits"))
+    units = {"uav": "UAV torque command [-]", "ugv": r"UGV acceleration [m/s$^2$]"}
+    order = list(dict.fromkeys(kinds))
+    with _style():
+        fig = Figure(figsize=FIGSIZE, layout="constrained")
+        axes = fig.subplots(len(order), 1, sharex=True, squeeze=False)[:, 0]
+        handles: list[Any] = []
+        for ax, kind in zip(axes, order, strict=True):
+            members = [i for i, k in enumerate(kinds) if k == kind]
+            for i in members:
+                handles += ax.plot(t, u_inf[:, i], color=colours[i], label=names[i])
+            finite = u_inf[:, members][np.isfinite(u_inf[:, members])]
+            top = float(finite.max()) if finite.size else 0.0
+            groups: dict[float, list[int]] = {}
+            for i in members if limits is not None else []:
+                groups.setdefault(float(f"{float(limits[i]):.6g}"), []).append(i)
+            for group in groups.values():
+                value = float(limits[group[0]])
+                colour = "black" if len(groups) == 1 else colours[group[0]]
+                ax.axhline(value, color=colour, linestyle="--", linewidth=1.0)
+                who = "" if len(groups) == 1 else " (" + ", ".join(names[i] for i in group) + ")"
+                ax.text(
+                    0.005,
+                    value,
+                    f"limit {value:.3g}{who}",
+                    transform=ax.get_yaxis_transform(),
+                    color=colour,
+                    fontsize=7.0,
+                    va="bottom",
+                )
+                top = max(top, value)
+            ax.set_ylim(0.0, 1.15 * top if top > 0 else 1.0)
+            ax.set_ylabel(r"$\|u_i\|_\infty$" + "\n" + units.get(kind, f"{kind} input [-]"))
+        _time_axis(axes[-1], t)
+        handles.append(
+            Line2D([], [], color="black", linestyle="--", linewidth=1.0, label="applied input limit")
+        )
+        fig.legend(handles=handles, loc="outside upper center", ncols=_legend_cols(len(handles)))
+    return fig
+
+
+def plot_masks(arrays: Arrays) -> Figure | None:
+    """The privacy masks (6) over time: |delta_j(t)| per sender j (the leader, then each agent).
+
+    delta_j stacks a position part [m] and a velocity part [m/s] (amplitudes ``privacy.amplitude``); the
+    norm is dominated by the position part. Shaded: control steps in which some agent's threat-triggered
+    window is open. ``None`` when every mask is zero (``privacy.scheme = "none"``, or no channel).
+    """
+    if not _has(arrays, "mask_norms", "agent_names"):
+        return None
+    masks = arrays["mask_norms"]
+    if masks.size == 0 or not np.any(np.nan_to_num(masks) != 0.0):
+        return None
+    t = arrays["time"]
+    names = _names(arrays)
+    senders = ["leader", *names]
+    colours = [LEADER_COLOUR, *agent_colours(len(names))]
+    with _style():
+        fig = Figure(figsize=FIGSIZE, layout="constrained")
+        ax = fig.add_subplot()
+        for j, name in enumerate(senders[: masks.shape[1]]):
+            ax.plot(t, masks[:, j], color=colours[j], label=name, linestyle="--" if j == 0 else "-")
+        threat = arrays.get("threat_open")
+        if threat is not None and threat.size and threat.any():
+            ymax = float(np.nanmax(masks)) * 1.05
+            ax.fill_between(
+                t,
+                0.0,
+                ymax,
+                where=threat.any(axis=1),
+                color="0.5",
+                alpha=0.2,
+                linewidth=0.0,
+                label="threat window open",
+            )
+        ax.set_ylabel(r"mask norm $\|\delta_j(t)\|$ [m, m/s]")
+        ax.set_ylim(bottom=0.0)
+        _time_axis(ax, t)
+        fig.legend(loc="outside upper center", ncols=min(len(senders) + 1, 8))
+    return fig
+
+
+def plot_privacy(
+    arrays: Arrays, eval_window: tuple[float, float] | None = None, tapped_agent: str | None = None
+) -> Figure | None:
+    """Table I over time: what the eavesdropper and a legitimate neighbour read of the tapped agent.
+
+    Attacker error |C^eta (eta_bar_j - eta^_j)| [m]: the intercepted message against the private estimate
+    it carries. Neighbour error |C^eta (eta_bar_j - delta'_i - eta^_j)| [m]: the same message after the
+    receiver's decryption (errata 20, 22). Rows with NaN (no message) are left out. ``eval_window``
+    (t0, t1) [s], e.g. ``metrics["eval_window"]``, is shaded and the legend gives each RMSE over it.
+    ``None`` without an eavesdropper (all NaN).
+    """
+    if not _has(arrays, "eavesdrop_message", "eavesdrop_private", "eavesdrop_neighbour"):
+        return None
+    t = arrays["time"]
+    private = arrays["eavesdrop_private"][:, :2]
+    attacker = np.linalg.norm(arrays["eavesdrop_message"][:, :2] - private, axis=1)
+    neighbour = np.linalg.norm(arrays["eavesdrop_neighbour"][:, :2] - private, axis=1)
+    keep = np.isfinite(attacker) & np.isfinite(neighbour)
+    if not keep.any():
+        return None
+    t, attacker, neighbour = t[keep], attacker[keep], neighbour[keep]
+    labels = ["attacker (eavesdropped message)", "legitimate neighbour (decrypted)"]
+    if eval_window is not None:
+        inside = (t >= eval_window[0] - 1e-9) & (t <= eval_window[1] + 1e-9)
+        if inside.any():
+            rms = [float(np.sqrt(np.mean(x[inside] ** 2))) for x in (attacker, neighbour)]
+            labels = [f"{lab}, RMSE {r:.3f} m" for lab, r in zip(labels, rms, strict=True)]
+    with _style():
+        fig = Figure(figsize=FIGSIZE, layout="constrained")
+        ax = fig.add_subplot()
+        ax.plot(t, attacker, color=ATTACKER_COLOUR, label=labels[0])
+        ax.plot(t, neighbour, color=NEIGHBOUR_COLOUR, label=labels[1])
+        if eval_window is not None:
+            ax.axvspan(*eval_window, color="0.5", alpha=0.15, linewidth=0.0, label="evaluation window")
+        who = f" of {tapped_agent}" if tapped_agent else ""
+        ax.set_ylabel(f"error on the position estimate{who} [m]")
+        ax.set_ylim(0.0, 1.3 * float(max(attacker.max(), neighbour.max())) or 1.0)
+        _time_axis(ax, t)
+        ax.legend(loc="upper right")
+    return fig
+
+
+# ------------------------------------------------------------------------------------------ 3-D views
+
+
+def _box(points: np.ndarray, margin: float = 0.08, floor: float = 1.0) -> np.ndarray:
+    """(2, 2) [[xmin, xmax], [ymin, ymax]] of the finite (M, 2) points, padded by ``margin`` of the span
+    (at least ``floor`` [m]) and made square so that x and y share one scale."""
+    pts = points[np.isfinite(points).all(axis=1)]
+    if not len(pts):
+        return np.array([[-1.0, 1.0], [-1.0, 1.0]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    half = max(float((hi - lo).max()) * (0.5 + margin), floor)
+    mid = 0.5 * (lo + hi)
+    return np.stack([mid - half, mid + half], axis=1)
+
+
+def _clip(xy: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """(T, 2) points with those outside ``box`` set to NaN (the line breaks there)."""
+    out = np.array(xy, dtype=float)
+    outside = (
+        (out[:, 0] < box[0, 0]) | (out[:, 0] > box[0, 1]) | (out[:, 1] < box[1, 0]) | (out[:, 1] > box[1, 1])
+    )
+    out[outside] = np.nan
+    return out
+
+
+def _team_points(arrays: Arrays) -> np.ndarray:
+    parts = [arrays["positions"][:, :, :2].reshape(-1, 2)]
+    if "references" in arrays:
+        parts.append(arrays["references"].reshape(-1, 2))
+    if "leader" in arrays:
+        parts.append(arrays["leader"][:, :2])
+    return np.concatenate(parts)
+
+
+def _obstacle_heights(arrays: Arrays) -> list[list[float]]:
+    """Per obstacle, the heights [m] to draw its path at: those of the agents its layer concerns (a
+    ``both`` column at the ground and at the UAVs' altitude), else its recorded centre."""
+    pos = arrays["positions"]
+    obs = arrays["obstacle_positions"]
+    safe = arrays.get("obstacle_safe_distances")
+    heights: list[list[float]] = []
+    for k in range(obs.shape[1]):
+        concerned = np.isfinite(safe[:, k]) if safe is not None and safe.shape[1] > k else np.zeros(0, bool)
+        zs = sorted({round(float(np.nanmedian(pos[:, i, 2])), 1) for i in np.flatnonzero(concerned)})
+        heights.append(zs or [float(np.nanmedian(obs[:, k, 2]))])
+    return heights
+
+
+def closest_approaches(arrays: Arrays) -> list[dict[str, Any]]:
+    """Per agent, its closest approach to an obstacle whose layer concerns it (as ``metrics``: planar,
+    centre to centre): ``{"agent", "agent_index", "obstacle", "obstacle_index", "step", "time" [s],
+    "distance" [m], "safe_distance" [m]}``. Agents that no obstacle concerns are left out."""
+    if not _has(arrays, "obstacle_positions", "positions") or arrays["obstacle_positions"].shape[1] == 0:
+        return []
+    p = arrays["positions"][:, :, :2]
+    o = arrays["obstacle_positions"][:, :, :2]
+    n, k = p.shape[1], o.shape[1]
+    safe = arrays.get("obstacle_safe_distances", np.zeros((n, k)))
+    obstacle_names = [str(s) for s in arrays.get("obstacle_names", [f"obstacle{j}" for j in range(k)])]
+    dist = np.linalg.norm(p[:, :, None, :] - o[:, None, :, :], axis=-1)  # (T, N, K)
+    out = []
+    for i, name in enumerate(_names(arrays)):
+        d = np.where(np.isfinite(safe[i])[None, :] & np.isfinite(dist[:, i, :]), dist[:, i, :], np.inf)
+        if not np.isfinite(d).any():
+            continue
+        step, j = np.unravel_index(int(np.argmin(d)), d.shape)
+        out.append(
+            {
+                "agent": name,
+                "agent_index": i,
+                "obstacle": obstacle_names[j],
+                "obstacle_index": int(j),
+                "step": int(step),
+                "time": float(arrays["time"][step]),
+                "distance": float(d[step, j]),
+                "safe_distance": float(safe[i, j]),
+            }
+        )
+    return out
+
+
+def _draw_team_3d(ax: Axes3D, arrays: Arrays, box: np.ndarray) -> list[Any]:
+    """Agents, references, leader and obstacle paths (clipped to ``box``); returns the legend handles."""
+    pos = arrays["positions"]
+    names = _names(arrays)
+    colours = agent_colours(len(names))
+    handles: list[Any] = []
+    for i, name in enumerate(names):
+        x, y, z = pos[:, i, 0], pos[:, i, 1], pos[:, i, 2]
+        ax.plot(x, y, z, color=colours[i], linewidth=1.2)
+        if "references" in arrays:
+            r = arrays["references"][:, i]
+            ax.plot(r[:, 0], r[:, 1], z, color=colours[i], linestyle="--", linewidth=0.8, alpha=0.8)
+        ax.scatter(x[:1], y[:1], z[:1], color=colours[i], marker="o", s=14, depthshade=False)
+        ax.scatter(x[-1:], y[-1:], z[-1:], color=colours[i], marker="s", s=14, depthshade=False)
+        handles.append(Line2D([], [], color=colours[i], label=name))
+    handles += [
+        Line2D([], [], color="0.3", linestyle="--", linewidth=0.8, label="reference"),
+        Line2D([], [], color="0.3", marker="o", linestyle="", markersize=4, label="start"),
+        Line2D([], [], color="0.3", marker="s", linestyle="", markersize=4, label="end"),
+    ]
+    if "leader" in arrays:
+        lead = arrays["leader"]
+        ax.plot(
+            lead[:, 0], lead[:, 1], np.zeros(len(lead)), color=LEADER_COLOUR, linestyle=":", linewidth=1.0
+        )
+        handles.append(Line2D([], [], color=LEADER_COLOUR, linestyle=":", label="leader (ground)"))
+    obs = arrays.get("obstacle_positions")
+    if obs is not None and obs.shape[1]:
+        drawn = False
+        for k, zs in enumerate(_obstacle_heights(arrays)):
+            xy = _clip(obs[:, k, :2], box)
+            if not np.isfinite(xy).any():
+                continue
+            for z in zs:
+                ax.plot(xy[:, 0], xy[:, 1], np.full(len(xy), z), color=OBSTACLE_COLOUR, linewidth=1.6)
+            drawn = True
+        if drawn:
+            handles.append(Line2D([], [], color=OBSTACLE_COLOUR, linewidth=1.6, label="obstacle path"))
+    return handles
+
+
+def _new_3d(arrays: Arrays, box: np.ndarray) -> tuple[Figure, Axes3D]:
+    fig = Figure(figsize=FIGSIZE, layout="constrained")
+    ax = fig.add_subplot(projection="3d")
+    assert isinstance(ax, Axes3D)
+    z = arrays["positions"][:, :, 2]
+    ztop = float(np.nanmax(z)) if np.isfinite(z).any() else 1.0
+    ax.set_xlim(*box[0])
+    ax.set_ylim(*box[1])
+    ax.set_zlim(0.0, max(1.1 * ztop, 1.0))
+    ax.set_box_aspect((1.0, 1.0, 0.65), zoom=1.0)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.view_init(elev=24.0, azim=-58.0)
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_pane_color((1.0, 1.0, 1.0, 0.0))
+    return fig, ax
+
+
+def plot_trajectories_3d(arrays: Arrays) -> Figure | None:
+    """Fig. 4: 3-D trajectories of the heterogeneous team.
+
+    Each agent's output point (x, y, z) [m] from MuJoCo: UAVs at their altitude, UGVs on the ground;
+    references r_i dashed at the agent's height, start (circle) and end (square) markers, the virtual
+    leader dotted on the ground, and obstacle paths (red) where they cross the team's area. x and y share
+    one scale. ``None`` without positions.
+    """
+    if not _has(arrays, "positions", "agent_names"):
+        return None
+    box = _box(_team_points(arrays))
+    with _style():
+        fig, ax = _new_3d(arrays, box)
+        handles = _draw_team_3d(ax, arrays, box)
+        fig.legend(handles=handles, loc="outside right center")
+    return fig
+
+
+def _obstacle_box(arrays: Arrays, approaches: list[dict[str, Any]]) -> np.ndarray:
+    """The team's area grown to hold each closest approach with its safe-distance circle."""
+    pts = [_team_points(arrays)]
+    obs = arrays["obstacle_positions"]
+    for a in approaches:
+        c = obs[a["step"], a["obstacle_index"], :2]
+        r = a["safe_distance"]
+        pts.append(np.array([c - r, c + r]))
+    return _box(np.concatenate(pts))
+
+
+def plot_obstacles_3d(arrays: Arrays) -> Figure | None:
+    """Fig. 6: 3-D trajectories of an obstacle scenario, with each agent's closest approach.
+
+    As ``plot_trajectories_3d``, with the obstacle paths drawn at the heights of the layers they threaten
+    and, per agent, a cross at its position at the moment of closest (planar, centre-to-centre) approach
+    joined to the obstacle's centre at that moment; the legend gives each distance [m] and time [s].
+    ``None`` without obstacles.
+    """
+    approaches = closest_approaches(arrays)
+    if not approaches:
+        return None
+    box = _obstacle_box(arrays, approaches)
+    pos, obs = arrays["positions"], arrays["obstacle_positions"]
+    colours = agent_colours(len(_names(arrays)))
+    with _style():
+        fig, ax = _new_3d(arrays, box)
+        handles = _draw_team_3d(ax, arrays, box)
+        for a in approaches:
+            i, k, s = a["agent_index"], a["obstacle_index"], a["step"]
+            p = pos[s, i]
+            c = obs[s, k, :2]
+            ax.plot([p[0], c[0]], [p[1], c[1]], [p[2], p[2]], color=colours[i], linewidth=0.8, linestyle=":")
+            ax.scatter([p[0]], [p[1]], [p[2]], color=colours[i], marker="X", s=30, depthshade=False)
+            ax.scatter([c[0]], [c[1]], [p[2]], color=OBSTACLE_COLOUR, marker="o", s=12, depthshade=False)
+        handles.append(Line2D([], [], color="0.3", marker="X", linestyle=":", label="closest approach"))
+        fig.legend(handles=handles, loc="outside right center")
+        text = "\n".join(f"{a['agent']}: {a['distance']:.2f} m at {a['time']:.1f} s" for a in approaches)
+        ax.text2D(0.0, 1.0, "closest approach\n" + text, transform=ax.transAxes, fontsize=6.5, va="top")
+    return fig
+
+
+def plot_obstacles_top(arrays: Arrays) -> Figure | None:
+    """Fig. 6, seen from above: planar paths [m] of the team and the obstacles, with each agent's closest
+    approach (cross), the obstacle's position then (dot), its body (filled) and the agent's safe distance
+    D_ik around it (dashed circle): a cross outside its circle is a safe pass. ``None`` without obstacles.
+    """
+    approaches = closest_approaches(arrays)
+    if not approaches:
+        return None
+    box = _obstacle_box(arrays, approaches)
+    names = _names(arrays)
+    colours = agent_colours(len(names))
+    pos, obs = arrays["positions"], arrays["obstacle_positions"]
+    radii = arrays.get("obstacle_radii", np.zeros(obs.shape[1]))
+    kinds = _kinds(arrays) if "agent_kinds" in arrays else [""] * len(names)
+    with _style():
+        fig = Figure(figsize=FIGSIZE, layout="constrained")
+        ax = fig.add_subplot()
+        for i, name in enumerate(names):
+            style = "-" if kinds[i] != "ugv" else (0, (5, 1.5))
+            ax.plot(pos[:, i, 0], pos[:, i, 1], color=colours[i], linestyle=style, label=name)
+        for k in range(obs.shape[1]):
+            xy = _clip(obs[:, k, :2], box)
+            ax.plot(
+                xy[:, 0],
+                xy[:, 1],
+                color=OBSTACLE_COLOUR,
+                linewidth=1.6,
+                label="obstacle path" if k == 0 else None,
+            )
+        for a in approaches:
+            i, k, s = a["agent_index"], a["obstacle_index"], a["step"]
+            c = obs[s, k, :2]
+            ax.add_patch(Circle(tuple(c), float(radii[k]), color=OBSTACLE_COLOUR, alpha=0.25, lw=0))
+            ax.add_patch(
+                Circle(
+                    tuple(c),
+                    a["safe_distance"],
+                    fill=False,
+                    edgecolor=colours[i],
+                    linestyle="--",
+                    linewidth=0.8,
+                )
+            )
+            ax.plot(*pos[s, i, :2], marker="X", color=colours[i], markersize=6, linestyle="")
+            ax.plot(*c, marker="o", color=OBSTACLE_COLOUR, markersize=3, linestyle="")
+        ax.set_xlim(*box[0])
+        ax.set_ylim(*box[1])
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        handles, _ = ax.get_legend_handles_labels()
+        handles += [
+            Line2D([], [], color="0.3", marker="X", linestyle="", label="closest approach"),
+            Line2D([], [], color="0.3", linestyle="--", linewidth=0.8, label=r"safe distance $D_{ik}$"),
+            Patch(color=OBSTACLE_COLOUR, alpha=0.25, label="obstacle body"),
+        ]
+        fig.legend(handles=handles, loc="outside right center")
+    return fig
+
+
+# -------------------------------------------------------------------------------------------- writing
+
+FigureBuilder = Callable[[Arrays, Mapping[str, Any] | None], Figure | None]
+
+FIGURES: dict[str, FigureBuilder] = {
+    "fig3_errors": lambda a, m: plot_errors(a),
+    "fig4_trajectories_3d": lambda a, m: plot_trajectories_3d(a),
+    "fig5_inputs": lambda a, m: plot_inputs(a),
+    "fig6_obstacles_3d": lambda a, m: plot_obstacles_3d(a),
+    "fig6_obstacles_top": lambda a, m: plot_obstacles_top(a),
+    "masks": lambda a, m: plot_masks(a),
+    "privacy": lambda a, m: plot_privacy(a, _eval_window(m), _tapped_agent(m)),
+}
+"""Every figure ``write_figures`` knows, in the order it writes them: name -> builder."""
+
+
+def save_figure(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` to ``path`` atomically, in the format of its suffix (PNG at ``DPI``); returns path.
+
+    The figure goes to ``.NAME.tmp`` in the same folder and is renamed into place, so a reader never
+    sees half a file. PDF and SVG keep every line a vector path; no creation date is stored, so the
+    same run gives the same bytes.
+    """
+    fmt = path.suffix.lstrip(".").lower()
+    if fmt not in FORMATS:
+        raise ValueError(f"cannot write {path}: unknown format {fmt!r}; use one of {', '.join(FORMATS)}")
+    metadata: dict[str, Any] = {
+        "png": {"Software": None},
+        "pdf": {"CreationDate": None},
+        "svg": {"Date": None},
+    }[fmt]
+    with atomic_path(path) as tmp, _style():
+        fig.savefig(tmp, format=fmt, dpi=DPI, metadata=metadata)
+    return path
+
+
+def write_figures(run_dir: Path, formats: Sequence[str] = ("png", "pdf")) -> list[Path]:
+    """Read ``run_dir/trajectory.npz`` (and ``run_dir/metrics.json`` if present) and write the figures.
+
+    Each figure of ``FIGURES`` whose data is present goes to ``run_dir/figures/NAME.FORMAT`` for every
+    format (created or overwritten, atomically); a skipped figure's old files in those formats are
+    removed, so the folder always describes this run. Returns the written paths, in ``FIGURES`` order.
+
+    Args:
+        run_dir: a run folder, as written by ``hmas-mj run FILE --out DIR``.
+        formats: file formats, from ``FORMATS`` (``png`` at 200 dpi, ``pdf`` and ``svg`` vector).
+
+    Raises:
+        FileNotFoundError: ``run_dir/trajectory.npz`` does not exist.
+        ValueError: an unknown format, or an unreadable trajectory file.
+    """
+    formats = [f.lower().lstrip(".") for f in formats]
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown:
+        raise ValueError(f"unknown figure format(s) {unknown}; use any of {', '.join(FORMATS)}")
+    run_dir = Path(run_dir)
+    run = load_run(run_dir)
+    arrays, metrics = run.arrays, run.metrics
+    out_dir = run_dir / "figures"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    for name, build in FIGURES.items():
+        fig = build(arrays, metrics)
+        paths = [out_dir / f"{name}.{fmt}" for fmt in dict.fromkeys(formats)]
+        if fig is None:
+            for path in paths:
+                path.unlink(missing_ok=True)
+            continue
+        written += [save_figure(fig, path) for path in paths]
+    return written

@@ -1,0 +1,290 @@
+"""Offscreen video of a run (``DIR/video.mp4``), replayed from the recorded trajectory.
+
+Nothing is simulated again: each frame puts the recorded MuJoCo pose (``trajectory.npz``'s ``qpos`` and
+the obstacles' positions) into a fresh ``MjData`` of the same scene, runs the kinematics only, and draws
+it with ``mujoco.Renderer`` (EGL offscreen by default; the package sets ``MUJOCO_GL=egl`` unless the user
+chose a backend). Frames go to H.264 through mediapy with imageio-ffmpeg's bundled ffmpeg, so no system
+ffmpeg is needed.
+
+Drawn on top of the bodies:
+    trails          each agent's path over the last ``trail`` seconds (a line in the agent's colour)
+    safety discs    a translucent disc of radius D/2 about each agent, D its smallest safe distance to a
+                    same-layer agent: two discs overlap exactly when that pair is closer than D
+    references      a small sphere at each agent's reference position r_i = eta + f_i
+    threat range    while an agent's threat window is open (h < h0), a red disc of the distance at which
+                    an obstacle raises the threat, sqrt(h0 + D_obs^2) with D_obs its obstacle safe distance
+    leader          a white marker at the virtual leader's position, on the floor
+
+Cameras: ``overview`` and ``top_down`` are the arena's named cameras; ``follow`` is a free camera that
+looks at one agent (``output.follow``, default the first agent) from 18 m away.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from hmas_mj.analysis.rundir import atomic_path, load_run
+from hmas_mj.config.scenario import CAMERAS, Scenario
+from hmas_mj.errors import HmasError
+from hmas_mj.sim.scene import Scene, build_scene
+
+_AGENT_RGBA = {"uav": (0.25, 0.55, 0.95, 1.0), "ugv": (0.95, 0.5, 0.15, 1.0)}
+_FOLLOW_DISTANCE = 18.0  # [m]
+_TRAIL_SAMPLES = 60  # line segments per trail, whatever its length: bounded drawing cost per frame
+_IDENTITY = np.eye(3).ravel()
+
+
+class RenderError(HmasError):
+    """A run folder cannot be rendered (missing or mismatched files)."""
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    path: Path
+    frames: int
+    fps: int
+    size: tuple[int, int]  # (width, height) [px]
+    camera: str
+    wall_time: float  # [s]
+
+
+def use_bundled_ffmpeg() -> None:
+    """Point mediapy at imageio-ffmpeg's bundled binary (no system ffmpeg needed)."""
+    import imageio_ffmpeg
+    import mediapy
+
+    mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
+
+
+def frame_steps(n_steps: int, control_dt: float, fps: int) -> np.ndarray:
+    """The recorded step shown in each frame: frame f shows time f / fps, rounded down to a step.
+
+    A run of ``n_steps`` control steps covers ``n_steps * control_dt`` seconds, so it gives
+    ``floor(n_steps * control_dt * fps)`` frames (at least one).
+    """
+    n_frames = max(1, math.floor(n_steps * control_dt * fps + 1e-9))
+    steps = np.floor(np.arange(n_frames) / fps / control_dt + 1e-9).astype(int)
+    return np.minimum(steps, n_steps - 1)
+
+
+class _Overlay:
+    """Adds the decorations of one frame to the renderer's scene (after ``update_scene``)."""
+
+    def __init__(self, scene: Scene, arrays: dict[str, np.ndarray], trail: float):
+        sc = scene.scenario
+        self.arrays = arrays
+        self.kinds = [str(k) for k in arrays["agent_kinds"]]
+        self.rgba = np.array([_AGENT_RGBA.get(k, (0.8, 0.8, 0.8, 1.0)) for k in self.kinds], np.float32)
+        with np.errstate(all="ignore"):
+            d = np.nanmin(np.where(np.isnan(scene.safe_distances), np.inf, scene.safe_distances), axis=1)
+        self.disc_radius = np.where(np.isfinite(d), 0.5 * d, scene.agent_extents)
+        h0 = sc.privacy.threat_threshold
+        d_obs = scene.obstacle_safe_distances
+        if d_obs.size and np.isfinite(d_obs).any():
+            reach = np.sqrt(h0 + np.nanmax(np.where(np.isnan(d_obs), -np.inf, d_obs), axis=1) ** 2)
+            self.threat_radius = np.where(np.isfinite(reach), reach, 0.0)
+        else:
+            self.threat_radius = np.zeros(len(self.kinds))
+        self.trail_steps = max(0, round(trail / sc.run.control_dt))
+
+    def _geom(self, scn: mujoco.MjvScene) -> mujoco.MjvGeom | None:
+        if scn.ngeom >= scn.maxgeom:
+            return None  # a full scene drops decorations rather than failing the video
+        g = scn.geoms[scn.ngeom]
+        scn.ngeom += 1
+        return g
+
+    def _disc(self, scn: mujoco.MjvScene, pos: np.ndarray, radius: float, rgba: np.ndarray) -> None:
+        g = self._geom(scn)
+        if g is not None:
+            size = np.array([radius, 0.01, 0.0])  # (radius, half-height) as for a model cylinder
+            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, size, pos, _IDENTITY, rgba)
+
+    def draw(self, scn: mujoco.MjvScene, k: int) -> None:
+        a = self.arrays
+        pos = a["positions"][k]
+        for i in range(pos.shape[0]):
+            rgba = self.rgba[i]
+            base = pos[i].copy()
+            base[2] = max(base[2], 0.02)  # UGV discs sit just above the floor
+            if self.threat_radius[i] > 0 and a["threat_open"].shape[0] and a["threat_open"][k, i]:
+                self._disc(scn, base, self.threat_radius[i], np.array([0.9, 0.1, 0.1, 0.12], np.float32))
+            self._disc(scn, base, self.disc_radius[i], np.array([*rgba[:3], 0.25], np.float32))
+            g = self._geom(scn)
+            if g is not None:
+                ref = np.array([*a["references"][k, i], pos[i, 2]])
+                mujoco.mjv_initGeom(
+                    g, mujoco.mjtGeom.mjGEOM_SPHERE, np.full(3, 0.18), ref, _IDENTITY,
+                    np.array([*rgba[:3], 0.55], np.float32),
+                )  # fmt: skip
+            self._trail(scn, i, k, rgba)
+        g = self._geom(scn)
+        if g is not None:
+            leader = np.array([*a["leader"][k, :2], 0.05])
+            mujoco.mjv_initGeom(
+                g, mujoco.mjtGeom.mjGEOM_SPHERE, np.full(3, 0.25), leader, _IDENTITY,
+                np.array([1.0, 1.0, 1.0, 0.9], np.float32),
+            )  # fmt: skip
+
+    def _trail(self, scn: mujoco.MjvScene, i: int, k: int, rgba: np.ndarray) -> None:
+        first = max(0, k - self.trail_steps)
+        if k - first < 1:
+            return
+        idx = np.unique(np.linspace(first, k, min(_TRAIL_SAMPLES + 1, k - first + 1)).round().astype(int))
+        pts = self.arrays["positions"][idx, i]
+        colour = np.array([*rgba[:3], 0.9], np.float32)
+        for p, q in zip(pts[:-1], pts[1:], strict=True):
+            g = self._geom(scn)
+            if g is None:
+                return
+            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), _IDENTITY, colour)
+            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 3.0, p, q)
+
+
+def _camera(model: mujoco.MjModel, camera: str) -> int | mujoco.MjvCamera:
+    if camera in ("overview", "top_down"):
+        return model.camera(camera).id
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.distance = _FOLLOW_DISTANCE
+    cam.azimuth = -60.0
+    cam.elevation = -30.0
+    return cam
+
+
+def render_arrays(
+    scene: Scene,
+    arrays: dict[str, np.ndarray],
+    path: Path,
+    *,
+    camera: str = "overview",
+    size: tuple[int, int] = (1280, 720),
+    fps: int = 30,
+    follow: str | None = None,
+    trail: float = 10.0,
+    shadows: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> VideoInfo:
+    """Render a recorded trajectory of ``scene`` to an H.264 file at ``path`` (written atomically).
+
+    Args:
+        scene: the scene the trajectory was recorded in (same model: ``qpos`` must fit it).
+        arrays: ``trajectory.npz``'s arrays (``qpos``, ``positions``, ``references``, ``leader``,
+            ``obstacle_positions``, ``threat_open`` and the static facts).
+        camera: one of ``overview``, ``top_down``, ``follow``.
+        size: (width, height) [px], both even.
+        fps: frames per second [1/s]; frame f shows the recorded step at time f / fps.
+        follow: the agent the ``follow`` camera looks at (default: the first agent).
+        trail: [s] of past path drawn behind each agent (0: none).
+        shadows: cast shadows (about 3x the frame time with Mesa's software EGL; little on a GPU).
+        progress: called with (frames done, frames in all).
+    """
+    import time
+
+    import mediapy
+
+    if camera not in CAMERAS:
+        raise RenderError(f"camera: unknown '{camera}'; choose one of {', '.join(CAMERAS)}")
+    width, height = size
+    if width % 2 or height % 2 or width <= 0 or height <= 0:
+        raise RenderError(f"size: {width}x{height} is not allowed; width and height must be even and > 0")
+    model = scene.model
+    qpos = arrays["qpos"]
+    if qpos.ndim != 2 or qpos.shape[1] != model.nq:
+        raise RenderError(
+            f"trajectory qpos has shape {qpos.shape}; the scene expects (steps, {model.nq}) "
+            f"(was the trajectory recorded by an older hmas-mj, or from another scenario?)"
+        )
+    if qpos.shape[0] == 0:
+        raise RenderError("trajectory has no recorded steps: nothing to render")
+    path = Path(path)
+    if path.suffix.lower() != ".mp4":
+        raise RenderError(f"{path}: the video file must end in .mp4 (H.264 in an MP4 container)")
+    if not path.parent.is_dir():
+        raise RenderError(f"{path}: folder {path.parent} does not exist")
+    names = [str(n) for n in arrays["agent_names"]]
+    target = follow if follow is not None else names[0]
+    if target not in names:
+        raise RenderError(f"follow: unknown agent '{target}'; agents are {', '.join(names)}")
+    t0 = time.perf_counter()
+    use_bundled_ffmpeg()
+    # The offscreen buffer must hold the frame; the arena asks for 1920x1080, larger videos widen it.
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+    model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+    data = mujoco.MjData(model)
+    overlay = _Overlay(scene, arrays, trail)
+    cam = _camera(model, camera)
+    follow_index = names.index(target)
+    mocap = scene.obstacle_mocap
+    steps = frame_steps(qpos.shape[0], float(arrays["control_dt"]), fps)
+    with (
+        atomic_path(path, keep_suffix=True) as tmp,  # ffmpeg picks the container from the suffix
+        # Room for the model's geoms plus every agent's decorations (discs, reference, trail).
+        mujoco.Renderer(
+            model,
+            height=height,
+            width=width,
+            max_geom=max(10_000, model.ngeom + len(names) * (_TRAIL_SAMPLES + 4) + 16),
+        ) as renderer,
+        mediapy.VideoWriter(tmp, shape=(height, width), fps=fps, codec="h264", crf=23) as writer,
+    ):
+        for f, k in enumerate(steps):
+            data.qpos[:] = qpos[k]
+            if mocap.size:
+                data.mocap_pos[mocap] = arrays["obstacle_positions"][k]
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)
+            if isinstance(cam, mujoco.MjvCamera):
+                cam.lookat[:] = arrays["positions"][k, follow_index]
+            renderer.update_scene(data, camera=cam)
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
+            overlay.draw(renderer.scene, int(k))
+            writer.add_image(renderer.render())
+            if progress is not None:
+                progress(f + 1, len(steps))
+    return VideoInfo(path, len(steps), fps, (width, height), camera, time.perf_counter() - t0)
+
+
+def _load(run_dir: Path) -> tuple[Scenario, dict[str, np.ndarray]]:
+    """The resolved scenario and trajectory arrays of a finished run folder, or a RenderError saying why not."""
+    try:
+        run = load_run(run_dir, require=("time", "qpos"))
+        return run.scenario(), run.arrays
+    except (FileNotFoundError, ValueError) as e:
+        hint = " (written by an hmas-mj older than 0.1 with video; rerun the scenario)" if "'qpos'" in str(e) else ""
+        raise RenderError(f"{e}{hint}") from None
+
+
+def render_run(
+    run_dir: Path,
+    out: Path | None = None,
+    *,
+    camera: str | None = None,
+    size: tuple[int, int] | None = None,
+    fps: int | None = None,
+    follow: str | None = None,
+    trail: float | None = None,
+    shadows: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> VideoInfo:
+    """Re-render a finished run from ``trajectory.npz``; options default to the run's ``[output]``."""
+    scenario, arrays = _load(run_dir)
+    o = scenario.output
+    return render_arrays(
+        build_scene(scenario),
+        arrays,
+        out if out is not None else Path(run_dir) / "video.mp4",
+        camera=camera or o.camera,
+        size=size or o.video_size,
+        fps=fps or o.fps,
+        follow=follow if follow is not None else o.follow,
+        trail=o.trail if trail is None else trail,
+        shadows=shadows,
+        progress=progress,
+    )

@@ -1,0 +1,79 @@
+"""The package's layers, checked on its source: which module may import what (issue 14).
+
+Every import statement counts, also the ones inside functions (a lazy import is still a dependency).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "hmas_mj"
+PHYSICS = ("mujoco", "dm_control")
+# Layers that must not reach up: the control math and the cyber layer run without a simulator.
+FORBIDDEN = {
+    "control": ("hmas_mj.sim", "hmas_mj.viz", "hmas_mj.cli", "hmas_mj.experiments", "hmas_mj.analysis"),
+    "cyber": ("hmas_mj.sim", "hmas_mj.viz", "hmas_mj.cli", "hmas_mj.experiments", "hmas_mj.analysis"),
+    "config": ("hmas_mj.sim", "hmas_mj.viz", "hmas_mj.cli", "hmas_mj.experiments", "hmas_mj.analysis",
+               "hmas_mj.cyber"),
+    "analysis": ("hmas_mj.viz", "hmas_mj.cli", "hmas_mj.experiments"),
+    "sim": ("hmas_mj.viz", "hmas_mj.cli", "hmas_mj.experiments", "hmas_mj.analysis"),
+    "viz": ("hmas_mj.cli", "hmas_mj.experiments"),
+    "experiments": ("hmas_mj.cli",),
+}
+# Top-level modules (the public API, hmas_mj.env, hmas_mj.outputs, errors) compose the layers: no rule.
+# Besides sim/, only the offscreen video renderer touches MuJoCo (it renders the compiled scene).
+PHYSICS_ALLOWED = ("sim", "viz/video.py")
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imports_of(path: Path) -> set[str]:
+    """Every module an import statement in ``path`` names (relative imports resolved)."""
+    package = _module_name(path) if path.name == "__init__.py" else _module_name(path).rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*anchor, base] if base else anchor)
+            found.add(base)
+            found.update(f"{base}.{a.name}" for a in node.names)  # `from pkg import module`
+    return found
+
+
+MODULES = sorted(PACKAGE.rglob("*.py"))
+
+
+def _layer(path: Path) -> str:
+    rel = path.relative_to(PACKAGE)
+    return rel.parts[0] if len(rel.parts) > 1 else ""
+
+
+def _names(found: set[str], prefixes: tuple[str, ...]) -> list[str]:
+    return sorted(m for m in found if any(m == p or m.startswith(p + ".") for p in prefixes))
+
+
+def test_the_walk_sees_imports():
+    # The oracle for the walker itself: modules we know import MuJoCo, lazily or not, are found to.
+    assert len(MODULES) > 30
+    assert "mujoco" in imports_of(PACKAGE / "sim" / "runner.py")
+    assert "hmas_mj.viz.recording" in imports_of(PACKAGE / "outputs.py")  # a lazy import
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_layer_rules(path: Path):
+    rel = path.relative_to(PACKAGE).as_posix()
+    found = imports_of(path)
+    if not any(rel == a or rel.startswith(a + "/") for a in PHYSICS_ALLOWED):
+        assert not _names(found, PHYSICS), f"{rel} imports {_names(found, PHYSICS)}: only sim/ and the video renderer may"
+    bad = _names(found, FORBIDDEN.get(_layer(path), ()))
+    assert not bad, f"{rel} ({_layer(path)}/) imports {bad}"

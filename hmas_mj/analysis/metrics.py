@@ -8,6 +8,7 @@ distance (the discrete-time tolerance).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -46,47 +47,8 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     obs_err = np.linalg.norm(tr["estimates"][:, :, :2] - tr["leader"][:, None, :2], axis=2)
     ew = err[window]
 
-    # Agent-agent (same layer) and agent-obstacle distances with their safe distances, a block of steps
-    # at a time: (steps, N, N) at once would need gigabytes for a team of hundreds.
-    D = scene.safe_distances
     Do = scene.obstacle_safe_distances
     obstacles = tr["obstacle_positions"][:, :, :2]
-    pair_mask = np.isfinite(D)
-    obs_mask = np.isfinite(Do) if Do.size else np.zeros(Do.shape, bool)
-    min_agents = min_obstacle = worst = worst_obs = None
-    violations = 0
-    if steps and (pair_mask.any() or obs_mask.any()):
-        block = max(1, 2_000_000 // max(1, pair_mask.sum() + obs_mask.sum()))
-        lo_a, lo_o, lo_m, lo_om = [], [], [], []  # per block (np.min of them keeps a NaN, as one big min did)
-        for k in range(0, steps, block):
-            sl = slice(k, k + block)
-            parts = []
-            if pair_mask.any():
-                pair = _pair_distances(p[sl], p[sl])[:, pair_mask]
-                lo_a.append(pair.min())
-                parts.append(pair - D[pair_mask])
-            if obs_mask.any():
-                pair = _pair_distances(p[sl], obstacles[sl])[:, obs_mask]
-                lo_o.append(pair.min())
-                parts.append(pair - Do[obs_mask])
-                lo_om.append(parts[-1].min())
-            margin = np.concatenate(parts, axis=1)  # (block, pairs)
-            lo_m.append(margin.min())
-            violations += int(np.count_nonzero((margin < -SAFETY_TOLERANCE).any(axis=1)))
-        min_agents = float(np.min(lo_a)) if pair_mask.any() else None
-        min_obstacle = float(np.min(lo_o)) if obs_mask.any() else None
-        worst_obs = float(np.min(lo_om)) if obs_mask.any() else None
-        worst = float(np.min(lo_m))
-
-    # Inputs: the controller's output before the platforms clip it (u_qp), so a limit check can fail,
-    # beside what was applied.
-    u_out = tr["u_qp"]
-    u_inf = np.abs(u_out).max(axis=2) if steps else np.zeros((0, len(names)))
-    applied_inf = np.abs(tr["inputs"]).max(axis=2) if steps else np.zeros((0, len(names)))
-    # (T, N) steps where clipping changed the output by more than the QP's own tolerance on its box
-    limits = scene_limits(result)
-    clipped = np.any(np.abs(u_out - tr["inputs"]) > CLIP_TOLERANCE * limits[None, :, None], axis=2)
-    rate = _input_rates(u_out, window, sc.run.control_dt)  # (pairs, N, 2) du/dt inside the window
     metrics: dict[str, Any] = {
         "scenario": sc.run.name,
         "seed": sc.run.seed,
@@ -102,17 +64,8 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "formation_rmse_per_agent": {n: _rms(ew[:, i]) for i, n in enumerate(names)},
         "formation_error_at": _errors_at(t, err, names),
         "observer_rmse": _rms(obs_err[window]),
-        "min_distance_obstacle": min_obstacle,
-        "min_distance_agents": min_agents,
-        "safety_violations": violations,
-        "worst_safety_margin": worst,
-        "worst_obstacle_margin": worst_obs,
-        "max_input": {n: float(u_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
-        "max_input_applied": {n: float(applied_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
-        "input_clipped_steps": {n: int(clipped[:, i].sum()) for i, n in enumerate(names)},
-        "input_clipped_steps_total": int(clipped.any(axis=1).sum()),
-        "input_rate_rms": _rms(rate),
-        "input_rate_rms_per_agent": {n: _rms(rate[:, i]) for i, n in enumerate(names)},
+        **_safety_metrics(p, obstacles, scene.safe_distances, Do),
+        **_input_metrics(tr, scene_limits(result), names, window, sc.run.control_dt),
         "input_limit": {a.name: a.input_limit for a in sc.agents},
         "controller": sc.controller.kind,
         "observer": sc.observer.kind,
@@ -139,6 +92,75 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     if result.error is not None:
         metrics["error"] = result.error
     return metrics
+
+
+def _safety_metrics(p: np.ndarray, obstacles: np.ndarray, D: np.ndarray, Do: np.ndarray) -> dict[str, Any]:
+    """Closest distances and margins to the required distances over the run, and the unsafe steps.
+
+    Agent-agent (same layer) and agent-obstacle distances are taken a block of steps at a time:
+    (steps, N, N) at once would need gigabytes for a team of hundreds.
+    """
+    steps = p.shape[0]
+    pair_mask = np.isfinite(D)
+    obs_mask = np.isfinite(Do) if Do.size else np.zeros(Do.shape, bool)
+    min_agents = min_obstacle = worst = worst_obs = None
+    violations = 0
+    if steps and (pair_mask.any() or obs_mask.any()):
+        block = max(1, 2_000_000 // max(1, pair_mask.sum() + obs_mask.sum()))
+        lo_a, lo_o, lo_m, lo_om = [], [], [], []  # per block (np.min of them keeps a NaN, as one big min did)
+        for k in range(0, steps, block):
+            sl = slice(k, k + block)
+            parts = []
+            if pair_mask.any():
+                pair = _pair_distances(p[sl], p[sl])[:, pair_mask]
+                lo_a.append(pair.min())
+                parts.append(pair - D[pair_mask])
+            if obs_mask.any():
+                pair = _pair_distances(p[sl], obstacles[sl])[:, obs_mask]
+                lo_o.append(pair.min())
+                parts.append(pair - Do[obs_mask])
+                lo_om.append(parts[-1].min())
+            margin = np.concatenate(parts, axis=1)  # (block, pairs)
+            lo_m.append(margin.min())
+            violations += int(np.count_nonzero((margin < -SAFETY_TOLERANCE).any(axis=1)))
+        min_agents = float(np.min(lo_a)) if pair_mask.any() else None
+        min_obstacle = float(np.min(lo_o)) if obs_mask.any() else None
+        worst_obs = float(np.min(lo_om)) if obs_mask.any() else None
+        worst = float(np.min(lo_m))
+    return {
+        "min_distance_obstacle": min_obstacle,
+        "min_distance_agents": min_agents,
+        "safety_violations": violations,
+        "worst_safety_margin": worst,
+        "worst_obstacle_margin": worst_obs,
+    }
+
+
+def _input_metrics(
+    tr: dict[str, np.ndarray], limits: np.ndarray, names: Sequence[str], window: np.ndarray, dt: float
+) -> dict[str, Any]:
+    """Largest inputs, clipped steps and input rates per agent.
+
+    Inputs are the controller's output before the platforms clip it (u_qp), so a limit check can fail,
+    beside what was applied.
+    """
+    u_out = tr["u_qp"]
+    steps = u_out.shape[0]
+    u_inf = np.abs(u_out).max(axis=2) if steps else np.zeros((0, len(names)))
+    applied_inf = np.abs(tr["inputs"]).max(axis=2) if steps else np.zeros((0, len(names)))
+    # (T, N) steps where clipping changed the output by more than the QP's own tolerance on its box
+    clipped = np.any(np.abs(u_out - tr["inputs"]) > CLIP_TOLERANCE * limits[None, :, None], axis=2)
+    rate = _input_rates(u_out, window, dt)  # (pairs, N, 2) du/dt inside the window
+    return {
+        "max_input": {n: float(u_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
+        "max_input_applied": {
+            n: float(applied_inf[:, i].max()) if steps else None for i, n in enumerate(names)
+        },
+        "input_clipped_steps": {n: int(clipped[:, i].sum()) for i, n in enumerate(names)},
+        "input_clipped_steps_total": int(clipped.any(axis=1).sum()),
+        "input_rate_rms": _rms(rate),
+        "input_rate_rms_per_agent": {n: _rms(rate[:, i]) for i, n in enumerate(names)},
+    }
 
 
 def _per_obstacle_margins(

@@ -19,29 +19,26 @@ from hmas_mj.config.scenario import CAMERAS
 from hmas_mj.errors import HmasError, ScenarioError, Terminated
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hmas-mj", description=__doc__.splitlines()[0])
-    p.add_argument("--version", action="version", version=f"hmas-mj {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
+def _overrides(q: argparse.ArgumentParser, help: str = "override a scenario key (repeatable)") -> None:
+    q.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=help)
 
-    def scenario_args(q: argparse.ArgumentParser) -> None:
-        q.add_argument("scenario", type=Path, help="scenario file (TOML)")
-        q.add_argument(
-            "--set",
-            dest="overrides",
-            action="append",
-            default=[],
-            metavar="KEY=VALUE",
-            help="override a scenario key, e.g. --set run.duration=20 (repeatable; value read as TOML)",
-        )
 
+def _scenario_args(q: argparse.ArgumentParser) -> None:
+    q.add_argument("scenario", type=Path, help="scenario file (TOML)")
+    _overrides(q, "override a scenario key, e.g. --set run.duration=20 (repeatable; value read as TOML)")
+
+
+def _add_run(sub: argparse._SubParsersAction) -> None:
     run = sub.add_parser("run", help="run a scenario headless and write its outputs")
-    scenario_args(run)
+    _scenario_args(run)
     run.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
     run.add_argument("--overwrite", action="store_true", help="replace the run DIR already holds")
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     run.add_argument("--video", action="store_true", help="also write DIR/video.mp4 (as output.video = true)")
     run.add_argument("--no-shadows", action="store_true", help="video without shadows (faster in software)")
+
+
+def _add_render(sub: argparse._SubParsersAction) -> None:
     ren = sub.add_parser("render", help="re-render a finished run's video from DIR/trajectory.npz")
     ren.add_argument("run_dir", type=Path, help="a folder written by `hmas-mj run`")
     ren.add_argument("--out", type=Path, default=None, help="video file (default: DIR/video.mp4)")
@@ -52,6 +49,9 @@ def _parser() -> argparse.ArgumentParser:
     ren.add_argument("--trail", type=float, default=None, help="seconds of path drawn behind each agent")
     ren.add_argument("--no-shadows", action="store_true", help="no shadows (about 3x faster in software)")
     ren.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     rep = sub.add_parser(
         "reproduce", help="the paper's Tables I-III measured here, beside the paper's values"
     )
@@ -71,20 +71,16 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument(
         "--readme", type=Path, default=None, help="also paste the tables into this README's markers"
     )
-    rep.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="override applied to every run (e.g. a shorter run.duration for a quick look)",
-    )  # fmt: skip
+    _overrides(rep, "override applied to every run (e.g. a shorter run.duration for a quick look)")
+
+
+def _add_bench(sub: argparse._SubParsersAction) -> None:
     ben = sub.add_parser("bench", help="time per step by phase, against the bare physics + solver loop")
     ben.add_argument("scenario", nargs="?", type=Path, default=None, help="default: the paper scenario")
-    ben.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="override a scenario key (repeatable)",
-    )  # fmt: skip
+    _overrides(ben)
     ben.add_argument("--no-recording", action="store_true", help="leave out the run.rrd timing")
     ben.add_argument(
-        "--peer",
-        action="store_true",
+        "--peer", action="store_true",
         help="also the six-agent controller through cvxpy (needs hmas-mj[bench])",
     )
     ben.add_argument("--peer-steps", type=_positive_int, default=300, help="control steps of --peer")
@@ -93,10 +89,9 @@ def _parser() -> argparse.ArgumentParser:
         help="bench scenarios/swarm_{16,64,256}.toml each in its own process (with --set applied)",
     )  # fmt: skip
     ben.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
-    from hmas_mj.experiments import generate, sweep
 
-    generate.add_parser(sub)
-    sweep.add_parser(sub)
+
+def _add_run_folder_tools(sub: argparse._SubParsersAction) -> None:
     fig = sub.add_parser("figures", help="(re)draw a finished run's figures into DIR/figures")
     fig.add_argument("run_dir", type=Path, help="a folder written by `hmas-mj run`")
     fig.add_argument(
@@ -110,27 +105,40 @@ def _parser() -> argparse.ArgumentParser:
     )
     view.add_argument("--port", type=int, default=9090, help="the web viewer's port (--web; default 9090)")
     val = sub.add_parser("validate", help="check a scenario file and print its resolved form")
-    scenario_args(val)
+    _scenario_args(val)
     val.add_argument("--print", dest="show", action="store_true", help="print the resolved scenario")
+
+
+def _add_study(sub: argparse._SubParsersAction) -> None:
     st = sub.add_parser(
         "study", help="run one of the paper's tables (or the scheme comparison), print Markdown"
     )
     st.add_argument("name", choices=("table1", "table2", "schemes", "privacy"))
     st.add_argument(
-        "scenario",
-        nargs="?",
-        type=Path,
-        default=Path("scenarios/privacy_agent4.toml"),
+        "scenario", nargs="?", type=Path, default=Path("scenarios/privacy_agent4.toml"),
         help="scenario file (default: scenarios/privacy_agent4.toml)",
-    )
+    )  # fmt: skip
     st.add_argument("--seeds", type=int, default=10, help="seeds per loss level (table2; default 10)")
     st.add_argument("--keys", type=int, default=20, help="mask keys per keyed scheme (privacy; default 20)")
-    st.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="override a scenario key in every run (repeatable)",
-    )  # fmt: skip
+    _overrides(st, "override a scenario key in every run (repeatable)")
     st.add_argument("--workers", type=int, default=None, help="processes (default: the core count)")
     st.add_argument("--out", type=Path, default=None, help="also write the table to this file")
+
+
+def _parser() -> argparse.ArgumentParser:
+    from hmas_mj.experiments import generate, sweep
+
+    p = argparse.ArgumentParser(prog="hmas-mj", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"hmas-mj {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_run(sub)
+    _add_render(sub)
+    _add_reproduce(sub)
+    _add_bench(sub)
+    generate.add_parser(sub)
+    sweep.add_parser(sub)
+    _add_run_folder_tools(sub)
+    _add_study(sub)
     return p
 
 

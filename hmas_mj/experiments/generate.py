@@ -230,20 +230,8 @@ def generate(
     """
     _check_counts(uavs, ugvs, obstacles)
     n = uavs + ugvs
-    s = SPACING if spacing is None else float(spacing)
-    if not math.isfinite(s) or s <= SAFE_DISTANCE:
-        raise ScenarioError(
-            f"spacing: {s} m must exceed controller.safe_distance_agents = {SAFE_DISTANCE} m "
-            f"(default {SPACING} m)"
-        )
-    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not duration > 0:
-        raise ScenarioError(f"duration: expected a positive number of seconds, got {duration!r}")
-    duration = float(duration)
-    sensing = 2 * s if sensing_radius is None else float(sensing_radius)
-    if not math.isfinite(sensing) or sensing <= 0:
-        raise ScenarioError(f"sensing_radius: expected a positive number of metres, got {sensing_radius!r}")
+    s, duration, sensing = _check_lengths(spacing, duration, sensing_radius)
     rng = random.Random(seed)
-
     layers = [("uav", uavs), ("ugv", ugvs)]
     slots = {kind: layer_slots(count, s) for kind, count in layers}
     outer = {kind: max((sl.radius for sl in slots[kind]), default=0.0) for kind, _ in layers}
@@ -258,86 +246,13 @@ def generate(
             f"{FLOOR_CLEARANCE:g} m); use fewer UGVs or a smaller spacing"
         )
     leader0 = (0.0, b)
-
-    # Agents: UAVs then UGVs, ring by ring; the t = 0 reference is leader + r (sin phase, cos phase).
-    agents: list[dict[str, Any]] = []
-    names: dict[str, list[str]] = {}
-    off_max = OFFSET_FRACTION * (s - SAFE_DISTANCE)
-    for kind, _ in layers:
-        names[kind] = [f"{kind}{i + 1}" for i in range(len(slots[kind]))]
-        for nm, sl in zip(names[kind], slots[kind], strict=True):
-            rho = _uniform(rng, 0.5, 1.0) * off_max
-            ang = _uniform(rng, 0.0, 2 * math.pi)
-            x = leader0[0] + sl.radius * math.sin(sl.phase) + rho * math.cos(ang)
-            y = leader0[1] + sl.radius * math.cos(sl.phase) + rho * math.sin(ang)
-            agent: dict[str, Any] = {
-                "name": nm,
-                "kind": kind,
-                "phase": sl.phase,
-                "formation_radius": sl.radius,
-                "initial_position": [round(x, 4), round(y, 4)],
-                "input_limit": 15.0,
-            }
-            if kind == "ugv":
-                agent["drive"] = "diff"
-            agents.append(agent)
-
-    # Graph: the leader pins each inner ring at slot 0 (and the opposite slot), rings, inward feeds,
-    # and one two-way link between the layers' slot-0 agents.
-    edges: list[list[str]] = []
-    for kind, _ in layers:
-        inner = [i for i, sl in enumerate(slots[kind]) if sl.ring == 0]
-        if inner:
-            edges.append([LEADER, names[kind][inner[0]]])
-            if len(inner) >= 4:
-                edges.append([LEADER, names[kind][inner[len(inner) // 2]]])
-    for kind, _ in layers:
-        edges += layer_edges(names[kind], slots[kind])
-    if uavs and ugvs:
-        edges += [[names["uav"][0], names["ugv"][0]], [names["ugv"][0], names["uav"][0]]]
-
+    names = {kind: [f"{kind}{i + 1}" for i in range(len(slots[kind]))] for kind, _ in layers}
+    agents = _agents(layers, slots, names, leader0, s, rng)
+    edges = _edges(layers, slots, names, uavs, ugvs)
     n_obs = max(1, n // 32) if obstacles is None else obstacles
     obs_layers = [ly for ly, ok in (("both", uavs and ugvs), ("ground", ugvs), ("air", uavs)) if ok]
-    theta0 = _uniform(rng, 0.0, 2 * math.pi)
-    obstacle_list: list[dict[str, Any]] = []
-    for k in range(n_obs):
-        layer = obs_layers[k % len(obs_layers)]
-        reach = {"both": R, "ground": outer["ugv"], "air": outer["uav"]}[layer]
-        t_c = duration * (0.3 + 0.5 * (k + 0.5) / n_obs)
-        lx, ly = b * math.sin(w * t_c), b * math.cos(w * t_c)  # the formation's centre then
-        need = reach + OBSTACLE_RADIUS + OBSTACLE_MARGIN + EXTENT_BOUND + OBSTACLE_START_GAP
-        for attempt in range(_START_TRIES):
-            # First the spread heading with jitter; if its start is not clear, any heading.
-            if attempt == 0:
-                heading = theta0 + 2 * math.pi * k / n_obs + _uniform(rng, -0.3, 0.3)
-            else:
-                heading = _uniform(rng, 0.0, 2 * math.pi)
-            speed = round(_uniform(rng, *OBSTACLE_SPEEDS), 2)
-            miss = _uniform(rng, -0.5, 0.5) * reach
-            c, sn = math.cos(heading), math.sin(heading)
-            vx, vy = round(speed * c, 4), round(speed * sn, 4)
-            # Crossing point beside the centre, across the heading; start = that point - v t_c.
-            px, py = lx - miss * sn, ly + miss * c
-            sx, sy = round(px - vx * t_c, 3), round(py - vy * t_c, 3)
-            # Clear of the team at t = 0, and through it at the paper's speeds relative to the team
-            # (not drifting along with it).
-            rel = math.hypot(vx - b * w * math.cos(w * t_c), vy + b * w * math.sin(w * t_c))
-            if math.dist((sx, sy), leader0) >= need and rel >= OBSTACLE_SPEEDS[0]:
-                break
-        else:
-            raise ScenarioError(
-                f"duration: in {duration:g} s an obstacle at <= {OBSTACLE_SPEEDS[1]} m/s cannot start "
-                f"{need:.0f} m from the team's centre and cross the team; use a longer duration or "
-                f"obstacles = 0"
-            )
-        obstacle_list.append(
-            {
-                "name": f"obstacle{k + 1}",
-                "layer": layer,
-                "radius": OBSTACLE_RADIUS,
-                "motion": {"kind": "line", "start": [sx, sy], "velocity": [vx, vy]},
-            }
-        )
+    reach = {"both": R, "ground": outer["ugv"], "air": outer["uav"]}
+    obstacle_list = _obstacles(n_obs, obs_layers, reach, b, w, duration, rng)
 
     raw: dict[str, Any] = {
         "run": {
@@ -378,6 +293,120 @@ def generate(
         "output": {"rrd": False, "figures": False, "video": False},
     }
     return raw
+
+
+def _check_lengths(
+    spacing: float | None, duration: float, sensing_radius: float | None
+) -> tuple[float, float, float]:
+    """The spacing [m], duration [s] and sensing radius [m] to use, or a ScenarioError naming the bad one."""
+    s = SPACING if spacing is None else float(spacing)
+    if not math.isfinite(s) or s <= SAFE_DISTANCE:
+        raise ScenarioError(
+            f"spacing: {s} m must exceed controller.safe_distance_agents = {SAFE_DISTANCE} m "
+            f"(default {SPACING} m)"
+        )
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not duration > 0:
+        raise ScenarioError(f"duration: expected a positive number of seconds, got {duration!r}")
+    sensing = 2 * s if sensing_radius is None else float(sensing_radius)
+    if not math.isfinite(sensing) or sensing <= 0:
+        raise ScenarioError(f"sensing_radius: expected a positive number of metres, got {sensing_radius!r}")
+    return s, float(duration), sensing
+
+
+def _agents(
+    layers: list[tuple[str, int]], slots: dict[str, list[Slot]], names: dict[str, list[str]],
+    leader0: tuple[float, float], s: float, rng: random.Random,
+) -> list[dict[str, Any]]:  # fmt: skip
+    """UAVs then UGVs, ring by ring; the t = 0 reference is leader + r (sin phase, cos phase), each agent
+    offset from it by a seeded draw within OFFSET_FRACTION of the room between neighbours."""
+    agents: list[dict[str, Any]] = []
+    off_max = OFFSET_FRACTION * (s - SAFE_DISTANCE)
+    for kind, _ in layers:
+        for nm, sl in zip(names[kind], slots[kind], strict=True):
+            rho = _uniform(rng, 0.5, 1.0) * off_max
+            ang = _uniform(rng, 0.0, 2 * math.pi)
+            x = leader0[0] + sl.radius * math.sin(sl.phase) + rho * math.cos(ang)
+            y = leader0[1] + sl.radius * math.cos(sl.phase) + rho * math.sin(ang)
+            agent: dict[str, Any] = {
+                "name": nm,
+                "kind": kind,
+                "phase": sl.phase,
+                "formation_radius": sl.radius,
+                "initial_position": [round(x, 4), round(y, 4)],
+                "input_limit": 15.0,
+            }
+            if kind == "ugv":
+                agent["drive"] = "diff"
+            agents.append(agent)
+    return agents
+
+
+def _edges(
+    layers: list[tuple[str, int]], slots: dict[str, list[Slot]], names: dict[str, list[str]], uavs: int,
+    ugvs: int,
+) -> list[list[str]]:  # fmt: skip
+    """The leader pins each inner ring at slot 0 (and the opposite slot), rings, inward feeds, and one
+    two-way link between the layers' slot-0 agents."""
+    edges: list[list[str]] = []
+    for kind, _ in layers:
+        inner = [i for i, sl in enumerate(slots[kind]) if sl.ring == 0]
+        if inner:
+            edges.append([LEADER, names[kind][inner[0]]])
+            if len(inner) >= 4:
+                edges.append([LEADER, names[kind][inner[len(inner) // 2]]])
+    for kind, _ in layers:
+        edges += layer_edges(names[kind], slots[kind])
+    if uavs and ugvs:
+        edges += [[names["uav"][0], names["ugv"][0]], [names["ugv"][0], names["uav"][0]]]
+    return edges
+
+
+def _obstacles(
+    n_obs: int, obs_layers: list[str], reach: dict[str, float], b: float, w: float, duration: float,
+    rng: random.Random,
+) -> list[dict[str, Any]]:  # fmt: skip
+    """Straight-line obstacles crossing the team at 30-80 % of the run, each starting clear of it."""
+    theta0 = _uniform(rng, 0.0, 2 * math.pi)
+    leader0 = (0.0, b)
+    obstacle_list: list[dict[str, Any]] = []
+    for k in range(n_obs):
+        layer = obs_layers[k % len(obs_layers)]
+        t_c = duration * (0.3 + 0.5 * (k + 0.5) / n_obs)
+        lx, ly = b * math.sin(w * t_c), b * math.cos(w * t_c)  # the formation's centre then
+        need = reach[layer] + OBSTACLE_RADIUS + OBSTACLE_MARGIN + EXTENT_BOUND + OBSTACLE_START_GAP
+        for attempt in range(_START_TRIES):
+            # First the spread heading with jitter; if its start is not clear, any heading.
+            if attempt == 0:
+                heading = theta0 + 2 * math.pi * k / n_obs + _uniform(rng, -0.3, 0.3)
+            else:
+                heading = _uniform(rng, 0.0, 2 * math.pi)
+            speed = round(_uniform(rng, *OBSTACLE_SPEEDS), 2)
+            miss = _uniform(rng, -0.5, 0.5) * reach[layer]
+            c, sn = math.cos(heading), math.sin(heading)
+            vx, vy = round(speed * c, 4), round(speed * sn, 4)
+            # Crossing point beside the centre, across the heading; start = that point - v t_c.
+            px, py = lx - miss * sn, ly + miss * c
+            sx, sy = round(px - vx * t_c, 3), round(py - vy * t_c, 3)
+            # Clear of the team at t = 0, and through it at the paper's speeds relative to the team
+            # (not drifting along with it).
+            rel = math.hypot(vx - b * w * math.cos(w * t_c), vy + b * w * math.sin(w * t_c))
+            if math.dist((sx, sy), leader0) >= need and rel >= OBSTACLE_SPEEDS[0]:
+                break
+        else:
+            raise ScenarioError(
+                f"duration: in {duration:g} s an obstacle at <= {OBSTACLE_SPEEDS[1]} m/s cannot start "
+                f"{need:.0f} m from the team's centre and cross the team; use a longer duration or "
+                f"obstacles = 0"
+            )
+        obstacle_list.append(
+            {
+                "name": f"obstacle{k + 1}",
+                "layer": layer,
+                "radius": OBSTACLE_RADIUS,
+                "motion": {"kind": "line", "start": [sx, sy], "velocity": [vx, vy]},
+            }
+        )
+    return obstacle_list
 
 
 def summary(raw: dict[str, Any]) -> str:

@@ -789,6 +789,52 @@ def run_sweep(
     """
     t_start = time.perf_counter()
     scenario, out_dir = Path(scenario), Path(out_dir)
+    seeds, points, keep = _check_request(scenario, seeds, points, keep, executor, workers, timeout, base)
+    specs = _plan(scenario, points, seeds, base, keep)
+    desc = _describe(scenario, points, seeds, base, keep)
+    _check_folder(out_dir, desc)
+
+    # Nothing was written until here.
+    runs_dir = out_dir / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    _write_json(out_dir / "sweep.json", desc)
+    notes: list[str] = list(dict.fromkeys(n for spec in specs for n in spec.scenario.notes))
+    records, todo, stale = _records(specs, runs_dir, keep)
+    if stale:
+        notes.append(
+            f"{stale} finished run(s) had another configuration (the scenario's defaults or --keep changed) "
+            f"and are run again"
+        )
+    n_skipped = len(specs) - len(todo)
+    total, done = len(specs), n_skipped
+    if progress is not None:
+        progress(done, total)
+
+    def handle(j: int, payload: dict[str, Any]) -> None:
+        nonlocal done
+        k = todo[j]
+        _store(specs[k], records[k], payload)
+        done += 1
+        if on_run is not None:
+            on_run(records[k])
+        if progress is not None:
+            progress(done, total)
+
+    jobs = [(specs[k].scenario, "trajectory" in keep, _run_limit(specs[k].scenario, timeout)) for k in todo]
+    interrupted = False
+    if jobs:
+        if executor == "ray":
+            interrupted = _run_ray(jobs, workers, address, handle, ray_init)
+        else:
+            interrupted = _run_local(jobs, min(workers or _cores(), len(jobs)), handle)
+    return _finish(out_dir, records, points, plot_metrics, n_skipped, interrupted, notes, t_start)
+
+
+def _check_request(
+    scenario: Path, seeds: Sequence[int], points: Sequence[Mapping[str, str]], keep: Sequence[str],
+    executor: str, workers: int | None, timeout: float | None, base: Sequence[str],
+) -> tuple[list[int], list[dict[str, str]], list[str]]:  # fmt: skip
+    """The sweep's arguments checked before anything is written: seeds, points, keep, workers, executor."""
     seeds = [int(s) for s in seeds]
     points = [dict(p) for p in points]
     keep = list(dict.fromkeys(keep))
@@ -816,15 +862,14 @@ def run_sweep(
         _import_ray()
     if not scenario.is_file():
         raise ScenarioError(f"{scenario}: scenario file not found")
-    specs = _plan(scenario, points, seeds, base, keep)
-    desc = _describe(scenario, points, seeds, base, keep)
-    _check_folder(out_dir, desc)
+    return seeds, points, keep
 
-    # Nothing was written until here.
-    runs_dir = out_dir / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    _write_json(out_dir / "sweep.json", desc)
-    notes: list[str] = list(dict.fromkeys(n for spec in specs for n in spec.scenario.notes))
+
+def _records(
+    specs: Sequence[_Spec], runs_dir: Path, keep: Sequence[str]
+) -> tuple[list[RunRecord], list[int], int]:
+    """A record per run (``ok`` and skipped where an earlier call finished it), the indices still to run,
+    and how many finished runs had another configuration (run again)."""
     records: list[RunRecord] = []
     todo: list[int] = []
     stale = 0
@@ -834,79 +879,44 @@ def run_sweep(
         stale += was_stale
         ok = metrics is not None
         records.append(
-            RunRecord(
-                spec.index,
-                spec.name,
-                spec.point,
-                spec.seed,
-                "ok" if ok else "pending",
-                None,
-                metrics,
-                folder,
-                skipped=ok,
-            )
-        )
+            RunRecord(spec.index, spec.name, spec.point, spec.seed, "ok" if ok else "pending", None, metrics,
+                      folder, skipped=ok)
+        )  # fmt: skip
         if not ok:
             todo.append(k)
-    if stale:
-        notes.append(
-            f"{stale} finished run(s) had another configuration (the scenario's defaults or --keep changed) "
-            f"and are run again"
-        )
-    n_skipped = len(specs) - len(todo)
-    total, done = len(specs), n_skipped
-    if progress is not None:
-        progress(done, total)
+    return records, todo, stale
 
-    def handle(j: int, payload: dict[str, Any]) -> None:
-        nonlocal done
-        k = todo[j]
-        spec, rec = specs[k], records[k]
-        rec.path.mkdir(parents=True, exist_ok=True)
+
+def _store(spec: _Spec, rec: RunRecord, payload: dict[str, Any]) -> None:
+    """Write a finished run's files into its folder (metrics.json last: the "done" marker) and its record."""
+    rec.path.mkdir(parents=True, exist_ok=True)
+    where = {"point": spec.point, "seed": spec.seed, "overrides": list(spec.overrides)}
+    _write_json(rec.path / "point.json", where)
+    files = payload["files"]
+    for name in sorted(files, key=lambda n: n == "metrics.json"):
+        _write_bytes(rec.path / name, files[name])
+    if "metrics.json" in files:
+        rec.metrics = json.loads(files["metrics.json"])
+    else:  # raised before it had metrics: no earlier attempt's metrics.json may describe it
+        rec.metrics = None
+        (rec.path / "metrics.json").unlink(missing_ok=True)
+    rec.status, rec.error, rec.wall_time = payload["status"], payload["error"], payload["wall_time"]
+    if rec.status == "ok":
+        (rec.path / "failed.json").unlink(missing_ok=True)
+    else:
         _write_json(
-            rec.path / "point.json",
-            {"point": spec.point, "seed": spec.seed, "overrides": list(spec.overrides)},
+            rec.path / "failed.json",
+            {
+                "error": rec.error,
+                "traceback": payload["traceback"],
+                **where,
+            },
         )
-        files = payload["files"]
-        for name in sorted(files, key=lambda n: n == "metrics.json"):  # metrics.json last: "done" marker
-            _write_bytes(rec.path / name, files[name])
-        if "metrics.json" in files:
-            rec.metrics = json.loads(files["metrics.json"])
-        else:  # raised before it had metrics: no earlier attempt's metrics.json may describe it
-            rec.metrics = None
-            (rec.path / "metrics.json").unlink(missing_ok=True)
-        rec.status, rec.error, rec.wall_time = payload["status"], payload["error"], payload["wall_time"]
-        if rec.status == "ok":
-            (rec.path / "failed.json").unlink(missing_ok=True)
-        else:
-            _write_json(
-                rec.path / "failed.json",
-                {
-                    "error": rec.error,
-                    "traceback": payload["traceback"],
-                    "point": spec.point,
-                    "seed": spec.seed,
-                    "overrides": list(spec.overrides),
-                },
-            )
-        done += 1
-        if on_run is not None:
-            on_run(rec)
-        if progress is not None:
-            progress(done, total)
 
-    def limit(sc: Scenario) -> float | None:
-        return default_timeout(sc) if timeout is None else (float(timeout) or None)
 
-    jobs = [(specs[k].scenario, "trajectory" in keep, limit(specs[k].scenario)) for k in todo]
-    interrupted = False
-    if jobs:
-        if executor == "ray":
-            interrupted = _run_ray(jobs, workers, address, handle, ray_init)
-        else:
-            interrupted = _run_local(jobs, min(workers or _cores(), len(jobs)), handle)
-    return _finish(out_dir, records, points, plot_metrics, n_skipped, interrupted, notes, t_start)
-
+def _run_limit(sc: Scenario, timeout: float | None) -> float | None:
+    """A run's soft time limit [s]: ``None`` asks for :func:`default_timeout`, 0 for none."""
+    return default_timeout(sc) if timeout is None else (float(timeout) or None)
 
 def _finish(
     out_dir: Path,

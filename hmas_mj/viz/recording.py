@@ -34,6 +34,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from hmas_mj.analysis.rundir import atomic_path
+
 _AGENT_COLOURS = {"uav": (60, 140, 230), "ugv": (230, 120, 40)}
 
 
@@ -84,56 +86,64 @@ def _safety_radius(arrays: dict[str, np.ndarray]) -> np.ndarray:
 
 def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> None:
     """Write the run's recording to ``path`` (through a temporary name, then renamed)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    rec = rr.RecordingStream(application_id="hmas-mj", recording_id=name)
-    rec.save(str(tmp))
-    t = arrays["time"]
-    names = [str(n) for n in arrays["agent_names"]]
-    kinds = [str(k) for k in arrays["agent_kinds"]]
+    with atomic_path(path) as tmp:
+        rec = rr.RecordingStream(application_id="hmas-mj", recording_id=name)
+        rec.save(str(tmp))
+        t = arrays["time"]
+        names = [str(n) for n in arrays["agent_names"]]
+        half = 80.0  # the arena floor's half-size [m] (models/arena.xml)
+        corners = [[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0], [-half, -half, 0]]
+        rec.log("world/arena", rr.LineStrips3D([corners], colors=[(120, 120, 120)]), static=True)
+        safety = _safety_radius(arrays)
+        for i, kind in enumerate(str(k) for k in arrays["agent_kinds"]):
+            _log_agent(rec, arrays, t, i, names[i], _AGENT_COLOURS.get(kind, (200, 200, 200)), safety[i])
+        _log_world(rec, arrays, t)
+        _log_cyber(rec, arrays, t, names)
+        rec.send_blueprint(blueprint())
+        rec.flush()
+        rec.disconnect()
+
+
+def _log_agent(
+    rec: rr.RecordingStream, arrays: dict[str, np.ndarray], t: np.ndarray, i: int, n: str,
+    colour: tuple[int, int, int], safety: float,
+) -> None:  # fmt: skip
+    """Agent i's body, safety disc, reference and estimate in the world, and its time series."""
     pos = arrays["positions"]
-    half = 80.0  # the arena floor's half-size [m] (models/arena.xml)
-    corners = [[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0], [-half, -half, 0]]
-    rec.log("world/arena", rr.LineStrips3D([corners], colors=[(120, 120, 120)]), static=True)
-    safety = _safety_radius(arrays)
-    for i, (n, kind) in enumerate(zip(names, kinds, strict=True)):
-        colour = _AGENT_COLOURS.get(kind, (200, 200, 200))
-        rec.log(
-            f"world/agents/{n}",
-            rr.Points3D.from_fields(radii=float(arrays["agent_extents"][i]), colors=[colour]),
-            static=True,
-        )
-        rec.send_columns(
-            f"world/agents/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=pos[:, i])
-        )
-        rec.log(
-            f"world/safety/{n}",
-            rr.Ellipsoids3D.from_fields(
-                half_sizes=[[safety[i], safety[i], 0.02]], colors=[(*colour, 60)], fill_mode="solid"
-            ),
-            static=True,
-        )
-        rec.send_columns(
-            f"world/safety/{n}", indexes=_times(t), columns=rr.Ellipsoids3D.columns(centers=pos[:, i])
-        )
-        ref = np.concatenate([arrays["references"][:, i], pos[:, i, 2:3]], axis=1)
-        rec.send_columns(
-            f"world/references/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=ref)
-        )
-        est = np.concatenate([arrays["estimates"][:, i, :2], pos[:, i, 2:3]], axis=1)
-        rec.send_columns(
-            f"world/estimates/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=est)
-        )
-        err = np.linalg.norm(pos[:, i, :2] - arrays["references"][:, i], axis=1)
-        _scalars(rec, f"metrics/formation_error/{n}", t, err)
-        obs = np.linalg.norm(arrays["estimates"][:, i, :2] - arrays["leader"][:, :2], axis=1)
-        _scalars(rec, f"metrics/observer_error/{n}", t, obs)
-        for axis, label in ((0, "x"), (1, "y")):
-            _scalars(rec, f"inputs/{n}/{label}", t, arrays["inputs"][:, i, axis])
-        _scalars(rec, f"inputs/{n}/limit", t, np.full(len(t), float(arrays["effective_input_limits"][i])))
-        _scalars(rec, f"qp/slack/{n}", t, arrays["qp_slack"][:, i])
-        _scalars(rec, f"qp/status/{n}", t, arrays["qp_status"][:, i])
-        _scalars(rec, f"qp/solve_time_us/{n}", t, arrays["qp_solve_time_us"][:, i])
-        _scalars(rec, f"barrier/min_h/{n}", t, arrays["barrier_min_h"][:, i])
+    rec.log(
+        f"world/agents/{n}",
+        rr.Points3D.from_fields(radii=float(arrays["agent_extents"][i]), colors=[colour]),
+        static=True,
+    )
+    rec.send_columns(f"world/agents/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=pos[:, i]))
+    rec.log(
+        f"world/safety/{n}",
+        rr.Ellipsoids3D.from_fields(
+            half_sizes=[[safety, safety, 0.02]], colors=[(*colour, 60)], fill_mode="solid"
+        ),
+        static=True,
+    )
+    centres = rr.Ellipsoids3D.columns(centers=pos[:, i])
+    rec.send_columns(f"world/safety/{n}", indexes=_times(t), columns=centres)
+    ref = np.concatenate([arrays["references"][:, i], pos[:, i, 2:3]], axis=1)
+    rec.send_columns(f"world/references/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=ref))
+    est = np.concatenate([arrays["estimates"][:, i, :2], pos[:, i, 2:3]], axis=1)
+    rec.send_columns(f"world/estimates/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=est))
+    err = np.linalg.norm(pos[:, i, :2] - arrays["references"][:, i], axis=1)
+    _scalars(rec, f"metrics/formation_error/{n}", t, err)
+    obs = np.linalg.norm(arrays["estimates"][:, i, :2] - arrays["leader"][:, :2], axis=1)
+    _scalars(rec, f"metrics/observer_error/{n}", t, obs)
+    for axis, label in ((0, "x"), (1, "y")):
+        _scalars(rec, f"inputs/{n}/{label}", t, arrays["inputs"][:, i, axis])
+    _scalars(rec, f"inputs/{n}/limit", t, np.full(len(t), float(arrays["effective_input_limits"][i])))
+    _scalars(rec, f"qp/slack/{n}", t, arrays["qp_slack"][:, i])
+    _scalars(rec, f"qp/status/{n}", t, arrays["qp_status"][:, i])
+    _scalars(rec, f"qp/solve_time_us/{n}", t, arrays["qp_solve_time_us"][:, i])
+    _scalars(rec, f"barrier/min_h/{n}", t, arrays["barrier_min_h"][:, i])
+
+
+def _log_world(rec: rr.RecordingStream, arrays: dict[str, np.ndarray], t: np.ndarray) -> None:
+    """The virtual leader and the obstacles."""
     leader = np.concatenate([arrays["leader"][:, :2], np.zeros((len(t), 1))], axis=1)
     rec.send_columns("world/leader", indexes=_times(t), columns=rr.Points3D.columns(positions=leader))
     for k, n in enumerate(str(o) for o in arrays["obstacle_names"]):
@@ -147,16 +157,18 @@ def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> Non
             indexes=_times(t),
             columns=rr.Points3D.columns(positions=arrays["obstacle_positions"][:, k]),
         )
+
+
+def _log_cyber(
+    rec: rr.RecordingStream, arrays: dict[str, np.ndarray], t: np.ndarray, names: list[str]
+) -> None:
+    """The eavesdropper's and the neighbour's errors, the masks, packet losses and the graph."""
     msg = arrays["eavesdrop_message"]
     if np.isfinite(msg).any():
         private = arrays["eavesdrop_private"]
         _scalars(rec, "privacy/attacker_error", t, np.linalg.norm(msg[:, :2] - private[:, :2], axis=1))
-        _scalars(
-            rec,
-            "privacy/neighbour_error",
-            t,
-            np.linalg.norm(arrays["eavesdrop_neighbour"][:, :2] - private[:, :2], axis=1),
-        )
+        neighbour = np.linalg.norm(arrays["eavesdrop_neighbour"][:, :2] - private[:, :2], axis=1)
+        _scalars(rec, "privacy/neighbour_error", t, neighbour)
     masks = arrays["mask_norms"]
     if masks.size and np.any(masks):
         for j, sender in enumerate(["leader", *names]):
@@ -176,7 +188,3 @@ def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> Non
             rr.GraphEdges(edges, graph_type="directed"),
             static=True,
         )
-    rec.send_blueprint(blueprint())
-    rec.flush()
-    rec.disconnect()
-    tmp.replace(path)

@@ -61,13 +61,8 @@ def stage_outputs(
     return staged
 
 
-def write_outputs(
-    out_dir: Path,
-    result: RunResult,
-    metrics: dict[str, Any],
-    trajectory: bool = True,
-    times: dict[str, float] | None = None,
-) -> dict[str, Path]:
-    """:func:`stage_outputs` then :meth:`StagedRun.commit`: the run replaces what ``out_dir`` held (its
-    previous run's files and figures included) in one step; returns the files' paths."""
-    return stage_outputs(out_dir, result, metrics, trajectory, times).commit()
+def write_outputs(out_dir: Path, result: RunResult, metrics: dict[str, Any], **options: Any) -> dict[str, Path]:
+    """:func:`stage_outputs` (the same arguments: ``trajectory``, ``times``) then :meth:`StagedRun.commit`:
+    the run replaces what ``out_dir`` held (its previous run's files and figures included) in one step;
+    returns the files' paths."""
+    return stage_outputs(out_dir, result, metrics, **options).commit()

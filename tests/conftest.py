@@ -10,9 +10,11 @@ from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from hmas_mj.config.scenario import Scenario, parse_scenario  # noqa: E402
+from hmas_mj.control.qp import QpBatch, QpLayout  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper_formation.toml"
@@ -61,3 +63,28 @@ def make_scenario(agents: list[dict[str, Any]] | None = None, **sections: Any) -
 @pytest.fixture
 def paper_path() -> Path:
     return PAPER
+
+
+def assemble(
+    w1: float,
+    w2: float,
+    u_ref: np.ndarray,
+    clf_a: np.ndarray,
+    clf_b: np.ndarray,
+    row_agent: np.ndarray,
+    row_a: np.ndarray,
+    row_b: np.ndarray,
+    tilt_a: np.ndarray,
+    tilt_b: np.ndarray,
+    is_uav: np.ndarray,
+    u_max: np.ndarray,
+) -> QpBatch:
+    """One-off :class:`hmas_mj.control.qp.QpLayout` + ``fill``, barrier rows in slot order per agent (the
+    controller keeps one layout and persistent slots; the QP tests build one batch at a time)."""
+    row_agent = np.asarray(row_agent, dtype=int)
+    counts = np.bincount(row_agent, minlength=is_uav.size)
+    order = np.argsort(row_agent, kind="stable")
+    slot = np.empty(row_agent.size, dtype=int)
+    slot[order] = np.arange(row_agent.size) - np.searchsorted(row_agent[order], row_agent[order])
+    layout = QpLayout(counts, is_uav)
+    return layout.fill(w1, w2, u_ref, clf_a, clf_b, row_agent, slot, row_a, row_b, tilt_a, tilt_b, u_max)

@@ -9,9 +9,9 @@ import pytest
 
 pytest.importorskip("cvxpy", reason="the bench extra is not installed (pip install 'hmas-mj[bench]')")
 
-from conftest import PAPER, make_scenario  # noqa: E402
-from hmas_mj import cvxpy_qp  # noqa: E402
-from hmas_mj.control.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpBatch, assemble  # noqa: E402
+from conftest import PAPER, assemble, make_scenario  # noqa: E402
+from hmas_mj.control.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, QpBatch  # noqa: E402
+from hmas_mj.experiments import cvxpy_qp  # noqa: E402
 from hmas_mj.experiments.cvxpy_qp import (  # noqa: E402
     CvxpyAgentQp,
     MissingExtraError,

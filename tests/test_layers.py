@@ -74,6 +74,42 @@ def test_layer_rules(path: Path):
     rel = path.relative_to(PACKAGE).as_posix()
     found = imports_of(path)
     if not any(rel == a or rel.startswith(a + "/") for a in PHYSICS_ALLOWED):
-        assert not _names(found, PHYSICS), f"{rel} imports {_names(found, PHYSICS)}: only sim/ and the video renderer may"
+        physics = _names(found, PHYSICS)
+        assert not physics, f"{rel} imports {physics}: only sim/ and the video renderer may"
     bad = _names(found, FORBIDDEN.get(_layer(path), ()))
     assert not bad, f"{rel} ({_layer(path)}/) imports {bad}"
+
+
+def _docstring_lines(node: ast.AST) -> int:
+    n = 0
+    for sub in ast.walk(node):
+        body = getattr(sub, "body", None)
+        if isinstance(sub, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and body:
+            first = body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+                if isinstance(first.value.value, str):
+                    n += first.end_lineno - first.lineno + 1
+    return n
+
+
+def code_lines(node: ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef) -> int:
+    """A definition's span (decorators to last line) less its docstrings and those of what it defines."""
+    start = min([node.lineno, *(d.lineno for d in node.decorator_list)])
+    return node.end_lineno - start + 1 - _docstring_lines(node)
+
+
+def test_code_lines_counts_what_it_says():
+    src = 'def f():\n    """One\n    two."""\n    x = 1\n\n    return x\n'
+    assert code_lines(ast.parse(src).body[0]) == 4  # def, x, blank, return
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_no_long_functions_or_classes(path: Path):
+    """No function over 80 code lines, no class over 200 (issue 14)."""
+    long = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            limit = 200 if isinstance(node, ast.ClassDef) else 80
+            if code_lines(node) > limit:
+                long.append(f"{node.name} (line {node.lineno}): {code_lines(node)} > {limit}")
+    assert not long, f"{path.relative_to(PACKAGE)}: {'; '.join(long)}"

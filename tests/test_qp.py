@@ -7,7 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
-from hmas_mj.control.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, assemble, reference_is_optimal
+from conftest import assemble
+from hmas_mj.control.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, reference_is_optimal
 
 
 def _batch(u_ref, rows_a, rows_b, clf_a=(0.0, 0.0), clf_b=1.0, u_max=15.0, w=(1.0, 1000.0), tilt=None):

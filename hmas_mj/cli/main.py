@@ -190,26 +190,9 @@ def _main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from hmas_mj.config.scenario import load_scenario
 
-    if args.command == "study":
-        return _study(args)
-    if args.command == "render":
-        return _render(args)
-    if args.command == "view":
-        return _view(args)
-    if args.command == "figures":
-        return _figures(args)
-    if args.command == "reproduce":
-        return _reproduce(args)
-    if args.command == "bench":
-        return _bench(args)
-    if args.command == "sweep":
-        from hmas_mj.experiments import sweep
-
-        return sweep.command(args)
-    if args.command == "generate":
-        from hmas_mj.experiments import generate
-
-        return generate.command(args)
+    handler = getattr(args, "handler", None) or _COMMANDS.get(args.command)
+    if handler is not None:  # the commands that take no scenario file
+        return handler(args)
     if args.command == "run" and args.video:
         args.overrides.append("output.video=true")
     try:
@@ -259,18 +242,9 @@ def _render(args: argparse.Namespace) -> int:
     from hmas_mj.viz.video import render_run
 
     progress, bar = _frame_bar(args.quiet, "render")
+    options = {k: getattr(args, k) for k in ("camera", "size", "fps", "follow", "trail")}
     try:
-        info = render_run(
-            args.run_dir,
-            args.out,
-            camera=args.camera,
-            size=args.size,
-            fps=args.fps,
-            follow=args.follow,
-            trail=args.trail,
-            shadows=not args.no_shadows,
-            progress=progress,
-        )
+        info = render_run(args.run_dir, args.out, **options, shadows=not args.no_shadows, progress=progress)
     except (HmasError, ScenarioError) as e:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 2
@@ -589,18 +563,11 @@ def _figures_and_video(scenario, result, folder, out_dir, paths, times, quiet, s
         o = scenario.output
         progress, frames = _frame_bar(quiet, "video")
         try:
+            options = {k: getattr(o, k) for k in ("camera", "fps", "follow", "trail")}
             info = render_arrays(
-                result.scene,
-                trajectory_arrays(result),
-                folder / "video.mp4",
-                camera=o.camera,
-                size=o.video_size,
-                fps=o.fps,
-                follow=o.follow,
-                trail=o.trail,
-                shadows=shadows,
-                progress=progress,
-            )
+                result.scene, trajectory_arrays(result), folder / "video.mp4", **options, size=o.video_size,
+                shadows=shadows, progress=progress,
+            )  # fmt: skip
         finally:
             if frames is not None:
                 frames.close()
@@ -636,6 +603,16 @@ def _summary(m: dict, paths: dict[str, Path]) -> None:
     for name, path in paths.items():
         print(f"{name:<18} {path}")
 
+
+# The commands that take no scenario file, by name (generate and sweep set their own handler).
+_COMMANDS = {
+    "study": _study,
+    "render": _render,
+    "view": _view,
+    "figures": _figures,
+    "reproduce": _reproduce,
+    "bench": _bench,
+}
 
 if __name__ == "__main__":
     sys.exit(main())

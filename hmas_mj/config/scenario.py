@@ -341,45 +341,29 @@ def _positive(v: Any) -> float:
     return x
 
 
-def _nonneg(v: Any) -> float:
-    x = _number(v)
-    if x < 0:
-        raise _CheckError(f"expected a number >= 0, got {_show(v)}")
-    return x
-
-
-def _probability(v: Any) -> float:
-    x = _number(v)
-    if not 0.0 <= x < 1.0:
-        raise _CheckError(f"expected a probability in [0, 1), got {_show(v)}")
-    return x
-
-
-def _angle_deg(v: Any) -> float:
-    x = _number(v)
-    if not 0.0 <= x <= 180.0:
-        raise _CheckError(f"expected an angle in [0, 180] degrees, got {_show(v)}")
-    return x
-
-
 def _integer(v: Any) -> int:
     if isinstance(v, bool) or not isinstance(v, int):
         raise _CheckError(f"expected an integer, got {_show(v)}")
     return v
 
 
-def _nonneg_int(v: Any) -> int:
-    x = _integer(v)
-    if x < 0:
-        raise _CheckError(f"expected an integer >= 0, got {_show(v)}")
-    return x
+def _within(convert: Callable[[Any], Any], ok: Callable[[Any], bool], expected: str) -> Callable[[Any], Any]:
+    """A checker: ``convert`` the value, then refuse it unless ``ok``, saying what was ``expected``."""
+
+    def check(v: Any) -> Any:
+        x = convert(v)
+        if not ok(x):
+            raise _CheckError(f"expected {expected}, got {_show(v)}")
+        return x
+
+    return check
 
 
-def _positive_int(v: Any) -> int:
-    x = _integer(v)
-    if x <= 0:
-        raise _CheckError(f"expected a positive integer, got {_show(v)}")
-    return x
+_nonneg = _within(_number, lambda x: x >= 0, "a number >= 0")
+_probability = _within(_number, lambda x: 0.0 <= x < 1.0, "a probability in [0, 1)")
+_angle_deg = _within(_number, lambda x: 0.0 <= x <= 180.0, "an angle in [0, 180] degrees")
+_nonneg_int = _within(_integer, lambda x: x >= 0, "an integer >= 0")
+_positive_int = _within(_integer, lambda x: x > 0, "a positive integer")
 
 
 def _auto_or_positive(v: Any) -> float | str:

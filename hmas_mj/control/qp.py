@@ -168,30 +168,6 @@ class QpLayout:
         return QpBatch(H, g, A, b, lb, ub, barrier, self.capacity, raw_a, raw_b)
 
 
-def assemble(
-    w1: float,
-    w2: float,
-    u_ref: np.ndarray,
-    clf_a: np.ndarray,
-    clf_b: np.ndarray,
-    row_agent: np.ndarray,
-    row_a: np.ndarray,
-    row_b: np.ndarray,
-    tilt_a: np.ndarray,
-    tilt_b: np.ndarray,
-    is_uav: np.ndarray,
-    u_max: np.ndarray,
-) -> QpBatch:
-    """One-off :class:`QpLayout` + :meth:`QpLayout.fill`, rows in slot order per agent (tests, scripts)."""
-    row_agent = np.asarray(row_agent, dtype=int)
-    counts = np.bincount(row_agent, minlength=is_uav.size)
-    order = np.argsort(row_agent, kind="stable")
-    slot = np.empty(row_agent.size, dtype=int)
-    slot[order] = np.arange(row_agent.size) - np.searchsorted(row_agent[order], row_agent[order])
-    layout = QpLayout(counts, is_uav)
-    return layout.fill(w1, w2, u_ref, clf_a, clf_b, row_agent, slot, row_a, row_b, tilt_a, tilt_b, u_max)
-
-
 def reference_is_optimal(batch: QpBatch, u_ref: np.ndarray, tol: float = 1e-12) -> np.ndarray:
     """(N,) True where (u_ref, delta = 0) satisfies every row and bound, and so solves the QP exactly."""
     in_box = np.all(np.abs(u_ref) <= batch.ub[:, :2], axis=1)

@@ -557,16 +557,8 @@ def command(args: argparse.Namespace) -> int:
     """Run ``hmas-mj generate``: 0 when written, 2 for bad input (nothing is written then)."""
     out = Path(args.out)
     try:
-        raw = generate(
-            args.uavs,
-            args.ugvs,
-            name=args.name,
-            seed=args.seed,
-            duration=args.duration,
-            obstacles=args.obstacles,
-            spacing=args.spacing,
-            sensing_radius=args.sensing_radius,
-        )
+        options = {k: getattr(args, k) for k in ("name", "seed", "duration", "obstacles", "spacing", "sensing_radius")}
+        raw = generate(args.uavs, args.ugvs, **options)
         if out.exists() and not args.force:
             raise ScenarioError(f"{out}: file exists; pass --force to overwrite it")
         if out.exists() and not out.is_file():

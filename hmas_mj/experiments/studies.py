@@ -105,12 +105,9 @@ def table_i(
 
 
 def table_ii(
-    path: str,
-    seeds: int = 10,
-    workers: int | None = None,
-    progress: Callable | None = None,
+    path: str, seeds: int = 10, workers: int | None = None, progress: Callable | None = None,
     base: tuple[str, ...] = (),
-) -> str:
+) -> str:  # fmt: skip
     """Table II: observation and formation RMSE per loss level, mean and std over ``seeds`` seeds."""
     jobs = [
         (path, (*base, f"comms.loss_leader={ll}", f"comms.loss_follower={lf}", f"run.seed={s}"))
@@ -190,12 +187,9 @@ def _fmt(values: Sequence[float | None], digits: int = 2) -> str:
 
 
 def privacy(
-    path: str,
-    keys: int = 20,
-    workers: int | None = None,
-    progress: Callable | None = None,
+    path: str, keys: int = 20, workers: int | None = None, progress: Callable | None = None,
     base: tuple[str, ...] = (),
-) -> str:
+) -> str:  # fmt: skip
     """Every mask scheme against every eavesdropper, every agent tapped in turn (docs/privacy.md).
 
     Each keyed row runs ``keys`` keys (``privacy.key`` = ``run.seed`` = 0..keys-1); a cell is the mean +- std

@@ -1075,21 +1075,11 @@ def command(args: argparse.Namespace) -> int:
         metrics = [m.strip() for item in args.metrics or [] for m in item.split(",") if m.strip()] or None
         reporter = _Reporter(quiet=args.quiet)
         try:
+            options = {k: getattr(args, k) for k in ("workers", "executor", "address", "keep", "timeout")}
             result = run_sweep(
-                args.scenario,
-                points,
-                seeds,
-                args.out,
-                base=args.overrides,
-                workers=args.workers,
-                executor=args.executor,
-                address=args.address,
-                keep=args.keep,
-                progress=reporter.progress,
-                on_run=reporter.on_run,
-                plot_metrics=metrics,
-                timeout=args.timeout,
-            )
+                args.scenario, points, seeds, args.out, base=args.overrides, **options,
+                progress=reporter.progress, on_run=reporter.on_run, plot_metrics=metrics,
+            )  # fmt: skip
         finally:
             reporter.close()
     except HmasError as e:

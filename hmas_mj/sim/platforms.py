@@ -14,6 +14,7 @@ State read each control step (all from MuJoCo, after ``mj_step1`` so derived qua
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -31,9 +32,13 @@ SLIP_SPEED = 0.05  # [m/s] wheel rim speed beyond the ground speed at which trac
 class PlatformGroup:
     """Common part of the agent groups: sensor indices, input limits, the output point."""
 
-    kind: str = ""
-    drive: str = ""
-    state_dim: int = 0
+    kind: str = ""  # "uav" or "ugv"
+    drive: str = ""  # "torque", "diff" or "holonomic" (hmas_mj.control.platform.PlatformSpec)
+    state_dim: int = 0  # the linear model's state size
+
+    def __init_subclass__(cls, kind: str = "", drive: str = "", state_dim: int = 0, **kw: Any) -> None:
+        super().__init_subclass__(**kw)
+        cls.kind, cls.drive, cls.state_dim = kind, drive, state_dim
 
     def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
         self.model = model
@@ -92,12 +97,8 @@ class PlatformGroup:
         """Low-level actuation before every physics step (altitude thrust, wheel inner loop)."""
 
 
-class UavGroup(PlatformGroup):
+class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
     """Quadrotor-like UAVs in the altitude plane: torque inputs on pitch and roll, thrust holds altitude."""
-
-    kind = "uav"
-    drive = "torque"
-    state_dim = 8
 
     def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
         super().__init__(model, agents, indices)
@@ -136,12 +137,8 @@ class UavGroup(PlatformGroup):
         data.ctrl[self._thrust] = self.mass * self.g / (np.cos(ang[:, 0]) * np.cos(ang[:, 1]))
 
 
-class HolonomicUgvGroup(PlatformGroup):
+class HolonomicUgvGroup(PlatformGroup, kind="ugv", drive="holonomic", state_dim=4):
     """UGVs on planar slide joints: ctrl is the point acceleration (gear = mass), the exact model (30)."""
-
-    kind = "ugv"
-    drive = "holonomic"
-    state_dim = 4
 
     def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
         super().__init__(model, agents, indices)
@@ -159,7 +156,7 @@ class HolonomicUgvGroup(PlatformGroup):
         return applied
 
 
-class DiffUgvGroup(PlatformGroup):
+class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
     """Differential-drive UGVs whose look-ahead point is feedback-linearised into the double integrator.
 
     With axle midpoint a, heading e = (cos psi, sin psi), normal n, forward speed v, yaw rate w and
@@ -171,10 +168,6 @@ class DiffUgvGroup(PlatformGroup):
     r F; a pair over the motors' ctrlrange is scaled down together. m, I_axle and m d are read from
     MuJoCo's mass matrix at rest.
     """
-
-    kind = "ugv"
-    drive = "diff"
-    state_dim = 4
 
     def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
         super().__init__(model, agents, indices)

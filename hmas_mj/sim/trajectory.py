@@ -98,29 +98,12 @@ class Trajectory:
     def record(self, snap: StepSnapshot) -> None:
         """Enter step ``snap.k`` (the eavesdropper's columns are the run loop's to fill)."""
         k = snap.k
-        self.time[k] = snap.t
-        self.positions[k] = snap.positions
-        self.velocities[k] = snap.velocities
+        for name, attr in _FROM_SNAPSHOT:
+            getattr(self, name)[k] = getattr(snap, attr)
+        for name, attr in _FROM_CONTROL:
+            getattr(self, name)[k] = getattr(snap.control, attr)
         self.references[k] = snap.eta[:2] + snap.f
-        self.inputs[k] = snap.u
-        self.u_qp[k] = snap.u_qp
-        self.leader[k] = snap.eta
-        self.estimates[k] = snap.estimates
-        self.obstacle_positions[k] = snap.obstacle_positions
-        self.obstacle_velocities[k] = snap.obstacle_velocities
-        c = snap.control
-        self.u_nominal[k] = c.u_nominal
-        self.qp_status[k] = c.status
-        self.qp_iterations[k] = c.iterations
-        self.qp_slack[k] = c.slack
-        self.qp_soft_slack[k] = c.soft_slack
-        self.barrier_active[k] = c.active_rows
-        self.barrier_min_h[k] = c.min_h
-        self.qp_solve_time_us[k] = c.solve_time_us
-        self.head_on_offset[k] = c.offset
-        self.controller_time_us[k] = snap.controller_time_us
         self.attitudes[k] = snap.sensing.theta
-        self.qpos[k] = snap.qpos  # the full MuJoCo pose at t_k: what `hmas-mj render` replays
         msg = snap.messages
         if msg is not None:
             self.mask_norms[k] = np.linalg.norm(msg.masks, axis=1)
@@ -130,6 +113,20 @@ class Trajectory:
                 self.wire_sent[k] = msg.sent
                 self.wire_decoded[k] = msg.decoded
         self.steps = k + 1
+
+
+# Trajectory field <- StepSnapshot attribute (qpos: the full MuJoCo pose at t_k, what `hmas-mj render` replays)
+_FROM_SNAPSHOT = (
+    ("time", "t"), ("positions", "positions"), ("velocities", "velocities"), ("inputs", "u"),
+    ("u_qp", "u_qp"), ("leader", "eta"), ("estimates", "estimates"), ("obstacle_positions", "obstacle_positions"),
+    ("obstacle_velocities", "obstacle_velocities"), ("controller_time_us", "controller_time_us"), ("qpos", "qpos"),
+)  # fmt: skip
+# Trajectory field <- ControlRecord attribute
+_FROM_CONTROL = (
+    ("u_nominal", "u_nominal"), ("qp_status", "status"), ("qp_iterations", "iterations"), ("qp_slack", "slack"),
+    ("qp_soft_slack", "soft_slack"), ("barrier_active", "active_rows"), ("barrier_min_h", "min_h"),
+    ("qp_solve_time_us", "solve_time_us"), ("head_on_offset", "offset"),
+)  # fmt: skip
 
 
 @dataclass

@@ -9,7 +9,8 @@ import scipy.linalg
 from conftest import PAPER, paper_raw
 from hmas_mj.config.scenario import load_scenario, parse_scenario
 from hmas_mj.control.dynamics import leader_matrices, transition
-from hmas_mj.cyber.comms import PAPER_SCALES, Channel, bump, periodic_bump
+from hmas_mj.cyber.comms import PAPER_SCALES, Channel
+from hmas_mj.cyber.masks.bumps import bump, periodic_bump
 from hmas_mj.sim.runner import Simulation
 
 
@@ -201,10 +202,10 @@ def test_spread_threat_masks_keep_their_size_and_cancel_when_all_open() -> None:
     raw = paper_raw()
     raw["privacy"] = {"scheme": "ipp", "threat_directions": "spread", "scales": [1.0] * 7}
     ch = _channel(raw)
-    assert np.linalg.norm(ch.threat_mu, axis=1) == pytest.approx(np.full(6, np.linalg.norm(ch.mu)))
-    assert np.abs(ch.threat_mu.sum(axis=0)).max() < 1e-12
+    assert np.linalg.norm(ch.masker.threat_mu, axis=1) == pytest.approx(np.full(6, np.linalg.norm(ch.mu)))
+    assert np.abs(ch.masker.threat_mu.sum(axis=0)).max() < 1e-12
     aligned = _channel(paper_raw() | {"privacy": {"scheme": "ipp", "threat_directions": "aligned"}})
-    assert np.allclose(aligned.threat_mu, aligned.mu)
+    assert np.allclose(aligned.masker.threat_mu, aligned.mu)
     # All six open a window at once at 9.5 s (between periodic windows); at 9.9 s each mask is on, and
     # the spread masks sum to zero.
     ch.masks(9.5, np.zeros(6))
@@ -216,7 +217,7 @@ def test_spread_threat_masks_keep_their_size_and_cancel_when_all_open() -> None:
 def test_zero_mean_threat_shape_has_no_integral_and_no_first_moment() -> None:
     """The threat-window shape: int and int (t - t_mid) vanish over the window, |shape| peaks at the bump's
     peak exp(-4 sharpness), it is zero outside, and a window not yet opened (t0 = -inf) gives zero."""
-    from hmas_mj.cyber.comms import bump, zero_mean_bump
+    from hmas_mj.cyber.masks.bumps import bump, zero_mean_bump
 
     t = np.linspace(0.0, 10.0, 200001)
     z = zero_mean_bump(t, 3.0, 7.0, 0.02)
@@ -235,7 +236,7 @@ def test_modal_pads_follow_the_leader_model_between_blends_and_decode_to_c_j_min
     A, _ = leader_matrices(raw["leader"]["omega"])
     phi = transition(A, 0.01)
     t = np.arange(0.0, 40.0, 0.01)
-    S = ch.modal_pad(t)
+    S = ch.masker.pad(t)
     # Inside a segment, before its blend, one step of the pad is one step of the leader's model.
     phase = t % 10.0
     inner = (phase > 0.02) & (phase < 7.98)
@@ -243,12 +244,13 @@ def test_modal_pads_follow_the_leader_model_between_blends_and_decode_to_c_j_min
     assert np.abs(step[inner[1:] & inner[:-1]]).max() < 1e-12
     # ... and it changes pads smoothly: no jump at a segment's end, and a real change across the blend.
     assert np.abs(np.diff(S, axis=0)).max() < 0.05
-    assert np.linalg.norm(S[1000] - phi @ S[999]) < 1e-12 and not np.allclose(ch.pads[1], ch.pads[2])
+    pads = ch.masker.pads
+    assert np.linalg.norm(S[1000] - phi @ S[999]) < 1e-12 and not np.allclose(pads[1], pads[2])
     # The pads have mu's norm per pair in keyed directions; receivers are left (c_j - c_i) S.
     r_p = np.hypot(ch.mu[0], ch.mu[1])
-    np.testing.assert_allclose(np.hypot(ch.pads[:, 0], ch.pads[:, 1]), r_p)
+    np.testing.assert_allclose(np.hypot(ch.masker.pads[:, 0], ch.masker.pads[:, 1]), r_p)
     msg = ch.step(12.34, np.zeros(4), np.zeros((6, 4)), np.full(6, np.inf))
-    expected = (ch.scales[ch.sender] - ch.scales[ch.receiver])[:, None] * ch.modal_pad(np.array([12.34]))
+    expected = (ch.scales[ch.sender] - ch.scales[ch.receiver])[:, None] * ch.masker.pad(np.array([12.34]))
     np.testing.assert_allclose(msg.decoded, expected, atol=1e-12)
 
 

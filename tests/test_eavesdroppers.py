@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from hmas_mj.control.dynamics import leader_matrices, transition
-from hmas_mj.cyber.comms import periodic_bump
 from hmas_mj.cyber.eavesdroppers import (
     ATTACKERS,
     Colluding,
@@ -18,6 +17,7 @@ from hmas_mj.cyber.eavesdroppers import (
     ShapeFit,
     make_attacker,
 )
+from hmas_mj.cyber.masks.bumps import periodic_bump
 
 DT = 0.01
 OMEGA = 0.05  # the paper's leader
@@ -192,5 +192,5 @@ def test_no_eavesdropper_can_reach_a_key_or_the_channel() -> None:
             assert isinstance(o, allowed) or o is a, (a.name, type(o))
             if isinstance(o, np.ndarray):
                 # nothing the channel keeps secret: the scales, the clocks, the threat directions
-                for secret in (sim.channel.scales, sim.channel.tau, sim.channel.threat_mu):
+                for secret in (sim.channel.scales, sim.channel.tau, sim.channel.masker.threat_mu):
                     assert o.shape != secret.shape or not np.array_equal(o, secret)

@@ -81,8 +81,8 @@ def test_the_plugin_runs_through_the_command_line_and_bad_paths_name_the_key(
     assert main(["validate", str(PAPER), "--set", PLUGIN]) == 0  # builds it and takes the first step
     for kind, message in [
         ("nosuchpackage.ctrl:Mine", "controller.kind: cannot import 'nosuchpackage.ctrl'"),
-        ("hmas_mj.control.controller:Nope", "controller.kind: module 'hmas_mj.control.controller' has no 'Nope'"),
-        ("hmas_mj.control.controller:QP_SOLVED", "controller.kind: 'hmas_mj.control.controller:QP_SOLVED' is not a class"),
+        ("hmas_mj.control.qp:Nope", "controller.kind: module 'hmas_mj.control.qp' has no 'Nope'"),
+        ("hmas_mj.control.qp:QP_SOLVED", "controller.kind: 'hmas_mj.control.qp:QP_SOLVED' is not a class"),
     ]:
         assert main(["validate", str(PAPER), "--set", f"controller.kind={kind}"]) == 2
         assert message in capsys.readouterr().err
@@ -134,3 +134,29 @@ def test_the_plugin_eavesdropper_runs_through_scenario_keys_beside_the_built_in_
     bad = 'privacy.attackers=["naive", "examples.aligned_mean:Nope"]'
     assert main(["validate", str(table1), "--set", bad]) == 2  # refused before the run, not after it
     assert "privacy.attackers: module 'examples.aligned_mean' has no 'Nope'" in capsys.readouterr().err
+
+
+SCHEME = "examples.keyed_offset:KeyedOffset"
+
+
+def test_the_plugin_mask_scheme_masks_the_wire_and_decodes_exactly() -> None:
+    """Oracle: a mask every receiver subtracts exactly leaves the observer as without masks (to rounding),
+    while what crosses the wire is off by the keyed offset (mu's norm per pair)."""
+    short = ["run.duration=2", "run.eval_window=[0.0,2.0]", "output.rrd=false", "privacy.eavesdrop=ugv4"]
+    plain = hmas_mj.Simulation(hmas_mj.load_scenario(PAPER, [*short, "privacy.scheme=none"])).run()
+    sim = hmas_mj.Simulation(hmas_mj.load_scenario(PAPER, [*short, f"privacy.scheme={SCHEME}"]))
+    masked = sim.run()
+    a, b = plain.trajectory.arrays(), masked.trajectory.arrays()
+    np.testing.assert_allclose(b["estimates"], a["estimates"], atol=1e-9)
+    gap = b["eavesdrop_message"] - b["eavesdrop_private"]
+    d = sim.channel.masker.offset[0]
+    np.testing.assert_allclose(gap, np.broadcast_to(d, gap.shape), atol=1e-9)
+    mu = sim.channel.mu
+    assert np.hypot(d[0], d[1]) == pytest.approx(np.hypot(mu[0], mu[1]))
+    assert np.hypot(d[2], d[3]) == pytest.approx(np.hypot(mu[2], mu[3]))
+
+
+def test_a_plugin_scheme_without_the_protocol_is_refused_naming_the_key() -> None:
+    bad = "hmas_mj.cyber.comms:Eavesdropper"  # a class, but not a mask scheme
+    with pytest.raises(ScenarioError, match=f"privacy.scheme: {bad} has no masks"):
+        hmas_mj.Simulation(hmas_mj.load_scenario(PAPER, [f"privacy.scheme={bad}"]))

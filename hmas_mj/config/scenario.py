@@ -656,7 +656,7 @@ _COMMS = {
     "hold": _Field(_one_of(("model", "zero_order")), "model"),
 }
 _PRIVACY = {
-    "scheme": _Field(_one_of(PRIVACY_SCHEMES), "none"),
+    "scheme": _Field(_builtin_or_import(PRIVACY_SCHEMES), "none"),
     "amplitude": _Field(_vector(2, _nonneg), (0.87, 0.06)),
     "sharpness": _Field(_positive, 0.02),
     "period": _Field(_positive, 10.0),

@@ -38,7 +38,7 @@ import scipy.linalg
 from hmas_mj.config.plugins import is_import_path, load_plugin
 from hmas_mj.config.scenario import ATTACKERS, LEADER, Scenario
 from hmas_mj.control.dynamics import leader_matrices
-from hmas_mj.cyber.comms import bump, zero_mean_bump
+from hmas_mj.cyber.masks.bumps import bump, zero_mean_bump
 from hmas_mj.errors import ScenarioError
 
 

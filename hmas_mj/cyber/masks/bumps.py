@@ -1,0 +1,76 @@
+"""The smooth bumps the mask schemes are built from: the bump (6) with the sharpness of errata 19,
+b(t) = exp(r / ((T0 - t)(T1 - t))) on (T0, T1), zero elsewhere, r = ``sharpness`` * L^2 for a window of
+length L (peak exp(-4 sharpness)); its zero-mean variant; the periodic bump; a C-infinity step."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+
+def bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.ndarray:
+    """The smooth bump (6) of peak exp(-4 sharpness): exp(r / ((t0 - t)(t1 - t))), r = sharpness L^2.
+
+    Every argument broadcasts; zero outside (t0, t1) (and wherever t1 <= t0).
+    """
+    t, t0, t1 = np.broadcast_arrays(np.asarray(t, float), np.asarray(t0, float), np.asarray(t1, float))
+    out = np.zeros(t.shape)
+    inside = (t > t0) & (t < t1)
+    if inside.any():
+        L = t1[inside] - t0[inside]
+        out[inside] = np.exp(sharpness * L * L / ((t0[inside] - t[inside]) * (t1[inside] - t[inside])))
+    return out
+
+
+def zero_mean_bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.ndarray:
+    """The bump (6) reshaped so that its integral and its first moment over the window vanish.
+
+    b(t) (1 - c x^2), x = (t - t_mid) / L, with c = int b / int b x^2 over the window, scaled so that its
+    largest magnitude equals the bump's peak exp(-4 sharpness) (|delta| <= |mu| still holds). It is as smooth
+    as (6) and vanishes with every derivative at both ends. A pulse w(t) drives the observer's slow modes
+    mostly through int w and int (t - t_mid) w; with both zero, a window that nobody decodes leaves the
+    estimates almost where it found them (the remedy for the bias of threat windows, docs/cyber_layer.md).
+    """
+    c, scale = zero_mean_constants(sharpness)
+    t, t0, t1 = np.broadcast_arrays(np.asarray(t, float), np.asarray(t0, float), np.asarray(t1, float))
+    b = bump(t, t0, t1, sharpness)
+    with np.errstate(invalid="ignore"):  # windows not open yet have t0 = -inf
+        x = np.where(b > 0, (t - 0.5 * (t0 + t1)) / np.where(b > 0, t1 - t0, 1.0), 0.0)
+    return b * (1.0 - c * x * x) * scale
+
+
+@functools.cache
+def zero_mean_constants(sharpness: float) -> tuple[float, float]:
+    """(c, scale) of :func:`zero_mean_bump` for one sharpness, by quadrature on the unit window."""
+    x = np.linspace(-0.5, 0.5, 20001)[1:-1]
+    b = np.exp(sharpness / (x * x - 0.25))  # the bump (6) on a window of length 1, centred
+    c = float(np.trapezoid(b, x) / np.trapezoid(b * x * x, x))
+    return c, float(np.exp(-4 * sharpness) / np.abs(b * (1 - c * x * x)).max())
+
+
+# A bump whose peak is below this fraction of its amplitude masks nothing (and its quadrature underflows).
+MIN_PEAK = 1e-12
+
+
+def smooth_step(x: np.ndarray) -> np.ndarray:
+    """A C-infinity step from 0 at x <= 0 to 1 at x >= 1 (f(x) / (f(x) + f(1 - x)), f(x) = exp(-1/x))."""
+    x = np.clip(np.asarray(x, float), 0.0, 1.0)
+    with np.errstate(divide="ignore"):
+        f = np.where(x > 0, np.exp(-1.0 / np.where(x > 0, x, 1.0)), 0.0)
+        g = np.where(x < 1, np.exp(-1.0 / np.where(x < 1, 1.0 - x, 1.0)), 0.0)
+    return f / (f + g)
+
+
+def periodic_bump(t_local: np.ndarray, period: float, window: float, sharpness: float) -> np.ndarray:
+    """b_P: the bump over the periodic windows (mP, mP + window), m = 0, 1, ..., at local times t."""
+    t_local = np.asarray(t_local, float)
+    start = np.floor(t_local / period) * period
+    return bump(t_local, start, start + window, sharpness)
+
+
+def in_periodic_window(t_local: np.ndarray, period: float, window: float) -> np.ndarray:
+    """True where the local time t is inside a periodic window (mP, mP + window)."""
+    phase = np.asarray(t_local, float) % period
+    return (phase > 0) & (phase < window)
+

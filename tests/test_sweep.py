@@ -21,6 +21,7 @@ from hmas_mj.analysis.metrics import compute_metrics
 from hmas_mj.config.scenario import load_scenario
 from hmas_mj.errors import ScenarioError
 from hmas_mj.experiments import sweep
+from hmas_mj.experiments.sweep import plot as sweep_plot
 from hmas_mj.sim.runner import Simulation
 
 SCEN = ROOT / "scenarios" / "privacy_agent4.toml"
@@ -422,13 +423,13 @@ def test_plot_handles_linked_and_categorical_keys() -> None:
             [("0", "0", "p"), ("0.1", "0.5", "p"), ("0", "0", "q"), ("0.1", "0.5", "q")]
         )
     ]
-    png = sweep._plot(summary, ["a.x", "a.y", "s.k"], ["m"], "test")
+    png = sweep_plot._plot(summary, ["a.x", "a.y", "s.k"], ["m"], "test")
     assert png[:4] == b"\x89PNG"
     categorical = [
         {"privacy.scheme": s, "m.mean": 1.0, "m.std": 0.1, "m.min": 0.9, "m.max": 1.1} for s in "ab"
     ]
-    assert sweep._plot(categorical, ["privacy.scheme"], ["m"], "test")[:4] == b"\x89PNG"
-    assert sweep._plot([], [], [], "empty")[:4] == b"\x89PNG"
+    assert sweep_plot._plot(categorical, ["privacy.scheme"], ["m"], "test")[:4] == b"\x89PNG"
+    assert sweep_plot._plot([], [], [], "empty")[:4] == b"\x89PNG"
 
 
 def test_the_hmas_mj_command_runs_a_sweep(tmp_path: Path) -> None:

@@ -10,7 +10,7 @@ import pytest
 
 from hmas_mj.cli.main import main
 from hmas_mj.experiments import reproduce
-from hmas_mj.experiments.studies import PAPER_TABLES
+from hmas_mj.experiments.reproduce import PAPER_TABLES
 
 QUICK = ["--set", "run.duration=6", "--set", "run.eval_window=[2.0,6.0]"]
 

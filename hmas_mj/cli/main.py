@@ -259,16 +259,10 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
-class _IncompleteRunsError(Exception):
-    """Some runs of a reproduce sweep failed (a rerun redoes only those)."""
-
-
 def _reproduce(args: argparse.Namespace) -> int:
-    import time
-
     from hmas_mj.analysis.rundir import write_text
     from hmas_mj.config.scenario import load_scenario
-    from hmas_mj.experiments import reproduce, studies
+    from hmas_mj.experiments import reproduce
 
     tables = sorted(set(args.tables or reproduce.TABLES))
     if "2" in tables and args.seeds < 2:
@@ -281,32 +275,10 @@ def _reproduce(args: argparse.Namespace) -> int:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 2
 
-    from hmas_mj.experiments import sweep
-
-    def run(path: Path, points: list[dict[str, str]], seeds: list[int], label: str) -> list[dict]:
-        t0 = time.perf_counter()
-        res = sweep.run_sweep(
-            path, points, seeds, args.out / "runs" / label, base=args.overrides, workers=args.workers,
-            progress=studies.progress_printer(label),
-        )  # fmt: skip
-        print(
-            f"{label}: {len(res.runs)} runs ({res.n_skipped} already done) "
-            f"in {time.perf_counter() - t0:.1f} s",
-            file=sys.stderr,
-        )
-        if res.interrupted:
-            raise KeyboardInterrupt
-        bad = [r for r in res.runs if r.status != "ok"]
-        if bad:
-            raise _IncompleteRunsError(
-                f"{len(bad)} run(s) of {label} did not complete (first: {bad[0].path}: {bad[0].error}); "
-                f"rerun the same command to redo only those"
-            )
-        return [r.metrics for r in res.runs]
-
+    run = reproduce.sweep_runner(args.out / "runs", args.overrides, args.workers)
     try:
         rows = reproduce.reproduce(tables, run, SCENARIOS_DIR, args.seeds)
-    except _IncompleteRunsError as e:
+    except reproduce.IncompleteRunsError as e:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 1
     except HmasError as e:  # bad input found while planning (nothing was run)
@@ -441,11 +413,12 @@ def viewer_command(path: Path, web: bool = False, port: int = 9090) -> list[str]
 
 def _study(args: argparse.Namespace) -> int:
     from hmas_mj.config.scenario import load_scenario
-    from hmas_mj.experiments import studies
+    from hmas_mj.experiments import reproduce
+    from hmas_mj.sim.runner import Simulation
 
-    try:
-        load_scenario(args.scenario, list(args.overrides))  # fail fast, before starting workers
-    except ScenarioError as e:
+    try:  # fail fast, before starting workers: the file, the overrides, and what building the run imports
+        Simulation(load_scenario(args.scenario, list(args.overrides)))
+    except HmasError as e:
         print(f"hmas-mj: error: {e}", file=sys.stderr)
         return 2
     if args.seeds < 2 and args.name == "table2":
@@ -454,17 +427,16 @@ def _study(args: argparse.Namespace) -> int:
     if args.keys < 1 and args.name == "privacy":
         print("hmas-mj: error: --keys: need at least 1 key", file=sys.stderr)
         return 2
-    fn = studies.STUDIES[args.name]
-    kwargs = {"seeds": args.seeds} if args.name == "table2" else {}
-    if args.name == "privacy":
-        kwargs = {"keys": args.keys}
-    table = fn(
-        str(args.scenario),
-        workers=args.workers,
-        progress=studies.progress_printer(args.name),
-        base=tuple(args.overrides),
-        **kwargs,
-    )
+    try:
+        table = reproduce.study(
+            args.name, args.scenario, args.seeds, args.keys, tuple(args.overrides), args.workers
+        )
+    except reproduce.IncompleteRunsError as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("hmas-mj: interrupted", file=sys.stderr)
+        return 130
     print(table)
     if args.out is not None:
         from hmas_mj.analysis.rundir import write_text

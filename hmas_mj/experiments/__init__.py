@@ -1,2 +1,3 @@
 """Many runs: sweeps and campaigns (``sweep``, ``campaign``, ``workers``), the paper's tables
-(``reproduce``, ``studies``), benchmarks (``bench``, ``cvxpy_qp``) and scenario generation (``generate``)."""
+(``reproduce``, also behind ``hmas-mj study``), benchmarks (``bench``, ``cvxpy_qp``) and scenario
+generation (``generate``)."""

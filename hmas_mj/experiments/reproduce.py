@@ -20,7 +20,11 @@ from __future__ import annotations
 
 import csv
 import io
+import json
+import os
 import re
+import sys
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -28,7 +32,11 @@ from typing import Any
 
 import numpy as np
 
-from hmas_mj.experiments.studies import LOSS_LEVELS, PAPER_TABLES
+PAPER_TABLES = json.loads((Path(__file__).resolve().parent / "paper_tables.json").read_text())
+# Table II's loss levels (leader -> follower, follower -> follower).
+LOSS_LEVELS = {
+    name: tuple(v["loss"]) for name, v in PAPER_TABLES["table_II_packet_loss"].items() if name != "note"
+}
 
 TABLES = ("1", "2", "3")
 TITLES = {
@@ -90,10 +98,11 @@ def _attacker_rows(block: Sequence[dict[str, Any]], item: str, agent: str) -> li
     return rows
 
 
-def table_i(scenarios: Path, run: Runner) -> list[Row]:
+def table_i(path: Path, run: Runner) -> list[Row]:
+    """Table I's rows from the privacy scenario ``path`` (the shipped privacy_agent4.toml)."""
     from hmas_mj.cyber.comms import PAPER_SCALES
 
-    (m,) = run(scenarios / "privacy_agent4.toml", [{}], [0], "table1")
+    (m,) = run(path, [{}], [0], "table1")
     p = m["privacy"]["against_private"]
     paper = PAPER_TABLES["table_I_privacy_agent4"]
     item = f"ipp, paper preset (calibrated), {m['eval_window'][0]:g}-{m['eval_window'][1]:g} s"
@@ -116,7 +125,7 @@ def table_i(scenarios: Path, run: Runner) -> list[Row]:
              "privacy.scale_spread": KEYED_SPREAD}
             for k in range(KEYED_KEYS)
         ]  # fmt: skip
-        block = run(scenarios / "privacy_agent4.toml", points, [0], f"table1_{scheme}_keyed")
+        block = run(path, points, [0], f"table1_{scheme}_keyed")
         label = f"{scheme}, keyed (spread {KEYED_SPREAD}, {KEYED_KEYS} keys): ugv4 against its weakest receiver"
         rows += _attacker_rows(block, label, "ugv4")
         mean, std = _stats([b["observer_rmse"] for b in block])
@@ -124,14 +133,14 @@ def table_i(scenarios: Path, run: Runner) -> list[Row]:
     return rows
 
 
-def table_ii(scenarios: Path, run: Runner, seeds: int = 10) -> list[Row]:
+def table_ii(path: Path, run: Runner, seeds: int = 10) -> list[Row]:
+    """Table II's rows: the privacy scenario ``path`` at the paper's loss levels, ``seeds`` seeds each."""
     points = [
         {"comms.loss_leader": f"{ll}", "comms.loss_follower": f"{lf}"} for ll, lf in LOSS_LEVELS.values()
     ]
-    metrics = run(scenarios / "privacy_agent4.toml", points, list(range(seeds)), "table2")
+    metrics = run(path, points, list(range(seeds)), "table2")
     # The same levels with the masks off: what packet loss does by itself.
-    bare = run(scenarios / "privacy_agent4.toml", [{**pt, "privacy.scheme": "none"} for pt in points],
-               list(range(seeds)), "table2_none")  # fmt: skip
+    bare = run(path, [{**pt, "privacy.scheme": "none"} for pt in points], list(range(seeds)), "table2_none")
     paper = PAPER_TABLES["table_II_packet_loss"]
     rows = []
     for i, (name, (ll, lf)) in enumerate(LOSS_LEVELS.items()):
@@ -188,9 +197,9 @@ def reproduce(tables: Sequence[str], run: Runner, scenarios: Path, seeds: int = 
     for t in TABLES:
         if t in tables:
             if t == "1":
-                rows += table_i(scenarios, run)
+                rows += table_i(scenarios / "privacy_agent4.toml", run)
             elif t == "2":
-                rows += table_ii(scenarios, run, seeds)
+                rows += table_ii(scenarios / "privacy_agent4.toml", run, seeds)
             else:
                 rows += table_iii(scenarios, run)
     return rows
@@ -262,3 +271,215 @@ def update_readme(readme: Path, rows: Sequence[Row]) -> list[str]:
 
     write_text(readme, text)
     return done
+
+
+# ---- runners -------------------------------------------------------------------------------------------
+
+
+class IncompleteRunsError(RuntimeError):
+    """Some runs of a table did not complete (they are kept; rerunning the command redoes only them)."""
+
+
+def progress_printer(label: str) -> Callable[[int, int], None]:
+    def show(done: int, total: int) -> None:
+        print(f"{label}: {done}/{total} runs", file=sys.stderr, flush=True)
+
+    return show
+
+
+def sweep_runner(runs_dir: Path, base: Sequence[str] = (), workers: int | None = None) -> Runner:
+    """A :data:`Runner` that runs each block as a resumable sweep into ``runs_dir/LABEL`` (the one pool and
+    the one on-disk layout of :mod:`hmas_mj.experiments.sweep`), ``base`` overrides applied to every run.
+
+    Raises (from the runner): KeyboardInterrupt when interrupted, :class:`IncompleteRunsError` when a run
+    failed.
+    """
+    from hmas_mj.experiments import sweep
+
+    def run(path: Path, points: list[dict[str, str]], seeds: list[int], label: str) -> list[dict[str, Any]]:
+        t0 = time.perf_counter()
+        res = sweep.run_sweep(
+            path, points, seeds, runs_dir / label, base=base, workers=workers,
+            progress=progress_printer(label),
+        )  # fmt: skip
+        print(
+            f"{label}: {len(res.runs)} runs ({res.n_skipped} already done) "
+            f"in {time.perf_counter() - t0:.1f} s",
+            file=sys.stderr,
+        )
+        if res.interrupted:
+            raise KeyboardInterrupt
+        bad = [r for r in res.runs if r.status != "ok"]
+        if bad:
+            raise IncompleteRunsError(
+                f"{len(bad)} run(s) of {label} did not complete (first: {bad[0].path}: {bad[0].error}); "
+                f"rerun the same command to redo only those"
+            )
+        return [r.metrics for r in res.runs]
+
+    return run
+
+
+def run_point(job: tuple[str, tuple[str, ...]]) -> dict[str, Any]:
+    """Run one scenario with overrides in this process and return its metrics (what a worker runs)."""
+    from hmas_mj.analysis.metrics import compute_metrics
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.sim.runner import Simulation
+
+    path, overrides = job
+    result = Simulation(load_scenario(path, list(overrides))).run()
+    if not result.completed:
+        raise IncompleteRunsError(f"{path} {' '.join(overrides)}: run did not complete: {result.error}")
+    return compute_metrics(result)
+
+
+def run_many(
+    jobs: Sequence[tuple[str, tuple[str, ...]]],
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Metrics of every (scenario, overrides) job, in order, nothing written: ``workers`` processes of
+    :class:`hmas_mj.experiments.workers.WorkerPool` (the sweeps' pool; default the core count)."""
+    from hmas_mj.experiments.workers import Outcome, WorkerPool
+
+    workers = min(workers or os.cpu_count() or 1, max(1, len(jobs)))
+    results: list[Any] = [None] * len(jobs)
+    done = 0
+
+    def take(k: int, outcome: Outcome) -> None:
+        nonlocal done
+        if outcome.kind != "answer":
+            raise IncompleteRunsError(f"{jobs[k][0]} {' '.join(jobs[k][1])}: {outcome.error or outcome.kind}")
+        results[k] = outcome.value
+        done += 1
+        if progress:
+            progress(done, len(jobs))
+
+    if workers == 1:
+        for k, job in enumerate(jobs):
+            take(k, Outcome("answer", run_point(job)))
+    elif WorkerPool(run_point, workers, limit=lambda k: None).run([(j,) for j in jobs], take):
+        raise KeyboardInterrupt
+    return results
+
+
+def memory_runner(base: Sequence[str] = (), workers: int | None = None) -> Runner:
+    """A :data:`Runner` that runs every (point, seed) of a block in memory (:func:`run_many`)."""
+
+    def run(path: Path, points: list[dict[str, str]], seeds: list[int], label: str) -> list[dict[str, Any]]:
+        jobs = [
+            (str(path), (*base, *(f"{k}={v}" for k, v in point.items()), f"run.seed={s}"))
+            for point in points
+            for s in seeds
+        ]
+        return run_many(jobs, workers, progress_printer(label))
+
+    return run
+
+
+# ---- studies beyond the paper's tables (``hmas-mj study schemes | privacy``) -------------------------------
+
+SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise")
+
+# The scheme x eavesdropper comparison: (label, overrides, keyed). Keyed rows run once per key.
+PRIVACY_ROWS = (
+    ("none", {"privacy.scheme": "none"}, False),
+    ("ipp, paper preset (calibrated)", {"privacy.scheme": "ipp", "privacy.preset": "paper"}, False),
+    ("ipp, keyed", {"privacy.scheme": "ipp", "privacy.preset": "keyed"}, True),
+    ("periodic, keyed", {"privacy.scheme": "periodic", "privacy.preset": "keyed"}, True),
+    ("vanishing, keyed", {"privacy.scheme": "vanishing", "privacy.preset": "keyed"}, True),
+    ("permanent, keyed", {"privacy.scheme": "permanent", "privacy.preset": "keyed"}, True),
+    ("noise, keyed", {"privacy.scheme": "noise", "privacy.preset": "keyed"}, True),
+    ("modal, keyed (ours)", {"privacy.scheme": "modal", "privacy.preset": "keyed"}, True),
+)
+
+
+def schemes_table(path: Path, run: Runner) -> str:
+    """The six privacy schemes on one scenario: attacker and neighbour errors, gain, accuracy (Markdown)."""
+    rows = run(path, [{"privacy.scheme": s} for s in SCHEMES], [0], "schemes")
+    lines = [
+        f"Privacy schemes on {Path(path).name} (window {rows[0]['eval_window']} s; errors against the "
+        f"private value sent, and against the true leader state)",
+        "",
+        "| scheme | attacker RMSE [m] | neighbour RMSE [m] | gain | attacker RMSE vs leader [m] | "
+        "neighbour RMSE vs leader [m] | observation RMSE [m] | formation RMSE [m] |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for s, m in zip(SCHEMES, rows, strict=True):
+        p, q = m["privacy"]["against_private"], m["privacy"]["against_leader"]
+        gain = "n/a" if p["privacy_gain"] is None else f"{p['privacy_gain']:.2f}"
+        lines.append(
+            f"| {s} | {p['attacker_rmse']:.4f} | {p['neighbour_rmse']:.4f} | {gain} "
+            f"| {q['attacker_rmse']:.4f} | {q['neighbour_rmse']:.4f} | {m['observer_rmse']:.4f} "
+            f"| {m['formation_rmse']:.4f} |"
+        )
+    return "\n".join(lines)
+
+
+def _mean_std(values: Sequence[float | None], digits: int = 2) -> str:
+    """mean +- std over keys of the finite values ('n/a' where nothing is measured)."""
+    vals = [v for v in values if v is not None and np.isfinite(v)]
+    if not vals:
+        return "n/a"
+    mean, std = _stats(vals)
+    return f"{mean:.{digits}f} +- {std:.{digits}f}" if std is not None else f"{mean:.{digits}f}"
+
+
+def privacy_table(path: Path, keys: int = 20, base: Sequence[str] = (), workers: int | None = None) -> str:
+    """Every mask scheme against every eavesdropper, every agent tapped in turn (docs/privacy.md).
+
+    Each keyed row runs ``keys`` keys (``privacy.key`` = ``run.seed`` = 0..keys-1); a cell is the mean +- std
+    over keys of the smallest privacy gain over the tapped agents and their receivers. Returns Markdown.
+    """
+    from hmas_mj.config.scenario import ATTACKERS
+
+    # Key k runs with run.seed = k (a sweep crosses points with seeds: these jobs go to the pool as they are)
+    jobs, where = [], []
+    for label, over, keyed in PRIVACY_ROWS:
+        for k in range(keys if keyed else 1):
+            point = {"privacy.tapped": '["all"]', **over, "privacy.key": str(k), "run.seed": str(k)}
+            jobs.append((str(path), (*base, *(f"{a}={v}" for a, v in point.items()))))
+            where.append(label)
+    rows = run_many(jobs, workers, progress_printer("privacy"))
+    blocks = {lab: [m for m, w in zip(rows, where, strict=True) if w == lab] for lab, _, _ in PRIVACY_ROWS}
+    head = rows[0]
+    lines = [
+        f"Privacy gain (smallest over every tapped agent and its receivers; mean +- std over {keys} keys for "
+        f"keyed rows) on {Path(path).name}, window {head['eval_window']} s",
+        "",
+        "| scheme | runs | " + " | ".join(ATTACKERS) + " | worst key, any attacker | attacker RMSE, best "
+        "attacker [m] | observation RMSE [m] | formation RMSE [m] | threat windows [steps] |",
+        "| --- | ---: | " + " | ".join("---:" for _ in ATTACKERS) + " | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for label, block in blocks.items():
+        att = [m["privacy"]["eavesdroppers"]["attackers"] for m in block]
+        cells = [_mean_std([a[name]["min_privacy_gain"] for a in att]) for name in ATTACKERS]
+        # the weakest key against its strongest attacker
+        key_mins = [min(g) for a in att if (g := [a[n]["min_privacy_gain"] for n in ATTACKERS
+                                                  if a[n]["min_privacy_gain"] is not None])]  # fmt: skip
+        worst = _mean_std([min(key_mins)]) if key_mins else "n/a"
+        best = _mean_std([min(a[n]["min_attacker_rmse"] for n in ATTACKERS) for a in att], 3)
+        obs = _mean_std([m["observer_rmse"] for m in block], 3)
+        form = _mean_std([m["formation_rmse"] for m in block], 3)
+        threat = _mean_std([m["comms"].get("threat_window_steps", 0) for m in block], 0)
+        tail = f" | {worst} | {best} | {obs} | {form} | {threat} |"
+        lines.append(f"| {label} | {len(block)} | " + " | ".join(cells) + tail)
+    return "\n".join(lines)
+
+
+def study(
+    name: str, path: Path, seeds: int = 10, keys: int = 20, base: Sequence[str] = (),
+    workers: int | None = None,
+) -> str:  # fmt: skip
+    """``hmas-mj study NAME``: one table on one scenario file, run in memory, as Markdown (Tables I and II
+    are :func:`table_i` and :func:`table_ii`, the rows ``hmas-mj reproduce`` writes)."""
+    run = memory_runner(base, workers)
+    if name == "table1":
+        return markdown(table_i(path, run), "1")
+    if name == "table2":
+        return markdown(table_ii(path, run, seeds), "2")
+    if name == "schemes":
+        return schemes_table(path, run)
+    if name == "privacy":
+        return privacy_table(path, keys, base, workers)
+    raise ValueError(f"study: unknown {name!r}; choose from table1, table2, schemes, privacy")

@@ -86,6 +86,10 @@ class Controller(Protocol):
     platform's units (a UAV's normalised torques, a UGV's point acceleration [m/s^2]; the platforms clip
     them to their limits) and a :class:`ControlRecord` (:meth:`ControlRecord.start` gives one for a
     controller without a QP).
+
+    Two members are optional: ``wheel_rows = True`` asks the run loop for the diff-drive UGVs' drive rows
+    in :attr:`Sensing.drive_rows`, and ``stats()`` returns counters (``{name: int}``) that the run's
+    metrics report (the QP controller's ``psi_checks``, ``psi_negative``, ``barrier_rows_dropped``).
     """
 
     def compute(

@@ -27,6 +27,7 @@ import numpy as np
 
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.dynamics import leader_matrices, transition
+from hmas_mj.cyber.comms import Messages
 
 
 class TrueLeaderObserver:
@@ -35,9 +36,12 @@ class TrueLeaderObserver:
     def __init__(self, n_agents: int):
         self.n_agents = n_agents
 
-    def update(self, eta: np.ndarray) -> np.ndarray:
-        """(N, 4) estimates given the true leader state eta (4,)."""
-        return np.broadcast_to(eta, (self.n_agents, eta.shape[0])).copy()
+    communicates = False  # needs no messages: the run loop skips the channel
+
+    def update(self, eta: np.ndarray, messages: Messages | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 4) estimates given the true leader state eta (4,), and eps = 0 (they obey A^eta exactly)."""
+        est = np.broadcast_to(eta, (self.n_agents, eta.shape[0])).copy()
+        return est, np.zeros_like(est)
 
 
 class DistributedObserver:
@@ -89,14 +93,17 @@ class DistributedObserver:
         eps = -self.k * (self.degree[:, None] * self.eta_hat - total)
         return total, eps
 
-    def update(self, held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    communicates = True
+
+    def update(self, eta: np.ndarray, messages: Messages) -> tuple[np.ndarray, np.ndarray]:
         """This step's estimates (N, 4) and eps (N, 4); then advance the estimates one step.
 
         Args:
-            held: (E, 4) the message each edge's receiver holds this step.
+            eta: the true leader state (unused: the agents know only what the messages say).
+            messages: this step's, ``messages.decoded`` (E, 4) the message each edge's receiver holds.
         """
         current = self.eta_hat.copy()
-        total, eps = self.correction(held)
+        total, eps = self.correction(messages.decoded)
         mean = total / self.degree[:, None]
         self.eta_hat = (mean + self.decay * (current - mean)) @ self.E.T
         return current, eps

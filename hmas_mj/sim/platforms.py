@@ -35,6 +35,10 @@ class PlatformGroup:
     kind: str = ""  # "uav" or "ugv"
     drive: str = ""  # "torque", "diff" or "holonomic" (hmas_mj.control.platform.PlatformSpec)
     state_dim: int = 0  # the linear model's state size
+    # Physics substeps in which the inner loop cut a wheel's torque (traction control) or scaled a vehicle's
+    # torques to the motors' limits; only the diff-drive UGVs have such a loop.
+    traction_substeps: int = 0
+    saturated_substeps: int = 0
 
     def __init_subclass__(cls, kind: str = "", drive: str = "", state_dim: int = 0, **kw: Any) -> None:
         super().__init_subclass__(**kw)

@@ -21,7 +21,7 @@ from hmas_mj.control.dynamics import formation_initial_state, formation_matrices
 from hmas_mj.control.platform import Plant
 from hmas_mj.cyber.comms import Channel, draw_clocks, tap
 from hmas_mj.cyber.eavesdroppers import check_attackers
-from hmas_mj.cyber.observer import DistributedObserver, make_observer
+from hmas_mj.cyber.observer import make_observer
 from hmas_mj.errors import NonFiniteError, Terminated
 from hmas_mj.sim.envelope import assess
 from hmas_mj.sim.obstacles import obstacle_derivatives
@@ -87,7 +87,7 @@ class Simulation(PhasedLoop):
             len(scenario.obstacles),
             self.channel.sender.size,
             self.model.nq,
-            wire=bool(scenario.privacy.tapped) and isinstance(self.observer, DistributedObserver),
+            wire=bool(scenario.privacy.tapped) and self.observer.communicates,
         )
         self.k = 0
         self._init_phases()
@@ -106,15 +106,11 @@ class Simulation(PhasedLoop):
         snap.obstacle_velocities = self._obstacles[:, 1]
 
     def _comms(self, snap: StepSnapshot) -> None:
-        if isinstance(self.observer, DistributedObserver):
+        if self.observer.communicates:
             snap.messages = self.channel.step(snap.t, self.eta, self.observer.eta_hat, self._min_h)
 
     def _observe(self, snap: StepSnapshot) -> None:
-        if snap.messages is None:  # the true-leader observer: exact, so it obeys A^eta (eps = 0)
-            snap.estimates = self.observer.update(self.eta)
-            snap.eps = np.zeros_like(snap.estimates)
-        else:
-            snap.estimates, snap.eps = self.observer.update(snap.messages.decoded)
+        snap.estimates, snap.eps = self.observer.update(self.eta, snap.messages)
 
     def _control(self, snap: StepSnapshot) -> None:
         zeta_hat = np.hstack([snap.estimates, self.f])
@@ -175,8 +171,8 @@ class Simulation(PhasedLoop):
 
     def _extra(self) -> dict[str, Any]:
         return {
-            "ugv_torque_saturated_substeps": sum(getattr(g, "saturated_substeps", 0) for g in self.groups),
-            "ugv_traction_control_substeps": sum(getattr(g, "traction_substeps", 0) for g in self.groups),
+            "ugv_torque_saturated_substeps": sum(g.saturated_substeps for g in self.groups),
+            "ugv_traction_control_substeps": sum(g.traction_substeps for g in self.groups),
             "effective_input_limits": self.effective_input_limits(),
             "psi_checks": 0,
             "psi_negative": 0,

@@ -25,6 +25,15 @@ def _rms(x: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(x**2))) if x.size else None
 
 
+def safety_radius(safe_distances: np.ndarray, extents: np.ndarray) -> np.ndarray:
+    """(N,) the safety disc drawn around each agent [m]: D/2, D its smallest safe distance to a same-layer
+    agent (two discs overlap exactly when a pair is closer than D), or its extent if it has no such pair.
+    ``safe_distances`` (N, N) may mark pairs that never meet with inf or NaN."""
+    D = np.where(np.isnan(safe_distances), np.inf, safe_distances)
+    d = D.min(axis=1) if D.size else np.zeros(0)
+    return np.where(np.isfinite(d), 0.5 * d, extents)
+
+
 def _pair_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(T, n, m) planar distances between the (T, n, 2) and (T, m, 2) point sets."""
     return np.linalg.norm(a[:, :, None, :] - b[:, None, :, :], axis=-1)

@@ -34,6 +34,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from hmas_mj.analysis.metrics import safety_radius
 from hmas_mj.analysis.rundir import atomic_path
 
 _AGENT_COLOURS = {"uav": (60, 140, 230), "ugv": (230, 120, 40)}
@@ -77,13 +78,6 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def _safety_radius(arrays: dict[str, np.ndarray]) -> np.ndarray:
-    """(N,) D/2 with D each agent's smallest safe distance to a same-layer agent (its extent if none)."""
-    D = np.where(np.isnan(arrays["safe_distances"]), np.inf, arrays["safe_distances"])
-    d = D.min(axis=1) if D.size else np.zeros(0)
-    return np.where(np.isfinite(d), 0.5 * d, arrays["agent_extents"])
-
-
 def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> None:
     """Write the run's recording to ``path`` (through a temporary name, then renamed)."""
     with atomic_path(path) as tmp:
@@ -94,7 +88,7 @@ def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> Non
         half = 80.0  # the arena floor's half-size [m] (models/arena.xml)
         corners = [[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0], [-half, -half, 0]]
         rec.log("world/arena", rr.LineStrips3D([corners], colors=[(120, 120, 120)]), static=True)
-        safety = _safety_radius(arrays)
+        safety = safety_radius(arrays["safe_distances"], arrays["agent_extents"])
         for i, kind in enumerate(str(k) for k in arrays["agent_kinds"]):
             _log_agent(rec, arrays, t, i, names[i], _AGENT_COLOURS.get(kind, (200, 200, 200)), safety[i])
         _log_world(rec, arrays, t)

@@ -29,6 +29,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from hmas_mj.analysis.metrics import safety_radius
 from hmas_mj.analysis.rundir import atomic_path, load_run
 from hmas_mj.config.scenario import CAMERAS, Scenario
 from hmas_mj.errors import HmasError
@@ -81,9 +82,7 @@ class _Overlay:
         self.arrays = arrays
         self.kinds = [str(k) for k in arrays["agent_kinds"]]
         self.rgba = np.array([_AGENT_RGBA.get(k, (0.8, 0.8, 0.8, 1.0)) for k in self.kinds], np.float32)
-        with np.errstate(all="ignore"):
-            d = np.nanmin(np.where(np.isnan(scene.safe_distances), np.inf, scene.safe_distances), axis=1)
-        self.disc_radius = np.where(np.isfinite(d), 0.5 * d, scene.agent_extents)
+        self.disc_radius = safety_radius(scene.safe_distances, scene.agent_extents)
         h0 = sc.privacy.threat_threshold
         d_obs = scene.obstacle_safe_distances
         if d_obs.size and np.isfinite(d_obs).any():

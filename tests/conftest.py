@@ -66,19 +66,10 @@ def paper_path() -> Path:
 
 
 def assemble(
-    w1: float,
-    w2: float,
-    u_ref: np.ndarray,
-    clf_a: np.ndarray,
-    clf_b: np.ndarray,
-    row_agent: np.ndarray,
-    row_a: np.ndarray,
-    row_b: np.ndarray,
-    tilt_a: np.ndarray,
-    tilt_b: np.ndarray,
-    is_uav: np.ndarray,
+    w1: float, w2: float, u_ref: np.ndarray, clf_a: np.ndarray, clf_b: np.ndarray, row_agent: np.ndarray,
+    row_a: np.ndarray, row_b: np.ndarray, tilt_a: np.ndarray, tilt_b: np.ndarray, is_uav: np.ndarray,
     u_max: np.ndarray,
-) -> QpBatch:
+) -> QpBatch:  # fmt: skip
     """One-off :class:`hmas_mj.control.qp.QpLayout` + ``fill``, barrier rows in slot order per agent (the
     controller keeps one layout and persistent slots; the QP tests build one batch at a time)."""
     row_agent = np.asarray(row_agent, dtype=int)

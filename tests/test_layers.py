@@ -80,36 +80,23 @@ def test_layer_rules(path: Path):
     assert not bad, f"{rel} ({_layer(path)}/) imports {bad}"
 
 
-def _docstring_lines(node: ast.AST) -> int:
-    n = 0
-    for sub in ast.walk(node):
-        body = getattr(sub, "body", None)
-        if isinstance(sub, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and body:
-            first = body[0]
-            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
-                if isinstance(first.value.value, str):
-                    n += first.end_lineno - first.lineno + 1
-    return n
+def span(node: ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef) -> int:
+    """A definition's lines, decorators and docstring included."""
+    return node.end_lineno - min([node.lineno, *(d.lineno for d in node.decorator_list)]) + 1
 
 
-def code_lines(node: ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef) -> int:
-    """A definition's span (decorators to last line) less its docstrings and those of what it defines."""
-    start = min([node.lineno, *(d.lineno for d in node.decorator_list)])
-    return node.end_lineno - start + 1 - _docstring_lines(node)
-
-
-def test_code_lines_counts_what_it_says():
-    src = 'def f():\n    """One\n    two."""\n    x = 1\n\n    return x\n'
-    assert code_lines(ast.parse(src).body[0]) == 4  # def, x, blank, return
+def test_span_counts_what_it_says():
+    src = '@staticmethod\ndef f():\n    """One\n    two."""\n    x = 1\n\n    return x\n'
+    assert span(ast.parse(src).body[0]) == 7
 
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
 def test_no_long_functions_or_classes(path: Path):
-    """No function over 80 code lines, no class over 200 (issue 14)."""
+    """No function over 80 lines, no class over 200, docstrings included (issue 14)."""
     long = []
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
             limit = 200 if isinstance(node, ast.ClassDef) else 80
-            if code_lines(node) > limit:
-                long.append(f"{node.name} (line {node.lineno}): {code_lines(node)} > {limit}")
+            if span(node) > limit:
+                long.append(f"{node.name} (line {node.lineno}): {span(node)} > {limit}")
     assert not long, f"{path.relative_to(PACKAGE)}: {'; '.join(long)}"

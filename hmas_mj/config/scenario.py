@@ -1131,6 +1131,20 @@ def _rotation(a: float) -> np.ndarray:
     return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
 
 
+def _encounter_schedule(enc: dict[str, Any], run: dict[str, Any], privacy: Any) -> tuple[float, float]:
+    """Check the ``[encounters]`` ranges; the privacy schedule's (period, window) [s] the masks key uses."""
+    for key in ("count", "speed", "angle", "miss", "time"):
+        lo, hi = enc[key]
+        if lo > hi:
+            raise ScenarioError(f"encounters.{key}: [{lo}, {hi}] must be [low, high] with low <= high")
+    if enc["time"][1] > run["duration"]:
+        raise ScenarioError(
+            f"encounters.time: {enc['time'][1]} s is after the end of the run (run.duration = {run['duration']} s)"
+        )
+    prv = privacy if isinstance(privacy, dict) else {}
+    return float(prv.get("period", _PRIVACY["period"].default)), float(prv.get("window", _PRIVACY["window"].default))
+
+
 def _draw_encounters(
     enc: dict[str, Any],
     run: dict[str, Any],
@@ -1151,17 +1165,7 @@ def _draw_encounters(
     refuses obstacles starting inside an agent's barrier; the clearance covers the agent's own extent,
     at most 0.62 m for the shipped models), is drawn again.
     """
-    for key in ("count", "speed", "angle", "miss", "time"):
-        lo, hi = enc[key]
-        if lo > hi:
-            raise ScenarioError(f"encounters.{key}: [{lo}, {hi}] must be [low, high] with low <= high")
-    if enc["time"][1] > run["duration"]:
-        raise ScenarioError(
-            f"encounters.time: {enc['time'][1]} s is after the end of the run (run.duration = {run['duration']} s)"
-        )
-    prv = privacy if isinstance(privacy, dict) else {}
-    period = float(prv.get("period", _PRIVACY["period"].default))
-    window = float(prv.get("window", _PRIVACY["window"].default))
+    period, window = _encounter_schedule(enc, run, privacy)
     rng = np.random.default_rng(np.random.SeedSequence([run["seed"], 0x0E7C0]))
     margins = controller["obstacle_margin"] + controller["barrier_buffer"]
     clear = enc["radius"] + margins + enc["start_clearance"]  # [m] the least start distance to an agent

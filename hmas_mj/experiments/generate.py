@@ -234,25 +234,13 @@ def generate(
     rng = random.Random(seed)
     layers = [("uav", uavs), ("ugv", ugvs)]
     slots = {kind: layer_slots(count, s) for kind, count in layers}
-    outer = {kind: max((sl.radius for sl in slots[kind]), default=0.0) for kind, _ in layers}
-    R = max(outer.values())
-    b = max(LEADER_RADIUS, R)
-    w = round(min(OMEGA, MAX_SPEED / (b + R)), 6)
-    half = _floor_half_size()
-    if ugvs and b + outer["ugv"] > half - FLOOR_CLEARANCE:
-        raise ScenarioError(
-            f"ugvs: the UGVs' rings reach {outer['ugv']:g} m and the leader circle {b:g} m, so UGVs would "
-            f"sweep out to {b + outer['ugv']:g} m, past the arena floor ({half:g} m, less "
-            f"{FLOOR_CLEARANCE:g} m); use fewer UGVs or a smaller spacing"
-        )
+    outer, _, b, w = _circle(slots, ugvs)
     leader0 = (0.0, b)
     names = {kind: [f"{kind}{i + 1}" for i in range(len(slots[kind]))] for kind, _ in layers}
     agents = _agents(layers, slots, names, leader0, s, rng)
     edges = _edges(layers, slots, names, uavs, ugvs)
     n_obs = max(1, n // 32) if obstacles is None else obstacles
-    obs_layers = [ly for ly, ok in (("both", uavs and ugvs), ("ground", ugvs), ("air", uavs)) if ok]
-    reach = {"both": R, "ground": outer["ugv"], "air": outer["uav"]}
-    obstacle_list = _obstacles(n_obs, obs_layers, reach, b, w, duration, rng)
+    obstacle_list = _obstacles(n_obs, uavs, ugvs, outer, b, w, duration, rng)
 
     raw: dict[str, Any] = {
         "run": {
@@ -293,6 +281,23 @@ def generate(
         "output": {"rrd": False, "figures": False, "video": False},
     }
     return raw
+
+
+def _circle(slots: dict[str, list[Slot]], ugvs: int) -> tuple[dict[str, float], float, float, float]:
+    """Each layer's outermost ring radius, the largest R, the leader circle's radius b [m] and the angular
+    rate w [rad/s] that keeps the outermost agent under MAX_SPEED; refused if UGVs would leave the floor."""
+    outer = {kind: max((sl.radius for sl in ring), default=0.0) for kind, ring in slots.items()}
+    R = max(outer.values())
+    b = max(LEADER_RADIUS, R)
+    w = round(min(OMEGA, MAX_SPEED / (b + R)), 6)
+    half = _floor_half_size()
+    if ugvs and b + outer["ugv"] > half - FLOOR_CLEARANCE:
+        raise ScenarioError(
+            f"ugvs: the UGVs' rings reach {outer['ugv']:g} m and the leader circle {b:g} m, so UGVs would "
+            f"sweep out to {b + outer['ugv']:g} m, past the arena floor ({half:g} m, less "
+            f"{FLOOR_CLEARANCE:g} m); use fewer UGVs or a smaller spacing"
+        )
+    return outer, R, b, w
 
 
 def _check_lengths(
@@ -362,10 +367,13 @@ def _edges(
 
 
 def _obstacles(
-    n_obs: int, obs_layers: list[str], reach: dict[str, float], b: float, w: float, duration: float,
+    n_obs: int, uavs: int, ugvs: int, outer: dict[str, float], b: float, w: float, duration: float,
     rng: random.Random,
 ) -> list[dict[str, Any]]:  # fmt: skip
-    """Straight-line obstacles crossing the team at 30-80 % of the run, each starting clear of it."""
+    """Straight-line obstacles crossing the team at 30-80 % of the run, each starting clear of it; their
+    layers cycle through those the team has (both, ground, air)."""
+    obs_layers = [ly for ly, ok in (("both", uavs and ugvs), ("ground", ugvs), ("air", uavs)) if ok]
+    reach = {"both": max(outer.values()), "ground": outer["ugv"], "air": outer["uav"]}
     theta0 = _uniform(rng, 0.0, 2 * math.pi)
     leader0 = (0.0, b)
     obstacle_list: list[dict[str, Any]] = []

@@ -269,7 +269,7 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         """The wheel-torque limits and a yaw-rate limit as rows on the commanded point acceleration u:
         (n, 6, 2) and (n, 6).
 
-        Rows 0-3 are the motors' torque limits (:meth:`_torque_rows`). Rows 4-5 keep |w| <= ``yaw_rate_max``
+        Rows 0-3 are the motors' torque limits (:func:`torque_rows`). Rows 4-5 keep |w| <= ``yaw_rate_max``
         [rad/s] by w' <= yaw_gain (w_max - w) and its mirror, with w' = (n.u - v w) / l: a vehicle spinning
         at 2.6 rad/s to swing its look-ahead point lost tyre contact and grip in swarm_64. Zero
         ``yaw_rate_max``: rows 4-5 neutral.
@@ -278,7 +278,10 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         n = len(self)
         A = np.zeros((n, 6, 2))
         b = np.ones((n, 6))
-        A[:, :4], b[:, :4] = self._torque_rows(c, s, v, w)
+        A[:, :4], b[:, :4] = torque_rows(
+            c, s, v, w, self.lookahead, self.half_track, self.wheel_radius, self.M_eff, self.J_eff, self.md,
+            self.torque_limit,
+        )  # fmt: skip
         if yaw_rate_max > 0:
             nrm = np.stack([-s, c], axis=1)
             l = self.lookahead
@@ -295,30 +298,6 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         c, s = c / norm, s / norm
         qv = data.qvel[self._twist]
         return c, s, qv[:, 0] * c + qv[:, 1] * s, qv[:, 2]
-
-    def _torque_rows(
-        self, c: np.ndarray, s: np.ndarray, v: np.ndarray, w: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The motors' torque limits as rows on the commanded point acceleration u: (n, 4, 2) and (n, 4),
-        at heading (c, s), forward speed v and yaw rate w (:meth:`_heading_speed`).
-
-        The torques of :meth:`substep` are affine in u there:
-        tau_R,L = k (M e +- J / (l b) n)^T u + k (M l w^2 - m d w^2 +- (m d - J / l) v w / b), k = r / 2,
-        so |tau| <= tau_max is four linear rows. With them the QP asks only for what the motors can
-        deliver now (the 2.7 m/s^2 box is the worst case over headings; the w^2 and v w terms take
-        part of it while the vehicle turns).
-        """
-        l, b, k = self.lookahead, self.half_track, 0.5 * self.wheel_radius
-        e = np.stack([c, s], axis=1)
-        nrm = np.stack([-s, c], axis=1)
-        common = k * (self.M_eff * e)
-        turn = k * (self.J_eff / (l * b)) * nrm
-        base = k * (self.M_eff * l * w * w - self.md * w * w)
-        cross = k * (self.md - self.J_eff / l) * v * w / b
-        A = np.stack([common + turn, -(common + turn), common - turn, -(common - turn)], axis=1)
-        lim_r, lim_l = self.torque_limit[:, 0], self.torque_limit[:, 1]
-        rhs = np.stack([lim_r - base - cross, lim_r + base + cross, lim_l - base + cross, lim_l + base - cross], axis=1)
-        return A, rhs
 
     def _substep_scalar(self, data: mujoco.MjData) -> None:
         """:meth:`_substep_arrays` for a few vehicles in plain floats: the same operations in the same
@@ -379,6 +358,34 @@ def make_groups(model: mujoco.MjModel, agents: Sequence[AgentConfig]) -> list[Pl
         if idx:
             groups.append(cls(model, [agents[i] for i in idx], idx))
     return groups
+
+
+def torque_rows(
+    c: np.ndarray, s: np.ndarray, v: np.ndarray, w: np.ndarray, l: float, b: float, r: float, M_eff: float,
+    J_eff: float, md: float, torque_limit: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The motors' torque limits as rows on the commanded point acceleration u: (n, 4, 2) and (n, 4),
+    at heading (c, s), forward speed v and yaw rate w (:meth:`DiffUgvGroup._heading_speed`), for look-ahead
+    distance l, half track b and wheel radius r [m], effective mass M_eff [kg], yaw inertia J_eff [kg m^2],
+    mass x COM offset md [kg m] and (n, 2) motor limits [N m].
+
+    The torques of :meth:`DiffUgvGroup.substep` are affine in u there:
+    tau_R,L = k (M e +- J / (l b) n)^T u + k (M l w^2 - m d w^2 +- (m d - J / l) v w / b), k = r / 2,
+    so |tau| <= tau_max is four linear rows. With them the QP asks only for what the motors can
+    deliver now (the 2.7 m/s^2 box is the worst case over headings; the w^2 and v w terms take
+    part of it while the vehicle turns).
+    """
+    k = 0.5 * r
+    e = np.stack([c, s], axis=1)
+    nrm = np.stack([-s, c], axis=1)
+    common = k * (M_eff * e)
+    turn = k * (J_eff / (l * b)) * nrm
+    base = k * (M_eff * l * w * w - md * w * w)
+    cross = k * (md - J_eff / l) * v * w / b
+    A = np.stack([common + turn, -(common + turn), common - turn, -(common - turn)], axis=1)
+    lim_r, lim_l = torque_limit[:, 0], torque_limit[:, 1]
+    rhs = np.stack([lim_r - base - cross, lim_r + base + cross, lim_l - base + cross, lim_l + base - cross], axis=1)
+    return A, rhs
 
 
 def sense(

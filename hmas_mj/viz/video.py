@@ -157,6 +157,35 @@ def _camera(model: mujoco.MjModel, camera: str) -> int | mujoco.MjvCamera:
     return cam
 
 
+def _check_request(
+    scene: Scene, arrays: dict[str, np.ndarray], path: Path, camera: str, size: tuple[int, int],
+    follow: str | None,
+) -> str:  # fmt: skip
+    """Refuse what cannot be rendered, before any frame; returns the agent the follow camera looks at."""
+    if camera not in CAMERAS:
+        raise RenderError(f"camera: unknown '{camera}'; choose one of {', '.join(CAMERAS)}")
+    width, height = size
+    if width % 2 or height % 2 or width <= 0 or height <= 0:
+        raise RenderError(f"size: {width}x{height} is not allowed; width and height must be even and > 0")
+    qpos, nq = arrays["qpos"], scene.model.nq
+    if qpos.ndim != 2 or qpos.shape[1] != nq:
+        raise RenderError(
+            f"trajectory qpos has shape {qpos.shape}; the scene expects (steps, {nq}) "
+            f"(was the trajectory recorded by an older hmas-mj, or from another scenario?)"
+        )
+    if qpos.shape[0] == 0:
+        raise RenderError("trajectory has no recorded steps: nothing to render")
+    if path.suffix.lower() != ".mp4":
+        raise RenderError(f"{path}: the video file must end in .mp4 (H.264 in an MP4 container)")
+    if not path.parent.is_dir():
+        raise RenderError(f"{path}: folder {path.parent} does not exist")
+    names = [str(n) for n in arrays["agent_names"]]
+    target = follow if follow is not None else names[0]
+    if target not in names:
+        raise RenderError(f"follow: unknown agent '{target}'; agents are {', '.join(names)}")
+    return target
+
+
 def render_arrays(
     scene: Scene,
     arrays: dict[str, np.ndarray],
@@ -188,29 +217,12 @@ def render_arrays(
 
     import mediapy
 
-    if camera not in CAMERAS:
-        raise RenderError(f"camera: unknown '{camera}'; choose one of {', '.join(CAMERAS)}")
+    path = Path(path)
+    target = _check_request(scene, arrays, path, camera, size, follow)
     width, height = size
-    if width % 2 or height % 2 or width <= 0 or height <= 0:
-        raise RenderError(f"size: {width}x{height} is not allowed; width and height must be even and > 0")
     model = scene.model
     qpos = arrays["qpos"]
-    if qpos.ndim != 2 or qpos.shape[1] != model.nq:
-        raise RenderError(
-            f"trajectory qpos has shape {qpos.shape}; the scene expects (steps, {model.nq}) "
-            f"(was the trajectory recorded by an older hmas-mj, or from another scenario?)"
-        )
-    if qpos.shape[0] == 0:
-        raise RenderError("trajectory has no recorded steps: nothing to render")
-    path = Path(path)
-    if path.suffix.lower() != ".mp4":
-        raise RenderError(f"{path}: the video file must end in .mp4 (H.264 in an MP4 container)")
-    if not path.parent.is_dir():
-        raise RenderError(f"{path}: folder {path.parent} does not exist")
     names = [str(n) for n in arrays["agent_names"]]
-    target = follow if follow is not None else names[0]
-    if target not in names:
-        raise RenderError(f"follow: unknown agent '{target}'; agents are {', '.join(names)}")
     t0 = time.perf_counter()
     use_bundled_ffmpeg()
     # The offscreen buffer must hold the frame; the arena asks for 1920x1080, larger videos widen it.

@@ -14,6 +14,8 @@ from hmas_mj.errors import ScenarioError
 from hmas_mj.experiments.sweep.errors import EXECUTORS, KEEP_CHOICES, SweepError
 from hmas_mj.experiments.sweep.grid import _check_key
 from hmas_mj.experiments.sweep.jobs import (
+    Handle,
+    Job,
     _cores,
     _import_ray,
     _run_local,
@@ -128,21 +130,7 @@ def run_sweep(
     t_start = time.perf_counter()
     scenario, out_dir = Path(scenario), Path(out_dir)
     seeds, points, keep = _check_request(scenario, seeds, points, keep, executor, workers, timeout, base)
-    specs = _plan(scenario, points, seeds, base, keep)
-    desc = _describe(scenario, points, seeds, base, keep)
-    _check_folder(out_dir, desc)
-
-    # Nothing was written until here.
-    runs_dir = out_dir / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    _write_json(out_dir / "sweep.json", desc)
-    notes: list[str] = list(dict.fromkeys(n for spec in specs for n in spec.scenario.notes))
-    records, todo, stale = _records(specs, runs_dir, keep)
-    if stale:
-        notes.append(
-            f"{stale} finished run(s) had another configuration (the scenario's defaults or --keep changed) "
-            f"and are run again"
-        )
+    specs, records, todo, notes = _open(scenario, points, seeds, base, keep, out_dir)
     n_skipped = len(specs) - len(todo)
     total, done = len(specs), n_skipped
     if progress is not None:
@@ -159,13 +147,46 @@ def run_sweep(
             progress(done, total)
 
     jobs = [(specs[k].scenario, "trajectory" in keep, _run_limit(specs[k].scenario, timeout)) for k in todo]
-    interrupted = False
-    if jobs:
-        if executor == "ray":
-            interrupted = _run_ray(jobs, workers, address, handle, ray_init)
-        else:
-            interrupted = _run_local(jobs, min(workers or _cores(), len(jobs)), handle)
+    interrupted = _execute(jobs, executor, workers, address, handle, ray_init)
     return _finish(out_dir, records, points, plot_metrics, n_skipped, interrupted, notes, t_start)
+
+
+def _open(
+    scenario: Path, points: list[dict[str, str]], seeds: list[int], base: Sequence[str], keep: list[str],
+    out_dir: Path,
+) -> tuple[list[_Spec], list[RunRecord], list[int], list[str]]:  # fmt: skip
+    """Plan the runs, check ``out_dir`` holds this sweep or nothing, and only then write ``sweep.json``.
+
+    Returns the planned runs, a record per run (done ones from disk), the indices still to run, and the
+    notes for the summary (the scenario's, and how many finished runs are run again).
+    """
+    specs = _plan(scenario, points, seeds, base, keep)
+    desc = _describe(scenario, points, seeds, base, keep)
+    _check_folder(out_dir, desc)
+    # Nothing was written until here.
+    runs_dir = out_dir / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    _write_json(out_dir / "sweep.json", desc)
+    notes: list[str] = list(dict.fromkeys(n for spec in specs for n in spec.scenario.notes))
+    records, todo, stale = _records(specs, runs_dir, keep)
+    if stale:
+        notes.append(
+            f"{stale} finished run(s) had another configuration (the scenario's defaults or --keep changed) "
+            f"and are run again"
+        )
+    return specs, records, todo, notes
+
+
+def _execute(
+    jobs: list[Job], executor: str, workers: int | None, address: str | None, handle: Handle,
+    ray_init: Mapping[str, Any] | None,
+) -> bool:  # fmt: skip
+    """Run the jobs on the chosen executor, each answer to ``handle``; True if interrupted."""
+    if not jobs:
+        return False
+    if executor == "ray":
+        return _run_ray(jobs, workers, address, handle, ray_init)
+    return _run_local(jobs, min(workers or _cores(), len(jobs)), handle)
 
 
 def _check_request(

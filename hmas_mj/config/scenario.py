@@ -1139,10 +1139,12 @@ def _encounter_schedule(enc: dict[str, Any], run: dict[str, Any], privacy: Any) 
             raise ScenarioError(f"encounters.{key}: [{lo}, {hi}] must be [low, high] with low <= high")
     if enc["time"][1] > run["duration"]:
         raise ScenarioError(
-            f"encounters.time: {enc['time'][1]} s is after the end of the run (run.duration = {run['duration']} s)"
+            f"encounters.time: {enc['time'][1]} s is after the end of the run "
+            f"(run.duration = {run['duration']} s)"
         )
     prv = privacy if isinstance(privacy, dict) else {}
-    return float(prv.get("period", _PRIVACY["period"].default)), float(prv.get("window", _PRIVACY["window"].default))
+    period = float(prv.get("period", _PRIVACY["period"].default))
+    return period, float(prv.get("window", _PRIVACY["window"].default))
 
 
 def _draw_encounters(

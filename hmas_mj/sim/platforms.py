@@ -384,7 +384,9 @@ def torque_rows(
     cross = k * (md - J_eff / l) * v * w / b
     A = np.stack([common + turn, -(common + turn), common - turn, -(common - turn)], axis=1)
     lim_r, lim_l = torque_limit[:, 0], torque_limit[:, 1]
-    rhs = np.stack([lim_r - base - cross, lim_r + base + cross, lim_l - base + cross, lim_l + base - cross], axis=1)
+    rhs = np.stack(
+        [lim_r - base - cross, lim_r + base + cross, lim_l - base + cross, lim_l + base - cross], axis=1
+    )
     return A, rhs
 
 

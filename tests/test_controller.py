@@ -159,7 +159,7 @@ def test_an_unavoidable_obstacle_is_counted_not_a_crash() -> None:
     assert result.completed
     assert m["qp"]["infeasible_steps"] > 0 and m["qp"]["fallback_solves"] > 0
     tr = result.trajectory.arrays()
-    assert np.all(np.abs(tr["inputs"]) <= 15.0 + 1e-9)
+    assert np.all(np.abs(tr["u_qp"]) <= 15.0 * (1 + 1e-6))  # the fallback's own output, before clipping
     # The fallback pushes away: the distance grows from its start.
     d = np.linalg.norm(tr["positions"][:, 0, :2] - tr["obstacle_positions"][:, 0, :2], axis=1)
     assert d[-1] > d[0] + 1.0

@@ -252,3 +252,18 @@ def test_a_run_with_no_steps_gets_no_figures(runs):
     arrays, metrics = _load(runs["privacy"][0])
     empty = dict(arrays, time=arrays["time"][:0])
     assert all(build(empty, metrics) is None for build in figures.FIGURES.values())
+
+
+def test_fig5_shows_what_the_controller_asked_not_the_clipped_input(runs):
+    """A controller output over its platform's bound must show above the dashed line (the applied input,
+    clipped, never could)."""
+    arrays, _ = _load(runs["privacy"][0])
+    arrays = dict(arrays)
+    limit = float(arrays["effective_input_limits"][0])
+    u_qp = arrays["u_qp"].copy()
+    u_qp[5, 0, 0] = 2.0 * limit
+    arrays["u_qp"] = u_qp
+    name = str(arrays["agent_names"][0])
+    line = next(ln for ax in plot_inputs(arrays).axes for ln in ax.get_lines() if ln.get_label() == name)
+    assert np.max(line.get_ydata()) == pytest.approx(2.0 * limit)
+    assert np.abs(arrays["inputs"][:, 0]).max() <= limit * (1 + 1e-9)

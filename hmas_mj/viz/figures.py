@@ -194,15 +194,17 @@ def plot_inputs(arrays: Arrays) -> Figure | None:
 
     One panel per platform kind, since their inputs differ in meaning and unit: the UAV's is the torque
     command of model (22) (q' = F u) [-], the UGV's the output-point acceleration of model (30) [m/s^2].
-    The dashed horizontal lines are the bounds actually applied (``effective_input_limits``: the
-    scenario's, capped by what the platform can deliver), so every curve must stay under its line.
+    The curves are the controller's output before the platforms clip it (``u_qp``; the applied
+    ``inputs`` for a trajectory that lacks it), so a controller that asks for more than a platform can
+    give shows above the dashed lines: the bounds actually applied (``effective_input_limits``: the
+    scenario's, capped by what the platform can deliver).
     """
     if not _has(arrays, "inputs", "agent_names", "agent_kinds"):
         return None
     t = arrays["time"]
     names, kinds = _names(arrays), _kinds(arrays)
     colours = agent_colours(len(names))
-    u_inf = np.abs(arrays["inputs"]).max(axis=2)  # (T, N)
+    u_inf = np.abs(arrays.get("u_qp", arrays["inputs"])).max(axis=2)  # (T, N)
     limits = arrays.get("effective_input_limits", arrays.get("input_limits"))
     units = {"uav": "UAV torque command [-]", "ugv": r"UGV acceleration [m/s$^2$]"}
     order = list(dict.fromkeys(kinds))

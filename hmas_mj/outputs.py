@@ -51,9 +51,12 @@ def stage_outputs(
 
         names["recording"] = "run.rrd"
         t0 = time.perf_counter()
-        write_recording(stage / "run.rrd", arrays, result.scene.scenario.run.name)
+        sc = result.scene.scenario
+        parts = (sc.run.name, f"seed {sc.run.seed}", sc.controller.kind, sc.observer.kind, sc.privacy.scheme)
+        label = ", ".join(parts)
+        recording_id = write_recording(stage / "run.rrd", arrays, label)
         spent = time.perf_counter() - t0
-        metrics = {**metrics, "recording_wall_time": spent}
+        metrics = {**metrics, "recording_wall_time": spent, "recording_id": recording_id}
         if times is not None:
             times["recording"] = spent
     write_json(stage / "metrics.json", metrics)
@@ -61,7 +64,9 @@ def stage_outputs(
     return staged
 
 
-def write_outputs(out_dir: Path, result: RunResult, metrics: dict[str, Any], **options: Any) -> dict[str, Path]:
+def write_outputs(
+    out_dir: Path, result: RunResult, metrics: dict[str, Any], **options: Any
+) -> dict[str, Path]:
     """:func:`stage_outputs` (the same arguments: ``trajectory``, ``times``) then :meth:`StagedRun.commit`:
     the run replaces what ``out_dir`` held (its previous run's files and figures included) in one step;
     returns the files' paths."""

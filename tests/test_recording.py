@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import json
+import re
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import ROOT
@@ -98,3 +101,45 @@ def test_recording_can_be_switched_off(tmp_path: Path) -> None:
         == 0
     )
     assert not (out / "run.rrd").exists() and (out / "metrics.json").exists()
+
+
+def _entities(listing: str) -> set[str]:
+    """The entity paths `rerun rrd print` lists (``... rows (...) - /path - data columns: ...``)."""
+    return {m.group(1) for m in re.finditer(r" - (/[^ ]*) - data columns", listing)}
+
+
+def _store_ids(listing: str) -> set[str]:
+    return set(re.findall(r'StoreId\(\s*Recording,\s*"hmas-mj",\s*"([^"]+)"', listing))
+
+
+def test_two_runs_of_one_scenario_are_two_recordings_and_every_view_has_its_entities(tmp_path: Path) -> None:
+    """Rerun merges recordings that share an id (the scenario name was the id: two runs opened together
+    averaged their plots). Each run now has its own id, recorded in metrics.json, and the blueprint's
+    views select entities the recording holds."""
+    from hmas_mj.viz.recording import views
+
+    ids, listings = [], []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        args = ["run", str(ROOT / "scenarios" / "privacy_agent4.toml"), "--out", str(out), "--quiet",
+                "--set", "run.duration=1", "--set", "run.eval_window=[0.0,1.0]",
+                "--set", "output.figures=false"]  # fmt: skip
+        assert main(args) == 0
+        text = subprocess.run([_rerun(), "rrd", "print", str(out / "run.rrd")], capture_output=True,
+                              text=True, timeout=120).stdout  # fmt: skip
+        listings.append(text)
+        (rid,) = _store_ids(text)
+        assert json.loads((out / "metrics.json").read_text())["recording_id"] == rid
+        ids.append(rid)
+    assert ids[0] != ids[1]
+    entities = _entities(listings[0])
+    with np.load(tmp_path / "run0" / "trajectory.npz") as tr:
+        names, kinds = [str(n) for n in tr["agent_names"]], [str(k) for k in tr["agent_kinds"]]
+    for _, name, _, contents in views(names, kinds, privacy=True):
+        for rule in contents:
+            prefix = rule.removeprefix("+ ").removesuffix("/**")
+            assert any(e == prefix or e.startswith(prefix + "/") for e in entities), (name, rule)
+    assert "TimePanelBlueprint:timeline" in subprocess.run(
+        [_rerun(), "rrd", "print", "-v", str(tmp_path / "run0" / "run.rrd")], capture_output=True, text=True,
+        timeout=120,
+    ).stdout  # the viewer opens on a chosen timeline (sim_time, set in blueprint())

@@ -28,6 +28,7 @@ Open it with ``rerun DIR/run.rrd``.
 
 from __future__ import annotations
 
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -54,35 +55,71 @@ def _scalars(rec: rr.RecordingStream, path: str, t: np.ndarray, values: np.ndarr
 TRAIL = 10.0  # [s] of history the 3-D view shows behind the time cursor
 
 
-def blueprint() -> rrb.Blueprint:
+def views(names: list[str], kinds: list[str], privacy: bool) -> list[tuple[str, str, str, list[str]]]:
+    """The blueprint's views as (kind, name, origin, contents): the 3-D team and the graph, then one time
+    series per quantity with its unit, the UAV and UGV inputs apart (torque command vs m/s^2), and the
+    privacy errors only when the run has an eavesdropper."""
+    uavs = [n for n, k in zip(names, kinds, strict=True) if k == "uav"]
+    ugvs = [n for n, k in zip(names, kinds, strict=True) if k != "uav"]
+    out = [
+        ("3d", "team", "world", ["+ /world/**"]),
+        ("graph", "communication graph", "graph", ["+ /graph/**"]),
+        ("series", "formation and observer errors [m]", "metrics", ["+ /metrics/**"]),
+        ("series", "smallest barrier value h [m^2]", "barrier", ["+ /barrier/**"]),
+    ]
+    per_kind = (("UAV torque commands [-] and limits", uavs), ("UGV accelerations [m/s^2] and limits", ugvs))
+    for label, members in per_kind:
+        if members:
+            out.append(("series", label, "inputs", [f"+ /inputs/{n}/**" for n in members]))
+    out += [
+        ("series", "QP status and CLF slack", "qp", ["+ /qp/status/**", "+ /qp/slack/**"]),
+        ("series", "masks |delta_j| and packets lost", "comms", ["+ /comms/**"]),
+    ]
+    if privacy:
+        out.append(("series", "attacker vs neighbour error [m]", "privacy", ["+ /privacy/**"]))
+    return out
+
+
+def blueprint(names: list[str], kinds: list[str], privacy: bool) -> rrb.Blueprint:
+    """Opens on the ``sim_time`` timeline (where the 3-D view's trail window applies), side panels folded."""
     trail = rrb.VisibleTimeRange(
         "sim_time",
         start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TRAIL),
         end=rrb.TimeRangeBoundary.cursor_relative(),
     )
+    made = []
+    for kind, name, origin, contents in views(names, kinds, privacy):
+        if kind == "3d":
+            made.append(rrb.Spatial3DView(origin=origin, name=name, contents=contents, time_ranges=trail))
+        elif kind == "graph":
+            made.append(rrb.GraphView(origin=origin, name=name, contents=contents))
+        else:
+            made.append(rrb.TimeSeriesView(origin=origin, name=name, contents=contents))
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial3DView(origin="world", name="team", time_ranges=trail),
-                rrb.GraphView(origin="graph", name="communication graph"),
-                row_shares=[3, 1],
-            ),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="metrics", name="formation and observer errors [m]"),
-                rrb.TimeSeriesView(origin="inputs", name="inputs and limits"),
-                rrb.TimeSeriesView(origin="privacy", name="attacker vs neighbour [m]"),
-            ),
-            column_shares=[3, 2],
+            rrb.Vertical(*made[:2], row_shares=[3, 1]), rrb.Vertical(*made[2:]), column_shares=[3, 2]
         ),
-        collapse_panels=True,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline="sim_time"),
     )
 
 
-def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> None:
-    """Write the run's recording to ``path`` (through a temporary name, then renamed)."""
+def write_recording(
+    path: Path, arrays: dict[str, np.ndarray], name: str, recording_id: str | None = None
+) -> str:
+    """Write the run's recording to ``path`` (through a temporary name, then renamed); returns its id.
+
+    Args:
+        name: the recording's readable name in the viewer (scenario, seed, controller, ...).
+        recording_id: the id Rerun tells recordings apart by; default a fresh random one, so two runs of
+            one scenario opened together stay two recordings (Rerun merges recordings that share an id).
+    """
+    recording_id = recording_id or uuid.uuid4().hex
     with atomic_path(path) as tmp:
-        rec = rr.RecordingStream(application_id="hmas-mj", recording_id=name)
+        rec = rr.RecordingStream(application_id="hmas-mj", recording_id=recording_id)
         rec.save(str(tmp))
+        rec.send_recording_name(name)
         t = arrays["time"]
         names = [str(n) for n in arrays["agent_names"]]
         half = 80.0  # the arena floor's half-size [m] (models/arena.xml)
@@ -93,9 +130,11 @@ def write_recording(path: Path, arrays: dict[str, np.ndarray], name: str) -> Non
             _log_agent(rec, arrays, t, i, names[i], _AGENT_COLOURS.get(kind, (200, 200, 200)), safety[i])
         _log_world(rec, arrays, t)
         _log_cyber(rec, arrays, t, names)
-        rec.send_blueprint(blueprint())
+        kinds = [str(k) for k in arrays["agent_kinds"]]
+        rec.send_blueprint(blueprint(names, kinds, bool(np.isfinite(arrays["eavesdrop_message"]).any())))
         rec.flush()
         rec.disconnect()
+    return recording_id
 
 
 def _log_agent(

@@ -124,3 +124,62 @@ def test_view_opens_the_recording_in_the_rerun_viewer(
     assert calls[-1] == [sys.executable, "-m", "rerun", "--serve-web", "--bind", "127.0.0.1",
                          "--web-viewer-port", "9321", rrd]  # fmt: skip
     assert "http://127.0.0.1:9321" in capsys.readouterr().err
+
+
+def _in_frame(scene, arrays: dict, camera: str, size: tuple[int, int], fps: int) -> float:
+    """The largest |frame coordinate| (1 = the frame's edge) of any agent over every rendered frame, from
+    MuJoCo's own camera frame and frustum (hmas_mj.viz.video.project)."""
+    import mujoco
+
+    from hmas_mj.viz.video import frame_team, project
+
+    model = scene.model
+    fovy, dt = float(model.vis.global_.fovy), float(arrays["control_dt"])
+    framing = frame_team(camera, arrays["positions"], size, fovy, dt)
+    before, model.vis.global_.fovy = model.vis.global_.fovy, framing.fovy
+    data = mujoco.MjData(model)
+    worst = 0.0
+    try:
+        for k in frame_steps(arrays["positions"].shape[0], float(arrays["control_dt"]), fps):
+            framing.camera.lookat[:] = framing.lookat[k]
+            xy = project(model, data, framing.camera, arrays["positions"][k], size[0] / size[1])
+            worst = max(worst, float(np.abs(xy).max()))
+    finally:
+        model.vis.global_.fovy = before
+    return worst
+
+
+@pytest.mark.parametrize("camera", ["overview", "top_down"])
+def test_the_framed_cameras_keep_every_agent_in_frame_in_every_shipped_scenario(camera: str) -> None:
+    """Every agent of both layers stays inside the frame, with a margin, at every frame of each shipped
+    scenario's video (short runs; swarm_256 for 0.5 s), projected through MuJoCo's camera."""
+    from hmas_mj.analysis.rundir import trajectory_arrays
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.sim.runner import Simulation
+
+    for path in sorted((ROOT / "scenarios").glob("*.toml")):
+        t = 0.5 if path.stem == "swarm_256" else 3.0
+        extra = ["encounters.time=[1.0,2.5]"] if path.stem == "encounter_campaign" else []
+        over = [f"run.duration={t}", f"run.eval_window=[0.0,{t}]", "output.rrd=false", *extra]
+        sc = load_scenario(path, over)
+        result = Simulation(sc).run()
+        worst = _in_frame(result.scene, trajectory_arrays(result), camera, (1280, 720), 30)
+        assert worst <= 0.95, (path.stem, worst)  # the 10 % margin, less the smoothing's slack
+
+
+def test_the_framing_holds_for_any_team_motion() -> None:
+    """The same bound on a team that drifts, spreads and climbs (both layers), checked frame by frame."""
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.sim.scene import build_scene
+
+    scene = build_scene(load_scenario(PAPER, SHORT))
+    rng = np.random.default_rng(5)
+    T, N = 400, 6
+    t = np.arange(T) * 0.01
+    drift = np.stack([30 * np.sin(0.5 * t), 20 * np.cos(0.3 * t), np.zeros(T)], axis=1)
+    pos = drift[:, None, :] + rng.normal(size=(T, N, 3)) * np.array([8.0, 5.0, 0.1])
+    pos[:, :3, 2] += 20.0  # a UAV layer 20 m up
+    arrays = {"positions": pos, "control_dt": np.array(0.01)}
+    for camera in ("overview", "top_down"):
+        for size in ((1280, 720), (720, 1280)):
+            assert _in_frame(scene, arrays, camera, size, 25) <= 0.95, (camera, size)

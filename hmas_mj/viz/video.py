@@ -146,15 +146,96 @@ class _Overlay:
             mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 3.0, p, q)
 
 
-def _camera(model: mujoco.MjModel, camera: str) -> int | mujoco.MjvCamera:
+# The overview looks along the arena's named overview camera: azimuth and elevation [deg] of its axis.
+OVERVIEW_AZIMUTH, OVERVIEW_ELEVATION = 53.13, -38.5
+FRAME_MARGIN = 0.1  # fraction of the half-frame kept clear around the team on every side
+
+
+@dataclass
+class Framing:
+    """A free camera and where it looks at every recorded step: ``lookat`` (T, 3) [m]; ``fovy`` the vertical
+    field of view to render it with [deg], or the frame's height [m] for the orthographic top-down view
+    (MuJoCo reads ``vis.global.fovy`` so for an orthographic free camera)."""
+
+    camera: mujoco.MjvCamera
+    lookat: np.ndarray
+    fovy: float
+
+
+def frame_team(
+    camera: str, positions: np.ndarray, size: tuple[int, int], fovy: float, dt: float,
+    margin: float = FRAME_MARGIN, smooth: float = 2.0,
+) -> Framing:  # fmt: skip
+    """A camera that keeps every agent of ``positions`` (T, N, 3) [m] in frame at every step, with
+    ``margin`` of the half-frame to spare, following the team's centre (its bounding box, averaged over
+    ``smooth`` seconds so the view glides) at one zoom for the whole run.
+
+    ``overview``: perspective along the arena's overview axis, at the distance where a sphere of the
+    largest distance r of any agent from the centre fits the narrower half-angle shrunk by the margin
+    (every point within r seen from d >= r / sin(a) lies in the cone of half-angle a). ``top_down``:
+    orthographic, straight down, the frame as high as the largest spread about the centre needs.
+    """
+    pos = np.asarray(positions, float)
+    finite = np.isfinite(pos).all(axis=2)
+    lo = np.where(finite[..., None], pos, np.inf).min(axis=1)
+    hi = np.where(finite[..., None], pos, -np.inf).max(axis=1)
+    box = 0.5 * (lo + hi)  # (T, 3) the step's bounding-box centre
+    k = max(1, int(round(smooth / dt)))
+    padded = np.concatenate([np.repeat(box[:1], k, axis=0), box, np.repeat(box[-1:], k, axis=0)])
+    kernel = np.ones(2 * k + 1) / (2 * k + 1)
+    centre = np.stack([np.convolve(padded[:, j], kernel, mode="valid") for j in range(3)], axis=1)
+    rel = np.where(finite[..., None], pos - centre[:, None, :], 0.0)
+    width, height = size
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    if camera == "top_down":
+        cam.orthographic = 1
+        cam.azimuth, cam.elevation = 90.0, -90.0  # x to the right, y up the frame
+        cam.distance = float(2 * np.abs(rel[..., 2]).max()) + 10.0  # above the highest agent
+        half_y, half_x = float(np.abs(rel[..., 1]).max()), float(np.abs(rel[..., 0]).max())
+        span = max(2 * half_y, 2 * half_x * height / width)
+        return Framing(cam, centre, max(span, 1.0) / (1.0 - margin))
+    half_v = np.radians(fovy) / 2
+    half = min(half_v, np.arctan(width / height * np.tan(half_v)))
+    r = max(float(np.linalg.norm(rel, axis=2).max()), 1.0)
+    cam.azimuth, cam.elevation = OVERVIEW_AZIMUTH, OVERVIEW_ELEVATION
+    cam.distance = r / np.sin(np.arctan((1.0 - margin) * np.tan(half)))
+    return Framing(cam, centre, fovy)
+
+
+def project(
+    model: mujoco.MjModel, data: mujoco.MjData, cam: mujoco.MjvCamera, points: np.ndarray, aspect: float
+) -> np.ndarray:
+    """(M, 2) where ``points`` (M, 3) [m] land in the frame of ``cam``, from MuJoCo's own camera frame and
+    frustum (``mjv_updateScene``): -1..1 from left to right and bottom to top; outside that, off frame."""
+    scn = mujoco.MjvScene(model, 10)
+    mujoco.mjv_updateScene(
+        model, data, mujoco.MjvOption(), mujoco.MjvPerturb(), cam, mujoco.mjtCatBit.mjCAT_STATIC, scn
+    )
+    g = scn.camera[0]
+    fwd, up = np.asarray(g.forward), np.asarray(g.up)
+    right = np.cross(fwd, up)
+    rel = np.asarray(points, float) - np.asarray(g.pos)
+    x, y, z = rel @ right, rel @ up, rel @ fwd
+    if g.orthographic:
+        return np.stack([x / (g.frustum_top * aspect), y / g.frustum_top], axis=1)
+    scale = g.frustum_near / g.frustum_top
+    return np.stack([x / z * scale / aspect, y / z * scale], axis=1)
+
+
+def _camera(
+    model: mujoco.MjModel, camera: str, arrays: dict[str, np.ndarray], size: tuple[int, int], follow: int
+) -> Framing:
+    """The camera to render with: the team framed (overview, top-down), or one agent followed."""
+    fovy = float(model.vis.global_.fovy)
     if camera in ("overview", "top_down"):
-        return model.camera(camera).id
+        return frame_team(camera, arrays["positions"], size, fovy, float(arrays["control_dt"]))
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.distance = _FOLLOW_DISTANCE
     cam.azimuth = -60.0
     cam.elevation = -30.0
-    return cam
+    return Framing(cam, arrays["positions"][:, follow], fovy)
 
 
 def _check_request(
@@ -230,45 +311,49 @@ def render_arrays(
     model.vis.global_.offheight = max(model.vis.global_.offheight, height)
     data = mujoco.MjData(model)
     overlay = _Overlay(scene, arrays, trail)
-    cam = _camera(model, camera)
-    follow_index = names.index(target)
+    framing = _camera(model, camera, arrays, size, names.index(target))
+    cam = framing.camera
+    fovy_before, model.vis.global_.fovy = model.vis.global_.fovy, framing.fovy  # free cameras read it here
     mocap = scene.obstacle_mocap
     steps = frame_steps(qpos.shape[0], float(arrays["control_dt"]), fps)
-    with (
-        atomic_path(path, keep_suffix=True) as tmp,  # ffmpeg picks the container from the suffix
-        # Room for the model's geoms plus every agent's decorations (discs, reference, trail).
-        mujoco.Renderer(
-            model,
-            height=height,
-            width=width,
-            max_geom=max(10_000, model.ngeom + len(names) * (_TRAIL_SAMPLES + 4) + 16),
-        ) as renderer,
-        mediapy.VideoWriter(tmp, shape=(height, width), fps=fps, codec="h264", crf=23) as writer,
-    ):
-        for f, k in enumerate(steps):
-            data.qpos[:] = qpos[k]
-            if mocap.size:
-                data.mocap_pos[mocap] = arrays["obstacle_positions"][k]
-            mujoco.mj_kinematics(model, data)
-            mujoco.mj_camlight(model, data)
-            if isinstance(cam, mujoco.MjvCamera):
-                cam.lookat[:] = arrays["positions"][k, follow_index]
-            renderer.update_scene(data, camera=cam)
-            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
-            overlay.draw(renderer.scene, int(k))
-            writer.add_image(renderer.render())
-            if progress is not None:
-                progress(f + 1, len(steps))
+    try:
+        with (
+            atomic_path(path, keep_suffix=True) as tmp,  # ffmpeg picks the container from the suffix
+            # Room for the model's geoms plus every agent's decorations (discs, reference, trail).
+            mujoco.Renderer(
+                model,
+                height=height,
+                width=width,
+                max_geom=max(10_000, model.ngeom + len(names) * (_TRAIL_SAMPLES + 4) + 16),
+            ) as renderer,
+            mediapy.VideoWriter(tmp, shape=(height, width), fps=fps, codec="h264", crf=23) as writer,
+        ):
+            for f, k in enumerate(steps):
+                data.qpos[:] = qpos[k]
+                if mocap.size:
+                    data.mocap_pos[mocap] = arrays["obstacle_positions"][k]
+                mujoco.mj_kinematics(model, data)
+                mujoco.mj_camlight(model, data)
+                cam.lookat[:] = framing.lookat[k]
+                renderer.update_scene(data, camera=cam)
+                renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
+                overlay.draw(renderer.scene, int(k))
+                writer.add_image(renderer.render())
+                if progress is not None:
+                    progress(f + 1, len(steps))
+    finally:
+        model.vis.global_.fovy = fovy_before
     return VideoInfo(path, len(steps), fps, (width, height), camera, time.perf_counter() - t0)
 
 
 def _load(run_dir: Path) -> tuple[Scenario, dict[str, np.ndarray]]:
-    """The resolved scenario and trajectory arrays of a finished run folder, or a RenderError saying why not."""
+    """A finished run folder's resolved scenario and trajectory arrays, or a RenderError saying why not."""
     try:
         run = load_run(run_dir, require=("time", "qpos"))
         return run.scenario(), run.arrays
     except (FileNotFoundError, ValueError) as e:
-        hint = " (written by an hmas-mj older than 0.1 with video; rerun the scenario)" if "'qpos'" in str(e) else ""
+        old = "'qpos'" in str(e)
+        hint = " (written by an hmas-mj older than 0.1 with video; rerun the scenario)" if old else ""
         raise RenderError(f"{e}{hint}") from None
 
 

@@ -267,3 +267,17 @@ def test_fig5_shows_what_the_controller_asked_not_the_clipped_input(runs):
     line = next(ln for ax in plot_inputs(arrays).axes for ln in ax.get_lines() if ln.get_label() == name)
     assert np.max(line.get_ydata()) == pytest.approx(2.0 * limit)
     assert np.abs(arrays["inputs"][:, 0]).max() <= limit * (1 + 1e-9)
+
+
+def test_fig5_panels_scale_to_their_curves_not_to_a_far_bound(runs):
+    """The UAV panel of the paper run: torque commands far under the UAVs' 15 fill the panel."""
+    arrays, _ = _load(runs["privacy"][0])
+    fig5 = plot_inputs(arrays)
+    uav = fig5.axes[0]
+    is_uav = np.array([str(k) == "uav" for k in arrays["agent_kinds"]])
+    names = {str(n) for n in arrays["agent_names"][is_uav]}
+    peak = max(float(np.max(ln.get_ydata())) for ln in uav.get_lines() if ln.get_label() in names)
+    limit = float(arrays["effective_input_limits"][is_uav][0])
+    assert limit > 2 * peak  # the run's fact this test is about: 15 against commands of a few units
+    assert uav.get_ylim()[1] == pytest.approx(1.15 * peak)
+    assert any("above the axis" in t.get_text() for t in uav.texts)

@@ -47,7 +47,7 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     ren.add_argument("--size", type=_size, default=None, metavar="WxH", help="e.g. 1920x1080 (even numbers)")
     ren.add_argument("--fps", type=_positive_int, default=None, help="frames per second")
     ren.add_argument("--trail", type=float, default=None, help="seconds of path drawn behind each agent")
-    ren.add_argument("--no-shadows", action="store_true", help="no shadows (about 3x faster in software)")
+    ren.add_argument("--no-shadows", action="store_true", help="no shadows (about 1.6x faster in software)")
     ren.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

@@ -18,11 +18,11 @@ A figure whose data is absent is skipped (and a stale file of that name from an 
 folder removed): ``fig6_*`` without obstacles, ``masks`` when every mask is zero, ``privacy`` without an
 eavesdropper. Colours are fixed per agent index in every figure; the leader is black, obstacles red.
 
-Each ``plot_*`` function takes the loaded arrays (:func:`hmas_mj.analysis.rundir.load_run`) and returns a ``matplotlib.figure.Figure``
-(or ``None`` when its data is absent). No pyplot: figures are plain ``Figure``
+Each ``plot_*`` function takes the loaded arrays (:func:`hmas_mj.analysis.rundir.load_run`) and returns a
+``matplotlib.figure.Figure`` (or ``None`` when its data is absent). No pyplot: figures are plain ``Figure``
 objects drawn by the Agg (PNG) and PDF backends, every line vector, never rasterised; the style is applied
-with ``matplotlib.rc_context`` only while a figure is drawn or saved. Files are written
-atomically (``.NAME.png.tmp`` in the same folder, then renamed).
+with ``matplotlib.rc_context`` only while a figure is drawn or saved. Files are written atomically
+(``.NAME.png.tmp`` in the same folder, then renamed).
 """
 
 from __future__ import annotations
@@ -197,7 +197,9 @@ def plot_inputs(arrays: Arrays) -> Figure | None:
     The curves are the controller's output before the platforms clip it (``u_qp``; the applied
     ``inputs`` for a trajectory that lacks it), so a controller that asks for more than a platform can
     give shows above the dashed lines: the bounds actually applied (``effective_input_limits``: the
-    scenario's, capped by what the platform can deliver).
+    scenario's, capped by what the platform can deliver). Each panel is scaled to its curves; a bound more
+    than twice their peak is named at the panel's top instead of squashing them (the UAVs' 15 against
+    torque commands under 3).
     """
     if not _has(arrays, "inputs", "agent_names", "agent_kinds"):
         return None
@@ -217,25 +219,26 @@ def plot_inputs(arrays: Arrays) -> Figure | None:
             for i in members:
                 handles += ax.plot(t, u_inf[:, i], color=colours[i], label=names[i])
             finite = u_inf[:, members][np.isfinite(u_inf[:, members])]
-            top = float(finite.max()) if finite.size else 0.0
+            data_top = float(finite.max()) if finite.size else 0.0
+            top = data_top
             groups: dict[float, list[int]] = {}
             for i in members if limits is not None else []:
                 groups.setdefault(float(f"{float(limits[i]):.6g}"), []).append(i)
+            above = []  # bounds far over the data: said at the top instead of flattening the curves
             for group in groups.values():
                 value = float(limits[group[0]])
                 colour = "black" if len(groups) == 1 else colours[group[0]]
                 ax.axhline(value, color=colour, linestyle="--", linewidth=1.0)
                 who = "" if len(groups) == 1 else " (" + ", ".join(names[i] for i in group) + ")"
-                ax.text(
-                    0.005,
-                    value,
-                    f"limit {value:.3g}{who}",
-                    transform=ax.get_yaxis_transform(),
-                    color=colour,
-                    fontsize=7.0,
-                    va="bottom",
-                )
+                if data_top > 0 and value > 2 * data_top:
+                    above.append(f"limit {value:.3g}{who}")
+                    continue
+                ax.text(0.005, value, f"limit {value:.3g}{who}", transform=ax.get_yaxis_transform(),
+                        color=colour, fontsize=7.0, va="bottom")  # fmt: skip
                 top = max(top, value)
+            if above:
+                ax.text(0.005, 0.98, ", ".join(above) + " (above the axis)", transform=ax.transAxes,
+                        fontsize=7.0, va="top")  # fmt: skip
             ax.set_ylim(0.0, 1.15 * top if top > 0 else 1.0)
             ax.set_ylabel(r"$\|u_i\|_\infty$" + "\n" + units.get(kind, f"{kind} input [-]"))
         _time_axis(axes[-1], t)

@@ -291,7 +291,7 @@ def render_arrays(
         fps: frames per second [1/s]; frame f shows the recorded step at time f / fps.
         follow: the agent the ``follow`` camera looks at (default: the first agent).
         trail: [s] of past path drawn behind each agent (0: none).
-        shadows: cast shadows (about 3x the frame time with Mesa's software EGL; little on a GPU).
+        shadows: cast shadows (about 1.6x the frame time with Mesa's software EGL; little on a GPU).
         progress: called with (frames done, frames in all).
     """
     import time

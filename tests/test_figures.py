@@ -31,7 +31,7 @@ from hmas_mj.viz.figures import (
     write_figures,
 )
 
-ALWAYS = {"fig3_errors", "fig4_trajectories_3d", "fig5_inputs"}
+ALWAYS = {"fig3_errors", "fig4_trajectories_3d", "fig5_inputs", "distances"}
 OBSTACLE = {"fig6_obstacles_3d", "fig6_obstacles_top"}
 
 
@@ -281,3 +281,16 @@ def test_fig5_panels_scale_to_their_curves_not_to_a_far_bound(runs):
     assert limit > 2 * peak  # the run's fact this test is about: 15 against commands of a few units
     assert uav.get_ylim()[1] == pytest.approx(1.15 * peak)
     assert any("above the axis" in t.get_text() for t in uav.texts)
+
+
+def test_distance_margins_agree_with_the_metrics_safety_check(runs):
+    """Oracle: metrics.json's worst margins, computed by the metrics' own code from the same arrays."""
+    from hmas_mj.viz.figures import distance_margins, plot_distances
+
+    arrays, metrics = _load(runs["obstacle"][0])
+    agents, obstacles = distance_margins(arrays)
+    assert np.nanmin(obstacles) == pytest.approx(metrics["worst_obstacle_margin"], abs=1e-9)
+    worst = min(np.nanmin(agents), np.nanmin(obstacles))
+    assert worst == pytest.approx(metrics["worst_safety_margin"], abs=1e-9)
+    fig = plot_distances(arrays)
+    assert len(fig.axes) == 2 and all(ax.get_lines() for ax in fig.axes)

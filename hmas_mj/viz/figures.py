@@ -290,6 +290,65 @@ def plot_masks(arrays: Arrays) -> Figure | None:
     return fig
 
 
+def distance_margins(arrays: Arrays) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(T, N) each agent's distance to its nearest same-layer agent, and to its nearest obstacle of its
+    layer, less the distance required of that pair [m] (negative: inside it); ``None`` where no such
+    pair exists. Planar distances of the output points, as the metrics' safety check uses; a block of
+    steps at a time (all steps at once would need gigabytes for a team of hundreds)."""
+    p = arrays["positions"][:, :, :2]
+    pairs = ((p, arrays["safe_distances"]),
+             (arrays.get("obstacle_positions"), arrays.get("obstacle_safe_distances")))  # fmt: skip
+    out: list[np.ndarray | None] = []
+    for others, need in pairs:
+        need = None if need is None else np.where(np.isnan(need), np.inf, need)
+        if others is None or need is None or not np.isfinite(need).any():
+            out.append(None)
+            continue
+        T, N, M = p.shape[0], p.shape[1], need.shape[1]
+        margin = np.full((T, N), np.nan)
+        block = max(1, 2_000_000 // max(1, N * M))
+        for k in range(0, T, block):
+            d = np.linalg.norm(p[k : k + block, :, None] - others[k : k + block, None, :, :2], axis=-1)
+            d = np.where(np.isfinite(need)[None], d - need[None], np.inf).min(axis=2)
+            margin[k : k + block] = np.where(np.isfinite(d), d, np.nan)
+        out.append(margin)
+    return out[0], out[1]
+
+
+def plot_distances(arrays: Arrays) -> Figure | None:
+    """Distances over time: each agent's margin to its nearest same-layer agent and to its nearest obstacle
+    (distance less the required one [m]; below the zero line the pair is inside its safe distance).
+    Shaded: steps in which some barrier row of the agent binds at the QP's solution."""
+    if not _has(arrays, "positions", "safe_distances", "agent_names"):
+        return None
+    agents, obstacles = distance_margins(arrays)
+    both = ((agents, "nearest agent"), (obstacles, "nearest obstacle"))
+    panels = [(m, label) for m, label in both if m is not None and np.isfinite(m).any()]
+    if not panels:
+        return None
+    t, names = arrays["time"], _names(arrays)
+    colours = agent_colours(len(names))
+    active = arrays.get("barrier_active")
+    with _style():
+        fig = Figure(figsize=FIGSIZE, layout="constrained")
+        axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+        for ax, (margin, label) in zip(axes, panels, strict=True):
+            for i, name in enumerate(names):
+                if np.isfinite(margin[:, i]).any():
+                    ax.plot(t, margin[:, i], color=colours[i], label=name)
+            ax.axhline(0.0, color="black", linestyle="--", linewidth=1.0)
+            if active is not None and active.size and (active > 0).any():
+                ax.fill_between(t, 0, 1, where=(active > 0).any(axis=1), transform=ax.get_xaxis_transform(),
+                                color="0.5", alpha=0.15, linewidth=0.0,
+                                label="a barrier row binds")  # fmt: skip
+            ax.set_ylabel(f"{label} [m]")
+        fig.supylabel("distance less the required distance", fontsize=9)
+        _time_axis(axes[-1], t)
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside upper center", ncols=min(len(labels), 7))
+    return fig
+
+
 def plot_privacy(
     arrays: Arrays, eval_window: tuple[float, float] | None = None, tapped_agent: str | None = None
 ) -> Figure | None:
@@ -603,6 +662,7 @@ FIGURES: dict[str, FigureBuilder] = {
     "fig5_inputs": lambda a, m: plot_inputs(a),
     "fig6_obstacles_3d": lambda a, m: plot_obstacles_3d(a),
     "fig6_obstacles_top": lambda a, m: plot_obstacles_top(a),
+    "distances": lambda a, m: plot_distances(a),
     "masks": lambda a, m: plot_masks(a),
     "privacy": lambda a, m: plot_privacy(a, _eval_window(m), _tapped_agent(m)),
 }

@@ -23,7 +23,9 @@ FORBIDDEN = {
     "viz": ("hmas_mj.cli", "hmas_mj.experiments"),
     "experiments": ("hmas_mj.cli",),
 }
-# Top-level modules (the public API, hmas_mj.env, hmas_mj.outputs, errors) compose the layers: no rule.
+# Top-level modules (the public API, hmas_mj.env, hmas_mj.outputs) compose the layers: no rule; but the
+# shared leaves every layer may use import nothing of the package beyond errors.
+LEAVES = {"errors.py": (), "workers.py": ("hmas_mj.errors",)}
 # Besides sim/, only the offscreen video renderer touches MuJoCo (it renders the compiled scene).
 PHYSICS_ALLOWED = ("sim", "viz/video.py")
 
@@ -78,6 +80,9 @@ def test_layer_rules(path: Path):
         assert not physics, f"{rel} imports {physics}: only sim/ and the video renderer may"
     bad = _names(found, FORBIDDEN.get(_layer(path), ()))
     assert not bad, f"{rel} ({_layer(path)}/) imports {bad}"
+    if rel in LEAVES:
+        own = [m for m in _names(found, ("hmas_mj",)) if not _names({m}, LEAVES[rel])]
+        assert not own, f"{rel} is a shared leaf but imports {own}"
 
 
 def span(node: ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef) -> int:

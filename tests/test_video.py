@@ -141,8 +141,7 @@ def _in_frame(scene, arrays: dict, camera: str, size: tuple[int, int], fps: int)
     worst = 0.0
     try:
         for k in frame_steps(arrays["positions"].shape[0], float(arrays["control_dt"]), fps):
-            framing.camera.lookat[:] = framing.lookat[k]
-            xy = project(model, data, framing.camera, arrays["positions"][k], size[0] / size[1])
+            xy = project(model, data, framing.camera(k), arrays["positions"][k], size[0] / size[1])
             worst = max(worst, float(np.abs(xy).max()))
     finally:
         model.vis.global_.fovy = before
@@ -183,3 +182,24 @@ def test_the_framing_holds_for_any_team_motion() -> None:
     for camera in ("overview", "top_down"):
         for size in ((1280, 720), (720, 1280)):
             assert _in_frame(scene, arrays, camera, size, 25) <= 0.95, (camera, size)
+
+
+def test_frames_rendered_by_two_processes_join_into_the_same_video(video_run: Path, tmp_path: Path) -> None:
+    """Two workers each encode a chunk; the join (no re-encoding) has every frame, in order: losslessly
+    encoded (crf 0), it decodes to the one-process video exactly. --from/--to keeps that range's frames."""
+    opts = {"size": (128, 72), "fps": 30, "shadows": False, "crf": 0}
+    one = render_run(video_run, tmp_path / "one.mp4", **opts)
+    two = render_run(video_run, tmp_path / "two.mp4", **opts, workers=2)
+    a, b = mediapy.read_video(tmp_path / "one.mp4"), mediapy.read_video(tmp_path / "two.mp4")
+    assert one.frames == two.frames == a.shape[0] == b.shape[0] >= 60
+    # The same pictures in the same order: per frame far less apart than two consecutive frames are (a
+    # handful of pixels may differ: Mesa's software rasteriser is not bit-stable across processes).
+    apart = np.abs(a.astype(int) - b.astype(int)).mean(axis=(1, 2, 3))
+    motion = np.abs(a[1:].astype(int) - a[:-1]).mean(axis=(1, 2, 3)).min()
+    assert apart.max() < 0.1 * motion, (apart.max(), motion)
+    part = render_run(video_run, tmp_path / "part.mp4", size=(128, 72), fps=30, shadows=False,
+                      start=0.5, end=1.5)  # fmt: skip
+    assert part.frames == mediapy.read_video(tmp_path / "part.mp4").shape[0] == 31
+    with pytest.raises(RenderError, match="no frame between"):
+        render_run(video_run, tmp_path / "none.mp4", size=(128, 72), start=50.0)
+    assert not list(tmp_path.glob(".*part*")) and not list(tmp_path.glob(".*tmp*"))

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT
-from hmas_mj.experiments.workers import Outcome, WorkerPool
+from hmas_mj.workers import Outcome, WorkerPool
 
 
 def _job(kind: str, value: int) -> int:
@@ -43,7 +43,7 @@ def test_pool_kills_a_job_past_its_limit_and_answers_the_others() -> None:
 _ORPHANING_PARENT = """
 import multiprocessing, sys, threading, time
 sys.path[:0] = [{root!r}, {tests!r}]
-from hmas_mj.experiments.workers import WorkerPool
+from hmas_mj.workers import WorkerPool
 from test_workers import _job
 
 

@@ -49,6 +49,13 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     ren.add_argument("--trail", type=float, default=None, help="seconds of path drawn behind each agent")
     ren.add_argument("--no-shadows", action="store_true", help="no shadows (about 1.6x faster in software)")
     ren.add_argument("--quiet", action="store_true", help="no progress bar")
+    ren.add_argument(
+        "--from", dest="start", type=float, default=None, metavar="S", help="first second to render"
+    )
+    ren.add_argument("--to", dest="end", type=float, default=None, metavar="S", help="last second to render")
+    ren.add_argument(
+        "--workers", type=_positive_int, default=None, help="processes rendering frames (default: the cores)"
+    )
 
 
 def _add_reproduce(sub: argparse._SubParsersAction) -> None:
@@ -242,7 +249,10 @@ def _render(args: argparse.Namespace) -> int:
     from hmas_mj.viz.video import render_run
 
     progress, bar = _frame_bar(args.quiet, "render")
-    options = {k: getattr(args, k) for k in ("camera", "size", "fps", "follow", "trail")}
+    options = {k: getattr(args, k) for k in ("camera", "size", "fps", "follow", "trail", "start", "end")}
+    from hmas_mj.workers import cores
+
+    options["workers"] = args.workers or cores()
     try:
         info = render_run(args.run_dir, args.out, **options, shadows=not args.no_shadows, progress=progress)
     except (HmasError, ScenarioError) as e:

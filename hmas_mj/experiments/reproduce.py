@@ -21,7 +21,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import re
 import sys
 import time
@@ -339,10 +338,10 @@ def run_many(
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Metrics of every (scenario, overrides) job, in order, nothing written: ``workers`` processes of
-    :class:`hmas_mj.experiments.workers.WorkerPool` (the sweeps' pool; default the core count)."""
-    from hmas_mj.experiments.workers import Outcome, WorkerPool
+    :class:`hmas_mj.workers.WorkerPool` (the sweeps' pool; default the core count)."""
+    from hmas_mj.workers import Outcome, WorkerPool, cores
 
-    workers = min(workers or os.cpu_count() or 1, max(1, len(jobs)))
+    workers = min(workers or cores(), max(1, len(jobs)))
     results: list[Any] = [None] * len(jobs)
     done = 0
 

@@ -25,6 +25,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -151,15 +152,28 @@ OVERVIEW_AZIMUTH, OVERVIEW_ELEVATION = 53.13, -38.5
 FRAME_MARGIN = 0.1  # fraction of the half-frame kept clear around the team on every side
 
 
-@dataclass
+@dataclass(frozen=True)
 class Framing:
     """A free camera and where it looks at every recorded step: ``lookat`` (T, 3) [m]; ``fovy`` the vertical
     field of view to render it with [deg], or the frame's height [m] for the orthographic top-down view
-    (MuJoCo reads ``vis.global.fovy`` so for an orthographic free camera)."""
+    (MuJoCo reads ``vis.global.fovy`` so for an orthographic free camera). Plain numbers, so a worker
+    process can take it."""
 
-    camera: mujoco.MjvCamera
+    azimuth: float
+    elevation: float
+    distance: float
+    orthographic: bool
     lookat: np.ndarray
     fovy: float
+
+    def camera(self, k: int = 0) -> mujoco.MjvCamera:
+        """The MuJoCo camera looking where it does at step ``k``."""
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.azimuth, cam.elevation, cam.distance = self.azimuth, self.elevation, self.distance
+        cam.orthographic = int(self.orthographic)
+        cam.lookat[:] = self.lookat[k]
+        return cam
 
 
 def frame_team(
@@ -186,21 +200,16 @@ def frame_team(
     centre = np.stack([np.convolve(padded[:, j], kernel, mode="valid") for j in range(3)], axis=1)
     rel = np.where(finite[..., None], pos - centre[:, None, :], 0.0)
     width, height = size
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    if camera == "top_down":
-        cam.orthographic = 1
-        cam.azimuth, cam.elevation = 90.0, -90.0  # x to the right, y up the frame
-        cam.distance = float(2 * np.abs(rel[..., 2]).max()) + 10.0  # above the highest agent
+    if camera == "top_down":  # x to the right, y up the frame, above the highest agent
         half_y, half_x = float(np.abs(rel[..., 1]).max()), float(np.abs(rel[..., 0]).max())
-        span = max(2 * half_y, 2 * half_x * height / width)
-        return Framing(cam, centre, max(span, 1.0) / (1.0 - margin))
+        span = max(2 * half_y, 2 * half_x * height / width, 1.0)
+        above = float(2 * np.abs(rel[..., 2]).max()) + 10.0
+        return Framing(90.0, -90.0, above, True, centre, span / (1.0 - margin))
     half_v = np.radians(fovy) / 2
     half = min(half_v, np.arctan(width / height * np.tan(half_v)))
     r = max(float(np.linalg.norm(rel, axis=2).max()), 1.0)
-    cam.azimuth, cam.elevation = OVERVIEW_AZIMUTH, OVERVIEW_ELEVATION
-    cam.distance = r / np.sin(np.arctan((1.0 - margin) * np.tan(half)))
-    return Framing(cam, centre, fovy)
+    distance = r / np.sin(np.arctan((1.0 - margin) * np.tan(half)))
+    return Framing(OVERVIEW_AZIMUTH, OVERVIEW_ELEVATION, float(distance), False, centre, fovy)
 
 
 def project(
@@ -230,12 +239,8 @@ def _camera(
     fovy = float(model.vis.global_.fovy)
     if camera in ("overview", "top_down"):
         return frame_team(camera, arrays["positions"], size, fovy, float(arrays["control_dt"]))
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.distance = _FOLLOW_DISTANCE
-    cam.azimuth = -60.0
-    cam.elevation = -30.0
-    return Framing(cam, arrays["positions"][:, follow], fovy)
+    target = np.asarray(arrays["positions"][:, follow], float)
+    return Framing(-60.0, -30.0, _FOLLOW_DISTANCE, False, target, fovy)
 
 
 def _check_request(
@@ -279,6 +284,10 @@ def render_arrays(
     trail: float = 10.0,
     shadows: bool = True,
     progress: Callable[[int, int], None] | None = None,
+    start: float | None = None,
+    end: float | None = None,
+    workers: int = 1,
+    crf: int = 23,
 ) -> VideoInfo:
     """Render a recorded trajectory of ``scene`` to an H.264 file at ``path`` (written atomically).
 
@@ -293,40 +302,70 @@ def render_arrays(
         trail: [s] of past path drawn behind each agent (0: none).
         shadows: cast shadows (about 1.6x the frame time with Mesa's software EGL; little on a GPU).
         progress: called with (frames done, frames in all).
+        start, end: render only the frames of this time range of the run [s] (default: all).
+        workers: processes rendering chunks of frames at once (joined without re-encoding); 1 renders in
+            this process. Chunks are at least 30 frames.
+        crf: H.264 quality, 0 (lossless) to 51; 23 is x264's default, 18 about visually lossless.
     """
     import time
 
-    import mediapy
-
     path = Path(path)
     target = _check_request(scene, arrays, path, camera, size, follow)
-    width, height = size
-    model = scene.model
-    qpos = arrays["qpos"]
-    names = [str(n) for n in arrays["agent_names"]]
     t0 = time.perf_counter()
     use_bundled_ffmpeg()
+    dt = float(arrays["control_dt"])
+    steps = frame_steps(arrays["qpos"].shape[0], dt, fps)
+    if start is not None or end is not None:
+        t = steps * dt
+        steps = steps[(t >= (start or 0.0) - 1e-9) & (t <= (np.inf if end is None else end) + 1e-9)]
+        if steps.size == 0:
+            raise RenderError(f"--from/--to: no frame between {start} s and {end} s of the run")
+    names = [str(n) for n in arrays["agent_names"]]
+    framing = _camera(scene.model, camera, arrays, size, names.index(target))
+    job = _FrameJob(size, fps, trail, shadows, framing, crf)
+    chunks = [c for c in np.array_split(steps, max(1, min(workers, steps.size // 30))) if c.size]
+    with atomic_path(path, keep_suffix=True) as tmp:  # ffmpeg picks the container from the suffix
+        if len(chunks) == 1:
+            _render_steps(scene, arrays, job, steps, tmp, progress)
+        else:
+            _render_parallel(scene, arrays, job, chunks, tmp, progress)
+    return VideoInfo(path, int(steps.size), fps, size, camera, time.perf_counter() - t0)
+
+
+@dataclass(frozen=True)
+class _FrameJob:
+    """What every frame shares: size [px], fps, trail [s], shadows, the camera's framing, the quality."""
+
+    size: tuple[int, int]
+    fps: int
+    trail: float
+    shadows: bool
+    framing: Framing
+    crf: int = 23
+
+
+def _render_steps(
+    scene: Scene, arrays: dict[str, np.ndarray], job: _FrameJob, steps: np.ndarray, path: Path,
+    progress: Callable[[int, int], None] | None = None,
+) -> None:  # fmt: skip
+    """Render the recorded ``steps`` into one H.264 file at ``path``, in this process."""
+    import mediapy
+
+    model = scene.model
+    width, height = job.size
     # The offscreen buffer must hold the frame; the arena asks for 1920x1080, larger videos widen it.
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, height)
     data = mujoco.MjData(model)
-    overlay = _Overlay(scene, arrays, trail)
-    framing = _camera(model, camera, arrays, size, names.index(target))
-    cam = framing.camera
-    fovy_before, model.vis.global_.fovy = model.vis.global_.fovy, framing.fovy  # free cameras read it here
-    mocap = scene.obstacle_mocap
-    steps = frame_steps(qpos.shape[0], float(arrays["control_dt"]), fps)
+    overlay = _Overlay(scene, arrays, job.trail)
+    cam = job.framing.camera()
+    qpos, mocap = arrays["qpos"], scene.obstacle_mocap
+    n_decor = len(arrays["agent_names"]) * (_TRAIL_SAMPLES + 4) + 16  # discs, references, trails
+    fovy_before, model.vis.global_.fovy = model.vis.global_.fovy, job.framing.fovy  # free cameras read it
     try:
         with (
-            atomic_path(path, keep_suffix=True) as tmp,  # ffmpeg picks the container from the suffix
-            # Room for the model's geoms plus every agent's decorations (discs, reference, trail).
-            mujoco.Renderer(
-                model,
-                height=height,
-                width=width,
-                max_geom=max(10_000, model.ngeom + len(names) * (_TRAIL_SAMPLES + 4) + 16),
-            ) as renderer,
-            mediapy.VideoWriter(tmp, shape=(height, width), fps=fps, codec="h264", crf=23) as writer,
+            mujoco.Renderer(model, height, width, max_geom=max(10_000, model.ngeom + n_decor)) as r,
+            mediapy.VideoWriter(path, shape=(height, width), fps=job.fps, codec="h264", crf=job.crf) as out,
         ):
             for f, k in enumerate(steps):
                 data.qpos[:] = qpos[k]
@@ -334,16 +373,75 @@ def render_arrays(
                     data.mocap_pos[mocap] = arrays["obstacle_positions"][k]
                 mujoco.mj_kinematics(model, data)
                 mujoco.mj_camlight(model, data)
-                cam.lookat[:] = framing.lookat[k]
-                renderer.update_scene(data, camera=cam)
-                renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
-                overlay.draw(renderer.scene, int(k))
-                writer.add_image(renderer.render())
+                cam.lookat[:] = job.framing.lookat[k]
+                r.update_scene(data, camera=cam)
+                r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = job.shadows
+                overlay.draw(r.scene, int(k))
+                out.add_image(r.render())
                 if progress is not None:
                     progress(f + 1, len(steps))
     finally:
         model.vis.global_.fovy = fovy_before
-    return VideoInfo(path, len(steps), fps, (width, height), camera, time.perf_counter() - t0)
+
+
+def _render_segment(scenario: Scenario, arrays: dict[str, np.ndarray], job: _FrameJob, steps: np.ndarray,
+                    path: str, threads: int) -> int:  # fmt: skip
+    """A worker's part: the scene built again from its scenario (the same model), ``steps`` into ``path``.
+
+    Mesa's software rasteriser (llvmpipe) runs as many threads as there are cores in every process;
+    ``threads`` shares the cores out among the workers instead (read when this process opens its first
+    GL context; a GPU driver ignores it)."""
+    import os
+
+    os.environ.setdefault("LP_NUM_THREADS", str(threads))
+    use_bundled_ffmpeg()
+    _render_steps(build_scene(scenario), arrays, job, steps, Path(path))
+    return int(steps.size)
+
+
+def _render_parallel(
+    scene: Scene, arrays: dict[str, np.ndarray], job: _FrameJob, chunks: list[np.ndarray], path: Path,
+    progress: Callable[[int, int], None] | None,
+) -> None:  # fmt: skip
+    """Each chunk of frames rendered by its own process into a segment, the segments joined without
+    re-encoding (ffmpeg's concat demuxer: same codec, size and rate, so the join is exact)."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    from hmas_mj.workers import Outcome, WorkerPool, cores
+
+    parts = [path.with_name(f".{path.stem}.part{i}{path.suffix}") for i in range(len(chunks))]
+    total, done = sum(c.size for c in chunks), 0
+    failed: list[str] = []
+
+    def take(i: int, outcome: Outcome) -> None:
+        nonlocal done
+        if outcome.kind != "answer":
+            failed.append(outcome.error or outcome.kind)
+            return
+        done += outcome.value
+        if progress is not None:
+            progress(done, total)
+
+    try:
+        threads = max(1, cores() // len(chunks))
+        jobs = [(scene.scenario, arrays, job, c, str(p), threads) for c, p in zip(chunks, parts, strict=True)]
+        if WorkerPool(_render_segment, len(chunks), limit=lambda i: None).run(jobs, take):
+            raise KeyboardInterrupt
+        if failed:
+            raise RenderError(f"a frame worker failed: {failed[0]}")
+        listing = path.with_name(f".{path.stem}.parts.txt")
+        listing.write_text("".join(f"file '{p.name}'\n" for p in parts))
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-f", "concat", "-safe", "0",
+               "-i", str(listing), "-c", "copy", str(path)]  # fmt: skip
+        joined = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        listing.unlink()
+        if joined.returncode != 0:
+            raise RenderError(f"joining the video segments failed: {joined.stderr.strip()}")
+    finally:
+        for p in parts:
+            p.unlink(missing_ok=True)
 
 
 def _load(run_dir: Path) -> tuple[Scenario, dict[str, np.ndarray]]:
@@ -368,8 +466,10 @@ def render_run(
     trail: float | None = None,
     shadows: bool = True,
     progress: Callable[[int, int], None] | None = None,
+    **options: Any,
 ) -> VideoInfo:
-    """Re-render a finished run from ``trajectory.npz``; options default to the run's ``[output]``."""
+    """Re-render a finished run from ``trajectory.npz``; options default to the run's ``[output]``
+    (``options``: :func:`render_arrays`'s ``start``, ``end``, ``workers``)."""
     scenario, arrays = _load(run_dir)
     o = scenario.output
     return render_arrays(
@@ -383,4 +483,5 @@ def render_run(
         trail=o.trail if trail is None else trail,
         shadows=shadows,
         progress=progress,
+        **options,
     )

@@ -1,9 +1,8 @@
-"""Executors: one run per job in a worker (the ``local`` pool of :mod:`hmas_mj.experiments.workers`, or Ray
+"""Executors: one run per job in a worker (the ``local`` pool of :mod:`hmas_mj.workers`, or Ray
 tasks), the runs' time limits, and what a worker hands back."""
 
 from __future__ import annotations
 
-import os
 import signal
 import time
 import traceback
@@ -125,10 +124,9 @@ def hard_limit(soft: float | None) -> float | None:
 
 
 def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))  # the cores this process may use (containers, taskset)
-    except AttributeError:
-        return os.cpu_count() or 1
+    from hmas_mj.workers import cores
+
+    return cores()
 
 
 def _run_local(jobs: Sequence[Job], workers: int, handle: Handle) -> bool:
@@ -142,7 +140,7 @@ def _run_local(jobs: Sequence[Job], workers: int, handle: Handle) -> bool:
         except KeyboardInterrupt:
             return True
         return False
-    from hmas_mj.experiments.workers import Outcome, WorkerPool
+    from hmas_mj.workers import Outcome, WorkerPool
 
     def take(k: int, outcome: Outcome) -> None:
         if outcome.kind == "answer":

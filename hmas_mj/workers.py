@@ -32,6 +32,14 @@ _WATCH_PERIOD = 0.5
 _PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
 
 
+def cores() -> int:
+    """The cores this process may use (containers and ``taskset`` can allow fewer than the machine has)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
 def _die_with_parent(parent: int) -> None:
     """Exit this process when the process ``parent`` is gone (it is then re-parented)."""
     try:  # Linux: SIGKILL from the kernel the moment the parent exits

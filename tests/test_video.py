@@ -203,3 +203,16 @@ def test_frames_rendered_by_two_processes_join_into_the_same_video(video_run: Pa
     with pytest.raises(RenderError, match="no frame between"):
         render_run(video_run, tmp_path / "none.mp4", size=(128, 72), start=50.0)
     assert not list(tmp_path.glob(".*part*")) and not list(tmp_path.glob(".*tmp*"))
+
+
+def test_a_still_is_the_videos_frame_at_that_time(video_run: Path, tmp_path: Path) -> None:
+    """Oracle: the lossless video's frames (same camera, framing and decorations): the still is closest to
+    the frame of its own time, within the video's colour conversion."""
+    render_run(video_run, tmp_path / "v.mp4", size=(128, 72), fps=10, shadows=False, crf=0)
+    video = mediapy.read_video(tmp_path / "v.mp4").astype(int)
+    assert main(["still", str(video_run), "--time", "1.2", "--size", "128x72", "--no-shadows",
+                 "--out", str(tmp_path / "s.png")]) == 0  # fmt: skip
+    still = mediapy.read_image(tmp_path / "s.png").astype(int)
+    apart = np.abs(video - still[None]).mean(axis=(1, 2, 3))
+    assert still.shape == video.shape[1:] and int(np.argmin(apart)) == 12 and apart[12] < 3.0, apart
+    assert main(["still", str(video_run), "--time", "99"]) == 2

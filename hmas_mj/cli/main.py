@@ -58,6 +58,16 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     )
 
 
+def _add_still(sub: argparse._SubParsersAction) -> None:
+    st = sub.add_parser("still", help="one frame of a finished run as a PNG (for figures)")
+    st.add_argument("run_dir", type=Path, help="a folder written by `hmas-mj run`")
+    st.add_argument("--time", type=float, required=True, metavar="S", help="the moment of the run [s]")
+    st.add_argument("--out", type=Path, default=None, help="PNG file (default: DIR/still_<time>s.png)")
+    st.add_argument("--camera", choices=CAMERAS, default=None, help="default: the run's output.camera")
+    st.add_argument("--size", type=_size, default=None, metavar="WxH", help="e.g. 1920x1080 (even numbers)")
+    st.add_argument("--no-shadows", action="store_true", help="no shadows")
+
+
 def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     rep = sub.add_parser(
         "reproduce", help="the paper's Tables I-III measured here, beside the paper's values"
@@ -140,6 +150,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     _add_run(sub)
     _add_render(sub)
+    _add_still(sub)
     _add_reproduce(sub)
     _add_bench(sub)
     generate.add_parser(sub)
@@ -266,6 +277,20 @@ def _render(args: argparse.Namespace) -> int:
             f"video              {info.path} ({info.frames} frames, {info.size[0]}x{info.size[1]} at "
             f"{info.fps} fps, camera {info.camera}; rendered in {info.wall_time:.1f} s)"
         )
+    return 0
+
+
+def _still(args: argparse.Namespace) -> int:
+    from hmas_mj.viz.video import render_still
+
+    try:
+        path = render_still(
+            args.run_dir, args.time, args.out, camera=args.camera, size=args.size, shadows=not args.no_shadows
+        )
+    except (HmasError, ScenarioError) as e:
+        print(f"hmas-mj: error: {e}", file=sys.stderr)
+        return 2
+    print(f"still              {path}")
     return 0
 
 
@@ -590,6 +615,7 @@ def _summary(m: dict, paths: dict[str, Path]) -> None:
 _COMMANDS = {
     "study": _study,
     "render": _render,
+    "still": _still,
     "view": _view,
     "figures": _figures,
     "reproduce": _reproduce,

@@ -22,7 +22,7 @@ looks at one agent (``output.follow``, default the first agent) from 18 m away.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -344,13 +344,10 @@ class _FrameJob:
     crf: int = 23
 
 
-def _render_steps(
-    scene: Scene, arrays: dict[str, np.ndarray], job: _FrameJob, steps: np.ndarray, path: Path,
-    progress: Callable[[int, int], None] | None = None,
-) -> None:  # fmt: skip
-    """Render the recorded ``steps`` into one H.264 file at ``path``, in this process."""
-    import mediapy
-
+def _frames(
+    scene: Scene, arrays: dict[str, np.ndarray], job: _FrameJob, steps: np.ndarray
+) -> Iterator[np.ndarray]:
+    """The (height, width, 3) RGB frames of the recorded ``steps``, rendered offscreen in this process."""
     model = scene.model
     width, height = job.size
     # The offscreen buffer must hold the frame; the arena asks for 1920x1080, larger videos widen it.
@@ -363,11 +360,8 @@ def _render_steps(
     n_decor = len(arrays["agent_names"]) * (_TRAIL_SAMPLES + 4) + 16  # discs, references, trails
     fovy_before, model.vis.global_.fovy = model.vis.global_.fovy, job.framing.fovy  # free cameras read it
     try:
-        with (
-            mujoco.Renderer(model, height, width, max_geom=max(10_000, model.ngeom + n_decor)) as r,
-            mediapy.VideoWriter(path, shape=(height, width), fps=job.fps, codec="h264", crf=job.crf) as out,
-        ):
-            for f, k in enumerate(steps):
+        with mujoco.Renderer(model, height, width, max_geom=max(10_000, model.ngeom + n_decor)) as r:
+            for k in steps:
                 data.qpos[:] = qpos[k]
                 if mocap.size:
                     data.mocap_pos[mocap] = arrays["obstacle_positions"][k]
@@ -377,11 +371,53 @@ def _render_steps(
                 r.update_scene(data, camera=cam)
                 r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = job.shadows
                 overlay.draw(r.scene, int(k))
-                out.add_image(r.render())
-                if progress is not None:
-                    progress(f + 1, len(steps))
+                yield r.render()
     finally:
         model.vis.global_.fovy = fovy_before
+
+
+def _render_steps(
+    scene: Scene, arrays: dict[str, np.ndarray], job: _FrameJob, steps: np.ndarray, path: Path,
+    progress: Callable[[int, int], None] | None = None,
+) -> None:  # fmt: skip
+    """Render the recorded ``steps`` into one H.264 file at ``path``, in this process."""
+    import mediapy
+
+    width, height = job.size
+    with mediapy.VideoWriter(path, shape=(height, width), fps=job.fps, codec="h264", crf=job.crf) as out:
+        for f, frame in enumerate(_frames(scene, arrays, job, steps)):
+            out.add_image(frame)
+            if progress is not None:
+                progress(f + 1, len(steps))
+
+
+def render_still(
+    run_dir: Path, time: float, out: Path | None = None, *, camera: str | None = None,
+    size: tuple[int, int] | None = None, shadows: bool = True,
+) -> Path:  # fmt: skip
+    """One frame of a finished run, at ``time`` [s] of the run, as a PNG (for figures); options default
+    to the run's ``[output]``, the framing to the whole run's (as in its video). Returns the file."""
+    import mediapy
+
+    scenario, arrays = _load(run_dir)
+    o = scenario.output
+    camera, size = camera or o.camera, size or o.video_size
+    path = Path(out) if out is not None else Path(run_dir) / f"still_{time:g}s.png"
+    if path.suffix.lower() != ".png":
+        raise RenderError(f"{path}: a still is written as .png")
+    scene = build_scene(scenario)
+    target = _check_request(scene, arrays, path.with_suffix(".mp4"), camera, size, o.follow)
+    dt, n = float(arrays["control_dt"]), arrays["qpos"].shape[0]
+    if not 0.0 <= time <= n * dt + 1e-9:
+        raise RenderError(f"--time: {time:g} s is outside the run (0 to {n * dt:g} s)")
+    k = min(int(np.floor(time / dt + 1e-9)), n - 1)
+    names = [str(n) for n in arrays["agent_names"]]
+    framing = _camera(scene.model, camera, arrays, size, names.index(target))
+    job = _FrameJob(size, o.fps, o.trail, shadows, framing)
+    (frame,) = list(_frames(scene, arrays, job, np.array([k])))
+    with atomic_path(path, keep_suffix=True) as tmp:
+        mediapy.write_image(tmp, frame)
+    return path
 
 
 def _render_segment(scenario: Scenario, arrays: dict[str, np.ndarray], job: _FrameJob, steps: np.ndarray,

@@ -10,7 +10,7 @@
   </visual>
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.32 0.36 0.34" rgb2="0.26 0.30 0.28" width="512" height="512" mark="edge" markrgb="0.45 0.5 0.47"/>
-    <material name="grid" texture="grid" texrepeat="40 40" reflectance="0.05"/>
+    <material name="grid" texture="grid" texrepeat="40 40" reflectance="0"/>
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.9 0.95 1.0" width="256" height="256"/>
   </asset>
   <worldbody>

@@ -124,6 +124,8 @@ class _Overlay:
                     np.array([*rgba[:3], 0.55], np.float32),
                 )  # fmt: skip
             self._trail(scn, i, k, rgba)
+            if pos[i, 2] > 0.5:  # altitude cue for the UAV layer: a drop line and its foot on the floor
+                self._drop_line(scn, pos[i], rgba)
         g = self._geom(scn)
         if g is not None:
             leader = np.array([*a["leader"][k, :2], 0.05])
@@ -131,6 +133,18 @@ class _Overlay:
                 g, mujoco.mjtGeom.mjGEOM_SPHERE, np.full(3, 0.25), leader, _IDENTITY,
                 np.array([1.0, 1.0, 1.0, 0.9], np.float32),
             )  # fmt: skip
+
+    def _drop_line(self, scn: mujoco.MjvScene, p: np.ndarray, rgba: np.ndarray) -> None:
+        foot = np.array([p[0], p[1], 0.02])
+        g = self._geom(scn)
+        if g is not None:
+            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), _IDENTITY,
+                                np.array([*rgba[:3], 0.35], np.float32))  # fmt: skip
+            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 1.5, p, foot)
+        g = self._geom(scn)
+        if g is not None:
+            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, np.array([0.25, 0.25, 0.005]), foot,
+                                _IDENTITY, np.array([*rgba[:3], 0.5], np.float32))  # fmt: skip
 
     def _trail(self, scn: mujoco.MjvScene, i: int, k: int, rgba: np.ndarray) -> None:
         first = max(0, k - self.trail_steps)
@@ -357,7 +371,7 @@ def _frames(
     overlay = _Overlay(scene, arrays, job.trail)
     cam = job.framing.camera()
     qpos, mocap = arrays["qpos"], scene.obstacle_mocap
-    n_decor = len(arrays["agent_names"]) * (_TRAIL_SAMPLES + 4) + 16  # discs, references, trails
+    n_decor = len(arrays["agent_names"]) * (_TRAIL_SAMPLES + 6) + 16  # discs, references, trails, cues
     fovy_before, model.vis.global_.fovy = model.vis.global_.fovy, job.framing.fovy  # free cameras read it
     try:
         with mujoco.Renderer(model, height, width, max_geom=max(10_000, model.ngeom + n_decor)) as r:

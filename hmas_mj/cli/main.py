@@ -566,14 +566,20 @@ def _figures_and_video(scenario, result, folder, out_dir, paths, times, quiet, s
     if scenario.output.video:
         from hmas_mj.analysis.rundir import trajectory_arrays
         from hmas_mj.viz.video import render_arrays
+        from hmas_mj.workers import cores
 
         o = scenario.output
         progress, frames = _frame_bar(quiet, "video")
+        if not quiet and frames is None:  # no bar (not a terminal): say what takes the next minutes
+            n = max(1, int(result.trajectory.steps * scenario.run.control_dt * o.fps))
+            procs = max(1, min(cores(), n // 30))  # render_arrays's chunks: at least 30 frames each
+            print(f"hmas-mj: rendering video.mp4: {n} frames at {o.video_size[0]}x{o.video_size[1]} "
+                  f"on {procs} process(es)", file=sys.stderr, flush=True)  # fmt: skip
         try:
             options = {k: getattr(o, k) for k in ("camera", "fps", "follow", "trail")}
             info = render_arrays(
                 result.scene, trajectory_arrays(result), folder / "video.mp4", **options, size=o.video_size,
-                shadows=shadows, progress=progress,
+                shadows=shadows, progress=progress, workers=cores(),
             )  # fmt: skip
         finally:
             if frames is not None:

@@ -19,6 +19,12 @@ from hmas_mj.config.scenario import CAMERAS
 from hmas_mj.errors import HmasError, ScenarioError, Terminated
 
 
+def _error(e: object, code: int = 2) -> int:
+    """Say what went wrong on one line (no traceback) and give the exit status (2: bad input)."""
+    print(f"hmas-mj: error: {e}", file=sys.stderr)
+    return code
+
+
 def _overrides(q: argparse.ArgumentParser, help: str = "override a scenario key (repeatable)") -> None:
     q.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=help)
 
@@ -216,8 +222,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
     try:
         scenario = load_scenario(args.scenario, args.overrides)
     except ScenarioError as e:
-        print(f"hmas-mj: error: {e}", file=sys.stderr)
-        return 2
+        return _error(e)
     for note in scenario.notes:
         print(f"hmas-mj: note: {note}", file=sys.stderr)
     if args.command == "validate":
@@ -228,8 +233,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
         try:
             Simulation(scenario).step()
         except HmasError as e:
-            print(f"hmas-mj: error: {e}", file=sys.stderr)
-            return 2
+            return _error(e)
         if args.show:
             print(scenario.to_toml(), end="")
         print(
@@ -267,8 +271,7 @@ def _render(args: argparse.Namespace) -> int:
     try:
         info = render_run(args.run_dir, args.out, **options, shadows=not args.no_shadows, progress=progress)
     except (HmasError, ScenarioError) as e:
-        print(f"hmas-mj: error: {e}", file=sys.stderr)
-        return 2
+        return _error(e)
     finally:
         if bar is not None:
             bar.close()
@@ -288,8 +291,7 @@ def _still(args: argparse.Namespace) -> int:
             args.run_dir, args.time, args.out, camera=args.camera, size=args.size, shadows=not args.no_shadows
         )
     except (HmasError, ScenarioError) as e:
-        print(f"hmas-mj: error: {e}", file=sys.stderr)
-        return 2
+        return _error(e)
     print(f"still              {path}")
     return 0
 
@@ -307,18 +309,15 @@ def _reproduce(args: argparse.Namespace) -> int:
         for name in ("privacy_agent4", *(f"obstacle_{c}" for c in reproduce.OBSTACLE_CASES)):
             load_scenario(SCENARIOS_DIR / f"{name}.toml", args.overrides)
     except ScenarioError as e:
-        print(f"hmas-mj: error: {e}", file=sys.stderr)
-        return 2
+        return _error(e)
 
     run = reproduce.sweep_runner(args.out / "runs", args.overrides, args.workers)
     try:
         rows = reproduce.reproduce(tables, run, SCENARIOS_DIR, args.seeds)
     except reproduce.IncompleteRunsError as e:
-        print(f"hmas-mj: error: {e}", file=sys.stderr)
-        return 1
+        return _error(e, 1)
     except HmasError as e:  # bad input found while planning (nothing was run)
-        print(f"hmas-mj: error: {e}", file=sys.stderr)
-        return 2
+        return _error(e)
     except KeyboardInterrupt:
         print(
             f"hmas-mj: interrupted; rerun the same command to resume ({args.out / 'runs'})", file=sys.stderr
@@ -334,8 +333,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         try:
             done = reproduce.update_readme(args.readme, rows)
         except (ValueError, OSError) as e:
-            print(f"hmas-mj: error: {e}", file=sys.stderr)
-            return 2
+            return _error(e)
         print(f"README             {args.readme}: table(s) {', '.join(done)} replaced")
     return 0
 
@@ -350,8 +348,7 @@ def _bench(args: argparse.Namespace) -> int:
     try:
         load_scenario(path, args.overrides)
     except ScenarioError as e:
-        print(f"hmas-mj: error: {e}", file=sys.stderr)
-        return 2
+        return _error(e)
     out: dict = {}
     if args.scaling:
         rows = bench.scaling([SCENARIOS_DIR / f"swarm_{n}.toml" for n in (16, 64, 256)], args.overrides)
@@ -368,8 +365,7 @@ def _bench(args: argparse.Namespace) -> int:
         try:
             peer = compare(SCENARIOS_DIR / "paper_formation.toml", steps=args.peer_steps)
         except MissingExtraError as e:
-            print(f"hmas-mj: error: {e}", file=sys.stderr)
-            return 2
+            return _error(e)
         runs, ratio = peer["runs"], peer["ratio"]
         print(
             f"peer (cvxpy {peer['cvxpy_version']}, {peer['solver']}), paper scenario, {peer['steps']} steps:"
@@ -398,8 +394,7 @@ def _figures(args: argparse.Namespace) -> int:
     try:
         paths = write_figures(args.run_dir, args.formats or ("png", "pdf"))
     except (FileNotFoundError, ValueError) as e:
-        print(f"hmas-mj: error: {e}", file=sys.stderr)
-        return 2
+        return _error(e)
     for path in paths:
         print(path)
     return 0
@@ -454,8 +449,7 @@ def _study(args: argparse.Namespace) -> int:
     try:  # fail fast, before starting workers: the file, the overrides, and what building the run imports
         Simulation(load_scenario(args.scenario, list(args.overrides)))
     except HmasError as e:
-        print(f"hmas-mj: error: {e}", file=sys.stderr)
-        return 2
+        return _error(e)
     if args.seeds < 2 and args.name == "table2":
         print("hmas-mj: error: --seeds: need at least 2 seeds for a standard deviation", file=sys.stderr)
         return 2
@@ -467,8 +461,7 @@ def _study(args: argparse.Namespace) -> int:
             args.name, args.scenario, args.seeds, args.keys, tuple(args.overrides), args.workers
         )
     except reproduce.IncompleteRunsError as e:
-        print(f"hmas-mj: error: {e}", file=sys.stderr)
-        return 1
+        return _error(e, 1)
     except KeyboardInterrupt:
         print("hmas-mj: interrupted", file=sys.stderr)
         return 130
@@ -491,8 +484,7 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: 
         sim = Simulation(scenario)
         check_out_dir(out_dir, overwrite)  # before the simulation: a bad --out is found at once
     except HmasError as e:
-        print(f"hmas-mj: error: {e}", file=sys.stderr)
-        return 2
+        return _error(e)
     n = scenario.run.n_steps
     bar = None
     progress = None

@@ -53,12 +53,13 @@ def test_render_replays_the_run_from_the_trajectory(video_run: Path, tmp_path: P
     assert again.frames == 20
     a, b = mediapy.read_video(video_run / "video.mp4"), mediapy.read_video(tmp_path / "again.mp4")
     assert a.shape == b.shape
-    # Usually bit-identical; under heavy load CI twice decoded a replay a few levels off somewhere (the
-    # lossy encoder or software EGL, not reproduced alone). The check that can fail if the replay showed
-    # other states: it must be far closer to the original than one frame is to the next.
+    # Usually bit-identical; under heavy load CI has decoded replays off by up to a quarter of one frame's
+    # motion (0.17 against 0.68 levels on 2026-12-15, with other EGL renders running beside it; never
+    # reproduced alone: the lossy encoder or software EGL). The check that can fail if the replay showed
+    # other states: one frame later is a whole frame's motion away, so it must be under half of that.
     replay = np.abs(a.astype(int) - b).mean()
     next_frame = np.abs(a[1:].astype(int) - a[:-1]).mean()
-    assert replay <= 0.05 * next_frame, (replay, next_frame)
+    assert replay <= 0.5 * next_frame, (replay, next_frame)
     other = render_run(video_run, tmp_path / "top.mp4", camera="top_down", size=(128, 72), fps=5)
     top = mediapy.read_video(tmp_path / "top.mp4")
     assert other.frames == 10 and top.shape == (10, 72, 128, 3)

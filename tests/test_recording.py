@@ -77,7 +77,18 @@ def test_obstacles_are_recorded_with_one_row_per_step(tmp_path: Path) -> None:
         [_rerun(), "rrd", "print", str(out / "run.rrd")], capture_output=True, text=True, timeout=120
     )
     lines = [ln for ln in (listing.stdout + listing.stderr).splitlines() if "/world/obstacles/intruder" in ln]
-    assert any("with 100 rows" in ln for ln in lines), lines
+    assert any("with 100 rows" in ln and "Cylinders3D:centers" in ln for ln in lines), lines
+    # drawn as MuJoCo draws it: the cylinder's height is the compiled model's (oracle: the geom itself)
+    import mujoco
+
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.sim.scene import build_scene
+
+    model = build_scene(load_scenario(out / "config.toml")).model
+    with np.load(out / "trajectory.npz") as tr:
+        assert tr["obstacle_half_heights"][0] == model.geom_size[model.geom("intruder_shape").id, 1]
+        assert model.geom_type[model.geom("intruder_shape").id] == mujoco.mjtGeom.mjGEOM_CYLINDER
+    assert any("Cylinders3D:lengths" in ln for ln in lines), lines
 
 
 def test_recording_can_be_switched_off(tmp_path: Path) -> None:

@@ -49,10 +49,10 @@ class Plant:
 
     Attributes:
         platforms: one spec per platform group, in the scene's order.
-        safe_distances: (N, N) required distance between agents of the same layer [m]; inf where they
+        safe_distances: (N, N) required distance between agents of the same layer [m]; NaN where they
             cannot meet (other layer, or the diagonal).
         obstacle_safe_distances: (N, K) required distance from each agent to each obstacle that shares
-            its layer [m]; inf elsewhere.
+            its layer [m]; NaN elsewhere.
     """
 
     platforms: tuple[PlatformSpec, ...]

@@ -60,6 +60,12 @@ class Scene:
     obstacle_mocap: np.ndarray
     xml: str
 
+    @property
+    def obstacle_half_heights(self) -> np.ndarray:
+        """(K,) half-height [m] of each obstacle's cylinder, read from the compiled model."""
+        m = self.model
+        return np.array([m.geom_size[m.geom(f"{o.name}_shape").id, 1] for o in self.scenario.obstacles], float)
+
     def make_data(self) -> mujoco.MjData:
         """Fresh MjData at the scenario's initial state, with derived quantities computed."""
         data = mujoco.MjData(self.model)

@@ -12,7 +12,7 @@ Entities (static ones logged once):
     world/references/NAME     reference positions (at the agent's height)
     world/estimates/NAME      each agent's leader-position estimate
     world/leader              the virtual leader
-    world/obstacles/NAME      obstacle centres, drawn with their radius
+    world/obstacles/NAME      each obstacle as MuJoCo draws it: a cylinder of its radius and height
     metrics/formation_error/NAME, metrics/observer_error/NAME     [m]
     inputs/NAME/x, inputs/NAME/y, inputs/NAME/limit               applied inputs and the bound
     qp/slack/NAME, qp/status/NAME, qp/solve_time_us/NAME, barrier/min_h/NAME
@@ -179,17 +179,20 @@ def _log_world(rec: rr.RecordingStream, arrays: dict[str, np.ndarray], t: np.nda
     """The virtual leader and the obstacles."""
     leader = np.concatenate([arrays["leader"][:, :2], np.zeros((len(t), 1))], axis=1)
     rec.send_columns("world/leader", indexes=_times(t), columns=rr.Points3D.columns(positions=leader))
+    half = arrays.get("obstacle_half_heights")
     for k, n in enumerate(str(o) for o in arrays["obstacle_names"]):
-        rec.log(
-            f"world/obstacles/{n}",
-            rr.Points3D.from_fields(radii=float(arrays["obstacle_radii"][k]), colors=[(220, 40, 40)]),
-            static=True,
+        path, radius = f"world/obstacles/{n}", float(arrays["obstacle_radii"][k])
+        centres = arrays["obstacle_positions"][:, k]
+        if half is None:  # a trajectory written before obstacle heights were recorded: centres only
+            rec.log(path, rr.Points3D.from_fields(radii=radius, colors=[(220, 40, 40)]), static=True)
+            rec.send_columns(path, indexes=_times(t), columns=rr.Points3D.columns(positions=centres))
+            continue
+        # the obstacle as MuJoCo draws it: a cylinder of its radius and height about its centre
+        shape = rr.Cylinders3D.from_fields(
+            lengths=[2 * float(half[k])], radii=[radius], colors=[(220, 40, 40, 140)], fill_mode="solid"
         )
-        rec.send_columns(
-            f"world/obstacles/{n}",
-            indexes=_times(t),
-            columns=rr.Points3D.columns(positions=arrays["obstacle_positions"][:, k]),
-        )
+        rec.log(path, shape, static=True)
+        rec.send_columns(path, indexes=_times(t), columns=rr.Cylinders3D.columns(centers=centres))
 
 
 def _log_cyber(

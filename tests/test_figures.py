@@ -294,3 +294,14 @@ def test_distance_margins_agree_with_the_metrics_safety_check(runs):
     assert worst == pytest.approx(metrics["worst_safety_margin"], abs=1e-9)
     fig = plot_distances(arrays)
     assert len(fig.axes) == 2 and all(ax.get_lines() for ax in fig.axes)
+
+
+def test_fig6_top_labels_each_closest_approach_with_its_time(runs):
+    from hmas_mj.viz.figures import closest_approaches, plot_obstacles_top
+
+    arrays, metrics = _load(runs["obstacle"][0])
+    approaches = closest_approaches(arrays)
+    texts = {t.get_text() for t in plot_obstacles_top(arrays).axes[0].texts}
+    assert approaches and all(f"{a['time']:.1f} s" in texts for a in approaches)
+    # the closest of them is the run's closest approach to an obstacle (metrics.json, its own code)
+    assert min(a["distance"] for a in approaches) == pytest.approx(metrics["min_distance_obstacle"], abs=1e-9)

@@ -595,7 +595,8 @@ def plot_obstacles_3d(arrays: Arrays) -> Figure | None:
 def plot_obstacles_top(arrays: Arrays) -> Figure | None:
     """Fig. 6, seen from above: planar paths [m] of the team and the obstacles, with each agent's closest
     approach (cross), the obstacle's position then (dot), its body (filled) and the agent's safe distance
-    D_ik around it (dashed circle): a cross outside its circle is a safe pass. ``None`` without obstacles.
+    D_ik around it (dashed circle), labelled with its time: a cross outside its circle is a safe pass.
+    ``None`` without obstacles.
     """
     approaches = closest_approaches(arrays)
     if not approaches:
@@ -636,6 +637,8 @@ def plot_obstacles_top(arrays: Arrays) -> Figure | None:
                 )
             )
             ax.plot(*pos[s, i, :2], marker="X", color=colours[i], markersize=6, linestyle="")
+            ax.annotate(f"{a['time']:.1f} s", pos[s, i, :2], xytext=(4, 4), textcoords="offset points",
+                        fontsize=6.5, color=colours[i])  # fmt: skip
             ax.plot(*c, marker="o", color=OBSTACLE_COLOUR, markersize=3, linestyle="")
         ax.set_xlim(*box[0])
         ax.set_ylim(*box[1])

@@ -39,9 +39,6 @@ class PlatformSpec:
     def __len__(self) -> int:
         return len(self.indices)
 
-    def linear_model(self) -> LinearModel:
-        return self.model
-
 
 @dataclass(frozen=True, eq=False)
 class Plant:

@@ -79,7 +79,8 @@ class QpController:
     def stats(self) -> dict[str, int]:
         """Counts for the run's metrics: ECBF rows that entered range, and those with some psi_k < 0."""
         b = self.barriers
-        return {"psi_checks": b.psi_checks, "psi_negative": b.psi_negative, "barrier_rows_dropped": b.neighbours.dropped}
+        dropped = b.neighbours.dropped
+        return {"psi_checks": b.psi_checks, "psi_negative": b.psi_negative, "barrier_rows_dropped": dropped}
 
     def enable_timing(self) -> np.ndarray:
         """Accumulate wall time [s] of row assembly (barrier and platform rows) and of the QP (fill and

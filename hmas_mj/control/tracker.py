@@ -75,7 +75,7 @@ class NominalTracker:
         self.clf_rates: list[float] = []
         for g in groups:
             try:  # scipy's Sylvester and Riccati solvers raise ValueError or LinAlgError, or give NaN
-                d = design_regulator(g.linear_model(), A_zeta, C_zeta, c.lqr_state_weight, c.lqr_input_weight)
+                d = design_regulator(g.model, A_zeta, C_zeta, c.lqr_state_weight, c.lqr_input_weight)
                 _finite(scenario, g, P=d.P, K=d.K, Pi=d.Pi, U=d.U)
                 Ad, Bd = zoh(d.Phi1, d.Phi2, scenario.run.control_dt)
                 beta = clf_rate_bound(d) * 0.9 if c.clf_rate == "auto" else c.clf_rate

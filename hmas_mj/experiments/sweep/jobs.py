@@ -123,10 +123,6 @@ def hard_limit(soft: float | None) -> float | None:
     return None if soft is None else soft + 60.0 + 0.25 * soft
 
 
-def _cores() -> int:
-    from hmas_mj.workers import cores
-
-    return cores()
 
 
 def _run_local(jobs: Sequence[Job], workers: int, handle: Handle) -> bool:

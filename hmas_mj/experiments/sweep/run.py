@@ -16,7 +16,6 @@ from hmas_mj.experiments.sweep.grid import _check_key
 from hmas_mj.experiments.sweep.jobs import (
     Handle,
     Job,
-    _cores,
     _import_ray,
     _run_local,
     _run_ray,
@@ -35,6 +34,7 @@ from hmas_mj.experiments.sweep.store import (
     run_name,
 )
 from hmas_mj.experiments.sweep.tables import _csv, _rows, _summary, _write_campaign
+from hmas_mj.workers import cores
 
 
 @dataclass
@@ -186,7 +186,7 @@ def _execute(
         return False
     if executor == "ray":
         return _run_ray(jobs, workers, address, handle, ray_init)
-    return _run_local(jobs, min(workers or _cores(), len(jobs)), handle)
+    return _run_local(jobs, min(workers or cores(), len(jobs)), handle)
 
 
 def _check_request(

@@ -82,7 +82,6 @@ class Channel:
         self.loss = np.where(self.sender == 0, comms.loss_leader, comms.loss_follower)
         p = scenario.privacy
         self.p = p
-        self.scheme = p.scheme
         self.mu = np.array([p.amplitude[0], p.amplitude[0], p.amplitude[1], p.amplitude[1]])
         # The key's own stream: the same key gives the same masks whatever the run's seed.
         key_rng = np.random.default_rng(np.random.SeedSequence([p.key, 0x6D61736B]))

@@ -147,12 +147,10 @@ class WorkerPool:
         try:
             self._slots = [self._start() for _ in range(min(self.workers, len(jobs)))]
             while queue or any(s.job is not None for s in self._slots):
-                for s in self._slots:
-                    if s.job is None and queue:
+                for i in range(len(self._slots)):
+                    if self._slots[i].job is None and queue:
                         k = queue.popleft()
-                        lim = self.limit(k)
-                        s.job, s.deadline = k, time.monotonic() + (lim if lim is not None else float("inf"))
-                        s.conn.send((k, tuple(jobs[k])))
+                        self._give(i, k, tuple(jobs[k]), handle)
                 busy = [s for s in self._slots if s.job is not None]
                 now = time.monotonic()
                 wake = min(s.deadline for s in busy) - now
@@ -171,6 +169,25 @@ class WorkerPool:
         finally:
             self._stop_all()
         return False
+
+    def _give(self, i: int, k: int, args: tuple, handle: Callable[[int, Outcome], None]) -> None:
+        """Send job k to idle slot i; a worker that died while idle (killed, out of memory) is replaced.
+
+        The job had not started, so it goes to the fresh worker; if that one cannot take it either, the
+        job is handed over as ``"died"`` rather than retried for ever.
+        """
+        for _ in range(2):
+            s = self._slots[i]
+            lim = self.limit(k)
+            s.job, s.deadline = k, time.monotonic() + (lim if lim is not None else float("inf"))
+            try:
+                s.conn.send((k, args))
+                return
+            except (BrokenPipeError, ConnectionResetError, EOFError):  # its end of the pipe is closed
+                code = s.proc.exitcode
+                self._kill(s)
+                self._slots[i] = self._start()
+        handle(k, Outcome("died", error=f"worker process exited (code {code}) before taking the job"))
 
     def _check(self, i: int, s: _Slot, handle: Callable[[int, Outcome], None]) -> None:
         """Hand over slot i's answer, or record its death or timeout and give it a fresh worker."""

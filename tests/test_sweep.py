@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -373,13 +374,21 @@ def test_dead_worker_loses_no_finished_run(tmp_path: Path) -> None:
     points = sweep.grid_points(sweep.parse_grid(GRID))
     killed: list[int] = []
 
-    def kill_a_worker(rec: sweep.RunRecord) -> None:
-        if not killed:  # after the first run arrives: SIGKILL one pool worker (as the OOM killer would)
-            victim = multiprocessing.active_children()[0]
+    def kill_workers() -> None:  # SIGKILL every pool worker, as the OOM killer would
+        for victim in multiprocessing.active_children():
             os.kill(victim.pid, signal.SIGKILL)
             killed.append(victim.pid)
 
+    def kill_a_worker(rec: sweep.RunRecord) -> None:
+        # Not from this callback itself: here the worker that just answered is idle and the other one's
+        # run started with it and may have ended too. A moment later both are in the middle of runs.
+        if not timer.is_alive() and not killed:
+            timer.start()
+
+    timer = threading.Timer(0.3, kill_workers)
+
     res = sweep.run_sweep(SCEN, points, SEEDS, out, base=SHORT, workers=2, on_run=kill_a_worker)
+    timer.join()
     assert killed and res.n_ok >= 1 and res.n_failed >= 1 and res.n_ok + res.n_failed == 8
     assert all("worker process died" in r.error for r in res.runs if r.status == "failed")
     ok = {r.name for r in res.runs if r.status == "ok"}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import subprocess
@@ -38,6 +39,26 @@ def test_pool_kills_a_job_past_its_limit_and_answers_the_others() -> None:
     assert got[3].kind == "raised" and got[3].error == "RuntimeError: bad job 7"
     assert got[4].kind == "died" and "code 3" in got[4].error
     assert wall < 30, f"the hanging job held the pool for {wall:.0f} s"
+
+
+def test_a_worker_killed_while_idle_is_replaced_and_its_next_job_runs() -> None:
+    # Job 0 answers at once, job 1 sleeps: when job 0's answer is handed over, its worker is idle and
+    # the other is busy. Killing both there (as the OOM killer might) used to raise BrokenPipeError when
+    # the pool sent job 2 to the idle, dead worker.
+    jobs = [("ok", 2), ("hang", 0), ("ok", 3), ("ok", 4)]
+    got: dict[int, Outcome] = {}
+
+    def handle(k: int, o: Outcome) -> None:
+        got[k] = o
+        if k == 0:
+            for child in multiprocessing.active_children():
+                os.kill(child.pid, signal.SIGKILL)
+                child.join(5.0)  # dead for sure: its end of the pipe is closed before the next send
+
+    interrupted = WorkerPool(_job, 2, limit=lambda k: 60.0).run(jobs, handle)
+    assert not interrupted and sorted(got) == [0, 1, 2, 3]
+    assert got[1].kind == "died" and "code -9" in got[1].error
+    assert [(got[k].kind, got[k].value) for k in (0, 2, 3)] == [("answer", 4), ("answer", 9), ("answer", 16)]
 
 
 _ORPHANING_PARENT = """

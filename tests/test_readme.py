@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT, default_sigint
+from hmas_mj.cli.main import free_port
 
 README = ROOT / "README.md"
 PARSE_ONLY = {
@@ -106,6 +107,9 @@ def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
                 cwd=workdir, env=ENV, check=True,
             )  # fmt: skip
         port = int(cmd[cmd.index("--port") + 1]) if "--port" in cmd else 9090
+        if free_port(port) != port:  # another viewer serves there: the same command on another port
+            port = free_port(0)
+            cmd = [*cmd, "--port", str(port)]
         log = open(workdir / "view.log", "w+")  # a file, not a pipe: the viewer's log never blocks it
         proc = subprocess.Popen(  # SIGINT as in a terminal, even where the suite started with it ignored
             _hmas(cmd[1:]), cwd=workdir, env=ENV, stderr=log, start_new_session=True,

@@ -417,12 +417,12 @@ def _view(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    grpc = free_port(_GRPC_PORT) if args.web else None
     if args.web:
-        print(
-            f"serving the Rerun web viewer at http://127.0.0.1:{args.port} (Ctrl-C to stop)", file=sys.stderr
-        )
+        url = web_viewer_url(args.port, grpc)
+        print(f"serving the Rerun web viewer at {url} (Ctrl-C to stop)", file=sys.stderr)
     # The viewer ships with rerun-sdk; `python -m rerun FILE` is the same as the `rerun` command.
-    return subprocess.call(viewer_command(path, args.web, args.port))
+    return subprocess.call(viewer_command(path, args.web, args.port, grpc))
 
 
 def _has_display() -> bool:
@@ -433,11 +433,34 @@ def _has_display() -> bool:
     )
 
 
-def viewer_command(path: Path, web: bool = False, port: int = 9090) -> list[str]:
-    """The Rerun viewer command for a recording: native, or its web viewer served on 127.0.0.1:port."""
+_GRPC_PORT = 9876  # Rerun's default for the server the web viewer reads the recording from
+
+
+def free_port(preferred: int) -> int:
+    """``preferred`` if nothing listens on it on 127.0.0.1, else a free port the system picks (so that two
+    web viewers, or a viewer and a test, do not collide on Rerun's fixed default)."""
+    import socket
+
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", preferred))
+        except OSError:
+            s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def web_viewer_url(port: int, grpc: int | None) -> str:
+    """The address that opens the web viewer on the served recording."""
+    return f"http://127.0.0.1:{port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc or _GRPC_PORT}%2Fproxy"
+
+
+def viewer_command(path: Path, web: bool = False, port: int = 9090, grpc: int | None = None) -> list[str]:
+    """The Rerun viewer command for a recording: native, or its web viewer served on 127.0.0.1:port with
+    the recording's server on 127.0.0.1:grpc (default Rerun's 9876)."""
     cmd = [sys.executable, "-m", "rerun"]
     if web:
         cmd += ["--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(port)]
+        cmd += ["--port", str(grpc or _GRPC_PORT)]
     return [*cmd, str(path)]
 
 

@@ -91,6 +91,70 @@ def test_obstacles_are_recorded_with_one_row_per_step(tmp_path: Path) -> None:
     assert any("Cylinders3D:lengths" in ln for ln in lines), lines
 
 
+def _mat(wxyz: np.ndarray) -> np.ndarray:
+    import mujoco
+
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, np.asarray(wxyz, float))
+    return m.reshape(3, 3)
+
+
+def test_bodies_are_drawn_where_mujoco_puts_their_geoms(tmp_path: Path) -> None:
+    """Oracle: MuJoCo's own geom frames from the recorded qpos (mj_kinematics). The recorded pose of each
+    agent's pose body composed with each geom's offset must land every visible geom where MuJoCo puts it,
+    for a UAV, a diff-drive and a holonomic UGV; a pose one physics step late, a wrong quaternion order
+    or a wrong offset fails. The recording carries the same poses (read back from run.rrd)."""
+    import mujoco
+    import rerun.chunk
+
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.sim.scene import build_scene
+
+    out = tmp_path / "run"
+    crossing = ROOT / "scenarios" / "obstacle_low_speed_crossing.toml"
+    args = ["run", str(crossing), "--out", str(out), "--quiet", "--set", "run.duration=3",
+            "--set", "run.eval_window=[0.0,3.0]", "--set", "output.figures=false",
+            "--set", "agents.3.drive=holonomic"]  # fmt: skip
+    assert main(args) == 0
+    scene = build_scene(load_scenario(out / "config.toml"))
+    model, data = scene.model, mujoco.MjData(scene.model)
+    with np.load(out / "trajectory.npz") as tr:
+        arrays = dict(tr)
+    names = [str(n) for n in arrays["agent_names"]]
+    assert {a.drive for a in scene.scenario.agents if a.kind == "ugv"} == {"diff", "holonomic"}
+    for k in (0, 150, len(arrays["time"]) - 1):
+        data.qpos[:] = arrays["qpos"][k]
+        mujoco.mj_kinematics(model, data)
+        for i, n in enumerate(names):
+            root = model.body(f"{n}/").id
+            mine = [b for b in range(model.nbody) if model.body_rootid[b] == root]
+            pose_body = min(b for b in mine if model.body_jntnum[b])  # the first of its bodies that moves
+            visible = [g for g in range(model.ngeom) if model.body_rootid[model.geom_bodyid[g]] == root
+                       and model.geom_group[g] < 3 and model.geom_rgba[g, 3] > 0]  # fmt: skip
+            sel = arrays["agent_geom_agent"] == i
+            assert len(visible) == sel.sum() > 0, n
+            R, p = _mat(arrays["body_quaternions"][k, i]), arrays["body_positions"][k, i]
+            world = p + arrays["agent_geom_pos"][sel] @ R.T
+            np.testing.assert_allclose(world, data.geom_xpos[visible], atol=1e-4, err_msg=n)
+            for g, q in zip(visible, arrays["agent_geom_quat"][sel], strict=True):
+                drawn, true = R @ _mat(q), data.geom_xmat[g].reshape(3, 3)
+                # a wheel turns about its axle, its cylinder's own z axis: the drawing is the same
+                np.testing.assert_allclose(drawn[:, 2], true[:, 2], atol=1e-4, err_msg=n)
+                if model.geom_bodyid[g] == pose_body or not model.body_jntnum[model.geom_bodyid[g]]:
+                    np.testing.assert_allclose(drawn, true, atol=1e-4, err_msg=n)  # rigidly attached
+    moved = np.linalg.norm(arrays["body_positions"][-1] - arrays["body_positions"][0], axis=1)
+    assert (moved > 0.1).all(), moved  # the poses are per step, not the initial pose repeated
+    got = {}
+    for chunk in rerun.chunk.RrdReader(out / "run.rrd").stream():
+        if chunk.entity_path.startswith("/world/bodies/") and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            col = next(c for c in batch.schema.names if c.endswith("quaternion"))
+            got[chunk.entity_path] = np.array(batch.column(col).to_pylist(), float).reshape(-1, 4)
+    for i, n in enumerate(names):  # Rerun's (x, y, z, w) from MuJoCo's (w, x, y, z)
+        xyzw = arrays["body_quaternions"][:, i][:, [1, 2, 3, 0]]
+        np.testing.assert_array_equal(got[f"/world/bodies/{n}"], xyzw)
+
+
 def test_recording_can_be_switched_off(tmp_path: Path) -> None:
     out = tmp_path / "run"
     assert (
@@ -127,7 +191,7 @@ def test_two_runs_of_one_scenario_are_two_recordings_and_every_view_has_its_enti
     """Rerun merges recordings that share an id (the scenario name was the id: two runs opened together
     averaged their plots). Each run now has its own id, recorded in metrics.json, and the blueprint's
     views select entities the recording holds."""
-    from hmas_mj.viz.recording import views
+    from hmas_mj.viz.recording import input_scales, views
 
     ids, listings = [], []
     for k in range(2):
@@ -145,12 +209,34 @@ def test_two_runs_of_one_scenario_are_two_recordings_and_every_view_has_its_enti
     assert ids[0] != ids[1]
     entities = _entities(listings[0])
     with np.load(tmp_path / "run0" / "trajectory.npz") as tr:
-        names, kinds = [str(n) for n in tr["agent_names"]], [str(k) for k in tr["agent_kinds"]]
-    for _, name, _, contents in views(names, kinds, privacy=True):
-        for rule in contents:
-            prefix = rule.removeprefix("+ ").removesuffix("/**")
-            assert any(e == prefix or e.startswith(prefix + "/") for e in entities), (name, rule)
+        arrays = dict(tr)
+    names, kinds = [str(n) for n in arrays["agent_names"]], [str(k) for k in arrays["agent_kinds"]]
+    for view in views(names, kinds, privacy=True, scales=input_scales(arrays)):
+        for rule in view.contents:  # inclusions and exclusions alike name what the recording holds
+            prefix = rule[2:].removesuffix("/**")
+            assert any(e == prefix or e.startswith(prefix + "/") for e in entities), (view.name, rule)
+    for n in names:  # a body, its path and its marker per agent
+        assert {f"/world/bodies/{n}", f"/world/trails/{n}", f"/world/agents/{n}"} <= set(entities), n
     assert "TimePanelBlueprint:timeline" in subprocess.run(
         [_rerun(), "rrd", "print", "-v", str(tmp_path / "run0" / "run.rrd")], capture_output=True, text=True,
         timeout=120,
     ).stdout  # the viewer opens on a chosen timeline (sim_time, set in blueprint())
+
+
+def test_the_3d_eye_frames_the_team_not_the_arena() -> None:
+    """The 3-D view's eye looks at where the team goes: every agent position (a drifting team of two
+    layers) lies within 27 deg of its view axis, inside the viewer's default 55-60 deg field of view,
+    although the arena is 160 m across."""
+    from hmas_mj.viz.recording import team_eye
+
+    t = np.linspace(0.0, 100.0, 1001)
+    offsets = np.array([[3.0, 0.0, 20.0], [-3.0, 0.0, 20.0], [0.0, 4.0, 0.0], [0.0, -4.0, 0.0]])
+    centre = np.stack([40.0 + 0.3 * t, -20.0 + 10 * np.sin(0.05 * t), np.zeros_like(t)], axis=1)
+    positions = centre[:, None, :] + offsets[None]
+    eye = team_eye(positions)
+    axis = np.subtract(eye.target, eye.position)
+    rays = positions.reshape(-1, 3) - np.array(eye.position)
+    angle = np.degrees(np.arccos(rays @ axis / np.linalg.norm(rays, axis=1) / np.linalg.norm(axis)))
+    assert angle.max() < 27.0, angle.max()
+    assert eye.position[2] > positions[..., 2].max()  # from above: the UAV layer does not hide the UGVs
+    assert np.linalg.norm(axis) < 120.0  # not the whole arena

@@ -92,6 +92,7 @@ def trajectory_arrays(result: RunResult) -> dict[str, np.ndarray]:
         obstacle_names=np.array([o.name for o in sc.obstacles], dtype=str),
         obstacle_radii=np.array([o.radius for o in sc.obstacles], dtype=float),
         obstacle_half_heights=scene.obstacle_half_heights,
+        **scene.agent_geoms(),
         obstacle_layers=np.array([o.layer for o in sc.obstacles], dtype=str),
         safe_distances=scene.safe_distances,
         obstacle_safe_distances=scene.obstacle_safe_distances,

@@ -28,6 +28,7 @@ from hmas_mj.sim.obstacles import obstacle_derivatives
 from hmas_mj.sim.phases import PhasedLoop, hook_names
 from hmas_mj.sim.platforms import PlatformGroup, make_groups, sense
 from hmas_mj.sim.scene import Scene, build_scene
+from hmas_mj.sim.shapes import pose_bodies
 from hmas_mj.sim.trajectory import RunResult, StepSnapshot, Trajectory
 
 __all__ = ["RunResult", "Simulation", "StepSnapshot", "Trajectory"]
@@ -89,6 +90,7 @@ class Simulation(PhasedLoop):
             self.model.nq,
             wire=bool(scenario.privacy.tapped) and self.observer.communicates,
         )
+        self._pose_bodies = pose_bodies(self.model, scenario.agent_names)  # drawn in the recording
         self.k = 0
         self._init_phases()
         self._obstacles = np.zeros((len(scenario.obstacles), 5, 2))
@@ -100,6 +102,8 @@ class Simulation(PhasedLoop):
 
     def _read_state(self, snap: StepSnapshot) -> None:
         snap.qpos = self.data.qpos.copy()
+        snap.body_positions = self.data.xpos[self._pose_bodies]
+        snap.body_quaternions = self.data.xquat[self._pose_bodies]
         snap.sensing, snap.positions = sense(self.groups, self.data, self._obstacles, self._yaw_rate_max)
         snap.states, snap.velocities = snap.sensing.states, snap.sensing.v
         snap.obstacle_positions = self._obstacle_pos

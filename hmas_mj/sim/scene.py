@@ -19,6 +19,7 @@ from hmas_mj.config.files import MODELS_DIR
 from hmas_mj.config.scenario import AgentConfig, Scenario
 from hmas_mj.errors import ModelError, ScenarioError
 from hmas_mj.sim.obstacles import obstacle_derivatives
+from hmas_mj.sim.shapes import agent_geoms
 
 # Rendering colours of obstacles per layer (RGBA).
 _LAYER_RGBA = {
@@ -65,6 +66,10 @@ class Scene:
         """(K,) half-height [m] of each obstacle's cylinder, read from the compiled model."""
         m = self.model
         return np.array([m.geom_size[m.geom(f"{o.name}_shape").id, 1] for o in self.scenario.obstacles], float)
+
+    def agent_geoms(self) -> dict[str, np.ndarray]:
+        """Every agent's visible geoms in its pose body's frame (:func:`hmas_mj.sim.shapes.agent_geoms`)."""
+        return agent_geoms(self.model, self.make_data(), self.scenario.agent_names)
 
     def make_data(self) -> mujoco.MjData:
         """Fresh MjData at the scenario's initial state, with derived quantities computed."""

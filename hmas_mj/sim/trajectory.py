@@ -50,6 +50,8 @@ class Trajectory:
     wire_sent: np.ndarray
     wire_decoded: np.ndarray
     qpos: np.ndarray
+    body_positions: np.ndarray
+    body_quaternions: np.ndarray
     steps: int = 0  # how many rows are filled
 
     @classmethod
@@ -89,6 +91,9 @@ class Trajectory:
             wire_sent=np.zeros((T, N + 1 if wire else 0, 4)),
             wire_decoded=np.zeros((T, E if wire else 0, 4)),
             qpos=np.zeros((T, nq)),
+            # float32: for drawing only (the replay uses qpos)
+            body_positions=np.zeros((T, N, 3), dtype=np.float32),
+            body_quaternions=np.zeros((T, N, 4), dtype=np.float32),
         )
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -120,6 +125,7 @@ _FROM_SNAPSHOT = (
     ("time", "t"), ("positions", "positions"), ("velocities", "velocities"), ("inputs", "u"),
     ("u_qp", "u_qp"), ("leader", "eta"), ("estimates", "estimates"), ("obstacle_positions", "obstacle_positions"),
     ("obstacle_velocities", "obstacle_velocities"), ("controller_time_us", "controller_time_us"), ("qpos", "qpos"),
+    ("body_positions", "body_positions"), ("body_quaternions", "body_quaternions"),
 )  # fmt: skip
 # Trajectory field <- ControlRecord attribute
 _FROM_CONTROL = (
@@ -151,6 +157,8 @@ class StepSnapshot:
     control: ControlRecord | None = None
     controller_time_us: float = 0.0
     qpos: np.ndarray | None = None
+    body_positions: np.ndarray | None = None  # (N, 3) world position of each agent's pose body
+    body_quaternions: np.ndarray | None = None  # (N, 4) its orientation (w, x, y, z)
 
 
 @dataclass

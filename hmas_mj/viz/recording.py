@@ -5,8 +5,12 @@ batched ``send_columns`` calls, one per entity, on the timelines ``sim_time`` [s
 
 Entities (static ones logged once):
     world/arena               the floor's outline (static)
-    world/agents/NAME         agent output points (3-D, UAVs at their altitude); the 3-D view shows the
-                              last 10 s of every entity, so the points leave trails
+    world/bodies/NAME         each agent's pose body: a Transform3D per step (MuJoCo's xpos, xquat), its
+                              visible geoms below it, logged once as boxes, cylinders, spheres, ellipsoids
+                              or capsules of MuJoCo's sizes and colours (sim/shapes.py)
+    world/agents/NAME         agent output points (3-D, UAVs at their altitude), labelled for small teams
+    world/trails/NAME         the path of each agent and obstacle: one segment per 0.1 s; the 3-D view
+                              shows the last 10 s of the trails and every other entity at the current time
     world/safety/NAME         a disc of radius D/2 about each agent (D its smallest safe distance to a
                               same-layer agent): two discs overlap exactly when the pair is too close
     world/references/NAME     reference positions (at the agent's height)
@@ -14,7 +18,11 @@ Entities (static ones logged once):
     world/leader              the virtual leader
     world/obstacles/NAME      each obstacle as MuJoCo draws it: a cylinder of its radius and height
     metrics/formation_error/NAME, metrics/observer_error/NAME     [m]
+    distances/agent/NAME, distances/obstacle/NAME                distance to the nearest same-layer agent /
+                                                                 obstacle less the required one [m]
+    distances/required                                           the zero line (static style)
     inputs/NAME/x, inputs/NAME/y, inputs/NAME/limit               applied inputs and the bound
+    inputs/limits/KIND/J/upper, .../lower                         each kind's distinct applied limits
     qp/slack/NAME, qp/status/NAME, qp/solve_time_us/NAME, barrier/min_h/NAME
     privacy/attacker_error, privacy/neighbour_error               (with an eavesdropper) [m]
     comms/mask/SENDER                                            |delta_j| of each sender's mask
@@ -22,14 +30,18 @@ Entities (static ones logged once):
     comms/loss_events                                            the same, only at steps with a loss
     graph                                                        the communication graph (static)
 
-A default blueprint (3-D view beside the error, input and privacy plots) is saved in the file.
+Time series carry the figures' agent colours (``viz.figures.agent_colours``); the trails and markers too.
+A default blueprint (3-D view framed on the team, the plots in two tab groups) is saved in the file.
 Open it with ``rerun DIR/run.rrd``.
 """
 
 from __future__ import annotations
 
 import uuid
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import rerun as rr
@@ -37,8 +49,13 @@ import rerun.blueprint as rrb
 
 from hmas_mj.analysis.metrics import safety_radius
 from hmas_mj.analysis.rundir import atomic_path
+from hmas_mj.viz.figures import agent_colours, distance_margins
 
-_AGENT_COLOURS = {"uav": (60, 140, 230), "ugv": (230, 120, 40)}
+
+def _rgb(hex_colour: str) -> tuple[int, int, int]:
+    """'#rrggbb' -> (r, g, b): the figures' agent colours, used for the same agents here."""
+    h = hex_colour.lstrip("#")
+    return int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16)
 
 
 def _times(t: np.ndarray) -> list[rr.TimeColumn]:
@@ -52,57 +69,144 @@ def _scalars(rec: rr.RecordingStream, path: str, t: np.ndarray, values: np.ndarr
         rec.send_columns(path, indexes=_times(t[keep]), columns=rr.Scalars.columns(scalars=values[keep]))
 
 
-TRAIL = 10.0  # [s] of history the 3-D view shows behind the time cursor
+TRAIL = 10.0  # [s] of path the 3-D view's trails show behind the time cursor
+_TRAIL_DT = 0.1  # [s] between the trails' points
+_MARKER = 0.08  # [m] radius of the output-point marker drawn on a body
+_LABELLED = 16  # agents' names are drawn in the 3-D view for teams up to this size
 
 
-def views(names: list[str], kinds: list[str], privacy: bool) -> list[tuple[str, str, str, list[str]]]:
-    """The blueprint's views as (kind, name, origin, contents): the 3-D team and the graph, then one time
-    series per quantity with its unit, the UAV and UGV inputs apart (torque command vs m/s^2), and the
-    privacy errors only when the run has an eavesdropper."""
-    uavs = [n for n, k in zip(names, kinds, strict=True) if k == "uav"]
-    ugvs = [n for n, k in zip(names, kinds, strict=True) if k != "uav"]
-    out = [
-        ("3d", "team", "world", ["+ /world/**"]),
-        ("graph", "communication graph", "graph", ["+ /graph/**"]),
-        ("series", "formation and observer errors [m]", "metrics", ["+ /metrics/**"]),
-        ("series", "smallest barrier value h [m^2]", "barrier", ["+ /barrier/**"]),
-    ]
-    per_kind = (("UAV torque commands [-] and limits", uavs), ("UGV accelerations [m/s^2] and limits", ugvs))
-    for label, members in per_kind:
-        if members:
-            out.append(("series", label, "inputs", [f"+ /inputs/{n}/**" for n in members]))
-    out += [
-        ("series", "QP status and CLF slack", "qp", ["+ /qp/status/**", "+ /qp/slack/**"]),
-        ("series", "masks |delta_j| and packets lost", "comms", ["+ /comms/**"]),
-    ]
-    if privacy:
-        out.append(("series", "attacker vs neighbour error [m]", "privacy", ["+ /privacy/**"]))
+@dataclass(frozen=True)
+class InputScale:
+    """How one platform kind's input plot is scaled: the applied limits it draws and its y range."""
+
+    limits: tuple[float, ...]  # the distinct applied limits of the kind's agents
+    y_range: tuple[float, float]  # the curves, and the limits where they are not far beyond them
+
+
+def input_scales(arrays: dict[str, np.ndarray]) -> dict[str, InputScale]:
+    """Per platform kind: a y range that fits its inputs, widened to the limits when those are within 2x
+    of the largest input (a far limit is named in the title instead, as in Fig. 5)."""
+    kinds = np.array([str(k) for k in arrays["agent_kinds"]])
+    out = {}
+    for kind in dict.fromkeys(kinds):
+        sel = kinds == kind
+        limits = tuple(sorted({float(v) for v in arrays["effective_input_limits"][sel]}))
+        u = np.abs(arrays["inputs"][:, sel])
+        peak = float(np.nanmax(u)) if u.size and np.isfinite(u).any() else 0.0
+        top = 1.1 * max(limits) if max(limits) <= 2.0 * peak or peak == 0.0 else 1.15 * peak
+        out[str(kind)] = InputScale(limits, (-top, top))
     return out
 
 
-def blueprint(names: list[str], kinds: list[str], privacy: bool) -> rrb.Blueprint:
-    """Opens on the ``sim_time`` timeline (where the 3-D view's trail window applies), side panels folded."""
-    trail = rrb.VisibleTimeRange(
-        "sim_time",
-        start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TRAIL),
-        end=rrb.TimeRangeBoundary.cursor_relative(),
+class View(NamedTuple):
+    """One view of the blueprint: ``kind`` "3d", "graph" or "series", its title, origin and entity rules,
+    and a y range where the plot should not fit itself to everything it shows."""
+
+    kind: str
+    name: str
+    origin: str
+    contents: list[str]
+    y_range: tuple[float, float] | None = None
+
+
+def views(
+    names: list[str], kinds: list[str], privacy: bool, scales: dict[str, InputScale] | None = None
+) -> list[View]:
+    """The blueprint's views: the 3-D team and the graph, then one time
+    series per quantity with its unit, the UAV and UGV inputs apart (torque command vs m/s^2, titled
+    with their applied limits when ``scales`` is given), and the privacy errors only when the run has an
+    eavesdropper."""
+    out = [
+        View("3d", "team", "world", ["+ /world/**"]),
+        View("graph", "communication graph", "graph", ["+ /graph/**"]),
+        View("series", "formation and observer errors [m]", "metrics", ["+ /metrics/**"]),
+        View("series", "distance less the required one [m], nearest agent / obstacle", "distances",
+             ["+ /distances/**"]),
+        View("series", "smallest barrier value h [m^2]", "barrier", ["+ /barrier/**"]),
+    ]  # fmt: skip
+    for kind, label in (("uav", "UAV torque commands [-]"), ("ugv", "UGV accelerations [m/s^2]")):
+        members = [n for n, k in zip(names, kinds, strict=True) if k == kind]
+        if members:
+            scale = (scales or {}).get(kind)
+            if scale is not None:
+                label += ", applied limit " + " / ".join(f"{v:g}" for v in scale.limits)
+            rules = [f"+ /inputs/{n}/**" for n in members] + [f"- /inputs/{n}/limit" for n in members]
+            rules.append(f"+ /inputs/limits/{kind}/**")
+            out.append(View("series", label, "inputs", rules, scale.y_range if scale else None))
+    out += [
+        View("series", "QP status and CLF slack", "qp", ["+ /qp/status/**", "+ /qp/slack/**"]),
+        View("series", "masks |delta_j| and packets lost", "comms", ["+ /comms/**"]),
+    ]
+    if privacy:
+        out.append(View("series", "attacker vs neighbour error [m]", "privacy", ["+ /privacy/**"]))
+    return out
+
+
+def blueprint(
+    names: list[str], kinds: list[str], privacy: bool, trails: tuple[str, ...] = (), eye: Eye | None = None,
+    scales: dict[str, InputScale] | None = None,
+) -> rrb.Blueprint:  # fmt: skip
+    """Opens on the ``sim_time`` timeline, side panels folded. The 3-D view shows every entity at the
+    current time and the trails (``world/trails/NAME`` for each name in ``trails``) over the last
+    ``TRAIL`` seconds; ``eye`` frames it on where the team goes (:func:`team_eye`)."""
+    trail = rrb.VisibleTimeRanges(
+        rrb.VisibleTimeRange(
+            "sim_time",
+            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TRAIL),
+            end=rrb.TimeRangeBoundary.cursor_relative(),
+        )
     )
     made = []
-    for kind, name, origin, contents in views(names, kinds, privacy):
+    for kind, name, origin, contents, y_range in views(names, kinds, privacy, scales):
         if kind == "3d":
-            made.append(rrb.Spatial3DView(origin=origin, name=name, contents=contents, time_ranges=trail))
+            controls = None
+            if eye is not None:
+                controls = rrb.EyeControls3D(position=eye.position, look_target=eye.target, eye_up=[0, 0, 1])
+            overrides = {f"world/trails/{n}": trail for n in trails}
+            made.append(
+                rrb.Spatial3DView(
+                    origin=origin, name=name, contents=contents, overrides=overrides, eye_controls=controls
+                )
+            )
         elif kind == "graph":
             made.append(rrb.GraphView(origin=origin, name=name, contents=contents))
         else:
-            made.append(rrb.TimeSeriesView(origin=origin, name=name, contents=contents))
+            axis = None if y_range is None else rrb.ScalarAxis(range=y_range, zoom_lock=False)
+            made.append(rrb.TimeSeriesView(origin=origin, name=name, contents=contents, axis_y=axis))
+    # The time series in two tab groups, so that each plot has half the column and its whole legend.
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(*made[:2], row_shares=[3, 1]), rrb.Vertical(*made[2:]), column_shares=[3, 2]
+            rrb.Vertical(*made[:2], row_shares=[3, 1]),
+            rrb.Vertical(rrb.Tabs(*made[2:5]), rrb.Tabs(*made[5:])),
+            column_shares=[3, 2],
         ),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(state="collapsed", timeline="sim_time"),
     )
+
+
+@dataclass(frozen=True)
+class Eye:
+    """Where the 3-D view's eye starts [m]: ``position`` looking at ``target`` (the team's centre)."""
+
+    position: tuple[float, float, float]
+    target: tuple[float, float, float]
+
+
+def team_eye(positions: np.ndarray) -> Eye:
+    """A fixed eye that sees where the team goes all run long: it looks at the centre of the box that holds
+    the agents' positions (1st to 99th percentile per axis, so that one straying agent does not shrink
+    the rest) from behind and above, far enough for the box to fill the view. The arena (160 m across)
+    would otherwise decide the framing, with the team a few pixels in it."""
+    flat = positions.reshape(-1, 3)
+    flat = flat[np.isfinite(flat).all(axis=1)]
+    if not len(flat):
+        return Eye((-30.0, -30.0, 25.0), (0.0, 0.0, 0.0))
+    lo, hi = np.percentile(flat, 1, axis=0), np.percentile(flat, 99, axis=0)
+    centre, radius = 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)) + 2.0
+    direction = np.array([-1.0, -1.0, 0.9]) / np.linalg.norm([-1.0, -1.0, 0.9])
+    return Eye(tuple(map(float, centre + 2.0 * radius * direction)), tuple(map(float, centre)))
 
 
 def write_recording(
@@ -126,12 +230,23 @@ def write_recording(
         corners = [[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0], [-half, -half, 0]]
         rec.log("world/arena", rr.LineStrips3D([corners], colors=[(120, 120, 120)]), static=True)
         safety = safety_radius(arrays["safe_distances"], arrays["agent_extents"])
-        for i, kind in enumerate(str(k) for k in arrays["agent_kinds"]):
-            _log_agent(rec, arrays, t, i, names[i], _AGENT_COLOURS.get(kind, (200, 200, 200)), safety[i])
+        agent_margin, obstacle_margin = distance_margins(arrays)
+        margins = {"agent": agent_margin, "obstacle": obstacle_margin}
+        colours = [_rgb(c) for c in agent_colours(len(names))]
+        for i in range(len(names)):
+            _log_agent(rec, arrays, t, i, names[i], colours[i], safety[i], margins)
+        if len(t) and (agent_margin is not None or obstacle_margin is not None):
+            rec.log("distances/required", rr.SeriesLines(colors=[(0, 0, 0)], names=["required"]), static=True)
+            _scalars(rec, "distances/required", t, np.zeros(len(t)))
         _log_world(rec, arrays, t)
         _log_cyber(rec, arrays, t, names)
         kinds = [str(k) for k in arrays["agent_kinds"]]
-        rec.send_blueprint(blueprint(names, kinds, bool(np.isfinite(arrays["eavesdrop_message"]).any())))
+        privacy = bool(np.isfinite(arrays["eavesdrop_message"]).any())
+        trails = (*names, *(str(o) for o in arrays["obstacle_names"]))
+        eye = team_eye(arrays["positions"]) if len(t) else None
+        scales = input_scales(arrays) if len(t) else None
+        _log_limits(rec, t, scales or {})
+        rec.send_blueprint(blueprint(names, kinds, privacy, trails, eye, scales))
         rec.flush()
         rec.disconnect()
     return recording_id
@@ -139,16 +254,19 @@ def write_recording(
 
 def _log_agent(
     rec: rr.RecordingStream, arrays: dict[str, np.ndarray], t: np.ndarray, i: int, n: str,
-    colour: tuple[int, int, int], safety: float,
+    colour: tuple[int, int, int], safety: float, margins: dict[str, np.ndarray | None],
 ) -> None:  # fmt: skip
-    """Agent i's body, safety disc, reference and estimate in the world, and its time series."""
+    """Agent i's body, trail, safety disc, reference and estimate in the world, and its time series."""
     pos = arrays["positions"]
-    rec.log(
-        f"world/agents/{n}",
-        rr.Points3D.from_fields(radii=float(arrays["agent_extents"][i]), colors=[colour]),
-        static=True,
-    )
+    drawn = _log_body(rec, arrays, t, i, n)
+    # The output point: a marker on the drawn body, or (a run recorded before bodies were) a ball as
+    # large as the body.
+    radius = _MARKER if drawn else float(arrays["agent_extents"][i])
+    labels = [n] if len(arrays["agent_names"]) <= _LABELLED else None
+    marker = rr.Points3D.from_fields(radii=radius, colors=[colour], labels=labels)
+    rec.log(f"world/agents/{n}", marker, static=True)
     rec.send_columns(f"world/agents/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=pos[:, i]))
+    _log_trail(rec, f"world/trails/{n}", t, pos[:, i], colour)
     rec.log(
         f"world/safety/{n}",
         rr.Ellipsoids3D.from_fields(
@@ -162,17 +280,109 @@ def _log_agent(
     rec.send_columns(f"world/references/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=ref))
     est = np.concatenate([arrays["estimates"][:, i, :2], pos[:, i, 2:3]], axis=1)
     rec.send_columns(f"world/estimates/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=est))
+    series = _series_style(rec, n, colour)
     err = np.linalg.norm(pos[:, i, :2] - arrays["references"][:, i], axis=1)
-    _scalars(rec, f"metrics/formation_error/{n}", t, err)
+    series(f"metrics/formation_error/{n}", t, err)
     obs = np.linalg.norm(arrays["estimates"][:, i, :2] - arrays["leader"][:, :2], axis=1)
-    _scalars(rec, f"metrics/observer_error/{n}", t, obs)
-    for axis, label in ((0, "x"), (1, "y")):
-        _scalars(rec, f"inputs/{n}/{label}", t, arrays["inputs"][:, i, axis])
+    series(f"metrics/observer_error/{n}", t, obs, shade=0.5)
+    for axis, label, shade in ((0, "x", 0.0), (1, "y", 0.5)):
+        series(f"inputs/{n}/{label}", t, arrays["inputs"][:, i, axis], shade=shade)
+    # the bound per agent (kept for scripts; the plots draw each kind's distinct limits once instead)
     _scalars(rec, f"inputs/{n}/limit", t, np.full(len(t), float(arrays["effective_input_limits"][i])))
-    _scalars(rec, f"qp/slack/{n}", t, arrays["qp_slack"][:, i])
-    _scalars(rec, f"qp/status/{n}", t, arrays["qp_status"][:, i])
-    _scalars(rec, f"qp/solve_time_us/{n}", t, arrays["qp_solve_time_us"][:, i])
-    _scalars(rec, f"barrier/min_h/{n}", t, arrays["barrier_min_h"][:, i])
+    series(f"qp/slack/{n}", t, arrays["qp_slack"][:, i])
+    series(f"qp/status/{n}", t, arrays["qp_status"][:, i], shade=0.5)
+    series(f"qp/solve_time_us/{n}", t, arrays["qp_solve_time_us"][:, i])
+    series(f"barrier/min_h/{n}", t, arrays["barrier_min_h"][:, i])
+    for kind, margin in margins.items():
+        if margin is not None and np.isfinite(margin[:, i]).any():
+            series(f"distances/{kind}/{n}", t, margin[:, i], shade=0.0 if kind == "agent" else 0.5)
+
+
+def _log_limits(rec: rr.RecordingStream, t: np.ndarray, scales: dict[str, InputScale]) -> None:
+    """Each kind's applied input limits as +- lines, once per distinct value (not once per agent)."""
+    for kind, scale in scales.items():
+        for j, limit in enumerate(scale.limits):
+            for side, sign in (("upper", 1.0), ("lower", -1.0)):
+                path = f"inputs/limits/{kind}/{j}/{side}"
+                name = f"applied limit {'+' if sign > 0 else '-'}{limit:g}"
+                rec.log(path, rr.SeriesLines(colors=[(120, 120, 120)], names=[name], widths=1.0), static=True)
+                _scalars(rec, path, t, np.full(len(t), sign * limit))
+
+
+def _series_style(
+    rec: rr.RecordingStream, n: str, colour: tuple[int, int, int]
+) -> Callable[..., None]:
+    """A writer of agent n's time series: each in the agent's colour (lightened by ``shade`` in [0, 1],
+    to tell two series of one agent apart), named "n x" (inputs) or "n formation" in the legend."""
+
+    def write(path: str, t: np.ndarray, values: np.ndarray, shade: float = 0.0) -> None:
+        rgb = tuple(int(c + shade * (255 - c) * 0.6) for c in colour)
+        parts = path.split("/")  # inputs/NAME/x, or QUANTITY/WHAT/NAME
+        label = f"{n} {parts[-1]}" if parts[0] == "inputs" else f"{n} {parts[1].removesuffix('_error')}"
+        rec.log(path, rr.SeriesLines(colors=[rgb], names=[label], widths=1.5), static=True)
+        _scalars(rec, path, t, values)
+
+    return write
+
+
+def _log_body(rec: rr.RecordingStream, arrays: dict[str, np.ndarray], t: np.ndarray, i: int, n: str) -> bool:
+    """Agent i's geoms, logged once in its pose body's frame, moved by one pose per step; False for a
+    run recorded before poses were (nothing logged)."""
+    if "body_quaternions" not in arrays or "agent_geom_agent" not in arrays:
+        return False
+    path = f"world/bodies/{n}"
+    wxyz = np.asarray(arrays["body_quaternions"][:, i], np.float32)
+    xyzw = wxyz[:, [1, 2, 3, 0]]  # Rerun's order
+    pose = rr.Transform3D.columns(translation=arrays["body_positions"][:, i], quaternion=xyzw)
+    rec.send_columns(path, indexes=_times(t), columns=pose)
+    mine = arrays["agent_geom_agent"] == i
+    for kind in ("box", "cylinder", "sphere", "ellipsoid", "capsule"):
+        sel = mine & (arrays["agent_geom_type"] == kind)
+        if sel.any():
+            rec.log(f"{path}/{kind}", _geoms(kind, arrays, sel), static=True)
+    return True
+
+
+def _geoms(kind: str, arrays: dict[str, np.ndarray], sel: np.ndarray) -> rr.AsComponents:
+    """The selected geoms (all of one kind) as the Rerun archetype of that shape, MuJoCo's sizes kept."""
+    size, centre = arrays["agent_geom_size"][sel], arrays["agent_geom_pos"][sel]
+    wxyz = arrays["agent_geom_quat"][sel]
+    quat, colours = wxyz[:, [1, 2, 3, 0]], np.round(255 * arrays["agent_geom_rgba"][sel]).astype(np.uint8)
+    style = {"quaternions": quat, "colors": colours, "fill_mode": "solid"}
+    if kind == "box":
+        return rr.Boxes3D(half_sizes=size, centers=centre, **style)
+    if kind in ("sphere", "ellipsoid"):
+        half = np.repeat(size[:, :1], 3, axis=1) if kind == "sphere" else size
+        return rr.Ellipsoids3D(half_sizes=half, centers=centre, **style)
+    length = 2 * size[:, 1]
+    if kind == "cylinder":  # both centred on their frame, axis z
+        return rr.Cylinders3D(lengths=length, radii=size[:, 0], centers=centre, **style)
+    # Rerun's capsule runs from its origin along +z; MuJoCo's is centred: start half a length back
+    axis = np.array([_rotate(q, np.array([0.0, 0.0, 1.0])) for q in wxyz])
+    start = centre - 0.5 * length[:, None] * axis
+    return rr.Capsules3D(lengths=length, radii=size[:, 0], translations=start, **style)
+
+
+def _rotate(wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """v rotated by the unit quaternion (w, x, y, z)."""
+    w, u = wxyz[0], wxyz[1:]
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def _log_trail(
+    rec: rr.RecordingStream, path: str, t: np.ndarray, pos: np.ndarray, colour: tuple[int, int, int]
+) -> None:
+    """The path behind a body: one short segment per ``_TRAIL_DT``, each logged at its end time. The 3-D
+    view shows the trails' last ``TRAIL`` seconds and everything else at the current time only."""
+    if len(t) < 2:
+        return
+    stride = max(1, int(round(_TRAIL_DT / max(float(t[1] - t[0]), 1e-9))))
+    ends = np.arange(stride, len(t), stride)
+    if ends.size == 0:
+        return
+    segments = np.stack([pos[ends - stride], pos[ends]], axis=1)
+    rec.log(path, rr.LineStrips3D.from_fields(colors=[colour], radii=0.03), static=True)
+    rec.send_columns(path, indexes=_times(t[ends]), columns=rr.LineStrips3D.columns(strips=segments))
 
 
 def _log_world(rec: rr.RecordingStream, arrays: dict[str, np.ndarray], t: np.ndarray) -> None:
@@ -193,6 +403,7 @@ def _log_world(rec: rr.RecordingStream, arrays: dict[str, np.ndarray], t: np.nda
         )
         rec.log(path, shape, static=True)
         rec.send_columns(path, indexes=_times(t), columns=rr.Cylinders3D.columns(centers=centres))
+        _log_trail(rec, f"world/trails/{n}", t, centres, (220, 40, 40))
 
 
 def _log_cyber(

@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -62,8 +64,11 @@ def shoot(run_dir: Path, out: Path, at: float | None, size: tuple[int, int], loa
     from playwright.sync_api import sync_playwright
 
     port, grpc = free_port(port), free_port(9876)
+    # Its own process group: `python -m rerun` starts the viewer binary as a child, which a plain
+    # terminate() of the wrapper would leave serving (and spinning a core) after the script ends.
     server = subprocess.Popen(viewer_command(run_dir / "run.rrd", web=True, port=port, grpc=grpc),
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)  # fmt: skip
     try:
         _wait_for(f"http://127.0.0.1:{port}/", 30.0)
         url = web_viewer_url(port, grpc)
@@ -80,7 +85,7 @@ def shoot(run_dir: Path, out: Path, at: float | None, size: tuple[int, int], loa
             page.screenshot(path=str(out))
             browser.close()
     finally:
-        server.terminate()
+        os.killpg(server.pid, signal.SIGTERM)
         server.wait(10)
 
 

@@ -305,3 +305,48 @@ def test_fig6_top_labels_each_closest_approach_with_its_time(runs):
     assert approaches and all(f"{a['time']:.1f} s" in texts for a in approaches)
     # the closest of them is the run's closest approach to an obstacle (metrics.json, its own code)
     assert min(a["distance"] for a in approaches) == pytest.approx(metrics["min_distance_obstacle"], abs=1e-9)
+
+
+def _colour_pixels(fig, colour: str) -> int:
+    """Pixels of a rendered figure within a few levels of ``colour`` (anti-aliased edges left out)."""
+    import matplotlib.colors
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    rgb = np.asarray(canvas.buffer_rgba())[..., :3].astype(int)
+    want = np.round(255 * np.array(matplotlib.colors.to_rgb(colour))).astype(int)
+    return int((np.abs(rgb - want).max(axis=2) <= 12).sum())
+
+
+@pytest.mark.parametrize("plot", ["trajectories_3d", "obstacles_top"])
+def test_agents_on_one_path_all_stay_visible(plot: str) -> None:
+    """Two UAVs and two UGVs follow one circle a quarter turn apart, a UAV above each UGV (as the paper
+    team's agents do): in the top view all four paths coincide. Oracle: each agent drawn alone. With
+    the team drawn, each agent's colour must keep over 12 % of the pixels it has alone (the worst
+    measured: 16 %); with one line style the last drawn hid the others (uav3: 0.4 %)."""
+    t = np.linspace(0.0, 40.0, 801)
+    phase = np.array([0.0, 0.0, 0.5 * np.pi, 0.5 * np.pi])
+    angle = 0.3 * t[:, None] + phase[None]
+    z = np.array([20.0, 0.0, 20.0, 0.0])
+    positions = np.stack([8 * np.cos(angle), 8 * np.sin(angle), np.broadcast_to(z, angle.shape)], axis=2)
+    names, kinds = np.array(["uav1", "ugv2", "uav3", "ugv4"]), np.array(["uav", "ugv", "uav", "ugv"])
+    obstacle = np.stack([np.stack([-20 + t, np.zeros_like(t), np.full_like(t, 10.0)], 1)], 1)
+
+    def arrays(keep: np.ndarray) -> dict[str, np.ndarray]:
+        return {
+            "time": t, "positions": positions * keep[None, :, None], "agent_names": names,
+            "agent_kinds": kinds, "references": positions[:, :, :2] * keep[None, :, None],
+            "obstacle_positions": obstacle, "obstacle_radii": np.array([1.0]),
+            "obstacle_names": np.array(["o"]), "obstacle_layers": np.array(["both"]),
+            "obstacle_safe_distances": np.full((4, 1), 2.0),
+        }  # fmt: skip
+
+    plot_fn = getattr(figures, f"plot_{plot}")
+    colours = figures.agent_colours(4)
+    team = plot_fn(arrays(np.ones(4)))
+    for i in range(4):
+        # the others collapsed onto the centre (same figure, box and legend), agent i drawn alone
+        alone = plot_fn(arrays(np.eye(4)[i] + 1e-9))
+        share = _colour_pixels(team, colours[i]) / _colour_pixels(alone, colours[i])
+        assert share > 0.12, (names[i], share)  # one style for all: 0.004 for uav3 in the top view

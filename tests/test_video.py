@@ -122,9 +122,11 @@ def test_view_opens_the_recording_in_the_rerun_viewer(
     assert main(["view", str(tmp_path)]) == 2
     assert f"use `hmas-mj view {tmp_path} --web`" in capsys.readouterr().err and len(calls) == 1
     assert main(["view", str(tmp_path), "--web", "--port", "9321"]) == 0
-    assert calls[-1] == [sys.executable, "-m", "rerun", "--serve-web", "--bind", "127.0.0.1",
-                         "--web-viewer-port", "9321", rrd]  # fmt: skip
-    assert "http://127.0.0.1:9321" in capsys.readouterr().err
+    *cmd, grpc, last = calls[-1]  # the recording's server: Rerun's 9876, or a free port when it is taken
+    assert cmd == [sys.executable, "-m", "rerun", "--serve-web", "--bind", "127.0.0.1",
+                   "--web-viewer-port", "9321", "--port"] and last == rrd  # fmt: skip
+    url = f"http://127.0.0.1:9321/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
+    assert url in capsys.readouterr().err
 
 
 def _in_frame(scene, arrays: dict, camera: str, size: tuple[int, int], fps: int) -> float:
@@ -217,3 +219,46 @@ def test_a_still_is_the_videos_frame_at_that_time(video_run: Path, tmp_path: Pat
     apart = np.abs(video - still[None]).mean(axis=(1, 2, 3))
     assert still.shape == video.shape[1:] and int(np.argmin(apart)) == 12 and apart[12] < 3.0, apart
     assert main(["still", str(video_run), "--time", "99"]) == 2
+
+
+def test_decorations_cast_no_shadow(video_run: Path) -> None:
+    """MuJoCo casts a shadow from every geom with ``castshadow`` set (mjv_initGeom sets it): the overlay's
+    see-through discs, spheres and trails must clear it, or they throw dark shapes on the floor."""
+    import mujoco
+
+    from hmas_mj.analysis.rundir import load_run
+    from hmas_mj.sim.scene import build_scene
+    from hmas_mj.viz.video import _Overlay
+
+    run = load_run(video_run, require=("qpos",))
+    scene = build_scene(run.scenario())
+    scn = mujoco.MjvScene(scene.model, maxgeom=scene.model.ngeom + 2000)
+    scn.ngeom = 3  # three model geoms already in the scene: theirs is MuJoCo's to decide
+    for j in range(3):
+        scn.geoms[j].castshadow = 1
+    _Overlay(scene, run.arrays, trail=1.0).draw(scn, 15)
+    assert scn.ngeom > 3 + len(run.arrays["agent_names"])  # discs, references, trails were drawn
+    assert [scn.geoms[j].castshadow for j in range(3)] == [1, 1, 1]
+    assert not any(scn.geoms[j].castshadow for j in range(3, scn.ngeom))
+
+
+def test_paper_quality_antialiases_the_same_picture(video_run: Path, tmp_path: Path) -> None:
+    """``output.quality = "paper"`` (2x2 supersampling over 8x MSAA) is closer to the ideal picture than
+    draft (no anti-aliasing) and standard (the model's 4x MSAA). Oracle for the ideal: the same frame
+    rendered at 4x the size and averaged down 4x4, the definition of an anti-aliased pixel."""
+    from hmas_mj.config.scenario import VIDEO_QUALITIES
+    from hmas_mj.viz.video import QUALITIES, render_still
+
+    assert tuple(QUALITIES) == VIDEO_QUALITIES  # the scenario key's options are the renderer's
+    w, h = 320, 180
+    big = render_still(video_run, 1.2, tmp_path / "big.png", size=(4 * w, 4 * h), shadows=False)
+    ideal = mediapy.read_image(big).astype(float).reshape(h, 4, w, 4, 3).mean(axis=(1, 3))
+    error = {}
+    for q in VIDEO_QUALITIES:
+        path = render_still(video_run, 1.2, tmp_path / f"{q}.png", size=(w, h), shadows=False, quality=q)
+        frame = mediapy.read_image(path).astype(float)
+        assert frame.shape == (h, w, 3)
+        error[q] = float(np.abs(frame - ideal).mean())
+    assert error["paper"] < error["standard"] < error["draft"], error
+    with pytest.raises(RenderError, match="quality: 'best' is not one of draft, standard, paper"):
+        render_still(video_run, 1.2, tmp_path / "x.png", size=(w, h), quality="best")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from hmas_mj import __version__
 from hmas_mj.config.files import SCENARIOS_DIR
-from hmas_mj.config.scenario import CAMERAS
+from hmas_mj.config.scenario import CAMERAS, VIDEO_QUALITIES
 from hmas_mj.errors import HmasError, ScenarioError, Terminated
 
 
@@ -54,6 +54,8 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     ren.add_argument("--fps", type=_positive_int, default=None, help="frames per second")
     ren.add_argument("--trail", type=float, default=None, help="seconds of path drawn behind each agent")
     ren.add_argument("--no-shadows", action="store_true", help="no shadows (about 1.6x faster in software)")
+    ren.add_argument("--quality", choices=VIDEO_QUALITIES, default=None,
+                     help="draft, standard or paper (default: the run's output.quality)")  # fmt: skip
     ren.add_argument("--quiet", action="store_true", help="no progress bar")
     ren.add_argument(
         "--from", dest="start", type=float, default=None, metavar="S", help="first second to render"
@@ -72,6 +74,8 @@ def _add_still(sub: argparse._SubParsersAction) -> None:
     st.add_argument("--camera", choices=CAMERAS, default=None, help="default: the run's output.camera")
     st.add_argument("--size", type=_size, default=None, metavar="WxH", help="e.g. 1920x1080 (even numbers)")
     st.add_argument("--no-shadows", action="store_true", help="no shadows")
+    st.add_argument("--quality", choices=VIDEO_QUALITIES, default=None,
+                    help="draft, standard or paper (default: the run's output.quality)")  # fmt: skip
 
 
 def _add_reproduce(sub: argparse._SubParsersAction) -> None:
@@ -264,7 +268,8 @@ def _render(args: argparse.Namespace) -> int:
     from hmas_mj.viz.video import render_run
 
     progress, bar = _frame_bar(args.quiet, "render")
-    options = {k: getattr(args, k) for k in ("camera", "size", "fps", "follow", "trail", "start", "end")}
+    keys = ("camera", "size", "fps", "follow", "trail", "start", "end", "quality")
+    options = {k: getattr(args, k) for k in keys}
     from hmas_mj.workers import cores
 
     options["workers"] = args.workers or cores()
@@ -288,7 +293,8 @@ def _still(args: argparse.Namespace) -> int:
 
     try:
         path = render_still(
-            args.run_dir, args.time, args.out, camera=args.camera, size=args.size, shadows=not args.no_shadows
+            args.run_dir, args.time, args.out, camera=args.camera, size=args.size, shadows=not args.no_shadows,
+            quality=args.quality,
         )
     except (HmasError, ScenarioError) as e:
         return _error(e)
@@ -591,7 +597,7 @@ def _figures_and_video(scenario, result, folder, out_dir, paths, times, quiet, s
             print(f"hmas-mj: rendering video.mp4: {n} frames at {o.video_size[0]}x{o.video_size[1]} "
                   f"on {procs} process(es)", file=sys.stderr, flush=True)  # fmt: skip
         try:
-            options = {k: getattr(o, k) for k in ("camera", "fps", "follow", "trail")}
+            options = {k: getattr(o, k) for k in ("camera", "fps", "follow", "trail", "quality")}
             info = render_arrays(
                 result.scene, trajectory_arrays(result), folder / "video.mp4", **options, size=o.video_size,
                 shadows=shadows, progress=progress, workers=cores(),

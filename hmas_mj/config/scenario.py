@@ -34,6 +34,7 @@ OBJECTIVES = ("paper", "filter")
 PRIVACY_SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise", "modal")
 ATTACKERS = ("naive", "gap", "model_fit", "shape_fit", "colluding")  # hmas_mj.cyber.eavesdroppers
 CAMERAS = ("overview", "top_down", "follow")
+VIDEO_QUALITIES = ("draft", "standard", "paper")  # output.quality (hmas_mj.viz.video.QUALITIES)
 OBSERVER_KINDS = ("distributed", "true_leader")
 LEADER = "leader"
 
@@ -251,6 +252,7 @@ class OutputConfig:
     follow: str | None  # the agent the "follow" camera tracks (None: the first agent)
     trail: float  # [s] of past path drawn behind each agent in videos
     figures: bool  # DIR/figures/*.png and .pdf after `hmas-mj run`
+    quality: str = "standard"  # video and stills: "draft", "standard" or "paper" (viz/video.py QUALITIES)
 
 
 @dataclass(frozen=True)
@@ -699,6 +701,7 @@ _OUTPUT = {
     "follow": _Field(_name, None),
     "trail": _Field(_nonneg, 10.0),
     "figures": _Field(_boolean, True),
+    "quality": _Field(_one_of(VIDEO_QUALITIES), "standard"),
 }
 
 

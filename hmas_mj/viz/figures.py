@@ -96,6 +96,24 @@ def agent_colours(n: int) -> list[str]:
     return [tab20[i % len(tab20)] for i in range(n)]
 
 
+# Line styles of agents' paths, by agent index: agents on one circle at different phases trace the same
+# path (in the top view a UAV and a UGV too), and with one style the last drawn hides the others. Each
+# later line is narrower and broken differently, so every earlier one shows beside and between it.
+_PATH_STYLES = (
+    ("-", 4.2),
+    ((0, (5.0, 3.0)), 2.8),
+    ((0, (2.0, 3.0)), 1.9),
+    ((0, (6.0, 3.0, 1.0, 3.0)), 1.2),
+    ((0, (1.0, 2.0)), 0.9),
+    ((0, (4.0, 4.0)), 0.7),
+)
+
+
+def path_styles(n: int) -> list[tuple[Any, float]]:
+    """(linestyle, linewidth) of each of n agents' paths in the trajectory figures (index order)."""
+    return [_PATH_STYLES[i % len(_PATH_STYLES)] for i in range(n)]
+
+
 # --------------------------------------------------------------------------------------------- loading
 
 
@@ -480,16 +498,18 @@ def _draw_team_3d(ax: Axes3D, arrays: Arrays, box: np.ndarray) -> list[Any]:
     pos = arrays["positions"]
     names = _names(arrays)
     colours = agent_colours(len(names))
+    styles = path_styles(len(names))
     handles: list[Any] = []
     for i, name in enumerate(names):
         x, y, z = pos[:, i, 0], pos[:, i, 1], pos[:, i, 2]
-        ax.plot(x, y, z, color=colours[i], linewidth=1.2)
+        style, width = styles[i]
+        ax.plot(x, y, z, color=colours[i], linestyle=style, linewidth=width)
         if "references" in arrays:
             r = arrays["references"][:, i]
             ax.plot(r[:, 0], r[:, 1], z, color=colours[i], linestyle="--", linewidth=0.8, alpha=0.8)
         ax.scatter(x[:1], y[:1], z[:1], color=colours[i], marker="o", s=14, depthshade=False)
         ax.scatter(x[-1:], y[-1:], z[-1:], color=colours[i], marker="s", s=14, depthshade=False)
-        handles.append(Line2D([], [], color=colours[i], label=name))
+        handles.append(Line2D([], [], color=colours[i], linestyle=style, linewidth=width, label=name))
     handles += [
         Line2D([], [], color="0.3", linestyle="--", linewidth=0.8, label="reference"),
         Line2D([], [], color="0.3", marker="o", linestyle="", markersize=4, label="start"),
@@ -609,13 +629,13 @@ def plot_obstacles_top(arrays: Arrays) -> Figure | None:
     colours = agent_colours(len(names))
     pos, obs = arrays["positions"], arrays["obstacle_positions"]
     radii = arrays.get("obstacle_radii", np.zeros(obs.shape[1]))
-    kinds = _kinds(arrays) if "agent_kinds" in arrays else [""] * len(names)
+
     with _style():
         fig = Figure(figsize=FIGSIZE, layout="constrained")
         ax = fig.add_subplot()
-        for i, name in enumerate(names):
-            style = "-" if kinds[i] != "ugv" else (0, (5, 1.5))
-            ax.plot(pos[:, i, 0], pos[:, i, 1], color=colours[i], linestyle=style, label=name)
+        for i, (name, (style, width)) in enumerate(zip(names, path_styles(len(names)), strict=True)):
+            xy = pos[:, i, :2]
+            ax.plot(xy[:, 0], xy[:, 1], color=colours[i], linestyle=style, linewidth=width, label=name)
         for k in range(obs.shape[1]):
             xy = _clip(obs[:, k, :2], box)
             ax.plot(

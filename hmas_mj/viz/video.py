@@ -107,6 +107,15 @@ class _Overlay:
             mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, size, pos, _IDENTITY, rgba)
 
     def draw(self, scn: mujoco.MjvScene, k: int) -> None:
+        """Add step k's decorations to ``scn``. None casts a shadow: MuJoCo casts one from every geom
+        whose ``castshadow`` is set (mjv_initGeom sets it), so the see-through discs and spheres threw
+        dark shapes on the floor that looked like objects."""
+        first = scn.ngeom
+        self._draw(scn, k)
+        for j in range(first, scn.ngeom):
+            scn.geoms[j].castshadow = 0
+
+    def _draw(self, scn: mujoco.MjvScene, k: int) -> None:
         a = self.arrays
         pos = a["positions"][k]
         for i in range(pos.shape[0]):
@@ -286,6 +295,29 @@ def _check_request(
     return target
 
 
+@dataclass(frozen=True)
+class Quality:
+    """How a frame is rendered: MSAA samples of the offscreen buffer (None: the model's, 4 in
+    models/arena.xml), supersampling (frames rendered ``supersample`` times larger and averaged down),
+    shadows, the shadow map's size [px] (None: the model's) and the H.264 crf."""
+
+    samples: int | None
+    supersample: int
+    shadows: bool
+    shadow_size: int | None
+    crf: int
+
+
+# ``output.quality``: draft for a quick look, standard (the default), paper for the best the offscreen
+# renderer gives: 2x2 supersampling over 8x MSAA (edges of thin trails and discs), an 8192 px shadow
+# map (no stair-stepped shadow edges), crf 16. Seconds per frame: docs/recordings.md.
+QUALITIES = {
+    "draft": Quality(samples=0, supersample=1, shadows=False, shadow_size=None, crf=28),
+    "standard": Quality(samples=None, supersample=1, shadows=True, shadow_size=None, crf=23),
+    "paper": Quality(samples=8, supersample=2, shadows=True, shadow_size=8192, crf=16),
+}
+
+
 def render_arrays(
     scene: Scene,
     arrays: dict[str, np.ndarray],
@@ -301,7 +333,8 @@ def render_arrays(
     start: float | None = None,
     end: float | None = None,
     workers: int = 1,
-    crf: int = 23,
+    crf: int | None = None,
+    quality: str = "standard",
 ) -> VideoInfo:
     """Render a recorded trajectory of ``scene`` to an H.264 file at ``path`` (written atomically).
 
@@ -319,7 +352,10 @@ def render_arrays(
         start, end: render only the frames of this time range of the run [s] (default: all).
         workers: processes rendering chunks of frames at once (joined without re-encoding); 1 renders in
             this process. Chunks are at least 30 frames.
-        crf: H.264 quality, 0 (lossless) to 51; 23 is x264's default, 18 about visually lossless.
+        crf: H.264 quality, 0 (lossless) to 51; 23 is x264's default, 18 about visually lossless
+            (default: the quality's).
+        quality: ``draft``, ``standard`` or ``paper`` (:data:`QUALITIES`); ``shadows=False`` turns the
+            shadows off at any quality.
     """
     import time
 
@@ -336,7 +372,8 @@ def render_arrays(
             raise RenderError(f"--from/--to: no frame between {start} s and {end} s of the run")
     names = [str(n) for n in arrays["agent_names"]]
     framing = _camera(scene.model, camera, arrays, size, names.index(target))
-    job = _FrameJob(size, fps, trail, shadows, framing, crf)
+    q = _quality(quality)
+    job = _FrameJob(size, fps, trail, shadows and q.shadows, framing, q.crf if crf is None else crf, quality)
     chunks = [c for c in np.array_split(steps, max(1, min(workers, steps.size // 30))) if c.size]
     with atomic_path(path, keep_suffix=True) as tmp:  # ffmpeg picks the container from the suffix
         if len(chunks) == 1:
@@ -356,6 +393,13 @@ class _FrameJob:
     shadows: bool
     framing: Framing
     crf: int = 23
+    quality: str = "standard"
+
+
+def _quality(name: str) -> Quality:
+    if name not in QUALITIES:
+        raise RenderError(f"quality: '{name}' is not one of {', '.join(QUALITIES)}")
+    return QUALITIES[name]
 
 
 def _frames(
@@ -363,10 +407,18 @@ def _frames(
 ) -> Iterator[np.ndarray]:
     """The (height, width, 3) RGB frames of the recorded ``steps``, rendered offscreen in this process."""
     model = scene.model
-    width, height = job.size
+    q = _quality(job.quality)
+    width, height = job.size[0] * q.supersample, job.size[1] * q.supersample
     # The offscreen buffer must hold the frame; the arena asks for 1920x1080, larger videos widen it.
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+    # Read when the renderer's GL context is made, so set before it and restored after (the model is
+    # the scene's, shared with whatever renders next).
+    before = model.vis.quality.offsamples, model.vis.quality.shadowsize
+    if q.samples is not None:
+        model.vis.quality.offsamples = q.samples
+    if q.shadow_size is not None:
+        model.vis.quality.shadowsize = q.shadow_size
     data = mujoco.MjData(model)
     overlay = _Overlay(scene, arrays, job.trail)
     cam = job.framing.camera()
@@ -385,9 +437,19 @@ def _frames(
                 r.update_scene(data, camera=cam)
                 r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = job.shadows
                 overlay.draw(r.scene, int(k))
-                yield r.render()
+                yield _downsample(r.render(), q.supersample)
     finally:
         model.vis.global_.fovy = fovy_before
+        model.vis.quality.offsamples, model.vis.quality.shadowsize = before
+
+
+def _downsample(frame: np.ndarray, s: int) -> np.ndarray:
+    """The mean of each s x s block of pixels, rounded (s = 1: the frame itself)."""
+    if s == 1:
+        return frame
+    h, w = frame.shape[0] // s, frame.shape[1] // s
+    blocks = frame.reshape(h, s, w, s, frame.shape[2]).astype(np.uint16).sum(axis=(1, 3))
+    return ((blocks + s * s // 2) // (s * s)).astype(np.uint8)
 
 
 def _render_steps(
@@ -407,10 +469,11 @@ def _render_steps(
 
 def render_still(
     run_dir: Path, time: float, out: Path | None = None, *, camera: str | None = None,
-    size: tuple[int, int] | None = None, shadows: bool = True,
+    size: tuple[int, int] | None = None, shadows: bool = True, quality: str | None = None,
 ) -> Path:  # fmt: skip
     """One frame of a finished run, at ``time`` [s] of the run, as a PNG (for figures); options default
-    to the run's ``[output]``, the framing to the whole run's (as in its video). Returns the file."""
+    to the run's ``[output]`` (``quality`` too: ``"paper"`` for a figure), the framing to the whole
+    run's (as in its video). Returns the file."""
     import mediapy
 
     scenario, arrays = _load(run_dir)
@@ -427,7 +490,8 @@ def render_still(
     k = min(int(np.floor(time / dt + 1e-9)), n - 1)
     names = [str(n) for n in arrays["agent_names"]]
     framing = _camera(scene.model, camera, arrays, size, names.index(target))
-    job = _FrameJob(size, o.fps, o.trail, shadows, framing)
+    quality = quality or o.quality
+    job = _FrameJob(size, o.fps, o.trail, shadows and _quality(quality).shadows, framing, quality=quality)
     (frame,) = list(_frames(scene, arrays, job, np.array([k])))
     with atomic_path(path, keep_suffix=True) as tmp:
         mediapy.write_image(tmp, frame)
@@ -519,7 +583,7 @@ def render_run(
     **options: Any,
 ) -> VideoInfo:
     """Re-render a finished run from ``trajectory.npz``; options default to the run's ``[output]``
-    (``options``: :func:`render_arrays`'s ``start``, ``end``, ``workers``)."""
+    (``options``: :func:`render_arrays`'s ``start``, ``end``, ``workers``, ``quality``, ``crf``)."""
     scenario, arrays = _load(run_dir)
     o = scenario.output
     return render_arrays(
@@ -533,5 +597,5 @@ def render_run(
         trail=o.trail if trail is None else trail,
         shadows=shadows,
         progress=progress,
-        **options,
+        **{"quality": o.quality, **{k: v for k, v in options.items() if v is not None}},
     )

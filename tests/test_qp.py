@@ -132,3 +132,45 @@ def test_backup_input_clears_the_worst_row_not_the_reference() -> None:
                                   [2.0, -0.5])  # fmt: skip
     # a reference already clear of every row is kept
     np.testing.assert_array_equal(backup_input(a, np.array([5.0, 1.0]), np.array([0.3, 0.1]), 2.0), [0.3, 0.1])
+
+
+def _blocked_clf_batch(eps: float, rate_weight: float, u_prev: np.ndarray):
+    """Seed 193 of the campaign at 49 s (a diff-drive UGV overtaken by a 4.4 m/s obstacle), reduced to one
+    agent: the obstacle's row m.u <= -0.646 blocks the CLF, whose gradient is -m turned by ``eps`` rad;
+    the yaw-rate rows keep n.u within [-1.70, 2.05]. Two tilt-row slots carry that band here."""
+    from hmas_mj.control.qp import QpLayout
+
+    m = np.array([0.274, -0.962])
+    rot = np.array([[np.cos(eps), -np.sin(eps)], [np.sin(eps), np.cos(eps)]])
+    n = np.array([0.755, 0.656])
+    tilt_a = np.zeros((1, 4, 2))
+    tilt_a[0, 0], tilt_a[0, 1] = n, -n
+    tilt_b = np.array([[2.05, 1.70, 1.0, 1.0]])
+    layout = QpLayout(np.array([1]), np.array([True]))
+    batch = layout.fill(
+        1.0, 1000.0, np.array([[0.97, -3.26]]), (rot @ -m)[None], np.array([-1.67]), np.array([0]),
+        np.array([0]), m[None], np.array([-0.646]), tilt_a, tilt_b, np.array([2.7]), u_prev[None],
+        rate_weight,
+    )  # fmt: skip
+    return batch, AgentQp(int(batch.capacity[0]))
+
+
+def test_a_rate_weight_keeps_a_blocked_clf_from_throwing_the_input_across_the_band() -> None:
+    """The CLF slack's weight (1e3 against 1) turns a 0.2 deg tilt of the CLF gradient off the blocking
+    row's normal into a jump from one end of the feasible segment to the other: in the campaign the tilt's
+    sign flipped step to step and the input chattered by 3.7 m/s^2 at 100 Hz. Twenty steps of that
+    alternation, each fed the last input: without a rate term the input swings across the whole band;
+    with rho |u - u_prev|^2 (``controller.input_rate_weight`` = 10) the swing is 2 S / (w1 + 2 rho) for
+    the one-step split 2 S / w1, under 1 m/s^2. Oracle for every solve: the exact active-set solution."""
+    swing = {}
+    for rho in (0.0, 10.0):
+        u_prev, seen = np.array([-0.3, 0.6]), []
+        for k in range(20):
+            batch, qp = _blocked_clf_batch(0.0035 if k % 2 else -0.0035, rho, u_prev)
+            u_prev = qp.solve(batch, 0, np.array([0.97, -3.26])).u
+            r = int(batch.capacity[0])
+            exact = exact_qp(batch.H, batch.g[0], batch.C[0, :r], batch.u[0, :r], batch.lb[0], batch.ub[0])
+            np.testing.assert_allclose(u_prev, exact[:2], atol=1e-4)
+            seen.append(u_prev)
+        swing[rho] = float(np.linalg.norm(seen[-1] - seen[-2]))
+    assert swing[0.0] > 3.0 and swing[10.0] < 1.0, swing

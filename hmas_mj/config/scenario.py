@@ -190,6 +190,7 @@ class ControllerConfig:
     head_on_angle: float  # [deg] act only on obstacles within this of head-on (or nearly still in the path)
     qp_tolerance: float
     qp_fast_path: bool
+    input_rate_weight: float = 0.0  # rho of rho |u - u_prev|^2 in the QP's objective (0: none; see qp.py)
 
 
 @dataclass(frozen=True)
@@ -612,6 +613,7 @@ _CONTROLLER = {
     "lqr_input_weight": _Field(_positive, 40.0),
     "objective": _Field(_one_of(OBJECTIVES), "filter"),
     "weights": _Field(_vector(2, _positive), (1.0, 1000.0)),
+    "input_rate_weight": _Field(_nonneg, 0.0),
     "clf_rate": _Field(_auto_or_positive, "auto"),
     "clf_observer_term": _Field(_one_of(("iss", "cancel")), "iss"),
     "ecbf_poles_uav": _Field(_vector(4, _positive), (3.0, 3.0, 3.0, 3.0)),

@@ -121,6 +121,8 @@ class QpLayout:
         tilt_a: np.ndarray,
         tilt_b: np.ndarray,
         u_max: np.ndarray,
+        u_prev: np.ndarray | None = None,
+        rate_weight: float = 0.0,
     ) -> QpBatch:
         """Build every agent's QP record (no solver involved).
 
@@ -132,6 +134,8 @@ class QpLayout:
             tilt_a, tilt_b: (N, P, 2), (N, P) platform rows (tilt for UAVs, wheel torques and yaw rate for
                 diff UGVs; an agent uses its first ``platform_rows`` of them).
             u_max: (N,) box bounds on u.
+            u_prev, rate_weight: the last step's inputs and rho of rho |u - u_prev|^2 added to the
+                objective (``controller.input_rate_weight``; 0: none).
         """
         n, R = self.shape
         A = np.zeros((n, R, 3))
@@ -158,9 +162,11 @@ class QpLayout:
         safe = np.where(live, norm, 1.0)
         A /= safe[:, :, None]
         b = np.where(live, b / safe, 1.0)
-        H = np.diag([2 * w1, 2 * w1, 2 * w2])
+        H = np.diag([2 * (w1 + rate_weight), 2 * (w1 + rate_weight), 2 * w2])
         g = np.zeros((n, 3))
         g[:, :2] = -2 * w1 * u_ref
+        if rate_weight > 0 and u_prev is not None:
+            g[:, :2] -= 2 * rate_weight * u_prev
         lb = np.zeros((n, 3))
         ub = np.full((n, 3), _BIG)
         lb[:, 0] = lb[:, 1] = -u_max

@@ -204,7 +204,7 @@ class QpController:
         t0 = time.perf_counter() if self.timing is not None else 0.0
         batch = self.layout.fill(
             self.w1, self.w2, u_ref, clf_a, clf_b, rows.agent, rows.slot, rows.a, rows.b, tilt_a,
-            tilt_b, self.u_max,
+            tilt_b, self.u_max, self.barriers.u_prev, self.cfg.input_rate_weight,
         )  # fmt: skip
         if self.cfg.qp_fast_path:
             solve &= ~reference_is_optimal(batch, u_ref)

@@ -52,7 +52,9 @@ def stage_outputs(
         names["recording"] = "run.rrd"
         t0 = time.perf_counter()
         sc = result.scene.scenario
-        parts = (sc.run.name, f"seed {sc.run.seed}", sc.controller.kind, sc.observer.kind, sc.privacy.scheme)
+        parts = [sc.run.name, f"seed {sc.run.seed}", sc.controller.kind, sc.observer.kind, sc.privacy.scheme]
+        if sc.overrides:  # two runs of one file told apart in the viewer's list
+            parts.append("set " + " ".join(sc.overrides))
         label = ", ".join(parts)
         recording_id = write_recording(stage / "run.rrd", arrays, label)
         spent = time.perf_counter() - t0

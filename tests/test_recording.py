@@ -221,6 +221,9 @@ def test_two_runs_of_one_scenario_are_two_recordings_and_every_view_has_its_enti
         [_rerun(), "rrd", "print", "-v", str(tmp_path / "run0" / "run.rrd")], capture_output=True, text=True,
         timeout=120,
     ).stdout  # the viewer opens on a chosen timeline (sim_time, set in blueprint())
+    full = subprocess.run([_rerun(), "rrd", "print", "-vvv", str(tmp_path / "run0" / "run.rrd")],
+                          capture_output=True, text=True, timeout=120).stdout  # fmt: skip
+    assert "[privacy_agent4, seed 0, qp, distributed, ipp, set run.duration=1 run.eval_window" in full
 
 
 def test_the_3d_eye_frames_the_team_not_the_arena() -> None:

@@ -274,6 +274,8 @@ class Scenario:
     source: str = field(default="<memory>", compare=False)
     # What loading decided on the user's behalf (e.g. an eval_window following a shortened run), to tell.
     notes: tuple[str, ...] = field(default=(), compare=False)
+    # The --set overrides it was loaded with (for the recording's name; config.toml holds their result).
+    overrides: tuple[str, ...] = field(default=(), compare=False)
 
     @property
     def agent_names(self) -> tuple[str, ...]:
@@ -288,6 +290,7 @@ class Scenario:
         data = dataclasses.asdict(self)
         data.pop("source")
         data.pop("notes")
+        data.pop("overrides")
         for obs in data[
             "obstacles"
         ]:  # only the keys of the motion's kind (defaults of others would be unknown)
@@ -728,7 +731,7 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
         apply_override(raw, item, source=str(path))
     notes = _window_follows_duration(raw, overrides)
     sc = parse_scenario(raw, source=str(path))
-    return dataclasses.replace(sc, notes=notes) if notes else sc
+    return dataclasses.replace(sc, notes=notes, overrides=tuple(overrides)) if notes or overrides else sc
 
 
 def _read_toml(path: Path) -> dict[str, Any]:

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
+import matplotlib.colors
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
@@ -52,10 +53,10 @@ from hmas_mj.analysis.rundir import atomic_path
 from hmas_mj.viz.figures import agent_colours, distance_margins
 
 
-def _rgb(hex_colour: str) -> tuple[int, int, int]:
-    """'#rrggbb' -> (r, g, b): the figures' agent colours, used for the same agents here."""
-    h = hex_colour.lstrip("#")
-    return int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16)
+def _rgb(colour: str) -> tuple[int, int, int]:
+    """A matplotlib colour (the figures' agent colours, used for the same agents here) as 8-bit RGB."""
+    r, g, b = matplotlib.colors.to_rgb(colour)
+    return round(255 * r), round(255 * g), round(255 * b)
 
 
 def _times(t: np.ndarray) -> list[rr.TimeColumn]:

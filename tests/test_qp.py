@@ -112,6 +112,18 @@ def test_infeasible_rows_trigger_the_counted_fallback_never_a_crash() -> None:
     assert res_off.status == QP_FAILED and res_off.soft_slack > res.soft_slack
 
 
+def test_the_fallback_softens_rows_in_input_units_whatever_their_scale() -> None:
+    """200 u_x <= -100 (u_x <= -0.5) against -u_x <= -0.5 (u_x >= 0.5): per unit of sigma each row gives
+    the same distance in u, so the least violation is u_x = 0 for both, as with rows of equal norm.
+    Softened in raw units the 200-norm row hardly gives (u_x about -0.5) and ProxSuite, with sigma ~ 1e2
+    at weight 1e6, ran out of iterations on such rows in the campaign."""
+    batch, qp = _batch([0.0, 0.0], [[200.0, 0.0], [-1.0, 0.0]], [-100.0, -0.5])
+    res = qp.solve(batch, 0, np.array([0.0, 0.0]))
+    assert res.status == QP_FALLBACK
+    assert res.u[0] == pytest.approx(0.0, abs=1e-3)
+    assert res.soft_slack == pytest.approx(100.0, rel=1e-2)  # reported in the rows' own units: 200 * 0.5
+
+
 def test_box_bounds_hold_under_saturation() -> None:
     batch, qp = _batch([40.0, -3.0], [[0.0, 1.0]], [10.0], u_max=15.0)
     res = qp.solve(batch, 0, np.array([40.0, -3.0]))

@@ -27,7 +27,7 @@ def test_paper_scenario_loads_with_the_papers_values() -> None:
         [0, 0, 2 * math.pi / 3, 2 * math.pi / 3, 4 * math.pi / 3, 4 * math.pi / 3]
     )
     assert all(a.input_limit == 15.0 for a in s.agents)
-    assert s.observer.gain == 1.5 and s.controller.weights == (1.0, 1000.0)
+    assert s.observer.gain == 1.5 and s.controller.weights == (1.0, 10.0)
     assert s.privacy.threat_threshold == 15.0
     assert s.run.substeps == 5 and s.run.n_steps == 10000
 
@@ -368,3 +368,17 @@ def test_bases_chain_merge_tables_and_replace_arrays_and_loops_are_refused(tmp_p
     raw["base"] = "paper_formation.toml"
     with pytest.raises(ScenarioError, match=r"base: a file's base is read by load_scenario"):
         parse_scenario(raw)
+
+
+def test_auto_weights_follow_the_objective_and_a_bad_pair_is_named(tmp_path: Path) -> None:
+    """'auto' picks the CLF slack weight per objective: the paper's 1e3 for its own objective, 10 under
+    the filter objective (1e3 there makes a blocked agent's input chatter)."""
+    def weights(extra: str) -> tuple[float, float]:
+        (tmp_path / "w.toml").write_text(f'base = "{PAPER}"\n[controller]\n{extra}\n')
+        return load_scenario(tmp_path / "w.toml").controller.weights
+
+    assert weights('objective = "filter"') == (1.0, 10.0)
+    assert weights('objective = "paper"') == (1.0, 1000.0)
+    assert weights('objective = "paper"\nweights = [2.0, 3.0]') == (2.0, 3.0)
+    with pytest.raises(ScenarioError, match=r'w\.toml: controller\.weights: expected "auto" or a list of 2'):
+        weights("weights = [1.0, -1.0]")

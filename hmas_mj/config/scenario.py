@@ -31,6 +31,11 @@ MOTION_KINDS = ("static", "line", "waypoints", "circle", "encounter")
 ENCOUNTER_MASKS = ("open", "closed", "any")
 CONTROLLER_KINDS = ("qp", "nominal")
 OBJECTIVES = ("paper", "filter")
+# (w1, w2) that controller.weights = "auto" picks per objective. The paper's w2 = 1e3 is for its own
+# objective, where the CLF slack is the only push toward the formation; under "filter" the tracker's
+# input carries that push, and w2 = 1e3 makes the QP chatter while a barrier blocks the CLF (see
+# docs/physical_layer.md, "Chatter while a barrier blocks the CLF").
+AUTO_WEIGHTS = {"paper": (1.0, 1000.0), "filter": (1.0, 10.0)}
 PRIVACY_SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise", "modal")
 ATTACKERS = ("naive", "gap", "model_fit", "shape_fit", "colluding")  # hmas_mj.cyber.eavesdroppers
 CAMERAS = ("overview", "top_down", "follow")
@@ -156,7 +161,7 @@ class ControllerConfig:
     lqr_state_weight: float
     lqr_input_weight: float
     objective: str
-    weights: tuple[float, float]
+    weights: tuple[float, float]  # (w1, w2); "auto" in the file resolves to AUTO_WEIGHTS[objective]
     clf_rate: float | str
     clf_observer_term: str  # "iss": the observer's correction is a disturbance the CLF row tolerates; "cancel"
     ecbf_poles_uav: tuple[float, float, float, float]
@@ -379,6 +384,15 @@ def _auto_or_positive(v: Any) -> float | str:
         return _positive(v)
     except _CheckError:
         raise _CheckError(f'expected "auto" or a positive number, got {_show(v)}') from None
+
+
+def _auto_or_pair(v: Any) -> tuple[float, float] | str:
+    if v == "auto":
+        return v
+    try:
+        return _vector(2, _positive)(v)
+    except _CheckError as e:
+        raise _CheckError(f'expected "auto" or a list of 2 positive numbers; {e.args[0]}') from None
 
 
 def _scale_list(v: Any) -> tuple[float, ...]:
@@ -615,7 +629,7 @@ _CONTROLLER = {
     "lqr_state_weight": _Field(_positive, 1.0),
     "lqr_input_weight": _Field(_positive, 40.0),
     "objective": _Field(_one_of(OBJECTIVES), "filter"),
-    "weights": _Field(_vector(2, _positive), (1.0, 1000.0)),
+    "weights": _Field(_auto_or_pair, "auto"),
     "input_rate_weight": _Field(_nonneg, 0.0),
     "clf_rate": _Field(_auto_or_positive, "auto"),
     "clf_observer_term": _Field(_one_of(("iss", "cancel")), "iss"),
@@ -864,6 +878,8 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
     _check_leader(leader)
     formation = _section(raw.get("formation"), "formation", _FORMATION)
     controller = _section(raw.get("controller"), "controller", _CONTROLLER)
+    if controller["weights"] == "auto":
+        controller["weights"] = AUTO_WEIGHTS[controller["objective"]]
     _check_rates(run, leader, formation, controller)
     agents = _parse_agents(raw.get("agents"), controller["safe_distance_agents"])
     names = [a.name for a in agents]

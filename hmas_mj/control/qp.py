@@ -262,20 +262,23 @@ class SoftenedQp:
 
 
 def softened_problem(batch: QpBatch, i: int, r: int) -> SoftenedQp:
-    """The fallback QP of agent i, rebuilt from the unscaled rows: CLF [clf_a, -1, 0], softened [a, 0, -1]."""
-    raw_a, raw_b = batch.raw_a[i, :r], batch.raw_b[i, :r]
-    soft_rows = np.any(raw_a != 0, axis=1)
+    """The fallback QP of agent i: the main problem's unit-norm rows, CLF [c, -1, 0], softened [a, 0, -1].
+
+    sigma enters rows already scaled to a unit gradient in u, so it is in input units and every row
+    gives alike per unit of it (as the CLF row does per unit of delta). Softened in raw units instead, a
+    row gave 1 / |a| per unit: a UAV pair's fourth-order row (|a| about 200) then needed sigma ~ 1e2 to
+    give 0.5, and ProxSuite ran out of iterations (campaign seed 21: 49 steps with no answer).
+    """
+    C, u = batch.C[i, :r], batch.u[i, :r]
+    soft_rows = np.any(batch.raw_a[i, :r] != 0, axis=1)
     soft_rows[0] = False  # the CLF row keeps its own slack delta
     Cs = np.zeros((r, 4))
-    Cs[:, :2] = raw_a
-    Cs[0, 2] = -1.0
+    Cs[:, :3] = C
     Cs[soft_rows, 3] = -1.0
-    us = raw_b.copy()
-    norm = np.linalg.norm(Cs, axis=1)
-    live = norm > 0
-    Cs[live] /= norm[live][:, None]
-    us[live] /= norm[live]
-    us[~live] = 1.0
+    us = u.copy()
+    norm = np.linalg.norm(Cs[soft_rows], axis=1)
+    Cs[soft_rows] /= norm[:, None]
+    us[soft_rows] /= norm
     Hs = np.zeros((4, 4))
     Hs[:3, :3] = batch.H
     Hs[3, 3] = 2 * SOFT_WEIGHT

@@ -261,7 +261,7 @@ def generate(
             "lqr_state_weight": 1.0,
             "lqr_input_weight": 40.0,
             "objective": "filter",
-            "weights": [1.0, 1000.0],
+            "weights": "auto",
             "safe_distance_agents": SAFE_DISTANCE,
             "obstacle_margin": OBSTACLE_MARGIN,
             "sensing_radius": sensing,

@@ -186,6 +186,49 @@ def test_braking_barrier_derivative_matches_finite_differences() -> None:
         assert b_half[0] == pytest.approx(0.25 * b[0])
 
 
+@pytest.mark.parametrize("horizon", [np.inf, 4.0])
+def test_cone_barrier_derivative_matches_finite_differences(horizon: float) -> None:
+    """h_c' = (known terms) + c.u_i of the collision-cone row, against a central difference of
+    h_c = dp.dv + sqrt(|dv|^2 + f^2) sqrt(|dp|^2 - D^2) + (|dp|^2 - D^2) / T along double-integrator motion."""
+    from hmas_mj.control.barriers import cone_rows
+
+    rng = np.random.default_rng(4)
+    D, gamma, f = np.array([2.0]), 1.3, 0.1
+
+    def hc(dp: np.ndarray, dv: np.ndarray) -> float:
+        q2 = dp @ dp - D[0] ** 2
+        return float(dp @ dv + np.sqrt(dv @ dv + f * f) * np.sqrt(q2) + q2 / horizon)
+
+    for _ in range(20):
+        dp = rng.normal(size=2)
+        dp *= rng.uniform(2.5, 8.0) / np.linalg.norm(dp)
+        dv, a_o, u = rng.normal(size=2), rng.normal(size=2), rng.normal(size=2)
+        a, b, h = cone_rows(dp[None], dv[None], -a_o[None], D, gamma, np.ones(1), horizon, f)
+        assert h[0] == pytest.approx(hc(dp, dv), rel=1e-12)
+        rel = u - a_o
+        e = 1e-5
+        fwd = hc(dp + dv * e + 0.5 * rel * e * e, dv + rel * e)
+        back = hc(dp - dv * e + 0.5 * rel * e * e, dv - rel * e)
+        assert (b[0] - gamma * h[0]) - a[0] @ u == pytest.approx((fwd - back) / (2 * e), rel=1e-6, abs=1e-7)
+
+
+def test_cone_barrier_is_the_collision_cone_and_steers_off_the_line_of_sight() -> None:
+    """Without the speed floor and the horizon, h_c >= 0 exactly when the relative velocity leaves the
+    cone of half-angle asin(D / |dp|) toward the other body; off the exact head-on, the row's gradient in
+    u leans sideways (a distance barrier's is the line of sight), and in the exact head-on it does not."""
+    from hmas_mj.control.barriers import cone_rows
+
+    dp, D = np.array([[6.0, 0.0]]), np.array([3.0])
+    half = np.arcsin(3.0 / 6.0)
+    for off in (half - 0.05, half + 0.05):  # angle between dv and -dp
+        dv = 2.0 * np.array([[-np.cos(off), np.sin(off)]])
+        a, _, h = cone_rows(dp, dv, np.zeros((1, 2)), D, 1.0, np.ones(1), np.inf, 0.0)
+        assert (h[0] >= 0) == (off > half)
+        assert abs(a[0, 1]) > 0.5 * abs(a[0, 0])  # pushes sideways, not only back along dp
+    a, _, _ = cone_rows(dp, np.array([[-2.0, 0.0]]), np.zeros((1, 2)), D, 1.0, np.ones(1), np.inf, 0.0)
+    assert a[0, 1] == 0.0 and a[0, 0] < 0
+
+
 def test_slowest_safe_pole_is_where_psi_turns_nonnegative() -> None:
     """The per-row pole of ``ecbf_poles_from_psi``: psi_k >= 0 (psi_functions) at the returned p, some
     psi_k < 0 just below it; and the repeated-pole gains are ecbf_gains'."""

@@ -172,8 +172,9 @@ class ControllerConfig:
     obstacle_margin: float
     sensing_radius: float
     barrier_buffer: float  # [m] added to every safe distance inside the barrier rows (not in the metrics)
-    ugv_barrier: str  # "braking": braking-distance barrier from the UGVs' limits; "squared": |dp|^2 - D^2
+    ugv_barrier: str  # "braking": braking-distance rows from the limits; "squared": |dp|^2 - D^2; "cone"
     braking_gain: float  # [1/s] gamma of the braking-distance barrier's row h_b' >= -gamma h_b
+    cone_horizon: float  # [s] T of the collision-cone barrier's (|dp|^2 - D^2) / T term (0: none)
     braking_share: float  # the share of each agent's limit the braking-distance barrier counts on
     barrier_limits: str  # "platform": barriers assume what the platform applies; "scenario": input_limit
     give_way_distance: float  # [m] an agent this close to an obstacle's safe distance hands its pair shares on
@@ -641,8 +642,9 @@ _CONTROLLER = {
     "obstacle_margin": _Field(_nonneg, 2.5),
     "sensing_radius": _Field(_positive, 25.0),
     "barrier_buffer": _Field(_nonneg, 0.05),
-    "ugv_barrier": _Field(_one_of(("squared", "braking_pairs", "braking")), "braking"),
+    "ugv_barrier": _Field(_one_of(("squared", "braking_pairs", "braking", "cone")), "braking"),
     "braking_gain": _Field(_positive, 1.5),
+    "cone_horizon": _Field(_nonneg, 0.0),
     "braking_share": _Field(_positive, 0.25),
     "barrier_limits": _Field(_one_of(("platform", "scenario")), "platform"),
     "give_way_distance": _Field(_nonneg, 3.0),

@@ -23,6 +23,7 @@ from hmas_mj.control.barriers import (
     PSI_POLE_MARGIN,
     BarrierRows,
     braking_rows,
+    cone_rows,
     dot2,
     ecbf_gains,
     psi_functions,
@@ -199,6 +200,16 @@ class BarrierAssembler:
             # only ask it to stop closing).
             inner = pr.dist[sel] - c.barrier_buffer
             sel = sel[dot2(pr.dp[sel], pr.dp[sel]) > inner * inner]
+            if c.ugv_barrier == "cone":
+                # obstacles: collision-cone rows (steer the relative velocity out of the cone); pairs
+                # keep the braking-distance rows
+                cone = sel[is_obs[sel]]
+                sel = sel[~is_obs[sel]]
+                if cone.size:
+                    a[cone], b[cone], _ = cone_rows(
+                        pr.dp[cone], pr.dv[cone], -pr.acc_o[cone], pr.dist[cone], c.braking_gain,
+                        pr.share[cone], c.cone_horizon if c.cone_horizon > 0 else np.inf,
+                    )  # fmt: skip
             if sel.size:
                 ig, og = i[sel], o[sel]
                 a[sel], b[sel], _ = braking_rows(

@@ -224,6 +224,48 @@ def braking_rows(
     return -n, share * (known + gamma * hb), hb
 
 
+def cone_rows(
+    dp: np.ndarray,
+    dv: np.ndarray,
+    a_known: np.ndarray,
+    D: np.ndarray,
+    gamma: float,
+    share: np.ndarray,
+    horizon: float = np.inf,
+    speed_floor: float = 0.1,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Collision-cone rows for m double-integrator pairs (the C3BF of Thontepu et al., 2023).
+
+    With q = sqrt(|dp|^2 - D^2) and the floored speed w = sqrt(|dv|^2 + speed_floor^2), the barrier
+
+        h_c = dp.dv + w q   >= 0
+
+    says the relative velocity points outside the cone of half-angle asin(D / |dp|) around the other
+    body (for |dv| >> speed_floor; the floor keeps it smooth at dv = 0, where a pair at rest is safe,
+    and still gives dp.dv >= 0 at |dp| = D). It has relative degree 1:
+
+        h_c' = |dv|^2 + w dp.dv / q + c.(u_i + a_known),   c = dp + (q / w) dv,
+
+    (``a_known``: the relative acceleration beyond u_i, minus the obstacle's), so the row
+    h_c' >= -gamma h_c, split by ``share``, is -c^T u_i <= d (gamma h_c + the known terms). A finite
+    ``horizon`` T [s] adds (|dp|^2 - D^2) / T to h_c (and 2 dp.dv / T to h_c'): a pair far outside its
+    distance is then safe whatever its heading, and the cone binds only as it comes near (our addition,
+    not in the C3BF paper).
+    Unlike the distance barriers its gradient in u leans toward the relative velocity: it steers the
+    relative velocity out of the cone instead of braking along the line of sight (in the exact head-on,
+    dv parallel to dp, c lies on the line of sight and it too asks to brake).
+
+    Returns a (m, 2), b (m,), h_c (m,).
+    """
+    q = np.sqrt(np.maximum(dot2(dp, dp) - D * D, 1e-6))
+    w = np.sqrt(dot2(dv, dv) + speed_floor * speed_floor)
+    pv = dot2(dp, dv)
+    hc = pv + w * q + q * q / horizon
+    c = dp + (q / w)[:, None] * dv
+    known = dot2(dv, dv) + w * pv / q + dot2(c, a_known) + 2 * pv / horizon
+    return -c, share * (known + gamma * hc), hc
+
+
 def dot2(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Row-wise dot product of (m, 2) arrays (cheaper than einsum at these sizes)."""
     return x[:, 0] * y[:, 0] + x[:, 1] * y[:, 1]

@@ -76,8 +76,7 @@ def _numeric_fields() -> list[tuple[str, str, int]]:
 def _example(path: str, key: str) -> object:
     """A value of the right shape for keys without a default (required, or None by default)."""
     vectors = {"initial_position": (0.0, 0.0), "initial_state": (0.0, 10.0, 0.7, 0.0), "start": (0.0, 0.0),
-               "velocity": (0.0, 0.0), "eval_window": (0.0, 3.0)}  # fmt: skip
-    vectors["weights"] = (1.0, 10.0)  # default "auto"
+               "velocity": (0.0, 0.0), "eval_window": (0.0, 3.0), "weights": (1.0, 10.0)}  # fmt: skip
     scalars = {"radius": 1.0, "formation_radius": 3.5, "initial_heading": 0.0, "clf_rate": 1.0}
     return vectors.get(key, scalars.get(key))
 

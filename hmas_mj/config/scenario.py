@@ -378,22 +378,18 @@ _nonneg_int = _within(_integer, lambda x: x >= 0, "an integer >= 0")
 _positive_int = _within(_integer, lambda x: x > 0, "a positive integer")
 
 
-def _auto_or_positive(v: Any) -> float | str:
-    if v == "auto":
-        return v
-    try:
-        return _positive(v)
-    except _CheckError:
-        raise _CheckError(f'expected "auto" or a positive number, got {_show(v)}') from None
+def _auto_or(check: Check, what: str) -> Check:
+    """``check``, or the string "auto" (resolved later by whoever reads the key)."""
 
+    def wrapped(v: Any) -> Any:
+        if v == "auto":
+            return v
+        try:
+            return check(v)
+        except _CheckError:
+            raise _CheckError(f'expected "auto" or {what}, got {_show(v)}') from None
 
-def _auto_or_pair(v: Any) -> tuple[float, float] | str:
-    if v == "auto":
-        return v
-    try:
-        return _vector(2, _positive)(v)
-    except _CheckError as e:
-        raise _CheckError(f'expected "auto" or a list of 2 positive numbers; {e.args[0]}') from None
+    return wrapped
 
 
 def _scale_list(v: Any) -> tuple[float, ...]:
@@ -630,9 +626,9 @@ _CONTROLLER = {
     "lqr_state_weight": _Field(_positive, 1.0),
     "lqr_input_weight": _Field(_positive, 40.0),
     "objective": _Field(_one_of(OBJECTIVES), "filter"),
-    "weights": _Field(_auto_or_pair, "auto"),
+    "weights": _Field(_auto_or(_vector(2, _positive), "a list of 2 positive numbers"), "auto"),
     "input_rate_weight": _Field(_nonneg, 0.0),
-    "clf_rate": _Field(_auto_or_positive, "auto"),
+    "clf_rate": _Field(_auto_or(_positive, "a positive number"), "auto"),
     "clf_observer_term": _Field(_one_of(("iss", "cancel")), "iss"),
     "ecbf_poles_uav": _Field(_vector(4, _positive), (3.0, 3.0, 3.0, 3.0)),
     "ecbf_poles_ugv": _Field(_vector(2, _positive), (1.5, 1.5)),

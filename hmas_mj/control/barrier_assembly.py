@@ -74,6 +74,7 @@ class BarrierAssembler:
         # bound (see barrier_limits). Obstacles do not brake for anyone.
         self._a_ext = np.concatenate([c.braking_share * u_max, np.zeros(Do.shape[1])])
         self._Do = Do
+        self._cone_T = c.cone_horizon if c.cone_horizon > 0 else np.inf  # cone rows' horizon [s] (0: none)
         self._G = np.array([lim.g_accel, -lim.g_accel])
         self.u_prev = np.zeros((n, 2))  # last step's inputs: a busy neighbour's acceleration
         self._uav_pole = np.full((n, n + Do.shape[1]), np.nan)  # per-row UAV poles (ecbf_poles_from_psi)
@@ -208,7 +209,7 @@ class BarrierAssembler:
                 if cone.size:
                     a[cone], b[cone], _ = cone_rows(
                         pr.dp[cone], pr.dv[cone], -pr.acc_o[cone], pr.dist[cone], c.braking_gain,
-                        pr.share[cone], c.cone_horizon if c.cone_horizon > 0 else np.inf,
+                        pr.share[cone], self._cone_T,
                     )  # fmt: skip
             if sel.size:
                 ig, og = i[sel], o[sel]

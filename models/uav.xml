@@ -40,9 +40,13 @@
          replaced by the scenario's input_limit when the scene is composed). -->
     <motor name="pitch_torque" joint="pitch" gear="0.1214" ctrlrange="-15 15"/>
     <motor name="roll_torque" joint="roll" gear="0.1214" ctrlrange="-15 15"/>
-    <!-- Body-frame collective thrust [N], set every physics step to m g / (cos pitch cos roll) so that the
-         vertical component holds the altitude; 4 rotors x 13 N at most. -->
-    <motor name="thrust" site="thrust" gear="0 0 1 0 0 0" ctrlrange="0 52"/>
+    <!-- The collective thrust T along body z [N] (4 rotors x 13 N at most), set every physics step to
+         m g / (cos pitch cos roll) so that its vertical part balances gravity. With no z joint only its
+         horizontal components do work, T z_x and T z_y: they are applied on the slides directly. (A site
+         actuator computes the same two numbers through a dense site Jacobian, one row per dof of the
+         whole scene: 40% of mj_step with 128 UAVs.) The ctrlrange is the rotor total, |T z_x| <= T. -->
+    <motor name="thrust_x" joint="x" gear="1" ctrlrange="-52 52"/>
+    <motor name="thrust_y" joint="y" gear="1" ctrlrange="-52 52"/>
   </actuator>
 
   <sensor>
@@ -51,6 +55,6 @@
   </sensor>
 
   <keyframe>
-    <key name="hover" qpos="0 0 0 0" ctrl="0 0 12.998"/>
+    <key name="hover" qpos="0 0 0 0" ctrl="0 0 0 0"/>
   </keyframe>
 </mujoco>

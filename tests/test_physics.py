@@ -131,11 +131,38 @@ def test_uav_altitude_thrust_holds_vertical_force_balance() -> None:
     d.qpos[m.joint("a/roll").qposadr[0]] = -0.15
     mujoco.mj_forward(m, d)
     g.substep(d)
-    thrust = d.ctrl[m.actuator("a/thrust").id]
+    force = d.ctrl[[m.actuator("a/thrust_x").id, m.actuator("a/thrust_y").id]]
     z_axis = d.site_xmat[m.site("a/thrust").id].reshape(3, 3)[:, 2]
+    # The slide forces are the horizontal part of one thrust T along body z whose vertical part is m g.
+    thrust = force[0] / z_axis[0]
+    assert force[1] == pytest.approx(thrust * z_axis[1], rel=1e-12)
     assert thrust * z_axis[2] == pytest.approx(g.mass[0] * 9.81, rel=1e-12)
     # Horizontal acceleration g tan(pitch) along x, as (22) linearises with G = diag(g, -g).
-    assert thrust * z_axis[0] / g.mass[0] == pytest.approx(9.81 * np.tan(0.2), rel=1e-12)
+    assert force[0] / g.mass[0] == pytest.approx(9.81 * np.tan(0.2), rel=1e-12)
+    mujoco.mj_forward(m, d)
+    assert d.qacc[m.joint("a/x").dofadr[0]] == pytest.approx(9.81 * np.tan(0.2), rel=1e-9)
+
+
+def test_uav_thrust_a_site_actuator_would_apply_gives_the_same_generalised_force() -> None:
+    """The slide forces equal what a thrust actuator on the body's site produces through its Jacobian
+    (J_site^T T z), on every dof, bit for bit: the cheaper transmission is the same physics."""
+    sim = _sim("uav")
+    d, m = sim.data, sim.model
+    g = sim.groups[0]
+    d.qpos[m.joint("a/pitch").qposadr[0]] = 0.3
+    d.qpos[m.joint("a/roll").qposadr[0]] = 0.25
+    mujoco.mj_forward(m, d)
+    g.substep(d)
+    mujoco.mj_forward(m, d)
+    z_axis = d.site_xmat[m.site("a/thrust").id].reshape(3, 3)[:, 2]
+    thrust = g.mass[0] * 9.81 / (np.cos(0.3) * np.cos(0.25))
+    jacp = np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jacp, None, m.site("a/thrust").id)
+    thrust_dofs = np.zeros(m.nv)
+    for name in ("thrust_x", "thrust_y"):
+        a = m.actuator(f"a/{name}").id
+        thrust_dofs[m.jnt_dofadr[m.actuator_trnid[a, 0]]] += d.actuator_force[a]
+    np.testing.assert_array_equal(thrust_dofs, jacp.T @ (thrust * z_axis))
 
 
 def _diff_group_after(steps: int):  # noqa: ANN202

@@ -98,11 +98,12 @@ class PlatformGroup:
         return self.u
 
     def substep(self, data: mujoco.MjData) -> None:
-        """Low-level actuation before every physics step (altitude thrust, wheel inner loop)."""
+        """Low-level actuation before every physics step (UAV thrust, wheel inner loop)."""
 
 
 class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
-    """Quadrotor-like UAVs in the altitude plane: torque inputs on pitch and roll, thrust holds altitude."""
+    """Quadrotor-like UAVs in the altitude plane: torque inputs on pitch and roll; the altitude is fixed by
+    the model (no z joint), so the thrust only turns the tilt into horizontal force."""
 
     def __init__(self, model: mujoco.MjModel, agents: Sequence[AgentConfig], indices: Sequence[int]):
         super().__init__(model, agents, indices)
@@ -110,8 +111,10 @@ class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
         self._angle_q = np.stack([self._qpos("pitch"), self._qpos("roll")], axis=1)
         self._angle_v = np.stack([self._dof("pitch"), self._dof("roll")], axis=1)
         self._torque = np.stack([self._actuators("pitch_torque"), self._actuators("roll_torque")], axis=1)
-        self._thrust = self._actuators("thrust")
+        self._thrust = np.stack([self._actuators("thrust_x"), self._actuators("thrust_y")], axis=1)
+        self.thrust_max = model.actuator_ctrlrange[self._thrust[:, 0], 1].copy()  # rotor total [N]
         body = [model.body(f"{n}/body").id for n in self.names]
+        self._body = np.array(body)
         self.mass = model.body_subtreemass[body].copy()
         self.g = float(-model.opt.gravity[2])
         gear = model.actuator_gear[self._torque, 0]  # k_m L [N m per unit input]
@@ -137,8 +140,12 @@ class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
         return applied
 
     def substep(self, data: mujoco.MjData) -> None:
+        """The collective thrust T = m g / (cos pitch cos roll) (at most the rotor total), applied as its
+        horizontal components T z_x, T z_y on the slides, z the body axis (current after mj_step1)."""
         ang = data.qpos[self._angle_q]
-        data.ctrl[self._thrust] = self.mass * self.g / (np.cos(ang[:, 0]) * np.cos(ang[:, 1]))
+        thrust = np.minimum(self.mass * self.g / (np.cos(ang[:, 0]) * np.cos(ang[:, 1])), self.thrust_max)
+        z = data.xmat[self._body]
+        data.ctrl[self._thrust] = thrust[:, None] * z[:, [2, 5]]
 
 
 class HolonomicUgvGroup(PlatformGroup, kind="ugv", drive="holonomic", state_dim=4):

@@ -276,11 +276,7 @@ def set_initial_state(scene: Scene, data: mujoco.MjData) -> None:
         if a.kind == "uav" or a.drive == "holonomic":
             data.qpos[model.joint(f"{a.name}/x").qposadr[0]] = x0
             data.qpos[model.joint(f"{a.name}/y").qposadr[0]] = y0
-            if a.kind == "uav":
-                data.ctrl[model.actuator(f"{a.name}/thrust").id] = (
-                    model.body_subtreemass[model.body(f"{a.name}/body").id] * -model.opt.gravity[2]
-                )
-            continue
+            continue  # a level UAV's thrust has no horizontal part: its slide forces start at 0
         frame = model.body(f"{a.name}/")
         adr = model.jnt_qposadr[frame.jntadr[0]]
         lookahead = model.site_pos[model.site(f"{a.name}/lookahead").id, 0]

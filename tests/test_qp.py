@@ -55,7 +55,7 @@ def exact_qp(H, g, C, u, lb, ub):
                 val = 0.5 * x @ H @ x + g @ x
                 if best is None or val < best[1] - 1e-12:
                     best = (x, val)
-    return best[0]
+    return None if best is None else best[0]  # None: infeasible
 
 
 def test_one_barrier_row_against_its_closed_form() -> None:

@@ -79,7 +79,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "controller": sc.controller.kind,
         "observer": sc.observer.kind,
         "effective_input_limit": {n: float(v) for n, v in zip(names, scene_limits(result), strict=True)},
-        "qp": _qp_metrics(tr),
+        "qp": {**_qp_metrics(tr), **_active_set_count(result.extra, tr)},
         "ecbf_rows_entering_range": result.extra.get("psi_checks", 0),
         "ecbf_rows_entering_with_negative_psi": result.extra.get("psi_negative", 0),
         "barrier_rows_dropped": result.extra.get("barrier_rows_dropped", 0),
@@ -200,6 +200,13 @@ def scene_limits(result: RunResult) -> np.ndarray:
     )
 
 
+def _active_set_count(extra: dict[str, Any], tr: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The QPs the exact active-set path answered (a part of ``fast_path_solves``: both skip ProxSuite)."""
+    if "qp_active_set_solves" not in extra or not (tr["qp_status"] >= 0).any():
+        return {}
+    return {"active_set_solves": int(extra["qp_active_set_solves"])}
+
+
 def _qp_metrics(tr: dict[str, np.ndarray]) -> dict[str, Any]:
     """QP statistics: infeasible steps (fallback or failed), solve times, the share inside ProxSuite."""
     status = tr["qp_status"]
@@ -216,7 +223,7 @@ def _qp_metrics(tr: dict[str, np.ndarray]) -> dict[str, Any]:
             "controller_time_us_p99": _pct(tr["controller_time_us"], 99),
             "proxsuite_share": None,
         }
-    called = ran & (tr["qp_solve_time_us"] > 0)  # the rest took the exact fast path
+    called = ran & (tr["qp_solve_time_us"] > 0)  # the rest took an exact path (fast path or active sets)
     solve = tr["qp_solve_time_us"][called]
     ctrl = tr["controller_time_us"]
     return {

@@ -196,6 +196,7 @@ class ControllerConfig:
     head_on_angle: float  # [deg] act only on obstacles within this of head-on (or nearly still in the path)
     qp_tolerance: float
     qp_fast_path: bool
+    qp_active_sets: int  # active sets of up to this many rows solved exactly before ProxSuite (0: none)
     input_rate_weight: float = 0.0  # rho of rho |u - u_prev|^2 in the QP's objective (0: none; see qp.py)
 
 
@@ -662,6 +663,7 @@ _CONTROLLER = {
     "head_on_angle": _Field(_angle_deg, 45.0),
     "qp_tolerance": _Field(_positive, 1e-6),
     "qp_fast_path": _Field(_boolean, True),
+    "qp_active_sets": _Field(_within(_integer, lambda x: 0 <= x <= 3, "an integer from 0 to 3"), 3),
 }
 _OBSERVER = {
     "kind": _Field(_one_of(OBSERVER_KINDS), "distributed"),

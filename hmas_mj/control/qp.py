@@ -26,6 +26,9 @@ report a feasible problem infeasible; such a solve is retried once on a fresh ob
 Exact fast path: when the objective's unconstrained minimiser (u_ref, delta = 0) already satisfies every
 row and bound, it is the QP's solution (all multipliers zero), and ProxSuite is not called. With the
 ``filter`` objective that is the usual step away from obstacles; ``qp_fast_path = false`` turns it off.
+The agents the fast path leaves go to the exact active-set path first (:mod:`hmas_mj.control.active_set`,
+``qp_active_sets``): a closed-form answer for a guessed active set of up to three rows, kept only where
+the KKT conditions hold; ProxSuite solves the rest.
 
 Infeasibility (Assumption 4 fails): the fallback of errata 13 softens every barrier and tilt row by one
 slack sigma >= 0 of weight 1e6 and solves again; the step is counted (``QP_FALLBACK``). If even that fails,

@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from hmas_mj.config.scenario import Scenario
+from hmas_mj.control.active_set import answer_exactly
 from hmas_mj.control.barrier_assembly import BarrierAssembler
 from hmas_mj.control.barriers import BarrierRows, dot2
 from hmas_mj.control.head_on import HeadOnOffset
@@ -56,6 +57,7 @@ class QpController:
         self.layout = QpLayout(self.barriers.neighbours.capacity, self.platform_rows.count)
         self.qps = [AgentQp(int(r), c.qp_tolerance) for r in self.layout.capacity]
         self.timing: np.ndarray | None = None  # [row assembly, QP fill + solves] [s], when enabled
+        self.active_set_solves = 0  # agent-steps answered by the exact active-set path
 
     # ---- the pieces, by their names -------------------------------------------------------------------
 
@@ -77,10 +79,15 @@ class QpController:
         return self.platform_rows(s)
 
     def stats(self) -> dict[str, int]:
-        """Counts for the run's metrics: ECBF rows that entered range, and those with some psi_k < 0."""
+        """Counts for the metrics: ECBF rows entering range (psi_k < 0), dropped rows, active-set answers."""
         b = self.barriers
         dropped = b.neighbours.dropped
-        return {"psi_checks": b.psi_checks, "psi_negative": b.psi_negative, "barrier_rows_dropped": dropped}
+        return {
+            "psi_checks": b.psi_checks,
+            "psi_negative": b.psi_negative,
+            "barrier_rows_dropped": dropped,
+            "qp_active_set_solves": self.active_set_solves,
+        }
 
     def enable_timing(self) -> np.ndarray:
         """Accumulate wall time [s] of row assembly (barrier and platform rows) and of the QP (fill and
@@ -112,8 +119,6 @@ class QpController:
         t_slack = tilt_b - np.einsum("nrk,nk->nr", tilt_a, u_ref)
         ok &= np.all(t_slack >= 1e-9 * np.linalg.norm(tilt_a, axis=2), axis=1)
         return ok
-
-    # ---- the step -------------------------------------------------------------------------------------
 
     # ---- the step -------------------------------------------------------------------------------------
 
@@ -208,6 +213,9 @@ class QpController:
         )  # fmt: skip
         if self.cfg.qp_fast_path:
             solve &= ~reference_is_optimal(batch, u_ref)
+        if self.cfg.qp_active_sets and solve.any():
+            # exact where a small active set meets the KKT conditions; ProxSuite takes the rest
+            self.active_set_solves += answer_exactly(batch, solve, self.cfg.qp_active_sets, u, rec)
         for i in np.nonzero(solve)[0]:
             res = self.qps[i].solve(batch, i, u_ref[i], fallback=self.cfg.fallback)
             u[i] = res.u

@@ -202,8 +202,11 @@ class _CapturingLayout:
 def _simulate(
     path: str | Path, steps: int, fast_path: bool, cvxpy: bool, capture: int = 0
 ) -> tuple[Simulation, list[tuple[QpBatch, np.ndarray]]]:
-    """``steps`` control steps of a fresh Simulation; every ``capture``-th step's batch kept (0: none)."""
-    sc = load_scenario(path, [f"controller.qp_fast_path={str(fast_path).lower()}"])
+    """``steps`` control steps of a fresh Simulation; every ``capture``-th step's batch kept (0: none).
+    ``fast_path = False`` turns off both exact paths (the fast path and the active sets): every agent's QP
+    then goes to the solver under test."""
+    exact = [] if fast_path else ["controller.qp_active_sets=0"]
+    sc = load_scenario(path, [f"controller.qp_fast_path={str(fast_path).lower()}", *exact])
     if sc.controller.kind != "qp":
         raise ValueError(f"{path}: the comparison needs controller.kind = 'qp', not {sc.controller.kind!r}")
     if steps > sc.run.n_steps:
@@ -226,7 +229,7 @@ def capture_batches(
 ) -> list[tuple[QpBatch, np.ndarray]]:
     """The QP batches (and u_ref) of every ``every``-th step of a run with ProxSuite for every agent.
 
-    The run has ``controller.qp_fast_path = false``, so every step fills a batch.
+    The run has ``controller.qp_fast_path = false`` and ``qp_active_sets = 0``, so every step fills a batch.
     """
     return _simulate(scenario_path, steps, fast_path=False, cvxpy=False, capture=every)[1]
 
@@ -287,9 +290,10 @@ def compare(
 ) -> dict[str, Any]:
     """The scenario's controller three ways in one process, each from a fresh Simulation.
 
-    * ``shipped``: as configured, with the exact fast path on.
-    * ``proxsuite``: ``controller.qp_fast_path = false``, a ProxSuite solve per agent and step.
-    * ``cvxpy``: the fast path off and every agent's QP through :class:`CvxpyAgentQp`.
+    * ``shipped``: as configured, with the exact fast path and the active sets on.
+    * ``proxsuite``: both exact paths off (``qp_fast_path = false``, ``qp_active_sets = 0``), a ProxSuite
+      solve per agent and step.
+    * ``cvxpy``: both off and every agent's QP through :class:`CvxpyAgentQp`.
 
     Args:
         scenario_path: a scenario with ``controller.kind = "qp"`` (e.g. ``scenarios/paper_formation.toml``).

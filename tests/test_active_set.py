@@ -1,0 +1,121 @@
+"""The exact active-set path: against an independent exact solver, ProxSuite, and in the controller."""
+
+from __future__ import annotations
+
+import numpy as np
+from test_qp import _batch, exact_qp
+
+from conftest import ROOT
+from hmas_mj.control.active_set import solve_active_sets
+from hmas_mj.control.qp import QpBatch
+
+
+def _random_problem(seed: int) -> tuple[QpBatch, np.ndarray | None]:
+    """A QP of the controller's shape (CLF row, barrier rows, optionally tilt rows, the box) and its
+    optimum by full enumeration (None: infeasible, the tilt rows may exclude the barrier rows' point)."""
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, 7))
+    u_ref = rng.normal(scale=6.0, size=2)
+    rows_a = rng.normal(scale=rng.choice([0.01, 1.0, 100.0]), size=(m, 2))
+    x_feas = rng.uniform(-5, 5, size=2)
+    rows_b = rows_a @ x_feas + np.abs(rng.normal(size=m)) * np.linalg.norm(rows_a, axis=1)
+    clf_a = rng.normal(scale=50.0, size=2)
+    clf_b = float(rng.normal(scale=20.0))
+    tilt = (rng.normal(size=(4, 2)), np.abs(rng.normal(size=4)) * 20 + 1) if seed % 2 else None
+    batch, _ = _batch(u_ref, rows_a, rows_b, clf_a, clf_b, u_max=10.0, tilt=tilt)
+    r = int(batch.capacity[0])
+    x = exact_qp(batch.H, batch.g[0], batch.C[0, :r], batch.u[0, :r], batch.lb[0], batch.ub[0])
+    return batch, x
+
+
+def test_every_answer_is_the_exact_optimum_and_most_problems_get_one() -> None:
+    """Whatever it answers is the optimum of the full enumeration (to rounding); and the guesses reach
+    the optimum of nearly every random problem (those it misses go to ProxSuite, never a wrong answer)."""
+    solved = feasible = 0
+    for seed in range(60):
+        batch, x_exact = _random_problem(seed)
+        ok, x, _ = solve_active_sets(batch, np.array([0]))
+        if x_exact is None:
+            assert not ok[0]
+            continue
+        feasible += 1
+        if ok[0]:
+            solved += 1
+            np.testing.assert_allclose(x[0], x_exact, atol=1e-9)
+    # Random rows of mixed scale are harder than a run's (there the path answered 3130 of the cut-in's
+    # 3136 feasible QPs): at least nine in ten here; a broken guess or KKT test answers far fewer.
+    assert feasible >= 40 and solved >= 0.9 * feasible
+
+
+def test_an_infeasible_qp_gets_no_answer() -> None:
+    """Two barrier rows that no input meets: no guess passes the KKT test, so ProxSuite and the fallback
+    keep the case."""
+    batch, _ = _batch(np.zeros(2), [[1.0, 0.0], [-1.0, 0.0]], [-1.0, -1.0])
+    ok, _, _ = solve_active_sets(batch, np.array([0]))
+    assert not ok[0]
+
+
+def test_agents_solved_together_get_the_answers_they_get_alone() -> None:
+    """The vectorised path couples nothing: a batch of agents gives each the bits it gets on its own."""
+    problems = [_random_problem(seed)[0] for seed in range(8)]
+    R = max(p.C.shape[1] for p in problems)
+
+    def pad(arr: np.ndarray, fill: float) -> np.ndarray:
+        out = np.full((arr.shape[0], R, *arr.shape[2:]), fill)
+        out[:, : arr.shape[1]] = arr
+        return out
+
+    batch = QpBatch(
+        problems[0].H,
+        np.concatenate([p.g for p in problems]),
+        np.concatenate([pad(p.C, 0.0) for p in problems]),
+        np.concatenate([pad(p.u, 1.0) for p in problems]),
+        np.concatenate([p.lb for p in problems]),
+        np.concatenate([p.ub for p in problems]),
+        np.concatenate([pad(p.barrier, False).astype(bool) for p in problems]),
+        np.concatenate([p.capacity for p in problems]),
+        np.concatenate([pad(p.raw_a, 0.0) for p in problems]),
+        np.concatenate([pad(p.raw_b, 1.0) for p in problems]),
+    )
+    ok, x, active = solve_active_sets(batch, np.arange(len(problems)))
+    for i, p in enumerate(problems):
+        ok1, x1, active1 = solve_active_sets(p, np.array([0]))
+        assert ok[i] == ok1[0] and active[i] == active1[0]
+        if ok1[0]:
+            np.testing.assert_array_equal(x[i], x1[0])
+
+
+def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_tolerance() -> None:
+    """The cut-in's first 45 s: every QP the path answers is also sent to ProxSuite, whose answers agree
+    within their own accuracy (they sit up to a few 1e-4 inside active rows at eps_abs 1e-6, where the
+    path's lie on them), and the path takes those solves off ProxSuite."""
+    import hmas_mj.control.active_set as active_set_module
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.sim.runner import Simulation
+
+    path = ROOT / "scenarios" / "obstacle_medium_speed_cutin.toml"
+    sc = load_scenario(path, ["run.duration=45", "output.rrd=false", "output.figures=false"])
+    sim = Simulation(sc)
+    ctl = sim.controller
+    checked, worst = 0, 0.0
+
+    def probe(batch: QpBatch, agents: np.ndarray, max_active: int = 3):  # noqa: ANN202 - the probe
+        nonlocal checked, worst
+        done, x, active = solve_active_sets(batch, agents, max_active)
+        for j in np.nonzero(done)[0]:
+            i = int(agents[j])
+            res = ctl.qps[i].solve(batch, i, -batch.g[i, :2] / batch.H[0, 0])
+            assert res.status == 0  # the path answered only feasible QPs
+            checked += 1
+            worst = max(worst, float(np.abs(res.u - x[j, :2]).max()))
+        return done, x, active
+
+    active_set_module.solve_active_sets = probe  # answer_exactly looks it up at each call
+    try:
+        result = sim.run()
+    finally:
+        active_set_module.solve_active_sets = solve_active_sets
+    assert checked > 100
+    assert worst < 5e-3
+    assert result.extra["qp_active_set_solves"] == checked
+    assert np.count_nonzero(result.trajectory.qp_solve_time_us > 0) < 0.05 * checked

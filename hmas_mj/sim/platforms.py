@@ -114,9 +114,10 @@ class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
         self._thrust = np.stack([self._actuators("thrust_x"), self._actuators("thrust_y")], axis=1)
         self.thrust_max = model.actuator_ctrlrange[self._thrust[:, 0], 1].copy()  # rotor total [N]
         body = [model.body(f"{n}/body").id for n in self.names]
-        self._body = np.array(body)
+        self._z_xy = (np.array(body)[:, None] * 9 + [2, 5]).ravel()  # body z axis' x, y in flat xmat
         self.mass = model.body_subtreemass[body].copy()
         self.g = float(-model.opt.gravity[2])
+        self._weight = self.mass * self.g  # [N]
         gear = model.actuator_gear[self._torque, 0]  # k_m L [N m per unit input]
         inertia = model.dof_M0[self._angle_v]  # about the pitch and roll axes [kg m^2]
         self.F = gear / inertia  # (n, 2) diagonal of F [rad/s^2 per unit]
@@ -143,9 +144,11 @@ class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
         """The collective thrust T = m g / (cos pitch cos roll) (at most the rotor total), applied as its
         horizontal components T z_x, T z_y on the slides, z the body axis (current after mj_step1)."""
         ang = data.qpos[self._angle_q]
-        thrust = np.minimum(self.mass * self.g / (np.cos(ang[:, 0]) * np.cos(ang[:, 1])), self.thrust_max)
-        z = data.xmat[self._body]
-        data.ctrl[self._thrust] = thrust[:, None] * z[:, [2, 5]]
+        thrust = self._weight / (np.cos(ang[:, 0]) * np.cos(ang[:, 1]))
+        np.minimum(thrust, self.thrust_max, out=thrust)
+        force = data.xmat.reshape(-1)[self._z_xy].reshape(-1, 2)
+        force *= thrust[:, None]
+        data.ctrl[self._thrust] = force
 
 
 class HolonomicUgvGroup(PlatformGroup, kind="ugv", drive="holonomic", state_dim=4):

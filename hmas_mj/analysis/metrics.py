@@ -79,7 +79,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "controller": sc.controller.kind,
         "observer": sc.observer.kind,
         "effective_input_limit": {n: float(v) for n, v in zip(names, scene_limits(result), strict=True)},
-        "qp": {**_qp_metrics(tr), **_active_set_count(result.extra, tr)},
+        "qp": {**_qp_metrics(tr), **_active_set_count(result.extra)},
         "ecbf_rows_entering_range": result.extra.get("psi_checks", 0),
         "ecbf_rows_entering_with_negative_psi": result.extra.get("psi_negative", 0),
         "barrier_rows_dropped": result.extra.get("barrier_rows_dropped", 0),
@@ -200,9 +200,10 @@ def scene_limits(result: RunResult) -> np.ndarray:
     )
 
 
-def _active_set_count(extra: dict[str, Any], tr: dict[str, np.ndarray]) -> dict[str, Any]:
-    """The QPs the exact active-set path answered (a part of ``fast_path_solves``: both skip ProxSuite)."""
-    if "qp_active_set_solves" not in extra or not (tr["qp_status"] >= 0).any():
+def _active_set_count(extra: dict[str, Any]) -> dict[str, Any]:
+    """The QPs the exact active-set path answered (a part of ``fast_path_solves``: both skip ProxSuite);
+    only the QP controller reports the count."""
+    if "qp_active_set_solves" not in extra:
         return {}
     return {"active_set_solves": int(extra["qp_active_set_solves"])}
 

@@ -91,9 +91,13 @@ def _equality_solutions(
     return x, lam, ok
 
 
-def _kkt(x: np.ndarray, lam: np.ndarray, ok: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _violations(A: np.ndarray, b: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(k, c, M) every row's violation A x - b at each guess's point x (k, c, 3)."""
+    return np.einsum("kmj,kcj->kcm", A, x) - b[:, None, :]
+
+
+def _kkt(viol: np.ndarray, lam: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """(k, c) whether each guess's point is the optimum: multipliers >= 0 and every row held."""
-    viol = np.einsum("kmj,kcj->kcm", A, x) - b[:, None, :]
     return ok & np.all(lam >= -KKT_TOL, axis=-1) & np.all(viol <= KKT_TOL, axis=-1)
 
 
@@ -142,13 +146,13 @@ def solve_active_sets(
     single = np.broadcast_to(np.arange(M), (k, M))[..., None]  # (k, M, 1)
     xs, lam1, ok1 = _equality_solutions(A[:, :, None, :], b[:, :, None], d, g[:, None, :])
     ok1 &= live
-    accept(_kkt(xs, lam1, ok1, A, b), xs, lam1, single)
+    viol_s = _violations(A, b, xs)  # also seeds the pool below
+    accept(_kkt(viol_s, lam1, ok1), xs, lam1, single)
     if max_active < 2 or solved.all():
         return solved, x_out, active
 
     # the pool: rows violated at x0 or at a single-row solution, most violated first
     viol0 = np.einsum("kmj,kj->km", A, x0) - b
-    viol_s = np.einsum("kmj,kcj->kcm", A, xs) - b[:, None, :]
     seeded = ok1 & (viol0 > KKT_TOL)  # singles that answer a violated row
     worst = np.maximum(viol0, np.max(np.where(seeded[:, :, None], viol_s, -np.inf), axis=1))
     worst = np.where(live, worst, -np.inf)
@@ -163,7 +167,7 @@ def solve_active_sets(
         A_W, b_W = A[kk, rows], b[kk, rows]
         x, lam, ok = _equality_solutions(A_W, b_W, d, g[:, None, :])
         ok &= np.all(live[kk, rows], axis=-1)
-        accept(_kkt(x, lam, ok, A, b), x, lam, rows)
+        accept(_kkt(_violations(A, b, x), lam, ok), x, lam, rows)
     return solved, x_out, active
 
 

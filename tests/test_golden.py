@@ -2,8 +2,9 @@
 package may be reorganised, the simulation must not change). See tests/golden/record.py.
 
 Bits are compared where the packages they depend on (MuJoCo, numpy, scipy, ProxSuite) are the versions
-the recording was made with; with other versions (the pins allow minor updates) each array's sum, sum of
-magnitudes and largest magnitude must agree to 1e-6 instead, and the test says so.
+the recording was made with and numpy dispatches to the same SIMD level; elsewhere (the pins allow minor
+updates; another CPU rounds differently) the physical state arrays' sum, sum of magnitudes and largest
+magnitude must agree to ``record.STATE_RTOL`` instead, and the test says so.
 """
 
 from __future__ import annotations
@@ -37,9 +38,10 @@ def test_trajectory_is_bit_identical_to_the_recorded_one(name: str) -> None:
         assert not changed, f"{name}: arrays differ bit for bit from the recording: {changed}"
         return
     warnings.warn(
-        f"packages {record.versions()} differ from the recording's {GOLDEN['versions']}: "
-        f"comparing to 1e-6, not bit for bit",
+        f"{record.versions()} differ from the recording's {GOLDEN['versions']}: comparing the state to "
+        f"{record.STATE_RTOL:g}, not bit for bit",
         stacklevel=1,
     )
-    for k, got in stats.items():
-        assert got == pytest.approx(want["stats"][k], rel=1e-6, abs=1e-9), f"{name}: {k} changed"
+    for k in record.STATE:
+        got = stats[k]
+        assert got == pytest.approx(want["stats"][k], rel=record.STATE_RTOL, abs=1e-9), f"{name}: {k} changed"

@@ -31,13 +31,27 @@ RUNS = {
 }
 # Wall-clock figures, not simulation: left out.
 TIMING = {"qp_solve_time_us", "controller_time_us"}
+# Compared across machines and package versions (where bits cannot be): the physical state, to STATE_RTOL.
+# The QP's internals and inputs are left out there: wherever a barrier binds, a last-bit difference in a
+# row picks another vertex of the same feasible set (inputs differ by 2% of their sum in the crossing
+# between AVX2 and AVX-512 machines, while positions differ by 7e-6).
+STATE = (
+    "positions", "velocities", "qpos", "body_positions", "estimates", "attitudes", "leader", "references"
+)
+STATE_RTOL = 1e-4
 
 
 def versions() -> dict[str, str]:
-    """The packages the bits depend on (a newer numpy, scipy, MuJoCo or ProxSuite may round differently)."""
+    """What the bits depend on: the packages (a newer numpy, scipy, MuJoCo or ProxSuite may round
+    differently) and the SIMD level numpy dispatches to on this CPU (AVX2 and AVX-512 kernels round sums
+    and products differently, so the same versions give other bits on another machine)."""
     from importlib.metadata import version
 
-    return {p: version(p) for p in ("mujoco", "numpy", "scipy", "proxsuite")}
+    from numpy._core._multiarray_umath import __cpu_features__ as cpu
+
+    out = {p: version(p) for p in ("mujoco", "numpy", "scipy", "proxsuite")}
+    out["numpy_simd"] = next((lvl for lvl in ("X86_V4", "X86_V3", "X86_V2") if cpu.get(lvl)), "other")
+    return out
 
 
 def digests(name: str) -> tuple[dict[str, str], dict[str, list[float]]]:

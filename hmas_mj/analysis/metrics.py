@@ -85,6 +85,9 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "barrier_rows_dropped": result.extra.get("barrier_rows_dropped", 0),
         "ugv_torque_saturated_substeps": result.extra.get("ugv_torque_saturated_substeps", 0),
         "ugv_traction_control_substeps": result.extra.get("ugv_traction_control_substeps", 0),
+        "uav_plant": sc.plant.uav,
+        "uav_rotor_saturated_substeps": result.extra.get("uav_rotor_saturated_substeps", 0),
+        **_altitude_metrics(sc, tr["positions"][window]),
     }
     metrics["obstacle_margin_per_obstacle"] = _per_obstacle_margins(p, obstacles, Do, sc)
     if "envelope" in result.extra:
@@ -101,6 +104,17 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     if result.error is not None:
         metrics["error"] = result.error
     return metrics
+
+
+def _altitude_metrics(sc: Any, positions: np.ndarray) -> dict[str, float | None]:
+    """RMS and largest |z - formation.uav_altitude| [m] of the UAVs over the evaluation window (the planar
+    plant has no z joint: 0 by construction; the rigid plant holds its altitude by control)."""
+    uav = [i for i, a in enumerate(sc.agents) if a.kind == "uav"]
+    dz = positions[:, uav, 2] - sc.formation.uav_altitude
+    return {
+        "altitude_error_rms": _rms(dz),
+        "altitude_error_max": float(np.abs(dz).max()) if dz.size else None,
+    }
 
 
 def _safety_metrics(p: np.ndarray, obstacles: np.ndarray, D: np.ndarray, Do: np.ndarray) -> dict[str, Any]:

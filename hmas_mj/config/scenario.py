@@ -41,6 +41,7 @@ ATTACKERS = ("naive", "gap", "model_fit", "shape_fit", "colluding")  # hmas_mj.c
 CAMERAS = ("overview", "top_down", "follow")
 VIDEO_QUALITIES = ("draft", "standard", "paper")  # output.quality (hmas_mj.viz.video.QUALITIES)
 OBSERVER_KINDS = ("distributed", "true_leader")
+UAV_PLANTS = ("planar", "rigid")  # plant.uav (docs/plants.md)
 LEADER = "leader"
 
 # Relative tolerance for "control_dt is a whole multiple of physics_dt".
@@ -197,6 +198,7 @@ class ControllerConfig:
     qp_tolerance: float
     qp_fast_path: bool
     qp_active_sets: int  # active sets of up to this many rows solved exactly before ProxSuite (0: none)
+    disturbance_observer: float = 0.0  # [s] UAV rows: time constant of the unmodelled-acceleration filter
     input_rate_weight: float = 0.0  # rho of rho |u - u_prev|^2 in the QP's objective (0: none; see qp.py)
 
 
@@ -264,6 +266,27 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class PlantConfig:
+    """How much of a real vehicle the physics models (``[plant]``; docs/plants.md).
+
+    ``uav = "planar"``: slides and tilt hinges at a fixed altitude (``models/uav.xml``); ``"rigid"``: a free
+    rigid body lifted by four rotor actuators (``models/uav_rigid.xml``) that holds its own altitude and
+    yaw. The rigid plant's physical numbers (rotor lag, drag) are the model file's unless set here.
+    """
+
+    uav: str = "planar"
+    motor_lag: float | None = None  # [s] rotors' first-order time constant (0: none; None: the model's)
+    drag: float | None = None  # [N s/m] linear drag on the rigid body's velocity (None: the model's)
+    altitude_hold: bool = True  # False: the collective thrust stays m g (no feedback, no tilt compensation)
+    altitude_gains: tuple[float, float] = (16.0, 8.0)  # [1/s^2, 1/s] of the altitude hold
+    yaw_gains: tuple[float, float] = (9.0, 6.0)  # [1/s^2, 1/s] of the yaw hold (about the initial yaw 0)
+
+
+# Keys of [plant] that act on the rigid UAV only: setting one with plant.uav = "planar" is refused.
+RIGID_ONLY = ("motor_lag", "drag", "altitude_hold", "altitude_gains", "yaw_gains")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole validated scenario. ``source`` is the file it came from (for messages only)."""
 
@@ -278,6 +301,7 @@ class Scenario:
     comms: CommsConfig
     privacy: PrivacyConfig
     output: OutputConfig
+    plant: PlantConfig = field(default_factory=PlantConfig)
     source: str = field(default="<memory>", compare=False)
     # What loading decided on the user's behalf (e.g. an eval_window following a shortened run), to tell.
     notes: tuple[str, ...] = field(default=(), compare=False)
@@ -558,6 +582,7 @@ _TOP_LEVEL = (
     "comms",
     "privacy",
     "output",
+    "plant",
     "encounters",
 )
 
@@ -629,6 +654,7 @@ _CONTROLLER = {
     "objective": _Field(_one_of(OBJECTIVES), "filter"),
     "weights": _Field(_auto_or(_vector(2, _positive), "a list of 2 positive numbers"), "auto"),
     "input_rate_weight": _Field(_nonneg, 0.0),
+    "disturbance_observer": _Field(_nonneg, 0.0),
     "clf_rate": _Field(_auto_or(_positive, "a positive number"), "auto"),
     "clf_observer_term": _Field(_one_of(("iss", "cancel")), "iss"),
     "ecbf_poles_uav": _Field(_vector(4, _positive), (3.0, 3.0, 3.0, 3.0)),
@@ -721,6 +747,15 @@ _OUTPUT = {
     "trail": _Field(_nonneg, 10.0),
     "figures": _Field(_boolean, True),
     "quality": _Field(_one_of(VIDEO_QUALITIES), "standard"),
+}
+
+_PLANT = {
+    "uav": _Field(_one_of(UAV_PLANTS), "planar"),
+    "motor_lag": _Field(_nonneg, None),
+    "drag": _Field(_nonneg, None),
+    "altitude_hold": _Field(_boolean, True),
+    "altitude_gains": _Field(_vector(2, _nonneg), (16.0, 8.0)),
+    "yaw_gains": _Field(_vector(2, _nonneg), (9.0, 6.0)),
 }
 
 
@@ -894,7 +929,29 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
     obstacles = [_resolve_encounter(o, i, agents, leader, formation) for i, o in enumerate(obstacles)]
     observer = _section(raw.get("observer"), "observer", _OBSERVER)
     comms = _section(raw.get("comms"), "comms", _COMMS)
-    privacy = _section(raw.get("privacy"), "privacy", _PRIVACY)
+    privacy = _check_privacy(_section(raw.get("privacy"), "privacy", _PRIVACY), names)
+    output = _section(raw.get("output"), "output", _OUTPUT)
+    _check_output(output, names)
+    plant = _parse_plant(raw.get("plant"))
+
+    return Scenario(
+        run=RunConfig(**run),
+        leader=LeaderConfig(**leader),
+        formation=FormationConfig(**formation),
+        agents=tuple(agents),
+        graph=graph,
+        obstacles=tuple(obstacles),
+        controller=ControllerConfig(**controller),
+        observer=ObserverConfig(**observer),
+        comms=CommsConfig(**comms),
+        privacy=PrivacyConfig(**privacy),
+        output=OutputConfig(**output),
+        plant=PlantConfig(**plant),
+        source=source,
+    )
+
+
+def _check_privacy(privacy: dict[str, Any], names: list[str]) -> dict[str, Any]:
     if privacy["eavesdrop"] is not None and privacy["eavesdrop"] not in names:
         raise ScenarioError(
             f"privacy.eavesdrop: unknown agent '{privacy['eavesdrop']}'; agents are {', '.join(names)}"
@@ -924,23 +981,18 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
         raise ScenarioError(
             f"privacy.window: {privacy['window']} s is longer than privacy.period {privacy['period']} s"
         )
-    output = _section(raw.get("output"), "output", _OUTPUT)
-    _check_output(output, names)
+    return privacy
 
-    return Scenario(
-        run=RunConfig(**run),
-        leader=LeaderConfig(**leader),
-        formation=FormationConfig(**formation),
-        agents=tuple(agents),
-        graph=graph,
-        obstacles=tuple(obstacles),
-        controller=ControllerConfig(**controller),
-        observer=ObserverConfig(**observer),
-        comms=CommsConfig(**comms),
-        privacy=PrivacyConfig(**privacy),
-        output=OutputConfig(**output),
-        source=source,
-    )
+
+def _parse_plant(raw: Any) -> dict[str, Any]:
+    plant = _section(raw, "plant", _PLANT)
+    # (a resolved config.toml lists every key at its default: only a value that would change something counts)
+    given = [k for k in RIGID_ONLY if plant[k] != _PLANT[k].default]
+    if given and plant["uav"] != "rigid":
+        raise ScenarioError(
+            f"plant.{given[0]}: acts on the rigid UAV only; set plant.uav = \"rigid\" (now '{plant['uav']}')"
+        )
+    return plant
 
 
 def _check_output(output: dict[str, Any], names: list[str]) -> None:

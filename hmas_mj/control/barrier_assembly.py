@@ -77,6 +77,12 @@ class BarrierAssembler:
         self._cone_T = c.cone_horizon if c.cone_horizon > 0 else np.inf  # cone rows' horizon [s] (0: none)
         self._G = np.array([lim.g_accel, -lim.g_accel])
         self.u_prev = np.zeros((n, 2))  # last step's inputs: a busy neighbour's acceleration
+        # The UAVs' unmodelled acceleration (drag, wind, the rigid plant's own loops), estimated from the
+        # measured velocities against model (22)'s G theta (controller.disturbance_observer, off at 0).
+        self._dob_tau = c.disturbance_observer
+        self._dt = scenario.run.control_dt
+        self.d_hat = np.zeros((n, 2))  # [m/s^2]
+        self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._uav_pole = np.full((n, n + Do.shape[1]), np.nan)  # per-row UAV poles (ecbf_poles_from_psi)
         self._K4 = (ecbf_gains(c.ecbf_poles_uav), ecbf_gains(c.ecbf_poles_uav_obstacle))
         self._K2 = (ecbf_gains(c.ecbf_poles_ugv), ecbf_gains(c.ecbf_poles_ugv_obstacle))
@@ -87,6 +93,8 @@ class BarrierAssembler:
 
     def rows(self, s: Sensing) -> BarrierRows:
         """This step's ECBF rows: every same-layer agent and concerning obstacle in sensing range."""
+        if self._dob_tau > 0:
+            self._observe_disturbance(s)
         cand = self.neighbours.query(s.p, s.obstacles[:, 0])
         # UAV rows first, then UGV rows (each block has its own formulas); (agent, other) order within.
         uav_row = self.lim.is_uav[cand.agent]
@@ -107,6 +115,16 @@ class BarrierAssembler:
             i, o, a, b, h = i[keep], o[keep], a[keep], b[keep], h[keep]
         return BarrierRows(i, o, a, b, h, slot)
 
+    def _observe_disturbance(self, s: Sensing) -> None:
+        """First-order filter (time constant tau) of dv/dt - G theta over the last step, UAVs only: the
+        acceleration the UAV rows add to G theta (its derivatives are taken as zero)."""
+        if self._prev is not None:
+            v0, th0 = self._prev
+            raw = (s.v - v0) / self._dt - 0.5 * self._G * (s.theta + th0)
+            raw[~self.lim.is_uav] = 0.0
+            self.d_hat += self._dt / (self._dob_tau + self._dt) * (raw - self.d_hat)
+        self._prev = (s.v.copy(), s.theta.copy())
+
     def _pairs(self, s: Sensing, i: np.ndarray, o: np.ndarray) -> _Pairs:
         # The extended body table: what each "other" contributes to the relative motion. A neighbour
         # UAV's acceleration and jerk are G theta_j, G q_j; its input is its own share, so its snap is
@@ -114,7 +132,8 @@ class BarrierAssembler:
         n, G, ob = self.n, self._G, s.obstacles
         P = np.concatenate([s.p, ob[:, 0]])
         V = np.concatenate([s.v, ob[:, 1]])
-        acc = np.concatenate([G * s.theta, ob[:, 2]])
+        acc_uav = G * s.theta + self.d_hat if self._dob_tau > 0 else G * s.theta
+        acc = np.concatenate([acc_uav, ob[:, 2]])
         jerk = np.concatenate([G * s.q, ob[:, 3]])
         snap = np.concatenate([np.zeros((n, 2)), ob[:, 4]])
         pr = _Pairs(
@@ -156,7 +175,7 @@ class BarrierAssembler:
         a[:nu], b[:nu], H4 = uav_rows(
             pr.dp[:nu],
             pr.dv[:nu],
-            G * s.theta[iu] - pr.acc_o[:nu],
+            G * s.theta[iu] + self.d_hat[iu] - pr.acc_o[:nu] if self._dob_tau > 0 else G * s.theta[iu] - pr.acc_o[:nu],
             G * s.q[iu] - pr.jerk_o[:nu],
             -pr.snap_o[:nu],
             self.lim.GF[iu],

@@ -39,7 +39,7 @@ from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.barriers import psi_functions
 from hmas_mj.control.dynamics import reference_track
 from hmas_mj.sim.obstacles import motion_state
-from hmas_mj.sim.platforms import PlatformGroup, UavGroup
+from hmas_mj.sim.platforms import PlatformGroup
 from hmas_mj.sim.scene import Scene
 
 CAPABILITY_SHARE = 0.5  # k: the share of the acceleration capability an escape may count on
@@ -110,7 +110,7 @@ def platform_limits(scenario: Scenario, groups: list[PlatformGroup]) -> tuple[np
     lag = np.full(n, scenario.run.control_dt)
     c = scenario.controller
     for g in groups:
-        if isinstance(g, UavGroup):
+        if g.kind == "uav":
             a = g.g * math.tan(c.tilt_max)
             accel[g.indices] = a
             theta_e = CAPABILITY_SHARE * a / g.g

@@ -19,7 +19,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from hmas_mj.config.scenario import AgentConfig
+from hmas_mj.config.scenario import AgentConfig, PlantConfig
 from hmas_mj.control.dynamics import LinearModel, uav_model, ugv_model
 from hmas_mj.control.interface import Sensing
 from hmas_mj.control.platform import PlatformSpec
@@ -356,17 +356,28 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         data.ctrl[self._wheels] = self._torque
 
 
-def make_groups(model: mujoco.MjModel, agents: Sequence[AgentConfig]) -> list[PlatformGroup]:
-    """One group per platform present in the scene, in a fixed order (UAV, diff UGV, holonomic UGV)."""
+def make_groups(
+    model: mujoco.MjModel, agents: Sequence[AgentConfig], plant: PlantConfig | None = None
+) -> list[PlatformGroup]:
+    """One group per platform present in the scene, in a fixed order (UAV, rigid UAV, diff UGV, holonomic
+    UGV). Which UAV plant an agent is comes from the compiled model (a ``pitch`` hinge: planar); ``plant``
+    gives the rigid UAVs' hold-loop settings (None: the defaults)."""
+    from hmas_mj.sim.rigid_uav import RigidUavGroup  # it builds on PlatformGroup, defined here
+
+    def planar(a: AgentConfig) -> bool:
+        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{a.name}/pitch") >= 0
+
+    rigid = plant if plant is not None and plant.uav == "rigid" else PlantConfig(uav="rigid")
     groups: list[PlatformGroup] = []
-    for cls, pick in (
-        (UavGroup, lambda a: a.kind == "uav"),
+    for make, pick in (
+        (UavGroup, lambda a: a.kind == "uav" and planar(a)),
+        (lambda m, ag, ix: RigidUavGroup(m, ag, ix, rigid), lambda a: a.kind == "uav" and not planar(a)),
         (DiffUgvGroup, lambda a: a.kind == "ugv" and a.drive == "diff"),
         (HolonomicUgvGroup, lambda a: a.kind == "ugv" and a.drive == "holonomic"),
     ):
         idx = [i for i, a in enumerate(agents) if pick(a)]
         if idx:
-            groups.append(cls(model, [agents[i] for i in idx], idx))
+            groups.append(make(model, [agents[i] for i in idx], idx))
     return groups
 
 
@@ -418,7 +429,7 @@ def sense(
     for g, x in zip(groups, states, strict=True):
         positions[g.indices] = g.positions(data)
         velocities[g.indices] = x[:, 2:4]
-        if isinstance(g, UavGroup):
+        if g.kind == "uav":
             theta[g.indices], q[g.indices] = x[:, 4:6], x[:, 6:8]
     drive_rows = None
     if yaw_rate_max is not None:

@@ -49,7 +49,7 @@ class Simulation(PhasedLoop):
         self.scene = scene if scene is not None else build_scene(scenario)
         self.model = self.scene.model
         self.data = self.scene.make_data()
-        self.groups: list[PlatformGroup] = make_groups(self.model, scenario.agents)
+        self.groups: list[PlatformGroup] = make_groups(self.model, scenario.agents, scenario.plant)
         self.n_agents = len(scenario.agents)
         run = scenario.run
         self.dt = run.control_dt
@@ -175,7 +175,8 @@ class Simulation(PhasedLoop):
 
     def _extra(self) -> dict[str, Any]:
         return {
-            "ugv_torque_saturated_substeps": sum(g.saturated_substeps for g in self.groups),
+            "ugv_torque_saturated_substeps": sum(g.saturated_substeps for g in self.groups if g.kind == "ugv"),
+            "uav_rotor_saturated_substeps": sum(g.saturated_substeps for g in self.groups if g.kind == "uav"),
             "ugv_traction_control_substeps": sum(g.traction_substeps for g in self.groups),
             "effective_input_limits": self.effective_input_limits(),
             "psi_checks": 0,

@@ -16,7 +16,7 @@ import numpy as np
 from dm_control import mjcf
 
 from hmas_mj.config.files import MODELS_DIR
-from hmas_mj.config.scenario import AgentConfig, Scenario
+from hmas_mj.config.scenario import AgentConfig, PlantConfig, Scenario
 from hmas_mj.errors import ModelError, ScenarioError
 from hmas_mj.sim.obstacles import obstacle_derivatives
 from hmas_mj.sim.shapes import agent_geoms
@@ -27,14 +27,18 @@ _LAYER_RGBA = {
     "ground": (0.95, 0.55, 0.1, 0.6),
     "both": (0.9, 0.15, 0.15, 0.5),
 }
+# The rigid UAV's rotor actuators (models/uav_rigid.xml).
+RIGID_ROTORS = ("rotor_fl", "rotor_rr", "rotor_fr", "rotor_rl")
 # Height [m] of ground obstacles' cylinders; air obstacles are discs of this thickness at the UAV altitude.
 _OBSTACLE_HEIGHT = 1.0
 
 
-def model_file(agent: AgentConfig) -> Path:
-    """The MJCF file for an agent's kind and drive."""
-    name = "uav" if agent.kind == "uav" else f"ugv_{agent.drive}"
-    return MODELS_DIR / f"{name}.xml"
+def model_file(agent: AgentConfig, plant: PlantConfig | None = None) -> Path:
+    """The MJCF file for an agent's kind and drive (and, for a UAV, the plant level ``plant.uav``)."""
+    if agent.kind == "uav":
+        rigid = plant is not None and plant.uav == "rigid"
+        return MODELS_DIR / ("uav_rigid.xml" if rigid else "uav.xml")
+    return MODELS_DIR / f"ugv_{agent.drive}.xml"
 
 
 @dataclass
@@ -89,11 +93,17 @@ def compose(scenario: Scenario) -> mjcf.RootElement:
     arena.model = scenario.run.name.replace(" ", "_") or "scene"
     arena.option.timestep = scenario.run.physics_dt
     alt = scenario.formation.uav_altitude
+    plant = scenario.plant
     for agent in scenario.agents:
-        robot = mjcf.from_path(str(model_file(agent)))
+        robot = mjcf.from_path(str(model_file(agent, plant)))
         robot.model = agent.name
         limit = agent.input_limit
-        if agent.kind == "uav":
+        if agent.kind == "uav" and plant.uav == "rigid":
+            _set_rigid_uav(robot, plant)
+            frame = arena.worldbody.attach(robot)
+            frame.pos = [0.0, 0.0, alt]
+            frame.add("freejoint", name="root")
+        elif agent.kind == "uav":
             for act in ("pitch_torque", "roll_torque"):
                 robot.find("actuator", act).ctrlrange = [-limit, limit]
             frame = arena.worldbody.attach(robot)
@@ -130,6 +140,18 @@ def compose(scenario: Scenario) -> mjcf.RootElement:
         )
         body.add("site", name=f"{obs.name}_center", size=[0.05], group=5)
     return arena
+
+
+def _set_rigid_uav(robot: mjcf.RootElement, plant: PlantConfig) -> None:
+    """The scenario's rotor lag and drag, where it sets them, written into the rigid UAV's MJCF."""
+    if plant.motor_lag is not None:
+        for act in robot.find_all("actuator"):
+            if plant.motor_lag > 0:
+                act.dyntype, act.dynprm = "filterexact", [plant.motor_lag]
+            else:
+                act.dyntype = "none"
+    if plant.drag is not None:
+        robot.find("numeric", "drag").data = [plant.drag]
 
 
 def _standalone_mass(path: Path) -> float:
@@ -271,8 +293,19 @@ def set_initial_state(scene: Scene, data: mujoco.MjData) -> None:
     """Put every agent at its initial position (output point), at rest, and obstacles at t = 0."""
     model, sc = scene.model, scene.scenario
     mujoco.mj_resetData(model, data)
+    rigid = sc.plant.uav == "rigid"
     for a in sc.agents:
         x0, y0 = a.initial_position
+        if a.kind == "uav" and rigid:
+            # Level at the formation altitude (the frame's qpos0), rotors at hover thrust if they lag.
+            adr = model.jnt_qposadr[model.body(f"{a.name}/").jntadr[0]]
+            data.qpos[adr : adr + 2] = [x0, y0]
+            rotors = [model.actuator(f"{a.name}/{r}").id for r in RIGID_ROTORS]
+            hover = float(model.body_subtreemass[model.body(f"{a.name}/").id] * -model.opt.gravity[2]) / 4
+            data.ctrl[rotors] = hover
+            act = model.actuator_actadr[rotors]
+            data.act[act[act >= 0]] = hover
+            continue
         if a.kind == "uav" or a.drive == "holonomic":
             data.qpos[model.joint(f"{a.name}/x").qposadr[0]] = x0
             data.qpos[model.joint(f"{a.name}/y").qposadr[0]] = y0

@@ -207,7 +207,7 @@ def test_drive_rows_are_the_inner_loops_wheel_torques_and_yaw_rate() -> None:
         d.qvel[g._twist] = rng.normal(scale=0.8, size=(len(g), 3))
         c, s, v, w = g._heading_speed(d)
         # wheels rolling with the ground: traction control stays out of it
-        d.qvel[g._wheel_dofs] = np.stack([v + g.half_track * w, v - g.half_track * w], 1) / g.wheel_radius
+        d.qvel[g._wheel_dofs] = np.stack([v + g.half_track * w, v - g.half_track * w], 1) / g.wheel_radius[:, None]
         A, b = g.drive_rows(d, yaw_rate_max=1.5, yaw_gain=5.0)
         u = rng.normal(scale=2.0, size=(len(g), 2))
         g.u = u.copy()

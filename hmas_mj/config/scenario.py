@@ -104,6 +104,15 @@ class AgentConfig:
     drive: str | None
     initial_heading: float | None
     formation_radius: float | None = None  # [m] this agent's ring (None: formation.radius)
+    # Physical parameters of this vehicle, written into its MJCF when the scene is composed (None: the model
+    # file's; docs/plants.md, "Heterogeneous teams").
+    mass: float | None = None  # [kg] total
+    inertia: tuple[float, float, float] | None = None  # [kg m^2] UAV body about x, y, z
+    arm_length: float | None = None  # [m] UAV: centre to rotor (scales the rotor layout and k_m L)
+    rotor_limit: float | None = None  # [N] UAV: each rotor's largest thrust
+    wheel_radius: float | None = None  # [m] diff-drive UGV
+    track: float | None = None  # [m] diff-drive UGV: wheel separation
+    wheel_torque_limit: float | None = None  # [N m] diff-drive UGV: each wheel motor's limit
 
 
 @dataclass(frozen=True)
@@ -613,7 +622,19 @@ _AGENT = {
     "drive": _Field(_one_of(UGV_DRIVES), None),
     "initial_heading": _Field(_number, None),
     "formation_radius": _Field(_nonneg, None),
+    "mass": _Field(_positive, None),
+    "inertia": _Field(_vector(3, _positive), None),
+    "arm_length": _Field(_positive, None),
+    "rotor_limit": _Field(_positive, None),
+    "wheel_radius": _Field(_positive, None),
+    "track": _Field(_positive, None),
+    "wheel_torque_limit": _Field(_positive, None),
 }
+# Which vehicles each physical key applies to (kind or drive).
+_VEHICLE_KEYS = {
+    "inertia": ("uav",), "arm_length": ("uav",), "rotor_limit": ("uav",),
+    "wheel_radius": ("diff",), "track": ("diff",), "wheel_torque_limit": ("diff",),
+}  # fmt: skip
 _GRAPH = {"edges": _Field(lambda v: v)}
 _OBSTACLE = {
     "name": _Field(_name),
@@ -1095,6 +1116,12 @@ def _parse_agents(raw: Any, safe_distance: float) -> list[AgentConfig]:
                 raise ScenarioError(f"{where}.drive: only a UGV has a drive (this agent is a 'uav')")
         elif a["drive"] is None:
             a["drive"] = "diff"
+        vehicle = a["kind"] if a["kind"] == "uav" else a["drive"]
+        for key, allowed in _VEHICLE_KEYS.items():
+            if a[key] is not None and vehicle not in allowed:
+                raise ScenarioError(
+                    f"{where}.{key}: applies to a {' or '.join(allowed)} agent only (this one is '{vehicle}')"
+                )
         agents.append(AgentConfig(**a))
     for i, a in enumerate(agents):
         for j in range(i):

@@ -101,6 +101,13 @@ class PlatformGroup:
         """Low-level actuation before every physics step (UAV thrust, wheel inner loop)."""
 
 
+def shared_f(F: np.ndarray) -> np.ndarray:
+    """The one (2,) F of a UAV group's airframe (make_groups puts each airframe in a group of its own)."""
+    if not np.array_equal(F, np.broadcast_to(F[0], F.shape)):
+        raise ModelError("the UAVs of one group must share one airframe (one F)")
+    return F[0]
+
+
 class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
     """Quadrotor-like UAVs in the altitude plane: torque inputs on pitch and roll; the altitude is fixed by
     the model (no z joint), so the thrust only turns the tilt into horizontal force."""
@@ -121,11 +128,9 @@ class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
         gear = model.actuator_gear[self._torque, 0]  # k_m L [N m per unit input]
         inertia = model.dof_M0[self._angle_v]  # about the pitch and roll axes [kg m^2]
         self.F = gear / inertia  # (n, 2) diagonal of F [rad/s^2 per unit]
-        if not np.allclose(self.F, self.F[0]):
-            raise ModelError("all UAVs of a scene must share one airframe (one F)")
 
     def linear_model(self) -> LinearModel:
-        return uav_model(self.g, self.F[0])
+        return uav_model(self.g, shared_f(self.F))
 
     def read(self, data: mujoco.MjData) -> np.ndarray:
         x = np.empty((len(self), 8))
@@ -200,27 +205,27 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         self._torque = np.zeros((len(self), 2))
         self._wheel_dofs = np.stack([self._dof("right_wheel"), self._dof("left_wheel")], axis=1)
         self.traction_substeps = 0
-        # Geometry and inertia of the first vehicle (all UGVs of a scene share one model file).
-        n0 = self.names[0]
-        self.wheel_radius = float(model.geom_size[model.geom(f"{n0}/right_tyre").id, 0])
-        self.half_track = float(abs(model.body_pos[model.body(f"{n0}/right_wheel").id, 1]))
-        self.lookahead = float(model.site_pos[model.site(f"{n0}/lookahead").id, 0])
+        # Geometry and inertia per vehicle (a heterogeneous team gives each its own; hmas_mj.sim.scene).
+        names = self.names
+        self.wheel_radius = np.array([model.geom_size[model.geom(f"{n}/right_tyre").id, 0] for n in names])
+        self.half_track = np.array([abs(model.body_pos[model.body(f"{n}/right_wheel").id, 1]) for n in names])
+        self.lookahead = np.array([model.site_pos[model.site(f"{n}/lookahead").id, 0] for n in self.names])
         data0 = mujoco.MjData(model)
         mujoco.mj_forward(model, data0)
         M = np.zeros((model.nv, model.nv))
         mujoco.mj_fullM(model, data0, M)
-        v0 = self._vadr[0]
-        wheel_dof = model.jnt_dofadr[model.joint(f"{n0}/right_wheel").id]
-        self.mass = float(M[v0, v0])
-        self.md = float(M[v0 + 1, v0 + 5])  # mass x COM offset ahead of the axle [kg m]
-        i_axle = float(M[v0 + 5, v0 + 5])
-        i_wheel = float(M[wheel_dof, wheel_dof])
+        v0 = self._vadr
+        wheel_dof = self._wheel_dofs[:, 0]
+        self.mass = M[v0, v0].copy()
+        self.md = M[v0 + 1, v0 + 5].copy()  # mass x COM offset ahead of the axle [kg m]
+        i_axle = M[v0 + 5, v0 + 5]
+        i_wheel = M[wheel_dof, wheel_dof]
         r, b = self.wheel_radius, self.half_track
         self.M_eff = self.mass + 2 * i_wheel / r**2
         self.J_eff = i_axle + 2 * i_wheel * b**2 / r**2
         # What the vehicle can deliver in any direction: half the straight-line acceleration of both motors
         # at their limit (the other half stays free for the yaw the look-ahead point needs).
-        self.accel_capability = float(self.torque_limit.min() / (r * self.M_eff))
+        self.accel_capability = self.torque_limit.min(axis=1) / (r * self.M_eff)
 
         # The scenario's input limit (the paper's 15) may exceed what the vehicle can do: command no more.
         self.input_limit = np.minimum(self.input_limit, self.accel_capability)
@@ -256,7 +261,7 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         # Traction control: a wheel whose rim speed runs ahead of the ground under it (slip beyond
         # SLIP_SPEED, in the direction of its torque) gets its torque cut in proportion, as a motor
         # controller would; otherwise a lightly loaded wheel spins up and the vehicle loses the command.
-        rim = self.wheel_radius * data.qvel[self._wheel_dofs]
+        rim = self.wheel_radius[:, None] * data.qvel[self._wheel_dofs]
         ground = np.stack([v + self.half_track * w, v - self.half_track * w], axis=1)
         slip = rim - ground
         driving = (np.abs(slip) > SLIP_SPEED) & (slip * torque > 0)
@@ -319,15 +324,14 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         qvs = data.qvel[self._twist].tolist()
         wheels = data.qvel[self._wheel_dofs].tolist()
         limits = self.torque_limit.tolist()
-        l, M, md, J, b, r = (
-            self.lookahead, self.M_eff, self.md, self.J_eff, self.half_track, self.wheel_radius,
-        )  # fmt: skip
-        k = 0.5 * r
+        params = zip(*(p.tolist() for p in (self.lookahead, self.M_eff, self.md, self.J_eff, self.half_track,
+                                             self.wheel_radius)), strict=True)  # fmt: skip
         out = []
         traction = saturated = False
-        for (cx, sx), nrm, (vx, vy, w), (u0, u1), (wr, wl), (lim_r, lim_l) in zip(
-            cols, norm, qvs, self.u.tolist(), wheels, limits, strict=True
+        for (cx, sx), nrm, (vx, vy, w), (u0, u1), (wr, wl), (lim_r, lim_l), (l, M, md, J, b, r) in zip(
+            cols, norm, qvs, self.u.tolist(), wheels, limits, params, strict=True
         ):
+            k = 0.5 * r
             c, s = cx / nrm, sx / nrm
             v = vx * c + vy * s
             ue = u0 * c + u1 * s
@@ -376,19 +380,34 @@ def make_groups(
         (HolonomicUgvGroup, lambda a: a.kind == "ugv" and a.drive == "holonomic"),
     ):
         idx = [i for i, a in enumerate(agents) if pick(a)]
-        if idx:
-            groups.append(make(model, [agents[i] for i in idx], idx))
+        if not idx:
+            continue
+        group = make(model, [agents[i] for i in idx], idx)
+        if group.kind == "uav":  # one group per airframe: the design (22) depends on F
+            _, which = np.unique(group.F, axis=0, return_inverse=True)
+            which = np.ravel(which)
+            if which.max() > 0:
+                for j in np.unique(which):  # airframes in order of their F
+                    sub = [idx[m] for m in np.flatnonzero(which == j)]
+                    groups.append(make(model, [agents[i] for i in sub], sub))
+                continue
+        groups.append(group)
     return groups
 
 
+def _col(x: float | np.ndarray) -> np.ndarray:
+    """A scalar or (n,) per-vehicle parameter as a column that broadcasts against (n, 2)."""
+    return np.reshape(x, (-1, 1))
+
+
 def torque_rows(
-    c: np.ndarray, s: np.ndarray, v: np.ndarray, w: np.ndarray, l: float, b: float, r: float, M_eff: float,
-    J_eff: float, md: float, torque_limit: np.ndarray,
+    c: np.ndarray, s: np.ndarray, v: np.ndarray, w: np.ndarray, l: np.ndarray, b: np.ndarray, r: np.ndarray,
+    M_eff: np.ndarray, J_eff: np.ndarray, md: np.ndarray, torque_limit: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """The motors' torque limits as rows on the commanded point acceleration u: (n, 4, 2) and (n, 4),
     at heading (c, s), forward speed v and yaw rate w (:meth:`DiffUgvGroup._heading_speed`), for look-ahead
     distance l, half track b and wheel radius r [m], effective mass M_eff [kg], yaw inertia J_eff [kg m^2],
-    mass x COM offset md [kg m] and (n, 2) motor limits [N m].
+    mass x COM offset md [kg m] (each a scalar or (n,) per vehicle) and (n, 2) motor limits [N m].
 
     The torques of :meth:`DiffUgvGroup.substep` are affine in u there:
     tau_R,L = k (M e +- J / (l b) n)^T u + k (M l w^2 - m d w^2 +- (m d - J / l) v w / b), k = r / 2,
@@ -399,8 +418,9 @@ def torque_rows(
     k = 0.5 * r
     e = np.stack([c, s], axis=1)
     nrm = np.stack([-s, c], axis=1)
-    common = k * (M_eff * e)
-    turn = k * (J_eff / (l * b)) * nrm
+    # the vehicle parameters may be scalars or (n,) per vehicle (a heterogeneous team)
+    common = _col(k) * (_col(M_eff) * e)
+    turn = _col(k * (J_eff / (l * b))) * nrm
     base = k * (M_eff * l * w * w - md * w * w)
     cross = k * (md - J_eff / l) * v * w / b
     A = np.stack([common + turn, -(common + turn), common - turn, -(common - turn)], axis=1)

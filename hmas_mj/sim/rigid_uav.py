@@ -34,7 +34,7 @@ import numpy as np
 from hmas_mj.config.scenario import AgentConfig, PlantConfig
 from hmas_mj.control.dynamics import LinearModel, uav_model
 from hmas_mj.errors import ModelError
-from hmas_mj.sim.platforms import PlatformGroup
+from hmas_mj.sim.platforms import PlatformGroup, shared_f
 from hmas_mj.sim.scene import RIGID_ROTORS
 
 _MIN_TILT_COS = 0.5  # the thrust compensation 1 / z_z stops growing past 60 deg of tilt
@@ -67,7 +67,7 @@ class RigidUavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
         self.g = float(-model.opt.gravity[2])
         self.inertia = model.body_inertia[body].copy()  # (n, 3) about body x, y, z [kg m^2]
         self.altitude = model.qpos0[self._qadr + 2].copy()  # [m] where the scene put each vehicle
-        # theta^x (pitch, about body y) and theta^y (roll, about x): F = k_m L / inertia, as on the planar plant.
+        # theta^x (pitch, about body y), theta^y (roll, about x): F = k_m L / inertia, as on the planar plant
         kml = np.array([model.numeric(f"{a}/torque_per_input").data[0] for a in self.names])
         self.F = kml[:, None] / self.inertia[:, [1, 0]]
         self.drag = np.array([model.numeric(f"{a}/drag").data[0] for a in self.names])  # [N s/m]
@@ -119,9 +119,7 @@ class RigidUavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
         return out
 
     def linear_model(self) -> LinearModel:
-        if not np.allclose(self.F, self.F[0]):
-            raise ModelError("all UAVs of a scene must share one airframe (one F)")
-        return uav_model(self.g, self.F[0])
+        return uav_model(self.g, shared_f(self.F))
 
     def _frames(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """(n, 3, 3) body rotations and (n, 3) world angular velocities omega = R omega_body."""

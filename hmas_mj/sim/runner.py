@@ -175,8 +175,8 @@ class Simulation(PhasedLoop):
 
     def _extra(self) -> dict[str, Any]:
         return {
-            "ugv_torque_saturated_substeps": sum(g.saturated_substeps for g in self.groups if g.kind == "ugv"),
-            "uav_rotor_saturated_substeps": sum(g.saturated_substeps for g in self.groups if g.kind == "uav"),
+            "ugv_torque_saturated_substeps": _saturated(self.groups, "ugv"),
+            "uav_rotor_saturated_substeps": _saturated(self.groups, "uav"),
             "ugv_traction_control_substeps": sum(g.traction_substeps for g in self.groups),
             "effective_input_limits": self.effective_input_limits(),
             "psi_checks": 0,
@@ -238,3 +238,9 @@ class Simulation(PhasedLoop):
             interrupted=interrupted,
             extra={**self._extra(), "stopped_by": stopped_by},
         )
+
+
+def _saturated(groups: list[PlatformGroup], kind: str) -> int:
+    """Physics steps in which a platform of this kind scaled its actuators down (UGV wheel torques, UAV
+    rotors), summed over its groups."""
+    return sum(g.saturated_substeps for g in groups if g.kind == kind)

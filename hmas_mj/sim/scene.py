@@ -94,10 +94,11 @@ def compose(scenario: Scenario) -> mjcf.RootElement:
     arena.option.timestep = scenario.run.physics_dt
     alt = scenario.formation.uav_altitude
     plant = scenario.plant
-    for agent in scenario.agents:
+    for i, agent in enumerate(scenario.agents):
         robot = mjcf.from_path(str(model_file(agent, plant)))
         robot.model = agent.name
         limit = agent.input_limit
+        _set_vehicle(robot, agent, model_file(agent, plant), f"{scenario.source}: agents[{i}]")
         if agent.kind == "uav" and plant.uav == "rigid":
             _set_rigid_uav(robot, plant)
             frame = arena.worldbody.attach(robot)
@@ -109,7 +110,7 @@ def compose(scenario: Scenario) -> mjcf.RootElement:
             frame = arena.worldbody.attach(robot)
             frame.pos = [0.0, 0.0, alt]
         elif agent.drive == "holonomic":
-            mass = _standalone_mass(model_file(agent))
+            mass = agent.mass if agent.mass is not None else _standalone_mass(model_file(agent))
             for act in ("force_x", "force_y"):
                 a = robot.find("actuator", act)
                 a.gear = [mass]
@@ -152,6 +153,91 @@ def _set_rigid_uav(robot: mjcf.RootElement, plant: PlantConfig) -> None:
                 act.dyntype = "none"
     if plant.drag is not None:
         robot.find("numeric", "drag").data = [plant.drag]
+
+
+_ROTOR_GEOMS = ("rotor_fl", "rotor_fr", "rotor_rl", "rotor_rr")  # both UAV files' rotor discs
+
+
+def _set_vehicle(robot: mjcf.RootElement, agent: AgentConfig, path: Path, where: str) -> None:
+    """Write an agent's own physical parameters (``mass``, ``inertia``, ``arm_length``, ...) into its MJCF;
+    the controller then reads them back from the compiled model like any other."""
+    if agent.kind == "uav":
+        _set_uav(robot, agent)
+    elif agent.drive == "diff":
+        _set_diff_ugv(robot, agent, path, where)
+    elif agent.mass is not None:  # holonomic: one inertial carries the whole mass
+        inertial = robot.find("body", "chassis").inertial
+        inertial.diaginertia = np.asarray(inertial.diaginertia) * (agent.mass / inertial.mass)
+        inertial.mass = agent.mass
+
+
+def _set_uav(robot: mjcf.RootElement, agent: AgentConfig) -> None:
+    inertial = robot.find("body", "body").inertial
+    arm0 = float(np.hypot(*robot.find("geom", "rotor_fl").pos[:2]))
+    scale = 1.0 if agent.arm_length is None else agent.arm_length / arm0
+    if agent.arm_length is not None:
+        # The rotor layout grows about the centre, and with it k_m L (the same rotors on a longer arm).
+        for name in _ROTOR_GEOMS:
+            for kind in ("geom", "site"):
+                el = robot.find(kind, name)  # the rigid plant's rotor sites share the discs' names
+                if el is not None:
+                    el.pos = [el.pos[0] * scale, el.pos[1] * scale, el.pos[2]]
+        numeric = robot.find("numeric", "torque_per_input")
+        if numeric is not None:  # the rigid plant
+            numeric.data = [numeric.data[0] * scale]
+        else:
+            for act in ("pitch_torque", "roll_torque"):
+                a = robot.find("actuator", act)
+                a.gear = [a.gear[0] * scale]
+    if agent.inertia is not None:
+        inertial.diaginertia = list(agent.inertia)
+    elif agent.mass is not None or agent.arm_length is not None:
+        # No inertia given: the rotors dominate it, so it scales with the mass and the arm squared.
+        ratio = (agent.mass / inertial.mass if agent.mass is not None else 1.0) * scale**2
+        inertial.diaginertia = np.asarray(inertial.diaginertia) * ratio
+    if agent.mass is not None:
+        inertial.mass = agent.mass
+    if agent.rotor_limit is not None:
+        if robot.find("numeric", "torque_per_input") is not None:
+            for name in RIGID_ROTORS:
+                robot.find("actuator", name).ctrlrange = [0.0, agent.rotor_limit]
+        else:  # the planar plant's thrust total
+            for act in ("thrust_x", "thrust_y"):
+                robot.find("actuator", act).ctrlrange = [-4 * agent.rotor_limit, 4 * agent.rotor_limit]
+
+
+def _set_diff_ugv(robot: mjcf.RootElement, agent: AgentConfig, path: Path, where: str) -> None:
+    if agent.mass is not None:
+        box = robot.find("geom", "chassis_box")
+        rest = _standalone_mass(path) - float(box.mass)  # wheels and caster
+        if agent.mass <= rest:
+            raise ScenarioError(
+                f"{where}.mass: {agent.mass:g} kg is not more than the wheels and caster ({rest:g} kg)"
+            )
+        box.mass = agent.mass - rest
+    if agent.wheel_radius is not None:
+        r = agent.wheel_radius
+        std = mujoco.MjModel.from_xml_path(str(path))
+        caster = float(std.geom_size[std.geom("caster_ball").id, 0])
+        if r <= caster:
+            raise ScenarioError(f"{where}.wheel_radius: {r:g} m must exceed the caster's radius {caster:g} m")
+        robot.find("body", "chassis").pos = [0.0, 0.0, r]  # axle at wheel-centre height
+        robot.find("body", "caster").pos = [robot.find("body", "caster").pos[0], 0.0, caster - r]
+        for side in ("left", "right"):
+            robot.find("geom", f"{side}_tyre").size = [r]
+            vis = robot.find("geom", f"{side}_tyre_visual")
+            vis.size = [r, vis.size[1]]
+            inertial = robot.find("body", f"{side}_wheel").inertial
+            m, w = float(inertial.mass), 2 * float(vis.size[1])
+            across = m * (3 * r * r + w * w) / 12  # a solid disc of width w
+            inertial.diaginertia = [across, m * r * r / 2, across]
+    if agent.track is not None:
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            robot.find("body", f"{side}_wheel").pos = [0.0, sign * agent.track / 2, 0.0]
+    if agent.wheel_torque_limit is not None:
+        lim = agent.wheel_torque_limit
+        for side in ("left", "right"):
+            robot.find("actuator", f"{side}_wheel_torque").ctrlrange = [-lim, lim]
 
 
 def _standalone_mass(path: Path) -> float:

@@ -291,6 +291,18 @@ class PlantConfig:
     yaw_gains: tuple[float, float] = (9.0, 6.0)  # [1/s^2, 1/s] of the yaw hold (about the initial yaw 0)
 
 
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """Wind on the UAVs and the floor's friction (``[disturbances]``, off by default; hmas_mj.sim.disturbances)."""
+
+    wind_force: tuple[float, float] = (0.0, 0.0)  # [N] steady wind force on every UAV
+    gust_force: float = 0.0  # [N] RMS per axis of the gusts (0: none)
+    gust_length: float = 20.0  # [m] typical gust wavelength
+    gust_period: float = 5.0  # [s] typical gust period
+    gust_modes: int = 8  # plane waves in the gust field
+    floor_friction: float | None = None  # tyre-floor sliding friction (None: the model files' 1.0)
+
+
 # Keys of [plant] that act on the rigid UAV only: setting one with plant.uav = "planar" is refused.
 RIGID_ONLY = ("motor_lag", "drag", "altitude_hold", "altitude_gains", "yaw_gains")
 
@@ -311,6 +323,7 @@ class Scenario:
     privacy: PrivacyConfig
     output: OutputConfig
     plant: PlantConfig = field(default_factory=PlantConfig)
+    disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     source: str = field(default="<memory>", compare=False)
     # What loading decided on the user's behalf (e.g. an eval_window following a shortened run), to tell.
     notes: tuple[str, ...] = field(default=(), compare=False)
@@ -592,6 +605,7 @@ _TOP_LEVEL = (
     "privacy",
     "output",
     "plant",
+    "disturbances",
     "encounters",
 )
 
@@ -777,6 +791,15 @@ _PLANT = {
     "altitude_hold": _Field(_boolean, True),
     "altitude_gains": _Field(_vector(2, _nonneg), (16.0, 8.0)),
     "yaw_gains": _Field(_vector(2, _nonneg), (9.0, 6.0)),
+}
+
+_DISTURBANCES = {
+    "wind_force": _Field(_vector(2), (0.0, 0.0)),
+    "gust_force": _Field(_nonneg, 0.0),
+    "gust_length": _Field(_positive, 20.0),
+    "gust_period": _Field(_positive, 5.0),
+    "gust_modes": _Field(_positive_int, 8),
+    "floor_friction": _Field(_positive, None),
 }
 
 
@@ -968,6 +991,7 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
         privacy=PrivacyConfig(**privacy),
         output=OutputConfig(**output),
         plant=PlantConfig(**plant),
+        disturbances=DisturbanceConfig(**_section(raw.get("disturbances"), "disturbances", _DISTURBANCES)),
         source=source,
     )
 

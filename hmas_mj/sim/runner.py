@@ -23,6 +23,7 @@ from hmas_mj.cyber.comms import Channel, draw_clocks, tap
 from hmas_mj.cyber.eavesdroppers import check_attackers
 from hmas_mj.cyber.observer import make_observer
 from hmas_mj.errors import NonFiniteError, Terminated
+from hmas_mj.sim.disturbances import Wind
 from hmas_mj.sim.envelope import assess
 from hmas_mj.sim.obstacles import obstacle_derivatives
 from hmas_mj.sim.phases import PhasedLoop, hook_names
@@ -63,13 +64,14 @@ class Simulation(PhasedLoop):
         self.f = np.array(
             [formation_initial_state(scenario.formation_radius(a), a.phase) for a in scenario.agents]
         )
-        # Independent seeded streams (losses, mask noise, clocks, initial estimates): the same seed gives
-        # the same run, and one stream's use does not shift another's.
-        rng_loss, rng_noise, rng_clock, rng_init = (
-            np.random.default_rng(s) for s in np.random.SeedSequence(run.seed).spawn(4)
+        # Independent seeded streams (losses, mask noise, clocks, initial estimates, wind): the same seed gives
+        # the same run, one stream's use does not shift another's (a child depends on its index only).
+        rng_loss, rng_noise, rng_clock, rng_init, rng_wind = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(run.seed).spawn(5)
         )
         clocks = draw_clocks(scenario, rng_clock)
         self.channel = Channel(scenario, rng_loss, rng_noise, clocks, self._eta_step)
+        self.wind = Wind.for_scene(scenario, self.model, rng_wind)
         self.observer = make_observer(scenario, self.channel.sender, self.channel.receiver, self.eta, rng_init)
         self.eavesdropper, self.eavesdrop_edge = tap(scenario, self.channel)
         self._min_h = np.full(self.n_agents, np.inf)
@@ -131,6 +133,7 @@ class Simulation(PhasedLoop):
 
     def _physics(self, snap: StepSnapshot) -> None:
         m, d = self.model, self.data
+        self.wind.apply(d, snap.t)
         for _ in range(self.substeps):
             for g in self.groups:
                 g.substep(d)
@@ -179,9 +182,7 @@ class Simulation(PhasedLoop):
             "uav_rotor_saturated_substeps": _saturated(self.groups, "uav"),
             "ugv_traction_control_substeps": sum(g.traction_substeps for g in self.groups),
             "effective_input_limits": self.effective_input_limits(),
-            "psi_checks": 0,
-            "psi_negative": 0,
-            "barrier_rows_dropped": 0,
+            **{"psi_checks": 0, "psi_negative": 0, "barrier_rows_dropped": 0},
             # a controller may report counters of its own (the QP controller: ECBF rows, dropped rows)
             **(self.controller.stats() if callable(getattr(self.controller, "stats", None)) else {}),
             "envelope": self.envelope.to_dict(),

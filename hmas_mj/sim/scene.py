@@ -94,11 +94,15 @@ def compose(scenario: Scenario) -> mjcf.RootElement:
     arena.option.timestep = scenario.run.physics_dt
     alt = scenario.formation.uav_altitude
     plant = scenario.plant
+    friction = scenario.disturbances.floor_friction
+    if friction is not None:
+        floor = arena.find("geom", "floor")
+        floor.friction = [friction, *list(floor.friction)[1:]]
     for i, agent in enumerate(scenario.agents):
         robot = mjcf.from_path(str(model_file(agent, plant)))
         robot.model = agent.name
         limit = agent.input_limit
-        _set_vehicle(robot, agent, model_file(agent, plant), f"{scenario.source}: agents[{i}]")
+        _set_vehicle(robot, agent, model_file(agent, plant), f"{scenario.source}: agents[{i}]", friction)
         if agent.kind == "uav" and plant.uav == "rigid":
             _set_rigid_uav(robot, plant)
             frame = arena.worldbody.attach(robot)
@@ -158,13 +162,20 @@ def _set_rigid_uav(robot: mjcf.RootElement, plant: PlantConfig) -> None:
 _ROTOR_GEOMS = ("rotor_fl", "rotor_fr", "rotor_rl", "rotor_rr")  # both UAV files' rotor discs
 
 
-def _set_vehicle(robot: mjcf.RootElement, agent: AgentConfig, path: Path, where: str) -> None:
+def _set_vehicle(
+    robot: mjcf.RootElement, agent: AgentConfig, path: Path, where: str, friction: float | None = None
+) -> None:
     """Write an agent's own physical parameters (``mass``, ``inertia``, ``arm_length``, ...) into its MJCF;
     the controller then reads them back from the compiled model like any other."""
     if agent.kind == "uav":
         _set_uav(robot, agent)
     elif agent.drive == "diff":
         _set_diff_ugv(robot, agent, path, where)
+        if friction is not None:  # MuJoCo takes the larger of the two geoms' friction: set both
+            std = mujoco.MjModel.from_xml_path(str(path))
+            for side in ("left", "right"):
+                rest = std.geom_friction[std.geom(f"{side}_tyre").id, 1:]  # torsional, rolling as the file's
+                robot.find("geom", f"{side}_tyre").friction = [friction, *rest]
     elif agent.mass is not None:  # holonomic: one inertial carries the whole mass
         inertial = robot.find("body", "chassis").inertial
         inertial.diaginertia = np.asarray(inertial.diaginertia) * (agent.mass / inertial.mass)

@@ -303,6 +303,23 @@ class DisturbanceConfig:
     floor_friction: float | None = None  # tyre-floor sliding friction (None: the model files' 1.0)
 
 
+@dataclass(frozen=True)
+class SensingConfig:
+    """How the agents perceive the obstacles (``[sensing]``; hmas_mj.sim.obstacle_sensing, docs/sensing.md).
+
+    With ``noise_std = 0`` and ``latency = 0`` (the default) the controllers get each obstacle's scripted
+    motion exactly, as the paper assumes; otherwise noisy, delayed positions, within ``range`` of some
+    agent, estimated by a Kalman filter whose estimate feeds the barrier rows.
+    """
+
+    noise_std: float = 0.0  # [m] position measurement noise per axis
+    latency: float = 0.0  # [s] age of a measurement when it reaches the controllers (whole control steps)
+    range: float | None = None  # [m] an obstacle is measured only within this of some agent (None: always)
+    filter: str = "cv"  # "cv": constant velocity; "ca": constant acceleration
+    process_noise: float = 1.0  # [m/s^2 (cv) or m/s^3 (ca)] spectral density of the white acceleration/jerk
+    margin_sigmas: float = 2.0  # the barrier distance grows by this many sigma of the position estimate
+
+
 # Keys of [plant] that act on the rigid UAV only: setting one with plant.uav = "planar" is refused.
 RIGID_ONLY = ("motor_lag", "drag", "altitude_hold", "altitude_gains", "yaw_gains")
 
@@ -324,6 +341,7 @@ class Scenario:
     output: OutputConfig
     plant: PlantConfig = field(default_factory=PlantConfig)
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
     source: str = field(default="<memory>", compare=False)
     # What loading decided on the user's behalf (e.g. an eval_window following a shortened run), to tell.
     notes: tuple[str, ...] = field(default=(), compare=False)
@@ -606,6 +624,7 @@ _TOP_LEVEL = (
     "output",
     "plant",
     "disturbances",
+    "sensing",
     "encounters",
 )
 
@@ -802,6 +821,15 @@ _DISTURBANCES = {
     "floor_friction": _Field(_positive, None),
 }
 
+_SENSING = {
+    "noise_std": _Field(_nonneg, 0.0),
+    "latency": _Field(_nonneg, 0.0),
+    "range": _Field(_positive, None),
+    "filter": _Field(_one_of(("cv", "ca")), "cv"),
+    "process_noise": _Field(_positive, 1.0),
+    "margin_sigmas": _Field(_nonneg, 2.0),
+}
+
 
 # --------------------------------------------------------------------------------------------------
 # Loading.
@@ -992,6 +1020,7 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
         output=OutputConfig(**output),
         plant=PlantConfig(**plant),
         disturbances=DisturbanceConfig(**_section(raw.get("disturbances"), "disturbances", _DISTURBANCES)),
+        sensing=SensingConfig(**_section(raw.get("sensing"), "sensing", _SENSING)),
         source=source,
     )
 

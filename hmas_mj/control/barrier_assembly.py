@@ -136,9 +136,10 @@ class BarrierAssembler:
         acc = np.concatenate([acc_uav, ob[:, 2]])
         jerk = np.concatenate([G * s.q, ob[:, 3]])
         snap = np.concatenate([np.zeros((n, 2)), ob[:, 4]])
-        pr = _Pairs(
-            P[i] - P[o], V[i] - V[o], self._D_ext[i, o], self._share[i, o], acc[o], jerk[o], snap[o], o >= n
-        )
+        dist = self._D_ext[i, o]
+        if s.obstacle_inflation is not None:  # imperfect sensing: the estimate's uncertainty widens it
+            dist = dist + np.concatenate([np.zeros(n), s.obstacle_inflation])[o]
+        pr = _Pairs(P[i] - P[o], V[i] - V[o], dist, self._share[i, o], acc[o], jerk[o], snap[o], o >= n)
         if self.cfg.give_way_distance > 0 and ob.shape[0]:
             self._give_way(s, i, o, pr)
         return pr
@@ -175,7 +176,7 @@ class BarrierAssembler:
         a[:nu], b[:nu], H4 = uav_rows(
             pr.dp[:nu],
             pr.dv[:nu],
-            G * s.theta[iu] + self.d_hat[iu] - pr.acc_o[:nu] if self._dob_tau > 0 else G * s.theta[iu] - pr.acc_o[:nu],
+            (G * s.theta[iu] + self.d_hat[iu] if self._dob_tau > 0 else G * s.theta[iu]) - pr.acc_o[:nu],
             G * s.q[iu] - pr.jerk_o[:nu],
             -pr.snap_o[:nu],
             self.lim.GF[iu],

@@ -59,7 +59,8 @@ class Sensing:
         states: per platform group, the (n, state_dim) linear states.
         p, v: (N, 2) every agent's output-point position [m] and velocity [m/s].
         theta, q: (N, 2) UAV tilt angles [rad] and rates [rad/s] (zero rows for UGVs).
-        obstacles: (K, 5, 2) obstacle position and its first four time derivatives.
+        obstacles: (K, 5, 2) obstacle position and its first four time derivatives (the scripted motion,
+            or a filter's estimate under imperfect sensing: hmas_mj.sim.obstacle_sensing).
         drive_rows: the diff-drive UGVs' wheel-torque and yaw-rate limits as rows on u (zero rows for other
             agents), when ``controller.wheel_torque_rows`` is on
             (:meth:`hmas_mj.sim.platforms.DiffUgvGroup.drive_rows`).
@@ -72,6 +73,7 @@ class Sensing:
     q: np.ndarray
     obstacles: np.ndarray
     drive_rows: tuple[np.ndarray, np.ndarray] | None = None  # (N, 6, 2), (N, 6) diff UGV drive rows
+    obstacle_inflation: np.ndarray | None = None  # (K,) [m] added to each obstacle's barrier distance
 
 
 class Controller(Protocol):

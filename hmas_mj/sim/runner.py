@@ -8,6 +8,7 @@ The loop is deterministic: the same scenario (and seed) gives the same trajector
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from typing import Any
@@ -25,6 +26,7 @@ from hmas_mj.cyber.observer import make_observer
 from hmas_mj.errors import NonFiniteError, Terminated
 from hmas_mj.sim.disturbances import Wind
 from hmas_mj.sim.envelope import assess
+from hmas_mj.sim.obstacle_sensing import make_obstacle_filter
 from hmas_mj.sim.obstacles import obstacle_derivatives
 from hmas_mj.sim.phases import PhasedLoop, hook_names
 from hmas_mj.sim.platforms import PlatformGroup, make_groups, sense
@@ -64,14 +66,16 @@ class Simulation(PhasedLoop):
         self.f = np.array(
             [formation_initial_state(scenario.formation_radius(a), a.phase) for a in scenario.agents]
         )
-        # Independent seeded streams (losses, mask noise, clocks, initial estimates, wind): the same seed gives
-        # the same run, one stream's use does not shift another's (a child depends on its index only).
-        rng_loss, rng_noise, rng_clock, rng_init, rng_wind = (
-            np.random.default_rng(s) for s in np.random.SeedSequence(run.seed).spawn(5)
+        # Independent seeded streams (losses, mask noise, clocks, initial estimates, wind, sensing): the same
+        # seed gives the same run; one stream's use does not shift another's (a child depends on its index).
+        rng_loss, rng_noise, rng_clock, rng_init, rng_wind, rng_sense = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(run.seed).spawn(6)
         )
         clocks = draw_clocks(scenario, rng_clock)
         self.channel = Channel(scenario, rng_loss, rng_noise, clocks, self._eta_step)
         self.wind = Wind.for_scene(scenario, self.model, rng_wind)
+        n_obs = len(scenario.obstacles)
+        self.obstacle_filter = make_obstacle_filter(scenario.sensing, n_obs, self.dt, rng_sense)
         self.observer = make_observer(scenario, self.channel.sender, self.channel.receiver, self.eta, rng_init)
         self.eavesdropper, self.eavesdrop_edge = tap(scenario, self.channel)
         self._min_h = np.full(self.n_agents, np.inf)
@@ -107,6 +111,9 @@ class Simulation(PhasedLoop):
         snap.body_positions = self.data.xpos[self._pose_bodies]
         snap.body_quaternions = self.data.xquat[self._pose_bodies]
         snap.sensing, snap.positions = sense(self.groups, self.data, self._obstacles, self._yaw_rate_max)
+        if self.obstacle_filter is not None:  # the controllers get the filter's estimate, not the script
+            est, grow = self.obstacle_filter.step(self._obstacles[:, 0], snap.sensing.p)
+            snap.sensing = dataclasses.replace(snap.sensing, obstacles=est, obstacle_inflation=grow)
         snap.states, snap.velocities = snap.sensing.states, snap.sensing.v
         snap.obstacle_positions = self._obstacle_pos
         snap.obstacle_velocities = self._obstacles[:, 1]
@@ -176,18 +183,6 @@ class Simulation(PhasedLoop):
             out[g.indices] = g.input_limit
         return out
 
-    def _extra(self) -> dict[str, Any]:
-        return {
-            "ugv_torque_saturated_substeps": _saturated(self.groups, "ugv"),
-            "uav_rotor_saturated_substeps": _saturated(self.groups, "uav"),
-            "ugv_traction_control_substeps": sum(g.traction_substeps for g in self.groups),
-            "effective_input_limits": self.effective_input_limits(),
-            **{"psi_checks": 0, "psi_negative": 0, "barrier_rows_dropped": 0},
-            # a controller may report counters of its own (the QP controller: ECBF rows, dropped rows)
-            **(self.controller.stats() if callable(getattr(self.controller, "stats", None)) else {}),
-            "envelope": self.envelope.to_dict(),
-        }
-
     def step(self) -> None:
         """Advance one control step through every phase (and the hooks around them, if any)."""
         snap = StepSnapshot(k=self.k, t=self.k * self.dt, eta=self.eta, f=self.f)
@@ -237,8 +232,23 @@ class Simulation(PhasedLoop):
             wall_time=wall,
             error=error,
             interrupted=interrupted,
-            extra={**self._extra(), "stopped_by": stopped_by},
+            extra={**_counters(self), "stopped_by": stopped_by},
         )
+
+
+def _counters(sim: Simulation) -> dict[str, Any]:
+    """The run's counters and verdicts for RunResult.extra (metrics.json reads them)."""
+    return {
+        "ugv_torque_saturated_substeps": _saturated(sim.groups, "ugv"),
+        "uav_rotor_saturated_substeps": _saturated(sim.groups, "uav"),
+        "ugv_traction_control_substeps": sum(g.traction_substeps for g in sim.groups),
+        "effective_input_limits": sim.effective_input_limits(),
+        **{"psi_checks": 0, "psi_negative": 0, "barrier_rows_dropped": 0},
+        # a controller may report counters of its own (the QP controller: ECBF rows, dropped rows)
+        **(sim.controller.stats() if callable(getattr(sim.controller, "stats", None)) else {}),
+        "envelope": sim.envelope.to_dict(),
+        "obstacle_sensing": None if sim.obstacle_filter is None else sim.obstacle_filter.summary(),
+    }
 
 
 def _saturated(groups: list[PlatformGroup], kind: str) -> int:

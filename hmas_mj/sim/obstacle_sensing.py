@@ -1,0 +1,141 @@
+"""Imperfect obstacle sensing (``[sensing]``; docs/sensing.md): noisy, delayed, range-limited positions,
+estimated by a Kalman filter per obstacle.
+
+Each control step every obstacle within ``range`` of some agent is measured: its true position plus
+white noise of ``noise_std`` per axis (seeded). A measurement reaches the controllers ``latency`` seconds
+later. The filter runs on the measurement's time line, a constant-velocity (``cv``, state p, v) or
+constant-acceleration (``ca``, p, v, a) model per axis driven by white acceleration (or jerk) of spectral
+density ``process_noise``, and its estimate is predicted forward over the latency to the current step.
+The controllers get that prediction in place of the scripted motion (position, velocity, and for ``ca``
+the acceleration; higher derivatives zero), and the barrier distance of each obstacle grows by
+``margin_sigmas`` times the predicted position's standard deviation sqrt(P_pp) (one axis), so the rows
+keep the true obstacle outside the safe distance with that many sigmas of confidence.
+
+The team shares one track per obstacle (measurements from any agent in range): the agents pool what
+they see, as over a local link. Neighbouring agents are not filtered: they broadcast their own state
+(docs/sensing.md). An obstacle no agent has measured yet is placed far outside every sensing radius.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from hmas_mj.config.scenario import SensingConfig
+from hmas_mj.errors import ScenarioError
+
+NOISE_FLOOR = 1e-3  # [m]
+UNSEEN = 1e6  # [m] where an obstacle nobody has measured yet is reported (outside any sensing radius)
+INITIAL_SPEED_STD = 5.0  # [m/s] prior on a new track's velocity (and 5 m/s^2 on its acceleration)
+
+
+def kinematic_model(order: int, dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """(F, Q) of a chain of ``order`` integrators per axis (2: p, v; 3: p, v, a) over ``dt`` [s], driven
+    by white noise of spectral density q on the last state (the exact discretisation)."""
+    F = np.eye(order)
+    for k in range(1, order):
+        F += np.diag(np.full(order - k, dt**k / np.prod(np.arange(1, k + 1))), k)
+    # Q_ij = q dt^(2n - 1 - i - j) / ((n - 1 - i)! (n - 1 - j)! (2n - 1 - i - j)), n = order
+    n = order
+    Q = np.empty((n, n))
+    fact = [1.0, 1.0, 2.0, 6.0]
+    for i in range(n):
+        for j in range(n):
+            e = 2 * n - 1 - i - j
+            Q[i, j] = q * dt**e / (fact[n - 1 - i] * fact[n - 1 - j] * e)
+    return F, Q
+
+
+class ObstacleFilter:
+    """Kalman filters for K obstacles, both axes at once (they share the model and the noise)."""
+
+    def __init__(self, cfg: SensingConfig, n_obstacles: int, dt: float, rng: np.random.Generator):
+        self.cfg = cfg
+        steps = cfg.latency / dt
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            raise ScenarioError(
+                f"sensing.latency: {cfg.latency} s is not a whole number of run.control_dt = {dt} s steps"
+            )
+        self.delay = round(steps)
+        self.order = 2 if cfg.filter == "cv" else 3
+        self.F, self.Q = kinematic_model(self.order, dt, cfg.process_noise)
+        self.F_ahead, self.Q_ahead = kinematic_model(self.order, self.delay * dt, cfg.process_noise)
+        self.R = max(cfg.noise_std, NOISE_FLOOR) ** 2  # a floor keeps a noise-free filter well posed
+        self.rng = rng
+        K = n_obstacles
+        self.x = np.zeros((K, self.order, 2))  # per obstacle: (p, v[, a]) x (x, y)
+        self.P = np.zeros((K, self.order, self.order))
+        self.started = np.zeros(K, dtype=bool)
+        self._queue: deque[tuple[np.ndarray, np.ndarray]] = deque()
+        self.sigma = np.zeros(K)  # [m] predicted position std of the last step
+        self._err_sq, self._err_max, self._err_n, self._sigma_sum = 0.0, 0.0, 0, 0.0
+
+    def step(self, truth: np.ndarray, agents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One control step: measure (K, 2) true positions from (N, 2) agent positions, update, predict.
+
+        Returns the (K, 5, 2) estimated motion the controllers use (position and derivatives) and the
+        (K,) barrier inflation [m] (``margin_sigmas`` sigma)."""
+        K = truth.shape[0]
+        seen = np.ones(K, dtype=bool)
+        if self.cfg.range is not None:
+            seen = np.linalg.norm(truth[:, None] - agents[None], axis=2).min(axis=1) <= self.cfg.range
+        z = truth + self.rng.normal(scale=self.cfg.noise_std, size=truth.shape)
+        self._queue.append((z, seen))
+        if len(self._queue) > self.delay:
+            self._filter(*self._queue.popleft())
+        # predict over the latency to now
+        x = np.einsum("ij,kjd->kid", self.F_ahead, self.x)
+        P = self.F_ahead @ self.P @ self.F_ahead.T + self.Q_ahead
+        est = np.zeros((K, 5, 2))
+        est[:, : self.order] = x
+        est[~self.started, 0] = UNSEEN
+        est[~self.started, 1:] = 0.0
+        self.sigma = np.sqrt(np.maximum(P[:, 0, 0], 0.0))
+        err = np.linalg.norm(est[self.started, 0] - truth[self.started], axis=1)
+        self._err_sq += float(np.sum(err**2))
+        self._err_max = max(self._err_max, float(err.max(initial=0.0)))
+        self._err_n += err.size
+        self._sigma_sum += float(self.sigma[self.started].sum())
+        return est, np.where(self.started, self.cfg.margin_sigmas * self.sigma, 0.0)
+
+    def summary(self) -> dict[str, float | int | None]:
+        """metrics.json's ``obstacle_sensing``: the estimate's error against the true position [m] over
+        every step and obstacle with a track, and the mean predicted sigma (one axis) [m]."""
+        n = self._err_n
+        return {
+            "estimate_rmse": float(np.sqrt(self._err_sq / n)) if n else None,
+            "estimate_error_max": self._err_max if n else None,
+            "sigma_mean": self._sigma_sum / n if n else None,
+            "tracked_steps": n,
+        }
+
+    def _filter(self, z: np.ndarray, seen: np.ndarray) -> None:
+        """Advance the measurement time line one step: predict every track, update those measured."""
+        F, Q = self.F, self.Q
+        go = self.started
+        self.x[go] = np.einsum("ij,kjd->kid", F, self.x[go])
+        self.P[go] = F @ self.P[go] @ F.T + Q
+        new = seen & ~go
+        if new.any():  # a first sighting starts a track at the measurement, at rest, with a wide prior
+            self.x[new] = 0.0
+            self.x[new, 0] = z[new]
+            prior = [max(self.R, 1e-12), INITIAL_SPEED_STD**2, INITIAL_SPEED_STD**2][: self.order]
+            self.P[new] = np.diag(prior)
+            self.started |= new
+        upd = seen & go
+        if upd.any():
+            P = self.P[upd]
+            gain = P[:, :, 0] / (P[:, 0, 0] + self.R)[:, None]  # (m, order)
+            innov = z[upd] - self.x[upd, 0]  # (m, 2)
+            self.x[upd] += gain[:, :, None] * innov[:, None, :]
+            self.P[upd] = P - gain[:, :, None] * P[:, None, 0, :]
+
+
+def make_obstacle_filter(
+    cfg: SensingConfig, n_obstacles: int, dt: float, rng: np.random.Generator
+) -> ObstacleFilter | None:
+    """The filter when ``[sensing]`` asks for imperfect sensing; None: the exact scripted motion."""
+    if n_obstacles == 0 or (cfg.noise_std == 0 and cfg.latency == 0 and cfg.range is None):
+        return None
+    return ObstacleFilter(cfg, n_obstacles, dt, rng)

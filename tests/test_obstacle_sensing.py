@@ -1,0 +1,108 @@
+"""Imperfect obstacle sensing (issue 17, item 3): the Kalman filter against closed forms and a synthetic
+track, and the barrier inflation it feeds the rows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from conftest import make_scenario
+from hmas_mj.config.scenario import SensingConfig
+from hmas_mj.errors import ScenarioError
+from hmas_mj.sim.obstacle_sensing import UNSEEN, ObstacleFilter, kinematic_model
+from hmas_mj.sim.runner import Simulation
+
+
+@pytest.mark.parametrize("order", [2, 3])
+def test_discretisation_is_van_loans(order: int) -> None:
+    dt, q = 0.05, 0.7
+    A = np.diag(np.ones(order - 1), 1)
+    G = np.zeros((order, 1))
+    G[-1] = 1.0
+    M = np.block([[-A, G @ G.T * q], [np.zeros((order, order)), A.T]]) * dt
+    E = expm(M)
+    F_ref = E[order:, order:].T
+    Q_ref = F_ref @ E[:order, order:]
+    F, Q = kinematic_model(order, dt, q)
+    np.testing.assert_allclose(F, F_ref, atol=1e-14)
+    np.testing.assert_allclose(Q, Q_ref, rtol=1e-10, atol=1e-16)
+
+
+def _track(cfg: SensingConfig, motion, seconds: float = 20.0, dt: float = 0.01):  # noqa: ANN001, ANN202
+    f = ObstacleFilter(cfg, 1, dt, np.random.default_rng(4))
+    t = np.arange(round(seconds / dt)) * dt
+    out = []
+    for tk in t:
+        p, v = motion(tk)
+        est, grow = f.step(p[None], np.zeros((1, 2)))
+        out.append((p, v, est[0, 0], est[0, 1], f.sigma[0], grow[0]))
+    return t, out
+
+
+def test_filter_converges_on_a_straight_track_with_noise_and_latency() -> None:
+    cfg = SensingConfig(noise_std=0.1, latency=0.05, filter="cv", process_noise=1.0)
+    t, out = _track(cfg, lambda tk: (np.array([2.0 * tk - 5.0, 0.5 * tk]), np.array([2.0, 0.5])))
+    late = t > 10.0
+    pos_err = np.array([o[2] - o[0] for o in out])[late]
+    vel_err = np.array([o[3] - o[1] for o in out])[late]
+    sigma = np.array([o[4] for o in out])[late]
+    assert np.sqrt(np.mean(pos_err**2)) < 0.06  # under the 0.1 m measurement noise, after the 50 ms lag
+    assert np.sqrt(np.mean(vel_err**2)) < 0.3
+    # the covariance is honest: about 95% of the per-axis errors within 2 sigma
+    inside = np.mean(np.abs(pos_err) <= 2 * sigma[:, None])
+    assert 0.85 < inside <= 1.0
+    assert np.allclose([o[5] for o in out][-1], 2.0 * out[-1][4])  # inflation = margin_sigmas * sigma
+
+
+def test_constant_acceleration_filter_follows_a_circle() -> None:
+    cfg = SensingConfig(noise_std=0.1, latency=0.05, filter="ca", process_noise=2.0)
+    w, r = 0.5, 6.0
+    t, out = _track(cfg, lambda tk: (r * np.array([np.cos(w * tk), np.sin(w * tk)]),
+                                      r * w * np.array([-np.sin(w * tk), np.cos(w * tk)])))  # fmt: skip
+    err = np.linalg.norm(np.array([o[2] - o[0] for o in out])[t > 10.0], axis=1)
+    assert np.sqrt(np.mean(err**2)) < 0.08
+
+
+def test_an_obstacle_out_of_range_is_unseen_until_measured() -> None:
+    f = ObstacleFilter(SensingConfig(noise_std=0.1, range=10.0), 2, 0.01, np.random.default_rng(0))
+    truth = np.array([[5.0, 0.0], [50.0, 0.0]])
+    est, grow = f.step(truth, np.zeros((1, 2)))
+    assert abs(est[0, 0, 0] - 5.0) < 0.5 and est[1, 0, 0] == UNSEEN and grow[1] == 0.0
+    est, _ = f.step(np.array([[5.0, 0.0], [9.0, 0.0]]), np.zeros((1, 2)))
+    assert abs(est[1, 0, 0] - 9.0) < 0.5  # now in range: a track starts
+
+
+def test_latency_must_be_whole_control_steps() -> None:
+    with pytest.raises(ScenarioError, match=r"sensing\.latency: 0\.015 s is not a whole number"):
+        ObstacleFilter(SensingConfig(latency=0.015), 1, 0.01, np.random.default_rng(0))
+
+
+def test_the_barrier_grows_by_the_inflation_the_filter_reports() -> None:
+    """Same seed, same estimate: the UAV's obstacle row h = |dp|^2 - D^2 differs by exactly
+    (D + k sigma)^2 - D^2 between margin_sigmas = 0 and 3."""
+    uav = {"name": "a", "kind": "uav", "initial_position": [0.0, 13.5]}
+    obstacle = {
+        "name": "o",
+        "layer": "air",
+        "radius": 1.0,
+        "motion": {"kind": "static", "position": [8.0, 13.5]},
+    }
+
+    def step(k: float) -> tuple[float, float, float]:
+        sc = make_scenario(
+            [uav],
+            obstacles=[obstacle],
+            sensing={"noise_std": 0.1, "margin_sigmas": k},
+            run={"duration": 1.0, "eval_window": [0.0, 1.0]},
+        )
+        sim = Simulation(sc)
+        for _ in range(20):
+            sim.step()
+        D = sim.scene.obstacle_safe_distances[0, 0] + sc.controller.barrier_buffer
+        return float(sim.trajectory.barrier_min_h[19, 0]), float(sim.obstacle_filter.sigma[0]), D
+
+    h0, sigma, D = step(0.0)
+    h3, sigma3, _ = step(3.0)
+    assert sigma == sigma3 > 0
+    assert h0 - h3 == pytest.approx((D + 3 * sigma) ** 2 - D**2, rel=1e-9)

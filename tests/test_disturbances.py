@@ -90,3 +90,33 @@ def test_floor_friction_sets_the_tyre_contact_and_limits_the_grip() -> None:
     assert grip == pytest.approx(2.5, rel=0.05)  # on the default floor the vehicle follows the command
     # about 2/3 of the weight on the driven wheels: at most mu g 2/3 = 1 m/s^2, and the traction control acts
     assert slip < 1.2 and slip_cuts > 10 * max(cuts, 1)
+
+
+def _observed(rate: bool, force: callable, seconds: float = 3.0) -> tuple[np.ndarray, np.ndarray, float]:  # noqa: ANN001
+    """A hovering UAV (tracker off: the leader pins it) under a wind force(t); the barrier assembly's
+    disturbance estimate and its rate after ``seconds``, and the UAV's mass."""
+    obstacle = {
+        "name": "o",
+        "layer": "air",
+        "radius": 1.0,
+        "motion": {"kind": "static", "position": [15.0, 13.5]},
+    }
+    sc = make_scenario(
+        [UAV], obstacles=[obstacle], controller={"disturbance_rate": rate}, run={"duration": seconds,
+        "eval_window": [0.0, seconds]},
+    )  # fmt: skip
+    sim = Simulation(sc)
+    sim.add_hook("before_physics", lambda s, snap: setattr(s.wind, "steady", force(snap.t)))
+    sim.wind.active = True
+    sim.run()
+    b = sim.controller.barriers.dob
+    return b.d_hat[0], b.dd_hat[0], float(sim.groups[0].mass[0])
+
+
+def test_the_disturbance_observer_measures_the_wind_and_its_rate() -> None:
+    d, dd, m = _observed(False, lambda t: np.array([0.3, -0.2]), seconds=6.0)
+    np.testing.assert_allclose(d, np.array([0.3, -0.2]) / m, atol=1e-3)  # steady wind, settled: F / m
+    assert not dd.any()  # disturbance_rate off: the rate stays out of the rows
+    ramp = 0.4  # [N/s]
+    _, dd, m = _observed(True, lambda t: np.array([0.3 + ramp * t, -0.2]))
+    np.testing.assert_allclose(dd, [ramp / m, 0.0], rtol=0.05, atol=2e-3)

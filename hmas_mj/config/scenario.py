@@ -208,6 +208,7 @@ class ControllerConfig:
     qp_fast_path: bool
     qp_active_sets: int  # active sets of up to this many rows solved exactly before ProxSuite (0: none)
     disturbance_observer: float = 0.1  # [s] UAV rows: time constant of the unmodelled-acceleration filter
+    disturbance_rate: bool = False  # UAV rows: the estimate's rate enters their jerk too
     input_rate_weight: float = 0.0  # rho of rho |u - u_prev|^2 in the QP's objective (0: none; see qp.py)
 
 
@@ -709,6 +710,7 @@ _CONTROLLER = {
     "weights": _Field(_auto_or(_vector(2, _positive), "a list of 2 positive numbers"), "auto"),
     "input_rate_weight": _Field(_nonneg, 0.0),
     "disturbance_observer": _Field(_nonneg, 0.1),
+    "disturbance_rate": _Field(_boolean, False),
     "clf_rate": _Field(_auto_or(_positive, "a positive number"), "auto"),
     "clf_observer_term": _Field(_one_of(("iss", "cancel")), "iss"),
     "ecbf_poles_uav": _Field(_vector(4, _positive), (3.0, 3.0, 3.0, 3.0)),

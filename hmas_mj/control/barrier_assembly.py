@@ -53,6 +53,39 @@ class _Pairs:
     yields: np.ndarray | None = None  # (R,) rows agent i leaves to a free neighbour (give way)
 
 
+class DisturbanceObserver:
+    """The UAVs' unmodelled acceleration (drag, wind, the rigid plant's own loops): a first-order filter
+    (time constant ``tau`` [s], ``controller.disturbance_observer``; 0: off) of dv/dt - G theta over the
+    last step, UAVs only, which the UAV rows add to G theta; with ``rate`` (``controller.disturbance_rate``)
+    its rate, filtered the same way, is added to their jerk G q (otherwise the derivatives count as zero)."""
+
+    def __init__(self, tau: float, rate: bool, dt: float, G: np.ndarray, is_uav: np.ndarray):
+        self.on, self.rate = tau > 0, rate and tau > 0
+        self._gain, self._dt, self._G, self._ugv = dt / (tau + dt), dt, G, ~is_uav
+        self.d_hat = np.zeros((is_uav.size, 2))  # [m/s^2]
+        self.dd_hat = np.zeros((is_uav.size, 2))  # [m/s^3]
+        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+
+    def update(self, s: Sensing) -> None:
+        if self._prev is not None:
+            v0, th0 = self._prev
+            raw = (s.v - v0) / self._dt - 0.5 * self._G * (s.theta + th0)
+            raw[self._ugv] = 0.0
+            old = self.d_hat.copy() if self.rate else None
+            self.d_hat += self._gain * (raw - self.d_hat)
+            if old is not None:
+                self.dd_hat += self._gain * ((self.d_hat - old) / self._dt - self.dd_hat)
+        self._prev = (s.v.copy(), s.theta.copy())
+
+    def acceleration(self, model: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """The UAVs' acceleration for the rows: model (22)'s G theta, plus the estimate when on."""
+        return model + self.d_hat[rows] if self.on else model
+
+    def jerk(self, model: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Their jerk: G q, plus the estimate's rate with ``rate``."""
+        return model + self.dd_hat[rows] if self.rate else model
+
+
 class BarrierAssembler:
     """Builds :class:`hmas_mj.control.barriers.BarrierRows` for one step; keeps the row slots, the per-row
     UAV poles and the count of rows that entered range with some psi_k < 0 (errata 17)."""
@@ -77,12 +110,8 @@ class BarrierAssembler:
         self._cone_T = c.cone_horizon if c.cone_horizon > 0 else np.inf  # cone rows' horizon [s] (0: none)
         self._G = np.array([lim.g_accel, -lim.g_accel])
         self.u_prev = np.zeros((n, 2))  # last step's inputs: a busy neighbour's acceleration
-        # The UAVs' unmodelled acceleration (drag, wind, the rigid plant's own loops), estimated from the
-        # measured velocities against model (22)'s G theta (controller.disturbance_observer, off at 0).
-        self._dob_tau = c.disturbance_observer
-        self._dt = scenario.run.control_dt
-        self.d_hat = np.zeros((n, 2))  # [m/s^2]
-        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+        self.dob = DisturbanceObserver(c.disturbance_observer, c.disturbance_rate, scenario.run.control_dt,
+                                       self._G, lim.is_uav)  # fmt: skip
         self._uav_pole = np.full((n, n + Do.shape[1]), np.nan)  # per-row UAV poles (ecbf_poles_from_psi)
         self._K4 = (ecbf_gains(c.ecbf_poles_uav), ecbf_gains(c.ecbf_poles_uav_obstacle))
         self._K2 = (ecbf_gains(c.ecbf_poles_ugv), ecbf_gains(c.ecbf_poles_ugv_obstacle))
@@ -93,8 +122,8 @@ class BarrierAssembler:
 
     def rows(self, s: Sensing) -> BarrierRows:
         """This step's ECBF rows: every same-layer agent and concerning obstacle in sensing range."""
-        if self._dob_tau > 0:
-            self._observe_disturbance(s)
+        if self.dob.on:
+            self.dob.update(s)
         cand = self.neighbours.query(s.p, s.obstacles[:, 0])
         # UAV rows first, then UGV rows (each block has its own formulas); (agent, other) order within.
         uav_row = self.lim.is_uav[cand.agent]
@@ -115,16 +144,6 @@ class BarrierAssembler:
             i, o, a, b, h = i[keep], o[keep], a[keep], b[keep], h[keep]
         return BarrierRows(i, o, a, b, h, slot)
 
-    def _observe_disturbance(self, s: Sensing) -> None:
-        """First-order filter (time constant tau) of dv/dt - G theta over the last step, UAVs only: the
-        acceleration the UAV rows add to G theta (its derivatives are taken as zero)."""
-        if self._prev is not None:
-            v0, th0 = self._prev
-            raw = (s.v - v0) / self._dt - 0.5 * self._G * (s.theta + th0)
-            raw[~self.lim.is_uav] = 0.0
-            self.d_hat += self._dt / (self._dob_tau + self._dt) * (raw - self.d_hat)
-        self._prev = (s.v.copy(), s.theta.copy())
-
     def _pairs(self, s: Sensing, i: np.ndarray, o: np.ndarray) -> _Pairs:
         # The extended body table: what each "other" contributes to the relative motion. A neighbour
         # UAV's acceleration and jerk are G theta_j, G q_j; its input is its own share, so its snap is
@@ -132,9 +151,8 @@ class BarrierAssembler:
         n, G, ob = self.n, self._G, s.obstacles
         P = np.concatenate([s.p, ob[:, 0]])
         V = np.concatenate([s.v, ob[:, 1]])
-        acc_uav = G * s.theta + self.d_hat if self._dob_tau > 0 else G * s.theta
-        acc = np.concatenate([acc_uav, ob[:, 2]])
-        jerk = np.concatenate([G * s.q, ob[:, 3]])
+        acc = np.concatenate([self.dob.acceleration(G * s.theta), ob[:, 2]])
+        jerk = np.concatenate([self.dob.jerk(G * s.q), ob[:, 3]])
         snap = np.concatenate([np.zeros((n, 2)), ob[:, 4]])
         dist = self._D_ext[i, o]
         if s.obstacle_inflation is not None:  # imperfect sensing: the estimate's uncertainty widens it
@@ -176,8 +194,8 @@ class BarrierAssembler:
         a[:nu], b[:nu], H4 = uav_rows(
             pr.dp[:nu],
             pr.dv[:nu],
-            (G * s.theta[iu] + self.d_hat[iu] if self._dob_tau > 0 else G * s.theta[iu]) - pr.acc_o[:nu],
-            G * s.q[iu] - pr.jerk_o[:nu],
+            self.dob.acceleration(G * s.theta[iu], iu) - pr.acc_o[:nu],
+            self.dob.jerk(G * s.q[iu], iu) - pr.jerk_o[:nu],
             -pr.snap_o[:nu],
             self.lim.GF[iu],
             pr.dist[:nu],

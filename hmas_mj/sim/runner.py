@@ -140,7 +140,7 @@ class Simulation(PhasedLoop):
 
     def _physics(self, snap: StepSnapshot) -> None:
         m, d = self.model, self.data
-        self.wind.apply(d, snap.t)
+        self.wind.apply(d, snap.k * self.dt)  # t_k (the open-loop tests pass a bare step counter)
         for _ in range(self.substeps):
             for g in self.groups:
                 g.substep(d)

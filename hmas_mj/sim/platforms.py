@@ -226,6 +226,9 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         # What the vehicle can deliver in any direction: half the straight-line acceleration of both motors
         # at their limit (the other half stays free for the yaw the look-ahead point needs).
         self.accel_capability = self.torque_limit.min(axis=1) / (r * self.M_eff)
+        # (l, M_eff, m d, J_eff, b, r) per vehicle as floats, for the small groups' float inner loop
+        per_vehicle = (self.lookahead, self.M_eff, self.md, self.J_eff, self.half_track, self.wheel_radius)
+        self._params = list(zip(*(p.tolist() for p in per_vehicle), strict=True))
 
         # The scenario's input limit (the paper's 15) may exceed what the vehicle can do: command no more.
         self.input_limit = np.minimum(self.input_limit, self.accel_capability)
@@ -324,12 +327,10 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         qvs = data.qvel[self._twist].tolist()
         wheels = data.qvel[self._wheel_dofs].tolist()
         limits = self.torque_limit.tolist()
-        params = zip(*(p.tolist() for p in (self.lookahead, self.M_eff, self.md, self.J_eff, self.half_track,
-                                             self.wheel_radius)), strict=True)  # fmt: skip
         out = []
         traction = saturated = False
         for (cx, sx), nrm, (vx, vy, w), (u0, u1), (wr, wl), (lim_r, lim_l), (l, M, md, J, b, r) in zip(
-            cols, norm, qvs, self.u.tolist(), wheels, limits, params, strict=True
+            cols, norm, qvs, self.u.tolist(), wheels, limits, self._params, strict=True
         ):
             k = 0.5 * r
             c, s = cx / nrm, sx / nrm

@@ -243,7 +243,9 @@ def _counters(sim: Simulation) -> dict[str, Any]:
         "uav_rotor_saturated_substeps": _saturated(sim.groups, "uav"),
         "ugv_traction_control_substeps": sum(g.traction_substeps for g in sim.groups),
         "effective_input_limits": sim.effective_input_limits(),
-        **{"psi_checks": 0, "psi_negative": 0, "barrier_rows_dropped": 0},
+        "psi_checks": 0,
+        "psi_negative": 0,
+        "barrier_rows_dropped": 0,
         # a controller may report counters of its own (the QP controller: ECBF rows, dropped rows)
         **(sim.controller.stats() if callable(getattr(sim.controller, "stats", None)) else {}),
         "envelope": sim.envelope.to_dict(),

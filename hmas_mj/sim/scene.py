@@ -7,6 +7,7 @@ of the world body, which an attachment frame is not). Nothing in this module run
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -172,7 +173,7 @@ def _set_vehicle(
     elif agent.drive == "diff":
         _set_diff_ugv(robot, agent, path, where)
         if friction is not None:  # MuJoCo takes the larger of the two geoms' friction: set both
-            std = mujoco.MjModel.from_xml_path(str(path))
+            std = _standalone(path)
             for side in ("left", "right"):
                 rest = std.geom_friction[std.geom(f"{side}_tyre").id, 1:]  # torsional, rolling as the file's
                 robot.find("geom", f"{side}_tyre").friction = [friction, *rest]
@@ -228,7 +229,7 @@ def _set_diff_ugv(robot: mjcf.RootElement, agent: AgentConfig, path: Path, where
         box.mass = agent.mass - rest
     if agent.wheel_radius is not None:
         r = agent.wheel_radius
-        std = mujoco.MjModel.from_xml_path(str(path))
+        std = _standalone(path)
         caster = float(std.geom_size[std.geom("caster_ball").id, 0])
         if r <= caster:
             raise ScenarioError(f"{where}.wheel_radius: {r:g} m must exceed the caster's radius {caster:g} m")
@@ -251,10 +252,15 @@ def _set_diff_ugv(robot: mjcf.RootElement, agent: AgentConfig, path: Path, where
             robot.find("actuator", f"{side}_wheel_torque").ctrlrange = [-lim, lim]
 
 
+@functools.lru_cache(maxsize=8)
+def _standalone(path: Path) -> mujoco.MjModel:
+    """A robot file compiled on its own (read only; compiled once per file, not once per agent)."""
+    return mujoco.MjModel.from_xml_path(str(path))
+
+
 def _standalone_mass(path: Path) -> float:
     """Total mass [kg] of a robot file compiled on its own (its single source of truth)."""
-    m = mujoco.MjModel.from_xml_path(str(path))
-    return float(m.body_subtreemass[0])
+    return float(_standalone(path).body_subtreemass[0])
 
 
 def build_scene(scenario: Scenario) -> Scene:

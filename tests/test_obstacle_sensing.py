@@ -106,3 +106,55 @@ def test_the_barrier_grows_by_the_inflation_the_filter_reports() -> None:
     h3, sigma3, _ = step(3.0)
     assert sigma == sigma3 > 0
     assert h0 - h3 == pytest.approx((D + 3 * sigma) ** 2 - D**2, rel=1e-9)
+
+
+def test_an_agent_is_measured_by_the_others_only() -> None:
+    """neighbours = "measured": within range of another agent a track starts; a lone agent (only itself
+    within range) is never measured."""
+    cfg = SensingConfig(noise_std=0.1, range=5.0, neighbours="measured")
+    f = ObstacleFilter(cfg, 3, 0.01, np.random.default_rng(0), of_agents=True)
+    agents = np.array([[0.0, 0.0], [3.0, 0.0], [20.0, 0.0]])
+    for _ in range(10):
+        est, _ = f.step(agents, agents)
+    assert f.started.tolist() == [True, True, False]
+    assert np.all(est[2, 0] == UNSEEN)
+    assert np.all(np.abs(est[:2, 0] - agents[:2]) < 0.5)
+
+
+def test_measured_neighbours_feed_the_pair_rows() -> None:
+    """Each UAV's pair row is h = |p_i - p^_j|^2 - (D + k sigma_j)^2 with the track's estimate p^_j and its
+    sigma, and its own exact position p_i; with the neighbours broadcast it is |p_i - p_j|^2 - D^2."""
+    uavs = [
+        {"name": "a", "kind": "uav", "initial_position": [0.0, 0.0]},
+        {"name": "b", "kind": "uav", "initial_position": [4.0, 0.0]},
+    ]
+    k_sigma = 2.0
+    sc = make_scenario(
+        uavs,
+        sensing={"noise_std": 0.3, "latency": 0.05, "neighbours": "measured", "margin_sigmas": k_sigma},
+        run={"duration": 1.0, "eval_window": [0.0, 1.0]},
+    )
+    sim = Simulation(sc)
+    D = sim.scene.safe_distances[0, 1] + sc.controller.barrier_buffer
+    assert sim.obstacle_filter is None and sim.neighbour_filter is not None
+    gaps = []
+    for k in range(30):
+        sim.step()
+        est, sigma = sim.neighbour_filter.estimate, sim.neighbour_filter.sigma
+        p = sim.trajectory.positions[k, :, :2]
+        for i, j in ((0, 1), (1, 0)):
+            expect = np.sum((p[i] - est[j, 0]) ** 2) - (D + k_sigma * sigma[j]) ** 2
+            assert sim.trajectory.barrier_min_h[k, i] == pytest.approx(expect, rel=1e-9)
+            gaps.append(abs(expect - (np.sum((p[i] - p[j]) ** 2) - D**2)))
+    assert max(gaps) > 0.1  # the estimate differs from the truth enough that using the truth would fail
+
+
+def test_broadcast_neighbours_are_not_filtered() -> None:
+    sc = make_scenario(
+        [
+            {"name": "a", "kind": "uav", "initial_position": [0.0, 0.0]},
+            {"name": "b", "kind": "uav", "initial_position": [4.0, 0.0]},
+        ],
+        sensing={"noise_std": 0.3},
+    )
+    assert Simulation(sc).neighbour_filter is None

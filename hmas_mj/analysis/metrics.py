@@ -89,6 +89,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "uav_rotor_saturated_substeps": result.extra.get("uav_rotor_saturated_substeps", 0),
         **_altitude_metrics(sc, tr["positions"][window]),
         "obstacle_sensing": result.extra.get("obstacle_sensing"),  # null: the scripted motion, exact
+        "neighbour_sensing": result.extra.get("neighbour_sensing"),  # null: neighbours broadcast
     }
     metrics["obstacle_margin_per_obstacle"] = _per_obstacle_margins(p, obstacles, Do, sc)
     if "envelope" in result.extra:

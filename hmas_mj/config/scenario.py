@@ -306,7 +306,8 @@ class DisturbanceConfig:
 
 @dataclass(frozen=True)
 class SensingConfig:
-    """How the agents perceive the obstacles (``[sensing]``; hmas_mj.sim.obstacle_sensing, docs/sensing.md).
+    """How the agents perceive the obstacles and, with ``neighbours = "measured"``, each other
+    (``[sensing]``; hmas_mj.sim.obstacle_sensing, docs/sensing.md).
 
     With ``noise_std = 0`` and ``latency = 0`` (the default) the controllers get each obstacle's scripted
     motion exactly, as the paper assumes; otherwise noisy, delayed positions, within ``range`` of some
@@ -319,6 +320,9 @@ class SensingConfig:
     filter: str = "cv"  # "cv": constant velocity; "ca": constant acceleration
     process_noise: float = 1.0  # [m/s^2 (cv) or m/s^3 (ca)] spectral density of the white acceleration/jerk
     margin_sigmas: float = 2.0  # the barrier distance grows by this many sigma of the position estimate
+    # "broadcast": neighbouring agents send their own state over the local link (exact); "measured":
+    # they are sensed like the obstacles (same noise, latency, range and filter)
+    neighbours: str = "broadcast"
 
 
 # Keys of [plant] that act on the rigid UAV only: setting one with plant.uav = "planar" is refused.
@@ -830,6 +834,7 @@ _SENSING = {
     "filter": _Field(_one_of(("cv", "ca")), "cv"),
     "process_noise": _Field(_positive, 1.0),
     "margin_sigmas": _Field(_nonneg, 2.0),
+    "neighbours": _Field(_one_of(("broadcast", "measured")), "broadcast"),
 }
 
 

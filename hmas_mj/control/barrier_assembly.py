@@ -149,15 +149,27 @@ class BarrierAssembler:
         # UAV's acceleration and jerk are G theta_j, G q_j; its input is its own share, so its snap is
         # left out, as is a neighbour UGV's acceleration. Obstacles contribute their scripted motion.
         n, G, ob = self.n, self._G, s.obstacles
-        P = np.concatenate([s.p, ob[:, 0]])
-        V = np.concatenate([s.v, ob[:, 1]])
-        acc = np.concatenate([self.dob.acceleration(G * s.theta), ob[:, 2]])
-        jerk = np.concatenate([self.dob.jerk(G * s.q), ob[:, 3]])
+        nb = s.neighbours
+        if nb is None:  # neighbours broadcast their own state
+            P = np.concatenate([s.p, ob[:, 0]])
+            V = np.concatenate([s.v, ob[:, 1]])
+            acc = np.concatenate([self.dob.acceleration(G * s.theta), ob[:, 2]])
+            jerk = np.concatenate([self.dob.jerk(G * s.q), ob[:, 3]])
+            P_o, V_o = P, V
+        else:  # neighbours measured (sensing.neighbours): the others' tracks; a UAV's acceleration from
+            # the track ("ca", else zero), its jerk unknown (zero); an agent's own state stays exact
+            P, V = s.p, s.v
+            P_o = np.concatenate([nb[:, 0], ob[:, 0]])
+            V_o = np.concatenate([nb[:, 1], ob[:, 1]])
+            acc = np.concatenate([np.where(self.lim.is_uav[:, None], nb[:, 2], 0.0), ob[:, 2]])
+            jerk = np.concatenate([np.zeros((n, 2)), ob[:, 3]])
         snap = np.concatenate([np.zeros((n, 2)), ob[:, 4]])
         dist = self._D_ext[i, o]
         if s.obstacle_inflation is not None:  # imperfect sensing: the estimate's uncertainty widens it
             dist = dist + np.concatenate([np.zeros(n), s.obstacle_inflation])[o]
-        pr = _Pairs(P[i] - P[o], V[i] - V[o], dist, self._share[i, o], acc[o], jerk[o], snap[o], o >= n)
+        if s.neighbour_inflation is not None:
+            dist = dist + np.concatenate([s.neighbour_inflation, np.zeros(ob.shape[0])])[o]
+        pr = _Pairs(P[i] - P_o[o], V[i] - V_o[o], dist, self._share[i, o], acc[o], jerk[o], snap[o], o >= n)
         if self.cfg.give_way_distance > 0 and ob.shape[0]:
             self._give_way(s, i, o, pr)
         return pr

@@ -74,6 +74,10 @@ class Sensing:
     obstacles: np.ndarray
     drive_rows: tuple[np.ndarray, np.ndarray] | None = None  # (N, 6, 2), (N, 6) diff UGV drive rows
     obstacle_inflation: np.ndarray | None = None  # (K,) [m] added to each obstacle's barrier distance
+    # sensing.neighbours = "measured": (N, 5, 2) each agent's motion as its neighbours estimate it (position,
+    # velocity, acceleration with the "ca" filter, then zeros) and (N,) [m] added to its pairs' distance
+    neighbours: np.ndarray | None = None
+    neighbour_inflation: np.ndarray | None = None
 
 
 class Controller(Protocol):

@@ -12,8 +12,11 @@ the acceleration; higher derivatives zero), and the barrier distance of each obs
 keep the true obstacle outside the safe distance with that many sigmas of confidence.
 
 The team shares one track per obstacle (measurements from any agent in range): the agents pool what
-they see, as over a local link. Neighbouring agents are not filtered: they broadcast their own state
-(docs/sensing.md). An obstacle no agent has measured yet is placed far outside every sensing radius.
+they see, as over a local link. An obstacle no agent has measured yet is placed far outside every
+sensing radius. By default neighbouring agents are not filtered: they broadcast their own state. With
+``neighbours = "measured"`` each agent is tracked the same way, measured by the others (never by itself):
+its neighbours' rows use the track's estimate and inflation, its own rows its exact state
+(docs/sensing.md).
 """
 
 from __future__ import annotations
@@ -48,10 +51,22 @@ def kinematic_model(order: int, dt: float, q: float) -> tuple[np.ndarray, np.nda
 
 
 class ObstacleFilter:
-    """Kalman filters for K obstacles, both axes at once (they share the model and the noise)."""
+    """Kalman filters for K obstacles, both axes at once (they share the model and the noise).
 
-    def __init__(self, cfg: SensingConfig, n_obstacles: int, dt: float, rng: np.random.Generator):
+    With ``of_agents`` the K tracked bodies are the N agents themselves (``neighbours = "measured"``): body
+    k is measured only by the other agents, so a lone agent (no other within ``range``) is not measured.
+    """
+
+    def __init__(
+        self,
+        cfg: SensingConfig,
+        n_obstacles: int,
+        dt: float,
+        rng: np.random.Generator,
+        of_agents: bool = False,
+    ):
         self.cfg = cfg
+        self.of_agents = of_agents
         steps = cfg.latency / dt
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
             raise ScenarioError(
@@ -69,6 +84,7 @@ class ObstacleFilter:
         self.started = np.zeros(K, dtype=bool)
         self._queue: deque[tuple[np.ndarray, np.ndarray]] = deque()
         self.sigma = np.zeros(K)  # [m] predicted position std of the last step
+        self.estimate = np.zeros((K, 5, 2))  # the last step's estimated motion
         self._err_sq, self._err_max, self._err_n, self._sigma_sum = 0.0, 0.0, 0, 0.0
 
     def step(self, truth: np.ndarray, agents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -79,7 +95,10 @@ class ObstacleFilter:
         K = truth.shape[0]
         seen = np.ones(K, dtype=bool)
         if self.cfg.range is not None:
-            seen = np.linalg.norm(truth[:, None] - agents[None], axis=2).min(axis=1) <= self.cfg.range
+            dist = np.linalg.norm(truth[:, None] - agents[None], axis=2)
+            if self.of_agents:  # an agent does not measure itself
+                np.fill_diagonal(dist, np.inf)
+            seen = dist.min(axis=1, initial=np.inf) <= self.cfg.range
         z = truth + self.rng.normal(scale=self.cfg.noise_std, size=truth.shape)
         self._queue.append((z, seen))
         if len(self._queue) > self.delay:
@@ -92,6 +111,7 @@ class ObstacleFilter:
         est[~self.started, 0] = UNSEEN
         est[~self.started, 1:] = 0.0
         self.sigma = np.sqrt(np.maximum(P[:, 0, 0], 0.0))
+        self.estimate = est  # this step's, as the controllers get it
         err = np.linalg.norm(est[self.started, 0] - truth[self.started], axis=1)
         self._err_sq += float(np.sum(err**2))
         self._err_max = max(self._err_max, float(err.max(initial=0.0)))
@@ -100,8 +120,9 @@ class ObstacleFilter:
         return est, np.where(self.started, self.cfg.margin_sigmas * self.sigma, 0.0)
 
     def summary(self) -> dict[str, float | int | None]:
-        """metrics.json's ``obstacle_sensing``: the estimate's error against the true position [m] over
-        every step and obstacle with a track, and the mean predicted sigma (one axis) [m]."""
+        """metrics.json's ``obstacle_sensing`` (or ``neighbour_sensing``): the estimate's error against the
+        true position [m] over every step and body with a track, and the mean predicted sigma (one axis)
+        [m]."""
         n = self._err_n
         return {
             "estimate_rmse": float(np.sqrt(self._err_sq / n)) if n else None,
@@ -132,10 +153,25 @@ class ObstacleFilter:
             self.P[upd] = P - gain[:, :, None] * P[:, None, 0, :]
 
 
+def imperfect(cfg: SensingConfig) -> bool:
+    """Whether ``[sensing]`` asks for anything but exact sensing."""
+    return not (cfg.noise_std == 0 and cfg.latency == 0 and cfg.range is None)
+
+
 def make_obstacle_filter(
     cfg: SensingConfig, n_obstacles: int, dt: float, rng: np.random.Generator
 ) -> ObstacleFilter | None:
     """The filter when ``[sensing]`` asks for imperfect sensing; None: the exact scripted motion."""
-    if n_obstacles == 0 or (cfg.noise_std == 0 and cfg.latency == 0 and cfg.range is None):
+    if n_obstacles == 0 or not imperfect(cfg):
         return None
     return ObstacleFilter(cfg, n_obstacles, dt, rng)
+
+
+def make_neighbour_filter(
+    cfg: SensingConfig, n_agents: int, dt: float, rng: np.random.Generator
+) -> ObstacleFilter | None:
+    """The agents' tracks when ``neighbours = "measured"`` and sensing is imperfect; None: each agent's own
+    broadcast state."""
+    if cfg.neighbours != "measured" or n_agents < 2 or not imperfect(cfg):
+        return None
+    return ObstacleFilter(cfg, n_agents, dt, rng, of_agents=True)

@@ -26,7 +26,7 @@ from hmas_mj.cyber.observer import make_observer
 from hmas_mj.errors import NonFiniteError, Terminated
 from hmas_mj.sim.disturbances import Wind
 from hmas_mj.sim.envelope import assess
-from hmas_mj.sim.obstacle_sensing import make_obstacle_filter
+from hmas_mj.sim.obstacle_sensing import make_neighbour_filter, make_obstacle_filter
 from hmas_mj.sim.obstacles import obstacle_derivatives
 from hmas_mj.sim.phases import PhasedLoop, hook_names
 from hmas_mj.sim.platforms import PlatformGroup, make_groups, sense
@@ -68,14 +68,15 @@ class Simulation(PhasedLoop):
         )
         # Independent seeded streams (losses, mask noise, clocks, initial estimates, wind, sensing): the same
         # seed gives the same run; one stream's use does not shift another's (a child depends on its index).
-        rng_loss, rng_noise, rng_clock, rng_init, rng_wind, rng_sense = (
-            np.random.default_rng(s) for s in np.random.SeedSequence(run.seed).spawn(6)
+        rng_loss, rng_noise, rng_clock, rng_init, rng_wind, rng_sense, rng_neigh = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(run.seed).spawn(7)
         )
         clocks = draw_clocks(scenario, rng_clock)
         self.channel = Channel(scenario, rng_loss, rng_noise, clocks, self._eta_step)
         self.wind = Wind.for_scene(scenario, self.model, rng_wind)
         n_obs = len(scenario.obstacles)
         self.obstacle_filter = make_obstacle_filter(scenario.sensing, n_obs, self.dt, rng_sense)
+        self.neighbour_filter = make_neighbour_filter(scenario.sensing, self.n_agents, self.dt, rng_neigh)
         self.observer = make_observer(scenario, self.channel.sender, self.channel.receiver, self.eta, rng_init)
         self.eavesdropper, self.eavesdrop_edge = tap(scenario, self.channel)
         self._min_h = np.full(self.n_agents, np.inf)
@@ -114,6 +115,9 @@ class Simulation(PhasedLoop):
         if self.obstacle_filter is not None:  # the controllers get the filter's estimate, not the script
             est, grow = self.obstacle_filter.step(self._obstacles[:, 0], snap.sensing.p)
             snap.sensing = dataclasses.replace(snap.sensing, obstacles=est, obstacle_inflation=grow)
+        if self.neighbour_filter is not None:  # neighbours sensed, not broadcast (sensing.neighbours)
+            est, grow = self.neighbour_filter.step(snap.sensing.p, snap.sensing.p)
+            snap.sensing = dataclasses.replace(snap.sensing, neighbours=est, neighbour_inflation=grow)
         snap.states, snap.velocities = snap.sensing.states, snap.sensing.v
         snap.obstacle_positions = self._obstacle_pos
         snap.obstacle_velocities = self._obstacles[:, 1]
@@ -250,6 +254,7 @@ def _counters(sim: Simulation) -> dict[str, Any]:
         **(sim.controller.stats() if callable(getattr(sim.controller, "stats", None)) else {}),
         "envelope": sim.envelope.to_dict(),
         "obstacle_sensing": None if sim.obstacle_filter is None else sim.obstacle_filter.summary(),
+        "neighbour_sensing": None if sim.neighbour_filter is None else sim.neighbour_filter.summary(),
     }
 
 

@@ -34,9 +34,21 @@ def safety_radius(safe_distances: np.ndarray, extents: np.ndarray) -> np.ndarray
     return np.where(np.isfinite(d), 0.5 * d, extents)
 
 
-def _pair_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(T, n, m) planar distances between the (T, n, 2) and (T, m, 2) point sets."""
-    return np.linalg.norm(a[:, :, None, :] - b[:, None, :, :], axis=-1)
+def _pair_distances(a: np.ndarray, b: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
+    """(T, P) planar distances between points ia of the (T, n, 2) set a and points ib of b (index pairs,
+    so only the pairs asked for are formed, not every n x m)."""
+    return np.linalg.norm(a[:, ia] - b[:, ib], axis=-1)
+
+
+def _planar_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|a - b| over the last axis (x, y) of two broadcasting arrays, as np.linalg.norm gives it bit for bit,
+    with temporaries of the result's size instead of twice it (a 256-agent 100 s run: 20 MB, not 60)."""
+    d = a[..., 0] - b[..., 0]
+    d *= d
+    e = a[..., 1] - b[..., 1]
+    e *= e
+    d += e
+    return np.sqrt(d, out=d)
 
 
 def compute_metrics(result: RunResult) -> dict[str, Any]:
@@ -52,8 +64,8 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     window = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
 
     p = tr["positions"][:, :, :2]
-    err = np.linalg.norm(p - tr["references"], axis=2)  # (T, N) ||e_i|| [m]
-    obs_err = np.linalg.norm(tr["estimates"][:, :, :2] - tr["leader"][:, None, :2], axis=2)
+    err = _planar_distance(p, tr["references"])  # (T, N) ||e_i|| [m]
+    obs_err = _planar_distance(tr["estimates"], tr["leader"][:, None])
     ew = err[window]
 
     Do = scene.obstacle_safe_distances
@@ -122,26 +134,29 @@ def _altitude_metrics(sc: Any, positions: np.ndarray) -> dict[str, float | None]
 def _safety_metrics(p: np.ndarray, obstacles: np.ndarray, D: np.ndarray, Do: np.ndarray) -> dict[str, Any]:
     """Closest distances and margins to the required distances over the run, and the unsafe steps.
 
-    Agent-agent (same layer) and agent-obstacle distances are taken a block of steps at a time:
-    (steps, N, N) at once would need gigabytes for a team of hundreds.
+    Agent-agent (same layer) and agent-obstacle distances are taken for the pairs that have a required
+    distance only, a block of steps at a time: (steps, pairs) at once would need gigabytes for a team of
+    hundreds (the block keeps the temporaries near 10 MB).
     """
     steps = p.shape[0]
     pair_mask = np.isfinite(D)
     obs_mask = np.isfinite(Do) if Do.size else np.zeros(Do.shape, bool)
+    pi, pj = np.nonzero(pair_mask)  # row-major, the order D[pair_mask] lists them in
+    oi, ok = np.nonzero(obs_mask)
     min_agents = min_obstacle = worst = worst_obs = None
     violations = 0
     if steps and (pair_mask.any() or obs_mask.any()):
-        block = max(1, 2_000_000 // max(1, pair_mask.sum() + obs_mask.sum()))
+        block = max(1, 500_000 // max(1, pi.size + oi.size))
         lo_a, lo_o, lo_m, lo_om = [], [], [], []  # per block (np.min of them keeps a NaN, as one big min did)
         for k in range(0, steps, block):
             sl = slice(k, k + block)
             parts = []
             if pair_mask.any():
-                pair = _pair_distances(p[sl], p[sl])[:, pair_mask]
+                pair = _pair_distances(p[sl], p[sl], pi, pj)
                 lo_a.append(pair.min())
                 parts.append(pair - D[pair_mask])
             if obs_mask.any():
-                pair = _pair_distances(p[sl], obstacles[sl])[:, obs_mask]
+                pair = _pair_distances(p[sl], obstacles[sl], oi, ok)
                 lo_o.append(pair.min())
                 parts.append(pair - Do[obs_mask])
                 lo_om.append(parts[-1].min())
@@ -167,15 +182,20 @@ def _input_metrics(
     """Largest inputs, clipped steps and input rates per agent.
 
     Inputs are the controller's output before the platforms clip it (u_qp), so a limit check can fail,
-    beside what was applied.
+    beside what was applied. Each input axis is taken on its own, so the temporaries are (T, N), not
+    (T, N, 2): the metrics of a big team fit beside its trajectory.
     """
-    u_out = tr["u_qp"]
+    u_out, applied = tr["u_qp"], tr["inputs"]
     steps = u_out.shape[0]
-    u_inf = np.abs(u_out).max(axis=2) if steps else np.zeros((0, len(names)))
-    applied_inf = np.abs(tr["inputs"]).max(axis=2) if steps else np.zeros((0, len(names)))
+    ax = ((u_out[..., 0], applied[..., 0]), (u_out[..., 1], applied[..., 1]))
+    u_inf = np.maximum(np.abs(ax[0][0]), np.abs(ax[1][0]))  # (T, N) |u|_inf
+    applied_inf = np.maximum(np.abs(ax[0][1]), np.abs(ax[1][1]))
     # (T, N) steps where clipping changed the output by more than the QP's own tolerance on its box
-    clipped = np.any(np.abs(u_out - tr["inputs"]) > CLIP_TOLERANCE * limits[None, :, None], axis=2)
-    rate = _input_rates(u_out, window, dt)  # (pairs, N, 2) du/dt inside the window
+    tol = CLIP_TOLERANCE * limits[None, :]
+    clipped = np.abs(ax[0][0] - ax[0][1]) > tol
+    clipped |= np.abs(ax[1][0] - ax[1][1]) > tol
+    sq, count = _input_rate_squares(u_out, window, dt)
+    per_agent = np.sqrt(sq / (2 * count)) if count else None
     return {
         "max_input": {n: float(u_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
         "max_input_applied": {
@@ -183,8 +203,10 @@ def _input_metrics(
         },
         "input_clipped_steps": {n: int(clipped[:, i].sum()) for i, n in enumerate(names)},
         "input_clipped_steps_total": int(clipped.any(axis=1).sum()),
-        "input_rate_rms": _rms(rate),
-        "input_rate_rms_per_agent": {n: _rms(rate[:, i]) for i, n in enumerate(names)},
+        "input_rate_rms": float(np.sqrt(sq.sum() / (2 * count * len(names)))) if count else None,
+        "input_rate_rms_per_agent": {
+            n: float(per_agent[i]) if per_agent is not None else None for i, n in enumerate(names)
+        },
     }
 
 
@@ -198,15 +220,24 @@ def _per_obstacle_margins(
         if not cols.size or not len(p):
             out[o.name] = None
             continue
-        d = np.linalg.norm(p[:, cols] - obstacles[:, k, None], axis=2) - Do[cols, k]
+        d = _planar_distance(p[:, cols], obstacles[:, k, None]) - Do[cols, k]
         out[o.name] = float(d.min())
     return out
 
 
-def _input_rates(u: np.ndarray, window: np.ndarray, dt: float) -> np.ndarray:
-    """(pairs, N, 2) du/dt = (u_k+1 - u_k) / dt over consecutive steps that are both in the window."""
+def _input_rate_squares(u: np.ndarray, window: np.ndarray, dt: float) -> tuple[np.ndarray, int]:
+    """(N,) sum over both axes and every pair of consecutive steps inside the window of (du/dt)^2, with
+    du/dt = (u_k+1 - u_k) / dt, and the number of such pairs (the RMS is sqrt(sum / (2 pairs)))."""
     both = window[1:] & window[:-1]
-    return np.diff(u, axis=0)[both] / dt
+    count = int(both.sum())
+    total = np.zeros(u.shape[1])
+    if count:
+        for c in range(u.shape[2]):
+            r = np.diff(u[..., c], axis=0)[both]
+            r /= dt
+            r *= r
+            total += r.sum(axis=0)
+    return total, count
 
 
 def scene_limits(result: RunResult) -> np.ndarray:
@@ -254,7 +285,9 @@ def _qp_metrics(tr: dict[str, np.ndarray]) -> dict[str, Any]:
         "iterations_median": _pct(tr["qp_iterations"][called], 50),
         "controller_time_us_median": _pct(ctrl, 50),
         "controller_time_us_p99": _pct(ctrl, 99),
-        "proxsuite_share": float(tr["qp_solve_time_us"].sum() / ctrl.sum()) if ctrl.sum() > 0 else None,
+        "proxsuite_share": (  # float64 sums of the float32 timings
+            float(tr["qp_solve_time_us"].sum(dtype=float) / ctrl.sum(dtype=float)) if ctrl.sum() > 0 else None
+        ),
         "max_clf_slack": float(tr["qp_slack"].max()),
         "max_softened_violation": float(tr["qp_soft_slack"].max()),
         "steps_with_active_barrier": int(np.count_nonzero((tr["barrier_active"] > 0).any(axis=1))),

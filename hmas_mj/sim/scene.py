@@ -8,6 +8,7 @@ of the world body, which an attachment frame is not). Nothing in this module run
 from __future__ import annotations
 
 import functools
+import gc
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -271,6 +272,10 @@ def build_scene(scenario: Scenario) -> Scene:
         model = mujoco.MjModel.from_xml_string(xml, root.get_assets())
     except ValueError as e:
         raise ModelError(f"scene for {scenario.source} does not compile: {e}") from None
+    # The dm_control element tree is all reference cycles (children know their parents): freed only by a
+    # full collection, which the run loop may never trigger. 190 MiB for the 256-agent scene.
+    del root
+    gc.collect()
     n, k = len(scenario.agents), len(scenario.obstacles)
     mocap = np.array([model.body_mocapid[model.body(o.name).id] for o in scenario.obstacles], dtype=int)
     scene = Scene(model, scenario, np.zeros(n), np.full((n, n), np.nan), np.full((n, k), np.nan), mocap, xml)

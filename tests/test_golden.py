@@ -1,5 +1,6 @@
 """Every shipped scenario's trajectory is bit-identical to the one recorded in tests/golden/ (issue 14: the
-package may be reorganised, the simulation must not change). See tests/golden/record.py.
+package may be reorganised, the simulation must not change), and its main metrics agree to
+``record.METRICS_RTOL`` (issue 16: a faster step must not move them). See tests/golden/record.py.
 
 Bits are compared where the packages they depend on (MuJoCo, numpy, scipy, ProxSuite) are the versions
 the recording was made with and numpy dispatches to the same SIMD level; elsewhere (the pins allow minor
@@ -31,11 +32,18 @@ def test_every_shipped_scenario_has_a_golden_run() -> None:
 def test_trajectory_is_bit_identical_to_the_recorded_one(name: str) -> None:
     want = GOLDEN[name]
     assert want["overrides"] == record.RUNS[name]
-    sha, stats = record.digests(name)
+    sha, stats, metrics = record.digests(name)
     assert set(sha) == set(want["sha256"]), "the trajectory's arrays changed"
+    assert set(metrics) == set(want["metrics"])
     if record.versions() == GOLDEN["versions"]:
         changed = sorted(k for k in sha if want["sha256"][k] != sha[k])
         assert not changed, f"{name}: arrays differ bit for bit from the recording: {changed}"
+        for k, v in metrics.items():
+            was = want["metrics"][k]
+            rtol = record.METRICS_RTOL
+            near = v is not None and was is not None and v == pytest.approx(was, rel=rtol, abs=0)
+            same = near or v == was
+            assert same, f"{name}: {k} changed from {was} to {v}"
         return
     warnings.warn(
         f"{record.versions()} differ from the recording's {GOLDEN['versions']}: comparing the state to "
@@ -45,3 +53,8 @@ def test_trajectory_is_bit_identical_to_the_recorded_one(name: str) -> None:
     for k in record.STATE:
         got = stats[k]
         assert got == pytest.approx(want["stats"][k], rel=record.STATE_RTOL, abs=1e-9), f"{name}: {k} changed"
+    for k in record.PHYSICAL_METRICS:
+        got, was = metrics[k], want["metrics"][k]
+        assert (got is None) == (was is None), f"{name}: {k} changed"
+        if got is not None:
+            assert got == pytest.approx(was, rel=record.STATE_RTOL, abs=1e-9), f"{name}: {k} changed"

@@ -1,7 +1,8 @@
 """Record the golden trajectory hashes of every shipped scenario: ``python tests/golden/record.py``.
 
 The test ``tests/test_golden.py`` reruns each scenario (shortened as listed in ``RUNS``) and compares the
-SHA-256 of every deterministic trajectory array with the file this writes. Rerecord only for a change
+SHA-256 of every deterministic trajectory array, and the run's main metrics (``METRICS``), with the file
+this writes. Rerecord only for a change
 that is meant to alter the simulation, and say so in the commit: a refactor must leave them bit-identical.
 """
 
@@ -40,6 +41,17 @@ STATE = (
     "positions", "velocities", "qpos", "body_positions", "estimates", "attitudes", "leader", "references"
 )
 STATE_RTOL = 1e-4
+# metrics.json figures recorded beside the arrays ("qp.failed_solves": a nested key). On the recording's
+# versions they must agree to METRICS_RTOL (a metric may sum in another order, never differ more); elsewhere
+# the continuous physical ones (PHYSICAL_METRICS) to STATE_RTOL, and counts are not compared.
+METRICS = (
+    "formation_rmse", "formation_error_mean", "formation_error_max", "observer_rmse", "min_distance_agents",
+    "min_distance_obstacle", "worst_safety_margin", "safety_violations", "input_rate_rms",
+    "input_clipped_steps_total", "qp.infeasible_steps", "qp.failed_solves", "qp.max_clf_slack",
+    "altitude_error_rms", "privacy.against_private.privacy_gain",
+)  # fmt: skip
+PHYSICAL_METRICS = ("formation_rmse", "formation_error_mean", "observer_rmse", "min_distance_agents")
+METRICS_RTOL = 1e-12
 
 
 def versions() -> dict[str, str]:
@@ -55,15 +67,25 @@ def versions() -> dict[str, str]:
     return out
 
 
-def digests(name: str) -> tuple[dict[str, str], dict[str, list[float]]]:
-    """SHA-256 of each deterministic trajectory array of one golden run (dtype and shape included), and
-    its (sum, sum of |x|, max |x|) over finite entries, for a comparison across package versions."""
+def digests(name: str) -> tuple[dict[str, str], dict[str, list[float]], dict[str, float | None]]:
+    """SHA-256 of each deterministic trajectory array of one golden run (dtype and shape included), its
+    (sum, sum of |x|, max |x|) over finite entries, for a comparison across package versions, and the
+    run's METRICS."""
     sys.path.insert(0, str(ROOT))
+    from hmas_mj.analysis.metrics import compute_metrics
     from hmas_mj.config.scenario import load_scenario
     from hmas_mj.sim.runner import Simulation
 
     sc = load_scenario(ROOT / "scenarios" / name, [*RUNS[name], "output.rrd=false"])
-    arrays = Simulation(sc).run().trajectory.arrays()
+    result = Simulation(sc).run()
+    arrays = result.trajectory.arrays()
+    metrics = compute_metrics(result)
+    picked: dict[str, float | None] = {}
+    for key in METRICS:
+        value = metrics
+        for part in key.split("."):
+            value = value.get(part) if isinstance(value, dict) else None
+        picked[key] = None if value is None else float(value)
     out, stats = {}, {}
     for key in sorted(arrays):
         if key in TIMING:
@@ -74,14 +96,14 @@ def digests(name: str) -> tuple[dict[str, str], dict[str, list[float]]]:
         out[key] = h.hexdigest()
         x = a[np.isfinite(a)].astype(float) if a.dtype.kind in "fiub" else np.zeros(0)
         stats[key] = [float(x.sum()), float(np.abs(x).sum()), float(np.abs(x).max(initial=0.0))]
-    return out, stats
+    return out, stats, picked
 
 
 def main() -> None:
     data: dict = {"versions": versions()}
     for name in RUNS:
-        sha, stats = digests(name)
-        data[name] = {"overrides": RUNS[name], "sha256": sha, "stats": stats}
+        sha, stats, metrics = digests(name)
+        data[name] = {"overrides": RUNS[name], "sha256": sha, "stats": stats, "metrics": metrics}
     FILE.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
     print(f"wrote {FILE}")
 

@@ -30,6 +30,7 @@ RUNS = {
     "swarm_64.toml": ["run.duration=10"],
     "swarm_256.toml": ["run.duration=2"],
     "heterogeneous_team.toml": ["run.duration=50"],
+    "heterogeneous_formation.toml": ["run.duration=20"],
 }
 # Wall-clock figures, not simulation: left out.
 TIMING = {"qp_solve_time_us", "controller_time_us"}

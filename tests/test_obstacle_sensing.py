@@ -143,9 +143,13 @@ def test_measured_neighbours_feed_the_pair_rows() -> None:
         est, sigma = sim.neighbour_filter.estimate, sim.neighbour_filter.sigma
         p = sim.trajectory.positions[k, :, :2]
         for i, j in ((0, 1), (1, 0)):
-            expect = np.sum((p[i] - est[j, 0]) ** 2) - (D + k_sigma * sigma[j]) ** 2
-            assert sim.trajectory.barrier_min_h[k, i] == pytest.approx(expect, rel=1e-9)
-            gaps.append(abs(expect - (np.sum((p[i] - p[j]) ** 2) - D**2)))
+            if sim.neighbour_filter.started[j]:
+                expect = np.sum((p[i] - est[j, 0]) ** 2) - (D + k_sigma * sigma[j]) ** 2
+                assert sim.trajectory.barrier_min_h[k, i] == pytest.approx(expect, rel=1e-9)
+                gaps.append(abs(expect - (np.sum((p[i] - p[j]) ** 2) - D**2)))
+            else:  # the first measurement has not arrived (latency): no track, no row
+                assert sim.trajectory.barrier_min_h[k, i] == np.inf
+    assert len(gaps) >= 40
     assert max(gaps) > 0.1  # the estimate differs from the truth enough that using the truth would fail
 
 
@@ -158,3 +162,26 @@ def test_broadcast_neighbours_are_not_filtered() -> None:
         sensing={"noise_std": 0.3},
     )
     assert Simulation(sc).neighbour_filter is None
+
+
+def test_a_neighbour_not_measured_gives_no_row() -> None:
+    """Two UAVs 10 m apart, within the 25 m sensing radius but beyond sensing.range = 5 m: measured, neither
+    has a track of the other, so neither gets a pair row (h = inf); broadcast, both do."""
+    uavs = [
+        {"name": "a", "kind": "uav", "initial_position": [0.0, 0.0]},
+        {"name": "b", "kind": "uav", "initial_position": [10.0, 0.0]},
+    ]
+
+    def min_h(neighbours: str) -> np.ndarray:
+        sc = make_scenario(
+            uavs,
+            sensing={"noise_std": 0.1, "range": 5.0, "neighbours": neighbours},
+            run={"duration": 1.0, "eval_window": [0.0, 1.0]},
+        )
+        sim = Simulation(sc)
+        for _ in range(5):
+            sim.step()
+        return sim.trajectory.barrier_min_h[:5]
+
+    assert np.all(np.isinf(min_h("measured")))
+    assert np.all(np.isfinite(min_h("broadcast")))

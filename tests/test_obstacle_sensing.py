@@ -3,6 +3,8 @@ track, and the barrier inflation it feeds the rows."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -185,3 +187,13 @@ def test_a_neighbour_not_measured_gives_no_row() -> None:
 
     assert np.all(np.isinf(min_h("measured")))
     assert np.all(np.isfinite(min_h("broadcast")))
+
+
+def test_measured_neighbours_with_exact_sensing_are_said_to_be_broadcast() -> None:
+    from hmas_mj.config.scenario import load_scenario
+
+    paper = Path(__file__).resolve().parent.parent / "scenarios" / "paper_formation.toml"
+    sc = load_scenario(paper, ['sensing.neighbours="measured"'])
+    assert any("used as broadcast" in n for n in sc.notes)
+    assert Simulation(sc).neighbour_filter is None
+    assert not load_scenario(paper, ['sensing.neighbours="measured"', "sensing.noise_std=0.1"]).notes

@@ -859,7 +859,18 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
         apply_override(raw, item, source=str(path))
     notes = _window_follows_duration(raw, overrides)
     sc = parse_scenario(raw, source=str(path))
+    notes += _sensing_notes(sc.sensing)
     return dataclasses.replace(sc, notes=notes, overrides=tuple(overrides)) if notes or overrides else sc
+
+
+def _sensing_notes(s: SensingConfig) -> tuple[str, ...]:
+    """What exact sensing makes of ``sensing.neighbours = "measured"`` (nothing to filter), said."""
+    if s.neighbours == "measured" and s.noise_std == 0 and s.latency == 0 and s.range is None:
+        return (
+            'sensing.neighbours = "measured" with exact sensing (noise_std = latency = 0, no range): the '
+            "neighbours' states are used as broadcast; set one of them to measure the neighbours",
+        )
+    return ()
 
 
 def _read_toml(path: Path) -> dict[str, Any]:

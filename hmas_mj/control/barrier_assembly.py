@@ -126,7 +126,7 @@ class BarrierAssembler:
             self.dob.update(s)
         cand = self.neighbours.query(s.p, s.obstacles[:, 0])
         if s.neighbours is not None:  # measured neighbours: rows only for tracks within the sensing radius
-            cand = self._tracked(cand, s)
+            cand = tracked(cand, s, self.n, self.neighbours.radius)
         # UAV rows first, then UGV rows (each block has its own formulas); (agent, other) order within.
         uav_row = self.lim.is_uav[cand.agent]
         order = np.argsort(~uav_row, kind="stable")
@@ -145,19 +145,6 @@ class BarrierAssembler:
         if not keep.all():
             i, o, a, b, h = i[keep], o[keep], a[keep], b[keep], h[keep]
         return BarrierRows(i, o, a, b, h, slot)
-
-    def _tracked(self, cand: Candidates, s: Sensing) -> Candidates:
-        """The candidates whose other agent's track (not its true position) lies within the sensing radius
-        of the agent: a neighbour not measured yet (``sensing.range``) gives no row."""
-        pair = cand.other < self.n
-        if not pair.any():
-            return cand
-        d = s.p[cand.agent[pair]] - s.neighbours[cand.other[pair], 0]
-        keep = np.ones(cand.agent.size, dtype=bool)
-        keep[pair] = dot2(d, d) <= self.neighbours.radius**2
-        if keep.all():
-            return cand
-        return Candidates(cand.agent[keep], cand.other[keep], cand.entering[keep])
 
     def _pairs(self, s: Sensing, i: np.ndarray, o: np.ndarray) -> _Pairs:
         # The extended body table: what each "other" contributes to the relative motion. A neighbour
@@ -296,3 +283,17 @@ class BarrierAssembler:
                 H_row, poles = H2[r - nu], self._P2[int(is_obs[r])]
             self.psi_checks += 1
             self.psi_negative += int(np.any(psi_functions(H_row[None], poles)[0] < 0))
+
+
+def tracked(cand: Candidates, s: Sensing, n: int, radius: float) -> Candidates:
+    """The candidates whose other agent's track (not its true position) lies within the sensing ``radius``
+    [m] of the agent (``sensing.neighbours = "measured"``): a neighbour not measured yet gives no row."""
+    pair = cand.other < n
+    if not pair.any():
+        return cand
+    d = s.p[cand.agent[pair]] - s.neighbours[cand.other[pair], 0]
+    keep = np.ones(cand.agent.size, dtype=bool)
+    keep[pair] = dot2(d, d) <= radius**2
+    if keep.all():
+        return cand
+    return Candidates(cand.agent[keep], cand.other[keep], cand.entering[keep])

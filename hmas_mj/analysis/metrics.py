@@ -37,7 +37,7 @@ def safety_radius(safe_distances: np.ndarray, extents: np.ndarray) -> np.ndarray
 def _pair_distances(a: np.ndarray, b: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
     """(T, P) planar distances between points ia of the (T, n, 2) set a and points ib of b (index pairs,
     so only the pairs asked for are formed, not every n x m)."""
-    return np.linalg.norm(a[:, ia] - b[:, ib], axis=-1)
+    return _planar_distance(a[:, ia], b[:, ib])
 
 
 def _planar_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:

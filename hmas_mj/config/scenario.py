@@ -324,6 +324,11 @@ class SensingConfig:
     # they are sensed like the obstacles (same noise, latency, range and filter)
     neighbours: str = "broadcast"
 
+    @property
+    def exact(self) -> bool:
+        """No noise, no latency, no range: the controllers get the scripted motion and states exactly."""
+        return self.noise_std == 0 and self.latency == 0 and self.range is None
+
 
 # Keys of [plant] that act on the rigid UAV only: setting one with plant.uav = "planar" is refused.
 RIGID_ONLY = ("motor_lag", "drag", "altitude_hold", "altitude_gains", "yaw_gains")
@@ -865,7 +870,7 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
 
 def _sensing_notes(s: SensingConfig) -> tuple[str, ...]:
     """What exact sensing makes of ``sensing.neighbours = "measured"`` (nothing to filter), said."""
-    if s.neighbours == "measured" and s.noise_std == 0 and s.latency == 0 and s.range is None:
+    if s.neighbours == "measured" and s.exact:
         return (
             'sensing.neighbours = "measured" with exact sensing (noise_std = latency = 0, no range): the '
             "neighbours' states are used as broadcast; set one of them to measure the neighbours",

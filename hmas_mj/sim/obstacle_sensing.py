@@ -153,16 +153,11 @@ class ObstacleFilter:
             self.P[upd] = P - gain[:, :, None] * P[:, None, 0, :]
 
 
-def imperfect(cfg: SensingConfig) -> bool:
-    """Whether ``[sensing]`` asks for anything but exact sensing."""
-    return not (cfg.noise_std == 0 and cfg.latency == 0 and cfg.range is None)
-
-
 def make_obstacle_filter(
     cfg: SensingConfig, n_obstacles: int, dt: float, rng: np.random.Generator
 ) -> ObstacleFilter | None:
     """The filter when ``[sensing]`` asks for imperfect sensing; None: the exact scripted motion."""
-    if n_obstacles == 0 or not imperfect(cfg):
+    if n_obstacles == 0 or cfg.exact:
         return None
     return ObstacleFilter(cfg, n_obstacles, dt, rng)
 
@@ -172,6 +167,6 @@ def make_neighbour_filter(
 ) -> ObstacleFilter | None:
     """The agents' tracks when ``neighbours = "measured"`` and sensing is imperfect; None: each agent's own
     broadcast state."""
-    if cfg.neighbours != "measured" or n_agents < 2 or not imperfect(cfg):
+    if cfg.neighbours != "measured" or n_agents < 2 or cfg.exact:
         return None
     return ObstacleFilter(cfg, n_agents, dt, rng, of_agents=True)

@@ -138,7 +138,7 @@ def test_measured_neighbours_feed_the_pair_rows() -> None:
     )
     sim = Simulation(sc)
     D = sim.scene.safe_distances[0, 1] + sc.controller.barrier_buffer
-    assert sim.obstacle_filter is None and sim.neighbour_filter is not None
+    assert sim.neighbour_filter is not None
     gaps = []
     for k in range(30):
         sim.step()

@@ -9,6 +9,7 @@ import pytest
 from conftest import ROOT, make_scenario
 from hmas_mj.config.scenario import load_scenario
 from hmas_mj.control.dynamics import ugv_model, zoh
+from hmas_mj.sim.platforms import SLIP_SPEED
 from hmas_mj.sim.runner import Simulation
 
 
@@ -176,24 +177,46 @@ def _diff_group_after(steps: int):  # noqa: ANN202
     return next(g for g in sim.groups if isinstance(g, DiffUgvGroup)), sim.data
 
 
-def test_diff_drive_inner_loop_in_floats_equals_the_array_version() -> None:
-    """The small-group path (plain floats) gives the same torques and counters bit for bit."""
+def _reference_wheel_torques(g, d: mujoco.MjData) -> tuple[np.ndarray, bool, bool]:  # noqa: ANN001
+    """The inner loop of DiffUgvGroup's docstring in numpy, one array operation per equation: the oracle
+    for the compiled loop (torques, traction cut, saturation)."""
+    xm = d.xmat[g._chassis]
+    norm = np.hypot(xm[:, 0], xm[:, 3])
+    c, s = xm[:, 0] / norm, xm[:, 3] / norm
+    qv = d.qvel[g._twist]
+    v, w = qv[:, 0] * c + qv[:, 1] * s, qv[:, 2]
+    ue = g.u[:, 0] * c + g.u[:, 1] * s
+    un = g.u[:, 1] * c - g.u[:, 0] * s
+    l, b, k = g.lookahead, g.half_track, 0.5 * g.wheel_radius
+    f_sum = g.M_eff * (ue + l * w * w) - g.md * w * w
+    f_diff = (g.J_eff * ((un - v * w) / l) + g.md * v * w) / b
+    torque = np.stack([k * (f_sum + f_diff), k * (f_sum - f_diff)], axis=1)
+    slip = g.wheel_radius[:, None] * d.qvel[g._wheel_dofs] - np.stack([v + b * w, v - b * w], axis=1)
+    driving = (np.abs(slip) > SLIP_SPEED) & (slip * torque > 0)
+    torque[driving] *= SLIP_SPEED / np.abs(slip[driving])
+    scale = np.max(np.abs(torque) / g.torque_limit, axis=1)
+    torque[scale > 1.0] /= scale[scale > 1.0, None]
+    return torque, bool(driving.any()), bool((scale > 1.0).any())
+
+
+def test_compiled_diff_drive_inner_loop_equals_its_equations_in_numpy() -> None:
+    """The compiled inner loop gives the numpy formulation's torques and counters bit for bit, on random
+    states and inputs (some with spinning wheels, some saturating), and writes them to ctrl."""
     g, d = _diff_group_after(100)
     rng = np.random.default_rng(1)
     qvel = d.qvel.copy()
     hits = np.zeros(2, int)
-    for trial in range(200):  # random states and inputs, some spinning wheels and saturating torques
+    for trial in range(200):
         d.qvel[:] = qvel + rng.normal(scale=0.5, size=qvel.shape) * (trial % 3)
         g.u = rng.normal(scale=3.0, size=g.u.shape)
+        want, traction, saturated = _reference_wheel_torques(g, d)
         before = np.array([g.traction_substeps, g.saturated_substeps])
-        g._substep_arrays(d)
-        arrays = d.ctrl[g._wheels].copy()
-        mid = np.array([g.traction_substeps, g.saturated_substeps])
-        g._substep_scalar(d)
-        assert np.array_equal(d.ctrl[g._wheels], arrays)
-        after = np.array([g.traction_substeps, g.saturated_substeps])
-        assert np.array_equal(after - mid, mid - before)
-        hits += mid - before
+        g.substep(d)
+        assert np.array_equal(d.ctrl[g._wheels], want)
+        assert np.array_equal(g._torque, want)
+        counted = np.array([g.traction_substeps, g.saturated_substeps]) - before
+        assert np.array_equal(counted, [traction, saturated])
+        hits += counted
     assert hits.min() > 0  # both traction control and saturation were exercised
 
 
@@ -212,7 +235,7 @@ def test_drive_rows_are_the_inner_loops_wheel_torques_and_yaw_rate() -> None:
         u = rng.normal(scale=2.0, size=(len(g), 2))
         g.u = u.copy()
         g.torque_limit = limit * 1e6  # no saturation: see the unclipped torques
-        g._substep_arrays(d)
+        g.substep(d)
         g.torque_limit = limit
         tau = g._torque.copy()
         right = np.einsum("nk,nk->n", A[:, 0], u) - (b[:, 0] - limit[:, 0])

@@ -24,8 +24,8 @@ from hmas_mj.control.dynamics import LinearModel, uav_model, ugv_model
 from hmas_mj.control.interface import Sensing
 from hmas_mj.control.platform import PlatformSpec
 from hmas_mj.errors import ModelError
+from hmas_mj.sim.inner_loops import diff_drive_torques, uav_thrust
 
-SCALAR_GROUP = 8  # diff-drive groups up to this size run their inner loop in plain floats
 SLIP_SPEED = 0.05  # [m/s] wheel rim speed beyond the ground speed at which traction control acts
 
 
@@ -121,7 +121,7 @@ class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
         self._thrust = np.stack([self._actuators("thrust_x"), self._actuators("thrust_y")], axis=1)
         self.thrust_max = model.actuator_ctrlrange[self._thrust[:, 0], 1].copy()  # rotor total [N]
         body = [model.body(f"{n}/body").id for n in self.names]
-        self._z_xy = (np.array(body)[:, None] * 9 + [2, 5]).ravel()  # body z axis' x, y in flat xmat
+        self._body = np.array(body)
         self.mass = model.body_subtreemass[body].copy()
         self.g = float(-model.opt.gravity[2])
         self._weight = self.mass * self.g  # [N]
@@ -148,12 +148,9 @@ class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
     def substep(self, data: mujoco.MjData) -> None:
         """The collective thrust T = m g / (cos pitch cos roll) (at most the rotor total), applied as its
         horizontal components T z_x, T z_y on the slides, z the body axis (current after mj_step1)."""
-        ang = data.qpos[self._angle_q]
-        thrust = self._weight / (np.cos(ang[:, 0]) * np.cos(ang[:, 1]))
-        np.minimum(thrust, self.thrust_max, out=thrust)
-        force = data.xmat.reshape(-1)[self._z_xy].reshape(-1, 2)
-        force *= thrust[:, None]
-        data.ctrl[self._thrust] = force
+        uav_thrust(
+            data.qpos, data.xmat, data.ctrl, self._angle_q, self._body, self._thrust, self._weight, self.thrust_max
+        )
 
 
 class HolonomicUgvGroup(PlatformGroup, kind="ugv", drive="holonomic", state_dim=4):
@@ -226,9 +223,9 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         # What the vehicle can deliver in any direction: half the straight-line acceleration of both motors
         # at their limit (the other half stays free for the yaw the look-ahead point needs).
         self.accel_capability = self.torque_limit.min(axis=1) / (r * self.M_eff)
-        # (l, M_eff, m d, J_eff, b, r) per vehicle as floats, for the small groups' float inner loop
+        # (l, M_eff, m d, J_eff, b, r) per vehicle, the compiled inner loop's parameters
         per_vehicle = (self.lookahead, self.M_eff, self.md, self.J_eff, self.half_track, self.wheel_radius)
-        self._params = list(zip(*(p.tolist() for p in per_vehicle), strict=True))
+        self._params = np.stack(per_vehicle, axis=1)
 
         # The scenario's input limit (the paper's 15) may exceed what the vehicle can do: command no more.
         self.input_limit = np.minimum(self.input_limit, self.accel_capability)
@@ -241,45 +238,21 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         return np.hstack([data.sensordata[self._pos_adr[:, :2]], data.sensordata[self._vel_adr[:, :2]]])
 
     def substep(self, data: mujoco.MjData) -> None:
-        if len(self) <= SCALAR_GROUP:
-            self._substep_scalar(data)
-        else:
-            self._substep_arrays(data)
+        """The inner loop (class docstring) for every vehicle, at every physics step: heading from the chassis
+        rotation matrix (current after mj_step1), forward speed and yaw rate from the free joint.
 
-    def _substep_arrays(self, data: mujoco.MjData) -> None:
-        # Heading from the chassis rotation matrix (current after mj_step1), speed and yaw rate.
-        c, s, v, w = self._heading_speed(data)
-        u = self.u
-        ue = u[:, 0] * c + u[:, 1] * s
-        un = u[:, 1] * c - u[:, 0] * s
-        l = self.lookahead
-        v_dot = ue + l * w * w
-        w_dot = (un - v * w) / l
-        f_sum = self.M_eff * v_dot - self.md * w * w
-        f_diff = (self.J_eff * w_dot + self.md * v * w) / self.half_track
-        k = 0.5 * self.wheel_radius
-        torque = self._torque
-        torque[:, 0] = k * (f_sum + f_diff)
-        torque[:, 1] = k * (f_sum - f_diff)
-        # Traction control: a wheel whose rim speed runs ahead of the ground under it (slip beyond
-        # SLIP_SPEED, in the direction of its torque) gets its torque cut in proportion, as a motor
-        # controller would; otherwise a lightly loaded wheel spins up and the vehicle loses the command.
-        rim = self.wheel_radius[:, None] * data.qvel[self._wheel_dofs]
-        ground = np.stack([v + self.half_track * w, v - self.half_track * w], axis=1)
-        slip = rim - ground
-        driving = (np.abs(slip) > SLIP_SPEED) & (slip * torque > 0)
-        if driving.any():
-            self.traction_substeps += 1
-            torque[driving] *= SLIP_SPEED / np.abs(slip[driving])
-        # Saturation scales both torques of a vehicle together, so the commanded ratio of forward to yaw
-        # acceleration (the direction of the point's acceleration) survives; clipping each wheel alone
-        # would turn the vehicle the wrong way.
-        scale = np.max(np.abs(torque) / self.torque_limit, axis=1)
-        over = scale > 1.0
-        if over.any():
-            self.saturated_substeps += 1
-            torque[over] /= scale[over, None]
-        data.ctrl[self._wheels] = torque
+        Traction control: a wheel whose rim speed runs ahead of the ground under it (slip beyond
+        SLIP_SPEED, in the direction of its torque) gets its torque cut in proportion, as a motor controller
+        would; otherwise a lightly loaded wheel spins up and the vehicle loses the command. Saturation
+        scales both torques of a vehicle together, so the commanded ratio of forward to yaw acceleration
+        (the direction of the point's acceleration) survives; clipping each wheel alone would turn the
+        vehicle the wrong way. Compiled (:func:`hmas_mj.sim.inner_loops.diff_drive_torques`)."""
+        traction, saturated = diff_drive_torques(
+            data.xmat, data.qvel, data.ctrl, self._chassis, self._twist, self._wheel_dofs, self._wheels,
+            self.u, self._params, self.torque_limit, SLIP_SPEED, self._torque,
+        )  # fmt: skip
+        self.traction_substeps += traction
+        self.saturated_substeps += saturated
 
     def drive_rows(
         self, data: mujoco.MjData, yaw_rate_max: float = 0.0, yaw_gain: float = 5.0
@@ -316,49 +289,6 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         c, s = c / norm, s / norm
         qv = data.qvel[self._twist]
         return c, s, qv[:, 0] * c + qv[:, 1] * s, qv[:, 2]
-
-    def _substep_scalar(self, data: mujoco.MjData) -> None:
-        """:meth:`_substep_arrays` for a few vehicles in plain floats: the same operations in the same
-        order (so the same IEEE results, bit for bit), without numpy's per-call cost on 2-element arrays;
-        this runs at every physics step."""
-        xm = data.xmat[self._chassis]
-        norm = np.hypot(xm[:, 0], xm[:, 3]).tolist()
-        cols = xm[:, [0, 3]].tolist()
-        qvs = data.qvel[self._twist].tolist()
-        wheels = data.qvel[self._wheel_dofs].tolist()
-        limits = self.torque_limit.tolist()
-        out = []
-        traction = saturated = False
-        for (cx, sx), nrm, (vx, vy, w), (u0, u1), (wr, wl), (lim_r, lim_l), (l, M, md, J, b, r) in zip(
-            cols, norm, qvs, self.u.tolist(), wheels, limits, self._params, strict=True
-        ):
-            k = 0.5 * r
-            c, s = cx / nrm, sx / nrm
-            v = vx * c + vy * s
-            ue = u0 * c + u1 * s
-            un = u1 * c - u0 * s
-            v_dot = ue + l * w * w
-            w_dot = (un - v * w) / l
-            f_sum = M * v_dot - md * w * w
-            f_diff = (J * w_dot + md * v * w) / b
-            tr, tl = k * (f_sum + f_diff), k * (f_sum - f_diff)
-            slip_r = r * wr - (v + b * w)
-            slip_l = r * wl - (v - b * w)
-            if abs(slip_r) > SLIP_SPEED and slip_r * tr > 0:
-                traction = True
-                tr *= SLIP_SPEED / abs(slip_r)
-            if abs(slip_l) > SLIP_SPEED and slip_l * tl > 0:
-                traction = True
-                tl *= SLIP_SPEED / abs(slip_l)
-            scale = max(abs(tr) / lim_r, abs(tl) / lim_l)
-            if scale > 1.0:
-                saturated = True
-                tr, tl = tr / scale, tl / scale
-            out += (tr, tl)
-        self.traction_substeps += traction
-        self.saturated_substeps += saturated
-        self._torque[:] = np.reshape(out, self._torque.shape)
-        data.ctrl[self._wheels] = self._torque
 
 
 def make_groups(

@@ -1,0 +1,87 @@
+"""The platforms' low-level loops that run at every physics step, compiled with numba.
+
+They run five times per control step for every vehicle (the UAV thrust, the diff-drive UGV's
+feedback-linearising wheel loop). Written as numpy array operations they cost about 1 us per call on
+arrays of two or three elements, a few hundred calls per control step; compiled, one call per group and
+substep does the whole group in a loop over vehicles. The arithmetic is the same operations in the same
+order as the documented equations (:class:`hmas_mj.sim.platforms.DiffUgvGroup`,
+:class:`hmas_mj.sim.platforms.UavGroup`), without fused multiply-adds (numba does not contract them
+unless ``fastmath`` is asked for), so results are bit for bit those of the numpy formulation
+(``tests/test_physics.py`` checks it against the reference written in numpy).
+
+Every array is read and written in place: MuJoCo's ``MjData`` fields are numpy views on its memory.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def uav_thrust(
+    qpos: np.ndarray, xmat: np.ndarray, ctrl: np.ndarray, angle_q: np.ndarray, body: np.ndarray,
+    thrust_act: np.ndarray, weight: np.ndarray, thrust_max: np.ndarray,
+) -> None:  # fmt: skip
+    """The collective thrust T = m g / (cos pitch cos roll), at most the rotor total, written to ctrl as
+    its horizontal components T z_x, T z_y, z the body axis (column 3 of ``xmat``, current after
+    ``mj_step1``). ``angle_q`` (n, 2) qpos addresses of pitch and roll, ``body`` (n,) body ids,
+    ``thrust_act`` (n, 2) the slide motors, ``weight`` m g [N] and ``thrust_max`` [N] per UAV."""
+    for i in range(body.shape[0]):
+        t = weight[i] / (np.cos(qpos[angle_q[i, 0]]) * np.cos(qpos[angle_q[i, 1]]))
+        if t > thrust_max[i]:
+            t = thrust_max[i]
+        ctrl[thrust_act[i, 0]] = xmat[body[i], 2] * t
+        ctrl[thrust_act[i, 1]] = xmat[body[i], 5] * t
+
+
+@njit(cache=True, nogil=True)
+def diff_drive_torques(
+    xmat: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray, chassis: np.ndarray, twist: np.ndarray,
+    wheel_dofs: np.ndarray, wheels: np.ndarray, u: np.ndarray, params: np.ndarray, limits: np.ndarray,
+    slip_speed: float, torque: np.ndarray,
+) -> tuple[bool, bool]:  # fmt: skip
+    """The diff-drive inner loop for every vehicle of a group: wheel torques that give the look-ahead
+    point the commanded acceleration u (n, 2), with traction control and saturation scaling, written to
+    ``torque`` (n, 2) and to ctrl.
+
+    ``chassis`` (n,) body ids (the heading is the first column of their rotation matrix), ``twist`` (n, 3)
+    the free joint's dof addresses of vx, vy and the yaw rate, ``wheel_dofs`` and ``wheels`` (n, 2) the
+    right and left wheels' dofs and motors, ``params`` (n, 6) the vehicle's (l, M_eff, m d, J_eff, b, r)
+    and ``limits`` (n, 2) the motors' torque limits [N m]. Returns whether any wheel's torque was cut by
+    traction control and whether any vehicle's pair was scaled to its limits.
+    """
+    traction = False
+    saturated = False
+    for i in range(chassis.shape[0]):
+        l, M, md, J, b, r = params[i, 0], params[i, 1], params[i, 2], params[i, 3], params[i, 4], params[i, 5]
+        k = 0.5 * r
+        cx, sx = xmat[chassis[i], 0], xmat[chassis[i], 3]
+        nrm = np.hypot(cx, sx)
+        c, s = cx / nrm, sx / nrm
+        w = qvel[twist[i, 2]]
+        v = qvel[twist[i, 0]] * c + qvel[twist[i, 1]] * s
+        ue = u[i, 0] * c + u[i, 1] * s
+        un = u[i, 1] * c - u[i, 0] * s
+        v_dot = ue + l * w * w
+        w_dot = (un - v * w) / l
+        f_sum = M * v_dot - md * w * w
+        f_diff = (J * w_dot + md * v * w) / b
+        tr, tl = k * (f_sum + f_diff), k * (f_sum - f_diff)
+        # traction control: a wheel whose rim runs ahead of the ground under it, in its torque's direction
+        slip_r = r * qvel[wheel_dofs[i, 0]] - (v + b * w)
+        slip_l = r * qvel[wheel_dofs[i, 1]] - (v - b * w)
+        if abs(slip_r) > slip_speed and slip_r * tr > 0:
+            traction = True
+            tr *= slip_speed / abs(slip_r)
+        if abs(slip_l) > slip_speed and slip_l * tl > 0:
+            traction = True
+            tl *= slip_speed / abs(slip_l)
+        # both torques scaled together, so the direction of the point's acceleration survives
+        scale = max(abs(tr) / limits[i, 0], abs(tl) / limits[i, 1])
+        if scale > 1.0:
+            saturated = True
+            tr, tl = tr / scale, tl / scale
+        torque[i, 0], torque[i, 1] = tr, tl
+        ctrl[wheels[i, 0]], ctrl[wheels[i, 1]] = tr, tl
+    return traction, saturated

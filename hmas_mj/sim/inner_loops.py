@@ -85,3 +85,41 @@ def diff_drive_torques(
         torque[i, 0], torque[i, 1] = tr, tl
         ctrl[wheels[i, 0]], ctrl[wheels[i, 1]] = tr, tl
     return traction, saturated
+
+
+@njit(cache=True, nogil=True)
+def diff_drive_rows(
+    xmat: np.ndarray, qvel: np.ndarray, chassis: np.ndarray, twist: np.ndarray, params: np.ndarray,
+    limits: np.ndarray, yaw_rate_max: float, yaw_gain: float, A: np.ndarray, b: np.ndarray,
+) -> None:  # fmt: skip
+    """The diff-drive inner loop's limits as rows A u <= b on the commanded point acceleration, written to
+    ``A`` (n, 6, 2) and ``b`` (n, 6) (:meth:`hmas_mj.sim.platforms.DiffUgvGroup.drive_rows` has the
+    equations). Rows 0-3: the wheel torques tau_R,L = k (M e +- J / (l b) n)^T u + k (M l w^2 - m d w^2
+    +- (m d - J / l) v w / b) within +-limits, k = r / 2; rows 4-5: the yaw-rate limit (zero
+    ``yaw_rate_max``: left as they are, neutral). Arguments as for :func:`diff_drive_torques`."""
+    for i in range(chassis.shape[0]):
+        l, M, md, J, bt, r = params[i, 0], params[i, 1], params[i, 2], params[i, 3], params[i, 4], params[i, 5]
+        cx, sx = xmat[chassis[i], 0], xmat[chassis[i], 3]
+        nrm = np.hypot(cx, sx)
+        c, s = cx / nrm, sx / nrm
+        w = qvel[twist[i, 2]]
+        v = qvel[twist[i, 0]] * c + qvel[twist[i, 1]] * s
+        k = 0.5 * r
+        common_x, common_y = k * (M * c), k * (M * s)
+        kt = k * (J / (l * bt))
+        turn_x, turn_y = kt * -s, kt * c
+        base = k * (M * l * w * w - md * w * w)
+        cross = k * (md - J / l) * v * w / bt
+        px, py = common_x + turn_x, common_y + turn_y
+        mx, my = common_x - turn_x, common_y - turn_y
+        A[i, 0, 0], A[i, 0, 1], A[i, 1, 0], A[i, 1, 1] = px, py, -px, -py
+        A[i, 2, 0], A[i, 2, 1], A[i, 3, 0], A[i, 3, 1] = mx, my, -mx, -my
+        lim_r, lim_l = limits[i, 0], limits[i, 1]
+        b[i, 0] = lim_r - base - cross
+        b[i, 1] = lim_r + base + cross
+        b[i, 2] = lim_l - base + cross
+        b[i, 3] = lim_l + base - cross
+        if yaw_rate_max > 0:
+            A[i, 4, 0], A[i, 4, 1], A[i, 5, 0], A[i, 5, 1] = -s, c, s, -c
+            b[i, 4] = l * yaw_gain * (yaw_rate_max - w) + v * w
+            b[i, 5] = l * yaw_gain * (yaw_rate_max + w) - v * w

@@ -24,7 +24,7 @@ from hmas_mj.control.dynamics import LinearModel, uav_model, ugv_model
 from hmas_mj.control.interface import Sensing
 from hmas_mj.control.platform import PlatformSpec
 from hmas_mj.errors import ModelError
-from hmas_mj.sim.inner_loops import diff_drive_torques, uav_thrust
+from hmas_mj.sim.inner_loops import diff_drive_rows, diff_drive_torques, uav_thrust
 
 SLIP_SPEED = 0.05  # [m/s] wheel rim speed beyond the ground speed at which traction control acts
 
@@ -260,24 +260,22 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         """The wheel-torque limits and a yaw-rate limit as rows on the commanded point acceleration u:
         (n, 6, 2) and (n, 6).
 
-        Rows 0-3 are the motors' torque limits (:func:`torque_rows`). Rows 4-5 keep |w| <= ``yaw_rate_max``
+        Rows 0-3 are the motors' torque limits. The torques of :meth:`substep` are affine in u there:
+        tau_R,L = k (M e +- J / (l b) n)^T u + k (M l w^2 - m d w^2 +- (m d - J / l) v w / b), k = r / 2,
+        so |tau| <= tau_max is four linear rows; with them the QP asks only for what the motors can
+        deliver now (the 2.7 m/s^2 box is the worst case over headings; the w^2 and v w terms take part of
+        it while the vehicle turns). Rows 4-5 keep |w| <= ``yaw_rate_max``
         [rad/s] by w' <= yaw_gain (w_max - w) and its mirror, with w' = (n.u - v w) / l: a vehicle spinning
         at 2.6 rad/s to swing its look-ahead point lost tyre contact and grip in swarm_64. Zero
-        ``yaw_rate_max``: rows 4-5 neutral.
+        ``yaw_rate_max``: rows 4-5 neutral. Compiled (:func:`hmas_mj.sim.inner_loops.diff_drive_rows`).
         """
-        c, s, v, w = self._heading_speed(data)
         n = len(self)
         A = np.zeros((n, 6, 2))
         b = np.ones((n, 6))
-        A[:, :4], b[:, :4] = torque_rows(
-            c, s, v, w, self.lookahead, self.half_track, self.wheel_radius, self.M_eff, self.J_eff, self.md,
-            self.torque_limit,
+        diff_drive_rows(
+            data.xmat, data.qvel, self._chassis, self._twist, self._params, self.torque_limit,
+            float(yaw_rate_max), float(yaw_gain), A, b,
         )  # fmt: skip
-        if yaw_rate_max > 0:
-            nrm = np.stack([-s, c], axis=1)
-            l = self.lookahead
-            A[:, 4], b[:, 4] = nrm, l * yaw_gain * (yaw_rate_max - w) + v * w
-            A[:, 5], b[:, 5] = -nrm, l * yaw_gain * (yaw_rate_max + w) - v * w
         return A, b
 
     def _heading_speed(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -324,42 +322,6 @@ def make_groups(
                 continue
         groups.append(group)
     return groups
-
-
-def _col(x: float | np.ndarray) -> np.ndarray:
-    """A scalar or (n,) per-vehicle parameter as a column that broadcasts against (n, 2)."""
-    return np.reshape(x, (-1, 1))
-
-
-def torque_rows(
-    c: np.ndarray, s: np.ndarray, v: np.ndarray, w: np.ndarray, l: np.ndarray, b: np.ndarray, r: np.ndarray,
-    M_eff: np.ndarray, J_eff: np.ndarray, md: np.ndarray, torque_limit: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """The motors' torque limits as rows on the commanded point acceleration u: (n, 4, 2) and (n, 4),
-    at heading (c, s), forward speed v and yaw rate w (:meth:`DiffUgvGroup._heading_speed`), for look-ahead
-    distance l, half track b and wheel radius r [m], effective mass M_eff [kg], yaw inertia J_eff [kg m^2],
-    mass x COM offset md [kg m] (each a scalar or (n,) per vehicle) and (n, 2) motor limits [N m].
-
-    The torques of :meth:`DiffUgvGroup.substep` are affine in u there:
-    tau_R,L = k (M e +- J / (l b) n)^T u + k (M l w^2 - m d w^2 +- (m d - J / l) v w / b), k = r / 2,
-    so |tau| <= tau_max is four linear rows. With them the QP asks only for what the motors can
-    deliver now (the 2.7 m/s^2 box is the worst case over headings; the w^2 and v w terms take
-    part of it while the vehicle turns).
-    """
-    k = 0.5 * r
-    e = np.stack([c, s], axis=1)
-    nrm = np.stack([-s, c], axis=1)
-    # the vehicle parameters may be scalars or (n,) per vehicle (a heterogeneous team)
-    common = _col(k) * (_col(M_eff) * e)
-    turn = _col(k * (J_eff / (l * b))) * nrm
-    base = k * (M_eff * l * w * w - md * w * w)
-    cross = k * (md - J_eff / l) * v * w / b
-    A = np.stack([common + turn, -(common + turn), common - turn, -(common - turn)], axis=1)
-    lim_r, lim_l = torque_limit[:, 0], torque_limit[:, 1]
-    rhs = np.stack(
-        [lim_r - base - cross, lim_r + base + cross, lim_l - base + cross, lim_l + base - cross], axis=1
-    )
-    return A, rhs
 
 
 def sense(

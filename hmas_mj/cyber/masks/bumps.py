@@ -7,6 +7,13 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+from numba import njit
+
+
+def _flat(*arrays: np.ndarray | float) -> tuple[tuple[int, ...], list[np.ndarray]]:
+    """The broadcast shape of the arguments and each one broadcast to it, flattened (float64)."""
+    parts = np.broadcast_arrays(*(np.asarray(a, float) for a in arrays))
+    return parts[0].shape, [np.ravel(a) for a in parts]
 
 
 def bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.ndarray:
@@ -14,13 +21,44 @@ def bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.
 
     Every argument broadcasts; zero outside (t0, t1) (and wherever t1 <= t0).
     """
-    t, t0, t1 = np.broadcast_arrays(np.asarray(t, float), np.asarray(t0, float), np.asarray(t1, float))
-    out = np.zeros(t.shape)
-    inside = (t > t0) & (t < t1)
-    if inside.any():
-        L = t1[inside] - t0[inside]
-        out[inside] = np.exp(sharpness * L * L / ((t0[inside] - t[inside]) * (t1[inside] - t[inside])))
+    shape, (t, t0, t1) = _flat(t, t0, t1)
+    return bump_1d(t, t0, t1, float(sharpness)).reshape(shape)
+
+
+# The masks are evaluated for every sender at every control step: compiled loops over the senders instead
+# of a dozen numpy calls on arrays of a few elements (the same operations in the same order, so the same
+# IEEE results as the formulas above written in numpy).
+
+
+@njit(cache=True, nogil=True)
+def bump_1d(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.ndarray:
+    """:func:`bump` on 1-D arrays of one length."""
+    out = np.zeros(t.shape[0])
+    for i in range(t.shape[0]):
+        if t[i] > t0[i] and t[i] < t1[i]:
+            L = t1[i] - t0[i]
+            out[i] = np.exp(sharpness * L * L / ((t0[i] - t[i]) * (t1[i] - t[i])))
     return out
+
+
+@njit(cache=True, nogil=True)
+def zero_mean_bump_1d(
+    t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float, c: float, scale: float
+) -> np.ndarray:
+    """:func:`zero_mean_bump` on 1-D arrays, with its constants (:func:`zero_mean_constants`)."""
+    b = bump_1d(t, t0, t1, sharpness)
+    for i in range(t.shape[0]):
+        if b[i] > 0:
+            x = (t[i] - 0.5 * (t0[i] + t1[i])) / (t1[i] - t0[i])
+            b[i] = b[i] * (1.0 - c * x * x) * scale
+    return b
+
+
+@njit(cache=True, nogil=True)
+def periodic_bump_1d(t_local: np.ndarray, period: float, window: float, sharpness: float) -> np.ndarray:
+    """:func:`periodic_bump` on a 1-D array."""
+    start = np.floor(t_local / period) * period
+    return bump_1d(t_local, start, start + window, sharpness)
 
 
 def zero_mean_bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.ndarray:
@@ -33,11 +71,8 @@ def zero_mean_bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: flo
     estimates almost where it found them (the remedy for the bias of threat windows, docs/cyber_layer.md).
     """
     c, scale = zero_mean_constants(sharpness)
-    t, t0, t1 = np.broadcast_arrays(np.asarray(t, float), np.asarray(t0, float), np.asarray(t1, float))
-    b = bump(t, t0, t1, sharpness)
-    with np.errstate(invalid="ignore"):  # windows not open yet have t0 = -inf
-        x = np.where(b > 0, (t - 0.5 * (t0 + t1)) / np.where(b > 0, t1 - t0, 1.0), 0.0)
-    return b * (1.0 - c * x * x) * scale
+    shape, (t, t0, t1) = _flat(t, t0, t1)  # (windows not open yet have t0 = -inf: zero there)
+    return zero_mean_bump_1d(t, t0, t1, float(sharpness), c, scale).reshape(shape)
 
 
 @functools.cache
@@ -64,9 +99,8 @@ def smooth_step(x: np.ndarray) -> np.ndarray:
 
 def periodic_bump(t_local: np.ndarray, period: float, window: float, sharpness: float) -> np.ndarray:
     """b_P: the bump over the periodic windows (mP, mP + window), m = 0, 1, ..., at local times t."""
-    t_local = np.asarray(t_local, float)
-    start = np.floor(t_local / period) * period
-    return bump(t_local, start, start + window, sharpness)
+    shape, (t,) = _flat(t_local)
+    return periodic_bump_1d(t, float(period), float(window), float(sharpness)).reshape(shape)
 
 
 def in_periodic_window(t_local: np.ndarray, period: float, window: float) -> np.ndarray:

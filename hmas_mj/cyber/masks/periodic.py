@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from hmas_mj.cyber.masks import MaskContext
-from hmas_mj.cyber.masks.bumps import MIN_PEAK, periodic_bump, zero_mean_constants
+from hmas_mj.cyber.masks.bumps import MIN_PEAK, periodic_bump_1d, zero_mean_constants
 from hmas_mj.errors import DesignError
 
 
@@ -21,7 +21,7 @@ class Periodic:
 
     def periodic(self, t: float) -> np.ndarray:
         """(n + 1,) b_P at every sender's local clock."""
-        return periodic_bump(t + self.tau - self.phase, self.p.period, self.p.window, self.sharpness)
+        return periodic_bump_1d(t + self.tau - self.phase, self.p.period, self.p.window, self.sharpness)
 
     def masks(self, t: float, min_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.scales[:, None] * self.mu * self.periodic(t)[:, None], np.zeros(self.n, dtype=bool)

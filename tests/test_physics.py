@@ -230,7 +230,9 @@ def test_drive_rows_are_the_inner_loops_wheel_torques_and_yaw_rate() -> None:
         d.qvel[g._twist] = rng.normal(scale=0.8, size=(len(g), 3))
         c, s, v, w = g._heading_speed(d)
         # wheels rolling with the ground: traction control stays out of it
-        d.qvel[g._wheel_dofs] = np.stack([v + g.half_track * w, v - g.half_track * w], 1) / g.wheel_radius[:, None]
+        d.qvel[g._wheel_dofs] = (
+            np.stack([v + g.half_track * w, v - g.half_track * w], 1) / g.wheel_radius[:, None]
+        )
         A, b = g.drive_rows(d, yaw_rate_max=1.5, yaw_gain=5.0)
         u = rng.normal(scale=2.0, size=(len(g), 2))
         g.u = u.copy()
@@ -242,6 +244,10 @@ def test_drive_rows_are_the_inner_loops_wheel_torques_and_yaw_rate() -> None:
         left = np.einsum("nk,nk->n", A[:, 2], u) - (b[:, 2] - limit[:, 1])
         np.testing.assert_allclose(tau[:, 0], right, rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(tau[:, 1], left, rtol=1e-10, atol=1e-10)
-        np.testing.assert_allclose(np.einsum("nk,nk->n", A[:, 1], u) - b[:, 1], -tau[:, 0] - limit[:, 0], atol=1e-10)
+        np.testing.assert_allclose(
+            np.einsum("nk,nk->n", A[:, 1], u) - b[:, 1], -tau[:, 0] - limit[:, 0], atol=1e-10
+        )
         w_dot = (np.einsum("nk,nk->n", A[:, 4], u) - v * w) / g.lookahead
-        np.testing.assert_allclose(np.einsum("nk,nk->n", A[:, 4], u) - b[:, 4], g.lookahead * (w_dot - 5.0 * (1.5 - w)), atol=1e-10)
+        np.testing.assert_allclose(
+            np.einsum("nk,nk->n", A[:, 4], u) - b[:, 4], g.lookahead * (w_dot - 5.0 * (1.5 - w)), atol=1e-10
+        )

@@ -98,7 +98,8 @@ def diff_drive_rows(
     +- (m d - J / l) v w / b) within +-limits, k = r / 2; rows 4-5: the yaw-rate limit (zero
     ``yaw_rate_max``: left as they are, neutral). Arguments as for :func:`diff_drive_torques`."""
     for i in range(chassis.shape[0]):
-        l, M, md, J, bt, r = params[i, 0], params[i, 1], params[i, 2], params[i, 3], params[i, 4], params[i, 5]
+        l, M, md = params[i, 0], params[i, 1], params[i, 2]
+        J, bt, r = params[i, 3], params[i, 4], params[i, 5]
         cx, sx = xmat[chassis[i], 0], xmat[chassis[i], 3]
         nrm = np.hypot(cx, sx)
         c, s = cx / nrm, sx / nrm

@@ -149,7 +149,14 @@ class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
         """The collective thrust T = m g / (cos pitch cos roll) (at most the rotor total), applied as its
         horizontal components T z_x, T z_y on the slides, z the body axis (current after mj_step1)."""
         uav_thrust(
-            data.qpos, data.xmat, data.ctrl, self._angle_q, self._body, self._thrust, self._weight, self.thrust_max
+            data.qpos,
+            data.xmat,
+            data.ctrl,
+            self._angle_q,
+            self._body,
+            self._thrust,
+            self._weight,
+            self.thrust_max,
         )
 
 

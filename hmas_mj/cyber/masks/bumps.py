@@ -107,4 +107,3 @@ def in_periodic_window(t_local: np.ndarray, period: float, window: float) -> np.
     """True where the local time t is inside a periodic window (mP, mP + window)."""
     phase = np.asarray(t_local, float) % period
     return (phase > 0) & (phase < window)
-

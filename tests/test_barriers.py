@@ -235,7 +235,9 @@ def test_slowest_safe_pole_is_where_psi_turns_nonnegative() -> None:
     from hmas_mj.control.barriers import repeated_pole_gains, slowest_safe_pole
 
     rng = np.random.default_rng(5)
-    H = np.column_stack([rng.uniform(5, 500, 30), -rng.uniform(1, 300, 30), rng.normal(0, 30, 30), rng.normal(0, 30, 30)])
+    H = np.column_stack(
+        [rng.uniform(5, 500, 30), -rng.uniform(1, 300, 30), rng.normal(0, 30, 30), rng.normal(0, 30, 30)]
+    )
     p = slowest_safe_pole(H)
     assert np.all(p > 0)
     for row, pk in zip(H, p, strict=True):
@@ -245,3 +247,86 @@ def test_slowest_safe_pole_is_where_psi_turns_nonnegative() -> None:
     np.testing.assert_allclose(repeated_pole_gains(np.array([0.9]), 2)[0], ecbf_gains([0.9] * 2))
     # already safe for any pole (closing at no speed): zero
     assert slowest_safe_pole(np.array([[10.0, 1.0, 1.0, 1.0]]))[0] == 0.0
+
+
+@pytest.mark.parametrize("mode", ["squared", "braking_pairs", "braking"])
+def test_compiled_rows_equal_the_numpy_formulas(mode: str) -> None:
+    """The compiled per-row loop (row_kernel.assemble_rows) gives the rows of barriers.uav_rows,
+    ugv_rows and braking_rows bit for bit, UAV rows first, with the give-way rule applied as documented."""
+    from hmas_mj.control.barriers import braking_rows
+    from hmas_mj.control.row_kernel import UGV_MODES, assemble_rows
+
+    rng = np.random.default_rng(7)
+    n, k = 6, 2
+    is_uav = np.array([True, False, True, False, False, True])
+    agent, other = np.nonzero(rng.random((n, n + k)) < 0.6)
+    keep = agent != other
+    agent, other = agent[keep], other[keep]
+    m = agent.size
+    entering = rng.random(m) < 0.3
+    p, v, own_acc, own_jerk = (rng.normal(scale=3.0, size=(n, 2)) for _ in range(4))
+    P_o, V_o, acc, jerk, snap = (rng.normal(scale=2.0, size=(n + k, 2)) for _ in range(5))
+    D_ext = rng.uniform(0.5, 3.0, (n, n + k))
+    share_ext = rng.uniform(0.2, 1.0, (n, n + k))
+    dist_add, a_ext = rng.uniform(0, 0.2, n + k), rng.uniform(0.5, 3.0, n + k)
+    GF = rng.normal(scale=30.0, size=(n, 2))
+    K4p, K4o, K2p, K2o = (
+        ecbf_gains([2.0] * 4),
+        ecbf_gains([3.0] * 4),
+        ecbf_gains([1.0, 2.0]),
+        ecbf_gains([2.5, 2.5]),
+    )
+    busy, u_prev = np.array([False, True, False, False, True, False]), rng.normal(size=(n, 2))
+    buffer, gamma = 0.05, 1.3
+    out = [np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.bool_), np.empty((m, 2)), np.empty(m)]
+    out += [np.empty(m), np.empty((m, 4)), np.empty((m, 2)), np.empty(m, np.bool_), np.empty(m, np.bool_)]
+    out += [np.empty((m, 2)), np.empty((m, 2)), np.empty((m, 2)), np.empty(m), np.empty(m)]
+    nu = assemble_rows(
+        agent, other, entering, n, is_uav, p, v, P_o, V_o, acc, jerk, snap, own_acc, own_jerk, D_ext, share_ext,
+        dist_add, a_ext, GF, K4p, K4o, K2p, K2o, UGV_MODES[mode], buffer, gamma, busy, True, u_prev, *out,
+    )  # fmt: skip
+    i, o, ent, a, b, h, H4, H2, yields = out[:9]
+    order = np.argsort(~is_uav[agent], kind="stable")
+    assert nu == is_uav[agent].sum() and np.array_equal(i, agent[order]) and np.array_equal(o, other[order])
+    assert np.array_equal(ent, entering[order])
+    # the numpy formulas, row by row, with the give-way rule of BarrierAssembler
+    obs = o >= n
+    oa = np.minimum(o, n - 1)
+    takes, gives = ~obs & busy[oa] & ~busy[i], ~obs & busy[i] & ~busy[oa]
+    share = np.where(takes, 1.0, share_ext[i, o])
+    acc_o, snap_o = acc[o].copy(), snap[o].copy()
+    acc_o[takes & ~is_uav[oa]] += u_prev[o[takes & ~is_uav[oa]]]
+    snap_o[takes & is_uav[oa]] = GF[o[takes & is_uav[oa]]] * u_prev[o[takes & is_uav[oa]]]
+    dp, dv, D = p[i] - P_o[o], v[i] - V_o[o], D_ext[i, o] + dist_add[o]
+    U, G = slice(0, nu), slice(nu, m)
+    K4 = np.where(obs[U, None], K4o, K4p)
+    a4, b4, H4_ref = uav_rows(
+        dp[U],
+        dv[U],
+        own_acc[i[U]] - acc_o[U],
+        own_jerk[i[U]] - jerk[o[U]],
+        -snap_o[U],
+        GF[i[U]],
+        D[U],
+        K4,
+        share[U],
+    )
+    K2 = np.where(obs[G, None], K2o, K2p)
+    a2, b2, H2_ref = ugv_rows(dp[G], dv[G], -acc_o[G], D[G], K2, share[G])
+    sel = np.arange(m - nu)
+    if mode != "squared":
+        if mode == "braking_pairs":
+            sel = sel[~obs[G][sel]]
+        sel = sel[np.einsum("ij,ij->i", dp[G][sel], dp[G][sel]) > (D[G][sel] - buffer) ** 2]
+        a2[sel], b2[sel], _ = braking_rows(
+            dp[G][sel], dv[G][sel], -acc_o[G][sel], D[G][sel], a_ext[i[G][sel]] + a_ext[o[G][sel]], gamma,
+            share[G][sel],
+        )  # fmt: skip
+        assert sel.size > 0  # the braking rows were exercised
+    a_ref, b_ref = np.concatenate([a4, a2]), np.concatenate([b4, b2])
+    a_ref[gives], b_ref[gives] = 0.0, 1.0
+    assert gives.any() and takes.any()
+    assert np.array_equal(yields, gives)
+    assert np.array_equal(H4[:nu], H4_ref) and np.array_equal(H2[: m - nu], H2_ref)
+    assert np.array_equal(h, np.concatenate([H4_ref[:, 0], H2_ref[:, 0]]))
+    assert np.array_equal(a, a_ref) and np.array_equal(b, b_ref)

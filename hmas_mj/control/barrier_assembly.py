@@ -22,35 +22,34 @@ from hmas_mj.control.barriers import (
     PSI_POLE_FLOOR,
     PSI_POLE_MARGIN,
     BarrierRows,
-    braking_rows,
     cone_rows,
     dot2,
     ecbf_gains,
     psi_functions,
-    repeated_pole_gains,
     slowest_safe_pole,
-    uav_rows,
-    ugv_rows,
 )
 from hmas_mj.control.interface import Sensing
 from hmas_mj.control.limits import AgentLimits
 from hmas_mj.control.neighbours import Candidates, NeighbourRows
 from hmas_mj.control.platform import Plant
+from hmas_mj.control.row_kernel import UGV_MODES, assemble_rows, pole_rows
 
 
 @dataclass
 class _Pairs:
-    """Per candidate row (agent i, other body o): relative motion and what the other body contributes."""
+    """Per row (agent i, other body o), as the rows were built: relative motion and what the other body
+    contributes (after the give-way rule), for the rows filled outside the compiled loop (cone rows)."""
 
     dp: np.ndarray  # (R, 2) p_i - p_o [m]
     dv: np.ndarray  # (R, 2) v_i - v_o [m/s]
     dist: np.ndarray  # (R,) required distance plus buffer [m]
     share: np.ndarray  # (R,) agent i's share of the pair condition
-    acc_o: np.ndarray  # (R, 2) the other body's acceleration, jerk and snap the row treats as known
-    jerk_o: np.ndarray
-    snap_o: np.ndarray
+    acc_o: np.ndarray  # (R, 2) the other body's acceleration the row treats as known
     is_obs: np.ndarray  # (R,) the other body is an obstacle
-    yields: np.ndarray | None = None  # (R,) rows agent i leaves to a free neighbour (give way)
+
+
+_EXPS = np.array([4.0, 3.0, 2.0, 1.0])  # (s + p)^4's gains k_j = C(4, j) p^(4 - j), j = 0..3
+_COMBS = np.array([1.0, 4.0, 6.0, 4.0])
 
 
 class DisturbanceObserver:
@@ -117,6 +116,11 @@ class BarrierAssembler:
         self._K2 = (ecbf_gains(c.ecbf_poles_ugv), ecbf_gains(c.ecbf_poles_ugv_obstacle))
         self._P4 = (np.asarray(c.ecbf_poles_uav, float), np.asarray(c.ecbf_poles_uav_obstacle, float))
         self._P2 = (np.asarray(c.ecbf_poles_ugv, float), np.asarray(c.ecbf_poles_ugv_obstacle, float))
+        self._ugv_mode = UGV_MODES[c.ugv_barrier]
+        k = Do.shape[1]
+        self._tab = tuple(np.zeros((n + k, 2)) for _ in range(5))  # the other bodies' motion (_tables)
+        self._zero_add = np.zeros(n + k)
+        self._idle = np.zeros(n, dtype=bool)
         self.psi_checks = 0  # rows that came into sensing range
         self.psi_negative = 0  # ... with some psi_k < 0 there (the barrier may then be violated)
 
@@ -127,149 +131,99 @@ class BarrierAssembler:
         cand = self.neighbours.query(s.p, s.obstacles[:, 0])
         if s.neighbours is not None:  # measured neighbours: rows only for tracks within the sensing radius
             cand = tracked(cand, s, self.n, self.neighbours.radius)
+        m, n, c = cand.agent.size, self.n, self.cfg
+        own_acc, own_jerk, tables = self._tables(s)
+        busy = self._busy(s)
         # UAV rows first, then UGV rows (each block has its own formulas); (agent, other) order within.
-        uav_row = self.lim.is_uav[cand.agent]
-        order = np.argsort(~uav_row, kind="stable")
-        i, o, entering = cand.agent[order], cand.other[order], cand.entering[order]
-        nu = int(uav_row.sum())
-        pr = self._pairs(s, i, o)
-        a = np.empty((i.size, 2))
-        b = np.empty(i.size)
-        h = np.empty(i.size)
-        H4 = self._uav_block(s, i[:nu], o[:nu], entering[:nu], pr, a, b, h) if nu else None
-        H2 = self._ugv_block(i, o, nu, pr, a, b, h) if i.size > nu else None
-        if pr.yields is not None and pr.yields.any():
-            a[pr.yields], b[pr.yields] = 0.0, 1.0  # the free neighbour holds this pair's whole condition
-        self._check_entering(entering, nu, pr.is_obs, H4, H2)
+        i, o, entering = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.bool_)
+        a, b, h, H4, H2 = np.empty((m, 2)), np.empty(m), np.empty(m), np.empty((m, 4)), np.empty((m, 2))
+        yields, cone = np.empty(m, np.bool_), np.empty(m, np.bool_)
+        pr = _Pairs(np.empty((m, 2)), np.empty((m, 2)), np.empty(m), np.empty(m), np.empty((m, 2)), o >= n)
+        nu = assemble_rows(
+            cand.agent, cand.other, cand.entering, n, self.lim.is_uav, s.p, s.v, *tables, own_acc, own_jerk,
+            self._D_ext, self._share, self._dist_add(s), self._a_ext, self.lim.GF, self._K4[0], self._K4[1],
+            self._K2[0], self._K2[1], self._ugv_mode, c.barrier_buffer, c.braking_gain, busy, busy.any(),
+            self.u_prev, i, o, entering, a, b, h, H4, H2, yields, cone, pr.dp, pr.dv, pr.acc_o, pr.dist, pr.share,
+        )  # fmt: skip
+        H4, H2 = H4[:nu], H2[: m - nu]
+        if nu and c.ecbf_poles_from_psi:
+            self._psi_poles(i[:nu], o[:nu], entering[:nu], pr.share[:nu], H4, b[:nu])
+        if cone.any():  # collision-cone rows for the UGVs' obstacles (pairs keep the braking rows)
+            a[cone], b[cone], _ = cone_rows(
+                pr.dp[cone], pr.dv[cone], -pr.acc_o[cone], pr.dist[cone], c.braking_gain, pr.share[cone],
+                self._cone_T,
+            )  # fmt: skip
+        if entering.any():
+            self._check_entering(entering, nu, o >= n, H4, H2)
         keep, slot = self.neighbours.assign(i, o, h)
         if not keep.all():
             i, o, a, b, h = i[keep], o[keep], a[keep], b[keep], h[keep]
         return BarrierRows(i, o, a, b, h, slot)
 
-    def _pairs(self, s: Sensing, i: np.ndarray, o: np.ndarray) -> _Pairs:
-        # The extended body table: what each "other" contributes to the relative motion. A neighbour
-        # UAV's acceleration and jerk are G theta_j, G q_j; its input is its own share, so its snap is
-        # left out, as is a neighbour UGV's acceleration. Obstacles contribute their scripted motion.
-        n, G, ob = self.n, self._G, s.obstacles
+    def _tables(self, s: Sensing) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+        """A UAV's own acceleration and jerk (N, 2), and what each other body contributes to the relative
+        motion, (N + K, 2) each: position, velocity, acceleration, jerk, snap (agents 0..N-1, then obstacles).
+
+        A neighbour UAV's acceleration and jerk are G theta_j, G q_j; its input is its own share, so its snap
+        is left out, as is a neighbour UGV's acceleration. Obstacles contribute their scripted motion.
+        """
+        n, ob, t = self.n, s.obstacles, self._tab
+        own_acc, own_jerk = self.dob.acceleration(self._G * s.theta), self.dob.jerk(self._G * s.q)
+        P, V, acc, jerk, snap = t
+        P[n:], V[n:], acc[n:], jerk[n:], snap[n:] = ob[:, 0], ob[:, 1], ob[:, 2], ob[:, 3], ob[:, 4]
         nb = s.neighbours
         if nb is None:  # neighbours broadcast their own state
-            P = np.concatenate([s.p, ob[:, 0]])
-            V = np.concatenate([s.v, ob[:, 1]])
-            acc = np.concatenate([self.dob.acceleration(G * s.theta), ob[:, 2]])
-            jerk = np.concatenate([self.dob.jerk(G * s.q), ob[:, 3]])
-            P_o, V_o = P, V
-        else:  # neighbours measured (sensing.neighbours): the others' tracks; a UAV's acceleration from
-            # the track ("ca", else zero), its jerk unknown (zero); an agent's own state stays exact
-            P, V = s.p, s.v
-            P_o = np.concatenate([nb[:, 0], ob[:, 0]])
-            V_o = np.concatenate([nb[:, 1], ob[:, 1]])
-            acc = np.concatenate([np.where(self.lim.is_uav[:, None], nb[:, 2], 0.0), ob[:, 2]])
-            jerk = np.concatenate([np.zeros((n, 2)), ob[:, 3]])
-        snap = np.concatenate([np.zeros((n, 2)), ob[:, 4]])
-        dist = self._D_ext[i, o]
-        if s.obstacle_inflation is not None:  # imperfect sensing: the estimate's uncertainty widens it
-            dist = dist + np.concatenate([np.zeros(n), s.obstacle_inflation])[o]
+            P[:n], V[:n], acc[:n], jerk[:n] = s.p, s.v, own_acc, own_jerk
+        else:  # measured (sensing.neighbours): the others' tracks; a UAV's acceleration from the track
+            # ("ca", else zero), its jerk unknown (zero); an agent's own state stays exact
+            P[:n], V[:n] = nb[:, 0], nb[:, 1]
+            acc[:n] = np.where(self.lim.is_uav[:, None], nb[:, 2], 0.0)
+            jerk[:n] = 0.0
+        return own_acc, own_jerk, t
+
+    def _dist_add(self, s: Sensing) -> np.ndarray:
+        """(N + K,) what each other body adds to the required distance: the estimate's uncertainty under
+        imperfect sensing (zero otherwise)."""
+        if s.obstacle_inflation is None and s.neighbour_inflation is None:
+            return self._zero_add
+        add = np.zeros(self._zero_add.size)
         if s.neighbour_inflation is not None:
-            dist = dist + np.concatenate([s.neighbour_inflation, np.zeros(ob.shape[0])])[o]
-        pr = _Pairs(P[i] - P_o[o], V[i] - V_o[o], dist, self._share[i, o], acc[o], jerk[o], snap[o], o >= n)
-        if self.cfg.give_way_distance > 0 and ob.shape[0]:
-            self._give_way(s, i, o, pr)
-        return pr
+            add[: self.n] = s.neighbour_inflation
+        if s.obstacle_inflation is not None:
+            add[self.n :] = s.obstacle_inflation
+        return add
 
-    def _give_way(self, s: Sensing, i: np.ndarray, o: np.ndarray, pr: _Pairs) -> None:
-        # Give way (our addition): an agent close to an obstacle's safe distance is busy evading it; each
-        # free neighbour then takes the whole pair condition, with the busy agent's last input as known
-        # acceleration, and the busy agent leaves the pair to it (the fixed split would ask the busy agent
-        # for a share it has no input left for: two UGVs squeezed by an obstacle in swarm_64).
+    def _busy(self, s: Sensing) -> np.ndarray:
+        """(N,) agents close to an obstacle's safe distance (``controller.give_way_distance``).
+
+        Give way (our addition): an agent busy evading an obstacle leaves its pair rows to free neighbours;
+        each free neighbour takes the whole pair condition, with the busy agent's last input as known
+        acceleration (a neighbour UGV) or snap (a UAV, G F u): the fixed split would ask the busy agent
+        for a share it has no input left for (two UGVs squeezed by an obstacle in swarm_64).
+        """
+        if not (self.cfg.give_way_distance > 0 and s.obstacles.shape[0]):
+            return self._idle
         gap = np.linalg.norm(s.p[:, None] - s.obstacles[None, :, 0], axis=2) - self._Do
-        busy = np.any(gap < self.cfg.give_way_distance, axis=1)
-        if not busy.any():
-            return
-        o_agent = np.minimum(o, self.n - 1)
-        takes = ~pr.is_obs & busy[o_agent] & ~busy[i]
-        pr.yields = ~pr.is_obs & busy[i] & ~busy[o_agent]
-        if takes.any():
-            pr.share = np.where(takes, 1.0, pr.share)
-            t_rows = np.nonzero(takes)[0]
-            j = o[t_rows]
-            ugv_j = ~self.lim.is_uav[j]
-            pr.acc_o[t_rows[ugv_j]] += self.u_prev[j[ugv_j]]
-            pr.snap_o[t_rows[~ugv_j]] = self.lim.GF[j[~ugv_j]] * self.u_prev[j[~ugv_j]]
+        return np.any(gap < self.cfg.give_way_distance, axis=1)
 
-    def _uav_block(
-        self, s: Sensing, iu: np.ndarray, ou: np.ndarray, entering: np.ndarray, pr: _Pairs,
-        a: np.ndarray, b: np.ndarray, h: np.ndarray,
-    ) -> np.ndarray:  # fmt: skip
-        """Fill the first len(iu) rows (UAV agents); returns their (R, 5) h and derivatives."""
-        nu = iu.size
-        G = self._G
-        is_obs = pr.is_obs[:nu]
-        K4 = np.where(is_obs[:, None], self._K4[1], self._K4[0])
-        a[:nu], b[:nu], H4 = uav_rows(
-            pr.dp[:nu],
-            pr.dv[:nu],
-            self.dob.acceleration(G * s.theta[iu], iu) - pr.acc_o[:nu],
-            self.dob.jerk(G * s.q[iu], iu) - pr.jerk_o[:nu],
-            -pr.snap_o[:nu],
-            self.lim.GF[iu],
-            pr.dist[:nu],
-            K4,
-            pr.share[:nu],
-        )
-        h[:nu] = H4[:, 0]
-        if self.cfg.ecbf_poles_from_psi:
-            # Per-row poles, chosen when the row comes into range: the slowest repeated pole that keeps
-            # every psi_k >= 0 there (errata 17), times a margin, at most the configured one.
-            # Slow poles brake early and gently, within the tilt limit, where fixed fast ones let the
-            # agent coast and then ask for more snap than the tilt rows allow.
-            poles = self._uav_pole[iu, ou]
-            new = entering | np.isnan(poles)
-            if new.any():
-                p_cfg = np.where(is_obs[new], self._P4[1][0], self._P4[0][0])
-                p_min = slowest_safe_pole(H4[new])
-                # faster than configured only where psi itself asks for it
-                poles[new] = np.maximum(np.clip(PSI_POLE_MARGIN * p_min, PSI_POLE_FLOOR, p_cfg), 1.05 * p_min)
-                self._uav_pole[iu[new], ou[new]] = poles[new]
-            K_row = repeated_pole_gains(poles, 4)
-            b[:nu] += pr.share[:nu] * np.einsum("ij,ij->i", K_row - K4, H4)
-        return H4
-
-    def _ugv_block(
-        self, i: np.ndarray, o: np.ndarray, nu: int, pr: _Pairs, a: np.ndarray, b: np.ndarray, h: np.ndarray
-    ) -> np.ndarray:
-        """Fill rows nu.. (UGV agents); returns their (R, 3) h and derivatives."""
-        c = self.cfg
-        is_obs = pr.is_obs
-        K2 = np.where(is_obs[nu:, None], self._K2[1], self._K2[0])
-        a[nu:], b[nu:], H2 = ugv_rows(pr.dp[nu:], pr.dv[nu:], -pr.acc_o[nu:], pr.dist[nu:], K2, pr.share[nu:])
-        h[nu:] = H2[:, 0]
-        if c.ugv_barrier != "squared":
-            # braking-distance rows for UGV pairs ("braking_pairs") or for every UGV row ("braking")
-            sel = np.arange(nu, i.size)
-            if c.ugv_barrier == "braking_pairs":
-                sel = sel[~is_obs[sel]]
-            # h_b is defined outside the safe distance only; a pair already inside the required
-            # distance itself (not only its buffer) keeps the ECBF row, which pushes it out (h_b would
-            # only ask it to stop closing).
-            inner = pr.dist[sel] - c.barrier_buffer
-            sel = sel[dot2(pr.dp[sel], pr.dp[sel]) > inner * inner]
-            if c.ugv_barrier == "cone":
-                # obstacles: collision-cone rows (steer the relative velocity out of the cone); pairs
-                # keep the braking-distance rows
-                cone = sel[is_obs[sel]]
-                sel = sel[~is_obs[sel]]
-                if cone.size:
-                    a[cone], b[cone], _ = cone_rows(
-                        pr.dp[cone], pr.dv[cone], -pr.acc_o[cone], pr.dist[cone], c.braking_gain,
-                        pr.share[cone], self._cone_T,
-                    )  # fmt: skip
-            if sel.size:
-                ig, og = i[sel], o[sel]
-                a[sel], b[sel], _ = braking_rows(
-                    pr.dp[sel], pr.dv[sel], -pr.acc_o[sel], pr.dist[sel], self._a_ext[ig] + self._a_ext[og],
-                    c.braking_gain, pr.share[sel],
-                )  # fmt: skip
-        return H2
+    def _psi_poles(
+        self, iu: np.ndarray, ou: np.ndarray, entering: np.ndarray, share: np.ndarray, H4: np.ndarray,
+        b: np.ndarray,
+    ) -> None:  # fmt: skip
+        """Per-row poles, chosen when the row comes into range: the slowest repeated pole that keeps every
+        psi_k >= 0 there (errata 17), times a margin, at most the configured one. Slow poles brake early and
+        gently, within the tilt limit, where fixed fast ones let the agent coast and then ask for more snap
+        than the tilt rows allow. b (the UAV rows' bounds) moves to the row's gains, in place."""
+        poles = self._uav_pole[iu, ou]
+        new = entering | np.isnan(poles)
+        if new.any():
+            is_obs = ou[new] >= self.n
+            p_cfg = np.where(is_obs, self._P4[1][0], self._P4[0][0])
+            p_min = slowest_safe_pole(H4[new])
+            # faster than configured only where psi itself asks for it
+            poles[new] = np.maximum(np.clip(PSI_POLE_MARGIN * p_min, PSI_POLE_FLOOR, p_cfg), 1.05 * p_min)
+            self._uav_pole[iu[new], ou[new]] = poles[new]
+        pole_rows(iu, ou, self._uav_pole, _EXPS, _COMBS, self._K4[0], self._K4[1], self.n, share, H4, b)
 
     def _check_entering(
         self, entering: np.ndarray, nu: int, is_obs: np.ndarray, H4: np.ndarray | None, H2: np.ndarray | None

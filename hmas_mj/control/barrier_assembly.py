@@ -139,11 +139,11 @@ class BarrierAssembler:
         a, b, h, H4, H2 = np.empty((m, 2)), np.empty(m), np.empty(m), np.empty((m, 4)), np.empty((m, 2))
         yields, cone = np.empty(m, np.bool_), np.empty(m, np.bool_)
         pr = _Pairs(np.empty((m, 2)), np.empty((m, 2)), np.empty(m), np.empty(m), np.empty((m, 2)), o >= n)
+        out = (i, o, entering, a, b, h, H4, H2, yields, cone, pr.dp, pr.dv, pr.acc_o, pr.dist, pr.share)
         nu = assemble_rows(
-            cand.agent, cand.other, cand.entering, n, self.lim.is_uav, s.p, s.v, *tables, own_acc, own_jerk,
-            self._D_ext, self._share, self._dist_add(s), self._a_ext, self.lim.GF, self._K4[0], self._K4[1],
-            self._K2[0], self._K2[1], self._ugv_mode, c.barrier_buffer, c.braking_gain, busy, busy.any(),
-            self.u_prev, i, o, entering, a, b, h, H4, H2, yields, cone, pr.dp, pr.dv, pr.acc_o, pr.dist, pr.share,
+            (cand.agent, cand.other, cand.entering), n, self.lim.is_uav, (s.p, s.v, *tables, own_acc, own_jerk),
+            (self._D_ext, self._share, self._dist_add(s), self._a_ext, self.lim.GF), self._K4 + self._K2,
+            (self._ugv_mode, c.barrier_buffer, c.braking_gain), (busy, bool(busy.any()), self.u_prev), out,
         )  # fmt: skip
         H4, H2 = H4[:nu], H2[: m - nu]
         if nu and c.ecbf_poles_from_psi:

@@ -50,7 +50,6 @@ class ControlRecord:
         self.active_rows[i], self.solve_time_us[i] = res.active_barriers, res.solver_us
 
 
-
 @dataclass
 class Sensing:
     """What the controllers measure this step (all from MuJoCo state or the obstacles' scripted motion).
@@ -101,4 +100,3 @@ class Controller(Protocol):
     def compute(
         self, sense: Sensing, zeta_hat: np.ndarray, eps: np.ndarray
     ) -> tuple[np.ndarray, ControlRecord]: ...
-

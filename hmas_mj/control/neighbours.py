@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from hmas_mj.control.barriers import dot2
+from hmas_mj.control.row_kernel import in_range, unchanged_slots
 
 
 @dataclass
@@ -72,8 +72,8 @@ class NeighbourRows:
             if members.size <= BRUTE_FORCE_LAYER:
                 a, b = np.nonzero(pairs[np.ix_(members, members)])
                 self._pairs.append((members[a], members[b]))
-        self._pair_i = np.concatenate([a for a, _ in self._pairs]) if self._pairs else np.zeros(0, int)
-        self._pair_o = np.concatenate([b for _, b in self._pairs]) if self._pairs else np.zeros(0, int)
+        self._pair_i = np.concatenate([a for a, _ in self._pairs]) if self._pairs else np.zeros(0, np.int64)
+        self._pair_o = np.concatenate([b for _, b in self._pairs]) if self._pairs else np.zeros(0, np.int64)
         self._tree_layers = [m for m in self.layers if m.size > BRUTE_FORCE_LAYER]
         self.obs_i, self.obs_k = np.nonzero(concerned)
         self.slot = np.full((n, n + k), -1, dtype=np.int32)  # slot of (agent, body), -1: none
@@ -88,45 +88,25 @@ class NeighbourRows:
 
     def query(self, p: np.ndarray, obstacles: np.ndarray) -> Candidates:
         """Rows in range for agent positions p (N, 2) and obstacle positions (K, 2), UAV/UGV order kept
-        by the caller. Sorted by (agent, other)."""
-        ai, oi = [], []
-        if self._pair_i.size:
-            d = p[self._pair_i] - p[self._pair_o]
-            near = dot2(d, d) <= self._r2
-            ai.append(self._pair_i[near])
-            oi.append(self._pair_o[near])
-        for members in self._tree_layers:
-            tree = cKDTree(p[members])
-            # A hair wider than the radius, then the exact test every other part of the controller uses.
-            pr = tree.query_pairs(self.radius * (1 + 1e-9), output_type="ndarray")
-            if pr.size:
-                a, b = members[pr[:, 0]], members[pr[:, 1]]
-                ai += [a, b]
-                oi += [b, a]
-        if self.obs_i.size:
-            d = p[self.obs_i] - obstacles[self.obs_k]
-            near = dot2(d, d) <= self._r2
-            ai.append(self.obs_i[near])
-            oi.append(self.n + self.obs_k[near])
-        agent = np.concatenate(ai) if ai else np.zeros(0, dtype=int)
-        other = np.concatenate(oi) if oi else np.zeros(0, dtype=int)
-        keep = np.ones(agent.size, bool)
-        pair = other < self.n
-        if pair.any():
-            d = p[agent[pair]] - p[other[pair]]
-            keep[pair] = dot2(d, d) <= self._r2
-        agent, other = agent[keep], other[keep]
-        order = np.lexsort((other, agent))
-        agent, other = agent[order], other[order]
-        # "Entering" = not in range at the previous query (whether or not the row then had a slot: a row
-        # dropped for want of slots has not just come into range).
-        if np.array_equal(agent, self._q_agent) and np.array_equal(other, self._q_other):
-            entering = np.zeros(agent.size, dtype=bool)
-        else:
-            entering = ~self._seen[agent, other]
-            self._seen[self._q_agent, self._q_other] = False
-            self._seen[agent, other] = True
-            self._q_agent, self._q_other = agent, other
+        by the caller. Sorted by (agent, other); "entering" = not in range at the previous query (whether
+        or not the row then had a slot: a row dropped for want of slots has not just come into range)."""
+        pair_i, pair_o = self._pair_i, self._pair_o
+        if self._tree_layers:
+            ai, oi = [pair_i], [pair_o]
+            for members in self._tree_layers:
+                tree = cKDTree(p[members])
+                # A hair wider than the radius, then the exact test every other part of the controller uses.
+                pr = tree.query_pairs(self.radius * (1 + 1e-9), output_type="ndarray")
+                if pr.size:
+                    a, b = members[pr[:, 0]], members[pr[:, 1]]
+                    ai += [a, b]
+                    oi += [b, a]
+            pair_i, pair_o = np.concatenate(ai), np.concatenate(oi)
+        agent, other, entering = in_range(
+            p, obstacles, pair_i, pair_o, self.obs_i, self.obs_k, self._r2, self.n, self._seen,
+            (self._q_agent, self._q_other),
+        )  # fmt: skip
+        self._q_agent, self._q_other = agent, other
         return Candidates(agent, other, entering)
 
     def assign(self, agent: np.ndarray, other: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -134,6 +114,9 @@ class NeighbourRows:
 
         Rows of an agent beyond its capacity are dropped, the largest h first.
         """
+        slots = unchanged_slots(agent, other, self.prev_agent, self.prev_other, self.slot, self.capacity)
+        if slots is not None:  # the usual step: nobody came or went
+            return np.ones(agent.size, bool), slots
         keep = np.ones(agent.size, bool)
         counts = np.bincount(agent, minlength=self.n)
         over = np.nonzero(counts > self.capacity)[0]

@@ -24,122 +24,96 @@ UGV_MODES = {
 
 
 @njit(cache=True, nogil=True)
-def assemble_rows(
-    agent,
-    other,
-    entering,
-    n,
-    is_uav,  # candidates sorted by (agent, other); (N,) UAV or not
-    p,
-    v,
-    P_o,
-    V_o,
-    acc_tab,
-    jerk_tab,
-    snap_tab,  # own (N, 2); the other bodies' tables (N + K, 2)
-    own_acc,
-    own_jerk,  # (N, 2) a UAV's own acceleration and jerk (G theta, G q, with the estimates)
-    D_ext,
-    share_ext,
-    dist_add,
-    a_ext,
-    GF,  # (N, N + K) x 2, (N + K,), (N + K,), (N, 2)
-    K4p,
-    K4o,
-    K2p,
-    K2o,
-    ugv_mode,
-    buffer,
-    gamma,
-    busy,
-    give_way,
-    u_prev,  # (N,) agents busy evading (give way), last inputs (N, 2)
-    i_out,
-    o_out,
-    ent_out,
-    a,
-    b,
-    h,
-    H4,
-    H2,
-    yields,
-    cone,
-    dp,
-    dv,
-    acc_o,
-    dist,
-    share,
-):  # noqa: ANN001, ANN201 - numba signature
+def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give, out):  # noqa: ANN001, ANN201
     """Fill the rows of the candidates, UAV agents' rows first (stable); returns their count nu.
 
-    Every output has one entry per row in that order (H4 the first nu rows, H2 the rest); ``cone`` marks the
-    UGV obstacle rows the caller fills with collision-cone rows (``ugv_mode`` cone).
+    Args (tuples, so that one call carries them):
+        cand: (agent, other, entering), sorted by (agent, other); ``n`` agents, ``is_uav`` (N,).
+        motion: (p, v) the agents' own (N, 2); (P_o, V_o, acc, jerk, snap) what each other body contributes
+            (N + K, 2); (own_acc, own_jerk) a UAV's own acceleration and jerk (N, 2) (G theta, G q, with
+            the disturbance estimates).
+        pair: (D_ext, share_ext) (N, N + K), dist_add (N + K,) added to the distance, a_ext (N + K,)
+            braking capability, GF (N, 2).
+        gains: (K4 pair, K4 obstacle, K2 pair, K2 obstacle).
+        mode: (ugv_mode, barrier buffer [m], braking gain).
+        give: (busy (N,), whether the give-way rule acts, u_prev (N, 2)).
+        out: (i, o, entering, a, b, h, H4, H2, yields, cone, dp, dv, acc_o, dist, share), one entry per row in
+            the output order (H4 the first nu rows, H2 the rest); ``cone`` marks the UGV obstacle rows the
+            caller fills with collision-cone rows (``ugv_mode`` cone).
     """
-    m = agent.shape[0]
+    agent, entering = cand[0], cand[2]
     r = 0
     nu = 0
     for uav_pass in (True, False):
         if not uav_pass:
             nu = r
-        for c in range(m):
-            i = agent[c]
-            if is_uav[i] != uav_pass:
-                continue
-            o = other[c]
-            i_out[r], o_out[r], ent_out[r] = i, o, entering[c]
-            obs = o >= n
-            dpx, dpy = p[i, 0] - P_o[o, 0], p[i, 1] - P_o[o, 1]
-            dvx, dvy = v[i, 0] - V_o[o, 0], v[i, 1] - V_o[o, 1]
-            D = D_ext[i, o] + dist_add[o]
-            sh = share_ext[i, o]
-            aox, aoy = acc_tab[o, 0], acc_tab[o, 1]
-            jox, joy = jerk_tab[o, 0], jerk_tab[o, 1]
-            sox, soy = snap_tab[o, 0], snap_tab[o, 1]
-            y = False
-            if give_way:
-                oa = o if o < n else n - 1
-                y = (not obs) and busy[i] and not busy[oa]
-                if (not obs) and busy[oa] and not busy[i]:  # agent i takes the busy neighbour's share
-                    sh = 1.0
-                    if is_uav[o]:
-                        sox, soy = GF[o, 0] * u_prev[o, 0], GF[o, 1] * u_prev[o, 1]
-                    else:
-                        aox, aoy = aox + u_prev[o, 0], aoy + u_prev[o, 1]
-            yields[r], cone[r] = y, False
-            dp[r, 0], dp[r, 1], dv[r, 0], dv[r, 1] = dpx, dpy, dvx, dvy
-            acc_o[r, 0], acc_o[r, 1], dist[r], share[r] = aox, aoy, D, sh
-            h0 = dpx * dpx + dpy * dpy - D * D
-            h1 = 2 * (dpx * dvx + dpy * dvy)
-            if uav_pass:  # relative degree 4 (barriers.uav_rows)
-                ax, ay = own_acc[i, 0] - aox, own_acc[i, 1] - aoy
-                jx, jy = own_jerk[i, 0] - jox, own_jerk[i, 1] - joy
-                skx, sky = -sox, -soy
-                h2 = 2 * (dvx * dvx + dvy * dvy) + 2 * (dpx * ax + dpy * ay)
-                h3 = 6 * (dvx * ax + dvy * ay) + 2 * (dpx * jx + dpy * jy)
-                drift = 6 * (ax * ax + ay * ay) + 8 * (dvx * jx + dvy * jy) + 2 * (dpx * skx + dpy * sky)
-                K = K4o if obs else K4p
-                H4[r, 0], H4[r, 1], H4[r, 2], H4[r, 3] = h0, h1, h2, h3
-                a[r, 0], a[r, 1] = -2 * dpx * GF[i, 0], -2 * dpy * GF[i, 1]
-                b[r] = sh * (drift + ((h0 * K[0] + h2 * K[2]) + (h1 * K[1] + h3 * K[3])))
-            else:  # relative degree 2 (barriers.ugv_rows), then braking-distance rows where asked
-                akx, aky = -aox, -aoy
-                drift = 2 * (dvx * dvx + dvy * dvy) + 2 * (dpx * akx + dpy * aky)
-                K = K2o if obs else K2p
-                H2[r - nu, 0], H2[r - nu, 1] = h0, h1
-                a[r, 0], a[r, 1] = -2 * dpx, -2 * dpy
-                b[r] = sh * (drift + (h0 * K[0] + h1 * K[1]))
-                if ugv_mode != 0 and (ugv_mode != 1 or not obs):
-                    inner = D - buffer
-                    if dpx * dpx + dpy * dpy > inner * inner:
-                        if ugv_mode == 3 and obs:
-                            cone[r] = True
-                        else:
-                            _braking(r, dpx, dpy, dvx, dvy, akx, aky, D, a_ext[i] + a_ext[o], gamma, sh, a, b)
-            if y:  # the free neighbour holds this pair's whole condition
-                a[r, 0], a[r, 1], b[r] = 0.0, 0.0, 1.0
-            h[r] = h0
-            r += 1
+        for c in range(agent.shape[0]):
+            if is_uav[agent[c]] == uav_pass:
+                _fill_row(
+                    r, nu, agent[c], cand[1][c], entering[c], n, is_uav, motion, pair, gains, mode, give, out
+                )
+                r += 1
     return nu
+
+
+@njit(cache=True, nogil=True)
+def _fill_row(r, nu, i, o, entering, n, is_uav, motion, pair, gains, mode, give, out):  # noqa: ANN001, ANN202
+    p, v, P_o, V_o, acc_tab, jerk_tab, snap_tab, own_acc, own_jerk = motion
+    D_ext, share_ext, dist_add, a_ext, GF = pair
+    busy, give_way, u_prev = give
+    i_out, o_out, ent_out, a, b, h, H4, H2, yields, cone, dp, dv, acc_o, dist, share = out
+    i_out[r], o_out[r], ent_out[r] = i, o, entering
+    obs = o >= n
+    dpx, dpy = p[i, 0] - P_o[o, 0], p[i, 1] - P_o[o, 1]
+    dvx, dvy = v[i, 0] - V_o[o, 0], v[i, 1] - V_o[o, 1]
+    D = D_ext[i, o] + dist_add[o]
+    sh = share_ext[i, o]
+    aox, aoy = acc_tab[o, 0], acc_tab[o, 1]
+    sox, soy = snap_tab[o, 0], snap_tab[o, 1]
+    y = False
+    if give_way:
+        oa = o if o < n else n - 1
+        y = (not obs) and busy[i] and not busy[oa]
+        if (not obs) and busy[oa] and not busy[i]:  # agent i takes the busy neighbour's share
+            sh = 1.0
+            if is_uav[o]:
+                sox, soy = GF[o, 0] * u_prev[o, 0], GF[o, 1] * u_prev[o, 1]
+            else:
+                aox, aoy = aox + u_prev[o, 0], aoy + u_prev[o, 1]
+    yields[r], cone[r] = y, False
+    dp[r, 0], dp[r, 1], dv[r, 0], dv[r, 1] = dpx, dpy, dvx, dvy
+    acc_o[r, 0], acc_o[r, 1], dist[r], share[r] = aox, aoy, D, sh
+    h0 = dpx * dpx + dpy * dpy - D * D
+    h1 = 2 * (dpx * dvx + dpy * dvy)
+    if is_uav[i]:  # relative degree 4 (barriers.uav_rows)
+        ax, ay = own_acc[i, 0] - aox, own_acc[i, 1] - aoy
+        jx, jy = own_jerk[i, 0] - jerk_tab[o, 0], own_jerk[i, 1] - jerk_tab[o, 1]
+        skx, sky = -sox, -soy
+        h2 = 2 * (dvx * dvx + dvy * dvy) + 2 * (dpx * ax + dpy * ay)
+        h3 = 6 * (dvx * ax + dvy * ay) + 2 * (dpx * jx + dpy * jy)
+        drift = 6 * (ax * ax + ay * ay) + 8 * (dvx * jx + dvy * jy) + 2 * (dpx * skx + dpy * sky)
+        K = gains[1] if obs else gains[0]
+        H4[r, 0], H4[r, 1], H4[r, 2], H4[r, 3] = h0, h1, h2, h3
+        a[r, 0], a[r, 1] = -2 * dpx * GF[i, 0], -2 * dpy * GF[i, 1]
+        b[r] = sh * (drift + ((h0 * K[0] + h2 * K[2]) + (h1 * K[1] + h3 * K[3])))
+    else:  # relative degree 2 (barriers.ugv_rows), then braking-distance rows where asked
+        akx, aky = -aox, -aoy
+        drift = 2 * (dvx * dvx + dvy * dvy) + 2 * (dpx * akx + dpy * aky)
+        K = gains[3] if obs else gains[2]
+        H2[r - nu, 0], H2[r - nu, 1] = h0, h1
+        a[r, 0], a[r, 1] = -2 * dpx, -2 * dpy
+        b[r] = sh * (drift + (h0 * K[0] + h1 * K[1]))
+        ugv_mode, buffer, gamma = mode
+        if ugv_mode != UGV_SQUARED and (ugv_mode != UGV_BRAKING_PAIRS or not obs):
+            inner = D - buffer
+            if dpx * dpx + dpy * dpy > inner * inner:
+                if ugv_mode == UGV_CONE and obs:
+                    cone[r] = True
+                else:
+                    _braking(r, dpx, dpy, dvx, dvy, akx, aky, D, a_ext[i] + a_ext[o], gamma, sh, a, b)
+    if y:  # the free neighbour holds this pair's whole condition
+        a[r, 0], a[r, 1], b[r] = 0.0, 0.0, 1.0
+    h[r] = h0
 
 
 @njit(cache=True, nogil=True)
@@ -171,3 +145,58 @@ def pole_rows(i, o, uav_pole, exps, combs, K4p, K4o, n, share, H4, b):  # noqa: 
             dk[j] = combs[j] * pole ** exps[j] - K[j]
         t = (dk[0] * H4[r, 0] + dk[2] * H4[r, 2]) + (dk[1] * H4[r, 1] + dk[3] * H4[r, 3])
         b[r] += share[r] * t
+
+
+@njit(cache=True, nogil=True)
+def in_range(p, obstacles, pair_i, pair_o, obs_i, obs_k, r2, n, seen, prev):  # noqa: ANN001, ANN201
+    """The candidate rows of :meth:`hmas_mj.control.neighbours.NeighbourRows.query`: the pairs (both
+    directions, agent indices) and the (agent, obstacle k) rows with |p_i - p_o|^2 <= r2, sorted by
+    (agent, other) (obstacles as n + k), and whether each was out of range at the previous query (``seen``
+    (N, N + K) marks the previous query's rows, ``prev`` = (agents, others) of them; both updated here).
+    Returns (agent, other, entering)."""
+    m_max = pair_i.shape[0] + obs_i.shape[0]
+    width = seen.shape[1]
+    keys = np.empty(m_max, np.int64)
+    m = 0
+    for c in range(pair_i.shape[0]):
+        i, j = pair_i[c], pair_o[c]
+        dx, dy = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]
+        if dx * dx + dy * dy <= r2:
+            keys[m] = i * width + j
+            m += 1
+    for c in range(obs_i.shape[0]):
+        i, k = obs_i[c], obs_k[c]
+        dx, dy = p[i, 0] - obstacles[k, 0], p[i, 1] - obstacles[k, 1]
+        if dx * dx + dy * dy <= r2:
+            keys[m] = i * width + n + k
+            m += 1
+    keys = np.sort(keys[:m])
+    agent, other = keys // width, keys % width
+    entering = np.empty(m, np.bool_)
+    for r in range(m):
+        entering[r] = not seen[agent[r], other[r]]
+    prev_a, prev_o = prev
+    for r in range(prev_a.shape[0]):
+        seen[prev_a[r], prev_o[r]] = False
+    for r in range(m):
+        seen[agent[r], other[r]] = True
+    return agent, other, entering
+
+
+@njit(cache=True, nogil=True)
+def unchanged_slots(agent, other, prev_agent, prev_other, slot, capacity):  # noqa: ANN001, ANN201
+    """The usual step of :meth:`hmas_mj.control.neighbours.NeighbourRows.assign`: when no agent has more
+    rows than slots and the rows are those of the previous step, their slots (else None)."""
+    m = agent.shape[0]
+    if m != prev_agent.shape[0]:
+        return None
+    counts = np.zeros(capacity.shape[0], np.int64)
+    out = np.empty(m, np.int64)
+    for r in range(m):
+        if agent[r] != prev_agent[r] or other[r] != prev_other[r]:
+            return None
+        counts[agent[r]] += 1
+        if counts[agent[r]] > capacity[agent[r]]:
+            return None
+        out[r] = slot[agent[r], other[r]]
+    return out

@@ -75,7 +75,9 @@ def test_anti_windup_prevents_divergence_after_an_encounter() -> None:
     # The error clamp also freezes z (and bounds the transient): switch it off to see the anti-windup's
     # own effect.
     on, _ = _run(SCEN / "obstacle_low_speed_crossing.toml", "controller.error_clamp=0")
-    off, _ = _run(SCEN / "obstacle_low_speed_crossing.toml", "controller.error_clamp=0", "controller.anti_windup=false")
+    off, _ = _run(
+        SCEN / "obstacle_low_speed_crossing.toml", "controller.error_clamp=0", "controller.anti_windup=false"
+    )
     assert on["safety_violations"] == 0 and on["formation_rmse"] < 2.0
     # Measured (full cyber layer): without it the internal models wind up and the team flies apart
     # (formation RMSE 275 m; with it under 1 m). Flying apart also ends the encounters, so whether a
@@ -249,7 +251,9 @@ def test_threat_window_remedy_keeps_the_estimates() -> None:
     the crossing; the zero-mean, spread windows do not (observer RMSE over 25-100 s)."""
     remedy, _ = _run(SCEN / "obstacle_low_speed_crossing.toml")
     printed, tr = _run(
-        SCEN / "obstacle_low_speed_crossing.toml", "privacy.threat_shape=bump", "privacy.threat_directions=aligned"
+        SCEN / "obstacle_low_speed_crossing.toml",
+        "privacy.threat_shape=bump",
+        "privacy.threat_directions=aligned",
     )
     assert tr["threat_open"].any()  # the windows did open
     assert printed["observer_rmse"] > 3 * remedy["observer_rmse"]
@@ -275,3 +279,61 @@ def test_a_design_without_finite_solution_is_refused_naming_its_keys(
     match = rf"no finite solution for uav1, uav3, uav5: {why}; it is built from .*formation\.omega = 0\.07"
     with pytest.raises(DesignError, match=match):
         Simulation(load_scenario(SCEN / "paper_formation.toml"))
+
+
+def test_compiled_checks_and_platform_rows_equal_their_numpy_formulas() -> None:
+    """qp_kernels' fast-path test, platform rows and anti-windup freeze against the numpy formulas of their
+    docstrings, bit for bit, on random rows (some agents feasible, some not; some rows idle, some live)."""
+    from hmas_mj.control.qp_kernels import platform_rows, reference_feasible, windup_freeze
+
+    rng = np.random.default_rng(5)
+    n, m = 40, 90
+    u_max = rng.uniform(0.5, 2.0, n)
+    u = rng.normal(scale=0.8, size=(n, 2))
+    clf_a, clf_b = rng.normal(size=(n, 2)), rng.normal(scale=2.0, size=n)
+    agent = np.sort(rng.integers(0, n, m))
+    a, b = rng.normal(size=(m, 2)), rng.normal(scale=3.0, size=m) + 1.0
+    tilt_a, tilt_b = rng.normal(size=(n, 6, 2)) * (rng.random((n, 6, 1)) < 0.7), rng.uniform(0.5, 5.0, (n, 6))
+    dot = lambda x, y: x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1]  # noqa: E731
+    want = np.all(np.abs(u) <= u_max[:, None], axis=1)
+    want &= dot(clf_a, u) - clf_b <= -1e-9 * np.sqrt(dot(clf_a, clf_a) + 1.0)
+    want[agent[b - dot(a, u[agent]) < 1e-9 * np.sqrt(dot(a, a))]] = False
+    want &= np.all(
+        tilt_b - np.einsum("nrk,nk->nr", tilt_a, u) >= 1e-9 * np.linalg.norm(tilt_a, axis=2), axis=1
+    )
+    got = reference_feasible(u, u_max, clf_a, clf_b, agent, a, b, tilt_a, tilt_b)
+    assert np.array_equal(got, want) and 0 < want.sum() < n
+
+    is_uav, is_diff = rng.random(n) < 0.5, np.zeros(n, bool)
+    is_diff[~is_uav] = rng.random((~is_uav).sum()) < 0.6
+    F = rng.uniform(20.0, 50.0, (n, 2))
+    tilt_A = np.zeros((n, 6, 2))
+    for axis in range(2):
+        tilt_A[:, 2 * axis, axis], tilt_A[:, 2 * axis + 1, axis] = F[:, axis], -F[:, axis]
+    reach = np.abs(tilt_A).sum(axis=2) * u_max[:, None]
+    th, q = rng.normal(scale=0.3, size=(n, 2)), rng.normal(scale=2.0, size=(n, 2))
+    wa, wb = rng.normal(size=(n, 6, 2)), rng.normal(scale=2.0, size=(n, 6)) + 1.0
+    ag, bg, th_max = 12.0, 4.0, 0.6
+    rhs = np.ones((n, 6))
+    rhs[:, 0:4:2] = ag * (th_max - th) - bg * q
+    rhs[:, 1:4:2] = ag * (th_max + th) + bg * q
+    live = np.zeros((n, 6), bool)
+    live[:, :4] |= is_uav[:, None]
+    A = np.where(is_diff[:, None, None], wa, tilt_A)
+    reach = np.where(is_diff[:, None], np.abs(wa).sum(axis=2) * u_max[:, None], reach)
+    rhs = np.where(is_diff[:, None], wb, rhs)
+    live |= is_diff[:, None]
+    idle = (reach <= rhs) | ~live
+    A_got, b_got = platform_rows(tilt_A, np.abs(tilt_A).sum(axis=2) * u_max[:, None], is_uav, (True, ag, bg, th_max),
+                                 th, q, is_diff, wa, wb, u_max)  # fmt: skip
+    assert np.array_equal(A_got, np.where(idle[:, :, None], 0.0, A)) and np.array_equal(
+        b_got, np.where(idle, 1.0, rhs)
+    )
+    assert 0 < idle.sum() < idle.size
+
+    active = rng.integers(0, 2, n) * (rng.random(n) < 0.3)
+    u_edge = np.where(rng.random((n, 2)) < 0.2, u_max[:, None], u)
+    at_bound = np.any(np.abs(u_edge) >= u_max[:, None] * (1 - 1e-6), axis=1)
+    at_bound |= np.any(np.abs(th) >= 0.95 * th_max, axis=1) & is_uav
+    got = windup_freeze(u_edge, u_max, active, th, is_uav, th_max, True)
+    assert np.array_equal(got, (active > 0) | at_bound) and 0 < got.sum() < n

@@ -35,6 +35,13 @@ class HeadOnOffset:
         self.offset = np.zeros((n, 2))
         self.offset_rate = np.zeros((n, 2))
         self._head_on_cos = float(np.cos(np.radians(c.head_on_angle)))
+        self.quiet = True  # every offset and rate exactly zero
+        self._watch = bool(c.head_on and oi.size)  # obstacles share a layer with some agent
+
+    @property
+    def watching(self) -> bool:
+        """Whether :meth:`update` can change anything this step (obstacles to watch, or an offset to settle)."""
+        return self._watch or not self.quiet
 
     def update(self, s: Sensing, references: np.ndarray, ref_velocity: np.ndarray) -> None:
         c = self.cfg
@@ -75,7 +82,9 @@ class HeadOnOffset:
             if np.abs(self.offset).max() < 1e-9 and np.abs(self.offset_rate).max() < 1e-9:
                 self.offset[:] = 0.0  # settled: snap to rest so the quiet case costs nothing
                 self.offset_rate[:] = 0.0
+                self.quiet = True
                 return
+        self.quiet = False
         w = c.head_on_rate
         # Critically damped filter o'' = w^2 (o* - o) - 2 w o', semi-implicit Euler.
         self.offset_rate += self.dt * (w * w * (target - self.offset) - 2 * w * self.offset_rate)

@@ -8,6 +8,7 @@ import numpy as np
 from hmas_mj.config.scenario import ControllerConfig
 from hmas_mj.control.interface import Sensing
 from hmas_mj.control.limits import AgentLimits
+from hmas_mj.control.qp_kernels import platform_rows
 
 
 class PlatformRows:
@@ -26,6 +27,7 @@ class PlatformRows:
         self.wheel_rows = (
             cfg.wheel_torque_rows and cfg.barrier_limits == "platform" and bool(lim.is_diff.any())
         )
+        self._no_drive = (np.zeros((0, 6, 2)), np.zeros((0, 6)))
         # rows each agent's QP holds: 4 tilt rows per UAV, 6 drive rows per diff UGV (when on)
         self.count = 4 * lim.is_uav + 6 * (lim.is_diff & self.wheel_rows)
 
@@ -36,23 +38,8 @@ class PlatformRows:
         Returns (N, 6, 2) coefficients and (N, 6) right-hand sides (rows an agent does not use are neutral).
         """
         c, lim = self.cfg, self.lim
-        A = self._tilt_A
-        reach = self._tilt_reach
-        rhs = np.ones((lim.n, 6))
-        live = np.zeros((lim.n, 6), dtype=bool)
-        if c.tilt_limit:
-            a_gain, b_gain = c.tilt_gains
-            th, q = s.theta, s.q
-            rhs[:, 0:4:2] = a_gain * (c.tilt_max - th) - b_gain * q  # F u <= ...   (axes x, y)
-            rhs[:, 1:4:2] = a_gain * (c.tilt_max + th) + b_gain * q  # -F u <= ...
-            live[:, :4] |= lim.is_uav[:, None]
-        if self.wheel_rows and s.drive_rows is not None:
-            # The diff-drive UGVs' wheel torques (their rows replace the zero tilt rows of a UGV).
-            wa, wb = s.drive_rows
-            A = np.where(lim.is_diff[:, None, None], wa, A)
-            reach = np.where(lim.is_diff[:, None], np.abs(wa).sum(axis=2) * lim.u_max[:, None], reach)
-            rhs = np.where(lim.is_diff[:, None], wb, rhs)
-            live |= lim.is_diff[:, None]
-        # A row that even the largest input cannot reach is neutral: drop it (cheaper, same solution).
-        idle = (reach <= rhs) | ~live
-        return np.where(idle[:, :, None], 0.0, A), np.where(idle, 1.0, rhs)
+        wa, wb = s.drive_rows if self.wheel_rows and s.drive_rows is not None else self._no_drive
+        tilt = (bool(c.tilt_limit), *(float(g) for g in c.tilt_gains), float(c.tilt_max))
+        return platform_rows(
+            self._tilt_A, self._tilt_reach, lim.is_uav, tilt, s.theta, s.q, lim.is_diff, wa, wb, lim.u_max
+        )

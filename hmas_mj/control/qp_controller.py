@@ -22,13 +22,14 @@ import numpy as np
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.active_set import answer_exactly
 from hmas_mj.control.barrier_assembly import BarrierAssembler
-from hmas_mj.control.barriers import BarrierRows, dot2
+from hmas_mj.control.barriers import BarrierRows
 from hmas_mj.control.head_on import HeadOnOffset
 from hmas_mj.control.interface import ControlRecord, Sensing
 from hmas_mj.control.limits import AgentLimits
 from hmas_mj.control.platform import Plant
 from hmas_mj.control.platform_rows import PlatformRows
 from hmas_mj.control.qp import QP_SOLVED, AgentQp, QpLayout, reference_is_optimal
+from hmas_mj.control.qp_kernels import reference_feasible, windup_freeze
 from hmas_mj.control.tracker import NominalTracker
 from hmas_mj.errors import NonFiniteError
 
@@ -104,21 +105,14 @@ class QpController:
         tilt_a: np.ndarray,
         tilt_b: np.ndarray,
     ) -> np.ndarray:
-        """(N,) True where (u_ref, delta = 0) meets every row and bound (a cheap, conservative test).
+        """(N,) True where (u_ref, delta = 0) meets every row and bound (a cheap, conservative test;
+        :func:`hmas_mj.control.qp_kernels.reference_feasible`).
 
         Each row's slack must be at least 1e-9 times its norm, a margin far above the 1e-12 of
         :func:`hmas_mj.control.qp.reference_is_optimal` on the scaled rows: an agent that passes here passes
         there; an agent near a row's edge goes on to the exact test.
         """
-        ok = np.all(np.abs(u_ref) <= self.u_max[:, None], axis=1)
-        ok &= dot2(clf_a, u_ref) - clf_b <= -1e-9 * np.sqrt(dot2(clf_a, clf_a) + 1.0)
-        if rows.agent.size:
-            slack = rows.b - dot2(rows.a, u_ref[rows.agent])
-            bad = slack < 1e-9 * np.sqrt(dot2(rows.a, rows.a))
-            ok[rows.agent[bad]] = False
-        t_slack = tilt_b - np.einsum("nrk,nk->nr", tilt_a, u_ref)
-        ok &= np.all(t_slack >= 1e-9 * np.linalg.norm(tilt_a, axis=2), axis=1)
-        return ok
+        return reference_feasible(u_ref, self.u_max, clf_a, clf_b, rows.agent, rows.a, rows.b, tilt_a, tilt_b)
 
     # ---- the step -------------------------------------------------------------------------------------
 
@@ -140,14 +134,16 @@ class QpController:
                 used by the head-on handling (defaults: from zeta_hat).
         """
         n = self.n
-        if references is None:
-            references = zeta_hat[:, 0:2] + zeta_hat[:, 4:6]
-        if ref_velocity is None:
-            w_f = self.sc.formation.omega
-            f = zeta_hat[:, 4:6]
-            ref_velocity = zeta_hat[:, 2:4] + w_f * np.stack([f[:, 1], -f[:, 0]], axis=1)
-        self.head_on.update(s, references, ref_velocity)
-        offset = self.offset if self.cfg.head_on else None
+        if self.head_on.watching:
+            if references is None:
+                references = zeta_hat[:, 0:2] + zeta_hat[:, 4:6]
+            if ref_velocity is None:
+                w_f = self.sc.formation.omega
+                f = zeta_hat[:, 4:6]
+                ref_velocity = zeta_hat[:, 2:4] + w_f * np.stack([f[:, 1], -f[:, 0]], axis=1)
+            self.head_on.update(s, references, ref_velocity)
+        # (a zero offset changes nothing: x - 0 = x)
+        offset = self.offset if self.cfg.head_on and not self.head_on.quiet else None
         u_nom, chis = self.tracker.regulate(s.states, zeta_hat, offset)
         clf_a, clf_b = self._clf_rows(zeta_hat, eps, chis)
         t0 = time.perf_counter() if self.timing is not None else 0.0
@@ -226,10 +222,10 @@ class QpController:
     def _advance(self, s: Sensing, u: np.ndarray, rec: ControlRecord) -> None:
         # Anti-windup (errata 13): no e^ into z while any of the agent's barrier rows binds, nor (our
         # addition) while its input sits on the box bound.
-        if self.cfg.anti_windup:
-            at_bound = np.any(np.abs(u) >= self.u_max[:, None] * (1 - 1e-6), axis=1)
-            if self.cfg.tilt_limit:  # a UAV held at its tilt limit is saturated too
-                at_bound |= np.any(np.abs(s.theta) >= 0.95 * self.cfg.tilt_max, axis=1) & self.is_uav
-            self.tracker.advance((rec.active_rows > 0) | at_bound)
+        if self.cfg.anti_windup:  # a UAV held at its tilt limit is saturated too
+            c = self.cfg
+            self.tracker.advance(
+                windup_freeze(u, self.u_max, rec.active_rows, s.theta, self.is_uav, c.tilt_max, c.tilt_limit)
+            )
         else:
             self.tracker.advance()

@@ -31,13 +31,30 @@ def bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.
 
 
 @njit(cache=True, nogil=True)
+def bump_at(t: float, t0: float, t1: float, sharpness: float) -> float:
+    """:func:`bump` at one time."""
+    if t > t0 and t < t1:
+        L = t1 - t0
+        return np.exp(sharpness * L * L / ((t0 - t) * (t1 - t)))
+    return 0.0
+
+
+@njit(cache=True, nogil=True)
+def zero_mean_at(t: float, t0: float, t1: float, sharpness: float, c: float, scale: float) -> float:
+    """:func:`zero_mean_bump` at one time, with its constants (:func:`zero_mean_constants`)."""
+    b = bump_at(t, t0, t1, sharpness)
+    if b > 0:
+        x = (t - 0.5 * (t0 + t1)) / (t1 - t0)
+        return b * (1.0 - c * x * x) * scale
+    return b * scale  # (zero, as the numpy formula's b (1 - c 0) scale)
+
+
+@njit(cache=True, nogil=True)
 def bump_1d(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.ndarray:
     """:func:`bump` on 1-D arrays of one length."""
-    out = np.zeros(t.shape[0])
+    out = np.empty(t.shape[0])
     for i in range(t.shape[0]):
-        if t[i] > t0[i] and t[i] < t1[i]:
-            L = t1[i] - t0[i]
-            out[i] = np.exp(sharpness * L * L / ((t0[i] - t[i]) * (t1[i] - t[i])))
+        out[i] = bump_at(t[i], t0[i], t1[i], sharpness)
     return out
 
 
@@ -46,19 +63,34 @@ def zero_mean_bump_1d(
     t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float, c: float, scale: float
 ) -> np.ndarray:
     """:func:`zero_mean_bump` on 1-D arrays, with its constants (:func:`zero_mean_constants`)."""
-    b = bump_1d(t, t0, t1, sharpness)
+    out = np.empty(t.shape[0])
     for i in range(t.shape[0]):
-        if b[i] > 0:
-            x = (t[i] - 0.5 * (t0[i] + t1[i])) / (t1[i] - t0[i])
-            b[i] = b[i] * (1.0 - c * x * x) * scale
-    return b
+        out[i] = zero_mean_at(t[i], t0[i], t1[i], sharpness, c, scale)
+    return out
 
 
 @njit(cache=True, nogil=True)
 def periodic_bump_1d(t_local: np.ndarray, period: float, window: float, sharpness: float) -> np.ndarray:
     """:func:`periodic_bump` on a 1-D array."""
-    start = np.floor(t_local / period) * period
-    return bump_1d(t_local, start, start + window, sharpness)
+    out = np.empty(t_local.shape[0])
+    for i in range(t_local.shape[0]):
+        start = np.floor(t_local[i] / period) * period
+        out[i] = bump_at(t_local[i], start, start + window, sharpness)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def periodic_mask(
+    t: float, scales: np.ndarray, mu: np.ndarray, tau: np.ndarray, phase: float, period: float, window: float,
+    sharpness: float,
+) -> np.ndarray:  # fmt: skip
+    """(n + 1, 4) c_j mu b_P(t + tau_j - phase) for every sender j (the ``periodic`` scheme's masks)."""
+    b = periodic_bump_1d(t + tau - phase, period, window, sharpness)
+    out = np.empty((tau.shape[0], mu.shape[0]))
+    for j in range(tau.shape[0]):
+        for k in range(mu.shape[0]):
+            out[j, k] = scales[j] * mu[k] * b[j]
+    return out
 
 
 def zero_mean_bump(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, sharpness: float) -> np.ndarray:

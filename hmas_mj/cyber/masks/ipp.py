@@ -12,9 +12,10 @@ obstacle inside the formation is near everyone) cancel instead of adding up. ``t
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from hmas_mj.cyber.masks import MaskContext
-from hmas_mj.cyber.masks.bumps import bump, in_periodic_window, zero_mean_bump
+from hmas_mj.cyber.masks.bumps import bump_at, zero_mean_at, zero_mean_constants
 from hmas_mj.cyber.masks.periodic import Periodic
 
 
@@ -30,17 +31,38 @@ class Ipp(Periodic):
         else:
             self.threat_mu = np.broadcast_to(mu, (n, 4)).copy()
         self.threat_start = np.full(n, -np.inf)
+        zero_mean = self.p.threat_shape == "zero_mean"
+        self._shape = (zero_mean, float(self.sharpness), *zero_mean_constants(self.sharpness))
 
     def masks(self, t: float, min_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p = self.p
-        delta = self.scales[:, None] * self.mu * self.periodic(t)[:, None]
-        local = t + self.tau[1:] - self.phase
-        quiet = ~in_periodic_window(local, p.period, p.window)
-        closed = t >= self.threat_start + p.threat_window
-        trigger = quiet & closed & (min_h < p.threat_threshold)
-        self.threat_start[trigger] = t
-        threat = t < self.threat_start + p.threat_window
-        shape = zero_mean_bump if p.threat_shape == "zero_mean" else bump
-        bt = shape(t, self.threat_start, self.threat_start + p.threat_window, self.sharpness)
-        delta[1:] += self.scales[1:, None] * self.threat_mu * bt[:, None]
+        delta = self.periodic_masks(t)
+        threat = threat_windows(
+            t, delta, self.tau, self.phase, (p.period, p.window), self.threat_start, p.threat_window, min_h,
+            p.threat_threshold, self.scales, self.threat_mu, self._shape,
+        )  # fmt: skip
         return delta, threat
+
+
+@njit(cache=True, nogil=True)
+def threat_windows(t, delta, tau, phase, periodic, start, length, min_h, threshold, scales, threat_mu, shape):  # noqa: ANN001, ANN201
+    """Open agent j's threat window at t when its smallest barrier value is under ``threshold`` outside its
+    periodic window (local time t + tau_j - phase in (mP, mP + W)) and its last threat window has closed;
+    add c_j mu_j b_T,j(t) to its mask ``delta[j]`` in place. ``start`` (N,) holds each window's opening time
+    (updated here), ``shape`` = (zero-mean shape or the bump (6), sharpness, its constants c, scale).
+    Returns (N,) whether each agent's threat window is open."""
+    period, window = periodic
+    zero_mean, sharpness, c, scale = shape
+    n = start.shape[0]
+    threat = np.empty(n, np.bool_)
+    for j in range(n):
+        ph = (t + tau[j + 1] - phase) % period
+        quiet = not (ph > 0 and ph < window)
+        if quiet and t >= start[j] + length and min_h[j] < threshold:
+            start[j] = t
+        threat[j] = t < start[j] + length
+        t0, t1 = start[j], start[j] + length
+        bt = zero_mean_at(t, t0, t1, sharpness, c, scale) if zero_mean else bump_at(t, t0, t1, sharpness)
+        for k in range(delta.shape[1]):
+            delta[j + 1, k] += scales[j + 1] * threat_mu[j, k] * bt
+    return threat

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from hmas_mj.cyber.masks import MaskContext
-from hmas_mj.cyber.masks.bumps import MIN_PEAK, periodic_bump_1d, zero_mean_constants
+from hmas_mj.cyber.masks.bumps import MIN_PEAK, periodic_bump_1d, periodic_mask, zero_mean_constants
 from hmas_mj.errors import DesignError
 
 
@@ -23,11 +23,18 @@ class Periodic:
         """(n + 1,) b_P at every sender's local clock."""
         return periodic_bump_1d(t + self.tau - self.phase, self.p.period, self.p.window, self.sharpness)
 
+    def periodic_masks(self, t: float) -> np.ndarray:
+        """(n + 1, 4) c_j mu b_P(t + tau_j) (compiled: :func:`hmas_mj.cyber.masks.bumps.periodic_mask`)."""
+        p = self.p
+        return periodic_mask(
+            t, self.scales, self.mu, self.tau, self.phase, p.period, p.window, self.sharpness
+        )
+
     def masks(self, t: float, min_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self.scales[:, None] * self.mu * self.periodic(t)[:, None], np.zeros(self.n, dtype=bool)
+        return self.periodic_masks(t), np.zeros(self.n, dtype=bool)
 
     def decode_offsets(self, t: float) -> np.ndarray:
-        return self.scales[:, None] * self.mu * self.periodic(t)[:, None]
+        return self.periodic_masks(t)
 
 
 def _check_sharpness(sharpness: float, source: str) -> None:

@@ -337,3 +337,26 @@ def test_compiled_checks_and_platform_rows_equal_their_numpy_formulas() -> None:
     at_bound |= np.any(np.abs(th) >= 0.95 * th_max, axis=1) & is_uav
     got = windup_freeze(u_edge, u_max, active, th, is_uav, th_max, True)
     assert np.array_equal(got, (active > 0) | at_bound) and 0 < got.sum() < n
+
+
+def test_compiled_clf_bounds_and_error_clamp_equal_their_numpy_formulas() -> None:
+    """qp_kernels.clf_bounds is -chi^T M chi + cvec.w (+ 2 chi^T P Pi eps) as numpy's einsum sums it, and
+    clamp_errors scales the position error to the clamp, bit for bit."""
+    from hmas_mj.control.qp_kernels import clamp_errors, clf_bounds
+
+    rng = np.random.default_rng(6)
+    chi = rng.normal(size=(9, 13)) * 10 ** rng.uniform(-3, 3, (9, 13))
+    M, PPi, eps = rng.normal(size=(13, 13)), rng.normal(size=(13, 6)), rng.normal(size=(9, 6))
+    cvec, w = rng.normal(size=(9, 2)), rng.normal(size=(9, 2))
+    want = -np.einsum("ij,jk,ik->i", chi, M, chi) + np.einsum("ij,ij->i", cvec, w)
+    assert np.array_equal(clf_bounds(chi, M, cvec, w, PPi, eps[:0], False), want)
+    want_eps = want + 2 * np.einsum("ij,jk,ik->i", chi, PPi, eps)
+    assert np.array_equal(clf_bounds(chi, M, cvec, w, PPi, eps, True), want_eps)
+    err = rng.normal(scale=3.0, size=(9, 4))
+    norm = np.sqrt(err[:, 0] ** 2 + err[:, 1] ** 2)
+    over = norm > 2.5
+    want_err = err.copy()
+    want_err[over, 0:2] *= (2.5 / norm[over])[:, None]
+    assert (
+        np.array_equal(clamp_errors(err, 2.5), over) and np.array_equal(err, want_err) and 0 < over.sum() < 9
+    )

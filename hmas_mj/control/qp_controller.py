@@ -29,7 +29,7 @@ from hmas_mj.control.limits import AgentLimits
 from hmas_mj.control.platform import Plant
 from hmas_mj.control.platform_rows import PlatformRows
 from hmas_mj.control.qp import QP_SOLVED, AgentQp, QpLayout, reference_is_optimal
-from hmas_mj.control.qp_kernels import reference_feasible, windup_freeze
+from hmas_mj.control.qp_kernels import clf_bounds, reference_feasible, windup_freeze
 from hmas_mj.control.tracker import NominalTracker
 from hmas_mj.errors import NonFiniteError
 
@@ -46,6 +46,7 @@ class QpController:
         self.n = lim.n
         self.is_uav, self.is_diff, self.u_max = lim.is_uav, lim.is_diff, lim.u_max
         self.w1, self.w2 = c.weights
+        self._u_lo, self._u_hi = -self.u_max[:, None], self.u_max[:, None].copy()
         # The observer's correction eps moves the target: errata 11's row asks u to cancel its effect
         # -2 chi~^T P Pi eps within the step; it is not matched to the input, so the row then demands
         # large, sign-flipping inputs (spikes at every mask edge). "iss" leaves it as a disturbance.
@@ -167,7 +168,7 @@ class QpController:
             solve = np.ones(n, dtype=bool)
         if solve.any():
             self._solve(solve, u, rec, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
-        np.clip(u, -self.u_max[:, None], self.u_max[:, None], out=self.barriers.u_prev)
+        np.clip(u, self._u_lo, self._u_hi, out=self.barriers.u_prev)
         self._advance(s, u, rec)
         return u, rec
 
@@ -177,15 +178,11 @@ class QpController:
         """CLF rows (vectorised per group): c^T u - delta <= rhs; (N, 2) c and (N,) rhs."""
         clf_a = np.zeros((self.n, 2))
         clf_b = np.zeros(self.n)
-        for g, law, chi in zip(self.groups, self.tracker.laws, chis, strict=True):
-            d = law.design
-            zh = zeta_hat[g.indices]
+        for g, law, chi, w in zip(self.groups, self.tracker.laws, chis, self.tracker.u_ff, strict=True):
             cvec = 2 * chi @ law.PB  # (n, 2)
-            rhs = -np.einsum("ij,jk,ik->i", chi, law.M_clf, chi) + np.einsum("ij,ij->i", cvec, zh @ d.U.T)
-            if self._cancel_eps:
-                rhs += 2 * np.einsum("ij,jk,ik->i", chi, law.PPi, eps[g.indices])
+            eps_g = eps[g.indices] if self._cancel_eps else eps[:0]
+            clf_b[g.indices] = clf_bounds(chi, law.M_clf, cvec, w, law.PPi, eps_g, self._cancel_eps)
             clf_a[g.indices] = cvec
-            clf_b[g.indices] = rhs
         return clf_a, clf_b
 
     def _solve(

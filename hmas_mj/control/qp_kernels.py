@@ -92,3 +92,41 @@ def windup_freeze(u, u_max, active_rows, theta, is_uav, tilt_max, tilt_limit):  
             f = True
         out[i] = f
     return out
+
+
+@njit(cache=True, nogil=True)
+def clf_bounds(chi, M, cvec, w, PPi, eps, cancel):  # noqa: ANN001, ANN201
+    """(n,) the CLF rows' right-hand sides -chi~^T M chi~ + cvec.w (+ 2 chi~^T P Pi eps with ``cancel``),
+    summed as numpy's einsum("ij,jk,ik->i") sums: term by term (chi_j M_jk) chi_k, j outer, k inner."""
+    n, m = chi.shape
+    out = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for j in range(m):
+            for k in range(m):
+                acc += chi[i, j] * M[j, k] * chi[i, k]
+        rhs = -acc + (cvec[i, 0] * w[i, 0] + cvec[i, 1] * w[i, 1])
+        if cancel:
+            acc = 0.0
+            for j in range(m):
+                for k in range(eps.shape[1]):
+                    acc += chi[i, j] * PPi[j, k] * eps[i, k]
+            rhs += 2 * acc
+        out[i] = rhs
+    return out
+
+
+@njit(cache=True, nogil=True)
+def clamp_errors(chi, clamp):  # noqa: ANN001, ANN201
+    """Scale each row's position error chi~[:, 0:2] to norm at most ``clamp`` [m], in place; (n,) where
+    it was scaled."""
+    n = chi.shape[0]
+    over = np.zeros(n, np.bool_)
+    for i in range(n):
+        norm = np.sqrt(chi[i, 0] ** 2 + chi[i, 1] ** 2)
+        if norm > clamp:
+            f = clamp / norm
+            chi[i, 0] *= f
+            chi[i, 1] *= f
+            over[i] = True
+    return over

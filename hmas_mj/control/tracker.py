@@ -17,6 +17,7 @@ import numpy as np
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
 from hmas_mj.control.platform import PlatformSpec
+from hmas_mj.control.qp_kernels import clamp_errors
 from hmas_mj.errors import DesignError
 
 
@@ -86,6 +87,7 @@ class NominalTracker:
             self.clf_rates.append(beta)
             self.laws.append(_GroupLaw(d, Ad, Bd, np.zeros((len(g), d.n_z)), M, d.P @ d.B_chi, d.P @ d.Pi))
         self._e_hat: list[np.ndarray] = []
+        self.u_ff: list[np.ndarray] = []  # per group, this step's feedforward U zeta^ (n, 2)
         self.error_clamp = c.error_clamp  # [m]; 0: off
         self.clamped = np.zeros(len(scenario.agents), dtype=bool)  # agents whose error was clamped this step
 
@@ -103,6 +105,7 @@ class NominalTracker:
         self.clamped[:] = False
         chis: list[np.ndarray] = []
         self._e_hat = []
+        self.u_ff = []
         for g, law, x in zip(self.groups, self.laws, states, strict=True):
             d = law.design
             zh = zeta_hat[g.indices]
@@ -117,12 +120,12 @@ class NominalTracker:
                 # UAV under its tilt limit) cannot be stabilised globally by linear feedback, and after a
                 # large displacement (an obstacle pushing an agent metres off) the LQR gain drove it into
                 # a growing tilt-limit cycle. With the clamp a far agent approaches at a bounded speed.
-                norm = np.sqrt(chi_tilde[:, 0] ** 2 + chi_tilde[:, 1] ** 2)
-                over = norm > self.error_clamp
+                over = clamp_errors(chi_tilde, self.error_clamp)
                 if over.any():
-                    chi_tilde[over, 0:2] *= (self.error_clamp / norm[over])[:, None]
                     self.clamped[g.indices[over]] = True
-            u[g.indices] = chi_tilde @ d.K.T + zh @ d.U.T
+            u_ff = zh @ d.U.T  # U zeta^ (the CLF rows use it too)
+            u[g.indices] = chi_tilde @ d.K.T + u_ff
+            self.u_ff.append(u_ff)
             chis.append(chi_tilde)
             self._e_hat.append(e_hat)
         return u, chis

@@ -278,13 +278,10 @@ def test_compiled_rows_equal_the_numpy_formulas(mode: str) -> None:
     )
     busy, u_prev = np.array([False, True, False, False, True, False]), rng.normal(size=(n, 2))
     buffer, gamma = 0.05, 1.3
-    out = [np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.bool_), np.empty((m, 2)), np.empty(m)]
-    out += [np.empty(m), np.empty((m, 4)), np.empty((m, 2)), np.empty(m, np.bool_), np.empty(m, np.bool_)]
-    out += [np.empty((m, 2)), np.empty((m, 2)), np.empty((m, 2)), np.empty(m), np.empty(m)]
-    nu = assemble_rows(
+    nu, out = assemble_rows(
         (agent, other, entering), n, is_uav, (p, v, P_o, V_o, acc, jerk, snap, own_acc, own_jerk),
         (D_ext, share_ext, dist_add, a_ext, GF), (K4p, K4o, K2p, K2o), (UGV_MODES[mode], buffer, gamma),
-        (busy, True, u_prev), tuple(out),
+        (busy, True, u_prev),
     )  # fmt: skip
     i, o, ent, a, b, h, H4, H2, yields = out[:9]
     order = np.argsort(~is_uav[agent], kind="stable")

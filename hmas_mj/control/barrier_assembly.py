@@ -32,7 +32,7 @@ from hmas_mj.control.interface import Sensing
 from hmas_mj.control.limits import AgentLimits
 from hmas_mj.control.neighbours import Candidates, NeighbourRows
 from hmas_mj.control.platform import Plant
-from hmas_mj.control.row_kernel import UGV_MODES, assemble_rows, pole_rows
+from hmas_mj.control.row_kernel import UGV_MODES, assemble_rows, broadcast_tables, disturbance_step, pole_rows
 
 
 @dataclass
@@ -68,12 +68,19 @@ class DisturbanceObserver:
     def update(self, s: Sensing) -> None:
         if self._prev is not None:
             v0, th0 = self._prev
-            raw = (s.v - v0) / self._dt - 0.5 * self._G * (s.theta + th0)
-            raw[self._ugv] = 0.0
-            old = self.d_hat.copy() if self.rate else None
-            self.d_hat += self._gain * (raw - self.d_hat)
-            if old is not None:
-                self.dd_hat += self._gain * ((self.d_hat - old) / self._dt - self.dd_hat)
+            disturbance_step(
+                s.v,
+                s.theta,
+                v0,
+                th0,
+                self._G,
+                self._ugv,
+                self._gain,
+                self._dt,
+                self.rate,
+                self.d_hat,
+                self.dd_hat,
+            )
         self._prev = (s.v.copy(), s.theta.copy())
 
     def acceleration(self, model: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
@@ -135,16 +142,15 @@ class BarrierAssembler:
         own_acc, own_jerk, tables = self._tables(s)
         busy = self._busy(s)
         # UAV rows first, then UGV rows (each block has its own formulas); (agent, other) order within.
-        i, o, entering = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.bool_)
-        a, b, h, H4, H2 = np.empty((m, 2)), np.empty(m), np.empty(m), np.empty((m, 4)), np.empty((m, 2))
-        yields, cone = np.empty(m, np.bool_), np.empty(m, np.bool_)
-        pr = _Pairs(np.empty((m, 2)), np.empty((m, 2)), np.empty(m), np.empty(m), np.empty((m, 2)), o >= n)
-        out = (i, o, entering, a, b, h, H4, H2, yields, cone, pr.dp, pr.dv, pr.acc_o, pr.dist, pr.share)
-        nu = assemble_rows(
-            (cand.agent, cand.other, cand.entering), n, self.lim.is_uav, (s.p, s.v, *tables, own_acc, own_jerk),
+        nu, out = assemble_rows(
+            (cand.agent, cand.other, cand.entering), n, self.lim.is_uav,
+            (s.p, s.v, *tables, own_acc, own_jerk),
             (self._D_ext, self._share, self._dist_add(s), self._a_ext, self.lim.GF), self._K4 + self._K2,
-            (self._ugv_mode, c.barrier_buffer, c.braking_gain), (busy, bool(busy.any()), self.u_prev), out,
+            (self._ugv_mode, c.barrier_buffer, c.braking_gain), (busy, bool(busy.any()), self.u_prev),
         )  # fmt: skip
+        i, o, entering, a, b, h, H4, H2, yields, cone = out[:10]
+        dp, dv, acc_o, dist, share = out[10:]
+        pr = _Pairs(dp, dv, dist, share, acc_o, o >= n)
         H4, H2 = H4[:nu], H2[: m - nu]
         if nu and c.ecbf_poles_from_psi:
             self._psi_poles(i[:nu], o[:nu], entering[:nu], pr.share[:nu], H4, b[:nu])
@@ -168,17 +174,21 @@ class BarrierAssembler:
         is left out, as is a neighbour UGV's acceleration. Obstacles contribute their scripted motion.
         """
         n, ob, t = self.n, s.obstacles, self._tab
+        nb = s.neighbours
+        if nb is None:  # neighbours broadcast their own state
+            dob = self.dob
+            own_acc, own_jerk = broadcast_tables(
+                s.p, s.v, s.theta, s.q, self._G, dob.d_hat, dob.dd_hat, (dob.on, dob.rate), ob, t
+            )
+            return own_acc, own_jerk, t
+        # measured (sensing.neighbours): the others' tracks; a UAV's acceleration from the track ("ca",
+        # else zero), its jerk unknown (zero); an agent's own state stays exact
         own_acc, own_jerk = self.dob.acceleration(self._G * s.theta), self.dob.jerk(self._G * s.q)
         P, V, acc, jerk, snap = t
         P[n:], V[n:], acc[n:], jerk[n:], snap[n:] = ob[:, 0], ob[:, 1], ob[:, 2], ob[:, 3], ob[:, 4]
-        nb = s.neighbours
-        if nb is None:  # neighbours broadcast their own state
-            P[:n], V[:n], acc[:n], jerk[:n] = s.p, s.v, own_acc, own_jerk
-        else:  # measured (sensing.neighbours): the others' tracks; a UAV's acceleration from the track
-            # ("ca", else zero), its jerk unknown (zero); an agent's own state stays exact
-            P[:n], V[:n] = nb[:, 0], nb[:, 1]
-            acc[:n] = np.where(self.lim.is_uav[:, None], nb[:, 2], 0.0)
-            jerk[:n] = 0.0
+        P[:n], V[:n] = nb[:, 0], nb[:, 1]
+        acc[:n] = np.where(self.lim.is_uav[:, None], nb[:, 2], 0.0)
+        jerk[:n], snap[:n] = 0.0, 0.0
         return own_acc, own_jerk, t
 
     def _dist_add(self, s: Sensing) -> np.ndarray:

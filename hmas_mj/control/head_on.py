@@ -40,7 +40,7 @@ class HeadOnOffset:
 
     @property
     def watching(self) -> bool:
-        """Whether :meth:`update` can change anything this step (obstacles to watch, or an offset to settle)."""
+        """Whether :meth:`update` can change anything this step (obstacles to watch, an offset to settle)."""
         return self._watch or not self.quiet
 
     def update(self, s: Sensing, references: np.ndarray, ref_velocity: np.ndarray) -> None:

@@ -24,8 +24,8 @@ UGV_MODES = {
 
 
 @njit(cache=True, nogil=True)
-def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give, out):  # noqa: ANN001, ANN201
-    """Fill the rows of the candidates, UAV agents' rows first (stable); returns their count nu.
+def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give):  # noqa: ANN001, ANN201
+    """The rows of the candidates, UAV agents' rows first (stable): returns their count nu and ``out``.
 
     Args (tuples, so that one call carries them):
         cand: (agent, other, entering), sorted by (agent, other); ``n`` agents, ``is_uav`` (N,).
@@ -37,11 +37,24 @@ def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give, out):  # noq
         gains: (K4 pair, K4 obstacle, K2 pair, K2 obstacle).
         mode: (ugv_mode, barrier buffer [m], braking gain).
         give: (busy (N,), whether the give-way rule acts, u_prev (N, 2)).
-        out: (i, o, entering, a, b, h, H4, H2, yields, cone, dp, dv, acc_o, dist, share), one entry per row in
-            the output order (H4 the first nu rows, H2 the rest); ``cone`` marks the UGV obstacle rows the
-            caller fills with collision-cone rows (``ugv_mode`` cone).
+
+    Returns nu and ``out`` = (i, o, entering, a, b, h, H4, H2, yields, cone, dp, dv, acc_o, dist, share), one
+    entry per row in the output order (H4 the first nu rows, H2 the rest); ``cone`` marks the UGV obstacle
+    rows the caller fills with collision-cone rows (``ugv_mode`` cone).
     """
     agent, entering = cand[0], cand[2]
+    m = agent.shape[0]
+    i2, v2, v1 = np.empty(m, np.int64), np.empty((m, 2)), np.empty(m)
+    out = (i2, i2.copy(), np.empty(m, np.bool_), v2, v1, v1.copy(), np.empty((m, 4)), np.empty((m, 2)))
+    out = out + (
+        np.empty(m, np.bool_),
+        np.empty(m, np.bool_),
+        v2.copy(),
+        v2.copy(),
+        v2.copy(),
+        v1.copy(),
+        v1.copy(),
+    )
     r = 0
     nu = 0
     for uav_pass in (True, False):
@@ -53,7 +66,7 @@ def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give, out):  # noq
                     r, nu, agent[c], cand[1][c], entering[c], n, is_uav, motion, pair, gains, mode, give, out
                 )
                 r += 1
-    return nu
+    return nu, out
 
 
 @njit(cache=True, nogil=True)
@@ -200,3 +213,52 @@ def unchanged_slots(agent, other, prev_agent, prev_other, slot, capacity):  # no
             return None
         out[r] = slot[agent[r], other[r]]
     return out
+
+
+@njit(cache=True, nogil=True)
+def disturbance_step(v, theta, prev_v, prev_theta, G, is_ugv, gain, dt, rate, d_hat, dd_hat):  # noqa: ANN001, ANN201
+    """One step of :class:`hmas_mj.control.barrier_assembly.DisturbanceObserver`, in place:
+    raw = (v - v0) / dt - 0.5 G (theta + theta0) (zero for UGVs), d^ += gain (raw - d^), and with ``rate``
+    dd^ += gain ((d^_new - d^_old) / dt - dd^)."""
+    for i in range(v.shape[0]):
+        for k in range(2):
+            raw = (
+                0.0
+                if is_ugv[i]
+                else (v[i, k] - prev_v[i, k]) / dt - 0.5 * G[k] * (theta[i, k] + prev_theta[i, k])
+            )
+            old = d_hat[i, k]
+            d_hat[i, k] += gain * (raw - d_hat[i, k])
+            if rate:
+                dd_hat[i, k] += gain * ((d_hat[i, k] - old) / dt - dd_hat[i, k])
+
+
+@njit(cache=True, nogil=True)
+def broadcast_tables(p, v, theta, q, G, d_hat, dd_hat, dob, obstacles, tables):  # noqa: ANN001, ANN201
+    """A UAV's own acceleration G theta (+ d^) and jerk G q (+ dd^) (N, 2) each, and the five (N + K, 2)
+    tables of what each other body contributes (``tables`` = P, V, acc, jerk, snap, filled in place):
+    agents broadcast their own state (their snap left out), obstacles (K, 5, 2) their scripted motion.
+    ``dob`` = (observer on, its rate on)."""
+    n = p.shape[0]
+    P, V, acc, jerk, snap = tables
+    on, rate = dob
+    own_acc, own_jerk = np.empty((n, 2)), np.empty((n, 2))
+    for i in range(n):
+        for k in range(2):
+            a = G[k] * theta[i, k]
+            j = G[k] * q[i, k]
+            if on:
+                a = a + d_hat[i, k]
+            if rate:
+                j = j + dd_hat[i, k]
+            own_acc[i, k], own_jerk[i, k] = a, j
+            P[i, k], V[i, k], acc[i, k], jerk[i, k], snap[i, k] = p[i, k], v[i, k], a, j, 0.0
+    for c in range(obstacles.shape[0]):
+        for k in range(2):
+            P[n + c, k], V[n + c, k] = obstacles[c, 0, k], obstacles[c, 1, k]
+            acc[n + c, k], jerk[n + c, k], snap[n + c, k] = (
+                obstacles[c, 2, k],
+                obstacles[c, 3, k],
+                obstacles[c, 4, k],
+            )
+    return own_acc, own_jerk

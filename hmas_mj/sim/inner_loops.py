@@ -124,3 +124,24 @@ def diff_drive_rows(
             A[i, 4, 0], A[i, 4, 1], A[i, 5, 0], A[i, 5, 1] = -s, c, s, -c
             b[i, 4] = l * yaw_gain * (yaw_rate_max - w) + v * w
             b[i, 5] = l * yaw_gain * (yaw_rate_max + w) - v * w
+
+
+@njit(cache=True, nogil=True)
+def read_point_states(
+    sensordata: np.ndarray, pos_adr: np.ndarray, vel_adr: np.ndarray, out: np.ndarray
+) -> None:
+    """(p, v) of each output point into ``out`` (n, >= 4): x, y of the position and velocity sensors
+    (``pos_adr``, ``vel_adr`` (n, 3) sensordata addresses)."""
+    for i in range(pos_adr.shape[0]):
+        out[i, 0], out[i, 1] = sensordata[pos_adr[i, 0]], sensordata[pos_adr[i, 1]]
+        out[i, 2], out[i, 3] = sensordata[vel_adr[i, 0]], sensordata[vel_adr[i, 1]]
+
+
+@njit(cache=True, nogil=True)
+def read_tilts(
+    qpos: np.ndarray, qvel: np.ndarray, angle_q: np.ndarray, angle_v: np.ndarray, out: np.ndarray
+) -> None:
+    """A planar UAV's (pitch, roll) angles and rates into columns 4-7 of ``out`` (n, 8)."""
+    for i in range(angle_q.shape[0]):
+        out[i, 4], out[i, 5] = qpos[angle_q[i, 0]], qpos[angle_q[i, 1]]
+        out[i, 6], out[i, 7] = qvel[angle_v[i, 0]], qvel[angle_v[i, 1]]

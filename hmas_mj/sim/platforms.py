@@ -24,7 +24,13 @@ from hmas_mj.control.dynamics import LinearModel, uav_model, ugv_model
 from hmas_mj.control.interface import Sensing
 from hmas_mj.control.platform import PlatformSpec
 from hmas_mj.errors import ModelError
-from hmas_mj.sim.inner_loops import diff_drive_rows, diff_drive_torques, uav_thrust
+from hmas_mj.sim.inner_loops import (
+    diff_drive_rows,
+    diff_drive_torques,
+    read_point_states,
+    read_tilts,
+    uav_thrust,
+)
 
 SLIP_SPEED = 0.05  # [m/s] wheel rim speed beyond the ground speed at which traction control acts
 
@@ -134,10 +140,8 @@ class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
 
     def read(self, data: mujoco.MjData) -> np.ndarray:
         x = np.empty((len(self), 8))
-        x[:, 0:2] = data.sensordata[self._pos_adr[:, :2]]
-        x[:, 2:4] = data.sensordata[self._vel_adr[:, :2]]
-        x[:, 4:6] = data.qpos[self._angle_q]
-        x[:, 6:8] = data.qvel[self._angle_v]
+        read_point_states(data.sensordata, self._pos_adr, self._vel_adr, x)
+        read_tilts(data.qpos, data.qvel, self._angle_q, self._angle_v, x)
         return x
 
     def command(self, data: mujoco.MjData, u: np.ndarray) -> np.ndarray:
@@ -171,7 +175,9 @@ class HolonomicUgvGroup(PlatformGroup, kind="ugv", drive="holonomic", state_dim=
         return ugv_model()
 
     def read(self, data: mujoco.MjData) -> np.ndarray:
-        return np.hstack([data.sensordata[self._pos_adr[:, :2]], data.sensordata[self._vel_adr[:, :2]]])
+        x = np.empty((len(self), 4))
+        read_point_states(data.sensordata, self._pos_adr, self._vel_adr, x)
+        return x
 
     def command(self, data: mujoco.MjData, u: np.ndarray) -> np.ndarray:
         applied = super().command(data, u)
@@ -242,7 +248,9 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         return ugv_model()
 
     def read(self, data: mujoco.MjData) -> np.ndarray:
-        return np.hstack([data.sensordata[self._pos_adr[:, :2]], data.sensordata[self._vel_adr[:, :2]]])
+        x = np.empty((len(self), 4))
+        read_point_states(data.sensordata, self._pos_adr, self._vel_adr, x)
+        return x
 
     def substep(self, data: mujoco.MjData) -> None:
         """The inner loop (class docstring) for every vehicle, at every physics step: heading from the chassis

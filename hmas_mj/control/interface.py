@@ -31,15 +31,19 @@ class ControlRecord:
     def start(cls, u_nominal: np.ndarray, status: int, offset: np.ndarray) -> ControlRecord:
         """A record for a step before any QP is solved: no slack, no rows, no solver time."""
         n = u_nominal.shape[0]
+        status_, min_h = np.empty(n, int), np.empty(n)
+        status_.fill(status)
+        min_h.fill(np.inf)
+        z = np.zeros(n)
         return cls(
             u_nominal.copy(),
-            np.full(n, status),
+            status_,
             np.zeros(n, int),
-            np.zeros(n),
-            np.zeros(n),
+            z,
+            z.copy(),
             np.zeros(n, int),
-            np.full(n, np.inf),
-            np.zeros(n),
+            min_h,
+            z.copy(),
             offset.copy(),
         )
 

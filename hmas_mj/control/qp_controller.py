@@ -29,7 +29,7 @@ from hmas_mj.control.limits import AgentLimits
 from hmas_mj.control.platform import Plant
 from hmas_mj.control.platform_rows import PlatformRows
 from hmas_mj.control.qp import QP_SOLVED, AgentQp, QpLayout, reference_is_optimal
-from hmas_mj.control.qp_kernels import clf_bounds, reference_feasible, windup_freeze
+from hmas_mj.control.qp_kernels import clf_bounds, reference_feasible, smallest_per_agent, windup_freeze
 from hmas_mj.control.tracker import NominalTracker
 from hmas_mj.errors import NonFiniteError
 
@@ -159,7 +159,7 @@ class QpController:
         u = u_ref.copy()
         rec = ControlRecord.start(u_nom, status=QP_SOLVED, offset=self.offset)
         if rows.agent.size:
-            np.minimum.at(rec.min_h, rows.agent, rows.h)
+            smallest_per_agent(rows.agent, rows.h, rec.min_h)
         if self.cfg.qp_fast_path:
             # The exact fast path, checked on the raw rows first: the QP record is built only for
             # agents whose reference input breaks a row or a bound (the usual step has none).
@@ -168,7 +168,7 @@ class QpController:
             solve = np.ones(n, dtype=bool)
         if solve.any():
             self._solve(solve, u, rec, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
-        np.clip(u, self._u_lo, self._u_hi, out=self.barriers.u_prev)
+        np.minimum(np.maximum(u, self._u_lo), self._u_hi, out=self.barriers.u_prev)  # (np.clip, cheaper)
         self._advance(s, u, rec)
         return u, rec
 

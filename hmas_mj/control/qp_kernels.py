@@ -130,3 +130,11 @@ def clamp_errors(chi, clamp):  # noqa: ANN001, ANN201
             chi[i, 1] *= f
             over[i] = True
     return over
+
+
+@njit(cache=True, nogil=True)
+def smallest_per_agent(agent, h, out):  # noqa: ANN001, ANN201
+    """out[i] = min(out[i], smallest h of agent i's rows), in place (numpy's minimum.at)."""
+    for r in range(agent.shape[0]):
+        if h[r] < out[agent[r]] or np.isnan(h[r]):
+            out[agent[r]] = h[r]

@@ -145,3 +145,15 @@ def read_tilts(
     for i in range(angle_q.shape[0]):
         out[i, 4], out[i, 5] = qpos[angle_q[i, 0]], qpos[angle_q[i, 1]]
         out[i, 6], out[i, 7] = qvel[angle_v[i, 0]], qvel[angle_v[i, 1]]
+
+
+@njit(cache=True, nogil=True)
+def all_finite(qpos: np.ndarray, qvel: np.ndarray) -> bool:
+    """Whether every position and velocity is finite."""
+    for x in qpos:
+        if not np.isfinite(x):
+            return False
+    for x in qvel:
+        if not np.isfinite(x):
+            return False
+    return True

@@ -100,7 +100,8 @@ class PlatformGroup:
 
     def command(self, data: mujoco.MjData, u: np.ndarray) -> np.ndarray:
         """Hold the inputs u (n, 2) for the coming control step; returns them clipped to the limits."""
-        self.u = np.clip(u, -self.input_limit[:, None], self.input_limit[:, None])
+        lim = self.input_limit[:, None]
+        self.u = np.minimum(np.maximum(u, -lim), lim)  # (np.clip, cheaper)
         return self.u
 
     def substep(self, data: mujoco.MjData) -> None:

@@ -26,6 +26,7 @@ from hmas_mj.cyber.observer import make_observer
 from hmas_mj.errors import NonFiniteError, Terminated
 from hmas_mj.sim.disturbances import Wind
 from hmas_mj.sim.envelope import assess
+from hmas_mj.sim.inner_loops import all_finite
 from hmas_mj.sim.obstacle_sensing import make_neighbour_filter, make_obstacle_filter
 from hmas_mj.sim.obstacles import obstacle_derivatives
 from hmas_mj.sim.phases import PhasedLoop, hook_names
@@ -52,6 +53,7 @@ class Simulation(PhasedLoop):
         self.scene = scene if scene is not None else build_scene(scenario)
         self.model = self.scene.model
         self.data = self.scene.make_data()
+        self._bad_state = [self.data.warning[w] for w in _BAD_STATE]  # views: their counts stay current
         self.groups: list[PlatformGroup] = make_groups(self.model, scenario.agents, scenario.plant)
         self.n_agents = len(scenario.agents)
         run = scenario.run
@@ -130,8 +132,10 @@ class Simulation(PhasedLoop):
         snap.estimates, snap.eps = self.observer.update(self.eta, snap.messages)
 
     def _control(self, snap: StepSnapshot) -> None:
-        zeta_hat = np.hstack([snap.estimates, self.f])
-        eps = np.hstack([snap.eps, np.zeros_like(self.f)])  # f_i is known exactly
+        n = self.n_agents
+        zeta_hat, eps = np.empty((n, 6)), np.zeros((n, 6))  # (eta^_i, f_i); f_i is known exactly: eps 0
+        zeta_hat[:, :4], zeta_hat[:, 4:] = snap.estimates, self.f
+        eps[:, :4] = snap.eps
         t0 = time.perf_counter()
         snap.u, snap.control = self.controller.compute(snap.sensing, zeta_hat, eps)
         snap.u_qp = snap.u.copy()
@@ -153,9 +157,8 @@ class Simulation(PhasedLoop):
             mujoco.mj_step1(m, d)
         # MuJoCo resets the state itself on a non-finite position, velocity or acceleration (its BADQPOS,
         # BADQVEL, BADQACC warnings) and goes on: a run that continued from there would be silently wrong.
-        if any(d.warning[w].number for w in _BAD_STATE) or not (
-            np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()
-        ):
+        bad_qpos, bad_qvel, bad_qacc = self._bad_state
+        if bad_qpos.number or bad_qvel.number or bad_qacc.number or not all_finite(d.qpos, d.qvel):
             raise NonFiniteError(f"the physics state is not finite after step {snap.k} (t = {snap.t:.2f} s)")
         self._move_obstacles((snap.k + 1) * self.dt)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import PAPER
@@ -31,10 +32,14 @@ def test_phases_account_for_the_step_loop() -> None:
 
 def test_peak_rss_follows_an_allocation() -> None:
     """After a fresh process writes 300 MiB the peak is at least that, and it is the kernel's own VmHWM
-    (/proc), in MiB."""
+    (/proc), in MiB: the child's own, not the larger peak of the process that started it (ru_maxrss keeps
+    the parent's across fork and exec)."""
     import subprocess
     import sys
 
+    from hmas_mj.experiments.bench import peak_rss_mib
+
+    parent = np.ones(600 * 2**20 // 8)  # this process is now larger than the child will be
     code = (
         "import numpy as np, pathlib; from hmas_mj.experiments.bench import peak_rss_mib\n"
         "a = peak_rss_mib(); x = np.ones(300 * 2**20 // 8); b = peak_rss_mib()\n"
@@ -46,6 +51,8 @@ def test_peak_rss_follows_an_allocation() -> None:
     before, after, kernel = map(float, out.split())
     assert after >= 300 and after >= before
     assert after == pytest.approx(kernel, abs=2.0)
+    assert after < before + 300 + 50 < peak_rss_mib()  # the child's imports and its 300 MiB, not ours
+    del parent
 
 
 def test_bench_command_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -205,12 +205,22 @@ def report(r: BenchResult) -> str:
 
 
 def peak_rss_mib() -> float:
-    """Peak resident memory of this process so far [MiB] (Linux reports ru_maxrss in KiB)."""
+    """Peak resident memory of this process so far [MiB]: the kernel's VmHWM where /proc has it.
+
+    Not ru_maxrss on Linux: across fork and exec it keeps the parent's peak, so a small process started by a
+    large one (a bench of one team per process, a test) reported the parent's memory.
+    """
     import resource
     import sys
+    from pathlib import Path
 
+    status = Path("/proc/self/status")
+    if status.exists():
+        for line in status.read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024  # kB
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return rss / (1024 * 1024) if sys.platform == "darwin" else rss / 1024
+    return rss / (1024 * 1024) if sys.platform == "darwin" else rss / 1024  # (bytes on macOS, KiB elsewhere)
 
 
 def scaling(paths: Sequence[str | Path], overrides: Sequence[str] = ()) -> list[dict[str, Any]]:

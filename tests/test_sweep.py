@@ -268,6 +268,9 @@ def test_ctrl_c_stops_the_pool_and_keeps_finished_runs(tmp_path: Path) -> None:
         while not list((out / "runs").glob("*/metrics.json")) and proc.poll() is None:
             assert time.monotonic() < deadline, "the sweep wrote no run in 120 s"
             time.sleep(0.005)
+        # A worker writes the run folder before the parent hears of it: give the parent a moment, or the
+        # finished run is (rightly) not yet counted (CI hit that race once, 2026-12-22).
+        time.sleep(0.5)
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole process group
         assert proc.wait(timeout=60) == 130
     finally:

@@ -228,7 +228,10 @@ def test_drive_rows_are_the_inner_loops_wheel_torques_and_yaw_rate() -> None:
     limit = g.torque_limit.copy()
     for _ in range(20):
         d.qvel[g._twist] = rng.normal(scale=0.8, size=(len(g), 3))
-        c, s, v, w = g._heading_speed(d)
+        xm = d.xmat[g._chassis]
+        c, s = xm[:, 0] / np.hypot(xm[:, 0], xm[:, 3]), xm[:, 3] / np.hypot(xm[:, 0], xm[:, 3])
+        qv = d.qvel[g._twist]
+        v, w = qv[:, 0] * c + qv[:, 1] * s, qv[:, 2]
         # wheels rolling with the ground: traction control stays out of it
         d.qvel[g._wheel_dofs] = (
             np.stack([v + g.half_track * w, v - g.half_track * w], 1) / g.wheel_radius[:, None]

@@ -294,17 +294,6 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         )  # fmt: skip
         return A, b
 
-    def _heading_speed(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(cos psi, sin psi, forward speed v [m/s], yaw rate w [rad/s]) per vehicle: the heading is the
-        chassis rotation matrix's first column, qvel's twist the axle midpoint's world vx, vy and yaw rate."""
-        xm = data.xmat[self._chassis]
-        c, s = xm[:, 0], xm[:, 3]
-        norm = np.hypot(c, s)
-        c, s = c / norm, s / norm
-        qv = data.qvel[self._twist]
-        return c, s, qv[:, 0] * c + qv[:, 1] * s, qv[:, 2]
-
-
 def make_groups(
     model: mujoco.MjModel, agents: Sequence[AgentConfig], plant: PlantConfig | None = None
 ) -> list[PlatformGroup]:

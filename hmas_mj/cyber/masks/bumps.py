@@ -133,9 +133,3 @@ def periodic_bump(t_local: np.ndarray, period: float, window: float, sharpness: 
     """b_P: the bump over the periodic windows (mP, mP + window), m = 0, 1, ..., at local times t."""
     shape, (t,) = _flat(t_local)
     return periodic_bump_1d(t, float(period), float(window), float(sharpness)).reshape(shape)
-
-
-def in_periodic_window(t_local: np.ndarray, period: float, window: float) -> np.ndarray:
-    """True where the local time t is inside a periodic window (mP, mP + window)."""
-    phase = np.asarray(t_local, float) % period
-    return (phase > 0) & (phase < window)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from hmas_mj.cyber.masks import MaskContext
-from hmas_mj.cyber.masks.bumps import MIN_PEAK, periodic_bump_1d, periodic_mask, zero_mean_constants
+from hmas_mj.cyber.masks.bumps import MIN_PEAK, periodic_mask, zero_mean_constants
 from hmas_mj.errors import DesignError
 
 
@@ -18,10 +18,6 @@ class Periodic:
         self.scales, self.mu, self.tau = ctx.scales, ctx.mu, ctx.tau
         self.phase, self.sharpness = ctx.phase, ctx.sharpness
         _check_sharpness(self.sharpness, ctx.source)
-
-    def periodic(self, t: float) -> np.ndarray:
-        """(n + 1,) b_P at every sender's local clock."""
-        return periodic_bump_1d(t + self.tau - self.phase, self.p.period, self.p.window, self.sharpness)
 
     def periodic_masks(self, t: float) -> np.ndarray:
         """(n + 1, 4) c_j mu b_P(t + tau_j) (compiled: :func:`hmas_mj.cyber.masks.bumps.periodic_mask`)."""

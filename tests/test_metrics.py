@@ -83,3 +83,25 @@ def test_obstacle_layer_decides_who_must_avoid_it() -> None:
     assert D[2, 0] == pytest.approx(1.0 + 2.0 + scene.agent_extents[2])
     # Same-layer pairs only, raised to the bodies' extents where those are larger.
     assert scene.safe_distances[0, 1] == pytest.approx(2.0) and np.isnan(scene.safe_distances[0, 2])
+
+
+def test_metrics_taken_in_blocks_equal_one_pass(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Big teams' metrics are taken a block of steps at a time (memory); block edges must not change a bit:
+    the input rate's differences across an edge, the sums' order, every max, min and count."""
+    from hmas_mj.analysis import metrics
+
+    T = 100
+    rng = np.random.default_rng(3)
+    pos = np.cumsum(rng.normal(scale=0.3, size=(T, 3, 2)), axis=0) + [0.0, 10.0]
+    ref = pos + rng.normal(scale=0.2, size=(T, 3, 2))
+    obstacle = np.stack([np.zeros(T), 10.0 - 5.0 * np.arange(T) * 0.01], axis=1)
+    result = _result(pos, ref, obstacle)
+    result.trajectory.u_qp[:] = rng.normal(scale=3.0, size=(T, 3, 2))  # some clipped, rates everywhere
+    result.trajectory.inputs[:] = np.clip(result.trajectory.u_qp, -3.0, 3.0)
+    one_pass = compute_metrics(result)
+    assert metrics._blocks(T, 3) == [slice(0, T)]  # the default: one block at this size
+    monkeypatch.setattr(metrics, "BLOCK_ELEMENTS", 7)  # blocks of 2 steps
+    assert len(metrics._blocks(T, 3)) == 50
+    blocked = compute_metrics(result)
+    assert blocked == one_pass
+    assert one_pass["input_clipped_steps_total"] > 0 and one_pass["safety_violations"] > 0

@@ -19,6 +19,9 @@ SAFETY_TOLERANCE = 0.01  # [m]
 # A clip smaller than this fraction of the limit is ProxSuite's tolerance on the box (answers come back up
 # to 4e-7 of the limit outside it), not a controller asking for more than the platform can do.
 CLIP_TOLERANCE = 1e-6
+# Per-step metrics of big teams are taken this many (step, agent) elements at a time (8 bytes each: 4 MB
+# per temporary), so computing them adds little to a long run's recorded arrays.
+BLOCK_ELEMENTS = 500_000
 
 
 def _rms(x: np.ndarray) -> float | None:
@@ -64,8 +67,9 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     window = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
 
     p = tr["positions"][:, :, :2]
+    # (T, N) arrays, the largest this function keeps (a 256-agent 100 s run: 20 MB each)
+    observer_rmse = _rms(_planar_distance(tr["estimates"], tr["leader"][:, None])[window])
     err = _planar_distance(p, tr["references"])  # (T, N) ||e_i|| [m]
-    obs_err = _planar_distance(tr["estimates"], tr["leader"][:, None])
     ew = err[window]
 
     Do = scene.obstacle_safe_distances
@@ -84,7 +88,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "formation_error_max": float(ew.max()) if ew.size else None,
         "formation_rmse_per_agent": {n: _rms(ew[:, i]) for i, n in enumerate(names)},
         "formation_error_at": _errors_at(t, err, names),
-        "observer_rmse": _rms(obs_err[window]),
+        "observer_rmse": observer_rmse,
         **_safety_metrics(p, obstacles, scene.safe_distances, Do),
         **_input_metrics(tr, scene_limits(result), names, window, sc.run.control_dt),
         "input_limit": {a.name: a.input_limit for a in sc.agents},
@@ -99,7 +103,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "ugv_traction_control_substeps": result.extra.get("ugv_traction_control_substeps", 0),
         "uav_plant": sc.plant.uav,
         "uav_rotor_saturated_substeps": result.extra.get("uav_rotor_saturated_substeps", 0),
-        **_altitude_metrics(sc, tr["positions"][window]),
+        **_altitude_metrics(sc, tr["positions"], window),
         "obstacle_sensing": result.extra.get("obstacle_sensing"),  # null: the scripted motion, exact
         "neighbour_sensing": result.extra.get("neighbour_sensing"),  # null: neighbours broadcast
     }
@@ -120,11 +124,11 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     return metrics
 
 
-def _altitude_metrics(sc: Any, positions: np.ndarray) -> dict[str, float | None]:
+def _altitude_metrics(sc: Any, positions: np.ndarray, window: np.ndarray) -> dict[str, float | None]:
     """RMS and largest |z - formation.uav_altitude| [m] of the UAVs over the evaluation window (the planar
     plant has no z joint: 0 by construction; the rigid plant holds its altitude by control)."""
     uav = [i for i, a in enumerate(sc.agents) if a.kind == "uav"]
-    dz = positions[:, uav, 2] - sc.formation.uav_altitude
+    dz = positions[:, uav, 2][window] - sc.formation.uav_altitude
     return {
         "altitude_error_rms": _rms(dz),
         "altitude_error_max": float(np.abs(dz).max()) if dz.size else None,
@@ -146,10 +150,8 @@ def _safety_metrics(p: np.ndarray, obstacles: np.ndarray, D: np.ndarray, Do: np.
     min_agents = min_obstacle = worst = worst_obs = None
     violations = 0
     if steps and (pair_mask.any() or obs_mask.any()):
-        block = max(1, 500_000 // max(1, pi.size + oi.size))
         lo_a, lo_o, lo_m, lo_om = [], [], [], []  # per block (np.min of them keeps a NaN, as one big min did)
-        for k in range(0, steps, block):
-            sl = slice(k, k + block)
+        for sl in _blocks(steps, pi.size + oi.size):
             parts = []
             if pair_mask.any():
                 pair = _pair_distances(p[sl], p[sl], pi, pj)
@@ -182,61 +184,82 @@ def _input_metrics(
     """Largest inputs, clipped steps and input rates per agent.
 
     Inputs are the controller's output before the platforms clip it (u_qp), so a limit check can fail,
-    beside what was applied. Each input axis is taken on its own, so the temporaries are (T, N), not
-    (T, N, 2): the metrics of a big team fit beside its trajectory.
+    beside what was applied. Taken a block of steps at a time (:data:`BLOCK_ELEMENTS`), so the temporaries
+    stay a few MB however long the run and large the team (a 256-agent 100 s run: 95 MB at once before).
     """
     u_out, applied = tr["u_qp"], tr["inputs"]
-    steps = u_out.shape[0]
-    ax = ((u_out[..., 0], applied[..., 0]), (u_out[..., 1], applied[..., 1]))
-    u_inf = np.maximum(np.abs(ax[0][0]), np.abs(ax[1][0]))  # (T, N) |u|_inf
-    applied_inf = np.maximum(np.abs(ax[0][1]), np.abs(ax[1][1]))
-    # (T, N) steps where clipping changed the output by more than the QP's own tolerance on its box
+    steps, n = u_out.shape[:2]
+    u_inf, applied_inf = np.full(n, -np.inf), np.full(n, -np.inf)
+    clipped, clipped_any = np.zeros(n, np.int64), 0
     tol = CLIP_TOLERANCE * limits[None, :]
-    clipped = np.abs(ax[0][0] - ax[0][1]) > tol
-    clipped |= np.abs(ax[1][0] - ax[1][1]) > tol
+    for sl in _blocks(steps, n):
+        u, a = u_out[sl], applied[sl]
+        np.maximum(u_inf, np.maximum(np.abs(u[..., 0]), np.abs(u[..., 1])).max(axis=0), out=u_inf)
+        np.maximum(applied_inf, np.maximum(np.abs(a[..., 0]), np.abs(a[..., 1])).max(axis=0), out=applied_inf)
+        # steps where clipping changed the output by more than the QP's own tolerance on its box
+        c = np.abs(u[..., 0] - a[..., 0]) > tol
+        c |= np.abs(u[..., 1] - a[..., 1]) > tol
+        clipped += c.sum(axis=0)
+        clipped_any += int(c.any(axis=1).sum())
     sq, count = _input_rate_squares(u_out, window, dt)
     per_agent = np.sqrt(sq / (2 * count)) if count else None
     return {
-        "max_input": {n: float(u_inf[:, i].max()) if steps else None for i, n in enumerate(names)},
-        "max_input_applied": {
-            n: float(applied_inf[:, i].max()) if steps else None for i, n in enumerate(names)
-        },
-        "input_clipped_steps": {n: int(clipped[:, i].sum()) for i, n in enumerate(names)},
-        "input_clipped_steps_total": int(clipped.any(axis=1).sum()),
+        "max_input": {m: float(u_inf[i]) if steps else None for i, m in enumerate(names)},
+        "max_input_applied": {m: float(applied_inf[i]) if steps else None for i, m in enumerate(names)},
+        "input_clipped_steps": {m: int(clipped[i]) for i, m in enumerate(names)},
+        "input_clipped_steps_total": clipped_any,
         "input_rate_rms": float(np.sqrt(sq.sum() / (2 * count * len(names)))) if count else None,
         "input_rate_rms_per_agent": {
-            n: float(per_agent[i]) if per_agent is not None else None for i, n in enumerate(names)
+            m: float(per_agent[i]) if per_agent is not None else None for i, m in enumerate(names)
         },
     }
+
+
+def _blocks(steps: int, width: int) -> list[slice]:
+    """Consecutive slices of at most BLOCK_ELEMENTS / width steps covering range(steps)."""
+    block = max(1, BLOCK_ELEMENTS // max(1, width))
+    return [slice(k, min(k + block, steps)) for k in range(0, steps, block)]
 
 
 def _per_obstacle_margins(
     p: np.ndarray, obstacles: np.ndarray, Do: np.ndarray, sc: Any
 ) -> dict[str, float | None]:
-    """Per obstacle, the smallest distance minus the required one over its layer's agents and all steps [m]."""
+    """Per obstacle, the smallest distance minus the required one over its layer's agents and all steps [m]
+    (a block of steps at a time)."""
     out: dict[str, float | None] = {}
     for k, o in enumerate(sc.obstacles):
         cols = np.nonzero(np.isfinite(Do[:, k]))[0]
         if not cols.size or not len(p):
             out[o.name] = None
             continue
-        d = _planar_distance(p[:, cols], obstacles[:, k, None]) - Do[cols, k]
-        out[o.name] = float(d.min())
+        lows = [
+            (_planar_distance(p[sl, cols], obstacles[sl, k, None]) - Do[cols, k]).min()
+            for sl in _blocks(len(p), cols.size)
+        ]
+        out[o.name] = float(np.min(lows))  # np.min keeps a NaN, as one min over all steps did
     return out
 
 
 def _input_rate_squares(u: np.ndarray, window: np.ndarray, dt: float) -> tuple[np.ndarray, int]:
     """(N,) sum over both axes and every pair of consecutive steps inside the window of (du/dt)^2, with
-    du/dt = (u_k+1 - u_k) / dt, and the number of such pairs (the RMS is sqrt(sum / (2 pairs)))."""
+    du/dt = (u_k+1 - u_k) / dt, and the number of such pairs (the RMS is sqrt(sum / (2 pairs))).
+
+    A block of steps at a time; each block's rows are added after the running total, in step order, so the
+    sum is bit for bit the one a single pass over all steps gives."""
     both = window[1:] & window[:-1]
     count = int(both.sum())
     total = np.zeros(u.shape[1])
     if count:
         for c in range(u.shape[2]):
-            r = np.diff(u[..., c], axis=0)[both]
-            r /= dt
-            r *= r
-            total += r.sum(axis=0)
+            acc = None
+            for sl in _blocks(len(both), u.shape[1]):
+                r = np.diff(u[sl.start : sl.stop + 1, :, c], axis=0)[both[sl]]
+                if not len(r):
+                    continue
+                r /= dt
+                r *= r
+                acc = r.sum(axis=0) if acc is None else np.concatenate([acc[None], r]).sum(axis=0)
+            total += acc
     return total, count
 
 

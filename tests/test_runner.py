@@ -170,7 +170,7 @@ def test_ctrl_c_and_sigterm_on_the_command_line_stop_cleanly(
         cwd=tmp_path,
         preexec_fn=default_sigint,
     )
-    time.sleep(6.0)
+    _wait_for_cpu(proc.pid, 7.0)  # start-up takes about 4 s of CPU here: then some 2000 steps
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == code, err.decode()
@@ -178,6 +178,19 @@ def test_ctrl_c_and_sigterm_on_the_command_line_stop_cleanly(
     assert m["completed"] is False and 0 < m["steps"] < 200000 and m["stopped_by"] == stopped_by
     assert word in err and b'completed": false' in err and b"Traceback" not in err
     assert np.load(out / "trajectory.npz")["time"].shape == (m["steps"],)
+
+
+def _wait_for_cpu(pid: int, seconds: float, limit: float = 180.0) -> None:
+    """Wait until process pid has used ``seconds`` of CPU time (user + system, from /proc): unlike a fixed
+    sleep, this reaches the same point of the run however loaded the machine is."""
+    tick = os.sysconf("SC_CLK_TCK")
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < limit:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        if (int(fields[11]) + int(fields[12])) / tick >= seconds:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"process {pid} used under {seconds} s of CPU in {limit} s")
 
 
 def test_a_signal_during_start_up_prints_one_line(tmp_path: Path) -> None:

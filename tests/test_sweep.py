@@ -492,17 +492,18 @@ def run_name(point: int, seed: int) -> str:
 def test_a_run_past_its_time_limit_is_recorded_as_timeout_and_the_sweep_goes_on(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    # The second point asks for 400 s of simulation (about a minute here) under a 2 s limit.
+    # The second point asks for 4000 s of simulation (ten minutes here) under a 10 s limit, which the
+    # 1 s point meets with room to spare even on a loaded machine (2 s was not: both timed out in CI).
     out = tmp_path / "timeout"
-    long_point = "--grid=run.duration+run.eval_window=1.0:[0.0,1.0],400.0:[0.0,400.0]"
+    long_point = "--grid=run.duration+run.eval_window=1.0:[0.0,1.0],4000.0:[0.0,4000.0]"
     t0 = time.monotonic()
-    assert _cli([str(SCEN), "--out", str(out), long_point, "--workers=2", "--timeout=2", "--quiet"]) == 1
+    assert _cli([str(SCEN), "--out", str(out), long_point, "--workers=2", "--timeout=10", "--quiet"]) == 1
     assert time.monotonic() - t0 < 60
-    assert "run p001_s00 timed out: time limit of 2 s reached at t = " in capsys.readouterr().err
+    assert "run p001_s00 timed out: time limit of 10 s reached at t = " in capsys.readouterr().err
     rows = _csv_rows(out / "results.csv")
     assert [r["status"] for r in rows] == ["ok", "timeout"]
     stopped = json.loads((out / "runs" / "p001_s00" / "metrics.json").read_text())
-    assert stopped["stopped_by"] == "timeout" and not stopped["completed"] and 0 < stopped["sim_time"] < 400
+    assert stopped["stopped_by"] == "timeout" and not stopped["completed"] and 0 < stopped["sim_time"] < 4000
     assert [s["n_timeout"] for s in _csv_rows(out / "summary.csv")] == ["0", "1"]
 
 

@@ -254,3 +254,28 @@ def test_drive_rows_are_the_inner_loops_wheel_torques_and_yaw_rate() -> None:
         np.testing.assert_allclose(
             np.einsum("nk,nk->n", A[:, 4], u) - b[:, 4], g.lookahead * (w_dot - 5.0 * (1.5 - w)), atol=1e-10
         )
+
+
+def test_yaw_rows_tighten_in_reverse_only() -> None:
+    """With ``reverse_speed`` v_r the yaw-rate rows hold w_max / (1 + |v| / v_r) while the vehicle reverses
+    (v < 0): w' <= gain (w_lim - w), w' = (n.u - v w) / l; going forward they are the plain rows."""
+    g, d = _diff_group_after(50)
+    rng = np.random.default_rng(5)
+    signs = set()
+    for _ in range(10):
+        d.qvel[g._twist] = rng.normal(scale=0.8, size=(len(g), 3))
+        xm = d.xmat[g._chassis]
+        norm = np.hypot(xm[:, 0], xm[:, 3])
+        qv = d.qvel[g._twist]
+        v, w = qv[:, 0] * xm[:, 0] / norm + qv[:, 1] * xm[:, 3] / norm, qv[:, 2]
+        A0, b0 = g.drive_rows(d, yaw_rate_max=1.5, yaw_gain=5.0)
+        A1, b1 = g.drive_rows(d, yaw_rate_max=1.5, yaw_gain=5.0, reverse_speed=0.2)
+        np.testing.assert_array_equal(A1, A0)
+        np.testing.assert_array_equal(b1[:, :4], b0[:, :4])  # the torque rows do not change
+        w_lim = np.where(v < 0, 1.5 / (1 + np.abs(v) / 0.2), 1.5)
+        l = g.lookahead
+        np.testing.assert_allclose(b1[:, 4], l * 5.0 * (w_lim - w) + v * w, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(b1[:, 5], l * 5.0 * (w_lim + w) - v * w, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(b1[v >= 0, 4:], b0[v >= 0, 4:])
+        signs.update(np.sign(v).tolist())
+    assert {-1.0, 1.0} <= signs  # both directions were drawn

@@ -191,6 +191,7 @@ class ControllerConfig:
     ecbf_poles_from_psi: bool  # UAV rows: per-row poles from the psi condition at entry (errata 17)
     wheel_torque_rows: bool  # diff-drive UGVs: the QP keeps the wheel torques within their limits (4 rows)
     yaw_rate_max: float  # [rad/s] diff-drive UGVs: the QP keeps |yaw rate| under this (0: no limit)
+    yaw_rate_reverse_speed: float  # [m/s] reversing: yaw limit yaw_rate_max / (1 + |v| / this); 0: off
     max_barrier_rows: int  # barrier rows an agent's QP holds; beyond, the largest h are left out
     anti_windup: bool
     error_clamp: float  # [m] the position error the tracker's feedback sees is clamped to this (0: off)
@@ -739,6 +740,7 @@ _CONTROLLER = {
     "ecbf_poles_from_psi": _Field(_boolean, False),
     "wheel_torque_rows": _Field(_boolean, True),
     "yaw_rate_max": _Field(_nonneg, 1.5),
+    "yaw_rate_reverse_speed": _Field(_nonneg, 0.0),
     "max_barrier_rows": _Field(_positive_int, 32),
     "anti_windup": _Field(_boolean, True),
     "error_clamp": _Field(_nonneg, 2.0),

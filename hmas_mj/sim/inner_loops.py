@@ -90,13 +90,15 @@ def diff_drive_torques(
 @njit(cache=True, nogil=True)
 def diff_drive_rows(
     xmat: np.ndarray, qvel: np.ndarray, chassis: np.ndarray, twist: np.ndarray, params: np.ndarray,
-    limits: np.ndarray, yaw_rate_max: float, yaw_gain: float, A: np.ndarray, b: np.ndarray,
+    limits: np.ndarray, yaw_rate_max: float, yaw_gain: float, reverse_speed: float, A: np.ndarray,
+    b: np.ndarray,
 ) -> None:  # fmt: skip
     """The diff-drive inner loop's limits as rows A u <= b on the commanded point acceleration, written to
     ``A`` (n, 6, 2) and ``b`` (n, 6) (:meth:`hmas_mj.sim.platforms.DiffUgvGroup.drive_rows` has the
     equations). Rows 0-3: the wheel torques tau_R,L = k (M e +- J / (l b) n)^T u + k (M l w^2 - m d w^2
-    +- (m d - J / l) v w / b) within +-limits, k = r / 2; rows 4-5: the yaw-rate limit (zero
-    ``yaw_rate_max``: left as they are, neutral). Arguments as for :func:`diff_drive_torques`."""
+    +- (m d - J / l) v w / b) within +-limits, k = r / 2; rows 4-5: the yaw-rate limit, in reverse
+    (v < 0) yaw_rate_max / (1 - v / reverse_speed) where ``reverse_speed`` > 0 (zero ``yaw_rate_max``: left
+    as they are, neutral). Arguments as for :func:`diff_drive_torques`."""
     for i in range(chassis.shape[0]):
         l, M, md = params[i, 0], params[i, 1], params[i, 2]
         J, bt, r = params[i, 3], params[i, 4], params[i, 5]
@@ -121,9 +123,12 @@ def diff_drive_rows(
         b[i, 2] = lim_l - base + cross
         b[i, 3] = lim_l + base - cross
         if yaw_rate_max > 0:
+            w_max = yaw_rate_max
+            if reverse_speed > 0 and v < 0:  # the heading is unstable in reverse: turn the slower, the faster
+                w_max = yaw_rate_max / (1.0 - v / reverse_speed)
             A[i, 4, 0], A[i, 4, 1], A[i, 5, 0], A[i, 5, 1] = -s, c, s, -c
-            b[i, 4] = l * yaw_gain * (yaw_rate_max - w) + v * w
-            b[i, 5] = l * yaw_gain * (yaw_rate_max + w) - v * w
+            b[i, 4] = l * yaw_gain * (w_max - w) + v * w
+            b[i, 5] = l * yaw_gain * (w_max + w) - v * w
 
 
 @njit(cache=True, nogil=True)

@@ -271,7 +271,11 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         self.saturated_substeps += saturated
 
     def drive_rows(
-        self, data: mujoco.MjData, yaw_rate_max: float = 0.0, yaw_gain: float = 5.0
+        self,
+        data: mujoco.MjData,
+        yaw_rate_max: float = 0.0,
+        yaw_gain: float = 5.0,
+        reverse_speed: float = 0.0,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The wheel-torque limits and a yaw-rate limit as rows on the commanded point acceleration u:
         (n, 6, 2) and (n, 6).
@@ -282,15 +286,19 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         deliver now (the 2.7 m/s^2 box is the worst case over headings; the w^2 and v w terms take part of
         it while the vehicle turns). Rows 4-5 keep |w| <= ``yaw_rate_max``
         [rad/s] by w' <= yaw_gain (w_max - w) and its mirror, with w' = (n.u - v w) / l: a vehicle spinning
-        at 2.6 rad/s to swing its look-ahead point lost tyre contact and grip in swarm_64. Zero
-        ``yaw_rate_max``: rows 4-5 neutral. Compiled (:func:`hmas_mj.sim.inner_loops.diff_drive_rows`).
+        at 2.6 rad/s to swing its look-ahead point lost tyre contact and grip in swarm_64. In reverse
+        (v < 0) the limit is yaw_rate_max / (1 + |v| / ``reverse_speed``) [m/s] when that is positive: the
+        heading of a reversing vehicle driven by its look-ahead point is unstable (rate |v| / l), and every
+        rad/s of yaw turns its rear axis away from where the point goes (docs/physical_layer.md,
+        "Oblique slow obstacles"). Zero ``yaw_rate_max``: rows 4-5 neutral. Compiled
+        (:func:`hmas_mj.sim.inner_loops.diff_drive_rows`).
         """
         n = len(self)
         A = np.zeros((n, 6, 2))
         b = np.ones((n, 6))
         diff_drive_rows(
             data.xmat, data.qvel, self._chassis, self._twist, self._params, self.torque_limit,
-            float(yaw_rate_max), float(yaw_gain), A, b,
+            float(yaw_rate_max), float(yaw_gain), float(reverse_speed), A, b,
         )  # fmt: skip
         return A, b
 
@@ -330,7 +338,11 @@ def make_groups(
 
 
 def sense(
-    groups: Sequence[PlatformGroup], data: mujoco.MjData, obstacles: np.ndarray, yaw_rate_max: float | None
+    groups: Sequence[PlatformGroup],
+    data: mujoco.MjData,
+    obstacles: np.ndarray,
+    yaw_rate_max: float | None,
+    reverse_speed: float = 0.0,
 ) -> tuple[Sensing, np.ndarray]:
     """This step's measurements of every agent, in scenario order, and the (N, 3) output-point positions.
 
@@ -338,6 +350,7 @@ def sense(
         obstacles: (K, 5, 2) the obstacles' scripted position and first four derivatives.
         yaw_rate_max: with a value, the diff-drive UGVs' six drive rows are included
             (:meth:`DiffUgvGroup.drive_rows`, yaw rate limit [rad/s]); ``None``: no drive rows.
+        reverse_speed: [m/s] the speed in reverse at which the yaw-rate limit has halved (0: no change).
     """
     states = [g.read(data) for g in groups]
     n = sum(len(g) for g in groups)
@@ -354,6 +367,6 @@ def sense(
         wa, wb = np.zeros((n, 6, 2)), np.ones((n, 6))
         for g in groups:
             if isinstance(g, DiffUgvGroup):
-                wa[g.indices], wb[g.indices] = g.drive_rows(data, yaw_rate_max)
+                wa[g.indices], wb[g.indices] = g.drive_rows(data, yaw_rate_max, reverse_speed=reverse_speed)
         drive_rows = (wa, wb)
     return Sensing(states, positions[:, :2], velocities, theta, q, obstacles, drive_rows), positions

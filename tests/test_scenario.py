@@ -382,3 +382,11 @@ def test_auto_weights_follow_the_objective_and_a_bad_pair_is_named(tmp_path: Pat
     assert weights('objective = "paper"\nweights = [2.0, 3.0]') == (2.0, 3.0)
     with pytest.raises(ScenarioError, match=r'w\.toml: controller\.weights: expected "auto" or a list of 2'):
         weights("weights = [1.0, -1.0]")
+
+
+def test_a_reverse_yaw_limit_without_yaw_rows_is_said() -> None:
+    on = "controller.yaw_rate_reverse_speed=0.2"
+    assert load_scenario(PAPER, [on]).notes == ()
+    for off in ("controller.yaw_rate_max=0", "controller.wheel_torque_rows=false"):
+        (note,) = load_scenario(PAPER, [on, off]).notes
+        assert "yaw_rate_reverse_speed has no effect" in note

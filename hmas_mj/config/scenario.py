@@ -866,7 +866,7 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
         apply_override(raw, item, source=str(path))
     notes = _window_follows_duration(raw, overrides)
     sc = parse_scenario(raw, source=str(path))
-    notes += _sensing_notes(sc.sensing)
+    notes += _sensing_notes(sc.sensing) + _controller_notes(sc.controller)
     return dataclasses.replace(sc, notes=notes, overrides=tuple(overrides)) if notes or overrides else sc
 
 
@@ -876,6 +876,18 @@ def _sensing_notes(s: SensingConfig) -> tuple[str, ...]:
         return (
             'sensing.neighbours = "measured" with exact sensing (noise_std = latency = 0, no range): the '
             "neighbours' states are used as broadcast; set one of them to measure the neighbours",
+        )
+    return ()
+
+
+def _controller_notes(c: ControllerConfig) -> tuple[str, ...]:
+    """A reverse yaw-rate limit asked for where no yaw-rate rows exist, said."""
+    if c.yaw_rate_reverse_speed > 0 and not (
+        c.yaw_rate_max > 0 and c.wheel_torque_rows and c.barrier_limits == "platform"
+    ):
+        return (
+            "controller.yaw_rate_reverse_speed has no effect: it scales the yaw-rate rows, which need "
+            'yaw_rate_max > 0, wheel_torque_rows = true and barrier_limits = "platform"',
         )
     return ()
 

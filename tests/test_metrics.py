@@ -104,4 +104,5 @@ def test_metrics_taken_in_blocks_equal_one_pass(monkeypatch: pytest.MonkeyPatch)
     assert len(metrics._blocks(T, 3)) == 50
     blocked = compute_metrics(result)
     assert blocked == one_pass
+    # precondition, not the feature: the data clips and collides, so the counts compared above are not zeros
     assert one_pass["input_clipped_steps_total"] > 0 and one_pass["safety_violations"] > 0

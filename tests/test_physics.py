@@ -177,14 +177,20 @@ def _diff_group_after(steps: int):  # noqa: ANN202
     return next(g for g in sim.groups if isinstance(g, DiffUgvGroup)), sim.data
 
 
-def _reference_wheel_torques(g, d: mujoco.MjData) -> tuple[np.ndarray, bool, bool]:  # noqa: ANN001
-    """The inner loop of DiffUgvGroup's docstring in numpy, one array operation per equation: the oracle
-    for the compiled loop (torques, traction cut, saturation)."""
+def _heading_and_speeds(g, d: mujoco.MjData) -> tuple[np.ndarray, ...]:  # noqa: ANN001
+    """(cos psi, sin psi, forward speed v [m/s], yaw rate w [rad/s]) per vehicle of the diff-drive group g:
+    the heading from the chassis rotation matrix's first column, the twist from qvel."""
     xm = d.xmat[g._chassis]
     norm = np.hypot(xm[:, 0], xm[:, 3])
     c, s = xm[:, 0] / norm, xm[:, 3] / norm
     qv = d.qvel[g._twist]
-    v, w = qv[:, 0] * c + qv[:, 1] * s, qv[:, 2]
+    return c, s, qv[:, 0] * c + qv[:, 1] * s, qv[:, 2]
+
+
+def _reference_wheel_torques(g, d: mujoco.MjData) -> tuple[np.ndarray, bool, bool]:  # noqa: ANN001
+    """The inner loop of DiffUgvGroup's docstring in numpy, one array operation per equation: the oracle
+    for the compiled loop (torques, traction cut, saturation)."""
+    c, s, v, w = _heading_and_speeds(g, d)
     ue = g.u[:, 0] * c + g.u[:, 1] * s
     un = g.u[:, 1] * c - g.u[:, 0] * s
     l, b, k = g.lookahead, g.half_track, 0.5 * g.wheel_radius
@@ -228,10 +234,7 @@ def test_drive_rows_are_the_inner_loops_wheel_torques_and_yaw_rate() -> None:
     limit = g.torque_limit.copy()
     for _ in range(20):
         d.qvel[g._twist] = rng.normal(scale=0.8, size=(len(g), 3))
-        xm = d.xmat[g._chassis]
-        c, s = xm[:, 0] / np.hypot(xm[:, 0], xm[:, 3]), xm[:, 3] / np.hypot(xm[:, 0], xm[:, 3])
-        qv = d.qvel[g._twist]
-        v, w = qv[:, 0] * c + qv[:, 1] * s, qv[:, 2]
+        c, s, v, w = _heading_and_speeds(g, d)
         # wheels rolling with the ground: traction control stays out of it
         d.qvel[g._wheel_dofs] = (
             np.stack([v + g.half_track * w, v - g.half_track * w], 1) / g.wheel_radius[:, None]
@@ -264,10 +267,7 @@ def test_yaw_rows_tighten_in_reverse_only() -> None:
     signs = set()
     for _ in range(10):
         d.qvel[g._twist] = rng.normal(scale=0.8, size=(len(g), 3))
-        xm = d.xmat[g._chassis]
-        norm = np.hypot(xm[:, 0], xm[:, 3])
-        qv = d.qvel[g._twist]
-        v, w = qv[:, 0] * xm[:, 0] / norm + qv[:, 1] * xm[:, 3] / norm, qv[:, 2]
+        _, _, v, w = _heading_and_speeds(g, d)
         A0, b0 = g.drive_rows(d, yaw_rate_max=1.5, yaw_gain=5.0)
         A1, b1 = g.drive_rows(d, yaw_rate_max=1.5, yaw_gain=5.0, reverse_speed=0.2)
         np.testing.assert_array_equal(A1, A0)

@@ -272,10 +272,19 @@ def scene_limits(result: RunResult) -> np.ndarray:
 
 def _active_set_count(extra: dict[str, Any]) -> dict[str, Any]:
     """The QPs the exact active-set path answered (a part of ``fast_path_solves``: both skip ProxSuite);
-    only the QP controller reports the count."""
-    if "qp_active_set_solves" not in extra:
-        return {}
-    return {"active_set_solves": int(extra["qp_active_set_solves"])}
+    only the QP controller reports the count. With ``controller.backup_gate`` on, also the gate's
+    agent-steps checked, overridden, and those with no clear backup even from the current state
+    (:mod:`hmas_mj.control.backup_gate`)."""
+    out: dict[str, Any] = {}
+    if "qp_active_set_solves" in extra:
+        out["active_set_solves"] = int(extra["qp_active_set_solves"])
+    if "backup_checks" in extra:
+        out["backup_gate"] = {
+            "checks": int(extra["backup_checks"]),
+            "overrides": int(extra["backup_overrides"]),
+            "no_clear_backup": int(extra["backup_none"]),
+        }
+    return out
 
 
 def _qp_metrics(tr: dict[str, np.ndarray]) -> dict[str, Any]:

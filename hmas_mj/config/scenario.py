@@ -211,6 +211,12 @@ class ControllerConfig:
     disturbance_observer: float = 0.1  # [s] UAV rows: time constant of the unmodelled-acceleration filter
     disturbance_rate: bool = False  # UAV rows: the estimate's rate enters their jerk too
     input_rate_weight: float = 0.0  # rho of rho |u - u_prev|^2 in the QP's objective (0: none; see qp.py)
+    backup_gate: str = "off"  # diff UGVs: "reversing" / "always": the QP's input only while a backup stays clear
+    backup_horizon: float = 4.0  # [s] how far ahead the backups are simulated
+    backup_step: float = 0.05  # [s] their integration step
+    backup_margin: float = 0.02  # [m] clearance beyond the required distance a backup must keep
+    backup_speed: float = 1.5  # [m/s] the speed a backup drives off at
+    backup_headings: int = 12  # the drive-off headings, evenly spaced
 
 
 @dataclass(frozen=True)
@@ -741,6 +747,12 @@ _CONTROLLER = {
     "wheel_torque_rows": _Field(_boolean, True),
     "yaw_rate_max": _Field(_nonneg, 1.5),
     "yaw_rate_reverse_speed": _Field(_nonneg, 0.0),
+    "backup_gate": _Field(_one_of(("off", "reversing", "always")), "off"),
+    "backup_horizon": _Field(_positive, 4.0),
+    "backup_step": _Field(_positive, 0.05),
+    "backup_margin": _Field(_nonneg, 0.02),
+    "backup_speed": _Field(_positive, 1.5),
+    "backup_headings": _Field(_positive_int, 12),
     "max_barrier_rows": _Field(_positive_int, 32),
     "anti_windup": _Field(_boolean, True),
     "error_clamp": _Field(_nonneg, 2.0),

@@ -81,6 +81,8 @@ class Sensing:
     # velocity, acceleration with the "ca" filter, then zeros) and (N,) [m] added to its pairs' distance
     neighbours: np.ndarray | None = None
     neighbour_inflation: np.ndarray | None = None
+    # (N, 3) diff-drive UGVs' heading [rad], forward speed [m/s] and yaw rate [rad/s] (zero rows for others)
+    unicycle: np.ndarray | None = None
 
 
 class Controller(Protocol):

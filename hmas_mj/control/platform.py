@@ -26,6 +26,7 @@ class PlatformSpec:
         model: the linear model (22) or (30) the design uses.
         F: (n, 2) UAV input gains on pitch and roll [rad/s^2 per unit input]; zeros for UGVs.
         g: gravitational acceleration [m/s^2] (the UAVs' tilt-to-acceleration gain).
+        lookahead: (n,) diff-drive UGVs' look-ahead distance l ahead of the axle [m]; None for others.
     """
 
     kind: Literal["uav", "ugv"]
@@ -35,6 +36,7 @@ class PlatformSpec:
     model: LinearModel
     F: np.ndarray
     g: float
+    lookahead: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.indices)

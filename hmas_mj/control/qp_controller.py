@@ -21,6 +21,7 @@ import numpy as np
 
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.active_set import answer_exactly
+from hmas_mj.control.backup_gate import BackupGate
 from hmas_mj.control.barrier_assembly import BarrierAssembler
 from hmas_mj.control.barriers import BarrierRows
 from hmas_mj.control.head_on import HeadOnOffset
@@ -60,6 +61,7 @@ class QpController:
         self.qps = [AgentQp(int(r), c.qp_tolerance) for r in self.layout.capacity]
         self.timing: np.ndarray | None = None  # [row assembly, QP fill + solves] [s], when enabled
         self.active_set_solves = 0  # agent-steps answered by the exact active-set path
+        self.gate = BackupGate(scenario, plant, self.u_max) if c.backup_gate != "off" else None
 
     # ---- the pieces, by their names -------------------------------------------------------------------
 
@@ -89,6 +91,7 @@ class QpController:
             "psi_negative": b.psi_negative,
             "barrier_rows_dropped": dropped,
             "qp_active_set_solves": self.active_set_solves,
+            **({} if self.gate is None else self.gate.stats()),
         }
 
     def enable_timing(self) -> np.ndarray:
@@ -168,6 +171,8 @@ class QpController:
             solve = np.ones(n, dtype=bool)
         if solve.any():
             self._solve(solve, u, rec, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
+        if self.gate is not None:
+            self.gate.apply(s, u)
         np.minimum(np.maximum(u, self._u_lo), self._u_hi, out=self.barriers.u_prev)  # (np.clip, cheaper)
         self._advance(s, u, rec)
         return u, rec

@@ -92,7 +92,9 @@ class PlatformGroup:
         """The group as the control layer sees it (no MuJoCo): indices, limits, linear model, gains."""
         F = getattr(self, "F", np.zeros((len(self), 2)))
         g = float(-self.model.opt.gravity[2])
-        return PlatformSpec(self.kind, self.drive, self.indices, self.input_limit, self.linear_model(), F, g)
+        lookahead = getattr(self, "lookahead", None)  # diff-drive UGVs only
+        model = self.linear_model()
+        return PlatformSpec(self.kind, self.drive, self.indices, self.input_limit, model, F, g, lookahead)
 
     def read(self, data: mujoco.MjData) -> np.ndarray:
         """(n, state_dim) linear-model states x_i."""
@@ -270,6 +272,14 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         self.traction_substeps += traction
         self.saturated_substeps += saturated
 
+    def unicycle(self, data: mujoco.MjData) -> np.ndarray:
+        """(n, 3) heading [rad], forward speed [m/s] and yaw rate [rad/s], as the inner loop reads them."""
+        heading = data.xmat[self._chassis][:, [0, 3]]
+        psi = np.arctan2(heading[:, 1], heading[:, 0])
+        twist = data.qvel[self._twist]
+        v = twist[:, 0] * np.cos(psi) + twist[:, 1] * np.sin(psi)
+        return np.stack([psi, v, twist[:, 2]], axis=1)
+
     def drive_rows(
         self,
         data: mujoco.MjData,
@@ -362,11 +372,19 @@ def sense(
         velocities[g.indices] = x[:, 2:4]
         if g.kind == "uav":
             theta[g.indices], q[g.indices] = x[:, 4:6], x[:, 6:8]
-    drive_rows = None
+    drive_rows, unicycle = None, None
+    for g in groups:
+        if isinstance(g, DiffUgvGroup):
+            if unicycle is None:
+                unicycle = np.zeros((n, 3))
+            unicycle[g.indices] = g.unicycle(data)
     if yaw_rate_max is not None:
         wa, wb = np.zeros((n, 6, 2)), np.ones((n, 6))
         for g in groups:
             if isinstance(g, DiffUgvGroup):
                 wa[g.indices], wb[g.indices] = g.drive_rows(data, yaw_rate_max, reverse_speed=reverse_speed)
         drive_rows = (wa, wb)
-    return Sensing(states, positions[:, :2], velocities, theta, q, obstacles, drive_rows), positions
+    sensing = Sensing(
+        states, positions[:, :2], velocities, theta, q, obstacles, drive_rows, unicycle=unicycle
+    )
+    return sensing, positions

@@ -1,0 +1,170 @@
+"""A gatekeeper for the diff-drive UGVs: the QP's input is applied only while some backup manoeuvre
+from the state it leads to stays clear of every obstacle; otherwise the agent drives its backup.
+
+Why: the QP's barrier rows look one control step ahead. A diff-drive UGV that brakes and reverses ahead
+of a slow oblique obstacle can reach states from which no input keeps it safe (docs/physical_layer.md,
+"Oblique slow obstacles"): its look-ahead point's heading dynamics are unstable in reverse and the
+yaw-rate limit caps how far it can step aside. The gate looks a few seconds ahead instead, in the spirit
+of the backup-set methods (Gurriet et al., ICCPS 2018; the gatekeeper of Agrawal and Panagou, 2023): every
+control step, for each diff-drive UGV with an obstacle of its layer near enough to matter within the
+horizon,
+
+1. the unicycle is stepped one control step under the QP's input (:func:`predict_step`); with
+   ``backup_gate = "reversing"`` the check goes on only while the vehicle reverses or brakes (its QP's
+   input slows it down), or has been overridden and its QP's input has not passed since (driving forward,
+   the point's heading dynamics are stable and the QP's one-step view is enough; the latch keeps a vehicle
+   that a backup has just stopped from being handed back to the QP at v = 0);
+2. every backup policy (:mod:`hmas_mj.control.backup_kernels`: stop, straight back, turn to one of
+   ``backup_headings`` headings and drive off at ``backup_speed``) is simulated from there for
+   ``backup_horizon`` (and beyond, at its final velocity) against the obstacles' constant-velocity
+   prediction;
+3. if one keeps a clearance of ``backup_margin`` beyond the required distance, the QP's input stands.
+   Otherwise the backups are simulated from the current state and one of the clear ones replaces the
+   QP's input for this step (an *override*): of
+   those also clear of the same-layer neighbours' constant-velocity prediction (else the one that comes
+   least close to them), the one whose first input departs least from the QP's; with none clear by the
+   margin, the clearest. Where every backup comes inside the required distance, the encounter is beyond
+   what the backups can do and the QP's input stands (its braking rows were built for the last moment;
+   driving the least bad backup instead left campaign seed 131 unsafe): counted as ``no_clear_backup``.
+
+Only obstacles decide: they brake for nobody, while pairs of agents share their rows in the QP. An
+override bypasses the QP for that agent and step (pair and platform rows included), so the counts go
+to metrics.json (``qp.backup_gate``). Feeding the backup to the QP as its reference instead, with or
+without the agent's obstacle rows, was tried and left campaign seed 180 unsafe (docs/physical_layer.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hmas_mj.config.scenario import Scenario
+from hmas_mj.control.backup_kernels import FIXED_POLICIES, backup_input, backup_margins, predict_step
+from hmas_mj.control.interface import Sensing
+from hmas_mj.control.platform import Plant
+
+#: backup accelerations as shares of the platform's box bound: forward / backward, and the box itself
+SPEED_ACCEL_SHARE = 0.5
+BOX_SHARE = 0.8
+#: yaw acceleration of the backups [rad/s^2]; their yaw rate: this share of ``yaw_rate_max`` (or of
+#: DEFAULT_YAW_RATE [rad/s] where the QP has no yaw-rate limit)
+YAW_ACCEL = 4.0
+YAW_RATE_SHARE = 0.9
+DEFAULT_YAW_RATE = 1.5
+
+
+class BackupGate:
+    """Holds the settings and counters of the diff-drive UGVs' backup check (module docstring)."""
+
+    def __init__(self, scenario: Scenario, plant: Plant, u_max: np.ndarray):
+        c = scenario.controller
+        self.dt = scenario.run.control_dt
+        self.horizon = c.backup_horizon
+        self.margin = c.backup_margin
+        self.speed = c.backup_speed
+        self.n_head = c.backup_headings
+        self.reversing_only = c.backup_gate == "reversing"
+        self.steps = max(1, int(round(self.horizon / c.backup_step)))
+        self.step = self.horizon / self.steps
+        diff = [g for g in plant.platforms if g.drive == "diff"]
+        self.agents = np.concatenate([g.indices for g in diff]) if diff else np.zeros(0, int)
+        self.lookahead = np.concatenate([g.lookahead for g in diff]) if diff else np.zeros(0)
+        self.u_box = BOX_SHARE * u_max[self.agents]
+        self.accel = SPEED_ACCEL_SHARE * u_max[self.agents]
+        w_max = c.yaw_rate_max if c.yaw_rate_max > 0 else DEFAULT_YAW_RATE
+        self.yaw_rate = YAW_RATE_SHARE * w_max
+        self.D = plant.obstacle_safe_distances[self.agents]  # (M, K), NaN: another layer
+        self.D_pairs = plant.safe_distances  # (N, N), NaN: another layer or the diagonal
+        self._out = np.empty((FIXED_POLICIES + self.n_head, 2))
+        self._x = np.empty(5)
+        self._x1 = np.empty(5)
+        self._watch = np.zeros(self.agents.size, dtype=bool)  # "reversing": still watched after reversing
+        self.overrides = 0  # agent-steps whose QP input the backup replaced
+        self.checks = 0  # agent-steps checked
+        self.no_backup = 0  # agent-steps with no clear backup even from the current state
+
+    def stats(self) -> dict[str, int]:
+        """The counters for the run's metrics."""
+        return {
+            "backup_checks": self.checks,
+            "backup_overrides": self.overrides,
+            "backup_none": self.no_backup,
+        }
+
+    def apply(self, s: Sensing, u: np.ndarray) -> np.ndarray:
+        """Check (and where needed replace) each diff-drive UGV's input in u (N, 2), in place; returns the
+        (N,) mask of the agents overridden this step."""
+        over = np.zeros(u.shape[0], dtype=bool)
+        if not self.agents.size or s.unicycle is None or not s.obstacles.shape[0]:
+            return over
+        obs_v = s.obstacles[:, 1]
+        reach = (np.hypot(obs_v[:, 0], obs_v[:, 1]) + self.speed + 1.0) * self.horizon
+        for m, i in enumerate(self.agents):
+            discs = self._discs(s, m, int(i), reach)
+            if discs is None:
+                continue
+            op, ov, dist, k_obs = discs
+            need = self.margin
+            l = float(self.lookahead[m])
+            psi, v, w = s.unicycle[i]
+            x = self._x
+            x[0], x[1] = s.p[i, 0] - l * np.cos(psi), s.p[i, 1] - l * np.sin(psi)
+            x[2], x[3], x[4] = psi, v, w
+            predict_step(x, l, float(u[i, 0]), float(u[i, 1]), self.dt, self._x1)
+            forward = v >= 0.0 and self._x1[3] >= v  # driving forward, not braking
+            if self.reversing_only and forward and not self._watch[m]:
+                continue
+            self.checks += 1
+            limits = (float(self.accel[m]), YAW_ACCEL, self.yaw_rate, float(self.u_box[m]))
+            args = (self.n_head, self.speed, *limits)
+            out, steps = self._out, (self.step, self.steps)
+            backup_margins(self._x1, l, op, ov, dist, k_obs, self.dt, *args, *steps, out)
+            if out[:, 0].max() >= need:
+                self._watch[m] = not forward
+                continue
+            backup_margins(x, l, op, ov, dist, k_obs, 0.0, *args, *steps, out)
+            pick = self._pick(x, l, need, u[i], args)
+            if pick is None:  # no backup keeps the distance: the QP's rows do what they can
+                continue
+            u[i] = pick
+            over[i] = True
+            self._watch[m] = True  # watched until the QP's own input passes again
+            self.overrides += 1
+        return over
+
+    def _discs(
+        self, s: Sensing, m: int, i: int, reach: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
+        """The moving discs agent i's backups must clear: positions, velocities and distances [m] of the
+        obstacles near enough to matter within the horizon, then of the same-layer neighbours within reach;
+        and their count of obstacles. None: no obstacle near."""
+        obs_p, obs_v = s.obstacles[:, 0], s.obstacles[:, 1]
+        D = self.D[m] if s.obstacle_inflation is None else self.D[m] + s.obstacle_inflation
+        gap = np.hypot(*(s.p[i][None, :] - obs_p).T) - D
+        near = np.isfinite(D) & (gap < reach + abs(s.unicycle[i, 1]) * self.horizon)
+        if not near.any():
+            return None
+        Dn = self.D_pairs[i]
+        mates = np.isfinite(Dn) & (np.hypot(*(s.p - s.p[i]).T) - Dn < 2 * self.speed * self.horizon)
+        op = np.concatenate([obs_p[near], s.p[mates]])
+        ov = np.concatenate([obs_v[near], s.v[mates]])
+        dist = np.concatenate([D[near], Dn[mates]])
+        return op, ov, dist, int(near.sum())
+
+    def _pick(self, x: np.ndarray, l: float, need: float, u_qp: np.ndarray, args: tuple) -> np.ndarray | None:
+        """The overriding input, from the margins of every backup from the current state x in ``_out``;
+        None where none keeps the required distance."""
+        out = self._out
+        clear = out[:, 0] >= need
+        if out[:, 0].max() < 0.0:
+            self.no_backup += 1
+            return None
+        if not clear.any():  # within the margin only: the clearest
+            pick = np.array([int(np.argmax(out[:, 0]))])
+        else:  # clear of the neighbours too where one is, else the one that comes least close to them
+            both = clear & (out[:, 1] >= 0.0)
+            if both.any():
+                pick = np.nonzero(both)[0]
+            else:
+                pick = np.array([int(np.argmax(np.where(clear, out[:, 1], -np.inf)))])
+        firsts = np.array([backup_input(int(k), x, l, *args) for k in pick])
+        return firsts[np.argmin(((firsts - u_qp) ** 2).sum(axis=1))]

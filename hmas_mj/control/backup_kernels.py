@@ -1,0 +1,136 @@
+"""Backup manoeuvres of a diff-drive UGV simulated ahead on the unicycle, compiled with numba
+(:class:`hmas_mj.control.backup_gate.BackupGate` uses them).
+
+The state is x = (a_x, a_y, psi, v, w): axle midpoint [m], heading [rad], forward speed [m/s] and yaw rate
+[rad/s]; the controlled point p = a + l e(psi) is what the barriers keep away from the obstacles. Each
+backup policy asks for a forward and a yaw acceleration (v', w'); they are turned into the point
+acceleration the inner loop realises, u = (v' - l w^2) e + (v w + l w') n, scaled down together where a
+component passes the box |u|_inf <= u_b (as the inner loop scales its torques), turned back, and
+integrated with the midpoint rule (substepped where the vehicle is fast: :data:`SUBSTEP_SHARE`). Policies, by index:
+
+* 0: stop: v -> 0 and w -> 0.
+* 1: straight back: w -> 0 and v -> -v_esc.
+* 2 .. 1 + n_head: turn to the absolute heading 2 pi j / n_head (j = index - 2) and drive off forward at
+  v_esc once facing it (v_esc cos of the heading error while within 90 deg of it, else 0: brake and pivot).
+
+Every rate is a proportional law clipped to the policy's limits (gains in :data:`GAINS`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: (heading gain [1/s], yaw-rate gain [1/s], speed gain [1/s]) of the backup policies' laws
+GAINS = (2.0, 5.0, 2.0)
+#: the policies before the heading ones (stop, straight back)
+FIXED_POLICIES = 2
+#: an integration step is at most this share of the heading dynamics' time constant l / |v|
+SUBSTEP_SHARE = 0.2
+
+
+@njit(cache=True, nogil=True)
+def _policy_accel(
+    k: int, psi: float, v: float, w: float, l: float, n_head: int, v_esc: float, a_b: float,
+    alpha_b: float, w_b: float, u_b: float,
+) -> tuple[float, float, float, float]:  # fmt: skip
+    """Policy k's (v', w') at (psi, v, w) after the box on u, and that u (u_x, u_y)."""
+    k_h, k_w, k_v = GAINS  # (numba freezes the global tuple at compile time)
+    if k == 0:
+        v_des, w_des = 0.0, 0.0
+    elif k == 1:
+        v_des, w_des = -v_esc, 0.0
+    else:
+        target = 2.0 * np.pi * (k - 2) / n_head
+        err = (target - psi + np.pi) % (2.0 * np.pi) - np.pi
+        w_des = min(max(k_h * err, -w_b), w_b)
+        v_des = v_esc * max(np.cos(err), 0.0)
+    vd = min(max(k_v * (v_des - v), -a_b), a_b)
+    wd = min(max(k_w * (w_des - w), -alpha_b), alpha_b)
+    c, s = np.cos(psi), np.sin(psi)
+    ue, un = vd - l * w * w, v * w + l * wd
+    ux, uy = ue * c - un * s, ue * s + un * c
+    big = max(abs(ux), abs(uy))
+    if big > u_b:
+        ux, uy = ux * (u_b / big), uy * (u_b / big)
+        ue, un = ux * c + uy * s, -ux * s + uy * c
+        vd, wd = ue + l * w * w, (un - v * w) / l
+    return vd, wd, ux, uy
+
+
+@njit(cache=True, nogil=True)
+def backup_margins(
+    x0: np.ndarray, l: float, obst_p: np.ndarray, obst_v: np.ndarray, dist: np.ndarray, n_primary: int,
+    t0: float, n_head: int, v_esc: float, a_b: float, alpha_b: float, w_b: float, u_b: float, dt: float,
+    steps: int, out: np.ndarray,
+) -> None:  # fmt: skip
+    """The smallest clearance |p - o_j(t)| - dist_j [m] over ``steps`` steps of ``dt`` [s] and after,
+    per policy, into ``out`` (2 + n_head, 2): column 0 over the first ``n_primary`` discs (the obstacles),
+    column 1 over the rest (neighbours; inf without). The discs move at constant velocity: o_j(t) =
+    obst_p[j] + obst_v[j] t, with t = t0 at x0 (a state predicted ahead of the discs' sample has t0 > 0).
+    Beyond the horizon the point keeps its final velocity (the policies have settled by then), so a disc
+    still closing in at the end counts with its closest approach: a backup that only postpones the
+    encounter past the horizon is not clear (without this, the gate lets a vehicle chatter between the
+    QP's input and ever-later backups while the encounter comes nearer).
+    """
+    n_obs = obst_p.shape[0]
+    for k in range(out.shape[0]):
+        ax, ay, psi, v, w = x0[0], x0[1], x0[2], x0[3], x0[4]
+        m, m2 = np.inf, np.inf
+        for step in range(steps + 1):
+            t = t0 + step * dt
+            c, s = np.cos(psi), np.sin(psi)
+            px, py = ax + l * c, ay + l * s
+            last = step == steps
+            for j in range(n_obs):
+                rx, ry = px - obst_p[j, 0] - obst_v[j, 0] * t, py - obst_p[j, 1] - obst_v[j, 1] * t
+                if last:  # beyond the horizon, the point keeps its final velocity: the closest approach
+                    vx = v * c - l * w * s - obst_v[j, 0]
+                    vy = v * s + l * w * c - obst_v[j, 1]
+                    closing = rx * vx + ry * vy
+                    if closing < 0.0:
+                        tau = -closing / (vx * vx + vy * vy)
+                        rx, ry = rx + vx * tau, ry + vy * tau
+                d = np.hypot(rx, ry) - dist[j]
+                if j < n_primary:
+                    m = min(m, d)
+                else:
+                    m2 = min(m2, d)
+            if last:
+                break
+            # The point's heading dynamics run at rate |v| / l (unstable in reverse): substeps keep each
+            # step within SUBSTEP_SHARE of that time constant.
+            n_sub = 1 + int(dt * abs(v) / (SUBSTEP_SHARE * l))
+            h = dt / n_sub
+            for _ in range(n_sub):  # the midpoint rule (second order), the policy evaluated at both points
+                vd, wd, _, _ = _policy_accel(k, psi, v, w, l, n_head, v_esc, a_b, alpha_b, w_b, u_b)
+                pm, vm, wm = psi + 0.5 * h * w, v + 0.5 * h * vd, w + 0.5 * h * wd
+                vd, wd, _, _ = _policy_accel(k, pm, vm, wm, l, n_head, v_esc, a_b, alpha_b, w_b, u_b)
+                ax += vm * np.cos(pm) * h
+                ay += vm * np.sin(pm) * h
+                psi += wm * h
+                v += vd * h
+                w += wd * h
+        out[k, 0], out[k, 1] = m, m2
+
+
+@njit(cache=True, nogil=True)
+def backup_input(
+    k: int, x0: np.ndarray, l: float, n_head: int, v_esc: float, a_b: float, alpha_b: float, w_b: float,
+    u_b: float,
+) -> tuple[float, float]:  # fmt: skip
+    """Policy k's point acceleration u [m/s^2] at x0 (its first step in :func:`backup_margins`)."""
+    _, _, ux, uy = _policy_accel(k, x0[2], x0[3], x0[4], l, n_head, v_esc, a_b, alpha_b, w_b, u_b)
+    return ux, uy
+
+
+@njit(cache=True, nogil=True)
+def predict_step(x0: np.ndarray, l: float, ux: float, uy: float, dt: float, out: np.ndarray) -> None:
+    """The unicycle one step of ``dt`` [s] ahead under the point acceleration (ux, uy), into ``out`` (5,):
+    the inner loop's v' = u.e + l w^2, w' = (u.n - v w) / l, explicit Euler."""
+    ax, ay, psi, v, w = x0[0], x0[1], x0[2], x0[3], x0[4]
+    c, s = np.cos(psi), np.sin(psi)
+    vd = ux * c + uy * s + l * w * w
+    wd = (-ux * s + uy * c - v * w) / l
+    out[0], out[1] = ax + v * c * dt, ay + v * s * dt
+    out[2], out[3], out[4] = psi + w * dt, v + vd * dt, w + wd * dt

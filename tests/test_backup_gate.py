@@ -1,0 +1,182 @@
+"""The diff-drive UGVs' backup gate (hmas_mj.control.backup_gate): its simulated backups against a closed
+form, and the gatekeeper's promise on a plant integrated apart from the gate's own prediction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, make_scenario
+from hmas_mj.control.backup_gate import BackupGate
+from hmas_mj.control.backup_kernels import FIXED_POLICIES, backup_margins
+from hmas_mj.control.dynamics import ugv_model
+from hmas_mj.control.interface import Sensing
+from hmas_mj.control.platform import Plant, PlatformSpec
+
+L = 0.25  # [m] look-ahead distance
+U_MAX = 2.7  # [m/s^2] the diff-drive UGV's box bound
+D = 2.0  # [m] required distance to the obstacle
+
+
+def _gate(**controller: object) -> BackupGate:
+    sc = make_scenario(controller={"backup_gate": "always", **controller})  # (a key given overrides it)
+    spec = PlatformSpec("ugv", "diff", np.array([0]), np.array([U_MAX]), ugv_model(), np.zeros((1, 2)), 9.81,
+                        np.array([L]))  # fmt: skip
+    plant = Plant((spec,), np.full((1, 1), np.nan), np.array([[D]]))
+    return BackupGate(sc, plant, np.array([U_MAX]))
+
+
+def _sensing(x: np.ndarray, obstacle: np.ndarray) -> Sensing:
+    """One diff UGV at unicycle state x = (a_x, a_y, psi, v, w) and one obstacle (position, velocity)."""
+    a, psi, v, w = x[:2], x[2], x[3], x[4]
+    e, n = np.array([np.cos(psi), np.sin(psi)]), np.array([-np.sin(psi), np.cos(psi)])
+    p = a + L * e
+    obs = np.zeros((1, 5, 2))
+    obs[0, :2] = obstacle
+    z = np.zeros((1, 2))
+    return Sensing([], p[None], (v * e + L * w * n)[None], z, z, obs, unicycle=np.array([[psi, v, w]]))
+
+
+def _plant_step(x: np.ndarray, u: np.ndarray, dt: float, substeps: int = 20) -> np.ndarray:
+    """The unicycle under the inner loop's exact map (v' = u.e + l w^2, w' = (u.n - v w) / l), RK4 with
+    u held: an integrator independent of the gate's one Euler step."""
+
+    def f(s: np.ndarray) -> np.ndarray:
+        c, sn = np.cos(s[2]), np.sin(s[2])
+        return np.array([s[3] * c, s[3] * sn, s[4], u[0] * c + u[1] * sn + L * s[4] ** 2,
+                         (-u[0] * sn + u[1] * c - s[3] * s[4]) / L])  # fmt: skip
+
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def test_stop_backup_of_a_vehicle_at_rest_is_the_closest_approach() -> None:
+    """At rest the stop policy stays put, so its clearance is the constant-velocity obstacle's closest
+    approach to the point over the horizon, minus the distance (closed form), from t0 on."""
+    x0 = np.array([1.0, -2.0, 0.7, 0.0, 0.0])
+    p = x0[:2] + L * np.array([np.cos(0.7), np.sin(0.7)])
+    op, ov = np.array([[5.0, 1.5]]), np.array([[-1.5, -0.8]])
+    steps, dt, t0 = 200, 0.02, 0.3
+    out = np.empty((FIXED_POLICIES + 12, 2))
+    backup_margins(x0, L, op, ov, np.array([D]), 1, t0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, dt, steps, out)
+    r0, rv = op[0] - p, ov[0]
+    t_star = np.clip(-(r0 @ rv) / (rv @ rv), t0, t0 + steps * dt)
+    expected = np.linalg.norm(r0 + rv * t_star) - D
+    assert t0 < t_star < t0 + steps * dt  # the closest approach falls inside the horizon
+    assert out[0, 0] == pytest.approx(expected, abs=2e-3)  # the sampling at dt: |v_rel| dt^2 / 8 and below
+
+
+def _closed_loop(
+    gate: BackupGate | None, x: np.ndarray, obstacle: np.ndarray, seconds: float, reverse: bool = False,
+    ahead: bool = False,
+) -> tuple[float, int]:
+    """Drive at the obstacle at the box bound (the worst 'QP'): the point straight at it, or with
+    ``reverse`` straight back along the vehicle's axis, with ``ahead`` straight forward, whatever is there;
+    through the gate if given. Returns the smallest clearance of the point [m] and the steps overridden."""
+    dt = 0.01
+    ob = obstacle.copy()
+    worst, over = np.inf, 0
+    for _ in range(int(round(seconds / dt))):
+        s = _sensing(x, ob)
+        if reverse or ahead:  # along the axis, the yaw damped (w' = -5 w): no spin-round in reverse
+            e, n = np.array([np.cos(x[2]), np.sin(x[2])]), np.array([-np.sin(x[2]), np.cos(x[2])])
+            u = (1.0 if ahead else -1.0) * U_MAX * e + (x[3] * x[4] - L * 5.0 * x[4]) * n
+            u = (u * min(1.0, U_MAX / np.abs(u).max()))[None]
+        else:
+            toward = ob[0] - s.p[0]
+            u = (U_MAX * toward / np.abs(toward).max())[None]
+        if gate is not None:
+            over += int(gate.apply(s, u)[0])
+        worst = min(worst, float(np.linalg.norm(s.p[0] - ob[0])) - D)
+        x = _plant_step(x, u[0], dt)
+        ob[0] += ob[1] * dt
+    return worst, over
+
+
+@pytest.mark.parametrize("angle", [0.0, 46.0, 120.0])
+def test_gate_keeps_a_vehicle_driven_at_an_obstacle_clear(angle: float) -> None:
+    """An input that drives the point at a 1 m/s obstacle coming `angle` off head-on collides; through the
+    gate it never comes inside the required distance, the plant integrated apart from the gate's
+    prediction."""
+    a = np.radians(angle)
+    x0 = np.array([0.0, 0.0, 0.0, 0.6, 0.0])  # heading +x at 0.6 m/s
+    obstacle = np.array([[12.0, 0.3], -np.array([np.cos(a), np.sin(a)])])
+    bare, _ = _closed_loop(None, x0, obstacle, 12.0)
+    assert bare < -0.5  # the input does collide without the gate
+    worst, over = _closed_loop(_gate(), x0, obstacle, 12.0)
+    assert over > 0
+    assert worst >= 0.0
+
+
+@pytest.mark.parametrize(("angle", "lead"), [(0.0, 5.0), (46.0, 3.0), (120.0, 3.0)])
+def test_reversing_gate_keeps_a_vehicle_backed_at_an_obstacle_clear(angle: float, lead: float) -> None:
+    """``backup_gate = "reversing"``: a vehicle backed straight at the box bound into the path of a 1 m/s
+    obstacle (crossing `angle` off head-on a point 4 m behind it, `lead` seconds later) collides; through
+    the gate it keeps the margin, stops, and drives off before the obstacle arrives."""
+    a = np.radians(angle)
+    along = np.array([np.cos(a), np.sin(a)])
+    x0 = np.array([0.0, 0.0, 0.0, -0.6, 0.0])  # heading +x, reversing at 0.6 m/s
+    obstacle = np.array([np.array([-4.0, 0.3]) - lead * along, along])
+    bare, _ = _closed_loop(None, x0, obstacle, 12.0, reverse=True)
+    assert bare < -0.5
+    gate = _gate(backup_gate="reversing")
+    worst, over = _closed_loop(gate, x0, obstacle, 12.0, reverse=True)
+    assert over > 0 and gate.no_backup == 0
+    assert worst >= 0.0
+
+
+def test_reversing_gate_leaves_a_vehicle_that_accelerates_forward() -> None:
+    """``backup_gate = "reversing"`` leaves a vehicle that drives forward without braking to the QP: one
+    accelerated straight ahead into a head-on obstacle is never checked (and collides; "always" checks it)."""
+    x0 = np.array([0.0, 0.0, 0.0, 0.6, 0.0])
+    obstacle = np.array([[12.0, 0.3], [-1.0, 0.0]])
+    gate = _gate(backup_gate="reversing")
+    worst, over = _closed_loop(gate, x0, obstacle, 4.0, ahead=True)
+    assert gate.checks == 0 and over == 0
+    assert worst < -0.5
+    worst, over = _closed_loop(_gate(backup_gate="always"), x0, obstacle, 4.0, ahead=True)
+    assert over > 0 and worst >= 0.0
+
+
+def test_gate_leaves_an_input_with_a_clear_backup() -> None:
+    """A vehicle at rest 6 m to the side of a passing obstacle, asked for nothing: never overridden."""
+    gate = _gate()
+    x = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
+    obstacle = np.array([[-10.0, 6.3], [1.0, 0.0]])
+    for _ in range(2000):
+        u = np.zeros((1, 2))
+        gate.apply(_sensing(x, obstacle), u)
+        assert not u.any()
+        obstacle[0] += obstacle[1] * 0.01
+    assert gate.checks > 0 and gate.overrides == 0
+
+
+def test_reversing_gate_makes_campaign_seed_180_safe_in_mujoco() -> None:
+    """Campaign seed 180 (docs/physical_layer.md, "Oblique slow obstacles"): a diff-drive UGV reversing ahead
+    of a 1 m/s obstacle 46 deg off head-on comes 0.27 m inside its distance with the QP alone; with the
+    reversing gate it stays outside, measured from MuJoCo's positions, and the metrics count the overrides."""
+    from hmas_mj.analysis.metrics import compute_metrics
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.sim.runner import Simulation
+
+    path = ROOT / "tests" / "data" / "campaign_seed180.toml"
+    base = ["run.duration=46", "run.eval_window=[25.0, 46.0]"]
+    results = {}
+    for gate in ("off", "reversing"):
+        result = Simulation(load_scenario(path, [*base, f"controller.backup_gate={gate}"])).run()
+        assert result.completed
+        tr = result.trajectory.arrays()
+        gap = np.linalg.norm(tr["positions"][:, :, None, :2] - tr["obstacle_positions"][:, None, :, :2], axis=3)
+        required = result.scene.obstacle_safe_distances  # (N, K), NaN across layers
+        results[gate] = (np.nanmin(gap - required[None]), compute_metrics(result))
+    assert results["off"][0] < -0.1  # the trap, without the gate
+    assert results["reversing"][0] > 0.0
+    counts = results["reversing"][1]["qp"]["backup_gate"]
+    assert counts["overrides"] > 0 and counts["no_clear_backup"] == 0
+    assert "backup_gate" not in results["off"][1]["qp"]

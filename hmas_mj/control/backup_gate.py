@@ -78,6 +78,7 @@ class BackupGate:
         self._x = np.empty(5)
         self._x1 = np.empty(5)
         self._watch = np.zeros(self.agents.size, dtype=bool)  # "reversing": still watched after reversing
+        self._last = np.zeros(self.agents.size, dtype=np.int64)  # each vehicle's last clear backup
         self.overrides = 0  # agent-steps whose QP input the backup replaced
         self.checks = 0  # agent-steps checked
         self.no_backup = 0  # agent-steps with no clear backup even from the current state
@@ -117,8 +118,11 @@ class BackupGate:
             limits = (float(self.accel[m]), YAW_ACCEL, self.yaw_rate, float(self.u_box[m]))
             args = (self.n_head, self.speed, *limits)
             out, steps = self._out, (self.step, self.steps)
-            backup_margins(self._x1, l, op, ov, dist, k_obs, self.dt, *args, *steps, out)
-            if out[:, 0].max() >= need:
+            # (the policy that passed last time is tried first; the search stops at a clear one)
+            x1, first = self._x1, self._last[m]
+            k = backup_margins(x1, l, op, ov, dist, k_obs, self.dt, *args, *steps, out, first, need)
+            if k >= 0:
+                self._last[m] = k
                 self._watch[m] = not forward
                 continue
             backup_margins(x, l, op, ov, dist, k_obs, 0.0, *args, *steps, out)

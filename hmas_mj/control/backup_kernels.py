@@ -6,7 +6,8 @@ The state is x = (a_x, a_y, psi, v, w): axle midpoint [m], heading [rad], forwar
 backup policy asks for a forward and a yaw acceleration (v', w'); they are turned into the point
 acceleration the inner loop realises, u = (v' - l w^2) e + (v w + l w') n, scaled down together where a
 component passes the box |u|_inf <= u_b (as the inner loop scales its torques), turned back, and
-integrated with the midpoint rule (substepped where the vehicle is fast: :data:`SUBSTEP_SHARE`). Policies, by index:
+integrated with the midpoint rule (substepped where the vehicle is fast: :data:`SUBSTEP_SHARE`).
+Policies, by index:
 
 * 0: stop: v -> 0 and w -> 0.
 * 1: straight back: w -> 0 and v -> -v_esc.
@@ -62,8 +63,8 @@ def _policy_accel(
 def backup_margins(
     x0: np.ndarray, l: float, obst_p: np.ndarray, obst_v: np.ndarray, dist: np.ndarray, n_primary: int,
     t0: float, n_head: int, v_esc: float, a_b: float, alpha_b: float, w_b: float, u_b: float, dt: float,
-    steps: int, out: np.ndarray,
-) -> None:  # fmt: skip
+    steps: int, out: np.ndarray, first: int = 0, clear_at: float = np.inf,
+) -> int:  # fmt: skip
     """The smallest clearance |p - o_j(t)| - dist_j [m] over ``steps`` steps of ``dt`` [s] and after,
     per policy, into ``out`` (2 + n_head, 2): column 0 over the first ``n_primary`` discs (the obstacles),
     column 1 over the rest (neighbours; inf without). The discs move at constant velocity: o_j(t) =
@@ -72,9 +73,18 @@ def backup_margins(
     still closing in at the end counts with its closest approach: a backup that only postpones the
     encounter past the horizon is not clear (without this, the gate lets a vehicle chatter between the
     QP's input and ever-later backups while the encounter comes nearer).
+
+    With a finite ``clear_at`` [m] it only asks whether some policy is clear by that much: policies are
+    tried from index ``first`` on (round), each abandoned once below it, and the first clear one's index
+    is returned (the rest of ``out`` left at -inf); -1 if none. Otherwise every policy is simulated in
+    full and -1 returned.
     """
     n_obs = obst_p.shape[0]
-    for k in range(out.shape[0]):
+    n_pol = out.shape[0]
+    early = clear_at < np.inf
+    out[:] = -np.inf
+    for kk in range(n_pol):
+        k = (first + kk) % n_pol
         ax, ay, psi, v, w = x0[0], x0[1], x0[2], x0[3], x0[4]
         m, m2 = np.inf, np.inf
         for step in range(steps + 1):
@@ -96,7 +106,7 @@ def backup_margins(
                     m = min(m, d)
                 else:
                     m2 = min(m2, d)
-            if last:
+            if last or (early and m < clear_at):
                 break
             # The point's heading dynamics run at rate |v| / l (unstable in reverse): substeps keep each
             # step within SUBSTEP_SHARE of that time constant.
@@ -112,6 +122,9 @@ def backup_margins(
                 v += vd * h
                 w += wd * h
         out[k, 0], out[k, 1] = m, m2
+        if early and m >= clear_at:
+            return k
+    return -1
 
 
 @njit(cache=True, nogil=True)

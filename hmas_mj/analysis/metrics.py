@@ -273,7 +273,7 @@ def scene_limits(result: RunResult) -> np.ndarray:
 def _active_set_count(extra: dict[str, Any]) -> dict[str, Any]:
     """The QPs the exact active-set path answered (a part of ``fast_path_solves``: both skip ProxSuite);
     only the QP controller reports the count. With ``controller.backup_gate`` on, also the gate's
-    agent-steps checked, overridden, and those with no clear backup even from the current state
+    agent-steps checked, overridden, and those where every backup came inside the required distance
     (:mod:`hmas_mj.control.backup_gate`)."""
     out: dict[str, Any] = {}
     if "qp_active_set_solves" in extra:

@@ -81,7 +81,7 @@ class BackupGate:
         self._last = np.zeros(self.agents.size, dtype=np.int64)  # each vehicle's last clear backup
         self.overrides = 0  # agent-steps whose QP input the backup replaced
         self.checks = 0  # agent-steps checked
-        self.no_backup = 0  # agent-steps with no clear backup even from the current state
+        self.no_backup = 0  # agent-steps where every backup came inside the distance (the QP's input stood)
 
     def stats(self) -> dict[str, int]:
         """The counters for the run's metrics."""

@@ -23,7 +23,7 @@ def _gate(**controller: object) -> BackupGate:
     spec = PlatformSpec("ugv", "diff", np.array([0]), np.array([U_MAX]), ugv_model(), np.zeros((1, 2)), 9.81,
                         np.array([L]))  # fmt: skip
     plant = Plant((spec,), np.full((1, 1), np.nan), np.array([[D]]))
-    return BackupGate(sc, plant, np.array([U_MAX]))
+    return BackupGate(sc, plant)
 
 
 def _sensing(x: np.ndarray, obstacle: np.ndarray) -> Sensing:
@@ -155,6 +155,25 @@ def test_gate_leaves_an_input_with_a_clear_backup() -> None:
         assert not u.any()
         obstacle[0] += obstacle[1] * 0.01
     assert gate.checks > 0 and gate.overrides == 0
+
+
+def test_gate_lets_a_vehicle_within_the_margin_drive_away() -> None:
+    """A vehicle at rest 0.01 m outside the distance of a static obstacle behind it (inside the 0.02 m
+    margin), asked by its QP to drive off ahead: no backup can be clear by the margin, and the stop policy
+    ties with driving off (neither ever comes closer than now); the tie must go to the one nearest the
+    QP's input, not to the stop policy, which would hold the vehicle there for good."""
+    gate = _gate()
+    x = np.array([0.0, 0.0, 0.0, 0.0, 0.0])  # at rest, heading +x
+    obstacle = np.array([[L - D - 0.01, 0.0], [0.0, 0.0]])  # behind the point, 0.01 m outside D
+    dt, gaps = 0.01, []
+    for _ in range(300):
+        u = np.array([[1.0, 0.0]])  # drive off ahead at 1 m/s^2
+        gate.apply(_sensing(x, obstacle), u)
+        x = _plant_step(x, u[0], dt)
+        gaps.append(float(np.linalg.norm(_sensing(x, obstacle).p[0] - obstacle[0])) - D)
+    assert gate.overrides > 0  # the margin was in force
+    assert min(gaps) >= 0.0
+    assert gaps[-1] > 1.0  # it got away (the stop policy keeps it at 0.01 m)
 
 
 def test_reversing_gate_makes_campaign_seed_180_safe_in_mujoco() -> None:

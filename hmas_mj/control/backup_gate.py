@@ -14,23 +14,26 @@ horizon,
    input slows it down), or has been overridden and its QP's input has not passed since (driving forward,
    the point's heading dynamics are stable and the QP's one-step view is enough; the latch keeps a vehicle
    that a backup has just stopped from being handed back to the QP at v = 0);
-2. every backup policy (:mod:`hmas_mj.control.backup_kernels`: stop, straight back, turn to one of
-   ``backup_headings`` headings and drive off at ``backup_speed``) is simulated from there for
-   ``backup_horizon`` (and beyond, at its final velocity) against the obstacles' constant-velocity
-   prediction;
+2. every backup policy (:mod:`hmas_mj.control.backup_kernels`: stop, straight back, hold on at the
+   present forward speed, turn to one of ``backup_headings`` headings and drive off at ``backup_speed``)
+   is simulated from there for ``backup_horizon`` (and beyond, at its final velocity) against the
+   obstacles' constant-velocity prediction;
 3. if one keeps a clearance of ``backup_margin`` beyond the required distance, the QP's input stands.
-   Otherwise the backups are simulated from the current state and one of the clear ones replaces the
-   QP's input for this step (an *override*): of
-   those also clear of the same-layer neighbours' constant-velocity prediction (else the one that comes
-   least close to them), the one whose first input departs least from the QP's; with none clear by the
-   margin, the clearest. Where every backup comes inside the required distance, the encounter is beyond
-   what the backups can do and the QP's input stands (its braking rows were built for the last moment;
-   driving the least bad backup instead left campaign seed 131 unsafe): counted as ``no_clear_backup``.
+   Otherwise the backups are simulated from the current state and one replaces the QP's input for this
+   step (an *override*): of the clear ones, those also clear of the same-layer neighbours'
+   constant-velocity prediction (else the one that comes least close to them), the one whose first input
+   departs least from the QP's. With none clear by the margin, the clearest drives (ties, as when every
+   backup keeps the clearance the vehicle has now, to the one nearest the QP's input); where even that
+   one comes inside the required distance the override is counted as ``no_clear_backup``. Handing the
+   vehicle back to the QP there instead left campaign seeds 67 and 180 unsafe (docs/physical_layer.md).
 
 Only obstacles decide: they brake for nobody, while pairs of agents share their rows in the QP. An
 override bypasses the QP for that agent and step (pair and platform rows included), so the counts go
-to metrics.json (``qp.backup_gate``). Feeding the backup to the QP as its reference instead, with or
-without the agent's obstacle rows, was tried and left campaign seed 180 unsafe (docs/physical_layer.md).
+to metrics.json (``qp.backup_gate``), and the agent's internal model does not integrate its error then
+(the input is the backup's, not the regulator's). The backups plan with what the platform delivers
+(its ``input_limit``), not with the QP's box, which the ``barrier_limits = "scenario"`` ablation widens.
+Feeding the backup to the QP as its reference instead, with or without the agent's obstacle rows, was
+tried and left campaign seed 180 unsafe (docs/physical_layer.md).
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ DEFAULT_YAW_RATE = 1.5
 class BackupGate:
     """Holds the settings and counters of the diff-drive UGVs' backup check (module docstring)."""
 
-    def __init__(self, scenario: Scenario, plant: Plant, u_max: np.ndarray):
+    def __init__(self, scenario: Scenario, plant: Plant):
         c = scenario.controller
         self.dt = scenario.run.control_dt
         self.horizon = c.backup_horizon
@@ -68,8 +71,11 @@ class BackupGate:
         diff = [g for g in plant.platforms if g.drive == "diff"]
         self.agents = np.concatenate([g.indices for g in diff]) if diff else np.zeros(0, int)
         self.lookahead = np.concatenate([g.lookahead for g in diff]) if diff else np.zeros(0)
-        self.u_box = BOX_SHARE * u_max[self.agents]
-        self.accel = SPEED_ACCEL_SHARE * u_max[self.agents]
+        # what the platform delivers, not the QP's box (the `barrier_limits = "scenario"` ablation plans
+        # with more): a backup the vehicle cannot drive proves nothing
+        limit = np.concatenate([np.broadcast_to(g.input_limit, len(g)) for g in diff] or [np.zeros(0)])
+        self.u_box = BOX_SHARE * limit
+        self.accel = SPEED_ACCEL_SHARE * limit
         w_max = c.yaw_rate_max if c.yaw_rate_max > 0 else DEFAULT_YAW_RATE
         self.yaw_rate = YAW_RATE_SHARE * w_max
         self.D = plant.obstacle_safe_distances[self.agents]  # (M, K), NaN: another layer
@@ -81,7 +87,7 @@ class BackupGate:
         self._last = np.zeros(self.agents.size, dtype=np.int64)  # each vehicle's last clear backup
         self.overrides = 0  # agent-steps whose QP input the backup replaced
         self.checks = 0  # agent-steps checked
-        self.no_backup = 0  # agent-steps where every backup came inside the distance (the QP's input stood)
+        self.no_backup = 0  # overrides where every backup came inside the distance (the clearest drove)
 
     def stats(self) -> dict[str, int]:
         """The counters for the run's metrics."""
@@ -126,10 +132,7 @@ class BackupGate:
                 self._watch[m] = not forward
                 continue
             backup_margins(x, l, op, ov, dist, k_obs, 0.0, *args, *steps, out)
-            pick = self._pick(x, l, need, u[i], args)
-            if pick is None:  # no backup keeps the distance: the QP's rows do what they can
-                continue
-            u[i] = pick
+            u[i] = self._pick(x, l, need, u[i], args)
             over[i] = True
             self._watch[m] = True  # watched until the QP's own input passes again
             self.overrides += 1
@@ -154,21 +157,25 @@ class BackupGate:
         dist = np.concatenate([D[near], Dn[mates]])
         return op, ov, dist, int(near.sum())
 
-    def _pick(self, x: np.ndarray, l: float, need: float, u_qp: np.ndarray, args: tuple) -> np.ndarray | None:
-        """The overriding input, from the margins of every backup from the current state x in ``_out``;
-        None where none keeps the required distance."""
+    def _pick(self, x: np.ndarray, l: float, need: float, u_qp: np.ndarray, args: tuple) -> np.ndarray:
+        """The overriding input, from the margins of every backup from the current state x in ``_out``."""
         out = self._out
         clear = out[:, 0] >= need
-        if out[:, 0].max() < 0.0:
-            self.no_backup += 1
-            return None
-        if not clear.any():  # within the margin only: the clearest
-            pick = np.array([int(np.argmax(out[:, 0]))])
-        else:  # clear of the neighbours too where one is, else the one that comes least close to them
-            both = clear & (out[:, 1] >= 0.0)
-            if both.any():
-                pick = np.nonzero(both)[0]
-            else:
-                pick = np.array([int(np.argmax(np.where(clear, out[:, 1], -np.inf)))])
+        if not clear.any():
+            # None is clear by the margin: the clearest drives. Handing the vehicle back to the QP here
+            # (in a state its one-step rows were not planned for) took campaign seed 67 (4 m/s obstacles)
+            # 3 m inside, where following the clearest backup ends 0.01 m inside.
+            # Ties (every backup that never comes closer than the vehicle is now, when it is within the
+            # margin already) go to the one nearest the QP's input: else the stop policy, first, would hold
+            # a vehicle there that the QP drives away.
+            best = out[:, 0].max()
+            self.no_backup += int(best < 0.0)  # every backup comes inside the distance
+            clear = out[:, 0] == best
+        # clear of the neighbours too where one is, else the one that comes least close to them
+        both = clear & (out[:, 1] >= 0.0)
+        if both.any():
+            pick = np.nonzero(both)[0]
+        else:
+            pick = np.array([int(np.argmax(np.where(clear, out[:, 1], -np.inf)))])
         firsts = np.array([backup_input(int(k), x, l, *args) for k in pick])
         return firsts[np.argmin(((firsts - u_qp) ** 2).sum(axis=1))]

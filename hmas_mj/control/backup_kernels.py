@@ -11,7 +11,11 @@ Policies, by index:
 
 * 0: stop: v -> 0 and w -> 0.
 * 1: straight back: w -> 0 and v -> -v_esc.
-* 2 .. 1 + n_head: turn to the absolute heading 2 pi j / n_head (j = index - 2) and drive off forward at
+* 2: hold on: w -> 0 at the forward speed it has (v' = 0; a reversing vehicle brakes, as in stop): a
+  vehicle driving ahead of a following obstacle at least as fast needs it, no other policy keeps its
+  speed (with it, "always" no longer holds the cut-in's ugv6 ahead of its intruder: mean formation
+  error 6.2 -> 0.35 m). Holding on in reverse too let campaign seed 180 pass checks into the trap.
+* 3 .. 2 + n_head: turn to the absolute heading 2 pi j / n_head (j = index - 3) and drive off forward at
   v_esc once facing it (v_esc cos of the heading error while within 90 deg of it, else 0: brake and pivot).
 
 Every rate is a proportional law clipped to the policy's limits (gains in :data:`GAINS`).
@@ -24,8 +28,8 @@ from numba import njit
 
 #: (heading gain [1/s], yaw-rate gain [1/s], speed gain [1/s]) of the backup policies' laws
 GAINS = (2.0, 5.0, 2.0)
-#: the policies before the heading ones (stop, straight back)
-FIXED_POLICIES = 2
+#: the policies before the heading ones (stop, straight back, hold on)
+FIXED_POLICIES = 3
 #: an integration step is at most this share of the heading dynamics' time constant l / |v|
 SUBSTEP_SHARE = 0.2
 
@@ -41,8 +45,10 @@ def _policy_accel(
         v_des, w_des = 0.0, 0.0
     elif k == 1:
         v_des, w_des = -v_esc, 0.0
+    elif k == 2:
+        v_des, w_des = max(v, 0.0), 0.0
     else:
-        target = 2.0 * np.pi * (k - 2) / n_head
+        target = 2.0 * np.pi * (k - FIXED_POLICIES) / n_head
         err = (target - psi + np.pi) % (2.0 * np.pi) - np.pi
         w_des = min(max(k_h * err, -w_b), w_b)
         v_des = v_esc * max(np.cos(err), 0.0)
@@ -66,9 +72,10 @@ def backup_margins(
     steps: int, out: np.ndarray, first: int = 0, clear_at: float = np.inf,
 ) -> int:  # fmt: skip
     """The smallest clearance |p - o_j(t)| - dist_j [m] over ``steps`` steps of ``dt`` [s] and after,
-    per policy, into ``out`` (2 + n_head, 2): column 0 over the first ``n_primary`` discs (the obstacles),
-    column 1 over the rest (neighbours; inf without). The discs move at constant velocity: o_j(t) =
-    obst_p[j] + obst_v[j] t, with t = t0 at x0 (a state predicted ahead of the discs' sample has t0 > 0).
+    per policy, into ``out`` (FIXED_POLICIES + n_head, 2): column 0 over the first ``n_primary`` discs
+    (the obstacles), column 1 over the rest (neighbours; inf without). The discs move at constant
+    velocity: o_j(t) = obst_p[j] + obst_v[j] t, with t = t0 at x0 (a state predicted ahead of the discs'
+    sample has t0 > 0).
     Beyond the horizon the point keeps its final velocity (the policies have settled by then), so a disc
     still closing in at the end counts with its closest approach: a backup that only postpones the
     encounter past the horizon is not clear (without this, the gate lets a vehicle chatter between the

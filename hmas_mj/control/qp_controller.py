@@ -61,7 +61,7 @@ class QpController:
         self.qps = [AgentQp(int(r), c.qp_tolerance) for r in self.layout.capacity]
         self.timing: np.ndarray | None = None  # [row assembly, QP fill + solves] [s], when enabled
         self.active_set_solves = 0  # agent-steps answered by the exact active-set path
-        self.gate = BackupGate(scenario, plant, self.u_max) if c.backup_gate != "off" else None
+        self.gate = BackupGate(scenario, plant) if c.backup_gate != "off" else None
 
     # ---- the pieces, by their names -------------------------------------------------------------------
 
@@ -171,10 +171,10 @@ class QpController:
             solve = np.ones(n, dtype=bool)
         if solve.any():
             self._solve(solve, u, rec, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
-        if self.gate is not None:
-            self.gate.apply(s, u)
+        # an overridden agent's input is its backup's, not the regulator's: its internal model waits
+        overridden = self.gate.apply(s, u) if self.gate is not None else None
         np.minimum(np.maximum(u, self._u_lo), self._u_hi, out=self.barriers.u_prev)  # (np.clip, cheaper)
-        self._advance(s, u, rec)
+        self._advance(s, u, rec, overridden)
         return u, rec
 
     def _clf_rows(
@@ -221,13 +221,12 @@ class QpController:
         if self.timing is not None:
             self.timing[1] += time.perf_counter() - t0
 
-    def _advance(self, s: Sensing, u: np.ndarray, rec: ControlRecord) -> None:
+    def _advance(self, s: Sensing, u: np.ndarray, rec: ControlRecord, overridden: np.ndarray | None) -> None:
         # Anti-windup (errata 13): no e^ into z while any of the agent's barrier rows binds, nor (our
         # addition) while its input sits on the box bound.
         if self.cfg.anti_windup:  # a UAV held at its tilt limit is saturated too
-            c = self.cfg
-            self.tracker.advance(
-                windup_freeze(u, self.u_max, rec.active_rows, s.theta, self.is_uav, c.tilt_max, c.tilt_limit)
-            )
+            c, lim = self.cfg, self.u_max
+            freeze = windup_freeze(u, lim, rec.active_rows, s.theta, self.is_uav, c.tilt_max, c.tilt_limit)
+            self.tracker.advance(freeze if overridden is None else freeze | overridden)
         else:
             self.tracker.advance()

@@ -276,7 +276,8 @@ def test_compiled_rows_equal_the_numpy_formulas(mode: str) -> None:
         ecbf_gains([1.0, 2.0]),
         ecbf_gains([2.5, 2.5]),
     )
-    busy, u_prev = np.array([False, True, False, False, True, False]), rng.normal(size=(n, 2))
+    # give-way levels: 0 free, 1 busy with an obstacle, 2 overridden by the backup gate
+    busy, u_prev = np.array([0, 1, 0, 2, 1, 2], dtype=np.int8), rng.normal(size=(n, 2))
     buffer, gamma = 0.05, 1.3
     nu, out = assemble_rows(
         (agent, other, entering), n, is_uav, (p, v, P_o, V_o, acc, jerk, snap, own_acc, own_jerk),
@@ -290,7 +291,8 @@ def test_compiled_rows_equal_the_numpy_formulas(mode: str) -> None:
     # the numpy formulas, row by row, with the give-way rule of BarrierAssembler
     obs = o >= n
     oa = np.minimum(o, n - 1)
-    takes, gives = ~obs & busy[oa] & ~busy[i], ~obs & busy[i] & ~busy[oa]
+    takes, gives = ~obs & (busy[oa] > busy[i]), ~obs & (busy[i] > busy[oa])
+    assert (takes & (busy[i] == 1)).any()  # a busy agent takes an overridden neighbour's share
     share = np.where(takes, 1.0, share_ext[i, o])
     acc_o, snap_o = acc[o].copy(), snap[o].copy()
     acc_o[takes & ~is_uav[oa]] += u_prev[o[takes & ~is_uav[oa]]]

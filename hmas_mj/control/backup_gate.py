@@ -164,7 +164,9 @@ class BackupGate:
         if not clear.any():
             # None is clear by the margin: the clearest drives. Handing the vehicle back to the QP here
             # (in a state its one-step rows were not planned for) took campaign seed 67 (4 m/s obstacles)
-            # 3 m inside, where following the clearest backup ends 0.01 m inside.
+            # 3 m inside, where following the clearest backup ends 0.01 m inside; the one nearest the QP's
+            # input among those that keep the distance rides the edge (an adversarial QP took the point
+            # 2e-4 m inside in tests/test_backup_gate.py).
             # Ties (every backup that never comes closer than the vehicle is now, when it is within the
             # margin already) go to the one nearest the QP's input: else the stop policy, first, would hold
             # a vehicle there that the QP drives away.

@@ -127,7 +127,10 @@ class BarrierAssembler:
         k = Do.shape[1]
         self._tab = tuple(np.zeros((n + k, 2)) for _ in range(5))  # the other bodies' motion (_tables)
         self._zero_add = np.zeros(n + k)
-        self._idle = np.zeros(n, dtype=bool)
+        self._idle = np.zeros(n, dtype=np.int8)
+        # agents whose input the backup gate replaced last step: they heed no pair row (set by the QP
+        # controller)
+        self.overridden = np.zeros(n, dtype=bool)
         self.psi_checks = 0  # rows that came into sensing range
         self.psi_negative = 0  # ... with some psi_k < 0 there (the barrier may then be violated)
 
@@ -204,17 +207,24 @@ class BarrierAssembler:
         return add
 
     def _busy(self, s: Sensing) -> np.ndarray:
-        """(N,) agents close to an obstacle's safe distance (``controller.give_way_distance``).
+        """(N,) int8: 1 for agents close to an obstacle's safe distance (``controller.give_way_distance``),
+        2 for agents the backup gate overrode last step, 0 for the rest.
 
         Give way (our addition): an agent busy evading an obstacle leaves its pair rows to free neighbours;
         each free neighbour takes the whole pair condition, with the busy agent's last input as known
         acceleration (a neighbour UGV) or snap (a UAV, G F u): the fixed split would ask the busy agent
-        for a share it has no input left for (two UGVs squeezed by an obstacle in swarm_64).
+        for a share it has no input left for (two UGVs squeezed by an obstacle in swarm_64). An overridden
+        agent drives its backup whatever its rows say, so its neighbours, busy or not, take its share
+        (campaign seed 40: ugv2 on its backup ran into ugv6, which held only half of the pair condition).
         """
+        over = self.overridden.any()
         if not (self.cfg.give_way_distance > 0 and s.obstacles.shape[0]):
-            return self._idle
+            return self._idle if not over else self.overridden.astype(np.int8) * 2
         gap = np.linalg.norm(s.p[:, None] - s.obstacles[None, :, 0], axis=2) - self._Do
-        return np.any(gap < self.cfg.give_way_distance, axis=1)
+        busy = np.any(gap < self.cfg.give_way_distance, axis=1).astype(np.int8)
+        if over:
+            busy[self.overridden] = 2
+        return busy
 
     def _psi_poles(
         self, iu: np.ndarray, ou: np.ndarray, entering: np.ndarray, share: np.ndarray, H4: np.ndarray,

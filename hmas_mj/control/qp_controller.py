@@ -173,6 +173,8 @@ class QpController:
             self._solve(solve, u, rec, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
         # an overridden agent's input is its backup's, not the regulator's: its internal model waits
         overridden = self.gate.apply(s, u) if self.gate is not None else None
+        if overridden is not None:
+            self.barriers.overridden = overridden
         np.minimum(np.maximum(u, self._u_lo), self._u_hi, out=self.barriers.u_prev)  # (np.clip, cheaper)
         self._advance(s, u, rec, overridden)
         return u, rec

@@ -36,7 +36,7 @@ def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give):  # noqa: AN
             braking capability, GF (N, 2).
         gains: (K4 pair, K4 obstacle, K2 pair, K2 obstacle).
         mode: (ugv_mode, barrier buffer [m], braking gain).
-        give: (busy (N,), whether the give-way rule acts, u_prev (N, 2)).
+        give: (busy (N,) int8 levels, whether the give-way rule acts, u_prev (N, 2)).
 
     Returns nu and ``out`` = (i, o, entering, a, b, h, H4, H2, yields, cone, dp, dv, acc_o, dist, share), one
     entry per row in the output order (H4 the first nu rows, H2 the rest); ``cone`` marks the UGV obstacle
@@ -86,8 +86,10 @@ def _fill_row(r, nu, i, o, entering, n, is_uav, motion, pair, gains, mode, give,
     y = False
     if give_way:
         oa = o if o < n else n - 1
-        y = (not obs) and busy[i] and not busy[oa]
-        if (not obs) and busy[oa] and not busy[i]:  # agent i takes the busy neighbour's share
+        # (levels: 0 free, 1 busy with an obstacle, 2 overridden by the backup gate; the more bound of
+        # the two hands its share to the other)
+        y = (not obs) and busy[i] > busy[oa]
+        if (not obs) and busy[oa] > busy[i]:  # agent i takes the busier neighbour's share
             sh = 1.0
             if is_uav[o]:
                 sox, soy = GF[o, 0] * u_prev[o, 0], GF[o, 1] * u_prev[o, 1]

@@ -64,12 +64,25 @@ def test_stop_backup_of_a_vehicle_at_rest_is_the_closest_approach() -> None:
     op, ov = np.array([[5.0, 1.5]]), np.array([[-1.5, -0.8]])
     steps, dt, t0 = 200, 0.02, 0.3
     out = np.empty((FIXED_POLICIES + 12, 2))
-    backup_margins(x0, L, op, ov, np.array([D]), 1, t0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, dt, steps, out)
+    oa = np.zeros((1, 2))
+    backup_margins(x0, L, op, ov, oa, np.array([D]), 1, t0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, dt, steps, out)
     r0, rv = op[0] - p, ov[0]
     t_star = np.clip(-(r0 @ rv) / (rv @ rv), t0, t0 + steps * dt)
     expected = np.linalg.norm(r0 + rv * t_star) - D
     assert t0 < t_star < t0 + steps * dt  # the closest approach falls inside the horizon
     assert out[0, 0] == pytest.approx(expected, abs=2e-3)  # the sampling at dt: |v_rel| dt^2 / 8 and below
+
+
+def test_backups_see_an_accelerating_obstacle() -> None:
+    """An obstacle starting at rest 6 m ahead of a vehicle at rest and accelerating at 1 m/s^2 past it
+    0.3 m aside reaches it after 3.5 s: the stop backup's clearance is then 0.3 m - D (its closest approach,
+    sampled), where a constant-velocity prediction (the obstacle at rest) would call it 4 m clear."""
+    x0 = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
+    p = x0[:2] + np.array([L, 0.0])
+    op, ov, oa = (p + np.array([6.0, 0.3]))[None], np.zeros((1, 2)), np.array([[-1.0, 0.0]])
+    out = np.empty((FIXED_POLICIES + 12, 2))
+    backup_margins(x0, L, op, ov, oa, np.array([D]), 1, 0.0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, 0.02, 200, out)
+    assert out[0, 0] == pytest.approx(0.3 - D, abs=5e-3)  # (sampling at 0.02 s: under 3e-3 m)
 
 
 def _closed_loop(

@@ -17,7 +17,7 @@ horizon,
 2. every backup policy (:mod:`hmas_mj.control.backup_kernels`: stop, straight back, hold on at the
    present forward speed, turn to one of ``backup_headings`` headings and drive off at ``backup_speed``)
    is simulated from there for ``backup_horizon`` (and beyond, at its final velocity) against the
-   obstacles' constant-velocity prediction;
+   obstacles' prediction at their present velocity and acceleration;
 3. if one keeps a clearance of ``backup_margin`` beyond the required distance, the QP's input stands.
    Otherwise the backups are simulated from the current state and one replaces the QP's input for this
    step (an *override*): of the clear ones, those also clear of the same-layer neighbours'
@@ -109,7 +109,7 @@ class BackupGate:
             discs = self._discs(s, m, int(i), reach)
             if discs is None:
                 continue
-            op, ov, dist, k_obs = discs
+            op, ov, oa, dist, k_obs = discs
             need = self.margin
             l = float(self.lookahead[m])
             psi, v, w = s.unicycle[i]
@@ -126,12 +126,12 @@ class BackupGate:
             out, steps = self._out, (self.step, self.steps)
             # (the policy that passed last time is tried first; the search stops at a clear one)
             x1, first = self._x1, self._last[m]
-            k = backup_margins(x1, l, op, ov, dist, k_obs, self.dt, *args, *steps, out, first, need)
+            k = backup_margins(x1, l, op, ov, oa, dist, k_obs, self.dt, *args, *steps, out, first, need)
             if k >= 0:
                 self._last[m] = k
                 self._watch[m] = not forward
                 continue
-            backup_margins(x, l, op, ov, dist, k_obs, 0.0, *args, *steps, out)
+            backup_margins(x, l, op, ov, oa, dist, k_obs, 0.0, *args, *steps, out)
             u[i] = self._pick(x, l, need, u[i], args)
             over[i] = True
             self._watch[m] = True  # watched until the QP's own input passes again
@@ -140,10 +140,10 @@ class BackupGate:
 
     def _discs(
         self, s: Sensing, m: int, i: int, reach: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
-        """The moving discs agent i's backups must clear: positions, velocities and distances [m] of the
-        obstacles near enough to matter within the horizon, then of the same-layer neighbours within reach;
-        and their count of obstacles. None: no obstacle near."""
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:
+        """The moving discs agent i's backups must clear: positions, velocities, accelerations (zero for
+        the neighbours) and distances [m] of the obstacles near enough to matter within the horizon, then
+        of the same-layer neighbours within reach; and their count of obstacles. None: no obstacle near."""
         obs_p, obs_v = s.obstacles[:, 0], s.obstacles[:, 1]
         D = self.D[m] if s.obstacle_inflation is None else self.D[m] + s.obstacle_inflation
         gap = np.hypot(*(s.p[i][None, :] - obs_p).T) - D
@@ -154,8 +154,9 @@ class BackupGate:
         mates = np.isfinite(Dn) & (np.hypot(*(s.p - s.p[i]).T) - Dn < 2 * self.speed * self.horizon)
         op = np.concatenate([obs_p[near], s.p[mates]])
         ov = np.concatenate([obs_v[near], s.v[mates]])
+        oa = np.concatenate([s.obstacles[near, 2], np.zeros((int(mates.sum()), 2))])
         dist = np.concatenate([D[near], Dn[mates]])
-        return op, ov, dist, int(near.sum())
+        return op, ov, oa, dist, int(near.sum())
 
     def _pick(self, x: np.ndarray, l: float, need: float, u_qp: np.ndarray, args: tuple) -> np.ndarray:
         """The overriding input, from the margins of every backup from the current state x in ``_out``."""

@@ -67,19 +67,22 @@ def _policy_accel(
 
 @njit(cache=True, nogil=True)
 def backup_margins(
-    x0: np.ndarray, l: float, obst_p: np.ndarray, obst_v: np.ndarray, dist: np.ndarray, n_primary: int,
+    x0: np.ndarray, l: float, obst_p: np.ndarray, obst_v: np.ndarray, obst_a: np.ndarray, dist: np.ndarray,
+    n_primary: int,
     t0: float, n_head: int, v_esc: float, a_b: float, alpha_b: float, w_b: float, u_b: float, dt: float,
     steps: int, out: np.ndarray, first: int = 0, clear_at: float = np.inf,
 ) -> int:  # fmt: skip
     """The smallest clearance |p - o_j(t)| - dist_j [m] over ``steps`` steps of ``dt`` [s] and after,
     per policy, into ``out`` (FIXED_POLICIES + n_head, 2): column 0 over the first ``n_primary`` discs
     (the obstacles), column 1 over the rest (neighbours; inf without). The discs move at constant
-    velocity: o_j(t) = obst_p[j] + obst_v[j] t, with t = t0 at x0 (a state predicted ahead of the discs'
-    sample has t0 > 0).
-    Beyond the horizon the point keeps its final velocity (the policies have settled by then), so a disc
-    still closing in at the end counts with its closest approach: a backup that only postpones the
-    encounter past the horizon is not clear (without this, the gate lets a vehicle chatter between the
-    QP's input and ever-later backups while the encounter comes nearer).
+    acceleration over the horizon: o_j(t) = obst_p[j] + obst_v[j] t + obst_a[j] t^2 / 2, with t = t0 at
+    x0 (a state predicted ahead of the discs' sample has t0 > 0); a straight line at constant speed (every
+    shipped obstacle) is exact, a circle of radius r at rate w is off by about r w^3 t^3 / 6 (0.85 m
+    after 4 s at r = 10 m, w = 0.2 rad/s, against 3.2 m at constant velocity).
+    Beyond the horizon the point and the discs keep their final velocities (the policies have settled by
+    then), so a disc still closing in at the end counts with its closest approach: a backup that only
+    postpones the encounter past the horizon is not clear (without this, the gate lets a vehicle chatter
+    between the QP's input and ever-later backups while the encounter comes nearer).
 
     With a finite ``clear_at`` [m] it only asks whether some policy is clear by that much: policies are
     tried from index ``first`` on (round), each abandoned once below it, and the first clear one's index
@@ -100,10 +103,12 @@ def backup_margins(
             px, py = ax + l * c, ay + l * s
             last = step == steps
             for j in range(n_obs):
-                rx, ry = px - obst_p[j, 0] - obst_v[j, 0] * t, py - obst_p[j, 1] - obst_v[j, 1] * t
-                if last:  # beyond the horizon, the point keeps its final velocity: the closest approach
-                    vx = v * c - l * w * s - obst_v[j, 0]
-                    vy = v * s + l * w * c - obst_v[j, 1]
+                # (in this order, so that a zero acceleration leaves the constant-velocity bits as they were)
+                rx = px - obst_p[j, 0] - obst_v[j, 0] * t - 0.5 * obst_a[j, 0] * t * t
+                ry = py - obst_p[j, 1] - obst_v[j, 1] * t - 0.5 * obst_a[j, 1] * t * t
+                if last:  # beyond the horizon, both keep their final velocities: the closest approach
+                    vx = v * c - l * w * s - (obst_v[j, 0] + obst_a[j, 0] * t)
+                    vy = v * s + l * w * c - (obst_v[j, 1] + obst_a[j, 1] * t)
                     closing = rx * vx + ry * vy
                     if closing < 0.0:
                         tau = -closing / (vx * vx + vy * vy)

@@ -170,17 +170,19 @@ def test_gate_leaves_an_input_with_a_clear_backup() -> None:
     assert gate.checks > 0 and gate.overrides == 0
 
 
-def test_gate_lets_a_vehicle_within_the_margin_drive_away() -> None:
+@pytest.mark.parametrize("push", [0.3, 1.0])
+def test_gate_lets_a_vehicle_within_the_margin_drive_away(push: float) -> None:
     """A vehicle at rest 0.01 m outside the distance of a static obstacle behind it (inside the 0.02 m
-    margin), asked by its QP to drive off ahead: no backup can be clear by the margin, and the stop policy
-    ties with driving off (neither ever comes closer than now); the tie must go to the one nearest the
-    QP's input, not to the stop policy, which would hold the vehicle there for good."""
+    margin), asked by its QP to drive off ahead at `push` m/s^2: no backup can be clear by the margin, and
+    the stop policy ties with driving off (neither ever comes closer than now); the tie must go the QP's
+    way, not to the stop policy (first, and the nearest to a small push), which would hold the vehicle
+    there for good."""
     gate = _gate()
     x = np.array([0.0, 0.0, 0.0, 0.0, 0.0])  # at rest, heading +x
     obstacle = np.array([[L - D - 0.01, 0.0], [0.0, 0.0]])  # behind the point, 0.01 m outside D
     dt, gaps = 0.01, []
     for _ in range(300):
-        u = np.array([[1.0, 0.0]])  # drive off ahead at 1 m/s^2
+        u = np.array([[push, 0.0]])  # drive off ahead
         gate.apply(_sensing(x, obstacle), u)
         x = _plant_step(x, u[0], dt)
         gaps.append(float(np.linalg.norm(_sensing(x, obstacle).p[0] - obstacle[0])) - D)

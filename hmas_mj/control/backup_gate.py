@@ -169,10 +169,15 @@ class BackupGate:
             # input among those that keep the distance rides the edge (an adversarial QP took the point
             # 2e-4 m inside in tests/test_backup_gate.py).
             # Ties (every backup that never comes closer than the vehicle is now, when it is within the
-            # margin already) go to the one nearest the QP's input: else the stop policy, first, would hold
-            # a vehicle there that the QP drives away.
+            # margin already) go to the one whose first input leans most the QP's way (largest u . u_qp):
+            # else the stop policy, first, or nearest a small QP input, would hold a vehicle there that
+            # the QP drives away.
             best = out[:, 0].max()
             self.no_backup += int(best < 0.0)  # every backup comes inside the distance
+            tied = np.nonzero(out[:, 0] == best)[0]
+            if tied.size > 1:
+                firsts = np.array([backup_input(int(k), x, l, *args) for k in tied])
+                return firsts[int(np.argmax(firsts @ u_qp))]
             clear = out[:, 0] == best
         # clear of the neighbours too where one is, else the one that comes least close to them
         both = clear & (out[:, 1] >= 0.0)

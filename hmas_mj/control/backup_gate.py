@@ -23,7 +23,7 @@ horizon,
    step (an *override*): of the clear ones, those also clear of the same-layer neighbours'
    constant-velocity prediction (else the one that comes least close to them), the one whose first input
    departs least from the QP's. With none clear by the margin, the clearest drives (ties, as when every
-   backup keeps the clearance the vehicle has now, to the one nearest the QP's input); where even that
+   backup keeps the clearance the vehicle has now, to the one leaning most the QP's way); where even that
    one comes inside the required distance the override is counted as ``no_clear_backup``. Handing the
    vehicle back to the QP there instead left campaign seeds 67 and 180 unsafe (docs/physical_layer.md).
 

@@ -110,7 +110,6 @@ class BackupGate:
             if discs is None:
                 continue
             op, ov, oa, dist, k_obs = discs
-            need = self.margin
             l = float(self.lookahead[m])
             psi, v, w = s.unicycle[i]
             x = self._x
@@ -125,14 +124,14 @@ class BackupGate:
             args = (self.n_head, self.speed, *limits)
             out, steps = self._out, (self.step, self.steps)
             # (the policy that passed last time is tried first; the search stops at a clear one)
-            x1, first = self._x1, self._last[m]
+            x1, first, need = self._x1, self._last[m], self.margin
             k = backup_margins(x1, l, op, ov, oa, dist, k_obs, self.dt, *args, *steps, out, first, need)
             if k >= 0:
                 self._last[m] = k
                 self._watch[m] = not forward
                 continue
             backup_margins(x, l, op, ov, oa, dist, k_obs, 0.0, *args, *steps, out)
-            u[i] = self._pick(x, l, need, u[i], args)
+            u[i] = self._pick(x, l, u[i], args)
             over[i] = True
             self._watch[m] = True  # watched until the QP's own input passes again
             self.overrides += 1
@@ -158,10 +157,10 @@ class BackupGate:
         dist = np.concatenate([D[near], Dn[mates]])
         return op, ov, oa, dist, int(near.sum())
 
-    def _pick(self, x: np.ndarray, l: float, need: float, u_qp: np.ndarray, args: tuple) -> np.ndarray:
+    def _pick(self, x: np.ndarray, l: float, u_qp: np.ndarray, args: tuple) -> np.ndarray:
         """The overriding input, from the margins of every backup from the current state x in ``_out``."""
         out = self._out
-        clear = out[:, 0] >= need
+        clear = out[:, 0] >= self.margin
         if not clear.any():
             # None is clear by the margin: the clearest drives. Handing the vehicle back to the QP here
             # (in a state its one-step rows were not planned for) took campaign seed 67 (4 m/s obstacles)
@@ -175,10 +174,8 @@ class BackupGate:
             best = out[:, 0].max()
             self.no_backup += int(best < 0.0)  # every backup comes inside the distance
             tied = np.nonzero(out[:, 0] == best)[0]
-            if tied.size > 1:
-                firsts = np.array([backup_input(int(k), x, l, *args) for k in tied])
-                return firsts[int(np.argmax(firsts @ u_qp))]
-            clear = out[:, 0] == best
+            firsts = np.array([backup_input(int(k), x, l, *args) for k in tied])
+            return firsts[int(np.argmax(firsts @ u_qp))]
         # clear of the neighbours too where one is, else the one that comes least close to them
         both = clear & (out[:, 1] >= 0.0)
         if both.any():

@@ -68,9 +68,8 @@ def _policy_accel(
 @njit(cache=True, nogil=True)
 def backup_margins(
     x0: np.ndarray, l: float, obst_p: np.ndarray, obst_v: np.ndarray, obst_a: np.ndarray, dist: np.ndarray,
-    n_primary: int,
-    t0: float, n_head: int, v_esc: float, a_b: float, alpha_b: float, w_b: float, u_b: float, dt: float,
-    steps: int, out: np.ndarray, first: int = 0, clear_at: float = np.inf,
+    n_primary: int, t0: float, n_head: int, v_esc: float, a_b: float, alpha_b: float, w_b: float, u_b: float,
+    dt: float, steps: int, out: np.ndarray, first: int = 0, clear_at: float = np.inf,
 ) -> int:  # fmt: skip
     """The smallest clearance |p - o_j(t)| - dist_j [m] over ``steps`` steps of ``dt`` [s] and after,
     per policy, into ``out`` (FIXED_POLICIES + n_head, 2): column 0 over the first ``n_primary`` discs

@@ -353,6 +353,7 @@ def sense(
     obstacles: np.ndarray,
     yaw_rate_max: float | None,
     reverse_speed: float = 0.0,
+    unicycle: bool = False,
 ) -> tuple[Sensing, np.ndarray]:
     """This step's measurements of every agent, in scenario order, and the (N, 3) output-point positions.
 
@@ -361,6 +362,7 @@ def sense(
         yaw_rate_max: with a value, the diff-drive UGVs' six drive rows are included
             (:meth:`DiffUgvGroup.drive_rows`, yaw rate limit [rad/s]); ``None``: no drive rows.
         reverse_speed: [m/s] the speed in reverse at which the yaw-rate limit has halved (0: no change).
+        unicycle: include the diff-drive UGVs' heading, speed and yaw rate (the backup gate reads them).
     """
     states = [g.read(data) for g in groups]
     n = sum(len(g) for g in groups)
@@ -372,12 +374,12 @@ def sense(
         velocities[g.indices] = x[:, 2:4]
         if g.kind == "uav":
             theta[g.indices], q[g.indices] = x[:, 4:6], x[:, 6:8]
-    drive_rows, unicycle = None, None
+    drive_rows, uni = None, None
     for g in groups:
-        if isinstance(g, DiffUgvGroup):
-            if unicycle is None:
-                unicycle = np.zeros((n, 3))
-            unicycle[g.indices] = g.unicycle(data)
+        if unicycle and isinstance(g, DiffUgvGroup):
+            if uni is None:
+                uni = np.zeros((n, 3))
+            uni[g.indices] = g.unicycle(data)
     if yaw_rate_max is not None:
         wa, wb = np.zeros((n, 6, 2)), np.ones((n, 6))
         for g in groups:
@@ -385,6 +387,6 @@ def sense(
                 wa[g.indices], wb[g.indices] = g.drive_rows(data, yaw_rate_max, reverse_speed=reverse_speed)
         drive_rows = (wa, wb)
     sensing = Sensing(
-        states, positions[:, :2], velocities, theta, q, obstacles, drive_rows, unicycle=unicycle
+        states, positions[:, :2], velocities, theta, q, obstacles, drive_rows, unicycle=uni
     )
     return sensing, positions

@@ -88,10 +88,10 @@ class Simulation(PhasedLoop):
         )
         self.controller = make_controller(scenario, self.plant)
         check_attackers(scenario)  # plug-in eavesdroppers run after the run: a bad import path must not wait
-        # Diff-drive rows in the sensing only for a controller that asks for them (``wheel_rows``).
-        wants = bool(getattr(self.controller, "wheel_rows", False))
-        c = scenario.controller
-        self._yaw_rows = (c.yaw_rate_max if wants else None, c.yaw_rate_reverse_speed)  # sense()'s last two
+        # Diff-drive rows (``wheel_rows``) and unicycle states (the backup gate) sensed only where asked for.
+        wants, c = bool(getattr(self.controller, "wheel_rows", False)), scenario.controller
+        gate = getattr(self.controller, "gate", None) is not None
+        self._sense_args = (c.yaw_rate_max if wants else None, c.yaw_rate_reverse_speed, gate)  # to sense()
         self.trajectory = Trajectory.allocate(
             run.n_steps,
             self.n_agents,
@@ -114,7 +114,7 @@ class Simulation(PhasedLoop):
         snap.qpos = self.data.qpos.copy()
         snap.body_positions = self.data.xpos[self._pose_bodies]
         snap.body_quaternions = self.data.xquat[self._pose_bodies]
-        snap.sensing, snap.positions = sense(self.groups, self.data, self._obstacles, *self._yaw_rows)
+        snap.sensing, snap.positions = sense(self.groups, self.data, self._obstacles, *self._sense_args)
         if self.obstacle_filter is not None:  # the controllers get the filter's estimate, not the script
             est, grow = self.obstacle_filter.step(self._obstacles[:, 0], snap.sensing.p)
             snap.sensing = dataclasses.replace(snap.sensing, obstacles=est, obstacle_inflation=grow)

@@ -227,11 +227,11 @@ class Simulation(PhasedLoop):
                         f"of {self.scenario.run.duration:g} s"
                     )
                     break
-        except KeyboardInterrupt as e:
-            interrupted = True
-            stopped_by = "terminate" if isinstance(e, Terminated) else "interrupt"
-        except Exception as e:  # noqa: BLE001 - recorded, reported, and the run marked incomplete
-            error = f"{type(e).__name__}: {e}"
+        except (KeyboardInterrupt, Exception) as e:  # noqa: BLE001 - recorded, reported, run marked incomplete
+            if (stop := _interruption(e)) is not None:
+                interrupted, stopped_by = True, "terminate" if isinstance(stop, Terminated) else "interrupt"
+            else:
+                error = f"{type(e).__name__}: {e}"
         wall = time.perf_counter() - start
         return RunResult(
             scene=self.scene,
@@ -242,6 +242,15 @@ class Simulation(PhasedLoop):
             interrupted=interrupted,
             extra={**_counters(self), "stopped_by": stopped_by},
         )
+
+
+def _interruption(e: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM behind e, if any: one that lands inside a numba-compiled call comes out as a
+    SystemError ("returned a result with an exception set") with the KeyboardInterrupt as its cause."""
+    if isinstance(e, KeyboardInterrupt):
+        return e
+    cause = e.__cause__ or e.__context__
+    return cause if isinstance(e, SystemError) and isinstance(cause, KeyboardInterrupt) else None
 
 
 def _counters(sim: Simulation) -> dict[str, Any]:

@@ -68,7 +68,7 @@ def paper_path() -> Path:
 def assemble(
     w1: float, w2: float, u_ref: np.ndarray, clf_a: np.ndarray, clf_b: np.ndarray, row_agent: np.ndarray,
     row_a: np.ndarray, row_b: np.ndarray, tilt_a: np.ndarray, tilt_b: np.ndarray, is_uav: np.ndarray,
-    u_max: np.ndarray,
+    u_max: np.ndarray, row_share: np.ndarray | None = None,
 ) -> QpBatch:  # fmt: skip
     """One-off :class:`hmas_mj.control.qp.QpLayout` + ``fill``, barrier rows in slot order per agent (the
     controller keeps one layout and persistent slots; the QP tests build one batch at a time)."""
@@ -78,4 +78,6 @@ def assemble(
     slot = np.empty(row_agent.size, dtype=int)
     slot[order] = np.arange(row_agent.size) - np.searchsorted(row_agent[order], row_agent[order])
     layout = QpLayout(counts, is_uav)
-    return layout.fill(w1, w2, u_ref, clf_a, clf_b, row_agent, slot, row_a, row_b, tilt_a, tilt_b, u_max)
+    return layout.fill(
+        w1, w2, u_ref, clf_a, clf_b, row_agent, slot, row_a, row_b, tilt_a, tilt_b, u_max, row_share=row_share
+    )

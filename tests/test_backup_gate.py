@@ -191,6 +191,21 @@ def test_gate_lets_a_vehicle_within_the_margin_drive_away(push: float) -> None:
     assert gaps[-1] > 1.0  # it got away (the stop policy keeps it at 0.01 m)
 
 
+def test_a_qp_step_that_gains_on_every_backup_stands_within_the_margin() -> None:
+    """A vehicle 0.005 m outside the distance of a static obstacle behind it (inside the 0.02 m margin),
+    driving away at 0.5 m/s: no backup is clear by the margin from here or from where the QP leads, but the
+    QP's step gains 5 mm on the clearest backup (GAIN_TO_STAND is 1 mm), so it stands and is counted; the
+    same input backing the vehicle toward the obstacle loses clearance and is overridden."""
+    obstacle = np.array([[L - D - 0.005, 0.0], [0.0, 0.0]])  # behind the point
+    gate = _gate()
+    u = np.array([[0.3, 0.0]])
+    over = gate.apply(_sensing(np.array([0.0, 0.0, 0.0, 0.5, 0.0]), obstacle), u)
+    assert not over[0] and u[0, 0] == 0.3 and u[0, 1] == 0.0
+    assert gate.qp_stood == 1 and gate.overrides == 0
+    over = gate.apply(_sensing(np.array([0.0, 0.0, 0.0, -0.5, 0.0]), obstacle), u)
+    assert over[0] and gate.qp_stood == 1 and gate.overrides == 1
+
+
 def test_reversing_gate_makes_campaign_seed_180_safe_in_mujoco() -> None:
     """Campaign seed 180 (docs/physical_layer.md, "Oblique slow obstacles"): a diff-drive UGV reversing ahead
     of a 1 m/s obstacle 46 deg off head-on comes 0.27 m inside its distance with the QP alone; with the

@@ -11,7 +11,9 @@ from conftest import assemble
 from hmas_mj.control.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, reference_is_optimal
 
 
-def _batch(u_ref, rows_a, rows_b, clf_a=(0.0, 0.0), clf_b=1.0, u_max=15.0, w=(1.0, 1000.0), tilt=None):
+def _batch(
+    u_ref, rows_a, rows_b, clf_a=(0.0, 0.0), clf_b=1.0, u_max=15.0, w=(1.0, 1000.0), tilt=None, share=None
+):
     rows_a = np.asarray(rows_a, float).reshape(-1, 2)
     rows_b = np.asarray(rows_b, float).reshape(-1)
     is_uav = np.array([tilt is not None])
@@ -30,6 +32,7 @@ def _batch(u_ref, rows_a, rows_b, clf_a=(0.0, 0.0), clf_b=1.0, u_max=15.0, w=(1.
         tilt_b,
         is_uav,
         np.array([u_max]),
+        None if share is None else np.asarray(share, float),
     )
     return batch, AgentQp(int(batch.capacity[0]))
 
@@ -122,6 +125,20 @@ def test_the_fallback_softens_rows_in_input_units_whatever_their_scale() -> None
     assert res.status == QP_FALLBACK
     assert res.u[0] == pytest.approx(0.0, abs=1e-3)
     assert res.soft_slack == pytest.approx(100.0, rel=1e-2)  # reported in the rows' own units: 200 * 0.5
+
+
+def test_a_pair_row_with_a_larger_share_gives_way_in_the_fallback() -> None:
+    """u_x <= -1 (a pair row, share 10 of sigma) against -u_x <= -1 (an obstacle's, share 1): the least
+    sigma meets both at 11 sigma = 2, so u_x = -1 + 10 sigma = 9/11 and the obstacle row gives only 2/11
+    (shares alike: u_x = 0, each giving 1; ``controller.fallback_pair_share``)."""
+    rows = [[1.0, 0.0], [-1.0, 0.0]]
+    even, qp = _batch([0.0, 0.0], rows, [-1.0, -1.0])
+    assert qp.solve(even, 0, np.zeros(2)).u[0] == pytest.approx(0.0, abs=1e-3)
+    batch, qp = _batch([0.0, 0.0], rows, [-1.0, -1.0], share=[10.0, 1.0])
+    res = qp.solve(batch, 0, np.zeros(2))
+    assert res.status == QP_FALLBACK
+    assert res.u[0] == pytest.approx(9.0 / 11.0, abs=1e-3)
+    assert res.soft_slack == pytest.approx(20.0 / 11.0, rel=1e-3)  # the pair row's violation, the larger
 
 
 def test_box_bounds_hold_under_saturation() -> None:

@@ -273,7 +273,8 @@ def scene_limits(result: RunResult) -> np.ndarray:
 def _active_set_count(extra: dict[str, Any]) -> dict[str, Any]:
     """The QPs the exact active-set path answered (a part of ``fast_path_solves``: both skip ProxSuite);
     only the QP controller reports the count. With ``controller.backup_gate`` on, also the gate's
-    agent-steps checked, overridden, and those where every backup came inside the required distance
+    agent-steps checked, overridden, those where every backup came inside the required distance, and
+    those where no backup was clear by the margin but the QP's step gained on them, so it stood
     (:mod:`hmas_mj.control.backup_gate`)."""
     out: dict[str, Any] = {}
     if "qp_active_set_solves" in extra:
@@ -283,6 +284,7 @@ def _active_set_count(extra: dict[str, Any]) -> dict[str, Any]:
             "checks": int(extra["backup_checks"]),
             "overrides": int(extra["backup_overrides"]),
             "no_clear_backup": int(extra["backup_none"]),
+            "qp_stood": int(extra.get("backup_qp_stood", 0)),
         }
     return out
 

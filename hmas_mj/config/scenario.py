@@ -199,6 +199,7 @@ class ControllerConfig:
     tilt_max: float
     tilt_gains: tuple[float, float]
     fallback: bool
+    fallback_pair_share: float  # a pair row's share of the fallback's slack (obstacle, platform rows: 1)
     head_on: bool
     head_on_margin: float
     head_on_rate: float
@@ -760,6 +761,7 @@ _CONTROLLER = {
     "tilt_max": _Field(_positive, 0.35),
     "tilt_gains": _Field(_vector(2, _positive), (25.0, 10.0)),
     "fallback": _Field(_boolean, True),
+    "fallback_pair_share": _Field(_positive, 1.0),
     "head_on": _Field(_boolean, True),
     "head_on_margin": _Field(_nonneg, 1.0),
     "head_on_rate": _Field(_positive, 1.0),

@@ -22,10 +22,13 @@ horizon,
    Otherwise the backups are simulated from the current state and one replaces the QP's input for this
    step (an *override*): of the clear ones, those also clear of the same-layer neighbours'
    constant-velocity prediction (else the one that comes least close to them), the one whose first input
-   departs least from the QP's. With none clear by the margin, the clearest drives (ties, as when every
-   backup keeps the clearance the vehicle has now, to the one leaning most the QP's way); where even that
-   one comes inside the required distance the override is counted as ``no_clear_backup``. Handing the
-   vehicle back to the QP there instead left campaign seeds 67 and 180 unsafe (docs/physical_layer.md).
+   departs least from the QP's. With none clear by the margin from here either, the QP's input still
+   stands where the best backup from the state it leads to keeps :data:`GAIN_TO_STAND` more clearance
+   than the best from here (overriding it would take a better plan away; counted as ``qp_stood``);
+   otherwise the clearest drives (ties, as when every backup keeps the clearance the vehicle has now, to
+   the one leaning most the QP's way); where even that one comes inside the required distance the
+   override is counted as ``no_clear_backup``. Handing the vehicle back to the QP there whatever its
+   step does left campaign seeds 67 and 180 unsafe (docs/physical_layer.md).
 
 Only obstacles decide: they brake for nobody, while pairs of agents share their rows in the QP. An
 override bypasses the QP for that agent and step (pair and platform rows included), so the counts go
@@ -53,6 +56,11 @@ BOX_SHARE = 0.8
 YAW_ACCEL = 4.0
 YAW_RATE_SHARE = 0.9
 DEFAULT_YAW_RATE = 1.5
+#: [m] where no backup is clear by the margin, the QP's input stands only if the best backup from where it
+#: leads keeps this much more clearance than the best from here: "no worse" alone let an adversarial
+#: input ride the edge while the plant's departures from the one-step prediction piled up
+#: (tests/test_backup_gate.py: 185 agent-steps with no backup left, 8e-5 m inside)
+GAIN_TO_STAND = 1e-3
 
 
 class BackupGate:
@@ -88,6 +96,7 @@ class BackupGate:
         self.overrides = 0  # agent-steps whose QP input the backup replaced
         self.checks = 0  # agent-steps checked
         self.no_backup = 0  # overrides where every backup came inside the distance (the clearest drove)
+        self.qp_stood = 0  # agent-steps with no backup clear by the margin where the QP's step gained on them
 
     def stats(self) -> dict[str, int]:
         """The counters for the run's metrics."""
@@ -95,6 +104,7 @@ class BackupGate:
             "backup_checks": self.checks,
             "backup_overrides": self.overrides,
             "backup_none": self.no_backup,
+            "backup_qp_stood": self.qp_stood,
         }
 
     def apply(self, s: Sensing, u: np.ndarray) -> np.ndarray:
@@ -130,7 +140,18 @@ class BackupGate:
                 self._last[m] = k
                 self._watch[m] = not forward
                 continue
+            # No backup from where the QP leads is clear by the margin: how clear is the best of them?
+            backup_margins(x1, l, op, ov, oa, dist, k_obs, self.dt, *args, *steps, out)
+            best_qp = out[:, 0].max()
             backup_margins(x, l, op, ov, oa, dist, k_obs, 0.0, *args, *steps, out)
+            best_now = out[:, 0].max()
+            if best_now < self.margin and best_qp >= best_now + GAIN_TO_STAND:
+                # None is clear by the margin from here either, and the QP's step gains on the clearest
+                # backup: overriding it would take a better plan away (campaign seeds 151 and 153: a
+                # forward evasion of a fast obstacle the backups cannot certify).
+                self._watch[m] = True
+                self.qp_stood += 1
+                continue
             u[i] = self._pick(x, l, u[i], args)
             over[i] = True
             self._watch[m] = True  # watched until the QP's own input passes again

@@ -66,6 +66,8 @@ class QpBatch:
         barrier: (N, R) which rows are barrier rows in use.
         capacity: (N,) rows each agent's solver has (rows beyond are always unused).
         raw_a, raw_b: (N, R, 2), (N, R) the rows before scaling (for the fallback and reports).
+        soft_share: (N, R) how much of the fallback's slack sigma each row takes per unit (1; an agent
+            pair's row ``controller.fallback_pair_share``); None: 1 everywhere.
     """
 
     H: np.ndarray
@@ -78,6 +80,7 @@ class QpBatch:
     capacity: np.ndarray
     raw_a: np.ndarray
     raw_b: np.ndarray
+    soft_share: np.ndarray | None = None
 
 
 class QpLayout:
@@ -126,6 +129,7 @@ class QpLayout:
         u_max: np.ndarray,
         u_prev: np.ndarray | None = None,
         rate_weight: float = 0.0,
+        row_share: np.ndarray | None = None,
     ) -> QpBatch:
         """Build every agent's QP record (no solver involved).
 
@@ -139,6 +143,7 @@ class QpLayout:
             u_max: (N,) box bounds on u.
             u_prev, rate_weight: the last step's inputs and rho of rho |u - u_prev|^2 added to the
                 objective (``controller.input_rate_weight``; 0: none).
+            row_share: (m,) each barrier row's share of the fallback's slack (None: 1 for every row).
         """
         n, R = self.shape
         A = np.zeros((n, R, 3))
@@ -174,7 +179,11 @@ class QpLayout:
         ub = np.full((n, 3), _BIG)
         lb[:, 0] = lb[:, 1] = -u_max
         ub[:, 0] = ub[:, 1] = u_max
-        return QpBatch(H, g, A, b, lb, ub, barrier, self.capacity, raw_a, raw_b)
+        share = None
+        if row_share is not None:
+            share = np.ones((n, R))
+            share[row_agent, row_slot + 1] = row_share
+        return QpBatch(H, g, A, b, lb, ub, barrier, self.capacity, raw_a, raw_b, share)
 
 
 def reference_is_optimal(batch: QpBatch, u_ref: np.ndarray, tol: float = 1e-12) -> np.ndarray:
@@ -277,7 +286,7 @@ def softened_problem(batch: QpBatch, i: int, r: int) -> SoftenedQp:
     soft_rows[0] = False  # the CLF row keeps its own slack delta
     Cs = np.zeros((r, 4))
     Cs[:, :3] = C
-    Cs[soft_rows, 3] = -1.0
+    Cs[soft_rows, 3] = -1.0 if batch.soft_share is None else -batch.soft_share[i, :r][soft_rows]
     us = u.copy()
     norm = np.linalg.norm(Cs[soft_rows], axis=1)
     Cs[soft_rows] /= norm[:, None]

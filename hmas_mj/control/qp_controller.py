@@ -210,6 +210,7 @@ class QpController:
         batch = self.layout.fill(
             self.w1, self.w2, u_ref, clf_a, clf_b, rows.agent, rows.slot, rows.a, rows.b, tilt_a,
             tilt_b, self.u_max, self.barriers.u_prev, self.cfg.input_rate_weight,
+            pair_shares(rows, self.n, self.cfg.fallback_pair_share),
         )  # fmt: skip
         if self.cfg.qp_fast_path:
             solve &= ~reference_is_optimal(batch, u_ref)
@@ -232,3 +233,12 @@ class QpController:
             self.tracker.advance(freeze if overridden is None else freeze | overridden)
         else:
             self.tracker.advance()
+
+
+def pair_shares(rows: BarrierRows, n_agents: int, share: float) -> np.ndarray | None:
+    """(m,) each barrier row's share of the fallback's slack: ``share`` for an agent pair's row, 1 for an
+    obstacle's (obstacles brake for nobody, while the pair's other agent holds its own half of the row);
+    None where every row gives alike."""
+    if share == 1.0:
+        return None
+    return np.where(rows.other < n_agents, share, 1.0)

@@ -141,6 +141,22 @@ def test_a_pair_row_with_a_larger_share_gives_way_in_the_fallback() -> None:
     assert res.soft_slack == pytest.approx(20.0 / 11.0, rel=1e-3)  # the pair row's violation, the larger
 
 
+def test_pair_shares_leave_obstacles_and_pairs_with_an_overridden_agent_at_one() -> None:
+    """Agent 0's rows against agent 1, agent 2 and obstacle 0 (index 3 of 3 agents): the pair rows get the
+    share, the obstacle row 1; once the backup gate has overridden agent 2 its pair row gets 1 as well (its
+    input bypasses its own half of the pair)."""
+    from hmas_mj.control.barriers import BarrierRows
+    from hmas_mj.control.qp_controller import pair_shares
+
+    z = np.zeros(3, dtype=int)
+    rows = BarrierRows(z, np.array([1, 2, 3]), np.ones((3, 2)), np.ones(3), np.ones(3))
+    assert pair_shares(rows, 3, 1.0) is None
+    np.testing.assert_array_equal(pair_shares(rows, 3, 10.0), [10.0, 10.0, 1.0])
+    over = np.array([False, False, True])
+    np.testing.assert_array_equal(pair_shares(rows, 3, 10.0, over), [10.0, 1.0, 1.0])
+    assert rows.other.tolist() == [1, 2, 3]  # (the rows are not changed)
+
+
 def test_box_bounds_hold_under_saturation() -> None:
     batch, qp = _batch([40.0, -3.0], [[0.0, 1.0]], [10.0], u_max=15.0)
     res = qp.solve(batch, 0, np.array([40.0, -3.0]))

@@ -210,7 +210,7 @@ class QpController:
         batch = self.layout.fill(
             self.w1, self.w2, u_ref, clf_a, clf_b, rows.agent, rows.slot, rows.a, rows.b, tilt_a,
             tilt_b, self.u_max, self.barriers.u_prev, self.cfg.input_rate_weight,
-            pair_shares(rows, self.n, self.cfg.fallback_pair_share),
+            pair_shares(rows, self.n, self.cfg.fallback_pair_share, self.barriers.overridden),
         )  # fmt: skip
         if self.cfg.qp_fast_path:
             solve &= ~reference_is_optimal(batch, u_ref)
@@ -235,10 +235,17 @@ class QpController:
             self.tracker.advance()
 
 
-def pair_shares(rows: BarrierRows, n_agents: int, share: float) -> np.ndarray | None:
+def pair_shares(
+    rows: BarrierRows, n_agents: int, share: float, overridden: np.ndarray | None = None
+) -> np.ndarray | None:
     """(m,) each barrier row's share of the fallback's slack: ``share`` for an agent pair's row, 1 for an
     obstacle's (obstacles brake for nobody, while the pair's other agent holds its own half of the row);
-    None where every row gives alike."""
+    None where every row gives alike. A pair whose other agent the backup gate overrode last step gets 1:
+    that agent's input bypasses its rows, so this row is all that holds the pair apart (campaign seed 40
+    with the gate: 0.97 m inside otherwise)."""
     if share == 1.0:
         return None
-    return np.where(rows.other < n_agents, share, 1.0)
+    pair = rows.other < n_agents
+    if overridden is not None and overridden.any():
+        pair[pair] &= ~overridden[rows.other[pair]]
+    return np.where(pair, share, 1.0)

@@ -79,7 +79,7 @@ class Trajectory:
             qp_slack=np.zeros((T, N), dtype=np.float32),
             qp_soft_slack=np.zeros((T, N), dtype=np.float32),
             barrier_active=np.zeros((T, N), dtype=np.int16),
-            barrier_min_h=np.zeros((T, N), dtype=np.float32),  # (the threat trigger reads the controller's)
+            barrier_min_h=np.zeros((T, N)),
             qp_solve_time_us=np.zeros((T, N), dtype=np.float32),
             head_on_offset=np.zeros((T, N, 2), dtype=np.float32),
             controller_time_us=np.zeros(T, dtype=np.float32),

@@ -284,7 +284,7 @@ def _active_set_count(extra: dict[str, Any]) -> dict[str, Any]:
             "checks": int(extra["backup_checks"]),
             "overrides": int(extra["backup_overrides"]),
             "no_clear_backup": int(extra["backup_none"]),
-            "qp_stood": int(extra.get("backup_qp_stood", 0)),
+            "qp_stood": int(extra["backup_qp_stood"]),
         }
     return out
 

@@ -88,7 +88,8 @@ class BackupGate:
         self.yaw_rate = YAW_RATE_SHARE * w_max
         self.D = plant.obstacle_safe_distances[self.agents]  # (M, K), NaN: another layer
         self.D_pairs = plant.safe_distances  # (N, N), NaN: another layer or the diagonal
-        self._out = np.empty((FIXED_POLICIES + self.n_head, 2))
+        self._out = np.empty((FIXED_POLICIES + self.n_head, 2))  # from the current state (``_pick`` reads it)
+        self._out_qp = np.empty_like(self._out)  # from where the QP's input leads
         self._x = np.empty(5)
         self._x1 = np.empty(5)
         self._watch = np.zeros(self.agents.size, dtype=bool)  # "reversing": still watched after reversing
@@ -140,18 +141,18 @@ class BackupGate:
                 self._last[m] = k
                 self._watch[m] = not forward
                 continue
-            # No backup from where the QP leads is clear by the margin: how clear is the best of them?
-            backup_margins(x1, l, op, ov, oa, dist, k_obs, self.dt, *args, *steps, out)
-            best_qp = out[:, 0].max()
             backup_margins(x, l, op, ov, oa, dist, k_obs, 0.0, *args, *steps, out)
             best_now = out[:, 0].max()
-            if best_now < self.margin and best_qp >= best_now + GAIN_TO_STAND:
-                # None is clear by the margin from here either, and the QP's step gains on the clearest
-                # backup: overriding it would take a better plan away (campaign seeds 151 and 153: a
-                # forward evasion of a fast obstacle the backups cannot certify).
-                self._watch[m] = True
-                self.qp_stood += 1
-                continue
+            if best_now < self.margin:
+                # None is clear by the margin from here either: the QP's input stands if its step gains on
+                # the clearest backup, as overriding it would take a better plan away (campaign seeds 151
+                # and 153: a forward evasion of a fast obstacle the backups cannot certify).
+                out_qp = self._out_qp
+                backup_margins(x1, l, op, ov, oa, dist, k_obs, self.dt, *args, *steps, out_qp)
+                if out_qp[:, 0].max() >= best_now + GAIN_TO_STAND:
+                    self._watch[m] = True
+                    self.qp_stood += 1
+                    continue
             u[i] = self._pick(x, l, u[i], args)
             over[i] = True
             self._watch[m] = True  # watched until the QP's own input passes again

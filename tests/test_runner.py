@@ -397,3 +397,23 @@ def test_a_crash_while_writing_never_leaves_metrics_beside_another_runs_files(
             assert f"duration = {steps / 100:.1f}" in (out / "config.toml").read_text()
         stray = [p for p in out.rglob("*.tmp") if ".partial" not in p.parts]
         assert not stray
+
+
+def test_an_interrupt_under_nested_numba_errors_counts_as_an_interruption() -> None:
+    """A Ctrl-C that lands in a numba-compiled call surfaces as SystemErrors nested one per compiled frame
+    (seen 3 and 6 deep here), the KeyboardInterrupt at the end of the chain; a SystemError without one
+    is an error."""
+    from hmas_mj.sim.runner import _interruption
+
+    stop = KeyboardInterrupt()
+    e: BaseException = stop
+    for _ in range(6):
+        outer = SystemError("returned a result with an exception set")
+        outer.__cause__ = e
+        e = outer
+    assert _interruption(e) is stop
+    assert _interruption(stop) is stop
+    assert _interruption(SystemError("plain")) is None
+    wrapped = SystemError("x")
+    wrapped.__context__ = ValueError("y")
+    assert _interruption(wrapped) is None

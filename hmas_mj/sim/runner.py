@@ -246,11 +246,13 @@ class Simulation(PhasedLoop):
 
 def _interruption(e: BaseException) -> KeyboardInterrupt | None:
     """The Ctrl-C or SIGTERM behind e, if any: one that lands inside a numba-compiled call comes out as a
-    SystemError ("returned a result with an exception set") with the KeyboardInterrupt as its cause."""
-    if isinstance(e, KeyboardInterrupt):
-        return e
-    cause = e.__cause__ or e.__context__
-    return cause if isinstance(e, SystemError) and isinstance(cause, KeyboardInterrupt) else None
+    SystemError ("returned a result with an exception set"), often several nested (one per compiled
+    frame it unwinds), with the KeyboardInterrupt at the end of the chain."""
+    seen: set[int] = set()
+    while isinstance(e, SystemError) and id(e) not in seen:
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return e if isinstance(e, KeyboardInterrupt) else None
 
 
 def _counters(sim: Simulation) -> dict[str, Any]:

@@ -124,9 +124,10 @@ def _exact_head_on(head_on: bool, *extra: str) -> dict:
 def test_head_on_handling_resolves_the_exact_head_on_deadlock() -> None:
     """Errata 18's deadlock is the squared-distance barrier's (it pushes only along the line of sight):
     with the UGVs on that barrier too, the handling is what makes the exact head-on safe. (With the default
-    braking-distance rows the UGV brakes early enough without it; see docs/physical_layer.md.)"""
-    squared = "controller.ugv_barrier=squared"
-    on, off = _exact_head_on(True, squared), _exact_head_on(False, squared)
+    braking-distance rows the UGV brakes early enough without it; see docs/physical_layer.md.) The backup
+    gate is off: it looks seconds ahead and would save the UGV without the handling."""
+    squared = ("controller.ugv_barrier=squared", "controller.backup_gate=off")
+    on, off = _exact_head_on(True, *squared), _exact_head_on(False, *squared)
     assert on["safety_violations"] == 0 and on["qp"]["infeasible_steps"] == 0
     assert off["safety_violations"] > 0 and off["qp"]["infeasible_steps"] > 0
 
@@ -135,12 +136,17 @@ def test_a_barrier_that_ignores_the_platform_limit_collides() -> None:
     """The exact head-on against the diff-drive UGV: the QP planning with the scenario's input_limit (15)
     instead of the 2.7 m/s^2 the vehicle delivers (barrier_limits = "scenario": the box, the shares and the
     braking-distance rows all from 15, no wheel-torque rows) asks for more than the platform applies, is
-    clipped, and the obstacle comes inside the safe distance; the default plans with the real limit."""
-    weak = _exact_head_on(True, "controller.barrier_limits=scenario")
-    ok = _exact_head_on(True)
+    clipped, and the obstacle comes inside the safe distance; the default plans with the real limit. Both
+    with the backup gate off (the barrier alone); with it (the default) the gate, which plans its backups
+    with what the platform delivers, catches the weakened barrier and overrides it."""
+    off = "controller.backup_gate=off"
+    weak = _exact_head_on(True, "controller.barrier_limits=scenario", off)
+    ok = _exact_head_on(True, off)
     assert weak["input_clipped_steps_total"] > 0
     assert weak["safety_violations"] > 0 and weak["worst_obstacle_margin"] < -0.1
     assert ok["safety_violations"] == 0 and ok["worst_obstacle_margin"] > 0
+    caught = _exact_head_on(True, "controller.barrier_limits=scenario")
+    assert caught["safety_violations"] == 0 and caught["qp"]["backup_gate"]["overrides"] > 0
 
 
 def test_an_unavoidable_obstacle_is_counted_not_a_crash() -> None:

@@ -212,7 +212,7 @@ class ControllerConfig:
     disturbance_observer: float = 0.1  # [s] UAV rows: time constant of the unmodelled-acceleration filter
     disturbance_rate: bool = False  # UAV rows: the estimate's rate enters their jerk too
     input_rate_weight: float = 0.0  # rho of rho |u - u_prev|^2 in the QP's objective (0: none; see qp.py)
-    backup_gate: str = "off"  # diff UGVs: "reversing" / "always": the QP's input only while a backup stays clear
+    backup_gate: str = "always"  # diff UGVs ("reversing", "off"): QP input only while a backup stays clear
     backup_horizon: float = 4.0  # [s] how far ahead the backups are simulated
     backup_step: float = 0.05  # [s] their integration step
     backup_margin: float = 0.02  # [m] clearance beyond the required distance a backup must keep
@@ -748,7 +748,7 @@ _CONTROLLER = {
     "wheel_torque_rows": _Field(_boolean, True),
     "yaw_rate_max": _Field(_nonneg, 1.5),
     "yaw_rate_reverse_speed": _Field(_nonneg, 0.0),
-    "backup_gate": _Field(_one_of(("off", "reversing", "always")), "off"),
+    "backup_gate": _Field(_one_of(("off", "reversing", "always")), "always"),
     "backup_horizon": _Field(_positive, 4.0),
     "backup_step": _Field(_positive, 0.05),
     "backup_margin": _Field(_nonneg, 0.02),
@@ -761,7 +761,7 @@ _CONTROLLER = {
     "tilt_max": _Field(_positive, 0.35),
     "tilt_gains": _Field(_vector(2, _positive), (25.0, 10.0)),
     "fallback": _Field(_boolean, True),
-    "fallback_pair_share": _Field(_positive, 1.0),
+    "fallback_pair_share": _Field(_positive, 10.0),
     "head_on": _Field(_boolean, True),
     "head_on_margin": _Field(_nonneg, 1.0),
     "head_on_rate": _Field(_positive, 1.0),

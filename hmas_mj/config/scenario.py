@@ -215,7 +215,7 @@ class ControllerConfig:
     backup_gate: str = "always"  # diff UGVs ("reversing", "off"): QP input only while a backup stays clear
     backup_horizon: float = 4.0  # [s] how far ahead the backups are simulated
     backup_step: float = 0.05  # [s] their integration step
-    backup_margin: float = 0.02  # [m] clearance beyond the required distance a backup must keep
+    backup_margin: float = 0.05  # [m] clearance beyond the required distance a backup must keep
     backup_speed: float = 1.5  # [m/s] the speed a backup drives off at
     backup_headings: int = 12  # the drive-off headings, evenly spaced
 
@@ -751,7 +751,7 @@ _CONTROLLER = {
     "backup_gate": _Field(_one_of(("off", "reversing", "always")), "always"),
     "backup_horizon": _Field(_positive, 4.0),
     "backup_step": _Field(_positive, 0.05),
-    "backup_margin": _Field(_nonneg, 0.02),
+    "backup_margin": _Field(_nonneg, 0.05),
     "backup_speed": _Field(_positive, 1.5),
     "backup_headings": _Field(_positive_int, 12),
     "max_barrier_rows": _Field(_positive_int, 32),

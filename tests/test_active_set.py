@@ -86,9 +86,11 @@ def test_agents_solved_together_get_the_answers_they_get_alone() -> None:
 
 
 def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_tolerance() -> None:
-    """The cut-in's first 45 s: every QP the path answers is also sent to ProxSuite, whose answers agree
-    within their own accuracy (they sit up to a few 1e-4 inside active rows at eps_abs 1e-6, where the
-    path's lie on them), and the path takes those solves off ProxSuite."""
+    """The cut-in's first 45 s: every QP the path answers is also sent to ProxSuite. Both answers are
+    feasible and the path's objective is never above ProxSuite's beyond ProxSuite's row tolerance (1e-5,
+    worth up to 4.5e-5 of objective here; the path's answer lies on its active
+    rows, where ProxSuite's sits up to about 1e-3 inside them at eps_abs 1e-6, an input up to 5.5e-3
+    away and an objective up to 0.01 higher); and the path takes those solves off ProxSuite."""
     import hmas_mj.control.active_set as active_set_module
     from hmas_mj.config.scenario import load_scenario
     from hmas_mj.sim.runner import Simulation
@@ -97,15 +99,21 @@ def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_toler
     sc = load_scenario(path, ["run.duration=45", "output.rrd=false", "output.figures=false"])
     sim = Simulation(sc)
     ctl = sim.controller
-    checked, worst = 0, 0.0
+    checked, worst, gain = 0, 0.0, np.inf
 
     def probe(batch: QpBatch, agents: np.ndarray, max_active: int = 3):  # noqa: ANN202 - the probe
-        nonlocal checked, worst
+        nonlocal checked, worst, gain
         done, x, active = solve_active_sets(batch, agents, max_active)
         for j in np.nonzero(done)[0]:
             i = int(agents[j])
             res = ctl.qps[i].solve(batch, i, -batch.g[i, :2] / batch.H[0, 0])
             assert res.status == 0  # the path answered only feasible QPs
+            xp = np.array([*res.u, res.slack])
+            for z in (x[j], xp):  # both feasible: rows (unused ones 0 <= 1) and box
+                assert (batch.C[i] @ z - batch.u[i]).max() <= 1e-5
+                assert np.all(z >= batch.lb[i] - 1e-5) and np.all(z <= batch.ub[i] + 1e-5)
+            f = [0.5 * z @ batch.H @ z + batch.g[i] @ z for z in (x[j], xp)]
+            gain = min(gain, f[1] - f[0])
             checked += 1
             worst = max(worst, float(np.abs(res.u - x[j, :2]).max()))
         return done, x, active
@@ -116,6 +124,9 @@ def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_toler
     finally:
         active_set_module.solve_active_sets = solve_active_sets
     assert checked > 100
-    assert worst < 5e-3
+    # the exact answer is never worse than ProxSuite's, up to what ProxSuite gains by sitting up to 1e-5
+    # outside a row (4.5e-5 measured)
+    assert gain >= -1e-4
+    assert worst < 1e-2
     assert result.extra["qp_active_set_solves"] == checked
     assert np.count_nonzero(result.trajectory.qp_solve_time_us > 0) < 0.05 * checked

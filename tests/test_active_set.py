@@ -87,10 +87,10 @@ def test_agents_solved_together_get_the_answers_they_get_alone() -> None:
 
 def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_tolerance() -> None:
     """The cut-in's first 45 s: every QP the path answers is also sent to ProxSuite. Both answers are
-    feasible and the path's objective is never above ProxSuite's beyond ProxSuite's row tolerance (1e-5,
-    worth up to 4.5e-5 of objective here; the path's answer lies on its active
-    rows, where ProxSuite's sits up to about 1e-3 inside them at eps_abs 1e-6, an input up to 5.5e-3
-    away and an objective up to 0.01 higher); and the path takes those solves off ProxSuite."""
+    feasible, and the path's objective is never above ProxSuite's beyond what ProxSuite's row tolerance
+    (1e-5) is worth (4.5e-5 here). The path's answers lie on their active rows; ProxSuite's sit up to
+    about 1e-3 inside them at eps_abs 1e-6 (an input up to 5.5e-3 away, an objective up to 0.01 higher).
+    And the path takes those solves off ProxSuite."""
     import hmas_mj.control.active_set as active_set_module
     from hmas_mj.config.scenario import load_scenario
     from hmas_mj.sim.runner import Simulation

@@ -206,6 +206,58 @@ def test_a_qp_step_that_gains_on_every_backup_stands_within_the_margin() -> None
     assert over[0] and gate.qp_stood == 1 and gate.overrides == 1
 
 
+def _pair_gate(**controller: object) -> BackupGate:
+    """Two diff-drive UGVs D apart at least, no obstacle."""
+    sc = make_scenario(controller={"backup_gate": "always", **controller})
+    spec = PlatformSpec("ugv", "diff", np.array([0, 1]), np.full(2, U_MAX), ugv_model(), np.zeros((2, 2)),
+                        9.81, np.full(2, L))  # fmt: skip
+    plant = Plant((spec,), np.array([[np.nan, D], [D, np.nan]]), np.zeros((2, 0)))
+    return BackupGate(sc, plant)
+
+
+def _pair_loop(gate: BackupGate, softened: bool, seconds: float = 8.0) -> tuple[float, int]:
+    """UGV 0 heading +x at 0.6 m/s is driven at the box bound straight at UGV 1, which comes head-on at
+    0.9 m/s (pushed, as by an obstacle, and not giving way): the worst a softened QP can answer. Returns the
+    smallest clearance of the pair [m] and the steps UGV 0 was overridden."""
+    dt = 0.01
+    x = np.array([0.0, 0.0, 0.0, 0.6, 0.0])
+    mate = np.array([8.0, 0.3])
+    v_mate = np.array([-0.9, 0.0])
+    worst, over = np.inf, 0
+    for _ in range(int(round(seconds / dt))):
+        a, psi, v, w = x[:2], x[2], x[3], x[4]
+        e, n = np.array([np.cos(psi), np.sin(psi)]), np.array([-np.sin(psi), np.cos(psi)])
+        p = np.stack([a + L * e, mate])
+        vel = np.stack([v * e + L * w * n, v_mate])
+        z = np.zeros((2, 2))
+        unicycle = np.array([[psi, v, w], [np.pi, 0.9, 0.0]])
+        s = Sensing([], p, vel, z, z, np.zeros((0, 5, 2)), unicycle=unicycle)
+        toward = mate - p[0]
+        u = np.zeros((2, 2))
+        u[0] = U_MAX * toward / np.abs(toward).max()
+        over += int(gate.apply(s, u, np.array([softened, False]))[0])
+        worst = min(worst, float(np.linalg.norm(p[0] - mate)) - D)
+        x = _plant_step(x, u[0], dt)
+        mate = mate + v_mate * dt
+    return worst, over
+
+
+def test_neighbours_decide_the_gate_where_the_qp_was_softened() -> None:
+    """``backup_pairs = "infeasible"``: a UGV whose QP was softened (its pair rows given up) and answers at
+    the box bound into a neighbour that does not give way collides when only obstacles decide; with the
+    neighbours deciding for a softened agent the gate keeps the pair apart. An agent whose QP solved is
+    left to its pair rows (never checked without an obstacle)."""
+    bare, _ = _pair_loop(_pair_gate(), softened=True)  # "never", the default
+    assert bare < -0.5
+    gate = _pair_gate(backup_pairs="infeasible")
+    left, over = _pair_loop(gate, softened=False)
+    assert left < -0.5 and over == 0 and gate.checks == 0
+    gate = _pair_gate(backup_pairs="infeasible")
+    worst, over = _pair_loop(gate, softened=True)
+    assert over > 0
+    assert worst >= 0.0
+
+
 def test_reversing_gate_makes_campaign_seed_180_safe_in_mujoco() -> None:
     """Campaign seed 180 (docs/physical_layer.md, "Oblique slow obstacles"): a diff-drive UGV reversing ahead
     of a 1 m/s obstacle 46 deg off head-on comes 0.27 m inside its distance with the QP alone; with the

@@ -218,6 +218,7 @@ class ControllerConfig:
     backup_margin: float = 0.05  # [m] clearance beyond the required distance a backup must keep
     backup_speed: float = 1.5  # [m/s] the speed a backup drives off at
     backup_headings: int = 12  # the drive-off headings, evenly spaced
+    backup_pairs: str = "never"  # "infeasible": neighbours decide the gate too where the QP was softened
 
 
 @dataclass(frozen=True)
@@ -754,6 +755,7 @@ _CONTROLLER = {
     "backup_margin": _Field(_nonneg, 0.05),
     "backup_speed": _Field(_positive, 1.5),
     "backup_headings": _Field(_positive_int, 12),
+    "backup_pairs": _Field(_one_of(("never", "infeasible")), "never"),
     "max_barrier_rows": _Field(_positive_int, 32),
     "anti_windup": _Field(_boolean, True),
     "error_clamp": _Field(_nonneg, 2.0),

@@ -30,7 +30,10 @@ horizon,
    override is counted as ``no_clear_backup``. Handing the vehicle back to the QP there whatever its
    step does left campaign seeds 67 and 180 unsafe (docs/physical_layer.md).
 
-Only obstacles decide: they brake for nobody, while pairs of agents share their rows in the QP. An
+Only obstacles decide: they brake for nobody, while pairs of agents share their rows in the QP. With
+``backup_pairs = "infeasible"`` the same-layer neighbours decide too for a vehicle whose QP was infeasible
+this step (softened or failed: its pair rows were given up), at their constant-velocity prediction; off by
+default, as it made swarm_256 under ``ipp`` worse (docs/physical_layer.md, "Fifth round"). An
 override bypasses the QP for that agent and step (pair and platform rows included), so the counts go
 to metrics.json (``qp.backup_gate``), and the agent's internal model does not integrate its error then
 (the input is the backup's, not the regulator's). The backups plan with what the platform delivers
@@ -74,6 +77,7 @@ class BackupGate:
         self.speed = c.backup_speed
         self.n_head = c.backup_headings
         self.reversing_only = c.backup_gate == "reversing"
+        self.pairs_decide = c.backup_pairs == "infeasible"
         self.steps = max(1, int(round(self.horizon / c.backup_step)))
         self.step = self.horizon / self.steps
         diff = [g for g in plant.platforms if g.drive == "diff"]
@@ -108,16 +112,22 @@ class BackupGate:
             "backup_qp_stood": self.qp_stood,
         }
 
-    def apply(self, s: Sensing, u: np.ndarray) -> np.ndarray:
+    def apply(self, s: Sensing, u: np.ndarray, softened: np.ndarray | None = None) -> np.ndarray:
         """Check (and where needed replace) each diff-drive UGV's input in u (N, 2), in place; returns the
-        (N,) mask of the agents overridden this step."""
+        (N,) mask of the agents overridden this step. ``softened`` (N,): the agents whose QP was infeasible
+        this step (fallback or failed); with ``backup_pairs = "infeasible"`` their neighbours decide too."""
         over = np.zeros(u.shape[0], dtype=bool)
-        if not self.agents.size or s.unicycle is None or not s.obstacles.shape[0]:
+        if not self.agents.size or s.unicycle is None:
+            return over
+        strained = None
+        if self.pairs_decide and softened is not None:
+            strained = softened[self.agents]
+        if not s.obstacles.shape[0] and (strained is None or not strained.any()):
             return over
         obs_v = s.obstacles[:, 1]
         reach = (np.hypot(obs_v[:, 0], obs_v[:, 1]) + self.speed + 1.0) * self.horizon
         for m, i in enumerate(self.agents):
-            discs = self._discs(s, m, int(i), reach)
+            discs = self._discs(s, m, int(i), reach, strained is not None and bool(strained[m]))
             if discs is None:
                 continue
             op, ov, oa, dist, k_obs = discs
@@ -160,24 +170,27 @@ class BackupGate:
         return over
 
     def _discs(
-        self, s: Sensing, m: int, i: int, reach: np.ndarray
+        self, s: Sensing, m: int, i: int, reach: np.ndarray, strained: bool = False
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:
         """The moving discs agent i's backups must clear: positions, velocities, accelerations (zero for
         the neighbours) and distances [m] of the obstacles near enough to matter within the horizon, then
-        of the same-layer neighbours within reach; and their count of obstacles. None: no obstacle near."""
+        of the same-layer neighbours within reach; and how many of them decide (the obstacles', or, for a
+        ``strained`` agent, every one). None: nothing near that decides."""
         obs_p, obs_v = s.obstacles[:, 0], s.obstacles[:, 1]
         D = self.D[m] if s.obstacle_inflation is None else self.D[m] + s.obstacle_inflation
         gap = np.hypot(*(s.p[i][None, :] - obs_p).T) - D
         near = np.isfinite(D) & (gap < reach + abs(s.unicycle[i, 1]) * self.horizon)
-        if not near.any():
+        if not near.any() and not strained:
             return None
         Dn = self.D_pairs[i]
         mates = np.isfinite(Dn) & (np.hypot(*(s.p - s.p[i]).T) - Dn < 2 * self.speed * self.horizon)
+        if strained and not near.any() and not mates.any():
+            return None
         op = np.concatenate([obs_p[near], s.p[mates]])
         ov = np.concatenate([obs_v[near], s.v[mates]])
         oa = np.concatenate([s.obstacles[near, 2], np.zeros((int(mates.sum()), 2))])
         dist = np.concatenate([D[near], Dn[mates]])
-        return op, ov, oa, dist, int(near.sum())
+        return op, ov, oa, dist, dist.size if strained else int(near.sum())
 
     def _pick(self, x: np.ndarray, l: float, u_qp: np.ndarray, args: tuple) -> np.ndarray:
         """The overriding input, from the margins of every backup from the current state x in ``_out``."""

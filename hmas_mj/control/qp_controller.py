@@ -172,7 +172,7 @@ class QpController:
         if solve.any():
             self._solve(solve, u, rec, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
         # an overridden agent's input is its backup's, not the regulator's: its internal model waits
-        overridden = self.gate.apply(s, u) if self.gate is not None else None
+        overridden = self.gate.apply(s, u, rec.status != QP_SOLVED) if self.gate is not None else None
         if overridden is not None:
             self.barriers.overridden = overridden
         np.minimum(np.maximum(u, self._u_lo), self._u_hi, out=self.barriers.u_prev)  # (np.clip, cheaper)

@@ -366,3 +366,21 @@ def test_compiled_clf_bounds_and_error_clamp_equal_their_numpy_formulas() -> Non
     assert (
         np.array_equal(clamp_errors(err, 2.5), over) and np.array_equal(err, want_err) and 0 < over.sum() < 9
     )
+
+
+def test_threat_trigger_on_obstacle_rows_ignores_the_neighbours() -> None:
+    """``privacy.threat_rows = "obstacles"``: with h0 raised to 40 m^2 the paper team's pair rows (h about
+    32 m^2 in formation) open threat windows under "all"; on obstacle rows alone none opens in a scene
+    without obstacles, so the ipp estimates equal the periodic scheme's bit for bit. In the crossing the
+    obstacle still opens them."""
+    base = ["run.duration=12", "run.eval_window=[0.0, 12.0]", "privacy.threat_threshold=40"]
+    _, every = _run(SCEN / "paper_formation.toml", *base)
+    assert every["threat_open"].any()
+    _, obstacles = _run(SCEN / "paper_formation.toml", *base, "privacy.threat_rows=obstacles")
+    _, periodic = _run(SCEN / "paper_formation.toml", *base, "privacy.scheme=periodic")
+    assert not obstacles["threat_open"].any()
+    assert np.array_equal(obstacles["estimates"], periodic["estimates"])
+    assert not np.array_equal(every["estimates"], periodic["estimates"])
+    crossing = ["run.duration=41", "run.eval_window=[0.0, 41.0]", "privacy.threat_rows=obstacles"]
+    _, tr = _run(SCEN / "obstacle_low_speed_crossing.toml", *crossing)
+    assert tr["threat_open"].any()

@@ -163,6 +163,9 @@ class QpController:
         rec = ControlRecord.start(u_nom, status=QP_SOLVED, offset=self.offset)
         if rows.agent.size:
             smallest_per_agent(rows.agent, rows.h, rec.min_h)
+            obstacle = rows.other >= n
+            if obstacle.any():
+                smallest_per_agent(rows.agent[obstacle], rows.h[obstacle], rec.min_h_obstacle)
         if self.cfg.qp_fast_path:
             # The exact fast path, checked on the raw rows first: the QP record is built only for
             # agents whose reference input breaks a row or a bound (the usual step has none).

@@ -82,6 +82,7 @@ class Simulation(PhasedLoop):
         self.observer = make_observer(scenario, self.channel.sender, self.channel.receiver, self.eta, rng_init)
         self.eavesdropper, self.eavesdrop_edge = tap(scenario, self.channel)
         self._min_h = np.full(self.n_agents, np.inf)
+        self._threat_obstacles = scenario.privacy.threat_rows == "obstacles"
         # The controller sees the scene as a plain description, never MuJoCo (hmas_mj.control.platform).
         self.plant = Plant(
             tuple(g.spec() for g in self.groups), self.scene.safe_distances, self.scene.obstacle_safe_distances
@@ -140,7 +141,10 @@ class Simulation(PhasedLoop):
         t0 = time.perf_counter()
         snap.u, snap.control = self.controller.compute(snap.sensing, zeta_hat, eps)
         snap.u_qp = snap.u.copy()
-        self._min_h = snap.control.min_h  # the threat trigger of the next step's masks
+        # the threat trigger of the next step's masks (a plug-in's record may keep no obstacle-only value)
+        rec = snap.control
+        by_obstacles = self._threat_obstacles and rec.min_h_obstacle is not None
+        self._min_h = rec.min_h_obstacle if by_obstacles else rec.min_h
         snap.controller_time_us = (time.perf_counter() - t0) * 1e6
 
     def _actuate(self, snap: StepSnapshot) -> None:

@@ -374,7 +374,7 @@ def test_threat_trigger_on_obstacle_rows_ignores_the_neighbours() -> None:
     without obstacles, so the ipp estimates equal the periodic scheme's bit for bit. In the crossing the
     obstacle still opens them."""
     base = ["run.duration=12", "run.eval_window=[0.0, 12.0]", "privacy.threat_threshold=40"]
-    _, every = _run(SCEN / "paper_formation.toml", *base)
+    _, every = _run(SCEN / "paper_formation.toml", *base, "privacy.threat_rows=all")
     assert every["threat_open"].any()
     _, obstacles = _run(SCEN / "paper_formation.toml", *base, "privacy.threat_rows=obstacles")
     _, periodic = _run(SCEN / "paper_formation.toml", *base, "privacy.scheme=periodic")

@@ -267,7 +267,7 @@ class PrivacyConfig:
     scale_spread: float = 0.2  # keyed scales c_j ~ U[1 - spread, 1 + spread]
     segment: float = 10.0  # [s] the modal scheme's pad length
     blend: float = 2.0  # [s] the modal scheme's smooth change from one pad to the next
-    threat_rows: str = "all"  # the rows whose h opens a threat window: "all" (the paper) | "obstacles"
+    threat_rows: str = "obstacles"  # the rows whose h opens a threat window | "all": pairs too (as printed)
 
 
 @dataclass(frozen=True)
@@ -808,7 +808,7 @@ _PRIVACY = {
     "scale_spread": _Field(_fraction_below_one, 0.2),
     "segment": _Field(_positive, 10.0),
     "blend": _Field(_positive, 2.0),
-    "threat_rows": _Field(_one_of(("all", "obstacles")), "all"),
+    "threat_rows": _Field(_one_of(("all", "obstacles")), "obstacles"),
 }
 _ENCOUNTERS = {
     "count": _Field(_vector(2, _positive_int), (1, 3)),

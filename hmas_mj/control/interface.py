@@ -26,8 +26,8 @@ class ControlRecord:
     min_h: np.ndarray  # (N,) smallest barrier value h over the agent's rows [m^2] (inf without rows)
     solve_time_us: np.ndarray  # (N,) time inside ProxSuite (update + solve) [us]
     offset: np.ndarray  # (N, 2) head-on target shift [m]
-    # (N,) smallest h over the agent's obstacle rows alone [m^2] (inf without; None: not kept), for
-    # ``privacy.threat_rows = "obstacles"``
+    # (N,) smallest h over the agent's obstacle rows alone [m^2] (inf without), for ``privacy.threat_rows =
+    # "obstacles"``; None (as :meth:`start` leaves it): not kept, and the threat trigger reads ``min_h``
     min_h_obstacle: np.ndarray | None = None
 
     @classmethod
@@ -48,7 +48,6 @@ class ControlRecord:
             min_h,
             z.copy(),
             offset.copy(),
-            min_h.copy(),
         )
 
     def put(self, i: int, res: QpResult) -> None:

@@ -161,11 +161,9 @@ class QpController:
 
         u = u_ref.copy()
         rec = ControlRecord.start(u_nom, status=QP_SOLVED, offset=self.offset)
+        rec.min_h_obstacle = np.full(n, np.inf)
         if rows.agent.size:
-            smallest_per_agent(rows.agent, rows.h, rec.min_h)
-            obstacle = rows.other >= n
-            if obstacle.any():
-                smallest_per_agent(rows.agent[obstacle], rows.h[obstacle], rec.min_h_obstacle)
+            smallest_h(rows, n, rec)
         if self.cfg.qp_fast_path:
             # The exact fast path, checked on the raw rows first: the QP record is built only for
             # agents whose reference input breaks a row or a bound (the usual step has none).
@@ -236,6 +234,15 @@ class QpController:
             self.tracker.advance(freeze if overridden is None else freeze | overridden)
         else:
             self.tracker.advance()
+
+
+def smallest_h(rows: BarrierRows, n_agents: int, rec: ControlRecord) -> None:
+    """Each agent's smallest barrier value into ``rec.min_h`` and, over its obstacle rows alone, into
+    ``rec.min_h_obstacle`` (the threat trigger's, ``privacy.threat_rows``)."""
+    smallest_per_agent(rows.agent, rows.h, rec.min_h)
+    obstacle = rows.other >= n_agents
+    if obstacle.any():
+        smallest_per_agent(rows.agent[obstacle], rows.h[obstacle], rec.min_h_obstacle)
 
 
 def pair_shares(

@@ -19,6 +19,7 @@ import numpy as np
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.controller import make_controller
 from hmas_mj.control.dynamics import formation_initial_state, formation_matrices, leader_matrices, transition
+from hmas_mj.control.interface import ControlRecord
 from hmas_mj.control.platform import Plant
 from hmas_mj.cyber.comms import Channel, draw_clocks, tap
 from hmas_mj.cyber.eavesdroppers import check_attackers
@@ -82,7 +83,6 @@ class Simulation(PhasedLoop):
         self.observer = make_observer(scenario, self.channel.sender, self.channel.receiver, self.eta, rng_init)
         self.eavesdropper, self.eavesdrop_edge = tap(scenario, self.channel)
         self._min_h = np.full(self.n_agents, np.inf)
-        self._threat_obstacles = scenario.privacy.threat_rows == "obstacles"
         # The controller sees the scene as a plain description, never MuJoCo (hmas_mj.control.platform).
         self.plant = Plant(
             tuple(g.spec() for g in self.groups), self.scene.safe_distances, self.scene.obstacle_safe_distances
@@ -141,10 +141,7 @@ class Simulation(PhasedLoop):
         t0 = time.perf_counter()
         snap.u, snap.control = self.controller.compute(snap.sensing, zeta_hat, eps)
         snap.u_qp = snap.u.copy()
-        # the threat trigger of the next step's masks (a plug-in's record may keep no obstacle-only value)
-        rec = snap.control
-        by_obstacles = self._threat_obstacles and rec.min_h_obstacle is not None
-        self._min_h = rec.min_h_obstacle if by_obstacles else rec.min_h
+        self._min_h = _threat_values(snap.control, self.scenario.privacy.threat_rows)  # next step's trigger
         snap.controller_time_us = (time.perf_counter() - t0) * 1e6
 
     def _actuate(self, snap: StepSnapshot) -> None:
@@ -281,3 +278,9 @@ def _saturated(groups: list[PlatformGroup], kind: str) -> int:
     """Physics steps in which a platform of this kind scaled its actuators down (UGV wheel torques, UAV
     rotors), summed over its groups."""
     return sum(g.saturated_substeps for g in groups if g.kind == kind)
+
+
+def _threat_values(rec: ControlRecord, rows: str) -> np.ndarray:
+    """(N,) the barrier values the threat trigger reads (``privacy.threat_rows``): the obstacles' rows alone
+    for ``"obstacles"`` where the controller kept them (a plug-in's record may not), else every row's."""
+    return rec.min_h_obstacle if rows == "obstacles" and rec.min_h_obstacle is not None else rec.min_h

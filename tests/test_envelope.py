@@ -153,3 +153,27 @@ def test_two_obstacles_on_one_agent_at_once_are_outside() -> None:
     raw["obstacles"][1]["motion"]["time"] = 33.0  # far apart in time: each alone is inside
     env, _, _ = _assess(raw)
     assert env.inside, env.reasons
+
+
+def test_a_turn_toward_the_agent_starts_its_warning_time() -> None:
+    """An obstacle that joins the head-on line by a waypoint corner 2 s before the closest approach: the
+    warning time runs from the corner (no sensing controller can foresee the turn), not from the sensing
+    radius as for the same line driven all along, and the pair is outside with the turn as the reason."""
+    line = _encounter(2.0, 180.0, 0.0, 25.0)
+    env_line, sc, _ = _assess(line)
+    m = sc.obstacles[0].motion
+    start, v = np.array(m.start), np.array(m.velocity)
+    corner = start + v * 23.0
+    side = np.array([-v[1], v[0]]) / np.linalg.norm(v)  # away from the line, 46 m off at 2 m/s for 23 s
+    raw = _encounter(2.0, 180.0, 0.0, 25.0)
+    end = start + v * 35.0
+    raw["obstacles"][0]["motion"] = {"kind": "waypoints", "points": [list(corner + 46.0 * side), list(corner),
+                                                                     list(end)], "speed": 2.0}  # fmt: skip
+    env, _, _ = _assess(raw)
+    th, th_line = env.threats[0], env_line.threats[0]
+    assert th.time == pytest.approx(th_line.time) and th.miss == pytest.approx(th_line.miss, abs=1e-6)
+    assert th.turn == pytest.approx(23.0, abs=sc.run.control_dt + 1e-9)
+    assert th.warning_time == pytest.approx(th.time - th.turn)
+    assert th_line.turn is None and th_line.warning_time > th.warning_time + 5.0
+    assert env_line.inside and not env.inside
+    assert "after o turns at 23." in env.reasons[0]

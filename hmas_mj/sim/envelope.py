@@ -6,7 +6,10 @@ An encounter is a pair (agent i, obstacle o in i's layer) whose scripted path co
     d*, t*      closest approach of o to i's reference and its time [m], [s]
     v_rel       relative speed there [m/s]
     D           required centre distance plus the barrier buffer [m] (``Scene.obstacle_safe_distances``)
-    T           time from detection (o enters the sensing radius R, last time before t*) to t* [s]
+    T           time from detection (o enters the sensing radius R, last time before t*) to t* [s], or
+                from o's last turn before t* where that is later: a velocity change its motion's present
+                velocity and acceleration do not predict (a waypoint corner), which no controller sensing
+                o can foresee
     L = D + m_track - |d*|    the sideways distance the agent must gain [m]
     a           what the platform can accelerate with [m/s^2]: the UGV's effective input limit (the
                 diff-drive vehicle's 2.7), a UAV's g tan(tilt_max)
@@ -46,6 +49,9 @@ CAPABILITY_SHARE = 0.5  # k: the share of the acceleration capability an escape 
 TRACKING_MARGIN = 0.5  # [m] m_track: how far the agent may be off its reference when the obstacle comes
 THREAT_CLEARANCE = 2.0  # [m] a pair is an encounter when d* < D + this
 START_CLEARANCE = 1.0  # [m] an obstacle starting within D + this of an agent is outside the envelope
+#: [m/s] a velocity change over one control step this far from what the acceleration predicts is a turn
+#: (a circle's stays within a^2 dt^2 / v, about 1e-4 m/s for the shipped ones)
+TURN_TOLERANCE = 0.05
 
 
 @dataclass
@@ -59,6 +65,7 @@ class Threat:
     closing_speed: float  # v_rel [m/s]
     required: float  # D [m]
     warning_time: float  # T [s]
+    turn: float | None  # the time of o's last turn before t*, where it set T [s] (None: the sensing radius)
     accel: float  # a [m/s^2]
     lag: float  # tau [s]
     escape_margin: float  # 0.5 k a (T - tau)^2 / L (>= 1: inside; inf when L <= 0)
@@ -145,6 +152,9 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
         states = [motion_state(o.motion, float(tk)) for tk in t]
         op = np.array([s[0] for s in states])
         ov = np.array([s[1] for s in states])
+        oa = np.array([s[2] for s in states])
+        jump = np.hypot(*(ov[1:] - ov[:-1] - oa[:-1] * dt).T) > TURN_TOLERANCE
+        turns = t[1:][jump]  # (the first step at the new velocity)
         for i, a in enumerate(scenario.agents):
             D = float(D_all[i, k])
             if not math.isfinite(D):
@@ -160,7 +170,9 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
             v_rel = float(np.hypot(*(ref_v[j, i] - ov[j])))
             far = np.nonzero(dist[: j + 1] > R)[0]
             t_det = float(t[far[-1] + 1]) if far.size else 0.0
-            warning = float(t[j]) - t_det
+            before = turns[turns <= t[j]]
+            turn = float(before[-1]) if before.size and before[-1] > t_det else None
+            warning = float(t[j]) - (t_det if turn is None else turn)
             need = D + TRACKING_MARGIN - d_star
             reach = 0.5 * CAPABILITY_SHARE * accel[i] * max(warning - lag[i], 0.0) ** 2
             margin = math.inf if need <= 0 else reach / need
@@ -168,12 +180,13 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
             ok = bool(margin >= 1.0)
             margin = float(margin)
             threats.append(
-                Threat(a.name, o.name, float(t[j]), d_star, v_rel, D, warning, float(accel[i]),
+                Threat(a.name, o.name, float(t[j]), d_star, v_rel, D, warning, turn, float(accel[i]),
                        float(lag[i]), margin, psi_ok, ok)  # fmt: skip
             )
             if not ok:
+                since = "" if turn is None else f" after {o.name} turns at {turn:.2f} s"
                 reasons.append(
-                    f"{a.name} cannot clear {o.name}: needs {need:.2f} m sideways in {warning:.2f} s "
+                    f"{a.name} cannot clear {o.name}: needs {need:.2f} m sideways in {warning:.2f} s{since} "
                     f"(escape margin {margin:.2f} < 1 at {v_rel:.2f} m/s closing)"
                 )
     # Two obstacles on one agent at overlapping times: the one-obstacle escape assumed free space.

@@ -156,9 +156,10 @@ def test_two_obstacles_on_one_agent_at_once_are_outside() -> None:
 
 
 def test_a_turn_toward_the_agent_starts_its_warning_time() -> None:
-    """An obstacle that joins the head-on line by a waypoint corner 2 s before the closest approach: the
-    warning time runs from the corner (no sensing controller can foresee the turn), not from the sensing
-    radius as for the same line driven all along, and the pair is outside with the turn as the reason."""
+    """An obstacle that joins the head-on line by a waypoint corner 2 s before the closest approach, from a
+    path far to its side: the escape must fit in the time from the corner (no sensing controller can
+    foresee the turn), not from the sensing radius as for the same line driven all along, and the pair is
+    outside with the turn as the reason. A kink that only widens the pass changes nothing."""
     line = _encounter(2.0, 180.0, 0.0, 25.0)
     env_line, sc, _ = _assess(line)
     m = sc.obstacles[0].motion
@@ -177,3 +178,12 @@ def test_a_turn_toward_the_agent_starts_its_warning_time() -> None:
     assert th_line.turn is None and th_line.warning_time > th.warning_time + 5.0
     assert env_line.inside and not env.inside
     assert "after o turns at 23." in env.reasons[0]
+    # A 3 deg kink off the head-on line at 24 s widens the miss: it adds nothing, and the pass stays inside.
+    c, s_ = math.cos(math.radians(3.0)), math.sin(math.radians(3.0))
+    kink = start + v * 24.0
+    bent = kink + 11.0 * np.array([c * v[0] - s_ * v[1], s_ * v[0] + c * v[1]])
+    raw["obstacles"][0]["motion"] = {"kind": "waypoints", "points": [list(start), list(kink), list(bent)],
+                                     "speed": 2.0}  # fmt: skip
+    env, _, _ = _assess(raw)
+    assert env.threats[0].turn is None and env.threats[0].miss > th_line.miss
+    assert env.inside and env.threats[0].warning_time == pytest.approx(th_line.warning_time, abs=0.05)

@@ -6,10 +6,7 @@ An encounter is a pair (agent i, obstacle o in i's layer) whose scripted path co
     d*, t*      closest approach of o to i's reference and its time [m], [s]
     v_rel       relative speed there [m/s]
     D           required centre distance plus the barrier buffer [m] (``Scene.obstacle_safe_distances``)
-    T           time from detection (o enters the sensing radius R, last time before t*) to t* [s], or
-                from o's last turn before t* where that is later: a velocity change its motion's present
-                velocity and acceleration do not predict (a waypoint corner), which no controller sensing
-                o can foresee
+    T           time from detection (o enters the sensing radius R, last time before t*) to t* [s]
     L = D + m_track - |d*|    the sideways distance the agent must gain [m]
     a           what the platform can accelerate with [m/s^2]: the UGV's effective input limit (the
                 diff-drive vehicle's 2.7), a UAV's g tan(tilt_max)
@@ -18,7 +15,12 @@ An encounter is a pair (agent i, obstacle o in i's layer) whose scripted path co
 
 The pair is *inside* the envelope when ``0.5 k a (T - tau)^2 >= L``: with a share k of its capability the
 agent can move L sideways between detection and closest approach (a straight-line, constant-acceleration
-escape; the barrier's exponential approach is gentler, hence k < 1). The encounter is *outside* when any
+escape; the barrier's exponential approach is gentler, hence k < 1). A *turn* of o between detection and
+t* (a velocity change its present velocity and acceleration do not predict: a waypoint corner, the stop
+at a path's end), which no controller sensing o can foresee, must also leave time for what it adds: with
+d*_pre the closest approach of o's prediction from just before the turn, the part L_turn = L - max(D +
+m_track - d*_pre, 0) must pass the same test in the time T_turn from the turn to t* (a turn that makes
+the pass no closer than predicted adds nothing). The encounter is *outside* when any
 pair fails that test, when the obstacle starts within D + 1 m of an agent, or when two obstacles threaten
 one agent at overlapping times (|t*_1 - t*_2| below the sum of their passing times (D + 2) / v_rel: the
 single-obstacle escape assumes free space around the agent). ``m_track`` (0.5 m) covers the agent's
@@ -50,7 +52,7 @@ TRACKING_MARGIN = 0.5  # [m] m_track: how far the agent may be off its reference
 THREAT_CLEARANCE = 2.0  # [m] a pair is an encounter when d* < D + this
 START_CLEARANCE = 1.0  # [m] an obstacle starting within D + this of an agent is outside the envelope
 #: [m/s] a velocity change over one control step this far from what the acceleration predicts is a turn
-#: (a circle's stays within a^2 dt^2 / v, about 1e-4 m/s for the shipped ones)
+#: (a circle of radius r at rate w departs by about r w^3 dt^2 / 2: 4e-6 m/s for examples/unseen's orbiter)
 TURN_TOLERANCE = 0.05
 
 
@@ -64,8 +66,8 @@ class Threat:
     miss: float  # d* [m]
     closing_speed: float  # v_rel [m/s]
     required: float  # D [m]
-    warning_time: float  # T [s]
-    turn: float | None  # the time of o's last turn before t*, where it set T [s] (None: the sensing radius)
+    warning_time: float  # T [s], or T_turn after a turn that adds to the escape
+    turn: float | None  # the time of that turn [s] (None: no turn between detection and t* adds to it)
     accel: float  # a [m/s^2]
     lag: float  # tau [s]
     escape_margin: float  # 0.5 k a (T - tau)^2 / L (>= 1: inside; inf when L <= 0)
@@ -154,7 +156,7 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
         ov = np.array([s[1] for s in states])
         oa = np.array([s[2] for s in states])
         jump = np.hypot(*(ov[1:] - ov[:-1] - oa[:-1] * dt).T) > TURN_TOLERANCE
-        turns = t[1:][jump]  # (the first step at the new velocity)
+        turns = np.nonzero(jump)[0] + 1  # (indices of the first steps at the new velocity)
         for i, a in enumerate(scenario.agents):
             D = float(D_all[i, k])
             if not math.isfinite(D):
@@ -170,21 +172,21 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
             v_rel = float(np.hypot(*(ref_v[j, i] - ov[j])))
             far = np.nonzero(dist[: j + 1] > R)[0]
             t_det = float(t[far[-1] + 1]) if far.size else 0.0
-            before = turns[turns <= t[j]]
-            turn = float(before[-1]) if before.size and before[-1] > t_det else None
-            warning = float(t[j]) - (t_det if turn is None else turn)
+            warning = float(t[j]) - t_det
             need = D + TRACKING_MARGIN - d_star
-            reach = 0.5 * CAPABILITY_SHARE * accel[i] * max(warning - lag[i], 0.0) ** 2
-            margin = math.inf if need <= 0 else reach / need
+            margin = math.inf if need <= 0 else _reach(accel[i], warning - lag[i]) / need
+            turn, added = _turn(t, j, turns[t[turns] > t_det], ref_p[:, i], op, ov, oa, D)
+            if turn is not None:  # (then 0 < added <= need)
+                warning = float(t[j]) - turn
+                margin = min(margin, _reach(accel[i], warning - lag[i]) / added)
             psi_ok = _psi_at_detection(scenario, a.kind, ref_p[:, i], ref_v[:, i], op, ov, dist, R, D)
-            ok = bool(margin >= 1.0)
-            margin = float(margin)
+            ok, margin = bool(margin >= 1.0), float(margin)
             threats.append(
                 Threat(a.name, o.name, float(t[j]), d_star, v_rel, D, warning, turn, float(accel[i]),
                        float(lag[i]), margin, psi_ok, ok)  # fmt: skip
             )
             if not ok:
-                since = "" if turn is None else f" after {o.name} turns at {turn:.2f} s"
+                since = "" if turn is None else f" ({added:.2f} m of it after {o.name} turns at {turn:.2f} s)"
                 reasons.append(
                     f"{a.name} cannot clear {o.name}: needs {need:.2f} m sideways in {warning:.2f} s{since} "
                     f"(escape margin {margin:.2f} < 1 at {v_rel:.2f} m/s closing)"
@@ -207,6 +209,32 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
                         f"(t* = {a_.time:.1f} s and {b_.time:.1f} s)"
                     )
     return Envelope(not reasons, reasons, threats)
+
+
+def _reach(accel: float, time: float) -> float:
+    """0.5 k a t^2 [m]: how far the agent moves sideways with a share k of its capability in ``time``."""
+    return 0.5 * CAPABILITY_SHARE * accel * max(time, 0.0) ** 2
+
+
+def _turn(
+    t: np.ndarray, j: int, turns: np.ndarray, rp: np.ndarray, op: np.ndarray, ov: np.ndarray, oa: np.ndarray,
+    D: float,
+) -> tuple[float | None, float]:  # fmt: skip
+    """The obstacle's last turn (``turns``: step indices, after detection) before the closest approach at
+    step j and the sideways distance it adds [m]: what the actual pass needs beyond what the prediction
+    from just before the turn (its position, velocity and acceleration then) already asked for, over the
+    same stretch of time (to t* as far past it as the turn came before). (None, 0): none that adds."""
+    before = turns[turns <= j]
+    if not before.size:
+        return None, 0.0
+    k = int(before[-1])
+    stop = min(t.size, j + (j - k) + 2)
+    tau = (t[k - 1 : stop] - t[k - 1])[:, None]
+    pred = op[k - 1] + ov[k - 1] * tau + 0.5 * oa[k - 1] * tau**2
+    d_pre = float(np.hypot(*(rp[k - 1 : stop] - pred).T).min())
+    need = D + TRACKING_MARGIN - float(np.hypot(*(rp[j] - op[j])))
+    added = need - max(D + TRACKING_MARGIN - d_pre, 0.0)
+    return (float(t[k]), added) if added > 0 else (None, 0.0)
 
 
 def _psi_at_detection(

@@ -12,6 +12,7 @@ from hmas_mj.control.backup_kernels import FIXED_POLICIES, backup_margins
 from hmas_mj.control.dynamics import ugv_model
 from hmas_mj.control.interface import Sensing
 from hmas_mj.control.platform import Plant, PlatformSpec
+from hmas_mj.control.qp import QP_FALLBACK, QP_SOLVED
 
 L = 0.25  # [m] look-ahead distance
 U_MAX = 2.7  # [m/s^2] the diff-drive UGV's box bound
@@ -235,7 +236,8 @@ def _pair_loop(gate: BackupGate, softened: bool, seconds: float = 8.0) -> tuple[
         toward = mate - p[0]
         u = np.zeros((2, 2))
         u[0] = U_MAX * toward / np.abs(toward).max()
-        over += int(gate.apply(s, u, np.array([softened, False]))[0])
+        status = np.array([QP_FALLBACK if softened else QP_SOLVED, QP_SOLVED])
+        over += int(gate.apply(s, u, status)[0])
         worst = min(worst, float(np.linalg.norm(p[0] - mate)) - D)
         x = _plant_step(x, u[0], dt)
         mate = mate + v_mate * dt

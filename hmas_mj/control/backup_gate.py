@@ -50,6 +50,7 @@ from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.backup_kernels import FIXED_POLICIES, backup_input, backup_margins, predict_step
 from hmas_mj.control.interface import Sensing
 from hmas_mj.control.platform import Plant
+from hmas_mj.control.qp import QP_SOLVED
 
 #: backup accelerations as shares of the platform's box bound: forward / backward, and the box itself
 SPEED_ACCEL_SHARE = 0.5
@@ -112,16 +113,17 @@ class BackupGate:
             "backup_qp_stood": self.qp_stood,
         }
 
-    def apply(self, s: Sensing, u: np.ndarray, softened: np.ndarray | None = None) -> np.ndarray:
+    def apply(self, s: Sensing, u: np.ndarray, status: np.ndarray | None = None) -> np.ndarray:
         """Check (and where needed replace) each diff-drive UGV's input in u (N, 2), in place; returns the
-        (N,) mask of the agents overridden this step. ``softened`` (N,): the agents whose QP was infeasible
-        this step (fallback or failed); with ``backup_pairs = "infeasible"`` their neighbours decide too."""
+        (N,) mask of the agents overridden this step. ``status`` (N,): this step's QP status per agent;
+        with ``backup_pairs = "infeasible"`` the neighbours of those not solved (fallback or failed) decide
+        too."""
         over = np.zeros(u.shape[0], dtype=bool)
         if not self.agents.size or s.unicycle is None:
             return over
         strained = None
-        if self.pairs_decide and softened is not None:
-            strained = softened[self.agents]
+        if self.pairs_decide and status is not None:
+            strained = status[self.agents] != QP_SOLVED
         if not s.obstacles.shape[0] and (strained is None or not strained.any()):
             return over
         obs_v = s.obstacles[:, 1]

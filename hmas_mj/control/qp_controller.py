@@ -163,7 +163,7 @@ class QpController:
         rec = ControlRecord.start(u_nom, status=QP_SOLVED, offset=self.offset)
         rec.min_h_obstacle = np.full(n, np.inf)
         if rows.agent.size:
-            smallest_h(rows, n, rec)
+            smallest_per_agent(rows.agent, rows.other, rows.h, n, rec.min_h, rec.min_h_obstacle)
         if self.cfg.qp_fast_path:
             # The exact fast path, checked on the raw rows first: the QP record is built only for
             # agents whose reference input breaks a row or a bound (the usual step has none).
@@ -173,7 +173,7 @@ class QpController:
         if solve.any():
             self._solve(solve, u, rec, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
         # an overridden agent's input is its backup's, not the regulator's: its internal model waits
-        overridden = self.gate.apply(s, u, rec.status != QP_SOLVED) if self.gate is not None else None
+        overridden = self.gate.apply(s, u, rec.status) if self.gate is not None else None
         if overridden is not None:
             self.barriers.overridden = overridden
         np.minimum(np.maximum(u, self._u_lo), self._u_hi, out=self.barriers.u_prev)  # (np.clip, cheaper)
@@ -234,15 +234,6 @@ class QpController:
             self.tracker.advance(freeze if overridden is None else freeze | overridden)
         else:
             self.tracker.advance()
-
-
-def smallest_h(rows: BarrierRows, n_agents: int, rec: ControlRecord) -> None:
-    """Each agent's smallest barrier value into ``rec.min_h`` and, over its obstacle rows alone, into
-    ``rec.min_h_obstacle`` (the threat trigger's, ``privacy.threat_rows``)."""
-    smallest_per_agent(rows.agent, rows.h, rec.min_h)
-    obstacle = rows.other >= n_agents
-    if obstacle.any():
-        smallest_per_agent(rows.agent[obstacle], rows.h[obstacle], rec.min_h_obstacle)
 
 
 def pair_shares(

@@ -133,8 +133,12 @@ def clamp_errors(chi, clamp):  # noqa: ANN001, ANN201
 
 
 @njit(cache=True, nogil=True)
-def smallest_per_agent(agent, h, out):  # noqa: ANN001, ANN201
-    """out[i] = min(out[i], smallest h of agent i's rows), in place (numpy's minimum.at)."""
+def smallest_per_agent(agent, other, h, n_agents, out, out_obstacle):  # noqa: ANN001, ANN201
+    """out[i] = min(out[i], smallest h of agent i's rows), in place (numpy's minimum.at); out_obstacle[i]
+    the same over its obstacle rows alone (other >= n_agents), in the same pass."""
     for r in range(agent.shape[0]):
-        if h[r] < out[agent[r]] or np.isnan(h[r]):
-            out[agent[r]] = h[r]
+        i = agent[r]
+        if h[r] < out[i] or np.isnan(h[r]):
+            out[i] = h[r]
+        if other[r] >= n_agents and (h[r] < out_obstacle[i] or np.isnan(h[r])):
+            out_obstacle[i] = h[r]

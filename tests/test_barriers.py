@@ -281,7 +281,7 @@ def test_compiled_rows_equal_the_numpy_formulas(mode: str) -> None:
     buffer, gamma = 0.05, 1.3
     nu, out = assemble_rows(
         (agent, other, entering), n, is_uav, (p, v, P_o, V_o, acc, jerk, snap, own_acc, own_jerk),
-        (D_ext, share_ext, dist_add, a_ext, GF), (K4p, K4o, K2p, K2o), (UGV_MODES[mode], buffer, gamma),
+        (D_ext, share_ext, dist_add, a_ext, GF), (K4p, K4o, K2p, K2o), (UGV_MODES[mode], buffer, gamma, 0.0),
         (busy, True, u_prev),
     )  # fmt: skip
     i, o, ent, a, b, h, H4, H2, yields = out[:9]
@@ -330,3 +330,68 @@ def test_compiled_rows_equal_the_numpy_formulas(mode: str) -> None:
     assert np.array_equal(H4[:nu], H4_ref) and np.array_equal(H2[: m - nu], H2_ref)
     assert np.array_equal(h, np.concatenate([H4_ref[:, 0], H2_ref[:, 0]]))
     assert np.array_equal(a, a_ref) and np.array_equal(b, b_ref)
+
+
+def test_uav_pair_shares_follow_the_acceleration_left_before_the_tilt_box() -> None:
+    """``controller.uav_pair_share = "headroom"``: agent i's share of a UAV pair's condition is
+    h_i / (h_i + h_o), h the acceleration each has left along its way out (i along n = dp / |dp|, o
+    along -n) before g tilt_max (|n_x| + |n_y|), floored at 5% of that; the two agents' shares add to
+    one; obstacle rows, UGV rows and a busy neighbour's handed-over share keep theirs."""
+    from hmas_mj.control.row_kernel import UGV_MODES, assemble_rows
+
+    n, k = 4, 1
+    is_uav = np.array([True, True, True, False])
+    p = np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 4.0], [9.0, 9.0]])
+    v, jerk_own = np.array([[1.0, 0.2], [-0.5, 0.1], [0.0, -0.3], [0.0, 0.0]]), np.zeros((n, 2))
+    acc_own = np.array([[3.0, 0.5], [2.0, -0.4], [0.0, 3.3], [0.0, 0.0]])  # G theta, broadcast alike
+    P_o = np.vstack([p, [[-4.0, 0.0]]])
+    V_o, jerk, snap = np.vstack([v, [[1.0, 0.0]]]), np.zeros((n + k, 2)), np.zeros((n + k, 2))
+    acc = np.vstack([acc_own, [[0.0, 0.0]]])
+    agent = np.array([0, 0, 0, 1, 2, 3])
+    other = np.array([1, 2, 4, 0, 0, 4])
+    D_ext, share_ext = np.full((n, n + k), 2.0), np.full((n, n + k), 0.5)
+    share_ext[:, n:] = 1.0
+    GF = np.full((n, 2), 30.0)
+    gains = (ecbf_gains([3.0] * 4), ecbf_gains([2.0] * 4), ecbf_gains([1.5, 1.5]), ecbf_gains([1.5, 1.5]))
+    reach = 9.81 * 0.35
+
+    def rows(reach: float, busy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        _, out = assemble_rows(
+            (agent, other, np.zeros(agent.size, bool)), n, is_uav,
+            (p, v, P_o, V_o, acc, jerk, snap, acc_own, jerk_own),
+            (D_ext, share_ext, np.zeros(n + k), np.zeros(n + k), GF), gains,
+            (UGV_MODES["squared"], 0.05, 1.0, reach), (busy, bool(busy.any()), np.zeros((n, 2))),
+        )  # fmt: skip
+        return out[0], out[1], out[4]
+
+    def expected(i: int, o: int) -> float:
+        d = p[i] - p[o]
+        e = d / np.linalg.norm(d)
+        top = reach * np.abs(e).sum()
+        h_i = max(top - acc_own[i] @ e, 0.05 * top)
+        h_o = max(top + acc_own[o] @ e, 0.05 * top)
+        return h_i / (h_i + h_o)
+
+    free = np.zeros(n, np.int8)
+    i, o, b_fixed = rows(0.0, free)
+    i2, o2, b_head = rows(reach, free)
+    assert np.array_equal(i, i2) and np.array_equal(o, o2)
+    pair = (o < n) & is_uav[i] & is_uav[np.minimum(o, n - 1)]
+    assert pair.sum() == 4
+    want = np.array([expected(a, c) for a, c in zip(i[pair], o[pair], strict=True)])
+    np.testing.assert_allclose(b_head[pair], b_fixed[pair] / 0.5 * want, rtol=1e-12)
+    # uav1 accelerates toward uav2 with 6.4 m/s^2 to spare, uav2 away with 1.4: uav1 holds 82%
+    np.testing.assert_allclose(want[0], (reach + 3.0) / (2 * reach + 1.0), rtol=1e-12)
+    # uav3 already at 3.3 of its 3.43 along its way out (+y): the 5% floor, never a share of zero
+    assert 0.0 < expected(2, 0) < 0.05
+    shares = dict(zip(zip(i[pair], o[pair], strict=True), want, strict=True))
+    assert shares[(0, 1)] + shares[(1, 0)] == pytest.approx(1.0, abs=1e-15)
+    assert shares[(0, 2)] + shares[(2, 0)] == pytest.approx(1.0, abs=1e-15)
+    assert np.array_equal(b_head[~pair], b_fixed[~pair])  # obstacle and UGV rows keep their shares
+    # a busy uav2 hands its share to the free uav1 (share 1 either way), and gives its own row up
+    busy = np.array([0, 1, 0, 0], np.int8)
+    _, _, b_busy_fixed = rows(0.0, busy)
+    _, _, b_busy_head = rows(reach, busy)
+    with_busy = (i == 1) | (o == 1)
+    assert np.array_equal(b_busy_head[with_busy], b_busy_fixed[with_busy])
+    assert b_busy_head[3] == 1.0 and b_busy_fixed[0] != b_fixed[0]

@@ -7,8 +7,9 @@ The rows keep a small buffer beyond the required distances (``controller.barrier
 holds h >= 0 in continuous time, and the input held over a control step lets it dip ~1 cm under the
 boundary. UAV rows are the relative-degree-4 rows (:func:`hmas_mj.control.barriers.uav_rows`), optionally
 with per-row poles from psi (errata 17); UGV rows are squared-distance rows or braking-distance rows
-(``controller.ugv_barrier``); an agent busy evading an obstacle gives its pair rows to free neighbours
-(``controller.give_way_distance``).
+(``controller.ugv_barrier``); UAV pairs share their condition by the acceleration each has left before
+its tilt box (``controller.uav_pair_share``); an agent busy evading an obstacle gives its pair rows to
+free neighbours (``controller.give_way_distance``).
 """
 
 from __future__ import annotations
@@ -124,6 +125,8 @@ class BarrierAssembler:
         self._P4 = (np.asarray(c.ecbf_poles_uav, float), np.asarray(c.ecbf_poles_uav_obstacle, float))
         self._P2 = (np.asarray(c.ecbf_poles_ugv, float), np.asarray(c.ecbf_poles_ugv_obstacle, float))
         self._ugv_mode = UGV_MODES[c.ugv_barrier]
+        # UAV pairs' shares from the acceleration each has left (``controller.uav_pair_share``)
+        self._reach = lim.g_accel * c.tilt_max if c.uav_pair_share == "headroom" else 0.0
         k = Do.shape[1]
         self._tab = tuple(np.zeros((n + k, 2)) for _ in range(5))  # the other bodies' motion (_tables)
         self._zero_add = np.zeros(n + k)
@@ -149,7 +152,8 @@ class BarrierAssembler:
             (cand.agent, cand.other, cand.entering), n, self.lim.is_uav,
             (s.p, s.v, *tables, own_acc, own_jerk),
             (self._D_ext, self._share, self._dist_add(s), self._a_ext, self.lim.GF), self._K4 + self._K2,
-            (self._ugv_mode, c.barrier_buffer, c.braking_gain), (busy, bool(busy.any()), self.u_prev),
+            (self._ugv_mode, c.barrier_buffer, c.braking_gain, self._reach),
+            (busy, bool(busy.any()), self.u_prev),
         )  # fmt: skip
         i, o, entering, a, b, h, H4, H2, yields, cone = out[:10]
         dp, dv, acc_o, dist, share = out[10:]

@@ -35,7 +35,8 @@ def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give):  # noqa: AN
         pair: (D_ext, share_ext) (N, N + K), dist_add (N + K,) added to the distance, a_ext (N + K,)
             braking capability, GF (N, 2).
         gains: (K4 pair, K4 obstacle, K2 pair, K2 obstacle).
-        mode: (ugv_mode, barrier buffer [m], braking gain).
+        mode: (ugv_mode, barrier buffer [m], braking gain, UAV tilt reach g tilt_max [m/s^2] per axis for
+            the UAV pairs' headroom shares, 0: the fixed split of ``share_ext``).
         give: (busy (N,) int8 levels, whether the give-way rule acts, u_prev (N, 2)).
 
     Returns nu and ``out`` = (i, o, entering, a, b, h, H4, H2, yields, cone, dp, dv, acc_o, dist, share), one
@@ -83,6 +84,9 @@ def _fill_row(r, nu, i, o, entering, n, is_uav, motion, pair, gains, mode, give,
     sh = share_ext[i, o]
     aox, aoy = acc_tab[o, 0], acc_tab[o, 1]
     sox, soy = snap_tab[o, 0], snap_tab[o, 1]
+    reach = mode[3]
+    if reach > 0 and (not obs) and is_uav[i] and is_uav[o]:
+        sh = _headroom_share(dpx, dpy, acc_tab[i, 0], acc_tab[i, 1], aox, aoy, reach)
     y = False
     if give_way:
         oa = o if o < n else n - 1
@@ -118,7 +122,7 @@ def _fill_row(r, nu, i, o, entering, n, is_uav, motion, pair, gains, mode, give,
         H2[r - nu, 0], H2[r - nu, 1] = h0, h1
         a[r, 0], a[r, 1] = -2 * dpx, -2 * dpy
         b[r] = sh * (drift + (h0 * K[0] + h1 * K[1]))
-        ugv_mode, buffer, gamma = mode
+        ugv_mode, buffer, gamma = mode[0], mode[1], mode[2]
         if ugv_mode != UGV_SQUARED and (ugv_mode != UGV_BRAKING_PAIRS or not obs):
             inner = D - buffer
             if dpx * dpx + dpy * dpy > inner * inner:
@@ -129,6 +133,25 @@ def _fill_row(r, nu, i, o, entering, n, is_uav, motion, pair, gains, mode, give,
     if y:  # the free neighbour holds this pair's whole condition
         a[r, 0], a[r, 1], b[r] = 0.0, 0.0, 1.0
     h[r] = h0
+
+
+@njit(cache=True, nogil=True)
+def _headroom_share(dpx, dpy, aix, aiy, aox, aoy, reach):  # noqa: ANN001, ANN202
+    """Agent i's share of a UAV pair's condition in proportion to the acceleration each of the two has
+    left along its way out (i along n = dp / |dp|, o along -n) before its tilt box: g tilt_max (|n_x| +
+    |n_y|) less what it already accelerates that way (its broadcast acceleration). Both agents compute
+    the same two numbers, so their shares add to one."""
+    d = np.sqrt(dpx * dpx + dpy * dpy)
+    if d < 1e-9:
+        return 0.5
+    nx, ny = dpx / d, dpy / d
+    top = reach * (abs(nx) + abs(ny))
+    floor = 0.05 * top
+    hi = top - (aix * nx + aiy * ny)
+    ho = top + (aox * nx + aoy * ny)
+    hi = floor if hi < floor else hi
+    ho = floor if ho < floor else ho
+    return hi / (hi + ho)
 
 
 @njit(cache=True, nogil=True)

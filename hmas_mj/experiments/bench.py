@@ -131,7 +131,13 @@ def bare_loop(
 
 
 def bench(path: str | Path, overrides: Sequence[str] = (), recording: bool = True) -> BenchResult:
-    """Run a scenario with phase timing, then the bare loop for as many steps, in this process."""
+    """Run a scenario with phase timing, then the bare loop for as many steps, in this process.
+
+    A few control steps run first, untimed: numba compiles the row kernels on their first call in a fresh
+    install (or loads them from its cache), some seconds once per process that would otherwise land in
+    the first step's time (about 300 us on the mean of 10000 steps).
+    """
+    Simulation(load_scenario(path, [*overrides, "run.duration=0.05", "run.eval_window=[0.0, 0.05]"])).run()
     scenario = load_scenario(path, overrides)
     sim = Simulation(scenario)
     phase = sim.enable_phase_timing()

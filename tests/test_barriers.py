@@ -395,3 +395,32 @@ def test_uav_pair_shares_follow_the_acceleration_left_before_the_tilt_box() -> N
     with_busy = (i == 1) | (o == 1)
     assert np.array_equal(b_busy_head[with_busy], b_busy_fixed[with_busy])
     assert b_busy_head[3] == 1.0 and b_busy_fixed[0] != b_fixed[0]
+
+
+def test_rows_with_negative_psi_take_the_slowest_pole_that_makes_psi_non_negative() -> None:
+    """``controller.ecbf_repole``: a row whose psi_k (errata 17) are negative at the configured poles gets
+    1.05 times the slowest repeated pole with every psi_k >= 0, its bound moved to that pole's gains (the
+    closed form share (K_new - K) H); rows already fine, rows not named, and rows with h <= 0 keep theirs."""
+    from hmas_mj.control.barriers import repole_rows, slowest_safe_pole
+
+    poles = np.full(4, 2.0)
+    K = ecbf_gains(poles)
+    H = np.array(
+        [
+            [4.0, -20.0, 5.0, 0.0],  # closing fast from close by: psi_1 = h' + 2 h < 0
+            [4.0, 1.0, 0.5, 0.1],  # opening: psi >= 0 at any pole
+            [-1.0, -5.0, 0.0, 0.0],  # already inside: no pole helps, left alone
+            [4.0, -20.0, 5.0, 0.0],  # as row 0, but not named
+        ]
+    )
+    share = np.array([0.7, 1.0, 1.0, 1.0])
+    b0 = np.array([1.0, 2.0, 3.0, 4.0])
+    assert np.any(psi_functions(H[:1], poles) < 0) and np.all(psi_functions(H[1:2], poles) >= 0)
+    b = b0.copy()
+    assert repole_rows(H, share, b, np.array([0, 1, 2]), poles, K) == 1
+    assert np.array_equal(b[1:], b0[1:])
+    p = 1.05 * slowest_safe_pole(H[:1])[0]
+    assert p > 2.0 and np.all(psi_functions(H[:1], np.full(4, p)) >= 0)
+    assert np.any(psi_functions(H[:1], np.full(4, p / 1.05 * 0.99)) < 0)  # and not much slower would do
+    np.testing.assert_allclose(b[0], b0[0] + 0.7 * (ecbf_gains([p] * 4) - K) @ H[0], rtol=1e-12)
+    assert repole_rows(H, share, b.copy(), np.array([], int), poles, K) == 0

@@ -242,6 +242,20 @@ def test_rows_entering_range_with_negative_psi_are_counted() -> None:
     assert slow["ecbf_rows_entering_with_negative_psi"] > 0
 
 
+def test_a_turn_that_leaves_psi_negative_gets_a_faster_pole_with_ecbf_repole() -> None:
+    """The zig-zag of examples/unseen turns at uav2 0.26 m outside its distance at 2.65 m/s (infeasible
+    within the tilt limit, docs/safety_campaign.md): with the configured poles the row's psi_k are
+    negative and the QP asks for almost nothing (about 1.9 m inside); re-poled it brakes hard (-0.36 m).
+    The row-level formula is tested in test_barriers.py; this checks that the key reaches the rows."""
+    zigzag = ROOT / "examples" / "unseen" / "mixed6_orbiting_and_zigzag.toml"
+    window = ("run.duration=20", "run.eval_window=[5.0,20.0]")
+    off, _ = _run(zigzag, *window)
+    on, _ = _run(zigzag, *window, "controller.ecbf_repole=obstacles")
+    assert off["ecbf_rows_repoled"] == 0 < on["ecbf_rows_repoled"]
+    assert off["worst_obstacle_margin"] < -1.5
+    assert on["worst_obstacle_margin"] > off["worst_obstacle_margin"] + 1.0
+
+
 def test_head_on_handling_acts_only_in_the_head_on() -> None:
     """The target shift is for a line-of-sight deadlock: idle all along the cut-in and the crossing, where
     no obstacle comes against an agent's motion, and at work in the exact head-on."""

@@ -98,6 +98,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "qp": {**_qp_metrics(tr), **_active_set_count(result.extra)},
         "ecbf_rows_entering_range": result.extra.get("psi_checks", 0),
         "ecbf_rows_entering_with_negative_psi": result.extra.get("psi_negative", 0),
+        "ecbf_rows_repoled": result.extra.get("repoled", 0),
         "barrier_rows_dropped": result.extra.get("barrier_rows_dropped", 0),
         "ugv_torque_saturated_substeps": result.extra.get("ugv_torque_saturated_substeps", 0),
         "ugv_traction_control_substeps": result.extra.get("ugv_traction_control_substeps", 0),

@@ -185,6 +185,7 @@ class ControllerConfig:
     ugv_barrier: str  # "braking": braking-distance rows from the limits; "squared": |dp|^2 - D^2; "cone"
     braking_gain: float  # [1/s] gamma of the braking-distance barrier's row h_b' >= -gamma h_b
     cone_horizon: float  # [s] T of the collision-cone barrier's (|dp|^2 - D^2) / T term (0: none)
+    ecbf_repole: str  # "off" | "obstacles": UAV obstacle rows with psi_k < 0 get a faster pole that step
     uav_pair_share: str  # "limits" (u_max ratio) | "headroom" (acceleration left before the tilt box)
     braking_share: float  # the share of each agent's limit the braking-distance barrier counts on
     barrier_limits: str  # "platform": barriers assume what the platform applies; "scenario": input_limit
@@ -745,6 +746,7 @@ _CONTROLLER = {
     "braking_gain": _Field(_positive, 1.5),
     "cone_horizon": _Field(_nonneg, 0.0),
     "braking_share": _Field(_positive, 0.25),
+    "ecbf_repole": _Field(_one_of(("off", "obstacles")), "off"),
     "uav_pair_share": _Field(_one_of(("limits", "headroom")), "headroom"),
     "barrier_limits": _Field(_one_of(("platform", "scenario")), "platform"),
     "give_way_distance": _Field(_nonneg, 3.0),

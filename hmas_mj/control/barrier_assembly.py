@@ -27,6 +27,7 @@ from hmas_mj.control.barriers import (
     dot2,
     ecbf_gains,
     psi_functions,
+    repole_rows,
     slowest_safe_pole,
 )
 from hmas_mj.control.interface import Sensing
@@ -134,6 +135,7 @@ class BarrierAssembler:
         # agents whose input the backup gate replaced last step: they heed no pair row (set by the QP
         # controller)
         self.overridden = np.zeros(n, dtype=bool)
+        self.repoled = 0  # UAV obstacle row-steps given a faster pole (controller.ecbf_repole)
         self.psi_checks = 0  # rows that came into sensing range
         self.psi_negative = 0  # ... with some psi_k < 0 there (the barrier may then be violated)
 
@@ -161,6 +163,8 @@ class BarrierAssembler:
         H4, H2 = H4[:nu], H2[: m - nu]
         if nu and c.ecbf_poles_from_psi:
             self._psi_poles(i[:nu], o[:nu], entering[:nu], pr.share[:nu], H4, b[:nu])
+        elif nu and c.ecbf_repole == "obstacles":
+            self._repole_obstacles(o[:nu], pr.share[:nu], H4, b[:nu])
         if cone.any():  # collision-cone rows for the UGVs' obstacles (pairs keep the braking rows)
             a[cone], b[cone], _ = cone_rows(
                 pr.dp[cone], pr.dv[cone], -pr.acc_o[cone], pr.dist[cone], c.braking_gain, pr.share[cone],
@@ -248,6 +252,13 @@ class BarrierAssembler:
             poles[new] = np.maximum(np.clip(PSI_POLE_MARGIN * p_min, PSI_POLE_FLOOR, p_cfg), 1.05 * p_min)
             self._uav_pole[iu[new], ou[new]] = poles[new]
         pole_rows(iu, ou, self._uav_pole, _EXPS, _COMBS, self._K4[0], self._K4[1], self.n, share, H4, b)
+
+    def _repole_obstacles(self, ou: np.ndarray, share: np.ndarray, H4: np.ndarray, b: np.ndarray) -> None:
+        """``controller.ecbf_repole = "obstacles"``: the UAV obstacle rows whose psi_k are negative at the
+        configured poles this step get a faster one (:func:`hmas_mj.control.barriers.repole_rows`)."""
+        obs = np.nonzero(ou >= self.n)[0]
+        if obs.size:
+            self.repoled += repole_rows(H4, share, b, obs, self._P4[1], self._K4[1])
 
     def _check_entering(
         self, entering: np.ndarray, nu: int, is_obs: np.ndarray, H4: np.ndarray | None, H2: np.ndarray | None

@@ -100,6 +100,35 @@ def slowest_safe_pole(H: np.ndarray, hi: float = 50.0, iterations: int = 40) -> 
     return np.where(fine, 0.0, top)
 
 
+def repole_rows(
+    H: np.ndarray, share: np.ndarray, b: np.ndarray, rows: np.ndarray, poles: np.ndarray, K: np.ndarray
+) -> int:
+    """Errata 17 used, not only counted: of the ``rows`` (indices into H (m, r), share (m,), b (m,)), those
+    with h > 0 and some psi_k < 0 at the configured ``poles`` (gains K) take the repeated pole 1.05 times
+    the slowest that makes every psi_k >= 0, where that is faster than the configured ones; b moves to
+    that pole's gains, in place (b = share (drift + K H)). Returns how many rows changed.
+
+    A row whose psi_k are negative promises nothing about h (an obstacle that turned at the agent, or one
+    first seen too close): with the configured poles the QP may then ask for no input at all while the
+    distance closes (examples/unseen/mixed6_orbiting_and_zigzag.toml, docs/safety_campaign.md).
+    """
+    if rows.size == 0:
+        return 0
+    Hr = H[rows]
+    bad = np.any(psi_functions(Hr, poles) < 0, axis=1) & (Hr[:, 0] > 0)
+    if not bad.any():
+        return 0
+    rows, Hr = rows[bad], Hr[bad]
+    pole = 1.05 * slowest_safe_pole(Hr)
+    faster = pole > poles.max()
+    if not faster.any():
+        return 0
+    rows, Hr, pole = rows[faster], Hr[faster], pole[faster]
+    gains = repeated_pole_gains(pole, H.shape[1])
+    b[rows] += share[rows] * np.einsum("ij,ij->i", gains - K, Hr)
+    return int(rows.size)
+
+
 @dataclass
 class BarrierRows:
     """Rows a . u_i <= b for a set of (agent, other) pairs, with their barrier values.

@@ -89,6 +89,7 @@ class QpController:
         return {
             "psi_checks": b.psi_checks,
             "psi_negative": b.psi_negative,
+            "repoled": b.repoled,
             "barrier_rows_dropped": dropped,
             "qp_active_set_solves": self.active_set_solves,
             **({} if self.gate is None else self.gate.stats()),

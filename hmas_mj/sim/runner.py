@@ -265,6 +265,7 @@ def _counters(sim: Simulation) -> dict[str, Any]:
         "effective_input_limits": sim.effective_input_limits(),
         "psi_checks": 0,
         "psi_negative": 0,
+        "repoled": 0,
         "barrier_rows_dropped": 0,
         # a controller may report counters of its own (the QP controller: ECBF rows, dropped rows)
         **(sim.controller.stats() if callable(getattr(sim.controller, "stats", None)) else {}),

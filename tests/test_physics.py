@@ -226,6 +226,26 @@ def test_compiled_diff_drive_inner_loop_equals_its_equations_in_numpy() -> None:
     assert hits.min() > 0  # both traction control and saturation were exercised
 
 
+def test_compiled_unicycle_states_equal_their_numpy_formula() -> None:
+    """The diff-drive vehicles' heading, forward speed and yaw rate (what the backup gate reads): the
+    compiled loop gives atan2(R_10, R_00), v_x cos psi + v_y sin psi and the yaw rate of the free joint bit
+    for bit as numpy does, on the scene's vehicles at random headings and twists."""
+    g, d = _diff_group_after(100)
+    rng = np.random.default_rng(2)
+    seen = []
+    for _ in range(50):
+        d.qvel[:] = rng.normal(scale=2.0, size=d.qvel.shape)
+        d.qpos[g._qadr[:, None] + np.arange(3, 7)] = rng.normal(size=(len(g), 4))  # random chassis quats
+        mujoco.mj_kinematics(g.model, d)
+        heading = d.xmat[g._chassis][:, [0, 3]]
+        psi = np.arctan2(heading[:, 1], heading[:, 0])
+        twist = d.qvel[g._twist]
+        want = np.stack([psi, twist[:, 0] * np.cos(psi) + twist[:, 1] * np.sin(psi), twist[:, 2]], axis=1)
+        assert np.array_equal(g.unicycle(d), want)
+        seen.append(psi)
+    assert np.ptp(seen) > 5.0  # headings all round the circle
+
+
 def test_drive_rows_are_the_inner_loops_wheel_torques_and_yaw_rate() -> None:
     """The diff-drive rows on u are exact: A u + (limit - b) is the torque the inner loop commands (no
     traction cut, no saturation), and the yaw rows are w' <= gain (w_max - w) with w' = (n.u - v w) / l."""

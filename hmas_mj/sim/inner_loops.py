@@ -162,3 +162,18 @@ def all_finite(qpos: np.ndarray, qvel: np.ndarray) -> bool:
         if not np.isfinite(x):
             return False
     return True
+
+
+@njit(cache=True, nogil=True)
+def unicycle_states(xmat: np.ndarray, qvel: np.ndarray, chassis: np.ndarray, twist: np.ndarray) -> np.ndarray:
+    """(n, 3) each diff-drive vehicle's heading psi = atan2(R_10, R_00) [rad], forward speed v_x cos psi +
+    v_y sin psi [m/s] and yaw rate [rad/s]; ``chassis`` (n,) body ids, ``twist`` (n, 3) the free joint's
+    dof addresses of vx, vy and the yaw rate. The same libm calls and operations as the numpy form."""
+    n = chassis.shape[0]
+    out = np.empty((n, 3))
+    for i in range(n):
+        psi = np.arctan2(xmat[chassis[i], 3], xmat[chassis[i], 0])
+        out[i, 0] = psi
+        out[i, 1] = qvel[twist[i, 0]] * np.cos(psi) + qvel[twist[i, 1]] * np.sin(psi)
+        out[i, 2] = qvel[twist[i, 2]]
+    return out

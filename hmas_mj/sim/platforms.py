@@ -30,6 +30,7 @@ from hmas_mj.sim.inner_loops import (
     read_point_states,
     read_tilts,
     uav_thrust,
+    unicycle_states,
 )
 
 SLIP_SPEED = 0.05  # [m/s] wheel rim speed beyond the ground speed at which traction control acts
@@ -274,11 +275,7 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
 
     def unicycle(self, data: mujoco.MjData) -> np.ndarray:
         """(n, 3) heading [rad], forward speed [m/s] and yaw rate [rad/s], as the inner loop reads them."""
-        heading = data.xmat[self._chassis][:, [0, 3]]
-        psi = np.arctan2(heading[:, 1], heading[:, 0])
-        twist = data.qvel[self._twist]
-        v = twist[:, 0] * np.cos(psi) + twist[:, 1] * np.sin(psi)
-        return np.stack([psi, v, twist[:, 2]], axis=1)
+        return unicycle_states(data.xmat, data.qvel, self._chassis, self._twist)
 
     def drive_rows(
         self,

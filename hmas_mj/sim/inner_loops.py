@@ -91,15 +91,17 @@ def diff_drive_torques(
 def diff_drive_rows(
     xmat: np.ndarray, qvel: np.ndarray, chassis: np.ndarray, twist: np.ndarray, params: np.ndarray,
     limits: np.ndarray, yaw_rate_max: float, yaw_gain: float, reverse_speed: float, A: np.ndarray,
-    b: np.ndarray,
+    b: np.ndarray, rows: np.ndarray,
 ) -> None:  # fmt: skip
     """The diff-drive inner loop's limits as rows A u <= b on the commanded point acceleration, written to
     ``A`` (n, 6, 2) and ``b`` (n, 6) (:meth:`hmas_mj.sim.platforms.DiffUgvGroup.drive_rows` has the
     equations). Rows 0-3: the wheel torques tau_R,L = k (M e +- J / (l b) n)^T u + k (M l w^2 - m d w^2
     +- (m d - J / l) v w / b) within +-limits, k = r / 2; rows 4-5: the yaw-rate limit, in reverse
     (v < 0) yaw_rate_max / (1 - v / reverse_speed) where ``reverse_speed`` > 0 (zero ``yaw_rate_max``: left
-    as they are, neutral). Arguments as for :func:`diff_drive_torques`."""
+    as they are, neutral). Vehicle i's rows go to A[rows[i]], b[rows[i]] (the scene's agent order, or a
+    group's own). Arguments as for :func:`diff_drive_torques`."""
     for i in range(chassis.shape[0]):
+        o = rows[i]
         l, M, md = params[i, 0], params[i, 1], params[i, 2]
         J, bt, r = params[i, 3], params[i, 4], params[i, 5]
         cx, sx = xmat[chassis[i], 0], xmat[chassis[i], 3]
@@ -115,20 +117,20 @@ def diff_drive_rows(
         cross = k * (md - J / l) * v * w / bt
         px, py = common_x + turn_x, common_y + turn_y
         mx, my = common_x - turn_x, common_y - turn_y
-        A[i, 0, 0], A[i, 0, 1], A[i, 1, 0], A[i, 1, 1] = px, py, -px, -py
-        A[i, 2, 0], A[i, 2, 1], A[i, 3, 0], A[i, 3, 1] = mx, my, -mx, -my
+        A[o, 0, 0], A[o, 0, 1], A[o, 1, 0], A[o, 1, 1] = px, py, -px, -py
+        A[o, 2, 0], A[o, 2, 1], A[o, 3, 0], A[o, 3, 1] = mx, my, -mx, -my
         lim_r, lim_l = limits[i, 0], limits[i, 1]
-        b[i, 0] = lim_r - base - cross
-        b[i, 1] = lim_r + base + cross
-        b[i, 2] = lim_l - base + cross
-        b[i, 3] = lim_l + base - cross
+        b[o, 0] = lim_r - base - cross
+        b[o, 1] = lim_r + base + cross
+        b[o, 2] = lim_l - base + cross
+        b[o, 3] = lim_l + base - cross
         if yaw_rate_max > 0:
             w_max = yaw_rate_max
             if reverse_speed > 0 and v < 0:  # the heading is unstable in reverse: turn the slower, the faster
                 w_max = yaw_rate_max / (1.0 - v / reverse_speed)
-            A[i, 4, 0], A[i, 4, 1], A[i, 5, 0], A[i, 5, 1] = -s, c, s, -c
-            b[i, 4] = l * yaw_gain * (w_max - w) + v * w
-            b[i, 5] = l * yaw_gain * (w_max + w) - v * w
+            A[o, 4, 0], A[o, 4, 1], A[o, 5, 0], A[o, 5, 1] = -s, c, s, -c
+            b[o, 4] = l * yaw_gain * (w_max - w) + v * w
+            b[o, 5] = l * yaw_gain * (w_max + w) - v * w
 
 
 @njit(cache=True, nogil=True)
@@ -165,15 +167,17 @@ def all_finite(qpos: np.ndarray, qvel: np.ndarray) -> bool:
 
 
 @njit(cache=True, nogil=True)
-def unicycle_states(xmat: np.ndarray, qvel: np.ndarray, chassis: np.ndarray, twist: np.ndarray) -> np.ndarray:
-    """(n, 3) each diff-drive vehicle's heading psi = atan2(R_10, R_00) [rad], forward speed v_x cos psi +
-    v_y sin psi [m/s] and yaw rate [rad/s]; ``chassis`` (n,) body ids, ``twist`` (n, 3) the free joint's
-    dof addresses of vx, vy and the yaw rate. The same libm calls and operations as the numpy form."""
-    n = chassis.shape[0]
-    out = np.empty((n, 3))
-    for i in range(n):
+def unicycle_states(
+    xmat: np.ndarray, qvel: np.ndarray, chassis: np.ndarray, twist: np.ndarray, out: np.ndarray,
+    rows: np.ndarray,
+) -> None:  # fmt: skip
+    """Each diff-drive vehicle's heading psi = atan2(R_10, R_00) [rad], forward speed v_x cos psi +
+    v_y sin psi [m/s] and yaw rate [rad/s], written to out[rows[i]] (3,); ``chassis`` (n,) body ids,
+    ``twist`` (n, 3) the free joint's dof addresses of vx, vy and the yaw rate. The same libm calls and
+    operations as the numpy form."""
+    for i in range(chassis.shape[0]):
+        o = rows[i]
         psi = np.arctan2(xmat[chassis[i], 3], xmat[chassis[i], 0])
-        out[i, 0] = psi
-        out[i, 1] = qvel[twist[i, 0]] * np.cos(psi) + qvel[twist[i, 1]] * np.sin(psi)
-        out[i, 2] = qvel[twist[i, 2]]
-    return out
+        out[o, 0] = psi
+        out[o, 1] = qvel[twist[i, 0]] * np.cos(psi) + qvel[twist[i, 1]] * np.sin(psi)
+        out[o, 2] = qvel[twist[i, 2]]

@@ -216,6 +216,7 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         self.torque_limit = model.actuator_ctrlrange[self._wheels, 1].copy()
         self._chassis = np.array([model.body(f"{n}/chassis").id for n in self.names])
         self._twist = self._vadr[:, None] + np.array([0, 1, 5])
+        self._local = np.arange(len(self))  # a group's own row order (drive_rows, unicycle)
         self._torque = np.zeros((len(self), 2))
         self._wheel_dofs = np.stack([self._dof("right_wheel"), self._dof("left_wheel")], axis=1)
         self.traction_substeps = 0
@@ -275,7 +276,9 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
 
     def unicycle(self, data: mujoco.MjData) -> np.ndarray:
         """(n, 3) heading [rad], forward speed [m/s] and yaw rate [rad/s], as the inner loop reads them."""
-        return unicycle_states(data.xmat, data.qvel, self._chassis, self._twist)
+        out = np.empty((len(self), 3))
+        unicycle_states(data.xmat, data.qvel, self._chassis, self._twist, out, self._local)
+        return out
 
     def drive_rows(
         self,
@@ -303,11 +306,19 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         n = len(self)
         A = np.zeros((n, 6, 2))
         b = np.ones((n, 6))
+        self.drive_rows_into(data, A, b, self._local, yaw_rate_max, yaw_gain, reverse_speed)
+        return A, b
+
+    def drive_rows_into(
+        self, data: mujoco.MjData, A: np.ndarray, b: np.ndarray, rows: np.ndarray, yaw_rate_max: float = 0.0,
+        yaw_gain: float = 5.0, reverse_speed: float = 0.0,
+    ) -> None:  # fmt: skip
+        """:meth:`drive_rows` written in place: vehicle i's rows to A[rows[i]], b[rows[i]] (rows left as
+        they were where ``yaw_rate_max`` is 0: the caller's neutral rows)."""
         diff_drive_rows(
             data.xmat, data.qvel, self._chassis, self._twist, self._params, self.torque_limit,
-            float(yaw_rate_max), float(yaw_gain), float(reverse_speed), A, b,
+            float(yaw_rate_max), float(yaw_gain), float(reverse_speed), A, b, rows,
         )  # fmt: skip
-        return A, b
 
 def make_groups(
     model: mujoco.MjModel, agents: Sequence[AgentConfig], plant: PlantConfig | None = None
@@ -376,12 +387,12 @@ def sense(
         if unicycle and isinstance(g, DiffUgvGroup):
             if uni is None:
                 uni = np.zeros((n, 3))
-            uni[g.indices] = g.unicycle(data)
+            unicycle_states(data.xmat, data.qvel, g._chassis, g._twist, uni, g.indices)
     if yaw_rate_max is not None:
         wa, wb = np.zeros((n, 6, 2)), np.ones((n, 6))
         for g in groups:
             if isinstance(g, DiffUgvGroup):
-                wa[g.indices], wb[g.indices] = g.drive_rows(data, yaw_rate_max, reverse_speed=reverse_speed)
+                g.drive_rows_into(data, wa, wb, g.indices, yaw_rate_max, reverse_speed=reverse_speed)
         drive_rows = (wa, wb)
     sensing = Sensing(
         states, positions[:, :2], velocities, theta, q, obstacles, drive_rows, unicycle=uni

@@ -257,8 +257,7 @@ class BarrierAssembler:
         """``controller.ecbf_repole = "obstacles"``: the UAV obstacle rows whose psi_k are negative at the
         configured poles this step get a faster one (:func:`hmas_mj.control.barriers.repole_rows`)."""
         obs = np.nonzero(ou >= self.n)[0]
-        if obs.size:
-            self.repoled += repole_rows(H4, share, b, obs, self._P4[1], self._K4[1])
+        self.repoled += repole_rows(H4, share, b, obs, self._P4[1], self._K4[1])
 
     def _check_entering(
         self, entering: np.ndarray, nu: int, is_obs: np.ndarray, H4: np.ndarray | None, H2: np.ndarray | None

@@ -277,8 +277,12 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
     def unicycle(self, data: mujoco.MjData) -> np.ndarray:
         """(n, 3) heading [rad], forward speed [m/s] and yaw rate [rad/s], as the inner loop reads them."""
         out = np.empty((len(self), 3))
-        unicycle_states(data.xmat, data.qvel, self._chassis, self._twist, out, self._local)
+        self.unicycle_into(data, out, self._local)
         return out
+
+    def unicycle_into(self, data: mujoco.MjData, out: np.ndarray, rows: np.ndarray) -> None:
+        """:meth:`unicycle` written in place: vehicle i's (heading, speed, yaw rate) to out[rows[i]]."""
+        unicycle_states(data.xmat, data.qvel, self._chassis, self._twist, out, rows)
 
     def drive_rows(
         self,
@@ -387,7 +391,7 @@ def sense(
         if unicycle and isinstance(g, DiffUgvGroup):
             if uni is None:
                 uni = np.zeros((n, 3))
-            unicycle_states(data.xmat, data.qvel, g._chassis, g._twist, uni, g.indices)
+            g.unicycle_into(data, uni, g.indices)
     if yaw_rate_max is not None:
         wa, wb = np.zeros((n, 6, 2)), np.ones((n, 6))
         for g in groups:

@@ -382,6 +382,57 @@ def test_compiled_clf_bounds_and_error_clamp_equal_their_numpy_formulas() -> Non
     )
 
 
+def test_compiled_tracker_equals_its_numpy_products() -> None:
+    """tracker_kernels: chi~, e^, U zeta^, u_nom, the CLF rows and the internal models' step are numpy's
+    products bit for bit (numpy's @ here: OpenBLAS's gemm, one fused multiply-add chain per entry) for groups
+    of 2 to 128 agents, with target offsets, the error clamp and frozen rows."""
+    from hmas_mj.control.qp_kernels import clf_bounds
+    from hmas_mj.control.tracker_kernels import advance_group, clf_rows_group, regulate_group
+
+    rng = np.random.default_rng(11)
+    clamped_some = False
+    for nx, n in [(8, 2), (8, 3), (4, 3), (4, 7), (8, 128)]:
+        nz, nc, big = 4, nx + 4, n + 3
+        idx = np.sort(rng.choice(big, n, replace=False))
+        Pi, C, Cz, U, K = (rng.normal(size=s) for s in [(nc, 6), (2, nx), (2, 6), (2, 6), (2, nc)])
+        PB, M, PPi = rng.normal(size=(nc, 2)), rng.normal(size=(nc, nc)), rng.normal(size=(nc, 6))
+        Ad, Bd = rng.normal(size=(nz, nz)), rng.normal(size=(nz, 2))
+        x, z = rng.normal(scale=2.0, size=(n, nx)), rng.normal(size=(n, nz))
+        zeta, off = rng.normal(scale=3.0, size=(big, 6)), rng.normal(size=(big, 2))
+        eps = rng.normal(size=(n, 6))
+        # numpy, as NominalTracker._regulate_numpy and qp_controller.clf_rows write it
+        zh = zeta[idx]
+        chi = np.hstack([x - zh @ Pi[:nx].T, z - zh @ Pi[nx:].T])
+        e = x @ C.T - zh @ Cz.T
+        chi[:, 0:2] -= off[idx]
+        e = e - off[idx]
+        norm = np.sqrt(chi[:, 0] ** 2 + chi[:, 1] ** 2)
+        clamp = float(np.median(norm))
+        over = norm > clamp
+        chi[over, 0:2] *= (clamp / norm[over])[:, None]
+        u_ff = zh @ U.T
+        u_want = chi @ K.T + u_ff
+        cvec = 2 * chi @ PB
+        keep = (rng.random(n) < 0.3) | over
+        z_want = z @ Ad.T + e @ Bd.T
+        z_want[keep] = z[keep]
+        # compiled
+        chi_c, e_c, uff_c = np.zeros((n, nc)), np.zeros((n, 2)), np.zeros((n, 2))
+        u, clamped = np.zeros((big, 2)), np.zeros(big, bool)
+        regulate_group(idx, x, zeta, z, (Pi, C, Cz, U, K), off, clamp, chi_c, e_c, uff_c, u, clamped)
+        assert np.array_equal(chi_c, chi) and np.array_equal(e_c, e) and np.array_equal(uff_c, u_ff)
+        assert np.array_equal(u[idx], u_want) and np.array_equal(np.nonzero(clamped)[0], idx[over])
+        clamped_some |= 0 < over.sum() < n
+        for cancel in (False, True):
+            clf_a, clf_b = np.zeros((big, 2)), np.zeros(big)
+            clf_rows_group(idx, chi_c, PB, M, PPi, uff_c, eps if cancel else eps[:0], cancel, clf_a, clf_b)
+            b_want = clf_bounds(chi, M, cvec, u_ff, PPi, eps if cancel else eps[:0], cancel)
+            assert np.array_equal(clf_a[idx], cvec) and np.array_equal(clf_b[idx], b_want)
+        advance_group(z, e_c, Ad, Bd, keep)
+        assert np.array_equal(z, z_want)
+    assert clamped_some
+
+
 def test_threat_trigger_on_obstacle_rows_ignores_the_neighbours() -> None:
     """``privacy.threat_rows = "obstacles"``: with h0 raised to 40 m^2 the paper team's pair rows (h about
     32 m^2 in formation) open threat windows under "all"; on obstacle rows alone none opens in a scene

@@ -32,6 +32,7 @@ from hmas_mj.control.platform_rows import PlatformRows
 from hmas_mj.control.qp import QP_SOLVED, AgentQp, QpLayout, reference_is_optimal
 from hmas_mj.control.qp_kernels import clf_bounds, reference_feasible, smallest_per_agent, windup_freeze
 from hmas_mj.control.tracker import NominalTracker
+from hmas_mj.control.tracker_kernels import clf_rows_group
 from hmas_mj.errors import NonFiniteError
 
 
@@ -150,7 +151,7 @@ class QpController:
         # (a zero offset changes nothing: x - 0 = x)
         offset = self.offset if self.cfg.head_on and not self.head_on.quiet else None
         u_nom, chis = self.tracker.regulate(s.states, zeta_hat, offset)
-        clf_a, clf_b = self._clf_rows(zeta_hat, eps, chis)
+        clf_a, clf_b = clf_rows(self.tracker, chis, eps if self._cancel_eps else None)
         t0 = time.perf_counter() if self.timing is not None else 0.0
         rows = self.barrier_rows(s)
         tilt_a, tilt_b = self.tilt_rows(s)
@@ -180,19 +181,6 @@ class QpController:
         np.minimum(np.maximum(u, self._u_lo), self._u_hi, out=self.barriers.u_prev)  # (np.clip, cheaper)
         self._advance(s, u, rec, overridden)
         return u, rec
-
-    def _clf_rows(
-        self, zeta_hat: np.ndarray, eps: np.ndarray, chis: list[np.ndarray]
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """CLF rows (vectorised per group): c^T u - delta <= rhs; (N, 2) c and (N,) rhs."""
-        clf_a = np.zeros((self.n, 2))
-        clf_b = np.zeros(self.n)
-        for g, law, chi, w in zip(self.groups, self.tracker.laws, chis, self.tracker.u_ff, strict=True):
-            cvec = 2 * chi @ law.PB  # (n, 2)
-            eps_g = eps[g.indices] if self._cancel_eps else eps[:0]
-            clf_b[g.indices] = clf_bounds(chi, law.M_clf, cvec, w, law.PPi, eps_g, self._cancel_eps)
-            clf_a[g.indices] = cvec
-        return clf_a, clf_b
 
     def _solve(
         self, solve: np.ndarray, u: np.ndarray, rec: ControlRecord, u_ref: np.ndarray, clf_a: np.ndarray,
@@ -235,6 +223,28 @@ class QpController:
             self.tracker.advance(freeze if overridden is None else freeze | overridden)
         else:
             self.tracker.advance()
+
+
+def clf_rows(
+    tracker: NominalTracker, chis: list[np.ndarray], eps: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """CLF rows per group: c^T u - delta <= rhs; (N, 2) c and (N,) rhs. ``eps`` (N, 6): the observer's
+    corrections the row cancels (``controller.clf_observer_term = "cancel"``), None: left out."""
+    n = tracker.clamped.size
+    clf_a, clf_b = np.zeros((n, 2)), np.zeros(n)
+    cancel = eps is not None
+    for law, chi in zip(tracker.laws, chis, strict=True):
+        eps_g = eps[law.idx] if cancel else _NO_EPS
+        if law.idx.size > 1:  # compiled, bit for bit the numpy formula below (tracker_kernels)
+            clf_rows_group(law.idx, chi, law.PB, law.M_clf, law.PPi, law.u_ff, eps_g, cancel, clf_a, clf_b)
+            continue
+        cvec = 2 * chi @ law.PB  # (n, 2)
+        clf_b[law.idx] = clf_bounds(chi, law.M_clf, cvec, law.u_ff, law.PPi, eps_g, cancel)
+        clf_a[law.idx] = cvec
+    return clf_a, clf_b
+
+
+_NO_EPS = np.zeros((0, 6))
 
 
 def pair_shares(

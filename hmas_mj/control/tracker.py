@@ -18,6 +18,7 @@ from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
 from hmas_mj.control.platform import PlatformSpec
 from hmas_mj.control.qp_kernels import clamp_errors
+from hmas_mj.control.tracker_kernels import advance_group, regulate_group
 from hmas_mj.errors import DesignError
 
 
@@ -59,6 +60,11 @@ class _GroupLaw:
     M_clf: np.ndarray  # P A + A^T P + beta P
     PB: np.ndarray  # P B_chi
     PPi: np.ndarray  # P Pi
+    idx: np.ndarray  # (n,) the group's agents in scenario order
+    mats: tuple[np.ndarray, ...]  # (Pi, C, C_zeta, U, K) for the compiled step
+    chi: np.ndarray  # (n, n_chi) this step's chi~ (the compiled step's buffer)
+    e_hat: np.ndarray  # (n, 2) this step's e^
+    u_ff: np.ndarray  # (n, 2) this step's U zeta^
 
 
 class NominalTracker:
@@ -85,16 +91,28 @@ class NominalTracker:
             except (ValueError, np.linalg.LinAlgError) as e:
                 raise DesignError(_design_message(scenario, g, str(e).rstrip("."))) from None
             self.clf_rates.append(beta)
-            self.laws.append(_GroupLaw(d, Ad, Bd, np.zeros((len(g), d.n_z)), M, d.P @ d.B_chi, d.P @ d.Pi))
-        self._e_hat: list[np.ndarray] = []
-        self.u_ff: list[np.ndarray] = []  # per group, this step's feedforward U zeta^ (n, 2)
+            n, mats = len(g), (d.Pi, d.model.C, d.C_zeta, d.U, d.K)
+            mats = tuple(np.ascontiguousarray(a, dtype=float) for a in mats)
+            Ad, Bd = np.ascontiguousarray(Ad), np.ascontiguousarray(Bd)
+            idx = np.asarray(g.indices, np.int64)
+            self.laws.append(_GroupLaw(
+                d, Ad, Bd, np.zeros((n, d.n_z)), M, d.P @ d.B_chi, d.P @ d.Pi, idx, mats,
+                np.zeros((n, d.n_x + d.n_z)), np.zeros((n, 2)), np.zeros((n, 2)),
+            ))  # fmt: skip
+        self._no_offset = np.zeros((0, 2))
         self.error_clamp = c.error_clamp  # [m]; 0: off
         self.clamped = np.zeros(len(scenario.agents), dtype=bool)  # agents whose error was clamped this step
+
+    @property
+    def u_ff(self) -> list[np.ndarray]:
+        """Per group, this step's feedforward U zeta^ (n, 2) (the CLF rows use it too)."""
+        return [law.u_ff for law in self.laws]
 
     def regulate(
         self, states: list[np.ndarray], zeta_hat: np.ndarray, offset: np.ndarray | None = None
     ) -> tuple[np.ndarray, list[np.ndarray]]:
-        """u_nom (N, 2) and, per group, chi~ (n, n_chi) for this step.
+        """u_nom (N, 2) and, per group, chi~ (n, n_chi) for this step (the tracker's buffers: valid until
+        the next call).
 
         Args:
             states: per group, the (n, state_dim) linear states.
@@ -103,40 +121,52 @@ class NominalTracker:
         """
         u = np.zeros((zeta_hat.shape[0], 2))
         self.clamped[:] = False
-        chis: list[np.ndarray] = []
-        self._e_hat = []
-        self.u_ff = []
-        for g, law, x in zip(self.groups, self.laws, states, strict=True):
-            d = law.design
-            zh = zeta_hat[g.indices]
-            nx = d.n_x
-            chi_tilde = np.hstack([x - zh @ d.Pi[:nx].T, law.z - zh @ d.Pi[nx:].T])
-            e_hat = x @ d.model.C.T - zh @ d.C_zeta.T
-            if offset is not None:
-                chi_tilde[:, 0:2] -= offset[g.indices]
-                e_hat = e_hat - offset[g.indices]
-            if self.error_clamp > 0:
-                # Clamp the position error the feedback sees: a saturated chain of four integrators (the
-                # UAV under its tilt limit) cannot be stabilised globally by linear feedback, and after a
-                # large displacement (an obstacle pushing an agent metres off) the LQR gain drove it into
-                # a growing tilt-limit cycle. With the clamp a far agent approaches at a bounded speed.
-                over = clamp_errors(chi_tilde, self.error_clamp)
-                if over.any():
-                    self.clamped[g.indices[over]] = True
-            u_ff = zh @ d.U.T  # U zeta^ (the CLF rows use it too)
-            u[g.indices] = chi_tilde @ d.K.T + u_ff
-            self.u_ff.append(u_ff)
-            chis.append(chi_tilde)
-            self._e_hat.append(e_hat)
-        return u, chis
+        off = self._no_offset if offset is None else offset
+        for law, x in zip(self.laws, states, strict=True):
+            if law.idx.size > 1:
+                regulate_group(
+                    law.idx, x, zeta_hat, law.z, law.mats, off, self.error_clamp, law.chi, law.e_hat,
+                    law.u_ff, u, self.clamped,
+                )  # fmt: skip
+            else:
+                self._regulate_numpy(law, x, zeta_hat, offset, u)
+        return u, [law.chi for law in self.laws]
+
+    def _regulate_numpy(
+        self, law: _GroupLaw, x: np.ndarray, zeta_hat: np.ndarray, offset: np.ndarray | None, u: np.ndarray
+    ) -> None:
+        """:meth:`regulate` for one group as numpy products (the formula :func:`regulate_group` follows;
+        used for one-agent groups, whose vector-matrix products OpenBLAS sums differently)."""
+        d, idx = law.design, law.idx
+        zh = zeta_hat[idx]
+        nx = d.n_x
+        chi_tilde = np.hstack([x - zh @ d.Pi[:nx].T, law.z - zh @ d.Pi[nx:].T])
+        e_hat = x @ d.model.C.T - zh @ d.C_zeta.T
+        if offset is not None:
+            chi_tilde[:, 0:2] -= offset[idx]
+            e_hat = e_hat - offset[idx]
+        if self.error_clamp > 0:
+            # Clamp the position error the feedback sees: a saturated chain of four integrators (the
+            # UAV under its tilt limit) cannot be stabilised globally by linear feedback, and after a
+            # large displacement (an obstacle pushing an agent metres off) the LQR gain drove it into
+            # a growing tilt-limit cycle. With the clamp a far agent approaches at a bounded speed.
+            over = clamp_errors(chi_tilde, self.error_clamp)
+            if over.any():
+                self.clamped[idx[over]] = True
+        law.u_ff[:] = zh @ d.U.T
+        u[idx] = chi_tilde @ d.K.T + law.u_ff
+        law.chi[:] = chi_tilde
+        law.e_hat[:] = e_hat
 
     def advance(self, freeze: np.ndarray | None = None) -> None:
         """Move every internal model one step with this step's e^; agents with freeze[i] keep z, and so do
         agents whose error was clamped this step (a large transient is not a steady error to integrate)."""
-        for g, law, e_hat in zip(self.groups, self.laws, self._e_hat, strict=True):
-            z_new = law.z @ law.Ad.T + e_hat @ law.Bd.T
-            keep = self.clamped[g.indices]
-            if freeze is not None:
-                keep = keep | freeze[g.indices]
-            z_new[keep] = law.z[keep]
-            law.z = z_new
+        hold = self.clamped if freeze is None else self.clamped | freeze
+        for law in self.laws:
+            keep = hold[law.idx]
+            if law.idx.size > 1:
+                advance_group(law.z, law.e_hat, law.Ad, law.Bd, keep)
+            else:
+                z_new = law.z @ law.Ad.T + law.e_hat @ law.Bd.T
+                z_new[keep] = law.z[keep]
+                law.z[:] = z_new

@@ -14,8 +14,6 @@ free neighbours (``controller.give_way_distance``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from hmas_mj.config.scenario import Scenario
@@ -34,21 +32,14 @@ from hmas_mj.control.interface import Sensing
 from hmas_mj.control.limits import AgentLimits
 from hmas_mj.control.neighbours import Candidates, NeighbourRows
 from hmas_mj.control.platform import Plant
-from hmas_mj.control.row_kernel import UGV_MODES, assemble_rows, broadcast_tables, disturbance_step, pole_rows
-
-
-@dataclass
-class _Pairs:
-    """Per row (agent i, other body o), as the rows were built: relative motion and what the other body
-    contributes (after the give-way rule), for the rows filled outside the compiled loop (cone rows)."""
-
-    dp: np.ndarray  # (R, 2) p_i - p_o [m]
-    dv: np.ndarray  # (R, 2) v_i - v_o [m/s]
-    dist: np.ndarray  # (R,) required distance plus buffer [m]
-    share: np.ndarray  # (R,) agent i's share of the pair condition
-    acc_o: np.ndarray  # (R, 2) the other body's acceleration the row treats as known
-    is_obs: np.ndarray  # (R,) the other body is an obstacle
-
+from hmas_mj.control.row_kernel import (
+    UGV_MODES,
+    assemble_rows_into,
+    broadcast_tables,
+    disturbance_step,
+    pole_rows,
+    row_buffers,
+)
 
 _EXPS = np.array([4.0, 3.0, 2.0, 1.0])  # (s + p)^4's gains k_j = C(4, j) p^(4 - j), j = 0..3
 _COMBS = np.array([1.0, 4.0, 6.0, 4.0])
@@ -132,6 +123,7 @@ class BarrierAssembler:
         self._tab = tuple(np.zeros((n + k, 2)) for _ in range(5))  # the other bodies' motion (_tables)
         self._zero_add = np.zeros(n + k)
         self._idle = np.zeros(n, dtype=np.int8)
+        self._out = row_buffers(16)  # the row kernel's outputs, grown to the most rows a step had
         # agents whose input the backup gate replaced last step: they heed no pair row (set by the QP
         # controller)
         self.overridden = np.zeros(n, dtype=bool)
@@ -140,7 +132,8 @@ class BarrierAssembler:
         self.psi_negative = 0  # ... with some psi_k < 0 there (the barrier may then be violated)
 
     def rows(self, s: Sensing) -> BarrierRows:
-        """This step's ECBF rows: every same-layer agent and concerning obstacle in sensing range."""
+        """This step's ECBF rows: every same-layer agent and concerning obstacle in sensing range (views
+        of buffers the next call overwrites: copy what must outlive the step)."""
         if self.dob.on:
             self.dob.update(s)
         cand = self.neighbours.query(s.p, s.obstacles[:, 0])
@@ -150,32 +143,38 @@ class BarrierAssembler:
         own_acc, own_jerk, tables = self._tables(s)
         busy = self._busy(s)
         # UAV rows first, then UGV rows (each block has its own formulas); (agent, other) order within.
-        nu, out = assemble_rows(
+        buf = self._buffers(m)
+        nu, n_cone, n_entering = assemble_rows_into(
             (cand.agent, cand.other, cand.entering), n, self.lim.is_uav,
             (s.p, s.v, *tables, own_acc, own_jerk),
             (self._D_ext, self._share, self._dist_add(s), self._a_ext, self.lim.GF), self._K4 + self._K2,
             (self._ugv_mode, c.barrier_buffer, c.braking_gain, self._reach),
-            (busy, bool(busy.any()), self.u_prev),
+            (busy, bool(busy.any()), self.u_prev), buf,
         )  # fmt: skip
-        i, o, entering, a, b, h, H4, H2, yields, cone = out[:10]
-        dp, dv, acc_o, dist, share = out[10:]
-        pr = _Pairs(dp, dv, dist, share, acc_o, o >= n)
-        H4, H2 = H4[:nu], H2[: m - nu]
+        i, o, a, b, h = buf[0][:m], buf[1][:m], buf[3][:m], buf[4][:m], buf[5][:m]
+        H4, H2, share = buf[6][:nu], buf[7][: m - nu], buf[14]
         if nu and c.ecbf_poles_from_psi:
-            self._psi_poles(i[:nu], o[:nu], entering[:nu], pr.share[:nu], H4, b[:nu])
+            self._psi_poles(i[:nu], o[:nu], buf[2][:nu], share[:nu], H4, b[:nu])
         elif nu and c.ecbf_repole == "obstacles":
-            self._repole_obstacles(o[:nu], pr.share[:nu], H4, b[:nu])
-        if cone.any():  # collision-cone rows for the UGVs' obstacles (pairs keep the braking rows)
+            self._repole_obstacles(o[:nu], share[:nu], H4, b[:nu])
+        if n_cone:  # collision-cone rows for the UGVs' obstacles (pairs keep the braking rows)
+            cone = buf[9][:m]
+            dp, dv, acc_o, dist = (x[:m][cone] for x in buf[10:14])
             a[cone], b[cone], _ = cone_rows(
-                pr.dp[cone], pr.dv[cone], -pr.acc_o[cone], pr.dist[cone], c.braking_gain, pr.share[cone],
-                self._cone_T,
+                dp, dv, -acc_o, dist, c.braking_gain, share[:m][cone], self._cone_T
             )  # fmt: skip
-        if entering.any():
-            self._check_entering(entering, nu, o >= n, H4, H2)
+        if n_entering:
+            self._check_entering(buf[2][:m], nu, o >= n, H4, H2)
         keep, slot = self.neighbours.assign(i, o, h)
         if not keep.all():
             i, o, a, b, h = i[keep], o[keep], a[keep], b[keep], h[keep]
         return BarrierRows(i, o, a, b, h, slot)
+
+    def _buffers(self, m: int) -> tuple[np.ndarray, ...]:
+        """The row kernel's outputs, with room for ``m`` rows (grown by doubling, kept between steps)."""
+        if self._out[0].shape[0] < m:
+            self._out = row_buffers(max(m, 2 * self._out[0].shape[0]))
+        return self._out
 
     def _tables(self, s: Sensing) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
         """A UAV's own acceleration and jerk (N, 2), and what each other body contributes to the relative

@@ -43,8 +43,7 @@ def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give):  # noqa: AN
     entry per row in the output order (H4 the first nu rows, H2 the rest); ``cone`` marks the UGV obstacle
     rows the caller fills with collision-cone rows (``ugv_mode`` cone).
     """
-    agent, entering = cand[0], cand[2]
-    m = agent.shape[0]
+    m = cand[0].shape[0]
     i2, v2, v1 = np.empty(m, np.int64), np.empty((m, 2)), np.empty(m)
     out = (i2, i2.copy(), np.empty(m, np.bool_), v2, v1, v1.copy(), np.empty((m, 4)), np.empty((m, 2)))
     out = out + (
@@ -56,8 +55,28 @@ def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give):  # noqa: AN
         v1.copy(),
         v1.copy(),
     )
+    nu = assemble_rows_into(cand, n, is_uav, motion, pair, gains, mode, give, out)[0]
+    return nu, out
+
+
+def row_buffers(m: int) -> tuple[np.ndarray, ...]:
+    """Empty outputs for :func:`assemble_rows_into`, room for ``m`` rows."""
+    i2, v2, v1 = np.empty(m, np.int64), np.empty((m, 2)), np.empty(m)
+    flag = np.empty(m, np.bool_)
+    return (i2, i2.copy(), flag, v2, v1, v1.copy(), np.empty((m, 4)), np.empty((m, 2)), flag.copy(),
+            flag.copy(), v2.copy(), v2.copy(), v2.copy(), v1.copy(), v1.copy())  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def assemble_rows_into(cand, n, is_uav, motion, pair, gains, mode, give, out):  # noqa: ANN001, ANN201
+    """:func:`assemble_rows` into ``out`` (:func:`row_buffers` with room for every candidate; the rows
+    are its first entries): returns (nu, rows marked ``cone``, rows ``entering``). Returning counts and no
+    arrays spares numba boxing fifteen arrays per call (about 16 us a step in the paper scenario)."""
+    agent, entering = cand[0], cand[2]
     r = 0
     nu = 0
+    n_cone = 0
+    n_entering = 0
     for uav_pass in (True, False):
         if not uav_pass:
             nu = r
@@ -66,8 +85,10 @@ def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give):  # noqa: AN
                 _fill_row(
                     r, nu, agent[c], cand[1][c], entering[c], n, is_uav, motion, pair, gains, mode, give, out
                 )
+                n_cone += out[9][r]
+                n_entering += out[2][r]
                 r += 1
-    return nu, out
+    return nu, n_cone, n_entering
 
 
 @njit(cache=True, nogil=True)

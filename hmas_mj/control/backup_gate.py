@@ -128,7 +128,8 @@ class BackupGate:
             return over
         obs_v = s.obstacles[:, 1]
         reach = (np.hypot(obs_v[:, 0], obs_v[:, 1]) + self.speed + 1.0) * self.horizon
-        for m, i in enumerate(self.agents):
+        for m in self._maybe_near(s, reach, strained):
+            i = self.agents[m]
             discs = self._discs(s, m, int(i), reach, strained is not None and bool(strained[m]))
             if discs is None:
                 continue
@@ -170,6 +171,20 @@ class BackupGate:
             self._watch[m] = True  # watched until the QP's own input passes again
             self.overrides += 1
         return over
+
+    def _maybe_near(self, s: Sensing, reach: np.ndarray, strained: np.ndarray | None) -> np.ndarray:
+        """The vehicles (indices into ``agents``) for which :meth:`_discs` may find an obstacle near, or
+        that are ``strained``: its test for every vehicle at once, a micrometre wider so that rounding
+        cannot leave one out (a vehicle let through here with nothing near gets None there). At 256
+        agents this spares 128 calls of about 13 us per step when no obstacle is near."""
+        D = self.D if s.obstacle_inflation is None else self.D + s.obstacle_inflation
+        d = s.p[self.agents][:, None, :] - s.obstacles[None, :, 0]  # (M, K, 2)
+        gap = np.hypot(d[..., 0], d[..., 1]) - D
+        lim = reach[None, :] + np.abs(s.unicycle[self.agents, 1])[:, None] * self.horizon + 1e-6
+        near = (np.isfinite(D) & (gap < lim)).any(axis=1)
+        if strained is not None:
+            near |= strained
+        return np.nonzero(near)[0]
 
     def _discs(
         self, s: Sensing, m: int, i: int, reach: np.ndarray, strained: bool = False

@@ -72,88 +72,90 @@ def assemble_rows_into(cand, n, is_uav, motion, pair, gains, mode, give, out):  
     """:func:`assemble_rows` into ``out`` (:func:`row_buffers` with room for every candidate; the rows
     are its first entries): returns (nu, rows marked ``cone``, rows ``entering``). Returning counts and no
     arrays spares numba boxing fifteen arrays per call (about 16 us a step in the paper scenario)."""
-    agent, entering = cand[0], cand[2]
-    r = 0
-    nu = 0
+    nu = _fill_rows(0, 0, True, cand, n, is_uav, motion, pair, gains, mode, give, out)
+    m = _fill_rows(nu, nu, False, cand, n, is_uav, motion, pair, gains, mode, give, out)
+    cone, ent = out[9], out[2]
     n_cone = 0
     n_entering = 0
-    for uav_pass in (True, False):
-        if not uav_pass:
-            nu = r
-        for c in range(agent.shape[0]):
-            if is_uav[agent[c]] == uav_pass:
-                _fill_row(
-                    r, nu, agent[c], cand[1][c], entering[c], n, is_uav, motion, pair, gains, mode, give, out
-                )
-                n_cone += out[9][r]
-                n_entering += out[2][r]
-                r += 1
+    for r in range(m):
+        n_cone += cone[r]
+        n_entering += ent[r]
     return nu, n_cone, n_entering
 
 
 @njit(cache=True, nogil=True)
-def _fill_row(r, nu, i, o, entering, n, is_uav, motion, pair, gains, mode, give, out):  # noqa: ANN001, ANN202
+def _fill_rows(r, nu, uav_pass, cand, n, is_uav, motion, pair, gains, mode, give, out):  # noqa: ANN001, ANN202
+    """The rows of the candidates whose agent is (``uav_pass``) or is not a UAV, from row r on; returns the
+    next row. (The tuples are unpacked once here, not per row: numba counts references on every array
+    it unpacks, and per row that cost more than the row's arithmetic.)"""
     p, v, P_o, V_o, acc_tab, jerk_tab, snap_tab, own_acc, own_jerk = motion
     D_ext, share_ext, dist_add, a_ext, GF = pair
     busy, give_way, u_prev = give
     i_out, o_out, ent_out, a, b, h, H4, H2, yields, cone, dp, dv, acc_o, dist, share = out
-    i_out[r], o_out[r], ent_out[r] = i, o, entering
-    obs = o >= n
-    dpx, dpy = p[i, 0] - P_o[o, 0], p[i, 1] - P_o[o, 1]
-    dvx, dvy = v[i, 0] - V_o[o, 0], v[i, 1] - V_o[o, 1]
-    D = D_ext[i, o] + dist_add[o]
-    sh = share_ext[i, o]
-    aox, aoy = acc_tab[o, 0], acc_tab[o, 1]
-    sox, soy = snap_tab[o, 0], snap_tab[o, 1]
-    reach = mode[3]
-    if reach > 0 and (not obs) and is_uav[i] and is_uav[o]:
-        sh = _headroom_share(dpx, dpy, acc_tab[i, 0], acc_tab[i, 1], aox, aoy, reach)
-    y = False
-    if give_way:
-        oa = o if o < n else n - 1
-        # (levels: 0 free, 1 busy with an obstacle, 2 overridden by the backup gate; the more bound of
-        # the two hands its share to the other)
-        y = (not obs) and busy[i] > busy[oa]
-        if (not obs) and busy[oa] > busy[i]:  # agent i takes the busier neighbour's share
-            sh = 1.0
-            if is_uav[o]:
-                sox, soy = GF[o, 0] * u_prev[o, 0], GF[o, 1] * u_prev[o, 1]
-            else:
-                aox, aoy = aox + u_prev[o, 0], aoy + u_prev[o, 1]
-    yields[r], cone[r] = y, False
-    dp[r, 0], dp[r, 1], dv[r, 0], dv[r, 1] = dpx, dpy, dvx, dvy
-    acc_o[r, 0], acc_o[r, 1], dist[r], share[r] = aox, aoy, D, sh
-    h0 = dpx * dpx + dpy * dpy - D * D
-    h1 = 2 * (dpx * dvx + dpy * dvy)
-    if is_uav[i]:  # relative degree 4 (barriers.uav_rows)
-        ax, ay = own_acc[i, 0] - aox, own_acc[i, 1] - aoy
-        jx, jy = own_jerk[i, 0] - jerk_tab[o, 0], own_jerk[i, 1] - jerk_tab[o, 1]
-        skx, sky = -sox, -soy
-        h2 = 2 * (dvx * dvx + dvy * dvy) + 2 * (dpx * ax + dpy * ay)
-        h3 = 6 * (dvx * ax + dvy * ay) + 2 * (dpx * jx + dpy * jy)
-        drift = 6 * (ax * ax + ay * ay) + 8 * (dvx * jx + dvy * jy) + 2 * (dpx * skx + dpy * sky)
-        K = gains[1] if obs else gains[0]
-        H4[r, 0], H4[r, 1], H4[r, 2], H4[r, 3] = h0, h1, h2, h3
-        a[r, 0], a[r, 1] = -2 * dpx * GF[i, 0], -2 * dpy * GF[i, 1]
-        b[r] = sh * (drift + ((h0 * K[0] + h2 * K[2]) + (h1 * K[1] + h3 * K[3])))
-    else:  # relative degree 2 (barriers.ugv_rows), then braking-distance rows where asked
-        akx, aky = -aox, -aoy
-        drift = 2 * (dvx * dvx + dvy * dvy) + 2 * (dpx * akx + dpy * aky)
-        K = gains[3] if obs else gains[2]
-        H2[r - nu, 0], H2[r - nu, 1] = h0, h1
-        a[r, 0], a[r, 1] = -2 * dpx, -2 * dpy
-        b[r] = sh * (drift + (h0 * K[0] + h1 * K[1]))
-        ugv_mode, buffer, gamma = mode[0], mode[1], mode[2]
-        if ugv_mode != UGV_SQUARED and (ugv_mode != UGV_BRAKING_PAIRS or not obs):
-            inner = D - buffer
-            if dpx * dpx + dpy * dpy > inner * inner:
-                if ugv_mode == UGV_CONE and obs:
-                    cone[r] = True
+    agent, other, entering_c = cand
+    for c in range(agent.shape[0]):
+        i, o, entering = agent[c], other[c], entering_c[c]
+        if is_uav[i] != uav_pass:
+            continue
+        i_out[r], o_out[r], ent_out[r] = i, o, entering
+        obs = o >= n
+        dpx, dpy = p[i, 0] - P_o[o, 0], p[i, 1] - P_o[o, 1]
+        dvx, dvy = v[i, 0] - V_o[o, 0], v[i, 1] - V_o[o, 1]
+        D = D_ext[i, o] + dist_add[o]
+        sh = share_ext[i, o]
+        aox, aoy = acc_tab[o, 0], acc_tab[o, 1]
+        sox, soy = snap_tab[o, 0], snap_tab[o, 1]
+        reach = mode[3]
+        if reach > 0 and (not obs) and is_uav[i] and is_uav[o]:
+            sh = _headroom_share(dpx, dpy, acc_tab[i, 0], acc_tab[i, 1], aox, aoy, reach)
+        y = False
+        if give_way:
+            oa = o if o < n else n - 1
+            # (levels: 0 free, 1 busy with an obstacle, 2 overridden by the backup gate; the more bound of
+            # the two hands its share to the other)
+            y = (not obs) and busy[i] > busy[oa]
+            if (not obs) and busy[oa] > busy[i]:  # agent i takes the busier neighbour's share
+                sh = 1.0
+                if is_uav[o]:
+                    sox, soy = GF[o, 0] * u_prev[o, 0], GF[o, 1] * u_prev[o, 1]
                 else:
-                    _braking(r, dpx, dpy, dvx, dvy, akx, aky, D, a_ext[i] + a_ext[o], gamma, sh, a, b)
-    if y:  # the free neighbour holds this pair's whole condition
-        a[r, 0], a[r, 1], b[r] = 0.0, 0.0, 1.0
-    h[r] = h0
+                    aox, aoy = aox + u_prev[o, 0], aoy + u_prev[o, 1]
+        yields[r], cone[r] = y, False
+        dp[r, 0], dp[r, 1], dv[r, 0], dv[r, 1] = dpx, dpy, dvx, dvy
+        acc_o[r, 0], acc_o[r, 1], dist[r], share[r] = aox, aoy, D, sh
+        h0 = dpx * dpx + dpy * dpy - D * D
+        h1 = 2 * (dpx * dvx + dpy * dvy)
+        if is_uav[i]:  # relative degree 4 (barriers.uav_rows)
+            ax, ay = own_acc[i, 0] - aox, own_acc[i, 1] - aoy
+            jx, jy = own_jerk[i, 0] - jerk_tab[o, 0], own_jerk[i, 1] - jerk_tab[o, 1]
+            skx, sky = -sox, -soy
+            h2 = 2 * (dvx * dvx + dvy * dvy) + 2 * (dpx * ax + dpy * ay)
+            h3 = 6 * (dvx * ax + dvy * ay) + 2 * (dpx * jx + dpy * jy)
+            drift = 6 * (ax * ax + ay * ay) + 8 * (dvx * jx + dvy * jy) + 2 * (dpx * skx + dpy * sky)
+            K = gains[1] if obs else gains[0]
+            H4[r, 0], H4[r, 1], H4[r, 2], H4[r, 3] = h0, h1, h2, h3
+            a[r, 0], a[r, 1] = -2 * dpx * GF[i, 0], -2 * dpy * GF[i, 1]
+            b[r] = sh * (drift + ((h0 * K[0] + h2 * K[2]) + (h1 * K[1] + h3 * K[3])))
+        else:  # relative degree 2 (barriers.ugv_rows), then braking-distance rows where asked
+            akx, aky = -aox, -aoy
+            drift = 2 * (dvx * dvx + dvy * dvy) + 2 * (dpx * akx + dpy * aky)
+            K = gains[3] if obs else gains[2]
+            H2[r - nu, 0], H2[r - nu, 1] = h0, h1
+            a[r, 0], a[r, 1] = -2 * dpx, -2 * dpy
+            b[r] = sh * (drift + (h0 * K[0] + h1 * K[1]))
+            ugv_mode, buffer, gamma = mode[0], mode[1], mode[2]
+            if ugv_mode != UGV_SQUARED and (ugv_mode != UGV_BRAKING_PAIRS or not obs):
+                inner = D - buffer
+                if dpx * dpx + dpy * dpy > inner * inner:
+                    if ugv_mode == UGV_CONE and obs:
+                        cone[r] = True
+                    else:
+                        _braking(r, dpx, dpy, dvx, dvy, akx, aky, D, a_ext[i] + a_ext[o], gamma, sh, a, b)
+        if y:  # the free neighbour holds this pair's whole condition
+            a[r, 0], a[r, 1], b[r] = 0.0, 0.0, 1.0
+        h[r] = h0
+        r += 1
+    return r
 
 
 @njit(cache=True, nogil=True)

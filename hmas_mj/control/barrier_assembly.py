@@ -262,14 +262,17 @@ class BarrierAssembler:
         self, entering: np.ndarray, nu: int, is_obs: np.ndarray, H4: np.ndarray | None, H2: np.ndarray | None
     ) -> None:
         # Errata 17: the ECBF keeps h >= 0 only from states where every psi_k >= 0. Check each row
-        # when it comes into sensing range (rare, so the hot path pays one comparison).
-        for r in np.nonzero(entering)[0]:
-            if r < nu:
-                H_row, poles = H4[r], self._P4[int(is_obs[r])]
-            else:
-                H_row, poles = H2[r - nu], self._P2[int(is_obs[r])]
-            self.psi_checks += 1
-            self.psi_negative += int(np.any(psi_functions(H_row[None], poles)[0] < 0))
+        # when it comes into sensing range (rows of one kind and pole set at once: at 256 agents dozens
+        # enter per step).
+        rows = np.nonzero(entering)[0]
+        self.psi_checks += rows.size
+        uav = rows < nu
+        for H, picked, poles in ((H4, rows[uav], self._P4), (H2, rows[~uav], self._P2)):
+            for kind in (0, 1):  # pair rows, obstacle rows
+                sel = picked[is_obs[picked] == bool(kind)]
+                if sel.size:
+                    H_sel = H[sel if H is H4 else sel - nu]
+                    self.psi_negative += int(np.any(psi_functions(H_sel, poles[kind]) < 0, axis=1).sum())
 
 
 def tracked(cand: Candidates, s: Sensing, n: int, radius: float) -> Candidates:

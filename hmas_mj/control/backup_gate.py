@@ -47,7 +47,13 @@ from __future__ import annotations
 import numpy as np
 
 from hmas_mj.config.scenario import Scenario
-from hmas_mj.control.backup_kernels import FIXED_POLICIES, backup_input, backup_margins, predict_step
+from hmas_mj.control.backup_kernels import (
+    FIXED_POLICIES,
+    backup_input,
+    backup_margins,
+    predict_step,
+    quick_checks,
+)
 from hmas_mj.control.interface import Sensing
 from hmas_mj.control.platform import Plant
 from hmas_mj.control.qp import QP_SOLVED
@@ -128,63 +134,78 @@ class BackupGate:
             return over
         obs_v = s.obstacles[:, 1]
         reach = (np.hypot(obs_v[:, 0], obs_v[:, 1]) + self.speed + 1.0) * self.horizon
-        for m in self._maybe_near(s, reach, strained):
-            i = self.agents[m]
-            discs = self._discs(s, m, int(i), reach, strained is not None and bool(strained[m]))
-            if discs is None:
-                continue
-            op, ov, oa, dist, k_obs = discs
-            l = float(self.lookahead[m])
-            psi, v, w = s.unicycle[i]
-            x = self._x
-            x[0], x[1] = s.p[i, 0] - l * np.cos(psi), s.p[i, 1] - l * np.sin(psi)
-            x[2], x[3], x[4] = psi, v, w
-            predict_step(x, l, float(u[i, 0]), float(u[i, 1]), self.dt, self._x1)
-            forward = v >= 0.0 and self._x1[3] >= v  # driving forward, not braking
+        near, D = self._near(s, reach)
+        tight = np.zeros(self.agents.size, bool) if strained is None else strained
+        # The usual step, compiled: the obstacles alone decide whether the QP's input passes.
+        quick = np.nonzero(near.any(axis=1) & ~tight)[0]
+        policy = (self.accel, YAW_ACCEL, self.yaw_rate, self.u_box, self.n_head, self.speed, self.step,
+                  self.steps, self.margin, self.reversing_only)  # fmt: skip
+        checks, failed = quick_checks(
+            quick, self.agents, s.p, s.unicycle, u, self.lookahead, near, s.obstacles, D, self.dt,
+            self._watch, self._last, policy, self._out,
+        )  # fmt: skip
+        self.checks += checks
+        for m in np.union1d(failed, np.nonzero(tight)[0]):
+            self._decide(s, u, over, int(m), reach, bool(tight[m]))
+        return over
+
+    def _decide(
+        self, s: Sensing, u: np.ndarray, over: np.ndarray, m: int, reach: np.ndarray, tight: bool
+    ) -> None:
+        """Vehicle m (an index into ``agents``) past the quick check: no backup clear of its obstacles from
+        where the QP's input leads (or, ``tight``, its neighbours decide too and it is checked here)."""
+        i = int(self.agents[m])
+        discs = self._discs(s, m, i, reach, tight)
+        if discs is None:
+            return
+        op, ov, oa, dist, k_obs = discs
+        l = float(self.lookahead[m])
+        psi, v, w = s.unicycle[i]
+        x = self._x
+        x[0], x[1] = s.p[i, 0] - l * np.cos(psi), s.p[i, 1] - l * np.sin(psi)
+        x[2], x[3], x[4] = psi, v, w
+        predict_step(x, l, float(u[i, 0]), float(u[i, 1]), self.dt, self._x1)
+        forward = v >= 0.0 and self._x1[3] >= v  # driving forward, not braking
+        limits = (float(self.accel[m]), YAW_ACCEL, self.yaw_rate, float(self.u_box[m]))
+        args = (self.n_head, self.speed, *limits)
+        out, steps, x1 = self._out, (self.step, self.steps), self._x1
+        if tight:
             if self.reversing_only and forward and not self._watch[m]:
-                continue
+                return
             self.checks += 1
-            limits = (float(self.accel[m]), YAW_ACCEL, self.yaw_rate, float(self.u_box[m]))
-            args = (self.n_head, self.speed, *limits)
-            out, steps = self._out, (self.step, self.steps)
             # (the policy that passed last time is tried first; the search stops at a clear one)
-            x1, first, need = self._x1, self._last[m], self.margin
+            first, need = self._last[m], self.margin
             k = backup_margins(x1, l, op, ov, oa, dist, k_obs, self.dt, *args, *steps, out, first, need)
             if k >= 0:
                 self._last[m] = k
                 self._watch[m] = not forward
-                continue
-            backup_margins(x, l, op, ov, oa, dist, k_obs, 0.0, *args, *steps, out)
-            best_now = out[:, 0].max()
-            if best_now < self.margin:
-                # None is clear by the margin from here either: the QP's input stands if its step gains on
-                # the clearest backup, as overriding it would take a better plan away (campaign seeds 151
-                # and 153: a forward evasion of a fast obstacle the backups cannot certify).
-                out_qp = self._out_qp
-                backup_margins(x1, l, op, ov, oa, dist, k_obs, self.dt, *args, *steps, out_qp)
-                if out_qp[:, 0].max() >= best_now + GAIN_TO_STAND:
-                    self._watch[m] = True
-                    self.qp_stood += 1
-                    continue
-            u[i] = self._pick(x, l, u[i], args)
-            over[i] = True
-            self._watch[m] = True  # watched until the QP's own input passes again
-            self.overrides += 1
-        return over
+                return
+        backup_margins(x, l, op, ov, oa, dist, k_obs, 0.0, *args, *steps, out)
+        best_now = out[:, 0].max()
+        if best_now < self.margin:
+            # None is clear by the margin from here either: the QP's input stands if its step gains on
+            # the clearest backup, as overriding it would take a better plan away (campaign seeds 151
+            # and 153: a forward evasion of a fast obstacle the backups cannot certify).
+            out_qp = self._out_qp
+            backup_margins(x1, l, op, ov, oa, dist, k_obs, self.dt, *args, *steps, out_qp)
+            if out_qp[:, 0].max() >= best_now + GAIN_TO_STAND:
+                self._watch[m] = True
+                self.qp_stood += 1
+                return
+        u[i] = self._pick(x, l, u[i], args)
+        over[i] = True
+        self._watch[m] = True  # watched until the QP's own input passes again
+        self.overrides += 1
 
-    def _maybe_near(self, s: Sensing, reach: np.ndarray, strained: np.ndarray | None) -> np.ndarray:
-        """The vehicles (indices into ``agents``) for which :meth:`_discs` may find an obstacle near, or
-        that are ``strained``: its test for every vehicle at once, a micrometre wider so that rounding
-        cannot leave one out (a vehicle let through here with nothing near gets None there). At 256
-        agents this spares 128 calls of about 13 us per step when no obstacle is near."""
+    def _near(self, s: Sensing, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M, K) the obstacles near enough to matter within the horizon for each diff-drive UGV (the test
+        of :meth:`_discs`, for every vehicle at once: the same elementwise operations, so the same bits),
+        and (M, K) the distances [m] they must keep."""
         D = self.D if s.obstacle_inflation is None else self.D + s.obstacle_inflation
         d = s.p[self.agents][:, None, :] - s.obstacles[None, :, 0]  # (M, K, 2)
         gap = np.hypot(d[..., 0], d[..., 1]) - D
-        lim = reach[None, :] + np.abs(s.unicycle[self.agents, 1])[:, None] * self.horizon + 1e-6
-        near = (np.isfinite(D) & (gap < lim)).any(axis=1)
-        if strained is not None:
-            near |= strained
-        return np.nonzero(near)[0]
+        lim = reach[None, :] + np.abs(s.unicycle[self.agents, 1])[:, None] * self.horizon
+        return np.isfinite(D) & (gap < lim), D
 
     def _discs(
         self, s: Sensing, m: int, i: int, reach: np.ndarray, strained: bool = False

@@ -158,3 +158,58 @@ def predict_step(x0: np.ndarray, l: float, ux: float, uy: float, dt: float, out:
     wd = (-ux * s + uy * c - v * w) / l
     out[0], out[1] = ax + v * c * dt, ay + v * s * dt
     out[2], out[3], out[4] = psi + w * dt, v + vd * dt, w + wd * dt
+
+
+@njit(cache=True, nogil=True)
+def quick_checks(  # noqa: ANN201
+    cands, agents, p, unicycle, u, lookahead, near, obstacles, D, dt, watched, last, policy, out  # noqa: ANN001
+):
+    """The gate's usual step for the vehicles ``cands`` (indices into ``agents``), in one loop: predict
+    each one step under its QP input u (:func:`predict_step`, from the axle midpoint behind its point p
+    at ``lookahead``; with ``reversing_only``, the last entry of ``policy``, a vehicle driving forward
+    that is not ``watched`` is skipped), and ask
+    :func:`backup_margins` whether some backup is clear by the margin from there against its ``near``
+    obstacles (M, K) at the distances ``D`` (M, K), trying its ``last`` clear policy first. A clear one
+    is stored in ``last`` and ``watched`` updated, as the gate does; returns (vehicles checked, those
+    with none clear: the gate takes them on in Python).
+
+    ``policy`` = (accel (M,), yaw accel, yaw rate, u_box (M,), n_head, v_esc, step, steps, margin,
+    reversing_only); ``out`` (FIXED_POLICIES + n_head, 2) scratch."""
+    accel, yaw_accel, yaw_rate, u_box, n_head, v_esc, step, steps, margin, reversing_only = policy
+    k_all = obstacles.shape[0]
+    op, ov, oa, dist = np.empty((k_all, 2)), np.empty((k_all, 2)), np.empty((k_all, 2)), np.empty(k_all)
+    x, x1 = np.empty(5), np.empty(5)
+    failed = np.empty(cands.shape[0], np.int64)
+    n_failed = 0
+    checks = 0
+    for c in range(cands.shape[0]):
+        m = cands[c]
+        i = agents[m]
+        l = lookahead[m]
+        psi, v, w = unicycle[i, 0], unicycle[i, 1], unicycle[i, 2]
+        x[0], x[1] = p[i, 0] - l * np.cos(psi), p[i, 1] - l * np.sin(psi)
+        x[2], x[3], x[4] = psi, v, w
+        predict_step(x, l, u[i, 0], u[i, 1], dt, x1)
+        forward = v >= 0.0 and x1[3] >= v  # driving forward, not braking
+        if reversing_only and forward and not watched[m]:
+            continue
+        checks += 1
+        nd = 0
+        for k in range(k_all):
+            if near[m, k]:
+                for a in range(2):
+                    op[nd, a], ov[nd, a] = obstacles[k, 0, a], obstacles[k, 1, a]
+                    oa[nd, a] = obstacles[k, 2, a]
+                dist[nd] = D[m, k]
+                nd += 1
+        kk = backup_margins(
+            x1, l, op[:nd], ov[:nd], oa[:nd], dist[:nd], nd, dt, n_head, v_esc, accel[m], yaw_accel, yaw_rate,
+            u_box[m], step, steps, out, last[m], margin,
+        )  # fmt: skip
+        if kk >= 0:
+            last[m] = kk
+            watched[m] = not forward
+        else:
+            failed[n_failed] = m
+            n_failed += 1
+    return checks, failed[:n_failed]

@@ -260,6 +260,59 @@ def test_neighbours_decide_the_gate_where_the_qp_was_softened() -> None:
     assert worst >= 0.0
 
 
+def test_compiled_quick_check_decides_as_the_search_over_every_disc() -> None:
+    """backup_kernels.quick_checks (the gate's usual step, obstacle discs only) passes the same vehicles,
+    with the same first clear policy, as backup_margins' early search over the obstacles and the
+    neighbours together: only the obstacles' column decides there."""
+    from hmas_mj.control.backup_kernels import predict_step, quick_checks
+
+    rng = np.random.default_rng(3)
+    m_veh, k_obs, n_head = 40, 3, 12
+    agents = np.arange(m_veh)
+    unicycle = np.column_stack([rng.uniform(-np.pi, np.pi, m_veh), rng.uniform(-1.5, 1.5, m_veh),
+                                rng.uniform(-0.5, 0.5, m_veh)])  # fmt: skip
+    p, u = rng.uniform(-8, 8, (m_veh, 2)), rng.normal(scale=2.0, size=(m_veh, 2))
+    lookahead = np.full(m_veh, L)
+    obstacles = np.zeros((k_obs, 5, 2))
+    obstacles[:, :3] = rng.normal(scale=[[4.0], [1.0], [0.2]], size=(k_obs, 3, 2))
+    Dm = np.full((m_veh, k_obs), D)
+    near = rng.random((m_veh, k_obs)) < 0.6
+    accel, u_box = np.full(m_veh, 0.5 * U_MAX), np.full(m_veh, 0.8 * U_MAX)
+    dt, step, steps, margin = 0.01, 0.05, 80, 0.1
+    for reversing in (False, True):
+        watched, last = rng.random(m_veh) < 0.5, rng.integers(0, FIXED_POLICIES + n_head, m_veh)
+        w_ref, last_ref = watched.copy(), last.copy()
+        policy = (accel, 4.0, 1.35, u_box, n_head, 1.5, step, steps, margin, reversing)
+        out = np.empty((FIXED_POLICIES + n_head, 2))
+        cands = np.nonzero(near.any(axis=1))[0]
+        checks, failed = quick_checks(cands, agents, p, unicycle, u, lookahead, near, obstacles, Dm, dt,
+                                      watched, last, policy, out)  # fmt: skip
+        want_checks, want_failed = 0, []
+        for m in cands:  # the Python gate's per-vehicle check, with every disc (obstacles, then neighbours)
+            psi, v, w = unicycle[m]
+            x = np.array([p[m, 0] - L * np.cos(psi), p[m, 1] - L * np.sin(psi), psi, v, w])
+            x1 = np.empty(5)
+            predict_step(x, L, u[m, 0], u[m, 1], dt, x1)
+            forward = v >= 0.0 and x1[3] >= v
+            if reversing and forward and not w_ref[m]:
+                continue
+            want_checks += 1
+            mates = np.nonzero(np.arange(m_veh) != m)[0][:8]
+            op = np.concatenate([obstacles[near[m], 0], p[mates]])
+            ov = np.concatenate([obstacles[near[m], 1], rng.normal(size=(mates.size, 2))])
+            oa = np.concatenate([obstacles[near[m], 2], np.zeros((mates.size, 2))])
+            dist = np.concatenate([Dm[m, near[m]], np.full(mates.size, 1.0)])
+            k = backup_margins(x1, L, op, ov, oa, dist, int(near[m].sum()), dt, n_head, 1.5, accel[m], 4.0,
+                               1.35, u_box[m], step, steps, out, last_ref[m], margin)  # fmt: skip
+            if k >= 0:
+                last_ref[m], w_ref[m] = k, not forward
+            else:
+                want_failed.append(m)
+        assert checks == want_checks and np.array_equal(failed, want_failed)
+        assert np.array_equal(last, last_ref) and np.array_equal(watched, w_ref)
+        assert 0 < len(want_failed) < want_checks  # both outcomes exercised
+
+
 def test_reversing_gate_makes_campaign_seed_180_safe_in_mujoco() -> None:
     """Campaign seed 180 (docs/physical_layer.md, "Oblique slow obstacles"): a diff-drive UGV reversing ahead
     of a 1 m/s obstacle 46 deg off head-on comes 0.27 m inside its distance with the QP alone; with the

@@ -163,7 +163,7 @@ def predict_step(x0: np.ndarray, l: float, ux: float, uy: float, dt: float, out:
 @njit(cache=True, nogil=True)
 def quick_checks(  # noqa: ANN201
     cands, agents, p, unicycle, u, lookahead, near, obstacles, D, dt, watched, last, policy, out  # noqa: ANN001
-):
+):  # fmt: skip
     """The gate's usual step for the vehicles ``cands`` (indices into ``agents``), in one loop: predict
     each one step under its QP input u (:func:`predict_step`, from the axle midpoint behind its point p
     at ``lookahead``; with ``reversing_only``, the last entry of ``policy``, a vehicle driving forward

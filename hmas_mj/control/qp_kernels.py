@@ -98,22 +98,29 @@ def windup_freeze(u, u_max, active_rows, theta, is_uav, tilt_max, tilt_limit):  
 def clf_bounds(chi, M, cvec, w, PPi, eps, cancel):  # noqa: ANN001, ANN201
     """(n,) the CLF rows' right-hand sides -chi~^T M chi~ + cvec.w (+ 2 chi~^T P Pi eps with ``cancel``),
     summed as numpy's einsum("ij,jk,ik->i") sums: term by term (chi_j M_jk) chi_k, j outer, k inner."""
-    n, m = chi.shape
+    n = chi.shape[0]
     out = np.empty(n)
     for i in range(n):
+        out[i] = clf_bound_row(chi, i, M, cvec[i, 0], cvec[i, 1], w[i, 0], w[i, 1], PPi, eps, cancel)
+    return out
+
+
+@njit(cache=True, nogil=True, inline="always")
+def clf_bound_row(chi, r, M, c0, c1, w0, w1, PPi, eps, cancel):  # noqa: ANN001, ANN201
+    """Row r of :func:`clf_bounds`, with cvec[r] = (c0, c1) and w[r] = (w0, w1)."""
+    m = chi.shape[1]
+    acc = 0.0
+    for j in range(m):
+        for k in range(m):
+            acc += chi[r, j] * M[j, k] * chi[r, k]
+    rhs = -acc + (c0 * w0 + c1 * w1)
+    if cancel:
         acc = 0.0
         for j in range(m):
-            for k in range(m):
-                acc += chi[i, j] * M[j, k] * chi[i, k]
-        rhs = -acc + (cvec[i, 0] * w[i, 0] + cvec[i, 1] * w[i, 1])
-        if cancel:
-            acc = 0.0
-            for j in range(m):
-                for k in range(eps.shape[1]):
-                    acc += chi[i, j] * PPi[j, k] * eps[i, k]
-            rhs += 2 * acc
-        out[i] = rhs
-    return out
+            for k in range(eps.shape[1]):
+                acc += chi[r, j] * PPi[j, k] * eps[r, k]
+        rhs += 2 * acc
+    return rhs
 
 
 @njit(cache=True, nogil=True)

@@ -21,6 +21,8 @@ import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
+from hmas_mj.control.qp_kernels import clf_bound_row
+
 
 @intrinsic
 def fma(typingctx, a, b, c):  # noqa: ANN001, ANN201, ARG001
@@ -89,7 +91,7 @@ def regulate_group(idx, x, zeta_hat, z, mats, offset, clamp, chi, e_hat, u_ff, u
 @njit(cache=True, nogil=True)
 def clf_rows_group(idx, chi, PB, M, PPi, u_ff, eps, cancel, clf_a, clf_b):  # noqa: ANN001, ANN201
     """One group's CLF rows into (N, 2) ``clf_a`` and (N,) ``clf_b``: c = 2 chi~ P B (numpy's (2 chi~) @ PB)
-    and :func:`hmas_mj.control.qp_kernels.clf_bounds`' right-hand side, summed as it sums; ``eps`` (n, 6)
+    and :func:`hmas_mj.control.qp_kernels.clf_bound_row`'s right-hand side; ``eps`` (n, 6)
     the group's observer corrections, used with ``cancel``."""
     n, nc = chi.shape
     for r in range(n):
@@ -99,18 +101,9 @@ def clf_rows_group(idx, chi, PB, M, PPi, u_ff, eps, cancel, clf_a, clf_b):  # no
             for t in range(nc):
                 acc = fma(2 * chi[r, t], PB[t, c], acc)
             clf_a[i, c] = acc
-        acc = 0.0
-        for j in range(nc):
-            for k in range(nc):
-                acc += chi[r, j] * M[j, k] * chi[r, k]
-        rhs = -acc + (clf_a[i, 0] * u_ff[r, 0] + clf_a[i, 1] * u_ff[r, 1])
-        if cancel:
-            acc = 0.0
-            for j in range(nc):
-                for k in range(eps.shape[1]):
-                    acc += chi[r, j] * PPi[j, k] * eps[r, k]
-            rhs += 2 * acc
-        clf_b[i] = rhs
+        clf_b[i] = clf_bound_row(
+            chi, r, M, clf_a[i, 0], clf_a[i, 1], u_ff[r, 0], u_ff[r, 1], PPi, eps, cancel
+        )
 
 
 @njit(cache=True, nogil=True)

@@ -130,13 +130,20 @@ def clamp_errors(chi, clamp):  # noqa: ANN001, ANN201
     n = chi.shape[0]
     over = np.zeros(n, np.bool_)
     for i in range(n):
-        norm = np.sqrt(chi[i, 0] ** 2 + chi[i, 1] ** 2)
-        if norm > clamp:
-            f = clamp / norm
-            chi[i, 0] *= f
-            chi[i, 1] *= f
-            over[i] = True
+        over[i] = clamp_row(chi, i, clamp)
     return over
+
+
+@njit(cache=True, nogil=True, inline="always")
+def clamp_row(chi, r, clamp):  # noqa: ANN001, ANN201
+    """Row r of :func:`clamp_errors`, in place; whether it was scaled."""
+    norm = np.sqrt(chi[r, 0] ** 2 + chi[r, 1] ** 2)
+    if norm > clamp:
+        f = clamp / norm
+        chi[r, 0] *= f
+        chi[r, 1] *= f
+        return True
+    return False
 
 
 @njit(cache=True, nogil=True)

@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
-from hmas_mj.control.qp_kernels import clf_bound_row
+from hmas_mj.control.qp_kernels import clamp_row, clf_bound_row
 
 
 @intrinsic
@@ -76,13 +76,8 @@ def regulate_group(idx, x, zeta_hat, z, mats, offset, clamp, chi, e_hat, u_ff, u
             for c in range(2):
                 chi[r, c] -= offset[i, c]
                 e_hat[r, c] = e_hat[r, c] - offset[i, c]
-        if clamp > 0:  # (qp_kernels.clamp_errors, row by row)
-            norm = np.sqrt(chi[r, 0] ** 2 + chi[r, 1] ** 2)
-            if norm > clamp:
-                f = clamp / norm
-                chi[r, 0] *= f
-                chi[r, 1] *= f
-                clamped[i] = True
+        if clamp > 0 and clamp_row(chi, r, clamp):
+            clamped[i] = True
         for c in range(2):
             u_ff[r, c] = _dot_rows(zeta_hat, i, U, c, m_zeta)
             u[i, c] = _dot_rows(chi, r, K, c, nc) + u_ff[r, c]

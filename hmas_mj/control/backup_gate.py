@@ -146,16 +146,18 @@ class BackupGate:
         )  # fmt: skip
         self.checks += checks
         for m in np.union1d(failed, np.nonzero(tight)[0]):
-            self._decide(s, u, over, int(m), reach, bool(tight[m]))
+            self._decide(s, u, over, int(m), near[m], D[m], bool(tight[m]))
         return over
 
     def _decide(
-        self, s: Sensing, u: np.ndarray, over: np.ndarray, m: int, reach: np.ndarray, tight: bool
-    ) -> None:
+        self, s: Sensing, u: np.ndarray, over: np.ndarray, m: int, near: np.ndarray, D: np.ndarray,
+        tight: bool,
+    ) -> None:  # fmt: skip
         """Vehicle m (an index into ``agents``) past the quick check: no backup clear of its obstacles from
-        where the QP's input leads (or, ``tight``, its neighbours decide too and it is checked here)."""
+        where the QP's input leads (or, ``tight``, its neighbours decide too and it is checked here).
+        ``near``, ``D``: its row of :meth:`_near`."""
         i = int(self.agents[m])
-        discs = self._discs(s, m, i, reach, tight)
+        discs = self._discs(s, i, near, D, tight)
         if discs is None:
             return
         op, ov, oa, dist, k_obs = discs
@@ -198,9 +200,9 @@ class BackupGate:
         self.overrides += 1
 
     def _near(self, s: Sensing, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(M, K) the obstacles near enough to matter within the horizon for each diff-drive UGV (the test
-        of :meth:`_discs`, for every vehicle at once: the same elementwise operations, so the same bits),
-        and (M, K) the distances [m] they must keep."""
+        """(M, K) the obstacles near enough to matter within the horizon for each diff-drive UGV (their
+        gap less than ``reach`` (K,) [m] plus the vehicle's own speed times the horizon), and (M, K) the
+        distances [m] they must keep."""
         D = self.D if s.obstacle_inflation is None else self.D + s.obstacle_inflation
         d = s.p[self.agents][:, None, :] - s.obstacles[None, :, 0]  # (M, K, 2)
         gap = np.hypot(d[..., 0], d[..., 1]) - D
@@ -208,16 +210,13 @@ class BackupGate:
         return np.isfinite(D) & (gap < lim), D
 
     def _discs(
-        self, s: Sensing, m: int, i: int, reach: np.ndarray, strained: bool = False
+        self, s: Sensing, i: int, near: np.ndarray, D: np.ndarray, strained: bool = False
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:
         """The moving discs agent i's backups must clear: positions, velocities, accelerations (zero for
-        the neighbours) and distances [m] of the obstacles near enough to matter within the horizon, then
-        of the same-layer neighbours within reach; and how many of them decide (the obstacles', or, for a
-        ``strained`` agent, every one). None: nothing near that decides."""
+        the neighbours) and distances [m] of the ``near`` obstacles (its row of :meth:`_near`, distances
+        ``D``), then of the same-layer neighbours within reach; and how many of them decide (the
+        obstacles', or, for a ``strained`` agent, every one). None: nothing near that decides."""
         obs_p, obs_v = s.obstacles[:, 0], s.obstacles[:, 1]
-        D = self.D[m] if s.obstacle_inflation is None else self.D[m] + s.obstacle_inflation
-        gap = np.hypot(*(s.p[i][None, :] - obs_p).T) - D
-        near = np.isfinite(D) & (gap < reach + abs(s.unicycle[i, 1]) * self.horizon)
         if not near.any() and not strained:
             return None
         Dn = self.D_pairs[i]

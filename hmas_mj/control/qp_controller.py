@@ -235,7 +235,7 @@ def clf_rows(
     cancel = eps is not None
     for law, chi in zip(tracker.laws, chis, strict=True):
         eps_g = eps[law.idx] if cancel else _NO_EPS
-        if law.idx.size > 1:  # compiled, bit for bit the numpy formula below (tracker_kernels)
+        if law.compiled:  # compiled, bit for bit the numpy formula below (tracker_kernels)
             clf_rows_group(law.idx, chi, law.PB, law.M_clf, law.PPi, law.u_ff, eps_g, cancel, clf_a, clf_b)
             continue
         cvec = 2 * chi @ law.PB  # (n, 2)

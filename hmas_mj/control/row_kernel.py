@@ -23,7 +23,6 @@ UGV_MODES = {
 }
 
 
-@njit(cache=True, nogil=True)
 def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give):  # noqa: ANN001, ANN201
     """The rows of the candidates, UAV agents' rows first (stable): returns their count nu and ``out``.
 
@@ -43,18 +42,7 @@ def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give):  # noqa: AN
     entry per row in the output order (H4 the first nu rows, H2 the rest); ``cone`` marks the UGV obstacle
     rows the caller fills with collision-cone rows (``ugv_mode`` cone).
     """
-    m = cand[0].shape[0]
-    i2, v2, v1 = np.empty(m, np.int64), np.empty((m, 2)), np.empty(m)
-    out = (i2, i2.copy(), np.empty(m, np.bool_), v2, v1, v1.copy(), np.empty((m, 4)), np.empty((m, 2)))
-    out = out + (
-        np.empty(m, np.bool_),
-        np.empty(m, np.bool_),
-        v2.copy(),
-        v2.copy(),
-        v2.copy(),
-        v1.copy(),
-        v1.copy(),
-    )
+    out = row_buffers(cand[0].shape[0])
     nu = assemble_rows_into(cand, n, is_uav, motion, pair, gains, mode, give, out)[0]
     return nu, out
 

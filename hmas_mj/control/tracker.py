@@ -65,6 +65,7 @@ class _GroupLaw:
     chi: np.ndarray  # (n, n_chi) this step's chi~ (the compiled step's buffer)
     e_hat: np.ndarray  # (n, 2) this step's e^
     u_ff: np.ndarray  # (n, 2) this step's U zeta^
+    compiled: bool  # two agents or more: the tracker_kernels loops (one agent: numpy, as they sum alike)
 
 
 class NominalTracker:
@@ -97,16 +98,11 @@ class NominalTracker:
             idx = np.asarray(g.indices, np.int64)
             self.laws.append(_GroupLaw(
                 d, Ad, Bd, np.zeros((n, d.n_z)), M, d.P @ d.B_chi, d.P @ d.Pi, idx, mats,
-                np.zeros((n, d.n_x + d.n_z)), np.zeros((n, 2)), np.zeros((n, 2)),
+                np.zeros((n, d.n_x + d.n_z)), np.zeros((n, 2)), np.zeros((n, 2)), n > 1,
             ))  # fmt: skip
         self._no_offset = np.zeros((0, 2))
         self.error_clamp = c.error_clamp  # [m]; 0: off
         self.clamped = np.zeros(len(scenario.agents), dtype=bool)  # agents whose error was clamped this step
-
-    @property
-    def u_ff(self) -> list[np.ndarray]:
-        """Per group, this step's feedforward U zeta^ (n, 2) (the CLF rows use it too)."""
-        return [law.u_ff for law in self.laws]
 
     def regulate(
         self, states: list[np.ndarray], zeta_hat: np.ndarray, offset: np.ndarray | None = None
@@ -123,7 +119,7 @@ class NominalTracker:
         self.clamped[:] = False
         off = self._no_offset if offset is None else offset
         for law, x in zip(self.laws, states, strict=True):
-            if law.idx.size > 1:
+            if law.compiled:
                 regulate_group(
                     law.idx, x, zeta_hat, law.z, law.mats, off, self.error_clamp, law.chi, law.e_hat,
                     law.u_ff, u, self.clamped,
@@ -164,7 +160,7 @@ class NominalTracker:
         hold = self.clamped if freeze is None else self.clamped | freeze
         for law in self.laws:
             keep = hold[law.idx]
-            if law.idx.size > 1:
+            if law.compiled:
                 advance_group(law.z, law.e_hat, law.Ad, law.Bd, keep)
             else:
                 z_new = law.z @ law.Ad.T + law.e_hat @ law.Bd.T

@@ -8,7 +8,7 @@ these shapes sums each entry as one chain of fused multiply-adds, k ascending fr
 here are bit for bit numpy's for every group of two or more agents (``tests/test_controller.py`` checks
 it against the numpy formulas on random inputs; every golden trajectory is unchanged). A one-agent group
 is a vector-matrix product in numpy, which OpenBLAS sums another way (partial sums in four lanes): the
-tracker keeps numpy's formula for those (:attr:`hmas_mj.control.tracker.NominalTracker.compiled`).
+tracker keeps numpy's formula for those (``_GroupLaw.compiled`` in :mod:`hmas_mj.control.tracker`).
 
 The bit-identity is with the OpenBLAS that numpy ships on x86-64 with AVX2 (measured with numpy 2.4); on
 a CPU where OpenBLAS picks another kernel the numpy products change and these do not, so the goldens

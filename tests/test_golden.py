@@ -3,7 +3,8 @@ package may be reorganised, the simulation must not change), and its main metric
 ``record.METRICS_RTOL`` (issue 16: a faster step must not move them). See tests/golden/record.py.
 
 Bits are compared where the packages they depend on (MuJoCo, numpy, scipy, ProxSuite) are the versions
-the recording was made with and numpy dispatches to the same SIMD level; elsewhere (the pins allow minor
+the recording was made with and numpy dispatches to the same SIMD level (one recording per level:
+``trajectories.json`` for AVX2, ``trajectories-X86_V4.json`` for AVX-512); elsewhere (the pins allow minor
 updates; another CPU rounds differently) the physical state arrays' sum, sum of magnitudes and largest
 magnitude must agree to ``record.STATE_RTOL`` instead, and the test says so.
 """
@@ -20,7 +21,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent / "golden"))
 import record  # noqa: E402 - tests/golden/record.py
 
-GOLDEN = json.loads(record.FILE.read_text())
+# the recording made at this machine's SIMD level where there is one (tests/golden/record.py)
+GOLDEN = json.loads(record.file_for(record.versions()["numpy_simd"]).read_text())
 
 
 def test_every_shipped_scenario_has_a_golden_run() -> None:

@@ -16,7 +16,19 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-FILE = Path(__file__).with_name("trajectories.json")
+# One recording per SIMD level numpy dispatches to (AVX2 and AVX-512 round sums differently, and a run
+# whose barriers bind amplifies a last bit into a different vertex of the QP): trajectories.json for the
+# level it was first made on (X86_V3), trajectories-<level>.json for each other level recorded since.
+DEFAULT_FILE = Path(__file__).with_name("trajectories.json")
+
+
+def file_for(simd: str) -> Path:
+    """The recording for numpy's SIMD level ``simd``: its own file where one exists, else the default."""
+    own = DEFAULT_FILE.with_name(f"trajectories-{simd}.json")
+    return own if simd != _DEFAULT_SIMD and own.exists() else DEFAULT_FILE
+
+
+_DEFAULT_SIMD = "X86_V3"
 # Scenario -> the overrides of its golden run (long enough to reach what the scenario is for, short
 # enough for the suite: about a minute in all on 2 cores).
 RUNS = {
@@ -102,11 +114,13 @@ def digests(name: str) -> tuple[dict[str, str], dict[str, list[float]], dict[str
 
 def main() -> None:
     data: dict = {"versions": versions()}
+    simd = data["versions"]["numpy_simd"]
+    out = DEFAULT_FILE if simd == _DEFAULT_SIMD else DEFAULT_FILE.with_name(f"trajectories-{simd}.json")
     for name in RUNS:
         sha, stats, metrics = digests(name)
         data[name] = {"overrides": RUNS[name], "sha256": sha, "stats": stats, "metrics": metrics}
-    FILE.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-    print(f"wrote {FILE}")
+    out.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

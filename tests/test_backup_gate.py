@@ -66,7 +66,7 @@ def test_stop_backup_of_a_vehicle_at_rest_is_the_closest_approach() -> None:
     steps, dt, t0 = 200, 0.02, 0.3
     out = np.empty((FIXED_POLICIES + 12, 2))
     oa = np.zeros((1, 2))
-    backup_margins(x0, L, op, ov, oa, np.array([D]), 1, t0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, dt, steps, out)
+    backup_margins(x0, L, op, ov, oa, np.array([D]), np.zeros(1), 1, t0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, dt, steps, out)
     r0, rv = op[0] - p, ov[0]
     t_star = np.clip(-(r0 @ rv) / (rv @ rv), t0, t0 + steps * dt)
     expected = np.linalg.norm(r0 + rv * t_star) - D
@@ -82,7 +82,7 @@ def test_backups_see_an_accelerating_obstacle() -> None:
     p = x0[:2] + np.array([L, 0.0])
     op, ov, oa = (p + np.array([6.0, 0.3]))[None], np.zeros((1, 2)), np.array([[-1.0, 0.0]])
     out = np.empty((FIXED_POLICIES + 12, 2))
-    backup_margins(x0, L, op, ov, oa, np.array([D]), 1, 0.0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, 0.02, 200, out)
+    backup_margins(x0, L, op, ov, oa, np.array([D]), np.zeros(1), 1, 0.0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, 0.02, 200, out)
     assert out[0, 0] == pytest.approx(0.3 - D, abs=5e-3)  # (sampling at 0.02 s: under 3e-3 m)
 
 
@@ -279,13 +279,14 @@ def test_compiled_quick_check_decides_as_the_search_over_every_disc() -> None:
     near = rng.random((m_veh, k_obs)) < 0.6
     accel, u_box = np.full(m_veh, 0.5 * U_MAX), np.full(m_veh, 0.8 * U_MAX)
     dt, step, steps, margin = 0.01, 0.05, 80, 0.1
+    grow = np.array([0.0, 0.2, 0.5])  # [m/s] the obstacles' velocity margins (sensing.robust)
     for reversing in (False, True):
         watched, last = rng.random(m_veh) < 0.5, rng.integers(0, FIXED_POLICIES + n_head, m_veh)
         w_ref, last_ref = watched.copy(), last.copy()
         policy = (accel, 4.0, 1.35, u_box, n_head, 1.5, step, steps, margin, reversing)
         out = np.empty((FIXED_POLICIES + n_head, 2))
         cands = np.nonzero(near.any(axis=1))[0]
-        checks, failed = quick_checks(cands, agents, p, unicycle, u, lookahead, near, obstacles, Dm, dt,
+        checks, failed = quick_checks(cands, agents, p, unicycle, u, lookahead, near, obstacles, Dm, grow, dt,
                                       watched, last, policy, out)  # fmt: skip
         want_checks, want_failed = 0, []
         for m in cands:  # the Python gate's per-vehicle check, with every disc (obstacles, then neighbours)
@@ -302,7 +303,8 @@ def test_compiled_quick_check_decides_as_the_search_over_every_disc() -> None:
             ov = np.concatenate([obstacles[near[m], 1], rng.normal(size=(mates.size, 2))])
             oa = np.concatenate([obstacles[near[m], 2], np.zeros((mates.size, 2))])
             dist = np.concatenate([Dm[m, near[m]], np.full(mates.size, 1.0)])
-            k = backup_margins(x1, L, op, ov, oa, dist, int(near[m].sum()), dt, n_head, 1.5, accel[m], 4.0,
+            gr = np.concatenate([grow[near[m]], np.zeros(mates.size)])
+            k = backup_margins(x1, L, op, ov, oa, dist, gr, int(near[m].sum()), dt, n_head, 1.5, accel[m], 4.0,
                                1.35, u_box[m], step, steps, out, last_ref[m], margin)  # fmt: skip
             if k >= 0:
                 last_ref[m], w_ref[m] = k, not forward
@@ -336,3 +338,65 @@ def test_reversing_gate_makes_campaign_seed_180_safe_in_mujoco() -> None:
     counts = results["reversing"][1]["qp"]["backup_gate"]
     assert counts["overrides"] > 0 and counts["no_clear_backup"] == 0
     assert "backup_gate" not in results["off"][1]["qp"]
+
+
+def _biased_loop(x: np.ndarray, obstacle: np.ndarray, bias: np.ndarray, margin: float | None) -> float:
+    """The worst 'QP' (the point driven straight at the obstacle at the box bound) through the gate, which
+    sees the obstacle's true position but its velocity off by ``bias`` [m/s] (a filter's estimate), with
+    the velocity margin ``margin`` [m/s] (sensing.robust; None: none). Returns the smallest clearance [m]
+    from the true motion."""
+    import dataclasses
+
+    gate, dt = _gate(), 0.01
+    ob = obstacle.copy()
+    worst = np.inf
+    for _ in range(1200):
+        s = _sensing(x, np.array([ob[0], ob[1] + bias]))
+        if margin is not None:
+            s = dataclasses.replace(s, obstacle_speed_margin=np.array([margin]))
+        toward = ob[0] - s.p[0]
+        u = (U_MAX * toward / np.abs(toward).max())[None]
+        gate.apply(s, u)
+        worst = min(worst, float(np.linalg.norm(s.p[0] - ob[0])) - D)
+        x = _plant_step(x, u[0], dt)
+        ob[0] += ob[1] * dt
+    return worst
+
+
+@pytest.mark.parametrize("angle", [0.0, 46.0, 120.0])
+def test_robust_gate_keeps_clear_whatever_the_velocity_error_within_its_margin(angle: float) -> None:
+    """sensing.robust: the backups' discs grow by the velocity margin eps_v t, so a clear backup is clear
+    for every obstacle velocity within eps_v of the estimate. Searched over eight directions of a 0.3 m/s
+    error (eps_v = 0.35 m/s) against the worst QP: the robust gate never comes inside the distance, where
+    the gate that trusts the estimate does for some direction (up to 0.25 m at head-on)."""
+    a = np.radians(angle)
+    x0 = np.array([0.0, 0.0, 0.0, 0.6, 0.0])
+    obstacle = np.array([[12.0, 0.3], -np.array([np.cos(a), np.sin(a)])])
+    dirs = [0.3 * np.array([np.cos(b), np.sin(b)]) for b in np.arange(8) * np.pi / 4]
+    robust = [_biased_loop(x0, obstacle, e, 0.35) for e in dirs]
+    assert min(robust) >= 0.0
+    plain = [_biased_loop(x0, obstacle, e, None) for e in dirs]
+    assert min(plain) < -0.05
+
+
+def test_noise_with_the_gate_is_safe_in_mujoco_with_the_robust_margins() -> None:
+    """The reviewers' case (issue 35): a 2 m/s cut-in sensed with 0.1 m noise. With sensing.robust = false
+    the gate's rollouts trust the noisy velocity and drive ugv6 inside its distance; with the robust
+    margins (the default) every agent stays outside, measured from MuJoCo's positions."""
+    from hmas_mj.analysis.metrics import compute_metrics
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.sim.runner import Simulation
+
+    path = ROOT / "tests" / "data" / "cutin_2ms_noisy.toml"
+    worst = {}
+    for robust in ("false", "true"):
+        sc = load_scenario(path, ["run.duration=52", "run.eval_window=[25.0, 52.0]", f"sensing.robust={robust}"])
+        result = Simulation(sc).run()
+        tr = result.trajectory.arrays()
+        gap = np.linalg.norm(tr["positions"][:, :, None, :2] - tr["obstacle_positions"][:, None, :, :2], axis=3)
+        worst[robust] = float(np.nanmin(gap - result.scene.obstacle_safe_distances[None]))
+        if robust == "true":
+            sensing = compute_metrics(result)["obstacle_sensing"]
+            assert sensing["speed_margin_max"] > 0
+    assert worst["false"] < -0.05
+    assert worst["true"] >= 0.0

@@ -278,10 +278,12 @@ def test_compiled_rows_equal_the_numpy_formulas(mode: str) -> None:
     )
     # give-way levels: 0 free, 1 busy with an obstacle, 2 overridden by the backup gate
     busy, u_prev = np.array([0, 1, 0, 2, 1, 2], dtype=np.int8), rng.normal(size=(n, 2))
+    # sensing.robust: some bodies may close in faster than estimated (a zero leaves the velocity as it is)
+    speed_add = np.where(rng.random(n + k) < 0.6, rng.uniform(0.0, 0.5, n + k), 0.0)
     buffer, gamma = 0.05, 1.3
     nu, out = assemble_rows(
         (agent, other, entering), n, is_uav, (p, v, P_o, V_o, acc, jerk, snap, own_acc, own_jerk),
-        (D_ext, share_ext, dist_add, a_ext, GF), (K4p, K4o, K2p, K2o), (UGV_MODES[mode], buffer, gamma, 0.0),
+        (D_ext, share_ext, dist_add, a_ext, GF, speed_add), (K4p, K4o, K2p, K2o), (UGV_MODES[mode], buffer, gamma, 0.0),
         (busy, True, u_prev),
     )  # fmt: skip
     i, o, ent, a, b, h, H4, H2, yields = out[:9]
@@ -298,6 +300,11 @@ def test_compiled_rows_equal_the_numpy_formulas(mode: str) -> None:
     acc_o[takes & ~is_uav[oa]] += u_prev[o[takes & ~is_uav[oa]]]
     snap_o[takes & is_uav[oa]] = GF[o[takes & is_uav[oa]]] * u_prev[o[takes & is_uav[oa]]]
     dp, dv, D = p[i] - P_o[o], v[i] - V_o[o], D_ext[i, o] + dist_add[o]
+    # the worst velocity along the line of sight: V_o + e n, n = dp / |dp|
+    e, d_los = speed_add[o], np.sqrt(dp[:, 0] * dp[:, 0] + dp[:, 1] * dp[:, 1])
+    assert (e > 0).any() and (e == 0).any()
+    for c in range(2):
+        dv[:, c] = np.where(e > 0, dv[:, c] - e * dp[:, c] / d_los, dv[:, c])
     U, G = slice(0, nu), slice(nu, m)
     K4 = np.where(obs[U, None], K4o, K4p)
     a4, b4, H4_ref = uav_rows(
@@ -359,7 +366,7 @@ def test_uav_pair_shares_follow_the_acceleration_left_before_the_tilt_box() -> N
         _, out = assemble_rows(
             (agent, other, np.zeros(agent.size, bool)), n, is_uav,
             (p, v, P_o, V_o, acc, jerk, snap, acc_own, jerk_own),
-            (D_ext, share_ext, np.zeros(n + k), np.zeros(n + k), GF), gains,
+            (D_ext, share_ext, np.zeros(n + k), np.zeros(n + k), GF, np.zeros(n + k)), gains,
             (UGV_MODES["squared"], 0.05, 1.0, reach), (busy, bool(busy.any()), np.zeros((n, 2))),
         )  # fmt: skip
         return out[0], out[1], out[4]

@@ -95,7 +95,8 @@ def test_the_barrier_grows_by_the_inflation_the_filter_reports() -> None:
         sc = make_scenario(
             [uav],
             obstacles=[obstacle],
-            sensing={"noise_std": 0.1, "margin_sigmas": k},
+            # (robust off: its velocity margin would move the agent differently under k = 0 and 3)
+            sensing={"noise_std": 0.1, "margin_sigmas": k, "robust": False},
             run={"duration": 1.0, "eval_window": [0.0, 1.0]},
         )
         sim = Simulation(sc)
@@ -197,3 +198,44 @@ def test_measured_neighbours_with_exact_sensing_are_said_to_be_broadcast() -> No
     assert any("used as broadcast" in n for n in sc.notes)
     assert Simulation(sc).neighbour_filter is None
     assert not load_scenario(paper, ['sensing.neighbours="measured"', "sensing.noise_std=0.1"]).notes
+
+
+def test_margins_are_k_sigma_plus_what_the_acceleration_bound_adds_over_the_latency() -> None:
+    """eps_p = k sigma_p + 0.5 a_max L^2 and eps_v = k sigma_v + a_max L, with the predicted covariance's
+    sigmas (checked against the filter's own P propagated over the latency)."""
+    cfg = SensingConfig(noise_std=0.1, latency=0.05, margin_sigmas=2.5, accel_bound=3.0)
+    f = ObstacleFilter(cfg, 1, 0.01, np.random.default_rng(1))
+    for k in range(300):
+        est, grow = f.step(np.array([[0.01 * k, 2.0]]), np.zeros((1, 2)))
+    P = f.F_ahead @ f.P[0] @ f.F_ahead.T + f.Q_ahead
+    assert grow[0] == pytest.approx(2.5 * np.sqrt(P[0, 0]) + 0.5 * 3.0 * 0.05**2, rel=1e-12)
+    assert f.speed_margin[0] == pytest.approx(2.5 * np.sqrt(P[1, 1]) + 3.0 * 0.05, rel=1e-12)
+    off = ObstacleFilter(SensingConfig(noise_std=0.1, robust=False), 1, 0.01, np.random.default_rng(1))
+    off.step(np.array([[0.0, 2.0]]), np.zeros((1, 2)))
+    assert not off.speed_margin.any()  # robust off: the velocity is taken as estimated
+
+
+def test_a_coasting_track_is_dropped_at_its_sigma_cap() -> None:
+    """A body measured, then out of range for good: its track coasts, its sigma grows, and once sigma_p
+    passes coast_sigma_max it is dropped (reported unseen, no inflation) instead of growing without
+    bound; measured again, a new track starts."""
+    cfg = SensingConfig(noise_std=0.1, range=10.0, coast_sigma_max=0.5)
+    f = ObstacleFilter(cfg, 1, 0.01, np.random.default_rng(0))
+    grows, unseen = [], []
+    for k in range(1500):
+        x = 5.0 if k < 100 else 30.0  # in range for 1 s, then beyond it
+        est, grow = f.step(np.array([[x, 0.0]]), np.zeros((1, 2)))
+        grows.append(grow[0])
+        unseen.append(est[0, 0, 0] == UNSEEN)
+    assert f.dropped == 1 and unseen[-1] and grows[-1] == 0.0
+    assert max(grows) <= 2.0 * 0.5 + 1e-12  # k sigma never passes k * the cap
+    first = unseen.index(True)
+    assert first > 110  # it coasted a while first
+    est, _ = f.step(np.array([[5.0, 0.0]]), np.zeros((1, 2)))
+    assert abs(est[0, 0, 0] - 5.0) < 0.5  # back in range: a new track
+    # without the cap (the default 1 m is far off here: 1e9) the same track coasts on, its inflation growing
+    f = ObstacleFilter(SensingConfig(noise_std=0.1, range=10.0, coast_sigma_max=1e9), 1, 0.01,
+                       np.random.default_rng(0))  # fmt: skip
+    for k in range(1500):
+        _, grow = f.step(np.array([[5.0 if k < 100 else 30.0, 0.0]]), np.zeros((1, 2)))
+    assert grow[0] > 5.0 and f.dropped == 0

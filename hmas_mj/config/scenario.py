@@ -332,6 +332,15 @@ class SensingConfig:
     filter: str = "cv"  # "cv": constant velocity; "ca": constant acceleration
     process_noise: float = 1.0  # [m/s^2 (cv) or m/s^3 (ca)] spectral density of the white acceleration/jerk
     margin_sigmas: float = 2.0  # the barrier distance grows by this many sigma of the position estimate
+    # the rows and the backup gate assume the worst body velocity within margin_sigmas sigma of the estimate
+    # (closing along the line of sight), not only the worst position (docs/sensing.md, "Robust margins")
+    robust: bool = True
+    # [m/s^2] what the tracked bodies may accelerate beyond the filter's model: over the latency they may
+    # move 0.5 a L^2 and speed up a L more than predicted (both added to the margins)
+    accel_bound: float = 0.0
+    # [m] a track no agent measures any more is dropped once its position sigma passes this (no row for it
+    # until it is measured again), instead of coasting with a growing inflation
+    coast_sigma_max: float = 1.0
     # "broadcast": neighbouring agents send their own state over the local link (exact); "measured":
     # they are sensed like the obstacles (same noise, latency, range and filter)
     neighbours: str = "broadcast"
@@ -863,6 +872,9 @@ _SENSING = {
     "filter": _Field(_one_of(("cv", "ca")), "cv"),
     "process_noise": _Field(_positive, 1.0),
     "margin_sigmas": _Field(_nonneg, 2.0),
+    "robust": _Field(_boolean, True),
+    "accel_bound": _Field(_nonneg, 0.0),
+    "coast_sigma_max": _Field(_positive, 1.0),
     "neighbours": _Field(_one_of(("broadcast", "measured")), "broadcast"),
 }
 

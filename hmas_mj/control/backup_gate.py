@@ -101,6 +101,7 @@ class BackupGate:
         self.D_pairs = plant.safe_distances  # (N, N), NaN: another layer or the diagonal
         self._out = np.empty((FIXED_POLICIES + self.n_head, 2))  # from the current state (``_pick`` reads it)
         self._out_qp = np.empty_like(self._out)  # from where the QP's input leads
+        self._zero_grow = np.zeros(plant.obstacle_safe_distances.shape[1])
         self._x = np.empty(5)
         self._x1 = np.empty(5)
         self._watch = np.zeros(self.agents.size, dtype=bool)  # "reversing": still watched after reversing
@@ -140,8 +141,9 @@ class BackupGate:
         quick = np.nonzero(near.any(axis=1) & ~tight)[0]
         policy = (self.accel, YAW_ACCEL, self.yaw_rate, self.u_box, self.n_head, self.speed, self.step,
                   self.steps, self.margin, self.reversing_only)  # fmt: skip
+        grow = self._zero_grow if s.obstacle_speed_margin is None else s.obstacle_speed_margin
         checks, failed = quick_checks(
-            quick, self.agents, s.p, s.unicycle, u, self.lookahead, near, s.obstacles, D, self.dt,
+            quick, self.agents, s.p, s.unicycle, u, self.lookahead, near, s.obstacles, D, grow, self.dt,
             self._watch, self._last, policy, self._out,
         )  # fmt: skip
         self.checks += checks
@@ -160,7 +162,7 @@ class BackupGate:
         discs = self._discs(s, i, near, D, tight)
         if discs is None:
             return
-        op, ov, oa, dist, k_obs = discs
+        op, ov, oa, dist, grow, k_obs = discs
         l = float(self.lookahead[m])
         psi, v, w = s.unicycle[i]
         x = self._x
@@ -177,19 +179,19 @@ class BackupGate:
             self.checks += 1
             # (the policy that passed last time is tried first; the search stops at a clear one)
             first, need = self._last[m], self.margin
-            k = backup_margins(x1, l, op, ov, oa, dist, k_obs, self.dt, *args, *steps, out, first, need)
+            k = backup_margins(x1, l, op, ov, oa, dist, grow, k_obs, self.dt, *args, *steps, out, first, need)
             if k >= 0:
                 self._last[m] = k
                 self._watch[m] = not forward
                 return
-        backup_margins(x, l, op, ov, oa, dist, k_obs, 0.0, *args, *steps, out)
+        backup_margins(x, l, op, ov, oa, dist, grow, k_obs, 0.0, *args, *steps, out)
         best_now = out[:, 0].max()
         if best_now < self.margin:
             # None is clear by the margin from here either: the QP's input stands if its step gains on
             # the clearest backup, as overriding it would take a better plan away (campaign seeds 151
             # and 153: a forward evasion of a fast obstacle the backups cannot certify).
             out_qp = self._out_qp
-            backup_margins(x1, l, op, ov, oa, dist, k_obs, self.dt, *args, *steps, out_qp)
+            backup_margins(x1, l, op, ov, oa, dist, grow, k_obs, self.dt, *args, *steps, out_qp)
             if out_qp[:, 0].max() >= best_now + GAIN_TO_STAND:
                 self._watch[m] = True
                 self.qp_stood += 1
@@ -211,10 +213,11 @@ class BackupGate:
 
     def _discs(
         self, s: Sensing, i: int, near: np.ndarray, D: np.ndarray, strained: bool = False
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:
         """The moving discs agent i's backups must clear: positions, velocities, accelerations (zero for
         the neighbours) and distances [m] of the ``near`` obstacles (its row of :meth:`_near`, distances
-        ``D``), then of the same-layer neighbours within reach; and how many of them decide (the
+        ``D``), then of the same-layer neighbours within reach; their growth rates [m/s] (the velocity
+        margins of ``sensing.robust``, zero without); and how many of them decide (the
         obstacles', or, for a ``strained`` agent, every one). None: nothing near that decides."""
         obs_p, obs_v = s.obstacles[:, 0], s.obstacles[:, 1]
         if not near.any() and not strained:
@@ -227,7 +230,11 @@ class BackupGate:
         ov = np.concatenate([obs_v[near], s.v[mates]])
         oa = np.concatenate([s.obstacles[near, 2], np.zeros((int(mates.sum()), 2))])
         dist = np.concatenate([D[near], Dn[mates]])
-        return op, ov, oa, dist, dist.size if strained else int(near.sum())
+        grow = np.concatenate([
+            np.zeros(int(near.sum())) if s.obstacle_speed_margin is None else s.obstacle_speed_margin[near],
+            np.zeros(int(mates.sum())) if s.neighbour_speed_margin is None else s.neighbour_speed_margin[mates],
+        ])  # fmt: skip
+        return op, ov, oa, dist, grow, dist.size if strained else int(near.sum())
 
     def _pick(self, x: np.ndarray, l: float, u_qp: np.ndarray, args: tuple) -> np.ndarray:
         """The overriding input, from the margins of every backup from the current state x in ``_out``."""

@@ -68,14 +68,16 @@ def _policy_accel(
 @njit(cache=True, nogil=True)
 def backup_margins(
     x0: np.ndarray, l: float, obst_p: np.ndarray, obst_v: np.ndarray, obst_a: np.ndarray, dist: np.ndarray,
-    n_primary: int, t0: float, n_head: int, v_esc: float, a_b: float, alpha_b: float, w_b: float, u_b: float,
+    grow: np.ndarray, n_primary: int, t0: float, n_head: int, v_esc: float, a_b: float, alpha_b: float, w_b: float, u_b: float,
     dt: float, steps: int, out: np.ndarray, first: int = 0, clear_at: float = np.inf,
 ) -> int:  # fmt: skip
     """The smallest clearance |p - o_j(t)| - dist_j [m] over ``steps`` steps of ``dt`` [s] and after,
     per policy, into ``out`` (FIXED_POLICIES + n_head, 2): column 0 over the first ``n_primary`` discs
     (the obstacles), column 1 over the rest (neighbours; inf without). The discs move at constant
     acceleration over the horizon: o_j(t) = obst_p[j] + obst_v[j] t + obst_a[j] t^2 / 2, with t = t0 at
-    x0 (a state predicted ahead of the discs' sample has t0 > 0); a straight line at constant speed (every
+    x0 (a state predicted ahead of the discs' sample has t0 > 0), and disc j's distance grows by grow[j] t
+    [m/s] over the horizon (held after it): with ``sensing.robust`` the velocity margin eps_v, so that the
+    clearance holds for every disc velocity within eps_v of its estimate; a straight line at constant speed (every
     shipped obstacle) is exact, a circle of radius r at rate w is off by about r w^3 t^3 / 6 (0.85 m
     after 4 s at r = 10 m, w = 0.2 rad/s, against 3.2 m at constant velocity).
     Beyond the horizon the point and the discs keep their final velocities (the policies have settled by
@@ -113,6 +115,8 @@ def backup_margins(
                         tau = -closing / (vx * vx + vy * vy)
                         rx, ry = rx + vx * tau, ry + vy * tau
                 d = np.hypot(rx, ry) - dist[j]
+                if grow[j] > 0.0:  # (skipped at zero: exact sensing keeps its margins bit for bit)
+                    d -= grow[j] * t
                 if j < n_primary:
                     m = min(m, d)
                 else:
@@ -162,14 +166,15 @@ def predict_step(x0: np.ndarray, l: float, ux: float, uy: float, dt: float, out:
 
 @njit(cache=True, nogil=True)
 def quick_checks(  # noqa: ANN201
-    cands, agents, p, unicycle, u, lookahead, near, obstacles, D, dt, watched, last, policy, out  # noqa: ANN001
+    cands, agents, p, unicycle, u, lookahead, near, obstacles, D, grow, dt, watched, last, policy, out  # noqa: ANN001
 ):  # fmt: skip
     """The gate's usual step for the vehicles ``cands`` (indices into ``agents``), in one loop: predict
     each one step under its QP input u (:func:`predict_step`, from the axle midpoint behind its point p
     at ``lookahead``; with ``reversing_only``, the last entry of ``policy``, a vehicle driving forward
     that is not ``watched`` is skipped), and ask
     :func:`backup_margins` whether some backup is clear by the margin from there against its ``near``
-    obstacles (M, K) at the distances ``D`` (M, K), trying its ``last`` clear policy first. A clear one
+    obstacles (M, K) at the distances ``D`` (M, K), growing by ``grow`` (K,) [m/s] over the horizon,
+    trying its ``last`` clear policy first. A clear one
     is stored in ``last`` and ``watched`` updated, as the gate does; returns (vehicles checked, those
     with none clear: the gate takes them on in Python).
 
@@ -178,6 +183,7 @@ def quick_checks(  # noqa: ANN201
     accel, yaw_accel, yaw_rate, u_box, n_head, v_esc, step, steps, margin, reversing_only = policy
     k_all = obstacles.shape[0]
     op, ov, oa, dist = np.empty((k_all, 2)), np.empty((k_all, 2)), np.empty((k_all, 2)), np.empty(k_all)
+    gr = np.empty(k_all)
     x, x1 = np.empty(5), np.empty(5)
     failed = np.empty(cands.shape[0], np.int64)
     n_failed = 0
@@ -200,10 +206,10 @@ def quick_checks(  # noqa: ANN201
                 for a in range(2):
                     op[nd, a], ov[nd, a] = obstacles[k, 0, a], obstacles[k, 1, a]
                     oa[nd, a] = obstacles[k, 2, a]
-                dist[nd] = D[m, k]
+                dist[nd], gr[nd] = D[m, k], grow[k]
                 nd += 1
         kk = backup_margins(
-            x1, l, op[:nd], ov[:nd], oa[:nd], dist[:nd], nd, dt, n_head, v_esc, accel[m], yaw_accel, yaw_rate,
+            x1, l, op[:nd], ov[:nd], oa[:nd], dist[:nd], gr[:nd], nd, dt, n_head, v_esc, accel[m], yaw_accel, yaw_rate,
             u_box[m], step, steps, out, last[m], margin,
         )  # fmt: skip
         if kk >= 0:

@@ -147,7 +147,8 @@ class BarrierAssembler:
         nu, n_cone, n_entering = assemble_rows_into(
             (cand.agent, cand.other, cand.entering), n, self.lim.is_uav,
             (s.p, s.v, *tables, own_acc, own_jerk),
-            (self._D_ext, self._share, self._dist_add(s), self._a_ext, self.lim.GF), self._K4 + self._K2,
+            (self._D_ext, self._share, self._dist_add(s), self._a_ext, self.lim.GF, self._speed_add(s)),
+            self._K4 + self._K2,
             (self._ugv_mode, c.barrier_buffer, c.braking_gain, self._reach),
             (busy, bool(busy.any()), self.u_prev), buf,
         )  # fmt: skip
@@ -211,6 +212,18 @@ class BarrierAssembler:
             add[: self.n] = s.neighbour_inflation
         if s.obstacle_inflation is not None:
             add[self.n :] = s.obstacle_inflation
+        return add
+
+    def _speed_add(self, s: Sensing) -> np.ndarray:
+        """(N + K,) [m/s] how much faster than estimated each other body may close in (``sensing.robust``:
+        the rows take the worst velocity of the estimate's confidence set along the line of sight)."""
+        if s.obstacle_speed_margin is None and s.neighbour_speed_margin is None:
+            return self._zero_add
+        add = np.zeros(self._zero_add.size)
+        if s.neighbour_speed_margin is not None:
+            add[: self.n] = s.neighbour_speed_margin
+        if s.obstacle_speed_margin is not None:
+            add[self.n :] = s.obstacle_speed_margin
         return add
 
     def _busy(self, s: Sensing) -> np.ndarray:

@@ -80,10 +80,13 @@ class Sensing:
     obstacles: np.ndarray
     drive_rows: tuple[np.ndarray, np.ndarray] | None = None  # (N, 6, 2), (N, 6) diff UGV drive rows
     obstacle_inflation: np.ndarray | None = None  # (K,) [m] added to each obstacle's barrier distance
+    # (K,) [m/s] how much faster than estimated each obstacle may close in on an agent (sensing.robust)
+    obstacle_speed_margin: np.ndarray | None = None
     # sensing.neighbours = "measured": (N, 5, 2) each agent's motion as its neighbours estimate it (position,
     # velocity, acceleration with the "ca" filter, then zeros) and (N,) [m] added to its pairs' distance
     neighbours: np.ndarray | None = None
     neighbour_inflation: np.ndarray | None = None
+    neighbour_speed_margin: np.ndarray | None = None  # (N,) [m/s], as obstacle_speed_margin
     # (N, 3) diff-drive UGVs' heading [rad], forward speed [m/s] and yaw rate [rad/s] (zero rows for others)
     unicycle: np.ndarray | None = None
 

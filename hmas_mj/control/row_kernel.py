@@ -32,7 +32,10 @@ def assemble_rows(cand, n, is_uav, motion, pair, gains, mode, give):  # noqa: AN
             (N + K, 2); (own_acc, own_jerk) a UAV's own acceleration and jerk (N, 2) (G theta, G q, with
             the disturbance estimates).
         pair: (D_ext, share_ext) (N, N + K), dist_add (N + K,) added to the distance, a_ext (N + K,)
-            braking capability, GF (N, 2).
+            braking capability, GF (N, 2), speed_add (N + K,) [m/s] how much faster than its estimate
+            each body may close in: the row takes its velocity that much more towards the agent, along
+            the line of sight (V_o + speed_add n, n = dp / |dp|: the worst range rate of the confidence
+            set; zero: the estimate as it is).
         gains: (K4 pair, K4 obstacle, K2 pair, K2 obstacle).
         mode: (ugv_mode, barrier buffer [m], braking gain, UAV tilt reach g tilt_max [m/s^2] per axis for
             the UAV pairs' headroom shares, 0: the fixed split of ``share_ext``).
@@ -77,7 +80,7 @@ def _fill_rows(r, nu, uav_pass, cand, n, is_uav, motion, pair, gains, mode, give
     next row. (The tuples are unpacked once here, not per row: numba counts references on every array
     it unpacks, and per row that cost more than the row's arithmetic.)"""
     p, v, P_o, V_o, acc_tab, jerk_tab, snap_tab, own_acc, own_jerk = motion
-    D_ext, share_ext, dist_add, a_ext, GF = pair
+    D_ext, share_ext, dist_add, a_ext, GF, speed_add = pair
     busy, give_way, u_prev = give
     i_out, o_out, ent_out, a, b, h, H4, H2, yields, cone, dp, dv, acc_o, dist, share = out
     agent, other, entering_c = cand
@@ -89,6 +92,11 @@ def _fill_rows(r, nu, uav_pass, cand, n, is_uav, motion, pair, gains, mode, give
         obs = o >= n
         dpx, dpy = p[i, 0] - P_o[o, 0], p[i, 1] - P_o[o, 1]
         dvx, dvy = v[i, 0] - V_o[o, 0], v[i, 1] - V_o[o, 1]
+        e_v = speed_add[o]
+        if e_v > 0.0:  # (skipped at zero, so that exact sensing keeps its rows bit for bit)
+            d_los = np.sqrt(dpx * dpx + dpy * dpy)
+            if d_los > 1e-9:
+                dvx, dvy = dvx - e_v * dpx / d_los, dvy - e_v * dpy / d_los
         D = D_ext[i, o] + dist_add[o]
         sh = share_ext[i, o]
         aox, aoy = acc_tab[o, 0], acc_tab[o, 1]

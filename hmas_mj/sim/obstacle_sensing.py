@@ -7,9 +7,17 @@ later. The filter runs on the measurement's time line, a constant-velocity (``cv
 constant-acceleration (``ca``, p, v, a) model per axis driven by white acceleration (or jerk) of spectral
 density ``process_noise``, and its estimate is predicted forward over the latency to the current step.
 The controllers get that prediction in place of the scripted motion (position, velocity, and for ``ca``
-the acceleration; higher derivatives zero), and the barrier distance of each obstacle grows by
-``margin_sigmas`` times the predicted position's standard deviation sqrt(P_pp) (one axis), so the rows
-keep the true obstacle outside the safe distance with that many sigmas of confidence.
+the acceleration; higher derivatives zero) and two margins per body, which make the rows measurement-
+robust (docs/sensing.md, "Robust margins"):
+
+    eps_p = k sigma_p + 0.5 a_max L^2      [m]    added to the barrier distance
+    eps_v = k sigma_v + a_max L            [m/s]  (``robust``) the rows and the backup gate take the body
+                                                   eps_v faster towards the agent than estimated
+
+with k = ``margin_sigmas``, sigma_p, sigma_v the predicted position and velocity standard deviations
+(one axis, sqrt(P_pp), sqrt(P_vv)), L the latency and a_max = ``accel_bound`` what the body may
+accelerate beyond the filter's model over the latency. A track no agent measures any more coasts until
+its sigma_p passes ``coast_sigma_max``; then it is dropped (no row) until the body is measured again.
 
 The team shares one track per obstacle (measurements from any agent in range): the agents pool what
 they see, as over a local link. An obstacle no agent has measured yet is placed far outside every
@@ -83,7 +91,16 @@ class ObstacleFilter:
         self.P = np.zeros((K, self.order, self.order))
         self.started = np.zeros(K, dtype=bool)
         self._queue: deque[tuple[np.ndarray, np.ndarray]] = deque()
+        self._measured = np.zeros(K, dtype=bool)  # the bodies the last filtered measurement saw
         self.sigma = np.zeros(K)  # [m] predicted position std of the last step
+        self.sigma_v = np.zeros(K)  # [m/s] predicted velocity std of the last step
+        self.speed_margin = np.zeros(K)  # [m/s] eps_v of the last step (zero unless ``robust``)
+        lat = self.delay * dt
+        self._lag_p = 0.5 * cfg.accel_bound * lat**2  # [m] what an unmodelled acceleration adds over L
+        self._lag_v = cfg.accel_bound * lat  # [m/s]
+        self.dropped = 0  # tracks dropped after coasting past coast_sigma_max
+        self._inflation_max = 0.0
+        self._speed_margin_max = 0.0
         self.estimate = np.zeros((K, 5, 2))  # the last step's estimated motion
         self._err_sq, self._err_max, self._err_n, self._sigma_sum = 0.0, 0.0, 0, 0.0
 
@@ -91,7 +108,7 @@ class ObstacleFilter:
         """One control step: measure (K, 2) true positions from (N, 2) agent positions, update, predict.
 
         Returns the (K, 5, 2) estimated motion the controllers use (position and derivatives) and the
-        (K,) barrier inflation [m] (``margin_sigmas`` sigma)."""
+        (K,) barrier inflation eps_p [m]; eps_v [m/s] is left in :attr:`speed_margin`."""
         K = truth.shape[0]
         seen = np.ones(K, dtype=bool)
         if self.cfg.range is not None:
@@ -106,18 +123,32 @@ class ObstacleFilter:
         # predict over the latency to now
         x = np.einsum("ij,kjd->kid", self.F_ahead, self.x)
         P = self.F_ahead @ self.P @ self.F_ahead.T + self.Q_ahead
+        sigma = np.sqrt(np.maximum(P[:, 0, 0], 0.0))
+        # A coasting track (nobody measures it) is dropped once its sigma passes the cap: its inflation
+        # would otherwise grow without bound and push the agents away from a phantom.
+        stale = self.started & (sigma > self.cfg.coast_sigma_max) & ~self._measured
+        if stale.any():
+            self.started &= ~stale
+            self.dropped += int(stale.sum())
         est = np.zeros((K, 5, 2))
         est[:, : self.order] = x
         est[~self.started, 0] = UNSEEN
         est[~self.started, 1:] = 0.0
-        self.sigma = np.sqrt(np.maximum(P[:, 0, 0], 0.0))
+        self.sigma = sigma
+        self.sigma_v = np.sqrt(np.maximum(P[:, 1, 1], 0.0))
         self.estimate = est  # this step's, as the controllers get it
         err = np.linalg.norm(est[self.started, 0] - truth[self.started], axis=1)
         self._err_sq += float(np.sum(err**2))
         self._err_max = max(self._err_max, float(err.max(initial=0.0)))
         self._err_n += err.size
         self._sigma_sum += float(self.sigma[self.started].sum())
-        return est, np.where(self.started, self.cfg.margin_sigmas * self.sigma, 0.0)
+        k = self.cfg.margin_sigmas
+        grow = np.where(self.started, k * self.sigma + self._lag_p, 0.0)
+        if self.cfg.robust:
+            self.speed_margin = np.where(self.started, k * self.sigma_v + self._lag_v, 0.0)
+        self._inflation_max = max(self._inflation_max, float(grow.max(initial=0.0)))
+        self._speed_margin_max = max(self._speed_margin_max, float(self.speed_margin.max(initial=0.0)))
+        return est, grow
 
     def summary(self) -> dict[str, float | int | None]:
         """metrics.json's ``obstacle_sensing`` (or ``neighbour_sensing``): the estimate's error against the
@@ -129,11 +160,15 @@ class ObstacleFilter:
             "estimate_error_max": self._err_max if n else None,
             "sigma_mean": self._sigma_sum / n if n else None,
             "tracked_steps": n,
+            "inflation_max": self._inflation_max,  # [m] the largest eps_p any track had
+            "speed_margin_max": self._speed_margin_max,  # [m/s] the largest eps_v (0 unless robust)
+            "tracks_dropped": self.dropped,  # coasting tracks dropped at coast_sigma_max
         }
 
     def _filter(self, z: np.ndarray, seen: np.ndarray) -> None:
         """Advance the measurement time line one step: predict every track, update those measured."""
         F, Q = self.F, self.Q
+        self._measured = seen.copy()
         go = self.started
         self.x[go] = np.einsum("ij,kjd->kid", F, self.x[go])
         self.P[go] = F @ self.P[go] @ F.T + Q

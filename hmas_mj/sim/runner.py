@@ -117,11 +117,17 @@ class Simulation(PhasedLoop):
         snap.body_quaternions = self.data.xquat[self._pose_bodies]
         snap.sensing, snap.positions = sense(self.groups, self.data, self._obstacles, *self._sense_args)
         if self.obstacle_filter is not None:  # the controllers get the filter's estimate, not the script
-            est, grow = self.obstacle_filter.step(self._obstacles[:, 0], snap.sensing.p)
-            snap.sensing = dataclasses.replace(snap.sensing, obstacles=est, obstacle_inflation=grow)
+            f = self.obstacle_filter
+            est, grow = f.step(self._obstacles[:, 0], snap.sensing.p)
+            snap.sensing = dataclasses.replace(
+                snap.sensing, obstacles=est, obstacle_inflation=grow, obstacle_speed_margin=f.speed_margin
+            )
         if self.neighbour_filter is not None:  # neighbours sensed, not broadcast (sensing.neighbours)
-            est, grow = self.neighbour_filter.step(snap.sensing.p, snap.sensing.p)
-            snap.sensing = dataclasses.replace(snap.sensing, neighbours=est, neighbour_inflation=grow)
+            f = self.neighbour_filter
+            est, grow = f.step(snap.sensing.p, snap.sensing.p)
+            snap.sensing = dataclasses.replace(
+                snap.sensing, neighbours=est, neighbour_inflation=grow, neighbour_speed_margin=f.speed_margin
+            )
         snap.states, snap.velocities = snap.sensing.states, snap.sensing.v
         snap.obstacle_positions = self._obstacle_pos
         snap.obstacle_velocities = self._obstacles[:, 1]

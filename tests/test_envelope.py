@@ -187,3 +187,115 @@ def test_a_turn_toward_the_agent_starts_its_warning_time() -> None:
     env, _, _ = _assess(raw)
     assert env.threats[0].turn is None and env.threats[0].miss > th_line.miss
     assert env.inside and env.threats[0].warning_time == pytest.approx(th_line.warning_time, abs=0.05)
+
+
+def _two_passes(second_at: float, second_miss: float) -> dict:
+    """A head-on pass of g's reference at 20 s (miss 0), then a waypoint corner that brings the obstacle
+    back past it ``second_miss`` aside at about ``second_at`` s: the first pass is the closest."""
+    raw = _encounter(2.0, 180.0, 0.0, 20.0)
+    sc = parse_scenario(raw)
+    m, a, lead = sc.obstacles[0].motion, sc.agents[0], sc.leader
+    start, v = np.array(m.start), np.array(m.velocity)
+    r2, _ = reference_track(lead.omega, lead.initial_state, sc.formation.omega, sc.formation_radius(a), a.phase,
+                            second_at)  # fmt: skip
+    tc = 23.0
+    for _ in range(50):  # the corner on the first line from which the obstacle reaches the point in time
+        corner = start + v * tc
+        d = r2 - corner
+        aim = r2 + second_miss * np.array([-d[1], d[0]]) / np.linalg.norm(d)
+        tc = second_at - np.linalg.norm(aim - corner) / 2.0
+    beyond = aim + (aim - corner) / np.linalg.norm(aim - corner) * 20.0
+    raw["obstacles"][0]["motion"] = {"kind": "waypoints", "points": [list(start), list(corner), list(aim),
+                                                                     list(beyond)], "speed": 2.0}  # fmt: skip
+    raw["run"] = {"duration": 40.0, "eval_window": [0.0, 40.0]}
+    return raw
+
+
+def test_every_closest_approach_is_an_encounter_and_a_second_pass_is_outside() -> None:
+    """Two passes of one obstacle 5 s apart: the envelope judges both closest approaches (the second, 0.87 m
+    aside after a turn, is not the run's closest), and an agent still dodging the first pass meets the
+    second off its reference, so the pair is outside, the reason naming both passes. One closest approach
+    per pair would have called it inside (the first pass alone has a wide escape margin)."""
+    env, _, _ = _assess(_two_passes(27.0, 1.5))
+    times = sorted(th.time for th in env.threats)
+    assert len(times) == 2 and times[0] == pytest.approx(20.0, abs=0.02) and 24.0 < times[1] < 27.0
+    first = min(env.threats, key=lambda th: th.time)
+    assert first.escape_margin > 5.0 and first.miss < min(th.miss for th in env.threats if th is not first)
+    assert env.verdict == "outside" and any("o passes g twice" in r for r in env.reasons)
+
+
+def test_the_sensing_range_is_the_detection_radius() -> None:
+    """sensing.range shorter than the controller's sensing radius: detection (and so the warning time) is
+    at the range. The shipped cut-in with a 0.5 m range is outside; with the range at 25 m it is inside."""
+    for rng, verdict in ((0.5, "outside"), (25.0, "inside")):
+        sc = load_scenario(ROOT / "scenarios" / "obstacle_medium_speed_cutin.toml", [f"sensing.range={rng}"])
+        scene = build_scene(sc)
+        env = assess(sc, scene, make_groups(scene.model, sc.agents))
+        assert env.verdict == verdict, env.reasons
+        assert {th.detection_radius for th in env.threats} == {min(rng, sc.controller.sensing_radius)}
+
+
+def test_sensing_noise_adds_the_settled_track_margins() -> None:
+    """Imperfect sensing: each encounter needs eps_p more sideways, sees the obstacle eps_v faster, and
+    the lag grows by the latency and the track's settling time (obstacle_sensing.track_margins)."""
+    from hmas_mj.sim.obstacle_sensing import track_margins
+
+    exact, sc, _ = _assess(_encounter(2.0, 180.0, 0.0, 25.0))
+    raw = _encounter(2.0, 180.0, 0.0, 25.0)
+    raw["sensing"] = {"noise_std": 0.1, "latency": 0.05}
+    noisy, sc_noisy, _ = _assess(raw)
+    eps_p, eps_v, settle = track_margins(sc_noisy.sensing, sc.run.control_dt)
+    e, n = exact.threats[0], noisy.threats[0]
+    assert (e.margin_position, e.margin_speed) == (0.0, 0.0)
+    assert (n.margin_position, n.margin_speed) == (eps_p, eps_v) and eps_p > 0.05 and eps_v > 0.3
+    assert n.lag == pytest.approx(e.lag + 0.05 + settle)
+    slow = e.closing_speed / (e.closing_speed + eps_v)
+    need = e.required + TRACKING_MARGIN + eps_p - e.miss
+    want = 0.5 * CAPABILITY_SHARE * e.accel * (slow * e.warning_time - n.lag) ** 2 / need
+    assert n.escape_margin == pytest.approx(want, rel=1e-12)
+
+
+def test_the_capability_is_the_platforms_never_raised_by_a_setting() -> None:
+    """a is read from the compiled model: a UAV's rotors against its weight, sqrt(T^2 - (m g)^2) / m, so a
+    heavier airframe gets less; ``tilt_max`` can lower the figure (g tan tilt_max), never raise it past
+    the platform's (1.5 rad asks 138 m/s^2 of a 38 m/s^2 airframe)."""
+    import mujoco
+
+    from hmas_mj.sim.envelope import platform_limits
+
+    sc = load_scenario(ROOT / "scenarios" / "paper_formation.toml")
+    scene = build_scene(sc)
+    groups = make_groups(scene.model, sc.agents)
+    uav = next(g for g in groups if g.kind == "uav")
+    T, m, g = uav.thrust_max[0], uav.mass[0], uav.g
+    assert uav.capability()[0] == pytest.approx(math.sqrt(T**2 - (m * g) ** 2) / m)
+    accel, _, platform = platform_limits(sc, groups)
+    i = uav.indices[0]
+    assert accel[i] == pytest.approx(g * math.tan(0.35)) and platform[i] == pytest.approx(uav.capability()[0])
+    wide = load_scenario(ROOT / "scenarios" / "paper_formation.toml", ["controller.tilt_max=1.5"])
+    accel_wide, _, _ = platform_limits(wide, groups)
+    assert accel_wide[i] == pytest.approx(platform[i]) and platform[i] < g * math.tan(1.5)
+    # twice the mass: the same rotors give less
+    model = scene.model
+    body = model.body(f"{sc.agents[i].name}/body").id
+    model.body_mass[body] *= 2.0
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+    heavy = next(gr for gr in make_groups(model, sc.agents) if gr.kind == "uav")
+    assert heavy.capability()[0] < 0.5 * uav.capability()[0]
+
+
+def test_an_accelerating_obstacle_under_a_cv_filter_is_unknown() -> None:
+    """A circling obstacle (centripetal acceleration r w^2) sensed through a constant-velocity filter with
+    accel_bound below it breaks the robust margins' assumption: the verdict is unknown, never inside; with
+    exact sensing, or accel_bound above r w^2, the envelope judges it as usual."""
+    raw = minimal_raw(UGV, run={"duration": 30.0, "eval_window": [0.0, 30.0]}, obstacles=[
+        {"name": "o", "layer": "ground", "radius": 1.0,
+         "motion": {"kind": "circle", "center": [0.0, 0.0], "radius": 30.0, "omega": 0.2}},
+    ])  # fmt: skip
+    exact, _, _ = _assess(raw)
+    raw["sensing"] = {"noise_std": 0.1}
+    noisy, _, _ = _assess(raw)
+    assert noisy.verdict == "unknown" and not noisy.inside and "accel_bound" in noisy.unknown[0]
+    raw["sensing"]["accel_bound"] = 1.3  # above 30 x 0.2^2 = 1.2 m/s^2
+    bounded, _, _ = _assess(raw)
+    assert bounded.verdict == exact.verdict != "unknown"

@@ -106,3 +106,35 @@ def test_metrics_taken_in_blocks_equal_one_pass(monkeypatch: pytest.MonkeyPatch)
     assert blocked == one_pass
     # precondition, not the feature: the data clips and collides, so the counts compared above are not zeros
     assert one_pass["input_clipped_steps_total"] > 0 and one_pass["safety_violations"] > 0
+
+
+def test_requirements_name_every_relaxed_one_and_what_was_reached() -> None:
+    """metrics.json's ``requirements``: the required distances are the scene's; each requirement relaxed
+    from the defaults gets a line (none for the defaults); the largest tilt reached is the pitch and roll
+    hinges' largest |angle| in MuJoCo's recorded qpos."""
+    from hmas_mj.analysis.requirements import relaxed
+    from hmas_mj.sim.runner import Simulation
+
+    assert relaxed(make_scenario()) == []
+    loose = make_scenario(
+        controller={"obstacle_margin": 0.0, "tilt_limit": False, "safe_distance_agents": 1.0, "backup_gate": "off"},
+        sensing={"noise_std": 0.1, "range": 0.5, "robust": False},
+    )
+    lines = relaxed(loose)
+    for want in ("controller.obstacle_margin 0 < default 2.5", "controller.tilt_limit false (default true)",
+                 "controller.safe_distance_agents 1 < default 2", "controller.backup_gate 'off' (default 'always')",
+                 "sensing.robust false (default true)", "sensing.range 0.5 < controller.sensing_radius 25"):  # fmt: skip
+        assert any(line.startswith(want) for line in lines), (want, lines)
+    assert len(lines) == 6
+    uavs = [{"name": "a", "kind": "uav", "initial_position": [2.0, 13.5]},
+            {"name": "b", "kind": "uav", "initial_position": [-2.0, 12.0]}]  # fmt: skip
+    sc = make_scenario(uavs, controller={"tilt_limit": False})
+    result = Simulation(sc).run()
+    m = compute_metrics(result)
+    req = m["requirements"]
+    assert req["distances"]["uav_uav"] == [sc.controller.safe_distance_agents] * 2
+    assert req["distances"]["ugv_ugv"] is None and req["relaxed"] == ["controller.tilt_limit false (default true)"]
+    model = result.scene.model
+    adr = [model.jnt_qposadr[model.joint(f"{n}/{j}").id] for n in ("a", "b") for j in ("pitch", "roll")]
+    qpos = result.trajectory.arrays()["qpos"][:, adr]
+    assert req["tilt_reached"] == pytest.approx(float(np.abs(qpos).max()), rel=1e-6) and req["tilt_reached"] > 0.05

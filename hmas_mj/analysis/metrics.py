@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from hmas_mj.analysis.requirements import requirements
 from hmas_mj.sim.trajectory import RunResult
 
 SAFETY_TOLERANCE = 0.01  # [m]
@@ -108,6 +109,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "obstacle_sensing": result.extra.get("obstacle_sensing"),  # null: the scripted motion, exact
         "neighbour_sensing": result.extra.get("neighbour_sensing"),  # null: neighbours broadcast
     }
+    metrics["requirements"] = requirements(sc, scene, tr, metrics["qp"])
     metrics["obstacle_margin_per_obstacle"] = _per_obstacle_margins(p, obstacles, Do, sc)
     if "envelope" in result.extra:
         metrics["envelope"] = result.extra["envelope"]

@@ -879,6 +879,11 @@ _SENSING = {
 }
 
 
+def default_value(section: str, key: str) -> Any:
+    """The default of ``[section] key`` (``"controller"`` or ``"sensing"``) as the schema gives it."""
+    return {"controller": _CONTROLLER, "sensing": _SENSING}[section][key].default
+
+
 # --------------------------------------------------------------------------------------------------
 # Loading.
 

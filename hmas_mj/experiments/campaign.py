@@ -74,6 +74,8 @@ def encounter_rows(runs: Sequence[Any]) -> list[dict[str, Any]]:
 def _reason_kind(reason: str) -> str:
     if "together" in reason:
         return "two obstacles on one agent at once"
+    if "twice" in reason:
+        return "two passes of one obstacle on one agent at once"
     if "starts" in reason:
         return "starts within reach"
     if "cannot clear" in reason:
@@ -86,8 +88,9 @@ def _runs_table(runs: Sequence[Any]) -> list[tuple[str, int, int, int]]:
     out = []
     done = [r.metrics for r in runs if r.metrics and "envelope" in r.metrics]
     for label, pick in (
-        ("inside the envelope", lambda m: m["envelope"]["inside"]),
-        ("outside the envelope", lambda m: not m["envelope"]["inside"]),
+        ("inside the envelope", lambda m: _verdict(m) == "inside"),
+        ("outside the envelope", lambda m: _verdict(m) == "outside"),
+        ("unknown to the envelope", lambda m: _verdict(m) == "unknown"),
         ("all", lambda m: True),
     ):
         ms = [m for m in done if pick(m)]
@@ -96,13 +99,19 @@ def _runs_table(runs: Sequence[Any]) -> list[tuple[str, int, int, int]]:
     return out
 
 
+def _verdict(m: dict[str, Any]) -> str:
+    """A run's envelope verdict (runs recorded before the verdict key: inside or outside)."""
+    env = m["envelope"]
+    return env.get("verdict", "inside" if env["inside"] else "outside")
+
+
 def markdown(runs: Sequence[Any], rows: Sequence[dict[str, Any]], command: str | None = None) -> str:
     """campaign.md: the outcome table, the outside reasons and the worst encounters."""
     lines = ["# Safety campaign", ""]
     if command:
         lines += ["```", command, "```", ""]
     lines += [
-        "Runs are classified before they start (`hmas_mj/envelope.py`); a run is unsafe when some step has",
+        "Runs are classified before they start (`hmas_mj/sim/envelope.py`); a run is unsafe when some step has",
         f"an agent closer than its required distance (minus {SAFETY_TOLERANCE} m) to another agent of its",
         "layer or to an obstacle, read from MuJoCo positions.",
         "",

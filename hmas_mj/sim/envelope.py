@@ -1,41 +1,59 @@
 """The feasibility envelope: which obstacle encounters the platforms can survive at all, decided before a run.
 
-An encounter is a pair (agent i, obstacle o in i's layer) whose scripted path comes near the agent's
-*reference* (eta + f_i, known in closed form). From the scenario and the compiled scene alone:
+An encounter is one closest approach of an obstacle o to an agent i's *reference* (eta + f_i, known in
+closed form) in i's layer: every local minimum of their distance that comes within the threat clearance,
+not only the closest (a second pass after a turn is an encounter of its own). From the scenario and the
+compiled scene alone:
 
-    d*, t*      closest approach of o to i's reference and its time [m], [s]
+    d*, t*      the closest approach and its time [m], [s]
     v_rel       relative speed there [m/s]
     D           required centre distance plus the barrier buffer [m] (``Scene.obstacle_safe_distances``)
-    T           time from detection (o enters the sensing radius R, last time before t*) to t* [s]
-    L = D + m_track - |d*|    the sideways distance the agent must gain [m]
-    a           what the platform can accelerate with [m/s^2]: the UGV's effective input limit (the
-                diff-drive vehicle's 2.7), a UAV's g tan(tilt_max)
-    tau         its reaction lag [s]: one control step; a UAV also needs to tilt first,
+    R           the detection radius: ``controller.sensing_radius``, or ``sensing.range`` where shorter [m]
+    T           time from detection (o enters R, last time before t*) to t* [s]
+    eps_p, eps_v  the robust margins a settled track carries (docs/sensing.md; zero with exact sensing)
+    L = D + m_track + eps_p - |d*|    the sideways distance the agent must gain [m]
+    a           what the platform can accelerate with [m/s^2], read from the compiled model
+                (:meth:`~hmas_mj.sim.platforms.PlatformGroup.capability`: a UAV's rotor thrust against its
+                weight, a UGV's motors), less what the disturbances' bound takes (the steady wind plus the
+                gust field's peak over a UAV's mass; a UGV's tyres grip at most floor_friction g). A
+                controller setting can lower it (a UAV's ``tilt_max`` under ``tilt_limit``: g tan(tilt_max)
+                where smaller), never raise it: the envelope judges the platform as the controller is
+                allowed to use it, and reports the platform's own figure beside it
+    tau         its reaction lag [s]: one control step, the sensing latency, the time a new track's
+                velocity margin takes to settle (imperfect sensing), and a UAV's tilt-up time
                 2 sqrt(theta_e / (F u_max)) to reach theta_e = k a / g at full torque
 
-The pair is *inside* the envelope when ``0.5 k a (T - tau)^2 >= L``: with a share k of its capability the
-agent can move L sideways between detection and closest approach (a straight-line, constant-acceleration
-escape; the barrier's exponential approach is gentler, hence k < 1). A *turn* of o between detection and
-t* (a velocity change its present velocity and acceleration do not predict: a waypoint corner, the stop
-at a path's end), which no controller sensing o can foresee, must also leave time for what it adds: with
-d*_pre the closest approach of o's prediction from just before the turn, the part L_turn = L - max(D +
-m_track - d*_pre, 0) must pass the same test in the time T_turn from the turn to t* (a turn that makes
-the pass no closer than predicted adds nothing). The encounter is *outside* when any
-pair fails that test, when the obstacle starts within D + 1 m of an agent, or when two obstacles threaten
-one agent at overlapping times (|t*_1 - t*_2| below the sum of their passing times (D + 2) / v_rel: the
-single-obstacle escape assumes free space around the agent). ``m_track`` (0.5 m) covers the agent's
-tracking and observer error; ``k`` is 0.5.
+The robust rows see the obstacle eps_v faster along the line of sight than it is, so the warning time
+counts at that speed: T_eff = T v_rel / (v_rel + eps_v). The pair is *inside* the envelope when
+``0.5 k a (T_eff - tau)^2 >= L``: with a share k of its capability the agent can move L sideways between
+detection and closest approach (a straight-line, constant-acceleration escape; the barrier's exponential
+approach is gentler, hence k < 1). A *turn* of o between detection and t* (a velocity change its present
+velocity and acceleration do not predict: a waypoint corner, the stop at a path's end), which no
+controller sensing o can foresee, must also leave time for what it adds: with d*_pre the closest approach
+of o's prediction from just before the turn, the part L_turn = L - max(D + m_track + eps_p - d*_pre, 0)
+must pass the same test in the time T_turn from the turn to t* (a turn that makes the pass no closer than
+predicted adds nothing). The encounter is *outside* when any pair fails that test, when the obstacle
+starts within D + 1 m of an agent, or when two closest approaches (of two obstacles, or two passes of one)
+threaten one agent at overlapping times (|t*_1 - t*_2| below the sum of their passing times
+(D + 2) / v_rel: the single-pass escape assumes free space around the agent, and an agent still dodging
+the first pass is off its reference for the second). ``m_track`` (0.5 m) covers the agent's tracking and
+observer error; ``k`` is 0.5.
+
+The verdict is *unknown* (never inside) where the envelope's model does not hold: under imperfect sensing
+with a ``cv`` filter, an obstacle that accelerates (a circle) by more than ``sensing.accel_bound`` while
+within R of the agent breaks the robust margins' assumption.
 
 Not modelled, and so tested by the campaign rather than excluded: neighbours in the agent's way, the
-formation pulling it back, mask windows. The controller's own design (ECBF poles, the psi_k >= 0 entry
-condition of errata 17) is reported per pair (``psi_ok``) but does not decide the class: the envelope is a
-property of the platforms and the sensing radius, and a failure inside it is the controller's.
+formation pulling it back, mask windows, drag. The controller's own design (ECBF poles, the psi_k >= 0
+entry condition of errata 17) is reported per pair (``psi_ok``) but does not decide the class: the envelope
+is a property of the platforms, the sensing and the disturbances, and a failure inside it is the
+controller's.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -43,6 +61,7 @@ import numpy as np
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.barriers import psi_functions
 from hmas_mj.control.dynamics import reference_track
+from hmas_mj.sim.obstacle_sensing import track_margins
 from hmas_mj.sim.obstacles import motion_state
 from hmas_mj.sim.platforms import PlatformGroup
 from hmas_mj.sim.scene import Scene
@@ -68,25 +87,38 @@ class Threat:
     required: float  # D [m]
     warning_time: float  # T [s], or T_turn after a turn that adds to the escape
     turn: float | None  # the time of that turn [s] (None: no turn between detection and t* adds to it)
-    accel: float  # a [m/s^2]
+    accel: float  # a [m/s^2], as the envelope counts it (platform, disturbances, controller limit)
     lag: float  # tau [s]
     escape_margin: float  # 0.5 k a (T - tau)^2 / L (>= 1: inside; inf when L <= 0)
     psi_ok: bool  # the configured ECBF poles meet psi_k >= 0 at detection (errata 17)
     inside: bool
+    accel_platform: float = math.nan  # [m/s^2] the platform's own capability, from the compiled model
+    detection_radius: float = math.nan  # R [m]
+    margin_position: float = 0.0  # eps_p [m] of a settled track (0: exact sensing)
+    margin_speed: float = 0.0  # eps_v [m/s]
 
 
 @dataclass
 class Envelope:
-    """The verdict on a scenario's encounters (``inside`` is True when no encounter is outside)."""
+    """The verdict on a scenario's encounters: ``verdict`` "inside" (every encounter passes), "outside"
+    (``reasons`` say which fail) or "unknown" (``unknown`` says what the envelope cannot judge; never
+    inside). ``inside`` is ``verdict == "inside"``."""
 
     inside: bool
     reasons: list[str]
     threats: list[Threat]
+    unknown: list[str] = field(default_factory=list)
+
+    @property
+    def verdict(self) -> str:
+        return "outside" if self.reasons else ("unknown" if self.unknown else "inside")
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "inside": self.inside,
+            "verdict": self.verdict,
             "reasons": list(self.reasons),
+            "unknown": list(self.unknown),
             "threats": [{k: _finite(v) for k, v in asdict(t).items()} for t in self.threats],
         }
 
@@ -112,21 +144,34 @@ def max_closing_speed(accel: float, lag: float, sensing_radius: float, need: flo
     return reach / t_needed
 
 
-def platform_limits(scenario: Scenario, groups: list[PlatformGroup]) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) acceleration capability a [m/s^2] and (N,) reaction lag tau [s] per agent."""
+def platform_limits(scenario: Scenario, groups: list[PlatformGroup]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(N,) acceleration a [m/s^2] as the envelope counts it, (N,) reaction lag tau [s] and (N,) the
+    platform's own capability [m/s^2] (module docstring)."""
     n = len(scenario.agents)
-    accel = np.zeros(n)
-    lag = np.full(n, scenario.run.control_dt)
-    c = scenario.controller
+    accel, platform = np.zeros(n), np.zeros(n)
+    s, c, dist = scenario.sensing, scenario.controller, scenario.disturbances
+    lag = np.full(n, scenario.run.control_dt + (0.0 if s.exact else s.latency))
+    if not s.exact:
+        lag += track_margins(s, scenario.run.control_dt)[2]
     for g in groups:
+        cap = g.capability()
+        platform[g.indices] = cap
         if g.kind == "uav":
-            a = g.g * math.tan(c.tilt_max)
+            # the disturbances' bound: the steady wind plus the gust field's peak (its modes in phase)
+            modes = dist.gust_modes if dist.gust_force > 0 else 0
+            push = math.hypot(*dist.wind_force) + 2.0 * math.sqrt(modes) * dist.gust_force
+            a = np.maximum(cap - push / g.mass, 0.0)
+            if c.tilt_limit:
+                a = np.minimum(a, g.g * math.tan(c.tilt_max))
             accel[g.indices] = a
             theta_e = CAPABILITY_SHARE * a / g.g
             lag[g.indices] += 2 * np.sqrt(theta_e / (g.F.min(axis=1) * g.input_limit))
         else:
-            accel[g.indices] = g.input_limit
-    return accel, lag
+            a = np.minimum(cap, g.input_limit)
+            if dist.floor_friction is not None:  # the tyres grip at most mu g
+                a = np.minimum(a, dist.floor_friction * float(-g.model.opt.gravity[2]))
+            accel[g.indices] = a
+    return accel, lag, platform
 
 
 def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Envelope:
@@ -134,7 +179,7 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
     obstacles = scenario.obstacles
     if not obstacles:
         return Envelope(True, [], [])
-    c = scenario.controller
+    c, sensing = scenario.controller, scenario.sensing
     dt = scenario.run.control_dt
     t = np.arange(int(round(scenario.run.duration / dt)) + 1) * dt
     lead = scenario.leader
@@ -144,11 +189,15 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
         ref_p[:, i], ref_v[:, i] = reference_track(
             lead.omega, lead.initial_state, scenario.formation.omega, scenario.formation_radius(a), a.phase, t
         )
-    accel, lag = platform_limits(scenario, groups)
+    accel, lag, platform = platform_limits(scenario, groups)
     D_all = scene.obstacle_safe_distances + c.barrier_buffer  # (N, K), inf where the layers differ
-    R = c.sensing_radius
+    R = c.sensing_radius if sensing.range is None else min(c.sensing_radius, sensing.range)
+    eps_p, eps_v = (0.0, 0.0) if sensing.exact else track_margins(sensing, dt)[:2]
+    if not sensing.robust:
+        eps_v = 0.0
     threats: list[Threat] = []
     reasons: list[str] = []
+    unknown: list[str] = []
     start = np.array([a.initial_position for a in scenario.agents], float)
     for k, o in enumerate(obstacles):
         states = [motion_state(o.motion, float(tk)) for tk in t]
@@ -165,33 +214,42 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
             if d0 < D + START_CLEARANCE:
                 reasons.append(f"{o.name} starts {d0:.2f} m from {a.name} (required {D:.2f} m)")
             dist = np.hypot(*(ref_p[:, i] - op).T)
-            j = int(np.argmin(dist))
-            d_star = float(dist[j])
-            if d_star >= D + THREAT_CLEARANCE:
-                continue
-            v_rel = float(np.hypot(*(ref_v[j, i] - ov[j])))
-            far = np.nonzero(dist[: j + 1] > R)[0]
-            t_det = float(t[far[-1] + 1]) if far.size else 0.0
-            warning = float(t[j]) - t_det
-            need = D + TRACKING_MARGIN - d_star
-            margin = math.inf if need <= 0 else _reach(accel[i], warning - lag[i]) / need
-            turn, added = _turn(t, j, turns[t[turns] > t_det], ref_p[:, i], op, ov, oa, D)
-            if turn is not None:  # (then 0 < added <= need)
-                warning = float(t[j]) - turn
-                margin = min(margin, _reach(accel[i], warning - lag[i]) / added)
-            psi_ok = _psi_at_detection(scenario, a.kind, ref_p[:, i], ref_v[:, i], op, ov, dist, R, D)
-            ok, margin = bool(margin >= 1.0), float(margin)
-            threats.append(
-                Threat(a.name, o.name, float(t[j]), d_star, v_rel, D, warning, turn, float(accel[i]),
-                       float(lag[i]), margin, psi_ok, ok)  # fmt: skip
-            )
-            if not ok:
-                since = "" if turn is None else f" ({added:.2f} m of it after {o.name} turns at {turn:.2f} s)"
-                reasons.append(
-                    f"{a.name} cannot clear {o.name}: needs {need:.2f} m sideways in {warning:.2f} s{since} "
-                    f"(escape margin {margin:.2f} < 1 at {v_rel:.2f} m/s closing)"
+            if not sensing.exact and sensing.filter == "cv":
+                near = dist <= R
+                a_max = float(np.hypot(*oa[near].T).max(initial=0.0))
+                if a_max > sensing.accel_bound + 1e-9:
+                    unknown.append(
+                        f"{o.name} accelerates at {a_max:.2f} m/s^2 near {a.name}, above sensing.accel_bound "
+                        f"= {sensing.accel_bound:g} that the cv filter's robust margins assume"
+                    )
+            for j in _closest_approaches(dist, D + THREAT_CLEARANCE):
+                d_star = float(dist[j])
+                v_rel = float(np.hypot(*(ref_v[j, i] - ov[j])))
+                slow = v_rel / (v_rel + eps_v) if v_rel > 0 else 1.0  # T_eff / T
+                far = np.nonzero(dist[: j + 1] > R)[0]
+                t_det = float(t[far[-1] + 1]) if far.size else 0.0
+                warning = float(t[j]) - t_det
+                need = D + TRACKING_MARGIN + eps_p - d_star
+                margin = math.inf if need <= 0 else _reach(accel[i], slow * warning - lag[i]) / need
+                turn, added = _turn(t, j, turns[t[turns] > t_det], ref_p[:, i], op, ov, oa, D + eps_p)
+                if turn is not None:  # (then 0 < added <= need)
+                    warning = float(t[j]) - turn
+                    margin = min(margin, _reach(accel[i], slow * warning - lag[i]) / added)
+                psi_ok = _psi_at_detection(scenario, a.kind, ref_p[:, i], ref_v[:, i], op, ov, dist, R, D)
+                ok, margin = bool(margin >= 1.0), float(margin)
+                threats.append(
+                    Threat(a.name, o.name, float(t[j]), d_star, v_rel, D, warning, turn, float(accel[i]),
+                           float(lag[i]), margin, psi_ok, ok, float(platform[i]), float(R), eps_p,
+                           eps_v)  # fmt: skip
                 )
-    # Two obstacles on one agent at overlapping times: the one-obstacle escape assumed free space.
+                if not ok:
+                    since = "" if turn is None else f" ({added:.2f} m of it after {o.name} turns at {turn:.2f} s)"
+                    reasons.append(
+                        f"{a.name} cannot clear {o.name} at {t[j]:.2f} s: needs {need:.2f} m sideways in "
+                        f"{warning:.2f} s{since} (escape margin {margin:.2f} < 1 at {v_rel:.2f} m/s closing)"
+                    )
+    # Two closest approaches on one agent at overlapping times (two obstacles, or two passes of one): the
+    # one-pass escape assumed free space and an agent on its reference.
     by_agent: dict[str, list[Threat]] = {}
     for th in threats:
         by_agent.setdefault(th.agent, []).append(th)
@@ -204,11 +262,22 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
                 ) / max(b_.closing_speed, 1e-9)
                 if abs(a_.time - b_.time) < passing:
                     a_.inside = b_.inside = False
-                    reasons.append(
-                        f"{a_.obstacle} and {b_.obstacle} threaten {agent} together "
-                        f"(t* = {a_.time:.1f} s and {b_.time:.1f} s)"
-                    )
-    return Envelope(not reasons, reasons, threats)
+                    what = (
+                        f"{a_.obstacle} passes {agent} twice" if a_.obstacle == b_.obstacle
+                        else f"{a_.obstacle} and {b_.obstacle} threaten {agent} together"
+                    )  # fmt: skip
+                    reasons.append(f"{what} (t* = {a_.time:.1f} s and {b_.time:.1f} s)")
+    return Envelope(not reasons and not unknown, reasons, threats, unknown)
+
+
+def _closest_approaches(dist: np.ndarray, within: float) -> np.ndarray:
+    """Step indices of every local minimum of ``dist`` (T,) below ``within``: each closest approach,
+    the run's ends included where the distance is still falling (or rising from the start)."""
+    if dist.size < 2:
+        return np.nonzero(dist < within)[0]
+    before = np.concatenate([[np.inf], dist[:-1]])
+    after = np.concatenate([dist[1:], [np.inf]])
+    return np.nonzero((dist <= before) & (dist < after) & (dist < within))[0]
 
 
 def _reach(accel: float, time: float) -> float:

@@ -30,6 +30,7 @@ its neighbours' rows use the track's estimate and inflation, its own rows its ex
 from __future__ import annotations
 
 from collections import deque
+from functools import lru_cache
 
 import numpy as np
 
@@ -205,3 +206,22 @@ def make_neighbour_filter(
     if cfg.neighbours != "measured" or n_agents < 2 or cfg.exact:
         return None
     return ObstacleFilter(cfg, n_agents, dt, rng, of_agents=True)
+
+
+@lru_cache(maxsize=32)
+def track_margins(cfg: SensingConfig, dt: float, seconds: float = 60.0) -> tuple[float, float, float]:
+    """What a new track's margins settle to, from the filter's own covariance recursion (it does not
+    depend on the measurements): (eps_p, eps_v) in steady state [m], [m/s], and the time [s] from the
+    first measurement's arrival until eps_v is within twice its steady value (the feasibility envelope
+    adds it to the reaction lag). A body measured every step is assumed."""
+    f = ObstacleFilter(cfg, 1, dt, np.random.default_rng(0))
+    here = np.zeros((1, 2))
+    trace: list[tuple[float, float]] = []
+    for _ in range(int(round(seconds / dt))):
+        grow = f.step(here, here)[1]
+        if f.started[0]:
+            speed = cfg.margin_sigmas * f.sigma_v[0] + f._lag_v
+            trace.append((float(grow[0]), float(speed)))
+    eps_p, eps_v = trace[-1]
+    settle = next(k for k, (_, v) in enumerate(trace) if v <= 2.0 * eps_v) * dt
+    return eps_p, eps_v, settle

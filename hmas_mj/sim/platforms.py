@@ -89,6 +89,11 @@ class PlatformGroup:
     def linear_model(self) -> LinearModel:
         raise NotImplementedError
 
+    def capability(self) -> np.ndarray:
+        """(n,) the horizontal acceleration [m/s^2] each vehicle's actuators can give it in any direction,
+        read from the compiled model (the feasibility envelope's a; no controller setting enters it)."""
+        raise NotImplementedError
+
     def spec(self) -> PlatformSpec:
         """The group as the control layer sees it (no MuJoCo): indices, limits, linear model, gains."""
         F = getattr(self, "F", np.zeros((len(self), 2)))
@@ -142,6 +147,10 @@ class UavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
     def linear_model(self) -> LinearModel:
         return uav_model(self.g, shared_f(self.F))
 
+    def capability(self) -> np.ndarray:
+        """Holding its altitude (T cos theta = m g) at the rotors' total thrust: sqrt(T^2 - (m g)^2) / m."""
+        return tilt_capability(self.thrust_max, self.mass, self.g)
+
     def read(self, data: mujoco.MjData) -> np.ndarray:
         x = np.empty((len(self), 8))
         read_point_states(data.sensordata, self._pos_adr, self._vel_adr, x)
@@ -182,6 +191,10 @@ class HolonomicUgvGroup(PlatformGroup, kind="ugv", drive="holonomic", state_dim=
         x = np.empty((len(self), 4))
         read_point_states(data.sensordata, self._pos_adr, self._vel_adr, x)
         return x
+
+    def capability(self) -> np.ndarray:
+        """The slide motors' range: ctrl is the point acceleration (gear = the mass), per axis."""
+        return self.model.actuator_ctrlrange[self._force, 1].min(axis=1)
 
     def command(self, data: mujoco.MjData, u: np.ndarray) -> np.ndarray:
         applied = super().command(data, u)
@@ -251,6 +264,10 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
 
     def linear_model(self) -> LinearModel:
         return ugv_model()
+
+    def capability(self) -> np.ndarray:
+        """What the motors deliver in any direction (:attr:`accel_capability`)."""
+        return self.accel_capability.copy()
 
     def read(self, data: mujoco.MjData) -> np.ndarray:
         x = np.empty((len(self), 4))
@@ -323,6 +340,14 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
             data.xmat, data.qvel, self._chassis, self._twist, self._params, self.torque_limit,
             float(yaw_rate_max), float(yaw_gain), float(reverse_speed), A, b, rows,
         )  # fmt: skip
+
+def tilt_capability(thrust_max: np.ndarray, mass: np.ndarray, g: float) -> np.ndarray:
+    """(n,) [m/s^2] the horizontal acceleration g tan(theta_max) of a thrust-vectoring vehicle at fixed
+    altitude, theta_max where the total thrust ``thrust_max`` [N] just holds the weight: T cos theta = m g,
+    so a = sqrt(T^2 - (m g)^2) / m (zero if it cannot hover)."""
+    w = mass * g
+    return np.sqrt(np.maximum(thrust_max**2 - w**2, 0.0)) / mass
+
 
 def make_groups(
     model: mujoco.MjModel, agents: Sequence[AgentConfig], plant: PlantConfig | None = None

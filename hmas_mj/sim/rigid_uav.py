@@ -34,7 +34,7 @@ import numpy as np
 from hmas_mj.config.scenario import AgentConfig, PlantConfig
 from hmas_mj.control.dynamics import LinearModel, uav_model
 from hmas_mj.errors import ModelError
-from hmas_mj.sim.platforms import PlatformGroup, shared_f
+from hmas_mj.sim.platforms import PlatformGroup, shared_f, tilt_capability
 from hmas_mj.sim.scene import RIGID_ROTORS
 
 _MIN_TILT_COS = 0.5  # the thrust compensation 1 / z_z stops growing past 60 deg of tilt
@@ -120,6 +120,10 @@ class RigidUavGroup(PlatformGroup, kind="uav", drive="torque", state_dim=8):
 
     def linear_model(self) -> LinearModel:
         return uav_model(self.g, shared_f(self.F))
+
+    def capability(self) -> np.ndarray:
+        """At fixed altitude on the four rotors' total thrust (:func:`hmas_mj.sim.platforms.tilt_capability`)."""
+        return tilt_capability(self._thrust_max, self.mass, self.g)
 
     def _frames(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """(n, 3, 3) body rotations and (n, 3) world angular velocities omega = R omega_body."""

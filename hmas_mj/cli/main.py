@@ -1,4 +1,5 @@
-"""Command line: ``hmas-mj run | validate | render | figures | view | reproduce | sweep | bench | generate``.
+"""Command line: ``hmas-mj run | validate | render | figures | view | reproduce | sweep | falsify | bench |
+generate``.
 
 ``hmas-mj COMMAND -h`` describes each.
 
@@ -153,7 +154,7 @@ def _add_study(sub: argparse._SubParsersAction) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from hmas_mj.experiments import generate, sweep
+    from hmas_mj.experiments import falsify, generate, sweep
 
     p = argparse.ArgumentParser(prog="hmas-mj", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"hmas-mj {__version__}")
@@ -165,6 +166,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_bench(sub)
     generate.add_parser(sub)
     sweep.add_parser(sub)
+    falsify.add_parser(sub)
     _add_run_folder_tools(sub)
     _add_study(sub)
     return p

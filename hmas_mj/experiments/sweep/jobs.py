@@ -12,6 +12,7 @@ from typing import Any
 
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.experiments.sweep.errors import RAY_MISSING, SweepError
+from hmas_mj.workers import cores
 
 _DIED = (
     "worker process died (killed, out of memory or crashed) before returning this run; "
@@ -123,6 +124,19 @@ def hard_limit(soft: float | None) -> float | None:
     return None if soft is None else soft + 60.0 + 0.25 * soft
 
 
+
+
+def execute(
+    jobs: Sequence[Job], executor: str, workers: int | None, address: str | None, handle: Handle,
+    ray_init: Mapping[str, Any] | None = None,
+) -> bool:  # fmt: skip
+    """Run the jobs on the chosen executor (``local`` or ``ray``), each answer to ``handle(k, payload)``
+    as it arrives; True if interrupted. Sweeps and the falsifier both go through here."""
+    if not jobs:
+        return False
+    if executor == "ray":
+        return _run_ray(jobs, workers, address, handle, ray_init)
+    return _run_local(jobs, min(workers or cores(), len(jobs)), handle)
 
 
 def _run_local(jobs: Sequence[Job], workers: int, handle: Handle) -> bool:

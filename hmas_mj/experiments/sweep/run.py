@@ -13,14 +13,7 @@ from hmas_mj.config.scenario import Scenario, load_scenario
 from hmas_mj.errors import ScenarioError
 from hmas_mj.experiments.sweep.errors import EXECUTORS, KEEP_CHOICES, SweepError
 from hmas_mj.experiments.sweep.grid import _check_key
-from hmas_mj.experiments.sweep.jobs import (
-    Handle,
-    Job,
-    _import_ray,
-    _run_local,
-    _run_ray,
-    default_timeout,
-)
+from hmas_mj.experiments.sweep.jobs import _import_ray, default_timeout, execute
 from hmas_mj.experiments.sweep.plot import DEFAULT_PLOT_METRICS, _plot
 from hmas_mj.experiments.sweep.store import (
     RunRecord,
@@ -34,7 +27,6 @@ from hmas_mj.experiments.sweep.store import (
     run_name,
 )
 from hmas_mj.experiments.sweep.tables import _csv, _rows, _summary, _write_campaign
-from hmas_mj.workers import cores
 
 
 @dataclass
@@ -147,7 +139,7 @@ def run_sweep(
             progress(done, total)
 
     jobs = [(specs[k].scenario, "trajectory" in keep, _run_limit(specs[k].scenario, timeout)) for k in todo]
-    interrupted = _execute(jobs, executor, workers, address, handle, ray_init)
+    interrupted = execute(jobs, executor, workers, address, handle, ray_init)
     return _finish(out_dir, records, points, plot_metrics, n_skipped, interrupted, notes, t_start)
 
 
@@ -175,18 +167,6 @@ def _open(
             f"and are run again"
         )
     return specs, records, todo, notes
-
-
-def _execute(
-    jobs: list[Job], executor: str, workers: int | None, address: str | None, handle: Handle,
-    ray_init: Mapping[str, Any] | None,
-) -> bool:  # fmt: skip
-    """Run the jobs on the chosen executor, each answer to ``handle``; True if interrupted."""
-    if not jobs:
-        return False
-    if executor == "ray":
-        return _run_ray(jobs, workers, address, handle, ray_init)
-    return _run_local(jobs, min(workers or cores(), len(jobs)), handle)
 
 
 def _check_request(

@@ -28,6 +28,7 @@ README = ROOT / "README.md"
 PARSE_ONLY = {
     "reproduce": "reruns Tables I-III (about 10 minutes on 2 cores) and rewrites README.md",
     "study": "each study takes 3-15 minutes on 2 cores",
+    "falsify": "a 300-run search takes about 25 minutes on 2 cores",
 }
 NOT_HERE = {"pip": "the CI installs the project this way before the suite", "pytest": "this suite"}
 ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONPATH": str(ROOT)}

@@ -205,25 +205,22 @@ class BarrierAssembler:
     def _dist_add(self, s: Sensing) -> np.ndarray:
         """(N + K,) what each other body adds to the required distance: the estimate's uncertainty under
         imperfect sensing (zero otherwise)."""
-        if s.obstacle_inflation is None and s.neighbour_inflation is None:
-            return self._zero_add
-        add = np.zeros(self._zero_add.size)
-        if s.neighbour_inflation is not None:
-            add[: self.n] = s.neighbour_inflation
-        if s.obstacle_inflation is not None:
-            add[self.n :] = s.obstacle_inflation
-        return add
+        return self._per_body(s.neighbour_inflation, s.obstacle_inflation)
 
     def _speed_add(self, s: Sensing) -> np.ndarray:
         """(N + K,) [m/s] how much faster than estimated each other body may close in (``sensing.robust``:
         the rows take the worst velocity of the estimate's confidence set along the line of sight)."""
-        if s.obstacle_speed_margin is None and s.neighbour_speed_margin is None:
+        return self._per_body(s.neighbour_speed_margin, s.obstacle_speed_margin)
+
+    def _per_body(self, agents: np.ndarray | None, obstacles: np.ndarray | None) -> np.ndarray:
+        """(N + K,) the agents' then the obstacles' values, zero where None (the shared zeros if both)."""
+        if agents is None and obstacles is None:
             return self._zero_add
         add = np.zeros(self._zero_add.size)
-        if s.neighbour_speed_margin is not None:
-            add[: self.n] = s.neighbour_speed_margin
-        if s.obstacle_speed_margin is not None:
-            add[self.n :] = s.obstacle_speed_margin
+        if agents is not None:
+            add[: self.n] = agents
+        if obstacles is not None:
+            add[self.n :] = obstacles
         return add
 
     def _busy(self, s: Sensing) -> np.ndarray:

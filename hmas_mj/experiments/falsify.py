@@ -327,7 +327,14 @@ def falsify(
                 done[index] = row
                 scores[k] = row["score"]
                 continue
-            env = envelope_of(sc)
+            try:
+                env = envelope_of(sc)
+            except ScenarioError as e:  # the scene refuses it (an obstacle starting inside a barrier)
+                row.update(params=params, verdict="invalid", reason=str(e), score=OUTSIDE_PENALTY + 1.0)
+                folder.append(row)
+                done[index] = row
+                scores[k] = row["score"]
+                continue
             row["params"] = params
             row["verdict"] = env.verdict
             if env.verdict != "inside" or runs + len(jobs) >= budget:

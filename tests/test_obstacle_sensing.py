@@ -198,6 +198,10 @@ def test_measured_neighbours_with_exact_sensing_are_said_to_be_broadcast() -> No
     assert any("used as broadcast" in n for n in sc.notes)
     assert Simulation(sc).neighbour_filter is None
     assert not load_scenario(paper, ['sensing.neighbours="measured"', "sensing.noise_std=0.1"]).notes
+    # the filter's own keys do nothing without imperfect sensing either, and loading says which
+    sc = load_scenario(paper, ["sensing.accel_bound=2.0", "sensing.robust=false"])
+    assert any(n.startswith("sensing.robust, sensing.accel_bound set with exact sensing") for n in sc.notes)
+    assert not load_scenario(paper, ["sensing.accel_bound=2.0", "sensing.latency=0.05"]).notes
 
 
 def test_margins_are_k_sigma_plus_what_the_acceleration_bound_adds_over_the_latency() -> None:

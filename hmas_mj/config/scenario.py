@@ -910,13 +910,24 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
 
 
 def _sensing_notes(s: SensingConfig) -> tuple[str, ...]:
-    """What exact sensing makes of ``sensing.neighbours = "measured"`` (nothing to filter), said."""
-    if s.neighbours == "measured" and s.exact:
-        return (
+    """What exact sensing makes of the filter's keys (nothing to filter), said."""
+    if not s.exact:
+        return ()
+    out = []
+    if s.neighbours == "measured":
+        out.append(
             'sensing.neighbours = "measured" with exact sensing (noise_std = latency = 0, no range): the '
-            "neighbours' states are used as broadcast; set one of them to measure the neighbours",
+            "neighbours' states are used as broadcast; set one of them to measure the neighbours"
         )
-    return ()
+    default = SensingConfig()
+    moot = [k for k in ("filter", "process_noise", "margin_sigmas", "robust", "accel_bound", "coast_sigma_max")
+            if getattr(s, k) != getattr(default, k)]  # fmt: skip
+    if moot:
+        out.append(
+            f"sensing.{', sensing.'.join(moot)} set with exact sensing (noise_std = latency = 0, no range): "
+            "no filter runs and no margin is added; set one of those to use them"
+        )
+    return tuple(out)
 
 
 def _controller_notes(c: ControllerConfig) -> tuple[str, ...]:

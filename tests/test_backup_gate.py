@@ -400,3 +400,31 @@ def test_noise_with_the_gate_is_safe_in_mujoco_with_the_robust_margins() -> None
             assert sensing["speed_margin_max"] > 0
     assert worst["false"] < -0.05
     assert worst["true"] >= 0.0
+
+
+def test_with_no_clear_backup_the_one_with_the_largest_robust_clearance_drives() -> None:
+    """The documented rule where no backup is clear (docs/sensing.md): the backup whose clearance,
+    guaranteed for every obstacle velocity within eps_v of the estimate, is largest drives, and the
+    override is counted as having no clear backup. Checked against every policy simulated apart, from a
+    vehicle 0.3 m outside the distance of an obstacle closing at 2 m/s, its QP driving it at the obstacle."""
+    import dataclasses
+
+    from hmas_mj.control.backup_kernels import backup_input
+
+    gate = _gate()
+    x = np.array([0.0, 0.0, 0.0, 0.5, 0.0])
+    p = x[:2] + np.array([L, 0.0])
+    obstacle = np.array([p + np.array([D + 0.3, 0.2]), [-2.0, 0.0]])
+    s = dataclasses.replace(_sensing(x, obstacle), obstacle_speed_margin=np.array([0.4]))
+    u = np.array([[U_MAX, 0.0]])  # straight at it
+    over = gate.apply(s, u)
+    assert over[0] and gate.no_backup == 1
+    n_pol = FIXED_POLICIES + gate.n_head
+    out = np.empty((n_pol, 2))
+    limits = (float(gate.accel[0]), 4.0, gate.yaw_rate, float(gate.u_box[0]))
+    backup_margins(x, L, obstacle[:1], obstacle[1:], np.zeros((1, 2)), np.array([D]), np.array([0.4]), 1, 0.0,
+                   gate.n_head, gate.speed, *limits, gate.step, gate.steps, out)  # fmt: skip
+    assert out[:, 0].max() < 0.0  # none clear, as counted
+    best = int(np.argmax(out[:, 0]))
+    want = backup_input(best, x, L, gate.n_head, gate.speed, *limits)
+    np.testing.assert_allclose(u[0], want, atol=1e-12)

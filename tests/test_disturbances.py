@@ -70,13 +70,15 @@ def test_gusts_are_correlated_nearby_and_not_far_away() -> None:
     assert abs(np.corrcoef(a, far)[0, 1]) < 0.5
 
 
-def _drive(friction: float | None) -> tuple[float, int]:
+def _drive(friction: float | None, limit: bool = True) -> tuple[float, int, float]:
     cfg = {} if friction is None else {"floor_friction": friction}
     sim = Simulation(make_scenario([UGV], disturbances=cfg))
     g = sim.groups[0]
+    if not limit:  # command past what the tyres grip, as the platform did before it knew the grip
+        g.input_limit = g.motor_capability.copy()
     v0 = g.read(sim.data)[0, 2]
-    _coast(sim, 0.5, np.array([[2.5, 0.0]]))  # hard straight acceleration, within the 2.7 m/s^2 limit
-    return (g.read(sim.data)[0, 2] - v0) / 0.5, g.traction_substeps
+    _coast(sim, 0.5, np.array([[2.5, 0.0]]))  # hard straight acceleration, within the 2.7 m/s^2 motors
+    return (g.read(sim.data)[0, 2] - v0) / 0.5, g.traction_substeps, float(g.input_limit[0])
 
 
 def test_floor_friction_sets_the_tyre_contact_and_limits_the_grip() -> None:
@@ -85,11 +87,18 @@ def test_floor_friction_sets_the_tyre_contact_and_limits_the_grip() -> None:
     assert m.geom_friction[m.geom("floor").id, 0] == 0.15
     assert m.geom_friction[m.geom("g/left_tyre").id, 0] == 0.15
     assert m.geom_friction[m.geom("g/caster_ball").id, 0] == 0.0  # the caster stays frictionless
-    grip, cuts = _drive(None)
-    slip, slip_cuts = _drive(0.15)
+    grip, cuts, _ = _drive(None)
     assert grip == pytest.approx(2.5, rel=0.05)  # on the default floor the vehicle follows the command
-    # about 2/3 of the weight on the driven wheels: at most mu g 2/3 = 1 m/s^2, and the traction control acts
+    # commanded past the grip (the driven wheels carry most of the weight: at most mu g = 1.5 m/s^2)
+    # the wheels slip and the traction control acts
+    slip, slip_cuts, _ = _drive(0.15, limit=False)
     assert slip < 1.2 and slip_cuts > 10 * max(cuts, 1)
+    # the platform commands no more than half of that (the input limit: its share for any direction), which
+    # the tyres deliver without slipping
+    # (the load itself is checked against MuJoCo's contact forces in tests/test_envelope.py)
+    held, held_cuts, limit = _drive(0.15)
+    assert limit < 0.5 * slip + 0.1 and limit < 0.25 * 2.7
+    assert held == pytest.approx(limit, rel=0.15) and held_cuts < slip_cuts / 10
 
 
 def _observed(rate: bool, force: callable, seconds: float = 3.0) -> tuple[np.ndarray, np.ndarray, float]:  # noqa: ANN001

@@ -285,9 +285,10 @@ def test_the_capability_is_the_platforms_never_raised_by_a_setting() -> None:
 
 
 def test_an_accelerating_obstacle_under_a_cv_filter_is_unknown() -> None:
-    """A circling obstacle (centripetal acceleration r w^2) sensed through a constant-velocity filter with
-    accel_bound below it breaks the robust margins' assumption: the verdict is unknown, never inside; with
-    exact sensing, or accel_bound above r w^2, the envelope judges it as usual."""
+    """A circling obstacle (centripetal acceleration r w^2) sensed through a constant-velocity filter
+    breaks the robust margins' assumption (the filter lags behind it by more than its covariance says,
+    whatever accel_bound): the verdict is unknown, never inside; with exact sensing, or the "ca" filter
+    that models the acceleration, the envelope judges it as usual."""
     raw = minimal_raw(UGV, run={"duration": 30.0, "eval_window": [0.0, 30.0]}, obstacles=[
         {"name": "o", "layer": "ground", "radius": 1.0,
          "motion": {"kind": "circle", "center": [0.0, 0.0], "radius": 30.0, "omega": 0.2}},
@@ -295,7 +296,37 @@ def test_an_accelerating_obstacle_under_a_cv_filter_is_unknown() -> None:
     exact, _, _ = _assess(raw)
     raw["sensing"] = {"noise_std": 0.1}
     noisy, _, _ = _assess(raw)
-    assert noisy.verdict == "unknown" and not noisy.inside and "accel_bound" in noisy.unknown[0]
-    raw["sensing"]["accel_bound"] = 1.3  # above 30 x 0.2^2 = 1.2 m/s^2
-    bounded, _, _ = _assess(raw)
-    assert bounded.verdict == exact.verdict != "unknown"
+    assert noisy.verdict == "unknown" and not noisy.inside and "cv filter lags" in noisy.unknown[0]
+    raw["sensing"]["accel_bound"] = 1.3  # above 30 x 0.2^2 = 1.2 m/s^2: still the filter's own lag
+    assert _assess(raw)[0].verdict == "unknown"
+    raw["sensing"]["filter"] = "ca"
+    modelled, _, _ = _assess(raw)
+    assert modelled.verdict == exact.verdict != "unknown"
+
+
+def test_a_ugv_on_a_slippery_floor_can_do_what_its_tyres_grip() -> None:
+    """A diff-drive UGV's capability (and so its input limit) is capped at half of mu times the load on its
+    driven wheels over its mass. The load, from the static balance about the caster, equals the tyres'
+    contact normal forces MuJoCo computes for the vehicle at rest; at floor_friction 0.6 the grip (2.0
+    m/s^2), not the motors (2.7), decides."""
+    import mujoco
+
+    sc = load_scenario(ROOT / "scenarios" / "paper_formation.toml", ["disturbances.floor_friction=0.6"])
+    scene = build_scene(sc)
+    model = scene.model
+    ugv = next(g for g in make_groups(model, sc.agents) if g.drive == "diff")
+    data = scene.make_data()  # every agent at its initial position, at rest
+    for _ in range(500):  # 1 s at rest: the contacts settle
+        mujoco.mj_step(model, data)
+    name = ugv.names[0]
+    tyres = {model.geom(f"{name}/{t}_tyre").id for t in ("left", "right")}
+    force, normal = np.zeros(6), 0.0
+    for c in range(data.ncon):
+        if {data.contact[c].geom1, data.contact[c].geom2} & tyres:
+            mujoco.mj_contactForce(model, data, c, force)
+            normal += force[0]
+    mu, g = 0.6, 9.81
+    assert ugv.traction_capability[0] == pytest.approx(0.5 * mu * normal / ugv.mass[0], rel=0.02)
+    assert ugv.capability()[0] == ugv.input_limit[0] == pytest.approx(ugv.traction_capability[0])
+    assert ugv.traction_capability[0] < ugv.motor_capability[0] == pytest.approx(2.699, abs=1e-3)
+    assert normal == pytest.approx(0.68 * ugv.mass[0] * g, rel=0.03)  # about a third on the caster

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 import pytest
@@ -229,7 +231,8 @@ def test_compiled_diff_drive_inner_loop_equals_its_equations_in_numpy() -> None:
 def test_compiled_unicycle_states_equal_their_numpy_formula() -> None:
     """The diff-drive vehicles' heading, forward speed and yaw rate (what the backup gate reads): the
     compiled loop gives atan2(R_10, R_00), v_x cos psi + v_y sin psi and the yaw rate of the free joint bit
-    for bit as numpy does, on the scene's vehicles at random headings and twists."""
+    for bit, on the scene's vehicles at random headings and twists. The heading is libm's atan2, as the
+    compiled loop calls it (numpy's vectorised arctan2 differs from it by an ulp on AVX-512 machines)."""
     g, d = _diff_group_after(100)
     rng = np.random.default_rng(2)
     seen = []
@@ -238,7 +241,7 @@ def test_compiled_unicycle_states_equal_their_numpy_formula() -> None:
         d.qpos[g._qadr[:, None] + np.arange(3, 7)] = rng.normal(size=(len(g), 4))  # random chassis quats
         mujoco.mj_kinematics(g.model, d)
         heading = d.xmat[g._chassis][:, [0, 3]]
-        psi = np.arctan2(heading[:, 1], heading[:, 0])
+        psi = np.array([math.atan2(y, x) for x, y in heading])
         twist = d.qvel[g._twist]
         want = np.stack([psi, twist[:, 0] * np.cos(psi) + twist[:, 1] * np.sin(psi), twist[:, 2]], axis=1)
         assert np.array_equal(g.unicycle(d), want)

@@ -15,10 +15,11 @@ compiled scene alone:
     a           what the platform can accelerate with [m/s^2], read from the compiled model
                 (:meth:`~hmas_mj.sim.platforms.PlatformGroup.capability`: a UAV's rotor thrust against its
                 weight, a UGV's motors), less what the disturbances' bound takes (the steady wind plus the
-                gust field's peak over a UAV's mass; a UGV's tyres grip at most floor_friction g). A
-                controller setting can lower it (a UAV's ``tilt_max`` under ``tilt_limit``: g tan(tilt_max)
-                where smaller), never raise it: the envelope judges the platform as the controller is
-                allowed to use it, and reports the platform's own figure beside it
+                gust field's peak over a UAV's mass, taken off what its tilt box leaves; a UGV's tyres
+                grip what mu times its driven wheels' load allows). A controller setting can lower it (a
+                UAV's ``tilt_max`` under ``tilt_limit``: g tan(tilt_max) where smaller), never raise it:
+                the envelope judges the platform as the controller is allowed to use it, and reports the
+                platform's own figure beside it
     tau         its reaction lag [s]: one control step, the sensing latency, the time a new track's
                 velocity margin takes to settle (imperfect sensing), and a UAV's tilt-up time
                 2 sqrt(theta_e / (F u_max)) to reach theta_e = k a / g at full torque
@@ -40,8 +41,9 @@ the first pass is off its reference for the second). ``m_track`` (0.5 m) covers 
 observer error; ``k`` is 0.5.
 
 The verdict is *unknown* (never inside) where the envelope's model does not hold: under imperfect sensing
-with a ``cv`` filter, an obstacle that accelerates (a circle) by more than ``sensing.accel_bound`` while
-within R of the agent breaks the robust margins' assumption.
+with a ``cv`` filter, an obstacle that accelerates (a circle) within R of the agent: the filter lags
+behind it by more than its covariance says (a bias ``sensing.accel_bound``, which covers the latency's
+prediction only, does not bound), and the robust margins assume the covariance.
 
 Not modelled, and so tested by the campaign rather than excluded: neighbours in the agent's way, the
 formation pulling it back, mask windows, drag. The controller's own design (ECBF poles, the psi_k >= 0
@@ -73,6 +75,8 @@ START_CLEARANCE = 1.0  # [m] an obstacle starting within D + this of an agent is
 #: [m/s] a velocity change over one control step this far from what the acceleration predicts is a turn
 #: (a circle of radius r at rate w departs by about r w^3 dt^2 / 2: 4e-6 m/s for examples/unseen's orbiter)
 TURN_TOLERANCE = 0.05
+#: [m/s^2] an obstacle accelerating more than this near an agent is beyond a cv filter's model
+ACCEL_TOLERANCE = 1e-3
 
 
 @dataclass
@@ -160,17 +164,13 @@ def platform_limits(scenario: Scenario, groups: list[PlatformGroup]) -> tuple[np
             # the disturbances' bound: the steady wind plus the gust field's peak (its modes in phase)
             modes = dist.gust_modes if dist.gust_force > 0 else 0
             push = math.hypot(*dist.wind_force) + 2.0 * math.sqrt(modes) * dist.gust_force
-            a = np.maximum(cap - push / g.mass, 0.0)
-            if c.tilt_limit:
-                a = np.minimum(a, g.g * math.tan(c.tilt_max))
+            a = np.minimum(cap, g.g * math.tan(c.tilt_max)) if c.tilt_limit else cap
+            a = np.maximum(a - push / g.mass, 0.0)  # (what holding against the wind takes of it)
             accel[g.indices] = a
             theta_e = CAPABILITY_SHARE * a / g.g
             lag[g.indices] += 2 * np.sqrt(theta_e / (g.F.min(axis=1) * g.input_limit))
         else:
-            a = np.minimum(cap, g.input_limit)
-            if dist.floor_friction is not None:  # the tyres grip at most mu g
-                a = np.minimum(a, dist.floor_friction * float(-g.model.opt.gravity[2]))
-            accel[g.indices] = a
+            accel[g.indices] = np.minimum(cap, g.input_limit)  # (cap: the motors and the tyres' grip)
     return accel, lag, platform
 
 
@@ -217,10 +217,11 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
             if not sensing.exact and sensing.filter == "cv":
                 near = dist <= R
                 a_max = float(np.hypot(*oa[near].T).max(initial=0.0))
-                if a_max > sensing.accel_bound + 1e-9:
+                if a_max > ACCEL_TOLERANCE:
                     unknown.append(
-                        f"{o.name} accelerates at {a_max:.2f} m/s^2 near {a.name}, above sensing.accel_bound "
-                        f"= {sensing.accel_bound:g} that the cv filter's robust margins assume"
+                        f"{o.name} accelerates at {a_max:.2f} m/s^2 near {a.name}: a cv filter lags behind it "
+                        "by more than its covariance says, which the robust margins assume (sensing.filter "
+                        '= "ca" models the acceleration)'
                     )
             for j in _closest_approaches(dist, D + THREAT_CLEARANCE):
                 d_star = float(dist[j])

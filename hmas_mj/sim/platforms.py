@@ -252,8 +252,12 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         self.M_eff = self.mass + 2 * i_wheel / r**2
         self.J_eff = i_axle + 2 * i_wheel * b**2 / r**2
         # What the vehicle can deliver in any direction: half the straight-line acceleration of both motors
-        # at their limit (the other half stays free for the yaw the look-ahead point needs).
-        self.accel_capability = self.torque_limit.min(axis=1) / (r * self.M_eff)
+        # at their limit (the other half stays free for the yaw the look-ahead point needs), and no more
+        # than half of what the tyres grip: mu times the load the driven wheels carry (the weight the
+        # caster does not, by the static balance about the caster), over the vehicle's mass.
+        self.motor_capability = self.torque_limit.min(axis=1) / (r * self.M_eff)
+        self.traction_capability = 0.5 * self._grip(model) / self.mass
+        self.accel_capability = np.minimum(self.motor_capability, self.traction_capability)
         # (l, M_eff, m d, J_eff, b, r) per vehicle, the compiled inner loop's parameters
         per_vehicle = (self.lookahead, self.M_eff, self.md, self.J_eff, self.half_track, self.wheel_radius)
         self._params = np.stack(per_vehicle, axis=1)
@@ -262,11 +266,25 @@ class DiffUgvGroup(PlatformGroup, kind="ugv", drive="diff", state_dim=4):
         self.input_limit = np.minimum(self.input_limit, self.accel_capability)
         self.saturated_substeps = 0
 
+    def _grip(self, model: mujoco.MjModel) -> np.ndarray:
+        """(n,) [N] the largest force the driven tyres can take from the floor: mu (the tyre geom's sliding
+        friction, which the scene sets to the floor's) times the load on the driven wheels at rest, the
+        weight m g less the caster's share m g d / x_c (COM d ahead of the axle, caster at x_c)."""
+        g = float(-model.opt.gravity[2])
+        out = np.empty(len(self))
+        for k, n in enumerate(self.names):
+            mu = float(model.geom_friction[model.geom(f"{n}/right_tyre").id, 0])
+            caster = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{n}/caster")
+            x_c = float(model.body_pos[caster, 0]) if caster >= 0 else 0.0
+            on_wheels = 1.0 - (self.md[k] / self.mass[k]) / x_c if x_c != 0.0 else 1.0
+            out[k] = mu * self.mass[k] * g * min(max(on_wheels, 0.0), 1.0)
+        return out
+
     def linear_model(self) -> LinearModel:
         return ugv_model()
 
     def capability(self) -> np.ndarray:
-        """What the motors deliver in any direction (:attr:`accel_capability`)."""
+        """What the motors and the tyres' grip deliver in any direction (:attr:`accel_capability`)."""
         return self.accel_capability.copy()
 
     def read(self, data: mujoco.MjData) -> np.ndarray:

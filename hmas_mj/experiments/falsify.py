@@ -261,12 +261,26 @@ def falsify(
 ) -> FalsifyResult:  # fmt: skip
     """Search ``scenario`` (with ``overrides``) for its worst safety margin inside the envelope, with a
     budget of ``budget`` MuJoCo runs (module docstring); writes and resumes ``out``."""
-    import cma
-
-    from hmas_mj.experiments.sweep.jobs import default_timeout, execute
-
     if budget < 1:
         raise FalsifyError(f"--budget {budget}: at least one run")
+    base, req = _request(scenario, overrides, bounds, seed, popsize, obstacle, layer, radius, target, tail)
+    search = _Search(base, req, _Folder(out, req), log or (lambda msg: None))
+    result = search.run(budget, lambda jobs, take: _execute(jobs, executor, workers, address, take))
+    write_reports(out, base, req, result)
+    return result
+
+
+def _execute(jobs: list, executor: str, workers: int | None, address: str | None, take: Any) -> bool:
+    from hmas_mj.experiments.sweep.jobs import execute
+
+    return execute(jobs, executor, workers, address, take)
+
+
+def _request(
+    scenario: Path, overrides: Sequence[str], bounds: Sequence[str], seed: int, popsize: int,
+    obstacle: str | None, layer: str, radius: float, target: str | None, tail: float,
+) -> tuple[Scenario, Request]:  # fmt: skip
+    """The base scenario and the checked request (nothing written yet)."""
     if popsize < 2:
         raise FalsifyError(f"--popsize {popsize}: CMA-ES needs at least 2 candidates a generation")
     if layer not in ("air", "ground", "both"):
@@ -288,108 +302,125 @@ def falsify(
     req = Request(str(scenario), hashlib.sha256(Path(scenario).read_bytes()).hexdigest(), tuple(overrides),
                   parse_bounds(bounds, base.run.duration), seed, popsize, obstacle, layer, radius, target,
                   tail)  # fmt: skip
-    folder = _Folder(out, req)
-    say = log or (lambda msg: None)
-    done = {row["evaluation"]: row for row in folder.evaluations()}
-    state = folder.load()
-    if state is None:
-        es = cma.CMAEvolutionStrategy(np.full(len(PARAMS), 0.5), 0.3,
-                                      {"bounds": [0.0, 1.0], "popsize": popsize, "seed": seed + 1,
-                                       "verbose": -9})  # fmt: skip
-        # (cma draws from numpy's global generator: its state is kept with the search's, so that a resumed
-        # search asks for the candidates an uninterrupted one would)
-        state = {"es": es, "generation": 0, "pending": None, "numpy": np.random.get_state(), "next": 0}  # noqa: NPY002
-    else:
-        np.random.set_state(state["numpy"])  # noqa: NPY002
-    es = state["es"]
-    runs = sum(1 for r in done.values() if r["ran"])
-    interrupted, note = False, None
-    while runs < budget:
-        if state["pending"] is None:
-            state["pending"] = [np.asarray(x, float) for x in es.ask()]
-            state["numpy"] = np.random.get_state()  # noqa: NPY002
-            folder.save(state)
-        X = state["pending"]
-        first = state["next"]
+    return base, req
+
+
+class _Search:
+    """CMA-ES generations over the folder's evaluations: ask (or take the pending generation back), screen
+    each candidate against the envelope, run the inside ones, tell, save."""
+
+    def __init__(self, base: Scenario, req: Request, folder: _Folder, say: Any):
+        self.base, self.req, self.folder, self.say = base, req, folder, say
+        self.done = {row["evaluation"]: row for row in folder.evaluations()}
+        self.state = folder.load()
+        if self.state is None:
+            # (cma draws from numpy's global generator: its state is kept with the search's, so that a
+            # resumed search asks for the candidates an uninterrupted one would)
+            es = self._strategy(np.full(len(PARAMS), 0.5), 0)
+            self.state = {"es": es, "generation": 0, "pending": None, "numpy": np.random.get_state(),  # noqa: NPY002
+                          "next": 0}  # fmt: skip
+        else:
+            np.random.set_state(self.state["numpy"])  # noqa: NPY002
+
+    def _strategy(self, x0: np.ndarray, restarts: int) -> Any:
+        import cma
+
+        opts = {"bounds": [0.0, 1.0], "popsize": self.req.popsize, "seed": self.req.seed + 1 + restarts,
+                "verbose": -9}  # fmt: skip
+        return cma.CMAEvolutionStrategy(x0, 0.3, opts)
+
+    def runs(self) -> int:
+        return sum(1 for r in self.done.values() if r["ran"])
+
+    def run(self, budget: int, execute: Any) -> FalsifyResult:
+        state, interrupted, note = self.state, False, None
+        while self.runs() < budget:
+            if state["pending"] is None:
+                state["pending"] = [np.asarray(x, float) for x in state["es"].ask()]
+                state["numpy"] = np.random.get_state()  # noqa: NPY002
+                self.folder.save(state)
+            X, first = state["pending"], state["next"]
+            scores, jobs, where = self._screen(X, first, budget)
+            if not jobs and first + len(X) > MAX_CANDIDATES_PER_RUN * max(self.runs(), budget):
+                note = f"{first + len(X)} candidates for {self.runs()} runs: no more inside the envelope"
+                break
+
+            def take(j: int, payload: dict[str, Any], where: list = where, scores: list = scores) -> None:
+                k, row = where[j]
+                scores[k] = self._ran(row, payload)
+
+            interrupted = execute(jobs, take)
+            if interrupted or any(v is None for v in scores):
+                break  # (budget reached mid-generation, or stopped: the generation resumes from here)
+            self._tell(X, scores, first)
+        rows = [self.done[k] for k in sorted(self.done)]
+        return FalsifyResult(rows, _worst(rows), self.runs(), interrupted, note)
+
+    def _screen(self, X: list[np.ndarray], first: int, budget: int) -> tuple[list, list, list]:
+        """Each candidate's score where known (evaluated before, invalid, outside), and the jobs of the
+        inside ones the budget leaves room for, with where their answers go."""
+        from hmas_mj.experiments.sweep.jobs import default_timeout
+
         scores: list[float | None] = [None] * len(X)
         jobs, where = [], []
         for k, x in enumerate(X):
             index = first + k
-            if index in done:
-                scores[k] = done[index]["score"]
+            if index in self.done:
+                scores[k] = self.done[index]["score"]
                 continue
-            row = {"evaluation": index, "generation": state["generation"], "x": x.tolist(), "ran": False}
-            try:
-                sc, params = candidate(base, req, x)
-            except ScenarioError as e:  # e.g. an obstacle moving with the target's reference
-                row.update(params=None, verdict="invalid", reason=str(e), score=OUTSIDE_PENALTY + 1.0)
-                folder.append(row)
-                done[index] = row
-                scores[k] = row["score"]
-                continue
-            try:
+            row = {"evaluation": index, "generation": self.state["generation"], "x": x.tolist(), "ran": False,
+                   "params": None}  # fmt: skip
+            try:  # (an obstacle moving with the target's reference; one the scene refuses, inside a barrier)
+                sc, row["params"] = candidate(self.base, self.req, x)
                 env = envelope_of(sc)
-            except ScenarioError as e:  # the scene refuses it (an obstacle starting inside a barrier)
-                row.update(params=params, verdict="invalid", reason=str(e), score=OUTSIDE_PENALTY + 1.0)
-                folder.append(row)
-                done[index] = row
-                scores[k] = row["score"]
+            except ScenarioError as e:
+                scores[k] = self._keep(row, verdict="invalid", reason=str(e), score=OUTSIDE_PENALTY + 1.0)
                 continue
-            row["params"] = params
             row["verdict"] = env.verdict
-            if env.verdict != "inside" or runs + len(jobs) >= budget:
-                if env.verdict != "inside":
-                    row.update(reason=(env.reasons or env.unknown)[0], score=_outside_score(env))
-                    folder.append(row)
-                    done[index] = row
-                    scores[k] = row["score"]
-                continue
-            jobs.append((sc, False, default_timeout(sc)))
-            where.append((k, index, row))
-        if not jobs and first + len(X) > MAX_CANDIDATES_PER_RUN * max(runs, budget):
-            tried = first + len(X)
-            note = f"{tried} candidates for {runs} runs: the search finds no more inside the envelope"
-            break
+            if env.verdict != "inside":
+                scores[k] = self._keep(row, reason=(env.reasons or env.unknown)[0], score=_outside_score(env))
+            elif self.runs() + len(jobs) < budget:
+                jobs.append((sc, False, default_timeout(sc)))
+                where.append((k, row))
+        return scores, jobs, where
 
-        def take(j: int, payload: dict[str, Any], where: list = where, scores: list = scores) -> None:
-            k, index, row = where[j]
-            files = payload.get("files") or {}
-            metrics = json.loads(files["metrics.json"]) if "metrics.json" in files else {}
-            name = f"e{index:04d}"
-            run_dir = out / "runs" / name
-            run_dir.mkdir(parents=True, exist_ok=True)
-            for fname in ("config.toml", "metrics.json"):
-                if fname in files:
-                    _write_bytes(run_dir / fname, files[fname])
-            margin = metrics.get("worst_safety_margin")
-            row.update(ran=True, run=f"runs/{name}", status=payload["status"], error=payload.get("error"),
-                       margin=margin, unsafe_steps=metrics.get("safety_violations"),
-                       run_verdict=(metrics.get("envelope") or {}).get("verdict"),
-                       score=OUTSIDE_PENALTY if margin is None else float(margin))  # fmt: skip
-            folder.append(row)
-            done[index] = row
-            scores[k] = row["score"]
+    def _keep(self, row: dict[str, Any], **update: Any) -> float:
+        row.update(update)
+        self.folder.append(row)
+        self.done[row["evaluation"]] = row
+        return row["score"]
 
-        interrupted = execute(jobs, executor, workers, address, take)
-        runs = sum(1 for r in done.values() if r["ran"])
-        if interrupted or any(s is None for s in scores):
-            break  # (budget reached mid-generation, or stopped: the generation resumes from here)
-        es.tell(X, [float(s) for s in scores])
+    def _ran(self, row: dict[str, Any], payload: dict[str, Any]) -> float:
+        """Keep a run's files and its evaluation; its score is its worst safety margin."""
+        files = payload.get("files") or {}
+        metrics = json.loads(files["metrics.json"]) if "metrics.json" in files else {}
+        name = f"e{row['evaluation']:04d}"
+        run_dir = self.folder.out / "runs" / name
+        run_dir.mkdir(parents=True, exist_ok=True)
+        for fname in ("config.toml", "metrics.json"):
+            if fname in files:
+                _write_bytes(run_dir / fname, files[fname])
+        margin = metrics.get("worst_safety_margin")
+        return self._keep(row, ran=True, run=f"runs/{name}", status=payload["status"],
+                          error=payload.get("error"), margin=margin,
+                          unsafe_steps=metrics.get("safety_violations"),
+                          run_verdict=(metrics.get("envelope") or {}).get("verdict"),
+                          score=OUTSIDE_PENALTY if margin is None else float(margin))  # fmt: skip
+
+    def _tell(self, X: list[np.ndarray], scores: list, first: int) -> None:
+        state = self.state
+        es = state["es"]
+        es.tell(X, [float(v) for v in scores])
         if es.stop():  # converged (or flat, all outside): restart from a fresh random point
             restarts = state.get("restarts", 0) + 1
-            opts = {"bounds": [0.0, 1.0], "popsize": popsize, "seed": seed + 1 + restarts, "verbose": -9}
-            es = cma.CMAEvolutionStrategy(np.random.uniform(0.0, 1.0, len(PARAMS)), 0.3, opts)  # noqa: NPY002
-            state.update(es=es, restarts=restarts)
+            x0 = np.random.uniform(0.0, 1.0, len(PARAMS))  # noqa: NPY002
+            state.update(es=self._strategy(x0, restarts), restarts=restarts)
         state.update(pending=None, next=first + len(X), generation=state["generation"] + 1,
                      numpy=np.random.get_state())  # noqa: NPY002  # fmt: skip
-        folder.save(state)
-        best = _worst(list(done.values()))
-        say(f"generation {state['generation']}: {runs}/{budget} runs, worst margin "
-            + ("none yet" if best is None else f"{best['margin']:+.3f} m ({best['run']})"))  # fmt: skip
-    rows = [done[k] for k in sorted(done)]
-    result = FalsifyResult(rows, _worst(rows), runs, interrupted, note)
-    write_reports(out, base, req, result)
-    return result
+        self.folder.save(state)
+        best = _worst(list(self.done.values()))
+        self.say(f"generation {state['generation']}: {self.runs()} runs, worst margin "
+                 + ("none yet" if best is None else f"{best['margin']:+.3f} m ({best['run']})"))  # fmt: skip
 
 
 def _worst(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:

@@ -148,7 +148,9 @@ def max_closing_speed(accel: float, lag: float, sensing_radius: float, need: flo
     return reach / t_needed
 
 
-def platform_limits(scenario: Scenario, groups: list[PlatformGroup]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def platform_limits(
+    scenario: Scenario, groups: list[PlatformGroup]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(N,) acceleration a [m/s^2] as the envelope counts it, (N,) reaction lag tau [s] and (N,) the
     platform's own capability [m/s^2] (module docstring)."""
     n = len(scenario.agents)
@@ -182,13 +184,7 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
     c, sensing = scenario.controller, scenario.sensing
     dt = scenario.run.control_dt
     t = np.arange(int(round(scenario.run.duration / dt)) + 1) * dt
-    lead = scenario.leader
-    ref_p = np.empty((t.size, len(scenario.agents), 2))
-    ref_v = np.empty_like(ref_p)
-    for i, a in enumerate(scenario.agents):
-        ref_p[:, i], ref_v[:, i] = reference_track(
-            lead.omega, lead.initial_state, scenario.formation.omega, scenario.formation_radius(a), a.phase, t
-        )
+    ref_p, ref_v = _references(scenario, t)
     accel, lag, platform = platform_limits(scenario, groups)
     D_all = scene.obstacle_safe_distances + c.barrier_buffer  # (N, K), inf where the layers differ
     R = c.sensing_radius if sensing.range is None else min(c.sensing_radius, sensing.range)
@@ -215,14 +211,9 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
                 reasons.append(f"{o.name} starts {d0:.2f} m from {a.name} (required {D:.2f} m)")
             dist = np.hypot(*(ref_p[:, i] - op).T)
             if not sensing.exact and sensing.filter == "cv":
-                near = dist <= R
-                a_max = float(np.hypot(*oa[near].T).max(initial=0.0))
+                a_max = float(np.hypot(*oa[dist <= R].T).max(initial=0.0))
                 if a_max > ACCEL_TOLERANCE:
-                    unknown.append(
-                        f"{o.name} accelerates at {a_max:.2f} m/s^2 near {a.name}: a cv filter lags behind it "
-                        "by more than its covariance says, which the robust margins assume (sensing.filter "
-                        '= "ca" models the acceleration)'
-                    )
+                    unknown.append(_lagging(o.name, a.name, a_max))
             for j in _closest_approaches(dist, D + THREAT_CLEARANCE):
                 d_star = float(dist[j])
                 v_rel = float(np.hypot(*(ref_v[j, i] - ov[j])))
@@ -244,13 +235,38 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
                            eps_v)  # fmt: skip
                 )
                 if not ok:
-                    since = "" if turn is None else f" ({added:.2f} m of it after {o.name} turns at {turn:.2f} s)"
+                    since = f" ({added:.2f} m of it after {o.name} turns at {turn:.2f} s)" if turn else ""
                     reasons.append(
                         f"{a.name} cannot clear {o.name} at {t[j]:.2f} s: needs {need:.2f} m sideways in "
                         f"{warning:.2f} s{since} (escape margin {margin:.2f} < 1 at {v_rel:.2f} m/s closing)"
                     )
-    # Two closest approaches on one agent at overlapping times (two obstacles, or two passes of one): the
-    # one-pass escape assumed free space and an agent on its reference.
+    reasons += _overlaps(threats)
+    return Envelope(not reasons and not unknown, reasons, threats, unknown)
+
+
+def _references(scenario: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T, N, 2) each agent's reference position [m] and velocity [m/s] (leader + formation) at times t."""
+    lead = scenario.leader
+    ref_p = np.empty((t.size, len(scenario.agents), 2))
+    ref_v = np.empty_like(ref_p)
+    for i, a in enumerate(scenario.agents):
+        ref_p[:, i], ref_v[:, i] = reference_track(
+            lead.omega, lead.initial_state, scenario.formation.omega, scenario.formation_radius(a), a.phase, t
+        )
+    return ref_p, ref_v
+
+
+def _lagging(obstacle: str, agent: str, a_max: float) -> str:
+    return (
+        f"{obstacle} accelerates at {a_max:.2f} m/s^2 near {agent}: a cv filter lags behind it by more than "
+        'its covariance says, which the robust margins assume (sensing.filter = "ca" models the acceleration)'
+    )
+
+
+def _overlaps(threats: list[Threat]) -> list[str]:
+    """Two closest approaches on one agent at overlapping times (two obstacles, or two passes of one),
+    both marked outside: the one-pass escape assumed free space and an agent on its reference."""
+    reasons = []
     by_agent: dict[str, list[Threat]] = {}
     for th in threats:
         by_agent.setdefault(th.agent, []).append(th)
@@ -268,7 +284,7 @@ def assess(scenario: Scenario, scene: Scene, groups: list[PlatformGroup]) -> Env
                         else f"{a_.obstacle} and {b_.obstacle} threaten {agent} together"
                     )  # fmt: skip
                     reasons.append(f"{what} (t* = {a_.time:.1f} s and {b_.time:.1f} s)")
-    return Envelope(not reasons and not unknown, reasons, threats, unknown)
+    return reasons
 
 
 def _closest_approaches(dist: np.ndarray, within: float) -> np.ndarray:

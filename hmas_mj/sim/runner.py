@@ -19,7 +19,7 @@ import numpy as np
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.controller import make_controller
 from hmas_mj.control.dynamics import formation_initial_state, formation_matrices, leader_matrices, transition
-from hmas_mj.control.interface import ControlRecord
+from hmas_mj.control.interface import ControlRecord, Sensing
 from hmas_mj.control.platform import Plant
 from hmas_mj.cyber.comms import Channel, draw_clocks, tap
 from hmas_mj.cyber.eavesdroppers import check_attackers
@@ -28,7 +28,7 @@ from hmas_mj.errors import NonFiniteError, Terminated
 from hmas_mj.sim.disturbances import Wind
 from hmas_mj.sim.envelope import assess
 from hmas_mj.sim.inner_loops import all_finite
-from hmas_mj.sim.obstacle_sensing import make_neighbour_filter, make_obstacle_filter
+from hmas_mj.sim.obstacle_sensing import ObstacleFilter, make_neighbour_filter, make_obstacle_filter
 from hmas_mj.sim.obstacles import obstacle_derivatives
 from hmas_mj.sim.phases import PhasedLoop, hook_names
 from hmas_mj.sim.platforms import PlatformGroup, make_groups, sense
@@ -116,18 +116,8 @@ class Simulation(PhasedLoop):
         snap.body_positions = self.data.xpos[self._pose_bodies]
         snap.body_quaternions = self.data.xquat[self._pose_bodies]
         snap.sensing, snap.positions = sense(self.groups, self.data, self._obstacles, *self._sense_args)
-        if self.obstacle_filter is not None:  # the controllers get the filter's estimate, not the script
-            f = self.obstacle_filter
-            est, grow = f.step(self._obstacles[:, 0], snap.sensing.p)
-            snap.sensing = dataclasses.replace(
-                snap.sensing, obstacles=est, obstacle_inflation=grow, obstacle_speed_margin=f.speed_margin
-            )
-        if self.neighbour_filter is not None:  # neighbours sensed, not broadcast (sensing.neighbours)
-            f = self.neighbour_filter
-            est, grow = f.step(snap.sensing.p, snap.sensing.p)
-            snap.sensing = dataclasses.replace(
-                snap.sensing, neighbours=est, neighbour_inflation=grow, neighbour_speed_margin=f.speed_margin
-            )
+        truth = self._obstacles[:, 0]
+        snap.sensing = tracked(snap.sensing, self.obstacle_filter, self.neighbour_filter, truth)
         snap.states, snap.velocities = snap.sensing.states, snap.sensing.v
         snap.obstacle_positions = self._obstacle_pos
         snap.obstacle_velocities = self._obstacles[:, 1]
@@ -291,3 +281,19 @@ def _threat_values(rec: ControlRecord, rows: str) -> np.ndarray:
     """(N,) the barrier values the threat trigger reads (``privacy.threat_rows``): the obstacles' rows alone
     for ``"obstacles"`` where the controller kept them (a plug-in's record may not), else every row's."""
     return rec.min_h_obstacle if rows == "obstacles" and rec.min_h_obstacle is not None else rec.min_h
+
+
+def tracked(s: Sensing, obstacles: ObstacleFilter | None, neighbours: ObstacleFilter | None,
+            truth: np.ndarray) -> Sensing:  # fmt: skip
+    """The step's sensing with the filters' tracks in place of the script (imperfect sensing): the
+    obstacles' estimate from their (K, 2) true positions ``truth`` and, with ``sensing.neighbours =
+    "measured"``, the agents' own, each with its robust margins (hmas_mj.sim.obstacle_sensing)."""
+    if obstacles is not None:
+        est, grow = obstacles.step(truth, s.p)
+        margin = obstacles.speed_margin
+        s = dataclasses.replace(s, obstacles=est, obstacle_inflation=grow, obstacle_speed_margin=margin)
+    if neighbours is not None:
+        est, grow = neighbours.step(s.p, s.p)
+        margin = neighbours.speed_margin
+        s = dataclasses.replace(s, neighbours=est, neighbour_inflation=grow, neighbour_speed_margin=margin)
+    return s

@@ -66,7 +66,9 @@ def test_stop_backup_of_a_vehicle_at_rest_is_the_closest_approach() -> None:
     steps, dt, t0 = 200, 0.02, 0.3
     out = np.empty((FIXED_POLICIES + 12, 2))
     oa = np.zeros((1, 2))
-    backup_margins(x0, L, op, ov, oa, np.array([D]), np.zeros(1), 1, t0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, dt, steps, out)
+    backup_margins(
+        x0, L, op, ov, oa, np.array([D]), np.zeros(1), 1, t0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, dt, steps, out
+    )
     r0, rv = op[0] - p, ov[0]
     t_star = np.clip(-(r0 @ rv) / (rv @ rv), t0, t0 + steps * dt)
     expected = np.linalg.norm(r0 + rv * t_star) - D
@@ -82,12 +84,18 @@ def test_backups_see_an_accelerating_obstacle() -> None:
     p = x0[:2] + np.array([L, 0.0])
     op, ov, oa = (p + np.array([6.0, 0.3]))[None], np.zeros((1, 2)), np.array([[-1.0, 0.0]])
     out = np.empty((FIXED_POLICIES + 12, 2))
-    backup_margins(x0, L, op, ov, oa, np.array([D]), np.zeros(1), 1, 0.0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, 0.02, 200, out)
+    backup_margins(
+        x0, L, op, ov, oa, np.array([D]), np.zeros(1), 1, 0.0, 12, 1.5, 1.35, 4.0, 1.35, 2.16, 0.02, 200, out
+    )
     assert out[0, 0] == pytest.approx(0.3 - D, abs=5e-3)  # (sampling at 0.02 s: under 3e-3 m)
 
 
 def _closed_loop(
-    gate: BackupGate | None, x: np.ndarray, obstacle: np.ndarray, seconds: float, reverse: bool = False,
+    gate: BackupGate | None,
+    x: np.ndarray,
+    obstacle: np.ndarray,
+    seconds: float,
+    reverse: bool = False,
     ahead: bool = False,
 ) -> tuple[float, int]:
     """Drive at the obstacle at the box bound (the worst 'QP'): the point straight at it, or with
@@ -330,7 +338,9 @@ def test_reversing_gate_makes_campaign_seed_180_safe_in_mujoco() -> None:
         result = Simulation(load_scenario(path, [*base, f"controller.backup_gate={gate}"])).run()
         assert result.completed
         tr = result.trajectory.arrays()
-        gap = np.linalg.norm(tr["positions"][:, :, None, :2] - tr["obstacle_positions"][:, None, :, :2], axis=3)
+        gap = np.linalg.norm(
+            tr["positions"][:, :, None, :2] - tr["obstacle_positions"][:, None, :, :2], axis=3
+        )
         required = result.scene.obstacle_safe_distances  # (N, K), NaN across layers
         results[gate] = (np.nanmin(gap - required[None]), compute_metrics(result))
     assert results["off"][0] < -0.1  # the trap, without the gate
@@ -390,10 +400,14 @@ def test_noise_with_the_gate_is_safe_in_mujoco_with_the_robust_margins() -> None
     path = ROOT / "tests" / "data" / "cutin_2ms_noisy.toml"
     worst = {}
     for robust in ("false", "true"):
-        sc = load_scenario(path, ["run.duration=52", "run.eval_window=[25.0, 52.0]", f"sensing.robust={robust}"])
+        sc = load_scenario(
+            path, ["run.duration=52", "run.eval_window=[25.0, 52.0]", f"sensing.robust={robust}"]
+        )
         result = Simulation(sc).run()
         tr = result.trajectory.arrays()
-        gap = np.linalg.norm(tr["positions"][:, :, None, :2] - tr["obstacle_positions"][:, None, :, :2], axis=3)
+        gap = np.linalg.norm(
+            tr["positions"][:, :, None, :2] - tr["obstacle_positions"][:, None, :, :2], axis=3
+        )
         worst[robust] = float(np.nanmin(gap - result.scene.obstacle_safe_distances[None]))
         if robust == "true":
             sensing = compute_metrics(result)["obstacle_sensing"]

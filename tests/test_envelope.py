@@ -17,7 +17,9 @@ from hmas_mj.sim.platforms import make_groups
 from hmas_mj.sim.scene import build_scene
 
 CAMPAIGN = ROOT / "scenarios" / "encounter_campaign.toml"
-UGV = [{"name": "g", "kind": "ugv", "drive": "holonomic", "initial_position": [0.0, 13.5], "input_limit": 2.0}]
+UGV = [
+    {"name": "g", "kind": "ugv", "drive": "holonomic", "initial_position": [0.0, 13.5], "input_limit": 2.0}
+]
 
 
 def _encounter(speed: float, angle: float, miss: float, t: float, **controller: float) -> dict:
@@ -44,13 +46,17 @@ def test_encounter_line_meets_the_target_reference_at_its_time_and_miss() -> Non
     m = sc.obstacles[0].motion
     lead, a = sc.leader, sc.agents[0]
     t = np.arange(0.0, 30.0, 0.001)
-    ref, _ = reference_track(lead.omega, lead.initial_state, sc.formation.omega, sc.formation_radius(a), a.phase, t)
+    ref, _ = reference_track(
+        lead.omega, lead.initial_state, sc.formation.omega, sc.formation_radius(a), a.phase, t
+    )
     ob = np.array(m.start) + np.outer(t, m.velocity)
     d = np.linalg.norm(ob - ref, axis=1)
     k = int(np.argmin(d))
     assert d[k] == pytest.approx(1.2, abs=2e-3)  # the reference curves: second order in the offset
     assert t[k] == pytest.approx(20.0, abs=0.05)
-    _, v_ref = reference_track(lead.omega, lead.initial_state, sc.formation.omega, sc.formation_radius(a), a.phase, 20.0)
+    _, v_ref = reference_track(
+        lead.omega, lead.initial_state, sc.formation.omega, sc.formation_radius(a), a.phase, 20.0
+    )
     cos = np.dot(v_ref, m.velocity) / np.linalg.norm(v_ref) / np.linalg.norm(m.velocity)
     assert math.degrees(math.acos(cos)) == pytest.approx(150.0, abs=1e-6)
     assert np.linalg.norm(m.velocity) == pytest.approx(3.0)
@@ -132,7 +138,9 @@ def test_envelope_boundary_is_the_closed_form_escape() -> None:
     need = th.required + TRACKING_MARGIN - th.miss
     v_max = max_closing_speed(th.accel, th.lag, R, need, th.miss)
     assert th.accel == pytest.approx(2.0) and th.lag == pytest.approx(sc.run.control_dt)
-    assert v_max == pytest.approx(math.sqrt(R**2 - th.miss**2) / (th.lag + math.sqrt(2 * need / (CAPABILITY_SHARE * 2.0))))
+    assert v_max == pytest.approx(
+        math.sqrt(R**2 - th.miss**2) / (th.lag + math.sqrt(2 * need / (CAPABILITY_SHARE * 2.0)))
+    )
     v_ref = th.closing_speed - 1.0  # the reference's own speed along the line (head-on: they add)
     verdicts = {}
     for factor in (0.9, 1.1):
@@ -146,7 +154,9 @@ def test_envelope_boundary_is_the_closed_form_escape() -> None:
 
 def test_two_obstacles_on_one_agent_at_once_are_outside() -> None:
     raw = _encounter(2.0, 180.0, 0.0, 25.0)
-    second = dict(raw["obstacles"][0], name="p", motion=dict(raw["obstacles"][0]["motion"], angle=90.0, time=25.5))
+    second = dict(
+        raw["obstacles"][0], name="p", motion=dict(raw["obstacles"][0]["motion"], angle=90.0, time=25.5)
+    )
     raw["obstacles"].append(second)
     env, _, _ = _assess(raw)
     assert not env.inside and any("o and p threaten g together" in r for r in env.reasons)

@@ -13,7 +13,9 @@ import pytest
 from conftest import minimal_raw
 from hmas_mj.experiments.falsify import PARAMS, FalsifyError, Request, candidate, falsify, parse_bounds
 
-UGV = [{"name": "g", "kind": "ugv", "drive": "holonomic", "initial_position": [0.0, 13.5], "input_limit": 2.0}]
+UGV = [
+    {"name": "g", "kind": "ugv", "drive": "holonomic", "initial_position": [0.0, 13.5], "input_limit": 2.0}
+]
 
 
 def _scenario(tmp_path: Path, **controller: object) -> Path:
@@ -43,7 +45,9 @@ def test_a_candidate_is_the_encounter_it_names_with_its_turn(tmp_path: Path) -> 
     assert p["turn_angle"] == pytest.approx(45.0) and sc.run.duration == 20.0
     m = sc.obstacles[0].motion
     ref = load_scenario(_scenario(tmp_path))  # the same encounter as a straight line
-    line = dict(kind="encounter", target="g", speed=p["speed"], angle=p["angle"], miss=p["miss"], time=p["time"])
+    line = dict(
+        kind="encounter", target="g", speed=p["speed"], angle=p["angle"], miss=p["miss"], time=p["time"]
+    )
     from hmas_mj.config.scenario import parse_scenario
 
     raw = ref.to_dict()
@@ -54,7 +58,9 @@ def test_a_candidate_is_the_encounter_it_names_with_its_turn(tmp_path: Path) -> 
         np.testing.assert_allclose(motion_state(m, t)[0], motion_state(straight, t)[0], atol=1e-9)
     v_before, v_after = motion_state(m, t_turn - 0.1)[1], motion_state(m, t_turn + 0.1)[1]
     cos = v_before @ v_after / np.linalg.norm(v_before) / np.linalg.norm(v_after)
-    assert np.degrees(np.arccos(cos)) == pytest.approx(45.0) and np.linalg.norm(v_before) == pytest.approx(2.75)
+    assert np.degrees(np.arccos(cos)) == pytest.approx(45.0) and np.linalg.norm(v_before) == pytest.approx(
+        2.75
+    )
 
 
 def test_the_search_finds_a_collision_of_the_unfiltered_tracker_and_resumes(tmp_path: Path) -> None:

@@ -117,7 +117,12 @@ def test_requirements_name_every_relaxed_one_and_what_was_reached() -> None:
 
     assert relaxed(make_scenario()) == []
     loose = make_scenario(
-        controller={"obstacle_margin": 0.0, "tilt_limit": False, "safe_distance_agents": 1.0, "backup_gate": "off"},
+        controller={
+            "obstacle_margin": 0.0,
+            "tilt_limit": False,
+            "safe_distance_agents": 1.0,
+            "backup_gate": "off",
+        },
         sensing={"noise_std": 0.1, "range": 0.5, "robust": False},
     )
     lines = relaxed(loose)
@@ -133,8 +138,13 @@ def test_requirements_name_every_relaxed_one_and_what_was_reached() -> None:
     m = compute_metrics(result)
     req = m["requirements"]
     assert req["distances"]["uav_uav"] == [sc.controller.safe_distance_agents] * 2
-    assert req["distances"]["ugv_ugv"] is None and req["relaxed"] == ["controller.tilt_limit false (default true)"]
+    assert req["distances"]["ugv_ugv"] is None and req["relaxed"] == [
+        "controller.tilt_limit false (default true)"
+    ]
     model = result.scene.model
     adr = [model.jnt_qposadr[model.joint(f"{n}/{j}").id] for n in ("a", "b") for j in ("pitch", "roll")]
     qpos = result.trajectory.arrays()["qpos"][:, adr]
-    assert req["tilt_reached"] == pytest.approx(float(np.abs(qpos).max()), rel=1e-6) and req["tilt_reached"] > 0.05
+    assert (
+        req["tilt_reached"] == pytest.approx(float(np.abs(qpos).max()), rel=1e-6)
+        and req["tilt_reached"] > 0.05
+    )

@@ -75,18 +75,18 @@ def relaxed(scenario: Any) -> list[str]:
     for section, key, way in RELAXABLE:
         value, default = getattr(getattr(scenario, section), key), default_value(section, key)
         name = f"{section}.{key}"
-        if way == "below" and value < default:
+        if key == "yaw_rate_max" and value == 0:  # (0: no yaw-rate rows at all)
+            out.append(f"{name} 0 (no limit; default {default:g})")
+        elif way == "below" and value < default:
             out.append(f"{name} {value:g} < default {default:g}")
-        elif way == "above" and value > default and not (key == "yaw_rate_max" and default == 0):
+        elif way == "above" and value > default:
             out.append(f"{name} {value:g} > default {default:g}")
-        elif way == "above" and key == "yaw_rate_max" and value == 0 and default > 0:
-            out.append(f"{name} 0 (no limit) > default {default:g}")
         elif way == "off" and value in (False, "off") and value != default:
             out.append(f"{name} {_show(value)} (default {_show(default)})")
-    s = scenario.sensing
-    if s.range is not None and s.range < scenario.controller.sensing_radius:
-        out.append(f"sensing.range {s.range:g} < controller.sensing_radius {scenario.controller.sensing_radius:g}: "
-                   "obstacles are measured only that close")  # fmt: skip
+    s, radius = scenario.sensing, scenario.controller.sensing_radius
+    if s.range is not None and s.range < radius:
+        out.append(f"sensing.range {s.range:g} < controller.sensing_radius {radius:g}: obstacles are "
+                   "measured only that close")  # fmt: skip
     return out
 
 

@@ -230,10 +230,10 @@ class BackupGate:
         ov = np.concatenate([obs_v[near], s.v[mates]])
         oa = np.concatenate([s.obstacles[near, 2], np.zeros((int(mates.sum()), 2))])
         dist = np.concatenate([D[near], Dn[mates]])
-        grow = np.concatenate([
-            np.zeros(int(near.sum())) if s.obstacle_speed_margin is None else s.obstacle_speed_margin[near],
-            np.zeros(int(mates.sum())) if s.neighbour_speed_margin is None else s.neighbour_speed_margin[mates],
-        ])  # fmt: skip
+        no_obs, no_mates = np.zeros(int(near.sum())), np.zeros(int(mates.sum()))
+        obs_grow = no_obs if s.obstacle_speed_margin is None else s.obstacle_speed_margin[near]
+        mate_grow = no_mates if s.neighbour_speed_margin is None else s.neighbour_speed_margin[mates]
+        grow = np.concatenate([obs_grow, mate_grow])
         return op, ov, oa, dist, grow, dist.size if strained else int(near.sum())
 
     def _pick(self, x: np.ndarray, l: float, u_qp: np.ndarray, args: tuple) -> np.ndarray:

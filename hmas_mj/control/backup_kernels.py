@@ -68,7 +68,8 @@ def _policy_accel(
 @njit(cache=True, nogil=True)
 def backup_margins(
     x0: np.ndarray, l: float, obst_p: np.ndarray, obst_v: np.ndarray, obst_a: np.ndarray, dist: np.ndarray,
-    grow: np.ndarray, n_primary: int, t0: float, n_head: int, v_esc: float, a_b: float, alpha_b: float, w_b: float, u_b: float,
+    grow: np.ndarray, n_primary: int, t0: float, n_head: int, v_esc: float, a_b: float, alpha_b: float,
+    w_b: float, u_b: float,
     dt: float, steps: int, out: np.ndarray, first: int = 0, clear_at: float = np.inf,
 ) -> int:  # fmt: skip
     """The smallest clearance |p - o_j(t)| - dist_j [m] over ``steps`` steps of ``dt`` [s] and after,
@@ -77,8 +78,8 @@ def backup_margins(
     acceleration over the horizon: o_j(t) = obst_p[j] + obst_v[j] t + obst_a[j] t^2 / 2, with t = t0 at
     x0 (a state predicted ahead of the discs' sample has t0 > 0), and disc j's distance grows by grow[j] t
     [m/s] over the horizon (held after it): with ``sensing.robust`` the velocity margin eps_v, so that the
-    clearance holds for every disc velocity within eps_v of its estimate; a straight line at constant speed (every
-    shipped obstacle) is exact, a circle of radius r at rate w is off by about r w^3 t^3 / 6 (0.85 m
+    clearance holds for every disc velocity within eps_v of its estimate. A straight line at constant
+    speed (every shipped obstacle) is exact, a circle of radius r at rate w is off by about r w^3 t^3 / 6 (0.85 m
     after 4 s at r = 10 m, w = 0.2 rad/s, against 3.2 m at constant velocity).
     Beyond the horizon the point and the discs keep their final velocities (the policies have settled by
     then), so a disc still closing in at the end counts with its closest approach: a backup that only
@@ -209,8 +210,8 @@ def quick_checks(  # noqa: ANN201
                 dist[nd], gr[nd] = D[m, k], grow[k]
                 nd += 1
         kk = backup_margins(
-            x1, l, op[:nd], ov[:nd], oa[:nd], dist[:nd], gr[:nd], nd, dt, n_head, v_esc, accel[m], yaw_accel, yaw_rate,
-            u_box[m], step, steps, out, last[m], margin,
+            x1, l, op[:nd], ov[:nd], oa[:nd], dist[:nd], gr[:nd], nd, dt, n_head, v_esc, accel[m], yaw_accel,
+            yaw_rate, u_box[m], step, steps, out, last[m], margin,
         )  # fmt: skip
         if kk >= 0:
             last[m] = kk

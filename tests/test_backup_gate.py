@@ -398,7 +398,7 @@ def test_noise_with_the_gate_is_safe_in_mujoco_with_the_robust_margins() -> None
     from hmas_mj.sim.runner import Simulation
 
     path = ROOT / "tests" / "data" / "cutin_2ms_noisy.toml"
-    worst = {}
+    worst, margin = {}, {}
     for robust in ("false", "true"):
         sc = load_scenario(
             path, ["run.duration=52", "run.eval_window=[25.0, 52.0]", f"sensing.robust={robust}"]
@@ -409,11 +409,15 @@ def test_noise_with_the_gate_is_safe_in_mujoco_with_the_robust_margins() -> None
             tr["positions"][:, :, None, :2] - tr["obstacle_positions"][:, None, :, :2], axis=3
         )
         worst[robust] = float(np.nanmin(gap - result.scene.obstacle_safe_distances[None]))
-        if robust == "true":
-            sensing = compute_metrics(result)["obstacle_sensing"]
-            assert sensing["speed_margin_max"] > 0
+        margin[robust] = compute_metrics(result)["obstacle_sensing"]["speed_margin_max"]
     assert worst["false"] < -0.05
     assert worst["true"] >= 0.0
+    # the margin was applied: none without robust, at least a settled track's eps_v with it (the filter's own
+    # covariance recursion, obstacle_sensing.track_margins)
+    from hmas_mj.sim.obstacle_sensing import track_margins
+
+    settled = track_margins(sc.sensing, sc.run.control_dt)[1]
+    assert margin["false"] == 0.0 and margin["true"] >= settled > 0.5
 
 
 def test_with_no_clear_backup_the_one_with_the_largest_robust_clearance_drives() -> None:

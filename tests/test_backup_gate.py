@@ -215,6 +215,29 @@ def test_a_qp_step_that_gains_on_every_backup_stands_within_the_margin() -> None
     assert over[0] and gate.qp_stood == 1 and gate.overrides == 1
 
 
+def test_under_uncertain_sensing_a_gain_below_the_position_margin_does_not_stand() -> None:
+    """The same vehicle and input as above, but the obstacle's track is uncertain (eps_p = 0.1 m added to
+    its distance, the obstacle moved out by as much, so the geometry is unchanged): a 5 mm gain is below
+    what the next measurement may take back, so the QP's step no longer stands and the vehicle is
+    overridden (BackupGate._gain_to_stand)."""
+    import dataclasses
+
+    eps = 0.1
+    obstacle = np.array([[L - D - eps - 0.005, 0.0], [0.0, 0.0]])
+    u = np.array([[0.3, 0.0]])
+    s = _sensing(np.array([0.0, 0.0, 0.0, 0.5, 0.0]), obstacle)
+    gate = _gate()
+    over = gate.apply(dataclasses.replace(s, obstacle_inflation=np.array([eps])), u)
+    assert over[0] and gate.qp_stood == 0 and gate.overrides == 1
+    # the same state with a margin below the gain: it stands, as with exact sensing
+    u = np.array([[0.3, 0.0]])
+    obstacle = np.array([[L - D - 0.002 - 0.005, 0.0], [0.0, 0.0]])
+    s = _sensing(np.array([0.0, 0.0, 0.0, 0.5, 0.0]), obstacle)
+    gate = _gate()
+    over = gate.apply(dataclasses.replace(s, obstacle_inflation=np.array([0.002])), u)
+    assert not over[0] and gate.qp_stood == 1
+
+
 def _pair_gate(**controller: object) -> BackupGate:
     """Two diff-drive UGVs D apart at least, no obstacle."""
     sc = make_scenario(controller={"backup_gate": "always", **controller})
@@ -446,3 +469,45 @@ def test_with_no_clear_backup_the_one_with_the_largest_robust_clearance_drives()
     best = int(np.argmax(out[:, 0]))
     want = backup_input(best, x, L, gate.n_head, gate.speed, *limits)
     np.testing.assert_allclose(u[0], want, atol=1e-12)
+
+
+def test_with_no_clear_backup_the_driven_one_goes_on_within_the_position_margin() -> None:
+    """Under imperfect sensing the backup that drove last step with none clear goes on while its
+    guaranteed clearance is within eps_p of the clearest (docs/sensing.md). From a first step with none
+    clear, a second estimate moves the obstacle sideways (shifts up to 1 m): where another backup becomes
+    the clearest by less than eps_p = 0.1 m the first keeps driving, where by more the new clearest
+    drives; both cases occur."""
+    import dataclasses
+
+    from hmas_mj.control.backup_kernels import backup_input
+
+    x = np.array([0.0, 0.0, 0.0, 0.5, 0.0])
+    p = x[:2] + np.array([L, 0.0])
+    eps = 0.1
+
+    def drive(gate: BackupGate, shift: float) -> tuple[np.ndarray, np.ndarray]:
+        obstacle = np.array([p + np.array([D + eps + 0.3, 0.2 + shift]), [-2.0, 0.0]])
+        s = dataclasses.replace(_sensing(x, obstacle), obstacle_speed_margin=np.array([0.4]),
+                                obstacle_inflation=np.array([eps]))  # fmt: skip
+        u = np.array([[U_MAX, 0.0]])  # straight at it
+        assert gate.apply(s, u)[0]
+        return gate._out[:, 0].copy(), u[0]
+
+    kept = switched = 0
+    for d in np.linspace(-1.0, 1.0, 81):
+        gate = _gate()
+        out0, _ = drive(gate, 0.0)
+        assert out0.max() < gate.margin  # none clear
+        first = int(np.argmax(out0))
+        out, u = drive(gate, d)
+        args = (gate.n_head, gate.speed, float(gate.accel[0]), 4.0, gate.yaw_rate, float(gate.u_box[0]))
+        clearest = int(np.argmax(out))
+        if clearest == first or out.max() >= gate.margin:
+            continue
+        if out[first] >= out.max() - eps:
+            kept += 1
+            np.testing.assert_allclose(u, backup_input(first, x, L, *args), atol=1e-12)
+        else:
+            switched += 1
+            np.testing.assert_allclose(u, backup_input(clearest, x, L, *args), atol=1e-12)
+    assert kept and switched

@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from conftest import assemble
+from conftest import assemble, make_scenario
 from hmas_mj.control.qp import QP_FAILED, QP_FALLBACK, QP_SOLVED, AgentQp, reference_is_optimal
 
 
@@ -155,6 +155,26 @@ def test_pair_shares_leave_obstacles_and_pairs_with_an_overridden_agent_at_one()
     over = np.array([False, False, True])
     np.testing.assert_array_equal(pair_shares(rows, 3, 10.0, over), [10.0, 1.0, 1.0])
     assert rows.other.tolist() == [1, 2, 3]  # (the rows are not changed)
+
+
+def test_a_pair_whose_other_agent_was_softened_keeps_share_one() -> None:
+    """The controller hands pair_shares every agent that did not hold its half last step: overridden by
+    the gate, or its own QP softened (QP_FALLBACK) or failed; a step it solved exactly clears it."""
+    from hmas_mj.control.qp_controller import QpController
+    from hmas_mj.sim.runner import Simulation
+
+    ugv = {"kind": "ugv", "drive": "diff", "input_limit": 15.0}
+    agents = [{**ugv, "name": f"ugv{k}", "phase": 2.1 * k, "initial_position": [3.0 * k, 10.0]} for k in range(3)]
+    sim = Simulation(make_scenario(agents, controller={"backup_gate": "always"}))
+    ctrl = sim.controller
+    assert isinstance(ctrl, QpController)
+    sim.step()  # no obstacle: every QP solved, nobody overridden
+    assert not ctrl._unheld().any()
+    ctrl._softened = np.array([QP_SOLVED, QP_FALLBACK, QP_FAILED]) != QP_SOLVED
+    ctrl.barriers.overridden = np.array([True, False, False])
+    np.testing.assert_array_equal(ctrl._unheld(), [True, True, True])
+    sim.step()
+    assert not ctrl._unheld().any()
 
 
 def test_box_bounds_hold_under_saturation() -> None:

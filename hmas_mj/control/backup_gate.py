@@ -23,8 +23,9 @@ horizon,
    step (an *override*): of the clear ones, those also clear of the same-layer neighbours'
    constant-velocity prediction (else the one that comes least close to them), the one whose first input
    departs least from the QP's. With none clear by the margin from here either, the QP's input still
-   stands where the best backup from the state it leads to keeps :data:`GAIN_TO_STAND` more clearance
-   than the best from here (overriding it would take a better plan away; counted as ``qp_stood``);
+   stands where the best backup from the state it leads to keeps :data:`GAIN_TO_STAND` (under imperfect
+   sensing, at least the deciding obstacles' position margin eps_p) more clearance than the best from
+   here (overriding it would take a better plan away; counted as ``qp_stood``);
    otherwise the clearest drives (ties, as when every backup keeps the clearance the vehicle has now, to
    the one leaning most the QP's way); where even that one comes inside the required distance the
    override is counted as ``no_clear_backup``. Handing the vehicle back to the QP there whatever its
@@ -106,6 +107,7 @@ class BackupGate:
         self._x1 = np.empty(5)
         self._watch = np.zeros(self.agents.size, dtype=bool)  # "reversing": still watched after reversing
         self._last = np.zeros(self.agents.size, dtype=np.int64)  # each vehicle's last clear backup
+        self._drove = np.full(self.agents.size, -1, dtype=np.int64)  # the backup driven with none clear
         self.overrides = 0  # agent-steps whose QP input the backup replaced
         self.checks = 0  # agent-steps checked
         self.no_backup = 0  # overrides where every backup came inside the distance (the clearest drove)
@@ -147,6 +149,9 @@ class BackupGate:
             self._watch, self._last, policy, self._out,
         )  # fmt: skip
         self.checks += checks
+        passed = np.ones(self.agents.size, dtype=bool)
+        passed[failed] = False
+        self._drove[passed & ~tight] = -1  # handed back to the QP: no backup goes on
         for m in np.union1d(failed, np.nonzero(tight)[0]):
             self._decide(s, u, over, int(m), near[m], D[m], bool(tight[m]))
         return over
@@ -183,6 +188,7 @@ class BackupGate:
             if k >= 0:
                 self._last[m] = k
                 self._watch[m] = not forward
+                self._drove[m] = -1
                 return
         backup_margins(x, l, op, ov, oa, dist, grow, k_obs, 0.0, *args, *steps, out)
         best_now = out[:, 0].max()
@@ -192,14 +198,29 @@ class BackupGate:
             # and 153: a forward evasion of a fast obstacle the backups cannot certify).
             out_qp = self._out_qp
             backup_margins(x1, l, op, ov, oa, dist, grow, k_obs, self.dt, *args, *steps, out_qp)
-            if out_qp[:, 0].max() >= best_now + GAIN_TO_STAND:
+            if out_qp[:, 0].max() >= best_now + self._gain_to_stand(s, near):
                 self._watch[m] = True
+                self._drove[m] = -1
                 self.qp_stood += 1
                 return
-        u[i] = self._pick(x, l, u[i], args)
+        # under imperfect sensing, the backup driven last step with none clear goes on unless another
+        # is clearer by more than a measurement can move (``_pick``)
+        hold = self._gain_to_stand(s, near) if grow.any() else None
+        u[i] = self._pick(x, l, u[i], args, m, hold)
         over[i] = True
         self._watch[m] = True  # watched until the QP's own input passes again
         self.overrides += 1
+
+    @staticmethod
+    def _gain_to_stand(s: Sensing, near: np.ndarray) -> float:
+        """[m] how much clearance the QP's step must gain on the clearest backup to stand: GAIN_TO_STAND,
+        or under imperfect sensing the largest position margin eps_p of the obstacles that decide. A gain
+        smaller than the estimate's own uncertainty flips with the next measurement (campaign seed 146
+        with 0.1 m noise: the QP's chattering input stood for 0.4 s on gains of millimetres, and ugv2 came
+        0.36 m inside a 4.95 m/s obstacle's distance)."""
+        if s.obstacle_inflation is None or not near.any():
+            return GAIN_TO_STAND
+        return max(GAIN_TO_STAND, float(s.obstacle_inflation[near].max()))
 
     def _near(self, s: Sensing, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(M, K) the obstacles near enough to matter within the horizon for each diff-drive UGV (their
@@ -236,10 +257,26 @@ class BackupGate:
         grow = np.concatenate([obs_grow, mate_grow])
         return op, ov, oa, dist, grow, dist.size if strained else int(near.sum())
 
-    def _pick(self, x: np.ndarray, l: float, u_qp: np.ndarray, args: tuple) -> np.ndarray:
-        """The overriding input, from the margins of every backup from the current state x in ``_out``."""
+    def _pick(self, x: np.ndarray, l: float, u_qp: np.ndarray, args: tuple, m: int,
+              hold: float | None = None) -> np.ndarray:  # fmt: skip
+        """The overriding input for vehicle m, from the margins of every backup from the current state x
+        in ``_out``. ``hold`` [m] (imperfect sensing): where none is clear, the backup driven last step
+        with none clear goes on while its clearance is within ``hold`` of the clearest."""
         out = self._out
         clear = out[:, 0] >= self.margin
+        if not clear.any() and hold is not None:
+            # Under noise the clearances, each guaranteed over the velocity set, differ between backups by
+            # less than the next measurement moves them, and the clearest flips: campaign seeds 164 and
+            # 125 with 0.1 m / 50 ms sensing alternated between holding on and turning away every few
+            # steps, drove neither, and came 0.64 / 0.03 m inside.
+            best = out[:, 0].max()
+            k = int(self._drove[m])
+            if k < 0 or out[k, 0] < best - hold:
+                k = int(np.argmax(out[:, 0]))
+            self._drove[m] = k
+            self.no_backup += int(best < 0.0)
+            return backup_input(k, x, l, *args)
+        self._drove[m] = -1
         if not clear.any():
             # None is clear by the margin: the clearest drives. Handing the vehicle back to the QP here
             # (in a state its one-step rows were not planned for) took campaign seed 67 (4 m/s obstacles)

@@ -63,6 +63,7 @@ class QpController:
         self.timing: np.ndarray | None = None  # [row assembly, QP fill + solves] [s], when enabled
         self.active_set_solves = 0  # agent-steps answered by the exact active-set path
         self.gate = BackupGate(scenario, plant) if c.backup_gate != "off" else None
+        self._softened: np.ndarray | None = None  # agents whose QP was not solved exactly last step
 
     # ---- the pieces, by their names -------------------------------------------------------------------
 
@@ -178,9 +179,18 @@ class QpController:
         overridden = self.gate.apply(s, u, rec.status) if self.gate is not None else None
         if overridden is not None:
             self.barriers.overridden = overridden
+        self._softened = rec.status != QP_SOLVED  # (its pair rows' shares next step: pair_shares)
         np.minimum(np.maximum(u, self._u_lo), self._u_hi, out=self.barriers.u_prev)  # (np.clip, cheaper)
         self._advance(s, u, rec, overridden)
         return u, rec
+
+    def _unheld(self) -> np.ndarray | None:
+        """(N,) the agents whose half of a pair's condition did not hold last step: overridden by the
+        backup gate (their input bypassed their rows) or softened (their QP gave its rows up)."""
+        over = self.barriers.overridden
+        if self._softened is None:
+            return over
+        return self._softened if over is None else over | self._softened
 
     def _solve(
         self, solve: np.ndarray, u: np.ndarray, rec: ControlRecord, u_ref: np.ndarray, clf_a: np.ndarray,
@@ -200,7 +210,7 @@ class QpController:
         batch = self.layout.fill(
             self.w1, self.w2, u_ref, clf_a, clf_b, rows.agent, rows.slot, rows.a, rows.b, tilt_a,
             tilt_b, self.u_max, self.barriers.u_prev, self.cfg.input_rate_weight,
-            pair_shares(rows, self.n, self.cfg.fallback_pair_share, self.barriers.overridden),
+            pair_shares(rows, self.n, self.cfg.fallback_pair_share, self._unheld()),
         )  # fmt: skip
         if self.cfg.qp_fast_path:
             solve &= ~reference_is_optimal(batch, u_ref)
@@ -252,9 +262,11 @@ def pair_shares(
 ) -> np.ndarray | None:
     """(m,) each barrier row's share of the fallback's slack: ``share`` for an agent pair's row, 1 for an
     obstacle's (obstacles brake for nobody, while the pair's other agent holds its own half of the row);
-    None where every row gives alike. A pair whose other agent the backup gate overrode last step gets 1:
-    that agent's input bypasses its rows, so this row is all that holds the pair apart (campaign seed 40
-    with the gate: 0.97 m inside otherwise)."""
+    None where every row gives alike. A pair whose other agent did not hold its half last step
+    (``overridden``: the backup gate overrode it, so its input bypassed its rows, or its own QP was
+    softened or failed, so it gave its rows up) gets 1: this row is all that holds the pair apart
+    (campaign seed 40: 0.97 m inside with the gate; under 0.1 m / 50 ms sensing both UGVs softened for
+    2 s, each letting its pair row give first, and came 0.30 m inside)."""
     if share == 1.0:
         return None
     pair = rows.other < n_agents

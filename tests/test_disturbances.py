@@ -129,3 +129,19 @@ def test_the_disturbance_observer_measures_the_wind_and_its_rate() -> None:
     ramp = 0.4  # [N/s]
     _, dd, m = _observed(True, lambda t: np.array([0.3 + ramp * t, -0.2]))
     np.testing.assert_allclose(dd, [ramp / m, 0.0], rtol=0.05, atol=2e-3)
+
+
+def test_the_observer_follows_gusts_where_the_scenario_declares_them() -> None:
+    """``disturbance_observer`` / ``disturbance_rate = "auto"`` (the defaults): 0.1 s and no rate term in
+    still air or a steady wind, 0.05 s with the rate where ``[disturbances]`` has gusts; a value given is
+    kept whatever the wind."""
+    from hmas_mj.control.barrier_assembly import disturbance_settings
+
+    def settings(controller: dict, **dist: object) -> tuple[float, bool]:
+        return disturbance_settings(make_scenario([UAV], controller=controller, disturbances=dist))
+
+    assert settings({}) == (0.1, False)
+    assert settings({}, wind_force=[0.5, 0.0]) == (0.1, False)
+    assert settings({}, gust_force=0.5) == (0.05, True)
+    assert settings({"disturbance_rate": False, "disturbance_observer": 0.2}, gust_force=0.5) == (0.2, False)
+    assert settings({"disturbance_rate": True}) == (0.1, True)

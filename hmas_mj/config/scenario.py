@@ -211,8 +211,10 @@ class ControllerConfig:
     qp_tolerance: float
     qp_fast_path: bool
     qp_active_sets: int  # active sets of up to this many rows solved exactly before ProxSuite (0: none)
-    disturbance_observer: float = 0.1  # [s] UAV rows: time constant of the unmodelled-acceleration filter
-    disturbance_rate: bool = False  # UAV rows: the estimate's rate enters their jerk too
+    # [s] UAV rows: time constant of the unmodelled-acceleration filter; "auto": 0.1, or 0.05 where the
+    # scenario declares gusts (hmas_mj.control.barrier_assembly.disturbance_settings)
+    disturbance_observer: float | str = "auto"
+    disturbance_rate: bool | str = "auto"  # UAV rows: the estimate's rate enters their jerk ("auto": with gusts)
     input_rate_weight: float = 0.0  # rho of rho |u - u_prev|^2 in the QP's objective (0: none; see qp.py)
     backup_gate: str = "always"  # diff UGVs ("reversing", "off"): QP input only while a backup stays clear
     backup_horizon: float = 4.0  # [s] how far ahead the backups are simulated
@@ -739,8 +741,8 @@ _CONTROLLER = {
     "objective": _Field(_one_of(OBJECTIVES), "filter"),
     "weights": _Field(_auto_or(_vector(2, _positive), "a list of 2 positive numbers"), "auto"),
     "input_rate_weight": _Field(_nonneg, 0.0),
-    "disturbance_observer": _Field(_nonneg, 0.1),
-    "disturbance_rate": _Field(_boolean, False),
+    "disturbance_observer": _Field(_auto_or(_nonneg, "a number >= 0 [s]"), "auto"),
+    "disturbance_rate": _Field(_auto_or(_boolean, "true or false"), "auto"),
     "clf_rate": _Field(_auto_or(_positive, "a positive number"), "auto"),
     "clf_observer_term": _Field(_one_of(("iss", "cancel")), "iss"),
     "ecbf_poles_uav": _Field(_vector(4, _positive), (3.0, 3.0, 3.0, 3.0)),

@@ -45,6 +45,27 @@ _EXPS = np.array([4.0, 3.0, 2.0, 1.0])  # (s + p)^4's gains k_j = C(4, j) p^(4 -
 _COMBS = np.array([1.0, 4.0, 6.0, 4.0])
 
 
+#: [s] the disturbance observer's time constant without gusts, and with them (``"auto"``): measured on the
+#: Table III crossing and cut-in with 0.5 N wind and 0.5 N gusts (docs/plants.md), 0.1 s left 17 unsafe steps
+#: with the rate term and 0.05 s none; without gusts 0.1 s is what the campaign and swarms were measured with
+OBSERVER_TAU, GUST_OBSERVER_TAU = 0.1, 0.05
+
+
+def disturbance_settings(scenario: Scenario) -> tuple[float, bool]:
+    """The UAV rows' disturbance observer: its time constant [s] and whether its rate enters the rows'
+    jerk, with ``controller.disturbance_observer`` / ``disturbance_rate = "auto"`` resolved against the
+    scenario's ``[disturbances]``: where it declares gusts (``gust_force > 0``) a gust changes while a UAV
+    flies through it, so its rate matters to the relative-degree-4 rows (docs/plants.md: 224 unsafe steps
+    on the crossing from the gusts alone without it) and the observer must follow it (0.05 s); without
+    gusts the steady wind and model error it measures change slowly, and the rate term only adds noise."""
+    c, gusts = scenario.controller, scenario.disturbances.gust_force > 0
+    tau = c.disturbance_observer
+    if tau == "auto":
+        tau = GUST_OBSERVER_TAU if gusts else OBSERVER_TAU
+    rate = gusts if c.disturbance_rate == "auto" else bool(c.disturbance_rate)
+    return float(tau), rate
+
+
 class DisturbanceObserver:
     """The UAVs' unmodelled acceleration (drag, wind, the rigid plant's own loops): a first-order filter
     (time constant ``tau`` [s], ``controller.disturbance_observer``; 0: off) of dv/dt - G theta over the
@@ -109,8 +130,8 @@ class BarrierAssembler:
         self._cone_T = c.cone_horizon if c.cone_horizon > 0 else np.inf  # cone rows' horizon [s] (0: none)
         self._G = np.array([lim.g_accel, -lim.g_accel])
         self.u_prev = np.zeros((n, 2))  # last step's inputs: a busy neighbour's acceleration
-        self.dob = DisturbanceObserver(c.disturbance_observer, c.disturbance_rate, scenario.run.control_dt,
-                                       self._G, lim.is_uav)  # fmt: skip
+        self.dob = DisturbanceObserver(*disturbance_settings(scenario), scenario.run.control_dt, self._G,
+                                       lim.is_uav)  # fmt: skip
         self._uav_pole = np.full((n, n + Do.shape[1]), np.nan)  # per-row UAV poles (ecbf_poles_from_psi)
         self._K4 = (ecbf_gains(c.ecbf_poles_uav), ecbf_gains(c.ecbf_poles_uav_obstacle))
         self._K2 = (ecbf_gains(c.ecbf_poles_ugv), ecbf_gains(c.ecbf_poles_ugv_obstacle))

@@ -1,4 +1,5 @@
-"""Record the golden trajectory hashes of every shipped scenario: ``python tests/golden/record.py``.
+"""Record the golden trajectory hashes of every shipped scenario: ``python tests/golden/record.py``
+(``--as-default``: see :func:`main`).
 
 The test ``tests/test_golden.py`` reruns each scenario (shortened as listed in ``RUNS``) and compares the
 SHA-256 of every deterministic trajectory array, and the run's main metrics (``METRICS``), with the file
@@ -112,15 +113,22 @@ def digests(name: str) -> tuple[dict[str, str], dict[str, list[float]], dict[str
     return out, stats, picked
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    """Record this machine's level. ``--as-default`` also writes it to the default file: after a change
+    meant to alter the simulation, made where no X86_V3 machine is at hand, the old X86_V3 recording
+    would fail there bit for bit; the default file then holds this level's recording (its ``versions``
+    name the level), which other levels compare to ``STATE_RTOL`` until one of them records its own."""
+    argv = sys.argv[1:] if argv is None else argv
     data: dict = {"versions": versions()}
     simd = data["versions"]["numpy_simd"]
     out = DEFAULT_FILE if simd == _DEFAULT_SIMD else DEFAULT_FILE.with_name(f"trajectories-{simd}.json")
     for name in RUNS:
         sha, stats, metrics = digests(name)
         data[name] = {"overrides": RUNS[name], "sha256": sha, "stats": stats, "metrics": metrics}
-    out.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-    print(f"wrote {out}")
+    text = json.dumps(data, indent=1, sort_keys=True) + "\n"
+    for path in {out, DEFAULT_FILE} if "--as-default" in argv else {out}:
+        path.write_text(text)
+        print(f"wrote {path}")
 
 
 if __name__ == "__main__":

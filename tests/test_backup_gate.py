@@ -219,7 +219,7 @@ def test_under_uncertain_sensing_a_gain_below_the_position_margin_does_not_stand
     """The same vehicle and input as above, but the obstacle's track is uncertain (eps_p = 0.1 m added to
     its distance, the obstacle moved out by as much, so the geometry is unchanged): a 5 mm gain is below
     what the next measurement may take back, so the QP's step no longer stands and the vehicle is
-    overridden (BackupGate._gain_to_stand)."""
+    overridden (backup_gate.gain_to_stand)."""
     import dataclasses
 
     eps = 0.1

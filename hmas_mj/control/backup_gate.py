@@ -74,6 +74,45 @@ DEFAULT_YAW_RATE = 1.5
 GAIN_TO_STAND = 1e-3
 
 
+def gain_to_stand(s: Sensing, near: np.ndarray) -> float:
+    """[m] how much clearance the QP's step must gain on the clearest backup to stand: GAIN_TO_STAND,
+    or under imperfect sensing the largest position margin eps_p of the obstacles that decide (``near``).
+    A gain smaller than the estimate's own uncertainty flips with the next measurement (campaign seed 146
+    with 0.1 m noise: the QP's chattering input stood for 0.4 s on gains of millimetres, and ugv2 came
+    0.36 m inside a 4.95 m/s obstacle's distance). Also how close to the clearest backup the one driven
+    last step may stay and go on driving (``BackupGate._pick``)."""
+    if s.obstacle_inflation is None or not near.any():
+        return GAIN_TO_STAND
+    return max(GAIN_TO_STAND, float(s.obstacle_inflation[near].max()))
+
+
+def backup_discs(
+    s: Sensing, i: int, near: np.ndarray, D: np.ndarray, D_pairs: np.ndarray, mate_reach: float,
+    strained: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:  # fmt: skip
+    """The moving discs agent i's backups must clear: positions, velocities, accelerations (zero for
+    the neighbours) and distances [m] of the ``near`` obstacles (its row of ``BackupGate._near``,
+    distances ``D``), then of the same-layer neighbours within ``mate_reach`` [m] of their distances
+    ``D_pairs`` (agent i's row, NaN: another layer); their growth rates [m/s] (the velocity margins of
+    ``sensing.robust``, zero without); and how many of them decide (the obstacles', or, for a
+    ``strained`` agent, every one). None: nothing near that decides."""
+    obs_p, obs_v = s.obstacles[:, 0], s.obstacles[:, 1]
+    if not near.any() and not strained:
+        return None
+    mates = np.isfinite(D_pairs) & (np.hypot(*(s.p - s.p[i]).T) - D_pairs < mate_reach)
+    if strained and not near.any() and not mates.any():
+        return None
+    op = np.concatenate([obs_p[near], s.p[mates]])
+    ov = np.concatenate([obs_v[near], s.v[mates]])
+    oa = np.concatenate([s.obstacles[near, 2], np.zeros((int(mates.sum()), 2))])
+    dist = np.concatenate([D[near], D_pairs[mates]])
+    no_obs, no_mates = np.zeros(int(near.sum())), np.zeros(int(mates.sum()))
+    obs_grow = no_obs if s.obstacle_speed_margin is None else s.obstacle_speed_margin[near]
+    mate_grow = no_mates if s.neighbour_speed_margin is None else s.neighbour_speed_margin[mates]
+    grow = np.concatenate([obs_grow, mate_grow])
+    return op, ov, oa, dist, grow, dist.size if strained else int(near.sum())
+
+
 class BackupGate:
     """Holds the settings and counters of the diff-drive UGVs' backup check (module docstring)."""
 
@@ -164,7 +203,7 @@ class BackupGate:
         where the QP's input leads (or, ``tight``, its neighbours decide too and it is checked here).
         ``near``, ``D``: its row of :meth:`_near`."""
         i = int(self.agents[m])
-        discs = self._discs(s, i, near, D, tight)
+        discs = backup_discs(s, i, near, D, self.D_pairs[i], 2 * self.speed * self.horizon, tight)
         if discs is None:
             return
         op, ov, oa, dist, grow, k_obs = discs
@@ -198,29 +237,18 @@ class BackupGate:
             # and 153: a forward evasion of a fast obstacle the backups cannot certify).
             out_qp = self._out_qp
             backup_margins(x1, l, op, ov, oa, dist, grow, k_obs, self.dt, *args, *steps, out_qp)
-            if out_qp[:, 0].max() >= best_now + self._gain_to_stand(s, near):
+            if out_qp[:, 0].max() >= best_now + gain_to_stand(s, near):
                 self._watch[m] = True
                 self._drove[m] = -1
                 self.qp_stood += 1
                 return
         # under imperfect sensing, the backup driven last step with none clear goes on unless another
         # is clearer by more than a measurement can move (``_pick``)
-        hold = self._gain_to_stand(s, near) if grow.any() else None
+        hold = gain_to_stand(s, near) if grow.any() else None
         u[i] = self._pick(x, l, u[i], args, m, hold)
         over[i] = True
         self._watch[m] = True  # watched until the QP's own input passes again
         self.overrides += 1
-
-    @staticmethod
-    def _gain_to_stand(s: Sensing, near: np.ndarray) -> float:
-        """[m] how much clearance the QP's step must gain on the clearest backup to stand: GAIN_TO_STAND,
-        or under imperfect sensing the largest position margin eps_p of the obstacles that decide. A gain
-        smaller than the estimate's own uncertainty flips with the next measurement (campaign seed 146
-        with 0.1 m noise: the QP's chattering input stood for 0.4 s on gains of millimetres, and ugv2 came
-        0.36 m inside a 4.95 m/s obstacle's distance)."""
-        if s.obstacle_inflation is None or not near.any():
-            return GAIN_TO_STAND
-        return max(GAIN_TO_STAND, float(s.obstacle_inflation[near].max()))
 
     def _near(self, s: Sensing, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(M, K) the obstacles near enough to matter within the horizon for each diff-drive UGV (their
@@ -231,31 +259,6 @@ class BackupGate:
         gap = np.hypot(d[..., 0], d[..., 1]) - D
         lim = reach[None, :] + np.abs(s.unicycle[self.agents, 1])[:, None] * self.horizon
         return np.isfinite(D) & (gap < lim), D
-
-    def _discs(
-        self, s: Sensing, i: int, near: np.ndarray, D: np.ndarray, strained: bool = False
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:
-        """The moving discs agent i's backups must clear: positions, velocities, accelerations (zero for
-        the neighbours) and distances [m] of the ``near`` obstacles (its row of :meth:`_near`, distances
-        ``D``), then of the same-layer neighbours within reach; their growth rates [m/s] (the velocity
-        margins of ``sensing.robust``, zero without); and how many of them decide (the
-        obstacles', or, for a ``strained`` agent, every one). None: nothing near that decides."""
-        obs_p, obs_v = s.obstacles[:, 0], s.obstacles[:, 1]
-        if not near.any() and not strained:
-            return None
-        Dn = self.D_pairs[i]
-        mates = np.isfinite(Dn) & (np.hypot(*(s.p - s.p[i]).T) - Dn < 2 * self.speed * self.horizon)
-        if strained and not near.any() and not mates.any():
-            return None
-        op = np.concatenate([obs_p[near], s.p[mates]])
-        ov = np.concatenate([obs_v[near], s.v[mates]])
-        oa = np.concatenate([s.obstacles[near, 2], np.zeros((int(mates.sum()), 2))])
-        dist = np.concatenate([D[near], Dn[mates]])
-        no_obs, no_mates = np.zeros(int(near.sum())), np.zeros(int(mates.sum()))
-        obs_grow = no_obs if s.obstacle_speed_margin is None else s.obstacle_speed_margin[near]
-        mate_grow = no_mates if s.neighbour_speed_margin is None else s.neighbour_speed_margin[mates]
-        grow = np.concatenate([obs_grow, mate_grow])
-        return op, ov, oa, dist, grow, dist.size if strained else int(near.sum())
 
     def _pick(self, x: np.ndarray, l: float, u_qp: np.ndarray, args: tuple, m: int,
               hold: float | None = None) -> np.ndarray:  # fmt: skip

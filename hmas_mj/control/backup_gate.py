@@ -188,9 +188,10 @@ class BackupGate:
             self._watch, self._last, policy, self._out,
         )  # fmt: skip
         self.checks += checks
-        passed = np.ones(self.agents.size, dtype=bool)
-        passed[failed] = False
-        self._drove[passed & ~tight] = -1  # handed back to the QP: no backup goes on
+        if (self._drove >= 0).any():  # handed back to the QP (passed, not tight): no backup goes on
+            kept = tight.copy()
+            kept[failed] = True
+            self._drove[~kept] = -1
         for m in np.union1d(failed, np.nonzero(tight)[0]):
             self._decide(s, u, over, int(m), near[m], D[m], bool(tight[m]))
         return over
@@ -231,20 +232,21 @@ class BackupGate:
                 return
         backup_margins(x, l, op, ov, oa, dist, grow, k_obs, 0.0, *args, *steps, out)
         best_now = out[:, 0].max()
+        gain = gain_to_stand(s, near)
         if best_now < self.margin:
             # None is clear by the margin from here either: the QP's input stands if its step gains on
             # the clearest backup, as overriding it would take a better plan away (campaign seeds 151
             # and 153: a forward evasion of a fast obstacle the backups cannot certify).
             out_qp = self._out_qp
             backup_margins(x1, l, op, ov, oa, dist, grow, k_obs, self.dt, *args, *steps, out_qp)
-            if out_qp[:, 0].max() >= best_now + gain_to_stand(s, near):
+            if out_qp[:, 0].max() >= best_now + gain:
                 self._watch[m] = True
                 self._drove[m] = -1
                 self.qp_stood += 1
                 return
         # under imperfect sensing, the backup driven last step with none clear goes on unless another
         # is clearer by more than a measurement can move (``_pick``)
-        hold = gain_to_stand(s, near) if grow.any() else None
+        hold = gain if grow.any() else None
         u[i] = self._pick(x, l, u[i], args, m, hold)
         over[i] = True
         self._watch[m] = True  # watched until the QP's own input passes again

@@ -63,7 +63,7 @@ class QpController:
         self.timing: np.ndarray | None = None  # [row assembly, QP fill + solves] [s], when enabled
         self.active_set_solves = 0  # agent-steps answered by the exact active-set path
         self.gate = BackupGate(scenario, plant) if c.backup_gate != "off" else None
-        self._softened: np.ndarray | None = None  # agents whose QP was not solved exactly last step
+        self._softened = np.zeros(self.n, dtype=bool)  # agents whose QP was not solved exactly last step
 
     # ---- the pieces, by their names -------------------------------------------------------------------
 
@@ -184,13 +184,10 @@ class QpController:
         self._advance(s, u, rec, overridden)
         return u, rec
 
-    def _unheld(self) -> np.ndarray | None:
+    def _unheld(self) -> np.ndarray:
         """(N,) the agents whose half of a pair's condition did not hold last step: overridden by the
         backup gate (their input bypassed their rows) or softened (their QP gave its rows up)."""
-        over = self.barriers.overridden
-        if self._softened is None:
-            return over
-        return self._softened if over is None else over | self._softened
+        return self.barriers.overridden | self._softened
 
     def _solve(
         self, solve: np.ndarray, u: np.ndarray, rec: ControlRecord, u_ref: np.ndarray, clf_a: np.ndarray,

@@ -193,6 +193,7 @@ def test_readme_documents_every_scenario_key() -> None:
         "controller": sch._CONTROLLER,
         "observer": sch._OBSERVER,
         "comms": sch._COMMS,
+        "attacks": sch._ATTACK,
         "privacy": sch._PRIVACY,
         "output": sch._OUTPUT,
     }

@@ -379,7 +379,33 @@ def _comms_metrics(result: RunResult, tr: dict[str, np.ndarray]) -> dict[str, An
         out["measured_loss_leader"] = float(lost[:, leader_edge].mean()) if leader_edge.any() else None
         out["measured_loss_follower"] = float(lost[:, ~leader_edge].mean()) if (~leader_edge).any() else None
         out["threat_window_steps"] = int(tr["threat_open"].any(axis=1).sum())
+    security = result.extra.get("channel_security")
+    out["auth"] = sc.comms.auth
+    if security is not None:
+        out["authentication"] = security["auth"]
+        out["attacks"] = [_attack_effect(a, sc, tr) for a in security["attacks"]]
     return out
+
+
+def _attack_effect(a: dict[str, Any], sc: Any, tr: dict[str, np.ndarray]) -> dict[str, Any]:
+    """An attack's counters and what it did within its window: the receiver's observer error
+    ||eta^_r - eta|| on the position [m] (largest, and mean beside the same length just before), and the
+    team's mean formation error there [m]."""
+    t = tr["time"]
+    win = (t >= a["start"]) & (t < a["stop"])
+    before = (t >= a["start"] - (a["stop"] - a["start"])) & (t < a["start"])
+    r = list(sc.agent_names).index(a["link"][1])
+    err = np.linalg.norm(tr["estimates"][:, r, :2] - tr["leader"][:, :2], axis=1)
+    form = _planar_distance(tr["positions"][:, :, :2], tr["references"]).mean(axis=1)
+    mean = lambda x, m: float(x[m].mean()) if m.any() else None  # noqa: E731
+    return {
+        **a,
+        "receiver_observer_error_max": float(err[win].max()) if win.any() else None,
+        "receiver_observer_error_mean": mean(err, win),
+        "receiver_observer_error_mean_before": mean(err, before),
+        "formation_error_mean": mean(form, win),
+        "formation_error_mean_before": mean(form, before),
+    }
 
 
 def _pct(x: np.ndarray, q: float) -> float | None:

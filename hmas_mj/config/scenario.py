@@ -43,6 +43,8 @@ VIDEO_QUALITIES = ("draft", "standard", "paper")  # output.quality (hmas_mj.viz.
 OBSERVER_KINDS = ("distributed", "true_leader")
 UAV_PLANTS = ("planar", "rigid")  # plant.uav (docs/plants.md)
 LEADER = "leader"
+COMMS_AUTH = ("none", "aes_gcm")
+ATTACK_KINDS = ("inject", "replay", "jam")
 
 # Relative tolerance for "control_dt is a whole multiple of physics_dt".
 _DT_RTOL = 1e-9
@@ -238,12 +240,30 @@ class ObserverConfig:
 
 @dataclass(frozen=True)
 class CommsConfig:
-    """Channel: Bernoulli loss rates per link and control step, receiver clock offset [s]."""
+    """Channel: Bernoulli loss rates per link and control step, receiver clock offset [s], and the
+    messages' authentication (``"aes_gcm"``: sealed with a group key; hmas_mj.cyber.link_security)."""
 
     loss_leader: float
     loss_follower: float
     clock_offset: float
     hold: str
+    auth: str = "none"
+
+
+@dataclass(frozen=True)
+class AttackConfig:
+    """An active attack on one graph edge ``link`` = (sender, receiver) over [start, stop) [s]
+    (hmas_mj.cyber.link_security): ``inject`` adds ``offset`` [m] to the message's position, ``replay``
+    re-sends the edge's packet of ``delay`` [s] earlier, ``jam`` loses the genuine one with probability
+    ``loss``."""
+
+    kind: str
+    link: tuple[str, str]
+    start: float
+    stop: float
+    offset: tuple[float, float] = (0.0, 0.0)
+    delay: float = 10.0
+    loss: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -375,6 +395,7 @@ class Scenario:
     plant: PlantConfig = field(default_factory=PlantConfig)
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
+    attacks: tuple[AttackConfig, ...] = ()
     source: str = field(default="<memory>", compare=False)
     # What loading decided on the user's behalf (e.g. an eval_window following a shortened run), to tell.
     notes: tuple[str, ...] = field(default=(), compare=False)
@@ -471,6 +492,13 @@ def _within(convert: Callable[[Any], Any], ok: Callable[[Any], bool], expected: 
 
 _nonneg = _within(_number, lambda x: x >= 0, "a number >= 0")
 _probability = _within(_number, lambda x: 0.0 <= x < 1.0, "a probability in [0, 1)")
+def _link(v: Any) -> tuple[str, str]:
+    if not isinstance(v, list) or len(v) != 2 or not all(isinstance(x, str) for x in v):
+        raise _CheckError(f'expected [sender, receiver], two names as in ["leader", "uav1"], got {_show(v)}')
+    return (v[0], v[1])
+
+
+_positive_probability = _within(_number, lambda x: 0.0 < x <= 1.0, "a probability in (0, 1]")
 _angle_deg = _within(_number, lambda x: 0.0 <= x <= 180.0, "an angle in [0, 180] degrees")
 _nonneg_int = _within(_integer, lambda x: x >= 0, "an integer >= 0")
 _positive_int = _within(_integer, lambda x: x > 0, "a positive integer")
@@ -659,6 +687,7 @@ _TOP_LEVEL = (
     "disturbances",
     "sensing",
     "encounters",
+    "attacks",
 )
 
 _RUN = {
@@ -800,6 +829,16 @@ _COMMS = {
     "loss_follower": _Field(_probability, 0.0),
     "clock_offset": _Field(_nonneg, 0.0),
     "hold": _Field(_one_of(("model", "zero_order")), "model"),
+    "auth": _Field(_one_of(COMMS_AUTH), "none"),
+}
+_ATTACK = {
+    "kind": _Field(_one_of(ATTACK_KINDS)),
+    "link": _Field(_link),
+    "start": _Field(_nonneg),
+    "stop": _Field(_positive),
+    "offset": _Field(_vector(2), (0.0, 0.0)),
+    "delay": _Field(_positive, 10.0),
+    "loss": _Field(_positive_probability, 1.0),
 }
 _PRIVACY = {
     "scheme": _Field(_builtin_or_import(PRIVACY_SCHEMES), "none"),
@@ -1094,6 +1133,7 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
     output = _section(raw.get("output"), "output", _OUTPUT)
     _check_output(output, names)
     plant = _parse_plant(raw.get("plant"))
+    attacks = _parse_attacks(raw.get("attacks"), graph, run, observer)
 
     return Scenario(
         run=RunConfig(**run),
@@ -1110,8 +1150,46 @@ def _parse(raw: Mapping[str, Any], source: str) -> Scenario:
         plant=PlantConfig(**plant),
         disturbances=DisturbanceConfig(**_section(raw.get("disturbances"), "disturbances", _DISTURBANCES)),
         sensing=SensingConfig(**_section(raw.get("sensing"), "sensing", _SENSING)),
+        attacks=tuple(attacks),
         source=source,
     )
+
+
+def _parse_attacks(raw: Any, graph: GraphConfig, run: dict[str, Any],
+                   observer: dict[str, Any]) -> list[AttackConfig]:  # fmt: skip
+    """The ``[[attacks]]`` tables: each on an edge of the graph, within the run, on a channel that exists."""
+    if raw is None:
+        return []
+    if not isinstance(raw, list):
+        raise ScenarioError("attacks: expected [[attacks]] tables")
+    if raw and observer["kind"] != "distributed":
+        raise ScenarioError(
+            f"attacks: the observer kind '{observer['kind']}' sends no messages; attacks need "
+            "observer.kind = \"distributed\""
+        )
+    edges = {tuple(e) for e in graph.edges}
+    out = []
+    for i, entry in enumerate(raw):
+        where = f"attacks[{i}]"
+        a = _section(entry, where, _ATTACK)
+        a["link"] = tuple(a["link"])
+        if a["link"] not in edges:
+            raise ScenarioError(
+                f"{where}.link: {list(a['link'])} is not an edge of [graph] (a [sender, receiver] pair "
+                "listed in graph.edges)"
+            )
+        if a["stop"] <= a["start"]:
+            raise ScenarioError(f"{where}.stop: {a['stop']} must be after start = {a['start']} [s]")
+        if a["start"] >= run["duration"]:
+            raise ScenarioError(
+                f"{where}.start: {a['start']} is not before run.duration = {run['duration']} [s]"
+            )
+        if a["kind"] == "replay" and a["delay"] < run["control_dt"]:
+            raise ScenarioError(
+                f"{where}.delay: {a['delay']} s is under one control step ({run['control_dt']} s)"
+            )
+        out.append(AttackConfig(**a))
+    return out
 
 
 def _check_privacy(privacy: dict[str, Any], names: list[str]) -> dict[str, Any]:

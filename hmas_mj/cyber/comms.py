@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hmas_mj.config.scenario import LEADER, Scenario
+from hmas_mj.cyber.link_security import Wire
 from hmas_mj.cyber.masks import MaskContext, MaskScheme, make_scheme
 
 # Table I's per-sender scales (errata 20): leader first, then agents 1..6.
@@ -66,10 +67,12 @@ class Channel:
         rng_noise: np.random.Generator,
         clock_offsets: np.ndarray,
         leader_step: np.ndarray,
+        rng_attack: np.random.Generator | None = None,
     ):
         """
         Args:
             rng_loss, rng_noise: seeded generators for the packet losses and the ``noise`` scheme.
+            rng_attack: the attacks' (the jams' losses); None: a stream of the scenario's seed.
             clock_offsets: (N + 1,) each sender's local clock offset tau [s] (the leader's first).
             leader_step: exp(A^eta dt), which the ``model`` hold applies to a held message each step.
         """
@@ -110,6 +113,12 @@ class Channel:
         self.held: np.ndarray | None = None
         self.rng_loss = rng_loss
         self.hold_step = leader_step if comms.hold == "model" else np.eye(4)
+        # Packet by packet only where messages are sealed or attacked: else one array operation per step.
+        self.wire: Wire | None = None
+        if comms.auth != "none" or scenario.attacks:
+            rng = rng_attack if rng_attack is not None else np.random.default_rng(scenario.run.seed)
+            self.wire = Wire(scenario, self.sender, self.receiver, rng)
+        self._k = 0
 
     # ---- masks ----------------------------------------------------------------------------------------
 
@@ -132,14 +141,24 @@ class Channel:
         """
         delta, threat = self.masks(t, min_h)
         sent = np.vstack([eta, estimates]) + delta
-        decoded_now = sent[self.sender] - self.decode_offsets(t)[self.receiver]
         lost = self.rng_loss.random(self.sender.size) < self.loss
-        if self.held is None:  # the first message of every link arrives (receivers start informed)
+        first = self.held is None  # the first message of every link arrives (receivers start informed)
+        if self.wire is None:
+            decoded_now, arrived = sent[self.sender] - self.decode_offsets(t)[self.receiver], ~lost
+        else:
+            decoded_now, arrived = self.wire.deliver(self._k, sent, lost, informed=first)
+            decoded_now -= self.decode_offsets(t)[self.receiver]
+        self._k += 1
+        if first:
             self.held = decoded_now.copy()
             lost[:] = False
         else:
-            self.held = np.where(lost[:, None], self.held @ self.hold_step.T, decoded_now)
+            self.held = np.where(arrived[:, None], decoded_now, self.held @ self.hold_step.T)
         return Messages(sent, delta, self.held.copy(), lost, threat)
+
+    def security_summary(self) -> dict[str, object] | None:
+        """The wire's counters (authentication, attacks) for metrics.json; None on a plain channel."""
+        return None if self.wire is None else self.wire.summary()
 
 
 class Eavesdropper:

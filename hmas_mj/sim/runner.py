@@ -71,11 +71,11 @@ class Simulation(PhasedLoop):
         )
         # Independent seeded streams (losses, mask noise, clocks, initial estimates, wind, sensing): the same
         # seed gives the same run; one stream's use does not shift another's (a child depends on its index).
-        rng_loss, rng_noise, rng_clock, rng_init, rng_wind, rng_sense, rng_neigh = (
-            np.random.default_rng(s) for s in np.random.SeedSequence(run.seed).spawn(7)
+        rng_loss, rng_noise, rng_clock, rng_init, rng_wind, rng_sense, rng_neigh, rng_attack = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(run.seed).spawn(8)
         )
         clocks = draw_clocks(scenario, rng_clock)
-        self.channel = Channel(scenario, rng_loss, rng_noise, clocks, self._eta_step)
+        self.channel = Channel(scenario, rng_loss, rng_noise, clocks, self._eta_step, rng_attack)
         self.wind = Wind.for_scene(scenario, self.model, rng_wind)
         n_obs = len(scenario.obstacles)
         self.obstacle_filter = make_obstacle_filter(scenario.sensing, n_obs, self.dt, rng_sense)
@@ -268,6 +268,7 @@ def _counters(sim: Simulation) -> dict[str, Any]:
         "envelope": sim.envelope.to_dict(),
         "obstacle_sensing": None if sim.obstacle_filter is None else sim.obstacle_filter.summary(),
         "neighbour_sensing": None if sim.neighbour_filter is None else sim.neighbour_filter.summary(),
+        "channel_security": sim.channel.security_summary(),
     }
 
 

@@ -102,7 +102,10 @@ def test_reproduce_command_runs_real_scenarios(tmp_path: Path, capsys: pytest.Ca
         main(["reproduce", "--table", "1", "--table", "3", "--out", str(out), "--workers", "2", *QUICK]) == 0
     )
     rows = list(csv.DictReader((out / "tables.csv").read_text().splitlines()))
-    assert {r["table"] for r in rows} == {"1", "3"} and len(rows) == 22 + 30
+    from hmas_mj.config.scenario import ATTACKERS
+
+    # Table I: 7 rows of the paper preset, a row per attacker for it and for two keyed schemes; III: 30
+    assert {r["table"] for r in rows} == {"1", "3"} and len(rows) == 7 + 3 * len(ATTACKERS) + 30
     md = (out / "tables.md").read_text()
     assert "Table I:" in md and "Table III:" in md and "Table II:" not in md
     gain = next(r for r in rows if r["metric"] == "privacy gain")

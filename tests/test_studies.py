@@ -76,4 +76,5 @@ def test_privacy_study_reports_mean_spread_and_worst_key(monkeypatch: pytest.Mon
     row = next(line for line in md.splitlines() if line.startswith("| modal, keyed"))
     cells = [c.strip() for c in row.split("|")[1:-1]]
     # modal is jobs 17-19: naive gains 19, 20, 21 -> mean 20 +- 1; the worst key's smallest gain 19
-    assert cells[1] == "3" and cells[2] == "20.00 +- 1.00" and cells[7] == "19.00"
+    worst = 2 + len(ATTACKERS)  # the column after the attackers'
+    assert cells[1] == "3" and cells[2] == "20.00 +- 1.00" and cells[worst] == "19.00"

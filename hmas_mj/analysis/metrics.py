@@ -113,7 +113,7 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
     metrics["obstacle_margin_per_obstacle"] = _per_obstacle_margins(p, obstacles, Do, sc)
     if "envelope" in result.extra:
         metrics["envelope"] = result.extra["envelope"]
-    metrics["privacy"] = _privacy_metrics(sc, tr, window)
+    metrics["privacy"] = _privacy_metrics(sc, tr, window, result.extra.get("privacy_accounting"))
     eav = _eavesdropper_metrics(sc, tr, window)
     if eav is not None:
         metrics["privacy"]["eavesdroppers"] = eav
@@ -331,7 +331,8 @@ def _qp_metrics(tr: dict[str, np.ndarray]) -> dict[str, Any]:
     }
 
 
-def _privacy_metrics(sc: Any, tr: dict[str, np.ndarray], window: np.ndarray) -> dict[str, Any]:
+def _privacy_metrics(sc: Any, tr: dict[str, np.ndarray], window: np.ndarray,
+                     accounting: dict[str, Any] | None = None) -> dict[str, Any]:  # fmt: skip
     """Table I's figures for the tapped agent over the evaluation window (errata 22).
 
     Attacker error |C (eta_bar_j - ref)|, neighbour error |C (eta_bar_j - delta'_i - ref)| for the
@@ -339,6 +340,8 @@ def _privacy_metrics(sc: Any, tr: dict[str, np.ndarray], window: np.ndarray) -> 
     against ref = eta (the true leader state); the privacy gain is the ratio of their RMS values.
     """
     out: dict[str, Any] = {"scheme": sc.privacy.scheme, "tapped_agent": sc.privacy.eavesdrop}
+    if accounting is not None:
+        out["dp"] = accounting
     msg = tr["eavesdrop_message"][window]
     if sc.privacy.eavesdrop is None or not msg.size or np.isnan(msg).all():
         return out
@@ -363,9 +366,12 @@ def _eavesdropper_metrics(sc: Any, tr: dict[str, np.ndarray], window: np.ndarray
     """The eavesdropper family on every tapped agent (``privacy.tapped``), or None when nothing is tapped."""
     if not sc.privacy.tapped or tr["wire_sent"].shape[1] == 0 or not window.any():
         return None
-    from hmas_mj.cyber.eavesdroppers import evaluate
+    from hmas_mj.cyber.eavesdroppers import evaluate, watched_leader
 
-    return evaluate(sc, tr["wire_sent"], tr["wire_decoded"], tr["estimates"], window)
+    # f_i = reference - leader (the formation offsets, independent of the leader's state)
+    offsets = tr["references"] - tr["leader"][:, None, :2]
+    watched = watched_leader(tr["positions"][:, :, :2], offsets)
+    return evaluate(sc, tr["wire_sent"], tr["wire_decoded"], tr["estimates"], window, watched)
 
 
 def _comms_metrics(result: RunResult, tr: dict[str, np.ndarray]) -> dict[str, Any]:

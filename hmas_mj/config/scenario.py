@@ -36,8 +36,9 @@ OBJECTIVES = ("paper", "filter")
 # input carries that push, and w2 = 1e3 makes the QP chatter while a barrier blocks the CLF (see
 # docs/physical_layer.md, "Chatter while a barrier blocks the CLF").
 AUTO_WEIGHTS = {"paper": (1.0, 1000.0), "filter": (1.0, 10.0)}
-PRIVACY_SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise", "modal")
-ATTACKERS = ("naive", "gap", "model_fit", "shape_fit", "colluding")  # hmas_mj.cyber.eavesdroppers
+PRIVACY_SCHEMES = ("none", "ipp", "periodic", "vanishing", "permanent", "noise", "modal", "dp")
+# hmas_mj.cyber.eavesdroppers (and hmas_mj.cyber.inversion)
+ATTACKERS = ("naive", "gap", "model_fit", "shape_fit", "colluding", "inversion")
 CAMERAS = ("overview", "top_down", "follow")
 VIDEO_QUALITIES = ("draft", "standard", "paper")  # output.quality (hmas_mj.viz.video.QUALITIES)
 OBSERVER_KINDS = ("distributed", "true_leader")
@@ -291,6 +292,10 @@ class PrivacyConfig:
     scale_spread: float = 0.2  # keyed scales c_j ~ U[1 - spread, 1 + spread]
     segment: float = 10.0  # [s] the modal scheme's pad length
     blend: float = 2.0  # [s] the modal scheme's smooth change from one pad to the next
+    dp_epsilon: float = 1.0  # the dp scheme's privacy budget over the run
+    dp_delta: float = 1e-5
+    dp_sensitivity: float = 0.5  # [m] how far two adjacent initial estimates may differ (docs/privacy.md)
+    dp_decay: float = 1.0  # [1/s] the dp noise's decay rate
     threat_rows: str = "obstacles"  # the rows whose h opens a threat window | "all": pairs too (as printed)
 
 
@@ -862,6 +867,10 @@ _PRIVACY = {
     "scale_spread": _Field(_fraction_below_one, 0.2),
     "segment": _Field(_positive, 10.0),
     "blend": _Field(_positive, 2.0),
+    "dp_epsilon": _Field(_positive, 1.0),
+    "dp_delta": _Field(_within(_number, lambda x: 0.0 < x < 1.0, "a probability in (0, 1)"), 1e-5),
+    "dp_sensitivity": _Field(_positive, 0.5),
+    "dp_decay": _Field(_positive, 1.0),
     "threat_rows": _Field(_one_of(("all", "obstacles")), "obstacles"),
 }
 _ENCOUNTERS = {

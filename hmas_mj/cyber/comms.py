@@ -105,9 +105,12 @@ class Channel:
             mp, mv = self.mu[0], self.mu[2]  # (1, 1) turned by `turn`: the same norm per pair
             self.mu = np.array([mp * (c_ - s_), mp * (s_ + c_), mv * (c_ - s_), mv * (s_ + c_)])
         self.tau = np.asarray(clock_offsets, float)  # (N + 1,) local clock offsets [s]
+        gain = scenario.observer.gain if scenario.observer.kind == "distributed" else 0.0
+        in_degree = np.bincount(self.receiver - 1, minlength=self.n)
         ctx = MaskContext(
             p, self.n, self.mu, self.scales, self.phase, self.sharpness, self.tau, scenario.leader.omega,
             scenario.run.duration + 2 * comms.clock_offset, key_rng, rng_noise, scenario.source,
+            scenario.run.control_dt, gain, in_degree,
         )  # fmt: skip
         self.masker: MaskScheme = make_scheme(p.scheme, ctx)
         self.held: np.ndarray | None = None

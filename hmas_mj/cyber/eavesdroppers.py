@@ -59,6 +59,9 @@ class PublicKnowledge:
         clock_offset: the largest clock offset between senders [s] (the schedule's tolerance).
         threat_window: the threat-triggered window length [s], or None.
         edges: the communication graph (sender, receiver), 0 the leader.
+        observer_gain: the observer's gain k of (10), the design's published constant (None where the
+            agents do not run the distributed observer).
+        segment, blend: ``modal``'s pad and blend lengths [s] (None for other schemes).
     """
 
     dt: float
@@ -72,6 +75,9 @@ class PublicKnowledge:
     clock_offset: float = 0.0
     threat_window: float | None = None
     edges: tuple[tuple[int, int], ...] = ()
+    observer_gain: float | None = None
+    segment: float | None = None
+    blend: float | None = None
 
     @property
     def step(self) -> np.ndarray:
@@ -384,17 +390,34 @@ def public_knowledge(scenario: Scenario) -> PublicKnowledge:
     edges = tuple((index[a], index[b]) for a, b in scenario.graph.edges)
     A, _ = leader_matrices(scenario.leader.omega)
     dt = scenario.run.control_dt
+    k = scenario.observer.gain if scenario.observer.kind == "distributed" else None
     if p.scheme in ("ipp", "periodic"):
         threat = p.threat_window if p.scheme == "ipp" else None
         # keyed: the sharpness and the windows' phase are the team's secret (hmas_mj.cyber.comms)
         sharp, phase = (None, None) if p.preset == "keyed" else (p.sharpness, 0.0)
         tol = scenario.comms.clock_offset
-        return PublicKnowledge(dt, A, p.scheme, "bump", sharp, p.window, p.period, phase, tol, threat, edges)
-    return PublicKnowledge(dt, A, p.scheme, edges=edges)
+        return PublicKnowledge(
+            dt, A, p.scheme, "bump", sharp, p.window, p.period, phase, tol, threat, edges, observer_gain=k
+        )
+    if p.scheme == "modal":
+        return PublicKnowledge(
+            dt, A, p.scheme, edges=edges, observer_gain=k, segment=p.segment, blend=p.blend
+        )
+    return PublicKnowledge(dt, A, p.scheme, edges=edges, observer_gain=k)
 
 
 def _rmse(err: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(err[:, :2] ** 2, axis=1)))) if err.size else float("nan")
+
+
+def watched_leader(positions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """(T, 2) the prior: the leader's position as anyone watching the robots infers it, with no message
+    read, the mean over the agents of p_i - f_i(t) [m]. ``positions`` (T, N, 2) the agents' (x, y),
+    ``offsets`` (T, N, 2) their formation offsets f_i (the mission's published shape; for the paper's
+    rings they sum to zero and the team's centroid needs none of them). Every agent's private value
+    eta^_j is within centimetres of the leader, and the formation tracks the leader to its formation
+    error: no mask hides from a watcher more than that."""
+    return (positions - offsets).mean(axis=1)
 
 
 def evaluate(
@@ -403,6 +426,7 @@ def evaluate(
     wire_decoded: np.ndarray,
     estimates: np.ndarray,
     window: np.ndarray,
+    watched: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Every configured eavesdropper against every tapped agent and every legitimate receiver of it.
 
@@ -410,16 +434,34 @@ def evaluate(
         wire_sent: (T, N + 1, 4) every sender's messages (row 0 the leader); wire_decoded: (T, E, 4) what
             each edge's receiver holds; estimates: (T, N, 4) the agents' private values eta^_j.
         window: (T,) the evaluation steps (errata 22); the attackers run causally over the whole run.
+        watched: (T, 2) the prior (:func:`watched_leader`), or None.
 
     Returns the ``privacy.eavesdroppers`` block of metrics.json: per attacker and tapped agent its RMSE
     against the private value [m] and the privacy gain against its weakest receiver (the one whose own
-    decoding error is largest), and per attacker the smallest gain over the tapped agents.
+    decoding error is largest), and per attacker the smallest gain over the tapped agents. With the prior:
+    per tapped agent the prior's RMSE against the private value (``prior_rmse``), and per attacker its
+    *secrecy*, attacker RMSE / prior RMSE (below 1: the wire tells the attacker more than watching the
+    robots does; at or above 1 it adds nothing a watcher lacks), with the smallest over the tapped agents.
+    With ``comms.auth = "aes_gcm"`` the wire carries ciphertext only: no attacker reads a value, and
+    their best estimate is the prior (``encrypted``: the attackers are not run).
     """
     p = scenario.privacy
     names = list(scenario.agent_names)
     public = public_knowledge(scenario)
     receivers = {n: {} for n in p.tapped}
     out: dict[str, Any] = {"tapped": list(p.tapped), "attackers": {}, "neighbour_rmse": receivers}
+    prior: dict[str, float] = {}
+    if watched is not None:
+        for name in p.tapped:
+            private = estimates[:, names.index(name)]
+            prior[name] = _rmse((np.pad(watched, ((0, 0), (0, 2))) - private)[window])
+        out["prior"] = {
+            "estimator": "watched: the agents' mean position less their formation offsets",
+            "prior_rmse": prior,
+            "min_prior_rmse": min(prior.values()) if prior else None,
+        }
+    encrypted = scenario.comms.auth != "none"
+    out["encrypted"] = encrypted
     sender = np.array([e[0] for e in public.edges])
     recv = np.array([e[1] for e in public.edges])
     for name in p.tapped:
@@ -428,27 +470,48 @@ def evaluate(
         for e in np.nonzero(sender == j)[0]:
             rname = ([LEADER, *names])[recv[e]]
             receivers[name][rname] = _rmse((wire_decoded[:, e] - private)[window])
-    for att in p.attackers:
+    for att in () if encrypted else p.attackers:
         params = {"k": p.colluding_links} if att == "colluding" else {}
         a = make_attacker(att, public, **params)
-        rm, gains = {}, {}
+        rm = {}
         for name in p.tapped:
             j = names.index(name) + 1
-            private = estimates[:, j - 1]
-            if isinstance(a, Colluding):
-                est = a.estimate_many([wire_sent[:, s] for s in a.links(j)])
-            else:
-                est = a.estimate(wire_sent[:, j])
-            rm[name] = _rmse((est - private)[window])
-            worst = max(receivers[name].values(), default=float("nan"))
-            gains[name] = rm[name] / worst if worst > 0 else None
-        valid = [g for g in gains.values() if g is not None]
-        out["attackers"][att] = {
-            "attacker_rmse": rm,
-            "privacy_gain": gains,
-            "min_privacy_gain": min(valid) if valid else None,
-            "min_attacker_rmse": min(rm.values()) if rm else None,
-        }
+            rm[name] = _rmse((_attack(a, wire_sent, j, watched) - estimates[:, j - 1])[window])
+        out["attackers"][att] = _scores(rm, receivers, prior)
+    return out
+
+
+def _attack(a: Attacker, wire_sent: np.ndarray, j: int, watched: np.ndarray | None) -> np.ndarray:
+    """(T, 4) attacker a's estimates of sender j's private value from the streams it taps."""
+    from hmas_mj.cyber.inversion import Inversion
+
+    if isinstance(a, Inversion):
+        return a.estimate_many([wire_sent[:, s] for s in a.links(j)], watched)
+    if isinstance(a, Colluding):
+        return a.estimate_many([wire_sent[:, s] for s in a.links(j)])
+    return a.estimate(wire_sent[:, j])
+
+
+def _scores(rm: dict[str, float], receivers: dict[str, dict[str, float]],
+            prior: dict[str, float]) -> dict[str, Any]:  # fmt: skip
+    """One attacker's block: its RMSE per tapped agent, the gain against each one's weakest receiver,
+    the secrecy against the prior (where there is one), and the smallest of each."""
+    gains = {}
+    for name, err in rm.items():
+        worst = max(receivers[name].values(), default=float("nan"))
+        gains[name] = err / worst if worst > 0 else None
+    valid = [g for g in gains.values() if g is not None]
+    out: dict[str, Any] = {
+        "attacker_rmse": rm,
+        "privacy_gain": gains,
+        "min_privacy_gain": min(valid) if valid else None,
+        "min_attacker_rmse": min(rm.values()) if rm else None,
+    }
+    if prior:
+        secrecy = {n: rm[n] / prior[n] if prior[n] > 0 else None for n in rm}
+        ok = [v for v in secrecy.values() if v is not None]
+        out["secrecy"] = secrecy
+        out["min_secrecy"] = min(ok) if ok else None
     return out
 
 
@@ -470,7 +533,10 @@ def make_attacker(name: str, public: PublicKnowledge, **params: float) -> Attack
         if not callable(getattr(attacker, "estimate", None)):
             raise ScenarioError(f"privacy.attackers: {name} has no estimate(m)")
         return attacker
-    cls = {"naive": Naive, "gap": Gap, "model_fit": ModelFit, "shape_fit": ShapeFit, "colluding": Colluding}
+    from hmas_mj.cyber.inversion import Inversion
+
+    cls = {"naive": Naive, "gap": Gap, "model_fit": ModelFit, "shape_fit": ShapeFit, "colluding": Colluding,
+           "inversion": Inversion}  # fmt: skip
     if name not in cls:
         raise ValueError(f"unknown eavesdropper '{name}'; known: {', '.join(ATTACKERS)}")
     known = {f.name for f in dataclasses.fields(cls[name]) if f.init} - {"public", "name"}

@@ -447,8 +447,10 @@ def privacy_table(path: Path, keys: int = 20, base: Sequence[str] = (), workers:
         f"keyed rows) on {Path(path).name}, window {head['eval_window']} s",
         "",
         "| scheme | runs | " + " | ".join(ATTACKERS) + " | worst key, any attacker | attacker RMSE, best "
-        "attacker [m] | observation RMSE [m] | formation RMSE [m] | threat windows [steps] |",
-        "| --- | ---: | " + " | ".join("---:" for _ in ATTACKERS) + " | ---: | ---: | ---: | ---: | ---: |",
+        "attacker [m] | prior RMSE, watching the robots [m] | secrecy, best attacker / prior "
+        "| observation RMSE [m] | formation RMSE [m] | threat windows [steps] |",
+        "| --- | ---: | " + " | ".join("---:" for _ in ATTACKERS) + " | ---: | ---: | ---: | ---: | ---: | ---: "
+        "| ---: |",
     ]
     for label, block in blocks.items():
         att = [m["privacy"]["eavesdroppers"]["attackers"] for m in block]
@@ -458,10 +460,15 @@ def privacy_table(path: Path, keys: int = 20, base: Sequence[str] = (), workers:
                                                   if a[n]["min_privacy_gain"] is not None])]  # fmt: skip
         worst = _mean_std([min(key_mins)]) if key_mins else "n/a"
         best = _mean_std([min(a[n]["min_attacker_rmse"] for n in ATTACKERS) for a in att], 3)
+        eav = [m["privacy"]["eavesdroppers"] for m in block]
+        prior = _mean_std([e.get("prior", {}).get("min_prior_rmse") for e in eav], 3)
+        # per key, the attacker that beats the prior most (the smallest secrecy), then over keys
+        secrecy = _mean_std([min((s for n in ATTACKERS if (s := a[n].get("min_secrecy")) is not None),
+                                 default=None) for a in att], 3)  # fmt: skip
         obs = _mean_std([m["observer_rmse"] for m in block], 3)
         form = _mean_std([m["formation_rmse"] for m in block], 3)
         threat = _mean_std([m["comms"].get("threat_window_steps", 0) for m in block], 0)
-        tail = f" | {worst} | {best} | {obs} | {form} | {threat} |"
+        tail = f" | {worst} | {best} | {prior} | {secrecy} | {obs} | {form} | {threat} |"
         lines.append(f"| {label} | {len(block)} | " + " | ".join(cells) + tail)
     return "\n".join(lines)
 

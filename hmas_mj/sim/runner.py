@@ -269,6 +269,7 @@ def _counters(sim: Simulation) -> dict[str, Any]:
         "obstacle_sensing": None if sim.obstacle_filter is None else sim.obstacle_filter.summary(),
         "neighbour_sensing": None if sim.neighbour_filter is None else sim.neighbour_filter.summary(),
         "channel_security": sim.channel.security_summary(),
+        "privacy_accounting": getattr(sim.channel.masker, "accounting", None),
     }
 
 

@@ -15,6 +15,7 @@ Built-ins:
 * ``vanishing`` (:mod:`.vanishing`), ``permanent`` (:mod:`.permanent`), ``noise`` (:mod:`.noise`): the
   comparison schemes of docs/privacy.md.
 * ``modal`` (:mod:`.modal`, ours): a keyed pad in the span of the leader's modes, always on.
+* ``dp`` (:mod:`.dp`): decaying Gaussian noise calibrated to an (epsilon, delta) over the run.
 
 See :mod:`hmas_mj.cyber.comms` for the channel that applies them.
 """
@@ -49,6 +50,9 @@ class MaskContext:
         key_rng: the key's own random stream, after the shared constants were drawn from it.
         noise_rng: the run's seeded stream for schemes that draw per message.
         source: the scenario file, for error messages.
+        dt: the control step [s] (one message per sender per step).
+        observer_gain: the observer's gain k of (10) (0: the agents run no distributed observer).
+        in_degree: (n,) how many senders each agent hears (the graph), or None.
     """
 
     privacy: PrivacyConfig
@@ -63,6 +67,9 @@ class MaskContext:
     key_rng: np.random.Generator
     noise_rng: np.random.Generator
     source: str
+    dt: float = 0.01
+    observer_gain: float = 0.0
+    in_degree: np.ndarray | None = None
 
 
 class MaskScheme(Protocol):
@@ -87,6 +94,7 @@ BUILT_IN = {
     "permanent": "permanent:Permanent",
     "noise": "noise:WhiteNoise",
     "modal": "modal:Modal",
+    "dp": "dp:GaussianDP",
 }
 
 

@@ -46,8 +46,9 @@ TITLES = {
 NOTES = {
     "1": "The paper-preset rows are a calibration: the scales of errata 20 were chosen to give the paper's "
     "numbers, and the gain is their ratio c_4 / |c_4 - c_3| for any controller or plant (the closed-form row). "
-    "The eavesdropper rows are measurements against attackers that use the public schedule and mask family "
-    "(docs/privacy.md); the keyed rows draw the constants from a key instead.",
+    "The eavesdropper rows are measurements against attackers that use the public schedule and mask family, "
+    "and (inversion) the links into ugv4 and the public observer (docs/privacy.md); the keyed rows draw the "
+    "constants from a key instead.",
     "2": "The masked observation RMSE does not move with loss: it is the residual (c_j - c_i) mu b of the "
     "masks, which a held message (evolving with the leader model) carries as well as a fresh one; the "
     "masks-off rows show what loss alone does to the observer.",

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import os
 import struct
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,7 +67,7 @@ class _Attack:
     stop: int  # first control step after it
     delay: int  # replay: its age in control steps
     offset: np.ndarray  # inject: (4,) added to the message [m, m, m/s, m/s]
-    recorded: list[Packet | None] = field(default_factory=list)  # replay: the edge's packets, oldest first
+    recorded: deque[Packet] = field(default_factory=deque)  # replay: the last `delay` packets, oldest first
     sent: int = 0  # packets the attacker put on the wire (inject, replay)
     accepted: int = 0  # of them, taken by the receiver
     rejected_tag: int = 0  # refused: authentication tag failed
@@ -119,6 +120,8 @@ class Wire:
             )
             for a in scenario.attacks
         ]
+        for a in self.attacks:
+            a.recorded = deque(maxlen=a.delay)
         self.sealed = 0
         self.rejected_tag = 0
         self.rejected_replay = 0
@@ -187,8 +190,6 @@ class Wire:
         for a in self.attacks:  # a replay attacker records its edge's packets from the first step on
             if a.spec.kind == "replay":
                 a.recorded.append(packets[self.sender[a.edge]])
-                if len(a.recorded) > a.delay:
-                    a.recorded.pop(0)
         return value, arrived
 
     def _forge(self, a: _Attack, genuine: Packet) -> Packet | None:

@@ -161,3 +161,21 @@ def test_modal_pads_equal_norms_pin_the_private_value_from_the_third_segment(see
         err = np.hypot(*(est - private[:, target - 1])[:, :2].T)
         assert err[int(21 / DT) :].max() < 1e-3  # boundaries at 0, 10, 20 s heard
         assert err[: int(9 / DT)].max() > 1e-2  # before: the prior's anchor only
+
+
+def test_one_link_pad_fit_recovers_a_modal_private_value_offline() -> None:
+    """pad_fit reads the target's own link only: the network's response to (scales, initial states,
+    pads) fitted to that one stream, then pinned by the pads' equal norms from the third segment."""
+    from hmas_mj.cyber.pad_fit import PadFit
+
+    pad = _pads(2)
+    c = (1.0, 0.93, 1.08, 1.02)
+    sent, private = _network(lambda k, j: c[j] * pad[k], lambda k, i: c[i] * pad[k])
+    eta = np.array([np.linalg.matrix_power(PHI, k) @ np.array([0.0, 10.0, 0.7, 0.0]) for k in range(T)])
+    pub = _public("modal", segment=10.0, blend=2.0)
+    for target in (2, 3):
+        est = PadFit(pub).estimate_offline(sent[:, target], target, 3, eta[:, :2])
+        err = np.hypot(*(est - private[:, target - 1])[:, :2].T)
+        assert err[int(21 / DT) :].max() < 1e-6
+        # one link without the fit: the message is off by the pad
+        assert np.hypot(*(sent[:, target] - private[:, target - 1])[:, :2].T)[int(21 / DT) :].min() > 0.1

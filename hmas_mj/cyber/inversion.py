@@ -30,8 +30,8 @@ is on the wire. Two cases, by the scheme's public design:
     anchors it: d0 by least squares of base(k) - Phi^k d0 against the watched leader over everything
     heard so far. Its error falls as the prior's errors average out (a few centimetres over 76 s);
   - for ``modal``, the pads' equal norms (the outside reviewers' fit, docs/privacy.md): from the third
-    segment start on, d0 and the two norms by least squares (:meth:`Inversion._pads`), to a fraction of
-    a millimetre.
+    segment start on, d0 and the two norms by least squares (:meth:`Inversion._pads`), exactly to
+    rounding on privacy_agent4 (20 keys).
 
 The estimate at step k uses messages 0..k only (and the watched leader up to k).
 """
@@ -146,10 +146,10 @@ class Inversion:
             k = np.nonzero(~have)[0]  # (least squares, as lstsq gives it, for every step at once)
             d0[k] = (np.linalg.pinv(N[k], rcond=4 * np.finfo(float).eps) @ b[k][..., None])[..., 0]
         if pub.scheme == "modal" and pub.segment and pub.blend:
-            self._pads(r, D, d0)
+            self._pads(D, d0)
         return d0
 
-    def _pads(self, r: np.ndarray, D: np.ndarray, d0: np.ndarray) -> None:
+    def _pads(self, D: np.ndarray, d0: np.ndarray) -> None:
         """``modal``: refine d0 in place from the pads' equal norms, from the third segment start on.
 
         Each pad starts at a segment boundary t_b as c_i z_b, with |position| = c_i |(mu_1, mu_2)| and
@@ -157,13 +157,15 @@ class Inversion:
         D_b the (constant) D of the segment that follows. Unknowns: d0 and the two norms, found by least
         squares over the boundaries heard so far (two equations each; from :data:`PADS_NEEDED` on, started
         from the prior's d0, then from the previous fit). The boundaries are the segment length apart
-        (public); their phase is the circular mean of |r| (nonzero only in the blends, which end at the
-        boundaries), as heard up to then."""
+        (public); their phase is the circular mean of |D(k+1) - D(k)| (nonzero only in the
+        blends, which end at the boundaries), as heard up to then."""
         pub = self.public
         seg, blend, dt = float(pub.segment), float(pub.blend), pub.dt
         T = D.shape[0]
         w = float(np.sqrt(-pub.leader_dynamics[2, 0])) if pub.leader_dynamics[2, 0] < 0 else 1.0
-        weight = np.hypot(r[:, 0], r[:, 1])
+        # |D(k+1) - D(k)| = |Phi^-(k+1) r(k)|: the blends, symmetric about their centres in the leader's
+        # flowed-back frame (|r| itself is not: Phi is no isometry of (p, v), which biased the phase)
+        weight = np.linalg.norm(np.diff(D, axis=0), axis=1)
         weight[weight < ZERO_RESIDUAL * max(1.0, float(np.abs(D).max()))] = 0.0  # rounding: no blend
         turn = np.exp(2j * np.pi * ((np.arange(T - 1) + 0.5) * dt + blend / 2) / seg)
         heard = np.cumsum(weight * turn)  # the phase's evidence up to each step

@@ -179,3 +179,27 @@ def test_one_link_pad_fit_recovers_a_modal_private_value_offline() -> None:
         assert err[int(21 / DT) :].max() < 1e-6
         # one link without the fit: the message is off by the pad
         assert np.hypot(*(sent[:, target] - private[:, target - 1])[:, :2].T)[int(21 / DT) :].min() > 0.1
+
+
+def test_the_prior_anchor_reaches_the_cramer_rao_bound_by_monte_carlo() -> None:
+    """Where nothing but the prior pins the family (one pad forever), the inversion's least-squares anchor
+    is efficient: its RMSE over noise draws matches prior_bound at every step checked."""
+    from hmas_mj.cyber.inversion import prior_bound
+
+    z = np.array([0.5, -0.4, 0.03, 0.02])
+    pad = np.array([np.linalg.matrix_power(PHI, k) @ z for k in range(T)])
+    c = (1.0, 0.9, 1.1, 1.05)
+    sent, private = _network(lambda k, j: c[j] * pad[k], lambda k, i: c[i] * pad[k])
+    pub = _public("modal")
+    sigma = 0.05
+    bound = prior_bound(pub, T, sigma)
+    rng = np.random.default_rng(11)
+    checks = np.array([400, 1500, T - 1])
+    errs = []
+    for _ in range(200):
+        watched = private[:, 0, :2] + rng.normal(scale=sigma, size=(T, 2))  # an unbiased white prior
+        est = _attack(pub, sent, 1, watched)
+        errs.append(np.sum((est - private[:, 0])[checks, :2] ** 2, axis=1))
+    rmse = np.sqrt(np.mean(errs, axis=0))
+    np.testing.assert_allclose(rmse, bound[checks], rtol=0.15)
+    assert bound[T - 1] < bound[400] < sigma  # the run averages the prior's noise down

@@ -33,6 +33,9 @@ is on the wire. Two cases, by the scheme's public design:
     segment start on, d0 and the two norms by least squares (:meth:`Inversion._pads`), exactly to
     rounding on privacy_agent4 (20 keys).
 
+Where only the prior pins the family, :func:`prior_bound` is the Cramer-Rao bound for a white prior,
+and the prior anchor reaches it.
+
 The estimate at step k uses messages 0..k only (and the watched leader up to k).
 """
 
@@ -200,3 +203,24 @@ class Inversion:
             k_from = max(k_b, k_first)
             k_next = min(T, max(k_from, int(np.ceil((t_b + seg) / dt)) + 1))
             d0[k_from:k_next] = guess
+
+
+def prior_bound(public: PublicKnowledge, steps: int, sigma: float) -> np.ndarray:
+    """(steps,) the Cramer-Rao bound [m] on the position error of any unbiased estimate of the private
+    value at step k, from the wire and a prior that sees it with white noise of ``sigma`` [m] per axis,
+    where nothing but the prior pins the leader-model family (a self-cancelling mask without gaps or
+    pad structure). The wire fixes x(k) = base(k) - Phi^k d0, so the prior's samples up to k are a
+    linear-Gaussian measurement of d0: J_k = sum_{l <= k} (C Phi^l)^T (C Phi^l) / sigma^2, and the bound
+    is sqrt(trace(C Phi^k J_k^-1 (C Phi^k)^T)); inf while J_k is singular. The inversion's prior anchor
+    (least squares) is efficient for this model: it reaches the bound (tests/test_inversion.py)."""
+    psi = np.empty((steps, 4, 4))
+    psi[0] = np.eye(4)
+    for k in range(1, steps):
+        psi[k] = public.step @ psi[k - 1]
+    C = psi[:, :2, :]
+    J = np.cumsum(np.einsum("kai,kaj->kij", C, C), axis=0) / sigma**2
+    out = np.full(steps, np.inf)
+    ok = np.linalg.cond(J) < 1e12  # (the first two samples leave d0's velocity part unseen)
+    cov = np.einsum("kai,kij,kbj->kab", C[ok], np.linalg.inv(J[ok]), C[ok])
+    out[ok] = np.sqrt(np.trace(cov, axis1=1, axis2=2))
+    return out

@@ -75,6 +75,15 @@ def _pad_residuals(p: np.ndarray, starts: list[tuple[np.ndarray, np.ndarray]], w
     return np.concatenate([np.hypot(v[:, 0], v[:, 1]) - p[4], (np.hypot(v[:, 2], v[:, 3]) - p[5]) / w])
 
 
+def powers(phi: np.ndarray, steps: int) -> np.ndarray:
+    """(steps, 4, 4) Phi^k, k = 0..steps-1, by repeated products (as the observer steps)."""
+    psi = np.empty((steps, 4, 4))
+    psi[0] = np.eye(4)
+    for k in range(1, steps):
+        psi[k] = phi @ psi[k - 1]
+    return psi
+
+
 @dataclass
 class Inversion:
     """The attacker of the module docstring. ``links(target)`` names the streams it taps, the target's
@@ -109,10 +118,7 @@ class Inversion:
                 delta[k + 1] = step @ delta[k] + r[k]
             return m - delta
         # delta(k) = Phi^k (d0 + D(k)), D(k) = sum_{l < k} Phi^-(l+1) r(l)
-        psi = np.empty((T, 4, 4))  # Phi^k
-        psi[0] = np.eye(4)
-        for k in range(1, T):
-            psi[k] = phi @ psi[k - 1]
+        psi = powers(phi, T)
         back = np.linalg.solve(psi[1:], r[..., None])[..., 0]  # Phi^-(k+1) r(k)
         D = np.concatenate([np.zeros((1, 4)), np.cumsum(back, axis=0)])
         base = m - np.einsum("kij,kj->ki", psi, D)  # x(k) = base(k) - Phi^k d0
@@ -213,11 +219,7 @@ def prior_bound(public: PublicKnowledge, steps: int, sigma: float) -> np.ndarray
     linear-Gaussian measurement of d0: J_k = sum_{l <= k} (C Phi^l)^T (C Phi^l) / sigma^2, and the bound
     is sqrt(trace(C Phi^k J_k^-1 (C Phi^k)^T)); inf while J_k is singular. The inversion's prior anchor
     (least squares) is efficient for this model: it reaches the bound (tests/test_inversion.py)."""
-    psi = np.empty((steps, 4, 4))
-    psi[0] = np.eye(4)
-    for k in range(1, steps):
-        psi[k] = public.step @ psi[k - 1]
-    C = psi[:, :2, :]
+    C = powers(public.step, steps)[:, :2, :]
     J = np.cumsum(np.einsum("kai,kaj->kij", C, C), axis=0) / sigma**2
     out = np.full(steps, np.inf)
     ok = np.linalg.cond(J) < 1e12  # (the first two samples leave d0's velocity part unseen)

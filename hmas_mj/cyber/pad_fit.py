@@ -29,7 +29,7 @@ import numpy as np
 import scipy.linalg
 
 from hmas_mj.cyber.eavesdroppers import PublicKnowledge
-from hmas_mj.cyber.inversion import Inversion
+from hmas_mj.cyber.inversion import Inversion, powers
 from hmas_mj.cyber.masks.bumps import smooth_step
 
 #: Gauss-Newton steps on the scales, and the finite-difference step [-]
@@ -121,11 +121,7 @@ def _anchored(
     pub: PublicKnowledge, m: np.ndarray, mask: np.ndarray, watched: np.ndarray | None
 ) -> np.ndarray:
     """x = m - mask, with the 4-number family pinned as the inversion pins it: D(k) = Phi^-k mask(k)."""
-    T = m.shape[0]
-    psi = np.empty((T, 4, 4))
-    psi[0] = np.eye(4)
-    for k in range(1, T):
-        psi[k] = pub.step @ psi[k - 1]
+    psi = powers(pub.step, m.shape[0])  # (Phi computed once: PublicKnowledge.step is an expm each call)
     D = np.linalg.solve(psi, mask[..., None])[..., 0]
     base = m - mask
     r = np.diff(D, axis=0)  # (read only by the gap anchor, which modal has no use for)

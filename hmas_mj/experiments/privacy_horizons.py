@@ -2,8 +2,10 @@
 
     python -m hmas_mj.experiments.privacy_horizons --out runs/privacy_horizons [--keys 20]
 
-runs ``scenarios/privacy_agent4.toml`` for the longest horizon with every agent tapped, per keyed scheme
-and key (``privacy.key`` = ``run.seed`` = 0..keys-1), and scores the causal attackers over [25 s, H] for
+runs ``scenarios/privacy_agent4.toml`` for the longest horizon with every agent tapped, per scheme and
+key (``privacy.key`` = ``run.seed`` = 0..keys-1; a scheme is ``name`` or ``name:preset``, the preset
+``keyed`` unless named, so ``ipp:paper`` is the paper's calibration, whose masks do not depend on the key
+and whose runs differ only by ``run.seed``), and scores the causal attackers over [25 s, H] for
 each horizon H of :data:`HORIZONS` (the attackers are causal, so the first H seconds of the long run are
 the H-second run). Links: *one link* is the best of the one-link attackers (naive, gap, shape_fit),
 *in-neighbours* the inversion attacker (the target's link and every link into it), *all links* the best
@@ -29,15 +31,27 @@ from hmas_mj.sim.runner import Simulation
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "privacy_agent4.toml"
 HORIZONS = (76.0, 200.0, 400.0)
-SCHEMES = ("ipp", "modal")
+SCHEMES = ("ipp", "modal")  # the --schemes default
 ONE_LINK = ("naive", "gap", "shape_fit")
 LINKS = {"one link": ONE_LINK, "in-neighbours": ("inversion",), "all links": (*ONE_LINK, "inversion")}
 
 
-def _one(scheme: str, key: int, horizons: tuple[float, ...]) -> dict[str, Any]:
+def _spec(spec: str) -> tuple[str, str]:
+    """``"ipp:paper"`` -> ("ipp", "paper"); ``"modal"`` -> ("modal", "keyed")."""
+    name, _, preset = spec.partition(":")
+    return name, preset or "keyed"
+
+
+def _label(spec: str) -> str:
+    name, preset = _spec(spec)
+    return name if name == "dp" else f"{name}, {preset}"  # dp's noise has no preset
+
+
+def _one(spec: str, key: int, horizons: tuple[float, ...]) -> dict[str, Any]:
+    scheme, preset = _spec(spec)
     over = [
         f"run.duration={max(horizons)}", f"run.eval_window=[25.0, {max(horizons)}]", "output.rrd=false",
-        'privacy.tapped=["all"]', f"privacy.scheme={scheme}", "privacy.preset=keyed",
+        'privacy.tapped=["all"]', f"privacy.scheme={scheme}", f"privacy.preset={preset}",
         "privacy.scale_spread=0.1", f"privacy.key={key}", f"run.seed={key}",
         f"privacy.attackers={list(LINKS['all links'])!r}".replace("'", '"'),
     ]  # fmt: skip
@@ -66,13 +80,15 @@ def _job(args: tuple[str, int, tuple[float, ...]]) -> dict[str, Any]:
     return _one(*args)
 
 
-def study(keys: int, workers: int) -> dict[str, list[dict[str, Any]]]:
+def study(
+    keys: int, workers: int, schemes: tuple[str, ...] = SCHEMES
+) -> dict[str, list[dict[str, Any]]]:
     from concurrent.futures import ProcessPoolExecutor
 
-    jobs = [(s, k, HORIZONS) for s in SCHEMES for k in range(keys)]
+    jobs = [(s, k, HORIZONS) for s in schemes for k in range(keys)]
     with ProcessPoolExecutor(workers) as pool:
         res = list(pool.map(_job, jobs))
-    out: dict[str, list[dict[str, Any]]] = {s: [] for s in SCHEMES}
+    out: dict[str, list[dict[str, Any]]] = {s: [] for s in schemes}
     for (s, _k, _h), r in zip(jobs, res, strict=True):
         out[s].append(r)
         print(f"privacy_horizons: {s} key {_k} done", flush=True)
@@ -95,7 +111,7 @@ def table(res: dict[str, list[dict[str, Any]]]) -> str:
                 g = np.array([r[h][links]["gain"] for r in runs])
                 c = np.array([r[h][links]["secrecy"] for r in runs])
                 cells = f"{_ms(g)} | {g.min():.3f} | {_ms(c)} | {c.min():.3f}"
-                lines.append(f"| {s}, keyed | {h} | {links} | {cells} |")
+                lines.append(f"| {_label(s)} | {h} | {links} | {cells} |")
     return "\n".join(lines) + "\n"
 
 
@@ -104,9 +120,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True, help="folder for the table and json")
     ap.add_argument("--keys", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--schemes", nargs="+", default=list(SCHEMES), metavar="NAME[:PRESET]",
+                    help="schemes to measure, preset keyed unless named (ipp:paper)")  # fmt: skip
     args = ap.parse_args(argv)
+    for spec in args.schemes:
+        name, preset = _spec(spec)
+        if preset not in ("paper", "keyed"):
+            ap.error(f"--schemes {spec}: preset {preset!r} is not one of paper, keyed")
     args.out.mkdir(parents=True, exist_ok=True)
-    res = study(args.keys, args.workers)
+    res = study(args.keys, args.workers, tuple(args.schemes))
     write_text(args.out / "privacy_horizons.md", table(res))
     write_text(args.out / "privacy_horizons.json", json.dumps(res, indent=1))
     print(table(res))

@@ -19,11 +19,24 @@ from __future__ import annotations
 
 import importlib
 import os
+import sys
 from typing import TYPE_CHECKING, Any
 
-# MuJoCo and dm_control pick their GL backend at import time; offscreen EGL works without a display (and
-# on GPUs). A backend the user chose is kept.
-os.environ.setdefault("MUJOCO_GL", "egl")
+
+def _headless_gl() -> None:
+    """MuJoCo and dm_control pick their GL backend at import time. On Linux with no display, offscreen
+    EGL is the one that works (with Mesa's software EGL, or on a GPU), so it is chosen there; a backend
+    the user chose, a display (X11 or Wayland) and macOS / Windows (whose default is the only one that
+    works) leave the environment as it was."""
+    env = os.environ
+    if "MUJOCO_GL" in env or not sys.platform.startswith("linux"):
+        return
+    if env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"):
+        return
+    env["MUJOCO_GL"] = "egl"
+
+
+_headless_gl()
 
 __version__ = "0.1.0"
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -160,3 +161,23 @@ def test_a_plugin_scheme_without_the_protocol_is_refused_naming_the_key() -> Non
     bad = "hmas_mj.cyber.comms:Eavesdropper"  # a class, but not a mask scheme
     with pytest.raises(ScenarioError, match=f"privacy.scheme: {bad} has no masks"):
         hmas_mj.Simulation(hmas_mj.load_scenario(PAPER, [f"privacy.scheme={bad}"]))
+
+
+@pytest.mark.parametrize(
+    "env, platform, want",
+    [
+        ({}, "linux", "egl"),  # headless Linux: EGL
+        ({"DISPLAY": ":0"}, "linux", None),  # a display: MuJoCo's own default
+        ({"WAYLAND_DISPLAY": "wayland-0"}, "linux", None),
+        ({}, "darwin", None),  # macOS: its only backend
+        ({"MUJOCO_GL": "osmesa"}, "linux", "osmesa"),  # the user's choice is kept
+    ],
+)
+def test_import_chooses_egl_only_on_headless_linux(env: dict, platform: str, want: str | None) -> None:
+    """``import hmas_mj`` leaves os.environ as it found it with a display or off Linux."""
+    base = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    code = (f"import os, sys; sys.platform = {platform!r}; import hmas_mj; "
+            "print(os.environ.get('MUJOCO_GL', 'unset'))")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], env={**base, **env}, capture_output=True, text=True,
+                         check=True, cwd=ROOT)  # fmt: skip
+    assert out.stdout.strip() == (want or "unset")

@@ -2,8 +2,8 @@
 
 Nothing is simulated again: each frame puts the recorded MuJoCo pose (``trajectory.npz``'s ``qpos`` and
 the obstacles' positions) into a fresh ``MjData`` of the same scene, runs the kinematics only, and draws
-it with ``mujoco.Renderer`` (EGL offscreen by default; the package sets ``MUJOCO_GL=egl`` unless the user
-chose a backend). Frames go to H.264 through mediapy with imageio-ffmpeg's bundled ffmpeg, so no system
+it with ``mujoco.Renderer`` (EGL offscreen on headless Linux, where the package sets ``MUJOCO_GL=egl`` unless
+the user chose a backend; with a display, or on macOS, MuJoCo's own default). Frames go to H.264 through mediapy with imageio-ffmpeg's bundled ffmpeg, so no system
 ffmpeg is needed.
 
 Drawn on top of the bodies:

@@ -181,3 +181,21 @@ def test_import_chooses_egl_only_on_headless_linux(env: dict, platform: str, wan
     out = subprocess.run([sys.executable, "-c", code], env={**base, **env}, capture_output=True, text=True,
                          check=True, cwd=ROOT)  # fmt: skip
     assert out.stdout.strip() == (want or "unset")
+
+
+def test_load_plugin_imports_from_the_working_directory_and_leaves_sys_path_alone(
+    tmp_path, monkeypatch
+) -> None:
+    """A plug-in module beside the scenarios is found as ``python -m`` would find it, and sys.path is as it
+    was afterwards (it used to keep the working directory for good)."""
+    from hmas_mj.config.plugins import load_plugin
+
+    (tmp_path / "my_cwd_plugin.py").write_text("class Thing:\n    pass\n")
+    monkeypatch.chdir(tmp_path)
+    before = list(sys.path)
+    obj = load_plugin("my_cwd_plugin:Thing", "controller.kind", "s.toml")
+    assert obj.__name__ == "Thing" and obj.__module__ == "my_cwd_plugin"
+    assert sys.path == before
+    with pytest.raises(ScenarioError, match="controller.kind: module 'my_cwd_plugin' has no 'Other'"):
+        load_plugin("my_cwd_plugin:Other", "controller.kind", "s.toml")
+    assert sys.path == before

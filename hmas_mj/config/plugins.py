@@ -24,7 +24,10 @@ def load_plugin(path: str, key: str, source: str) -> Any:
     """The object at ``package.module:Name``; a ScenarioError naming ``key`` if it cannot be imported."""
     module, _, name = path.partition(":")
     here = os.getcwd()
-    if here not in sys.path:  # as `python -m` does: a plug-in beside the scenarios needs no install
+    # as `python -m` does: a plug-in beside the scenarios needs no install; the working directory is
+    # searched (last) for this import only, and sys.path is left as it was
+    added = here not in sys.path
+    if added:
         sys.path.append(here)
     try:
         obj = getattr(importlib.import_module(module), name)
@@ -32,6 +35,9 @@ def load_plugin(path: str, key: str, source: str) -> Any:
         raise ScenarioError(f"{source}: {key}: cannot import '{module}' ({e})") from None
     except AttributeError:
         raise ScenarioError(f"{source}: {key}: module '{module}' has no '{name}'") from None
+    finally:
+        if added and here in sys.path:
+            sys.path.remove(here)
     if not callable(obj):
         raise ScenarioError(f"{source}: {key}: '{path}' is not a class or function")
     return obj

@@ -280,7 +280,7 @@ def test_neighbours_decide_the_gate_where_the_qp_was_softened() -> None:
     the box bound into a neighbour that does not give way collides when only obstacles decide; with the
     neighbours deciding for a softened agent the gate keeps the pair apart. An agent whose QP solved is
     left to its pair rows (never checked without an obstacle)."""
-    bare, _ = _pair_loop(_pair_gate(), softened=True)  # "never", the default
+    bare, _ = _pair_loop(_pair_gate(backup_pairs="never"), softened=True)
     assert bare < -0.5
     gate = _pair_gate(backup_pairs="infeasible")
     left, over = _pair_loop(gate, softened=False)
@@ -289,6 +289,36 @@ def test_neighbours_decide_the_gate_where_the_qp_was_softened() -> None:
     worst, over = _pair_loop(gate, softened=True)
     assert over > 0
     assert worst >= 0.0
+
+
+def _chased(dash: float, seconds: float = 6.0) -> tuple[float, int]:
+    """A vehicle at rest, its QP holding it there, and an obstacle 8 m behind it and 0.5 m to the side
+    closing at 5 m/s: the smallest clearance [m] in the closed loop (the gate's overrides on the plant
+    integrated apart) and the steps a dash-speed backup drove."""
+    gate = _gate(backup_dash_speed=dash)
+    dt, x = 0.01, np.zeros(5)
+    o, vo = np.array([-8.0, 0.5]), np.array([5.0, 0.0])
+    worst, dashed = np.inf, 0
+    for _ in range(int(round(seconds / dt))):
+        u = np.zeros((1, 2))
+        gate.apply(_sensing(x, np.array([o, vo])), u)
+        dashed += int(gate._drove_dash[0])
+        p = x[:2] + L * np.array([np.cos(x[2]), np.sin(x[2])])
+        worst = min(worst, float(np.linalg.norm(p - o)) - D)
+        x = _plant_step(x, u[0], dt)
+        o = o + vo * dt
+    return worst, dashed
+
+
+def test_dashes_outrun_an_obstacle_the_backups_at_backup_speed_cannot() -> None:
+    """``backup_dash_speed`` (off by default): where no backup at ``backup_speed`` (1.5 m/s) is clear, the
+    headings again at the dash speed drive where their clearest is clearer. A 5 m/s obstacle from behind:
+    the 1.5 m/s backups alone let it come inside the distance; with dashes at 4 m/s the vehicle keeps
+    outside it, and a dash drove."""
+    slow, dashed = _chased(0.0)
+    assert slow < -0.05 and dashed == 0
+    fast, dashed = _chased(4.0)
+    assert fast >= 0.0 and dashed > 0
 
 
 def test_compiled_quick_check_decides_as_the_search_over_every_disc() -> None:

@@ -224,6 +224,7 @@ class ControllerConfig:
     backup_step: float = 0.05  # [s] their integration step
     backup_margin: float = 0.05  # [m] clearance beyond the required distance a backup must keep
     backup_speed: float = 1.5  # [m/s] the speed a backup drives off at
+    backup_dash_speed: float = 0.0  # [m/s] > 0: the headings again at this speed where none at backup_speed is clear
     backup_headings: int = 12  # the drive-off headings, evenly spaced
     backup_pairs: str = "never"  # "infeasible": neighbours decide the gate too where the QP was softened
 
@@ -804,6 +805,7 @@ _CONTROLLER = {
     "backup_step": _Field(_positive, 0.05),
     "backup_margin": _Field(_nonneg, 0.05),
     "backup_speed": _Field(_positive, 1.5),
+    "backup_dash_speed": _Field(_nonneg, 0.0),
     "backup_headings": _Field(_positive_int, 12),
     "backup_pairs": _Field(_one_of(("never", "infeasible")), "never"),
     "max_barrier_rows": _Field(_positive_int, 32),
@@ -1304,6 +1306,12 @@ def _check_rates(
                 f"{key}: {w:g} rad/s is at or above the Nyquist frequency of the control step, "
                 f"pi / run.control_dt = {math.pi / dt:.4g} rad/s: the sampled reference would alias"
             )
+    dash, slow = controller["backup_dash_speed"], controller["backup_speed"]
+    if 0.0 < dash <= slow:
+        raise ScenarioError(
+            f"controller.backup_dash_speed: {dash:g} m/s is not above backup_speed = {slow:g} m/s: the "
+            "dashes are the headings again at a higher speed; raise it, or 0 to switch them off"
+        )
     beta = controller["clf_rate"]
     if beta != "auto" and beta * dt > 1.0:
         raise ScenarioError(

@@ -26,9 +26,11 @@ horizon,
    stands where the best backup from the state it leads to keeps :data:`GAIN_TO_STAND` (under imperfect
    sensing, at least the deciding obstacles' position margin eps_p) more clearance than the best from
    here (overriding it would take a better plan away; counted as ``qp_stood``);
-   otherwise the clearest drives (ties, as when every backup keeps the clearance the vehicle has now, to
-   the one leaning most the QP's way); where even that one comes inside the required distance the
-   override is counted as ``no_clear_backup``. Handing the vehicle back to the QP there whatever its
+   otherwise, with ``backup_dash_speed`` > 0 (off by default: docs/safety_campaign.md), the headings are
+   simulated again at that speed (straight back excepted), and that set replaces the first where its
+   clearest is clearer; then the clearest drives (ties, as when every
+   backup keeps the clearance the vehicle has now, to the one leaning most the QP's way); where even that
+   one comes inside the required distance the override is counted as ``no_clear_backup``. Handing the vehicle back to the QP there whatever its
    step does left campaign seeds 67 and 180 unsafe (docs/physical_layer.md).
 
 Only obstacles decide: they brake for nobody, while pairs of agents share their rows in the QP. With
@@ -50,6 +52,7 @@ import numpy as np
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.backup_kernels import (
     FIXED_POLICIES,
+    STRAIGHT_BACK,
     backup_input,
     backup_margins,
     predict_step,
@@ -122,6 +125,7 @@ class BackupGate:
         self.horizon = c.backup_horizon
         self.margin = c.backup_margin
         self.speed = c.backup_speed
+        self.dash_speed = c.backup_dash_speed
         self.n_head = c.backup_headings
         self.reversing_only = c.backup_gate == "reversing"
         self.pairs_decide = c.backup_pairs == "infeasible"
@@ -141,12 +145,14 @@ class BackupGate:
         self.D_pairs = plant.safe_distances  # (N, N), NaN: another layer or the diagonal
         self._out = np.empty((FIXED_POLICIES + self.n_head, 2))  # from the current state (``_pick`` reads it)
         self._out_qp = np.empty_like(self._out)  # from where the QP's input leads
+        self._out_dash = np.empty_like(self._out)  # from the current state at the dash speed
         self._zero_grow = np.zeros(plant.obstacle_safe_distances.shape[1])
         self._x = np.empty(5)
         self._x1 = np.empty(5)
         self._watch = np.zeros(self.agents.size, dtype=bool)  # "reversing": still watched after reversing
         self._last = np.zeros(self.agents.size, dtype=np.int64)  # each vehicle's last clear backup
         self._drove = np.full(self.agents.size, -1, dtype=np.int64)  # the backup driven with none clear
+        self._drove_dash = np.zeros(self.agents.size, dtype=bool)  # ... of the dash-speed set
         self.overrides = 0  # agent-steps whose QP input the backup replaced
         self.checks = 0  # agent-steps checked
         self.no_backup = 0  # overrides where every backup came inside the distance (the clearest drove)
@@ -244,6 +250,22 @@ class BackupGate:
                 self._drove[m] = -1
                 self.qp_stood += 1
                 return
+        dash = False
+        if best_now < self.margin and self.dash_speed > self.speed:
+            # None clear at backup_speed: the same headings at the dash speed, a set of their own that
+            # replaces the first where its clearest is clearer (the falsifier's 4.6 m/s obstacle turning
+            # 3.35 s out onto ugv6: every 1.5 m/s backup came 1 m inside). Straight back stays out of it:
+            # backing fast was the trap of campaign seed 180.
+            fast = self._out_dash
+            dash_args = (self.n_head, self.dash_speed, *limits)
+            backup_margins(x, l, op, ov, oa, dist, grow, k_obs, 0.0, *dash_args, *steps, fast)
+            fast[STRAIGHT_BACK, :] = -np.inf
+            if fast[:, 0].max() > best_now:
+                out[:] = fast
+                args, dash = dash_args, True
+        if dash != self._drove_dash[m]:  # a backup of the other set is no backup to go on with
+            self._drove[m] = -1
+        self._drove_dash[m] = dash
         # under imperfect sensing, the backup driven last step with none clear goes on unless another
         # is clearer by more than a measurement can move (``_pick``)
         hold = gain if grow.any() else None

@@ -30,6 +30,7 @@ from numba import njit
 GAINS = (2.0, 5.0, 2.0)
 #: the policies before the heading ones (stop, straight back, hold on)
 FIXED_POLICIES = 3
+STRAIGHT_BACK = 1
 #: an integration step is at most this share of the heading dynamics' time constant l / |v|
 SUBSTEP_SHARE = 0.2
 

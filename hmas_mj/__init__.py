@@ -8,7 +8,7 @@ The public API (imported on first use, so ``import hmas_mj`` stays light)::
     sim.add_hook("after_control", fn)        # fn(sim, snap) around any phase (Simulation.HOOKS)
     result = sim.run()                       # or sim.step() k times; result.trajectory.arrays()
     metrics = hmas_mj.compute_metrics(result)
-    hmas_mj.write_outputs(Path("runs/api"), result, metrics)   # config.toml, metrics.json, ...
+    hmas_mj.write_outputs(Path("runs/api"), result, metrics)   # the folder `hmas-mj run` writes
 
 A plug-in controller is any class built as ``Name(scenario, plant)`` (``plant``: the scene as plain arrays,
 :class:`hmas_mj.control.platform.Plant`) with the :class:`Controller` protocol's ``compute``; name it in a

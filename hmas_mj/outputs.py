@@ -1,4 +1,6 @@
-"""Run outputs: ``config.toml``, ``metrics.json``, ``trajectory.npz`` and ``run.rrd``, one run per folder.
+"""Run outputs: ``config.toml``, ``metrics.json``, ``trajectory.npz``, ``run.rrd``, ``figures/`` and
+``video.mp4``, one run per folder, written by one function for the command line, the sweeps and the API
+(:func:`write_outputs`).
 
 The files are written into a staging folder and replace what the output folder held in one step
 (:class:`hmas_mj.analysis.rundir.StagedRun`). This module composes the analysis layer (the arrays, the
@@ -9,6 +11,7 @@ field and unit.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +25,7 @@ from hmas_mj.analysis.rundir import (
 )
 from hmas_mj.sim.trajectory import RunResult
 
-__all__ = ["stage_outputs", "write_outputs"]
+__all__ = ["stage_figures_and_video", "stage_outputs", "write_outputs"]
 
 
 def stage_outputs(
@@ -66,10 +69,76 @@ def stage_outputs(
     return staged
 
 
+def stage_figures_and_video(
+    staged: StagedRun,
+    result: RunResult,
+    times: dict[str, float] | None = None,
+    *,
+    figures: bool | None = None,
+    video: bool | None = None,
+    shadows: bool = True,
+    workers: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+    notice: Callable[[str], None] | None = None,
+) -> None:
+    """Add ``figures/`` and ``video.mp4`` to a staged run (``figures`` / ``video``: None follows the
+    scenario's ``output.figures`` / ``output.video``). Nothing for a run with no step or one stopped by the
+    user (a video can take minutes); figures need the staged ``trajectory.npz``. ``workers``: render
+    processes; ``progress(done, total)`` per frame; ``notice`` gets a line before a video starts. Wall
+    times [s] go into ``times``."""
+    sc = result.scene.scenario
+    o = sc.output
+    figures = o.figures if figures is None else figures
+    video = o.video if video is None else video
+    if not result.trajectory.steps or result.interrupted:
+        return
+    folder, out_dir = staged.folder, staged.out_dir
+    times = {} if times is None else times
+    if figures and (folder / "trajectory.npz").exists():
+        from hmas_mj.viz.figures import write_figures
+
+        t0 = time.perf_counter()
+        if write_figures(folder):
+            staged.paths["figures"] = out_dir / "figures"
+        times["figures"] = time.perf_counter() - t0
+    if video:
+        from hmas_mj.viz.video import render_arrays
+
+        if notice is not None:
+            n = max(1, int(result.trajectory.steps * sc.run.control_dt * o.fps))
+            procs = max(1, min(workers, n // 30))  # render_arrays's chunks: at least 30 frames each
+            notice(f"rendering video.mp4: {n} frames at {o.video_size[0]}x{o.video_size[1]} on "
+                   f"{procs} process(es)")  # fmt: skip
+        options = {k: getattr(o, k) for k in ("camera", "fps", "follow", "trail", "quality")}
+        info = render_arrays(
+            result.scene, trajectory_arrays(result), folder / "video.mp4", **options, size=o.video_size,
+            shadows=shadows, progress=progress, workers=workers,
+        )  # fmt: skip
+        staged.paths["video"] = out_dir / "video.mp4"
+        times["video"] = info.wall_time
+
+
 def write_outputs(
-    out_dir: Path, result: RunResult, metrics: dict[str, Any], **options: Any
+    out_dir: Path,
+    result: RunResult,
+    metrics: dict[str, Any],
+    *,
+    trajectory: bool = True,
+    times: dict[str, float] | None = None,
+    figures: bool | None = None,
+    video: bool | None = None,
+    shadows: bool = True,
+    workers: int = 1,
 ) -> dict[str, Path]:
-    """:func:`stage_outputs` (the same arguments: ``trajectory``, ``times``) then :meth:`StagedRun.commit`:
-    the run replaces what ``out_dir`` held (its previous run's files and figures included) in one step;
-    returns the files' paths."""
-    return stage_outputs(out_dir, result, metrics, **options).commit()
+    """A run folder, as ``hmas-mj run`` writes it: :func:`stage_outputs` (``trajectory``, ``times``), then
+    :func:`stage_figures_and_video` (``figures``, ``video``: None follows the scenario's ``output`` keys;
+    ``shadows``, ``workers``), then :meth:`StagedRun.commit`: the run replaces what ``out_dir`` held (its
+    previous run's files and figures included) in one step. Returns the files' paths. Where the figures or
+    the video fail, the run's files are committed before the error is raised."""
+    staged = stage_outputs(out_dir, result, metrics, trajectory=trajectory, times=times)
+    try:
+        stage_figures_and_video(staged, result, times, figures=figures, video=video, shadows=shadows,
+                                workers=workers)  # fmt: skip
+    finally:
+        paths = staged.commit()
+    return paths

@@ -136,3 +136,42 @@ def test_a_working_directory_inside_the_folder_is_not_swapped_away(
     monkeypatch.chdir(tmp_path)
     if outputs._EXCHANGE is not None:
         assert outputs._stage_for(out) == (tmp_path.resolve() / f".run{outputs.PARTIAL}", True)
+
+
+def test_the_api_and_the_command_line_write_the_same_run_folder(tmp_path: Path) -> None:
+    """hmas_mj.write_outputs and ``hmas-mj run`` are one writer: the same files (figures and recording
+    included, per the scenario's output keys), the same trajectory bit for bit, the same metrics but for
+    wall times and the recording's id."""
+    import hmas_mj
+    from hmas_mj.cli.main import main
+
+    sets = ["run.duration=2.0", "run.eval_window=[0.0,2.0]", "output.figures=true", "output.rrd=true"]
+    cli, api = tmp_path / "cli", tmp_path / "api"
+    assert main(["run", str(PAPER), "--out", str(cli), "--quiet", *[x for o in sets for x in ("--set", o)]]) == 0
+    sc = hmas_mj.load_scenario(PAPER, sets)
+    result = hmas_mj.Simulation(sc).run()
+    hmas_mj.write_outputs(api, result, hmas_mj.compute_metrics(result))
+
+    def files(d: Path) -> set[str]:
+        return {str(p.relative_to(d)) for p in d.rglob("*") if p.is_file()}
+
+    assert files(cli) == files(api)
+    assert {"config.toml", "metrics.json", "trajectory.npz", "run.rrd"} <= files(api)
+    assert any(f.startswith("figures/") for f in files(api))
+    assert (cli / "config.toml").read_text() == (api / "config.toml").read_text()
+    with np.load(cli / "trajectory.npz") as a, np.load(api / "trajectory.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for k in a.files:
+            if not k.endswith("time_us"):  # wall-clock timings per step
+                np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+    def clocked(key: str) -> bool:  # wall-clock figures, which no two runs share
+        return "wall_time" in key or "time_us" in key or key in ("recording_id", "real_time_factor")
+
+    def scrub(m: object) -> object:
+        return {k: scrub(v) for k, v in m.items() if not clocked(k)} if isinstance(m, dict) else m
+
+    def metrics(d: Path) -> object:
+        return scrub(json.loads((d / "metrics.json").read_text()))
+
+    assert metrics(cli) == metrics(api)

@@ -557,3 +557,23 @@ def test_no_worker_outlives_a_killed_sweep_by_10_s(tmp_path: Path) -> None:
             os.killpg(proc.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+def test_a_sweep_run_with_video_on_gets_the_run_commands_video_and_no_figures(tmp_path: Path) -> None:
+    """A sweep's run files come from the one run writer (hmas_mj.outputs.write_outputs): with
+    ``output.video`` on, the video is rendered with the scenario's options (its quality included) and
+    ``figures/`` is left out even where ``output.figures`` is on."""
+    import mediapy
+
+    from hmas_mj.experiments.sweep.jobs import run_job
+
+    sc = load_scenario(ROOT / "scenarios" / "paper_formation.toml",
+                       ["run.duration=1.0", "run.eval_window=[0.0,1.0]", "output.rrd=false",
+                        "output.video=true", "output.video_size=[96,64]", "output.fps=10",
+                        "output.figures=true"])  # fmt: skip
+    job = run_job(sc, trajectory=True)
+    assert job["status"] == "ok", job["error"]
+    assert set(job["files"]) == {"config.toml", "metrics.json", "trajectory.npz", "video.mp4"}
+    (tmp_path / "v.mp4").write_bytes(job["files"]["video.mp4"])
+    frames = mediapy.read_video(tmp_path / "v.mp4")
+    assert frames.shape[0] == 10 and frames.shape[1:3] == (64, 96)

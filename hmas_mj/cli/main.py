@@ -508,7 +508,7 @@ def _study(args: argparse.Namespace) -> int:
 def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: bool = False) -> int:  # noqa: ANN001
     from hmas_mj.analysis.metrics import compute_metrics
     from hmas_mj.analysis.rundir import check_out_dir
-    from hmas_mj.outputs import stage_outputs
+    from hmas_mj.outputs import stage_figures_and_video, stage_outputs
     from hmas_mj.sim.runner import Simulation
 
     try:
@@ -542,15 +542,23 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: 
     try:
         # Figures and video only for a run that was not stopped by the user (a video can take minutes).
         if result.trajectory.steps and not result.interrupted:
+            from hmas_mj.workers import cores
+
+            per_frame, frames = _frame_bar(quiet, "video")
+            # no bar (not a terminal): say what takes the next minutes
+            notice = None if quiet or frames is not None else _notice
             try:
-                folder, paths = staged.folder, staged.paths
-                _figures_and_video(scenario, result, folder, out_dir, paths, times, quiet, shadows)
+                stage_figures_and_video(staged, result, times, shadows=shadows, workers=cores(),
+                                        progress=per_frame, notice=notice)  # fmt: skip
             except (HmasError, OSError, RuntimeError, ValueError) as e:
                 print(f"hmas-mj: error: figures or video: {e} (the run's files are written)", file=sys.stderr)
                 stop = 1 if result.completed else None
             except KeyboardInterrupt:
                 print("hmas-mj: figures or video interrupted (the run's files are written)", file=sys.stderr)
                 stop = 130
+            finally:
+                if frames is not None:
+                    frames.close()
     finally:
         paths = staged.commit()
     if stop is not None:
@@ -573,42 +581,8 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: 
     return 1
 
 
-def _figures_and_video(scenario, result, folder, out_dir, paths, times, quiet, shadows) -> None:  # noqa: ANN001
-    """Write ``figures/`` (``output.figures``) and ``video.mp4`` (``output.video``) of a run into the folder
-    holding its files (the staging folder); ``paths`` gets where they will be in ``out_dir``."""
-    import time
-
-    if scenario.output.figures:
-        from hmas_mj.viz.figures import write_figures
-
-        t0 = time.perf_counter()
-        written = write_figures(folder)
-        if written:
-            paths["figures"] = out_dir / "figures"
-        times["figures"] = time.perf_counter() - t0
-    if scenario.output.video:
-        from hmas_mj.analysis.rundir import trajectory_arrays
-        from hmas_mj.viz.video import render_arrays
-        from hmas_mj.workers import cores
-
-        o = scenario.output
-        progress, frames = _frame_bar(quiet, "video")
-        if not quiet and frames is None:  # no bar (not a terminal): say what takes the next minutes
-            n = max(1, int(result.trajectory.steps * scenario.run.control_dt * o.fps))
-            procs = max(1, min(cores(), n // 30))  # render_arrays's chunks: at least 30 frames each
-            print(f"hmas-mj: rendering video.mp4: {n} frames at {o.video_size[0]}x{o.video_size[1]} "
-                  f"on {procs} process(es)", file=sys.stderr, flush=True)  # fmt: skip
-        try:
-            options = {k: getattr(o, k) for k in ("camera", "fps", "follow", "trail", "quality")}
-            info = render_arrays(
-                result.scene, trajectory_arrays(result), folder / "video.mp4", **options, size=o.video_size,
-                shadows=shadows, progress=progress, workers=cores(),
-            )  # fmt: skip
-        finally:
-            if frames is not None:
-                frames.close()
-        paths["video"] = out_dir / "video.mp4"
-        times["video"] = info.wall_time
+def _notice(line: str) -> None:
+    print(f"hmas-mj: {line}", file=sys.stderr, flush=True)
 
 
 def _fmt(x: float | None, unit: str = "m") -> str:

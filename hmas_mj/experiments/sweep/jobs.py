@@ -31,10 +31,10 @@ def run_job(scenario: Scenario, trajectory: bool = False, time_limit: float | No
     ``time_limit`` [s] stops the simulation where it is once that much wall-clock time has passed (status
     ``"timeout"``; the files say ``"stopped_by": "timeout"``).
 
-    The files are the ones ``hmas-mj run`` writes (via :func:`hmas_mj.outputs.write_outputs` into a
-    temporary folder, and ``video.mp4`` when the scenario's ``output.video`` is on), so a sweep's run
-    folder is a normal run folder; the parent writes them, which also works where the worker does not
-    share the parent's disk (a Ray cluster).
+    The files are the ones ``hmas-mj run`` writes (:func:`hmas_mj.outputs.write_outputs` into a temporary
+    folder, ``video.mp4`` included when the scenario's ``output.video`` is on; no ``figures/``), so a
+    sweep's run folder is a normal run folder; the parent writes them, which also works where the worker
+    does not share the parent's disk (a Ray cluster).
 
     Returns:
         ``status`` ("ok", "failed", "timeout" or "interrupted"), ``error`` and ``traceback`` (``None``
@@ -53,9 +53,8 @@ def run_job(scenario: Scenario, trajectory: bool = False, time_limit: float | No
         result = Simulation(scenario).run(time_limit=time_limit)
         metrics = compute_metrics(result)
         with tempfile.TemporaryDirectory(prefix="hmas-sweep-") as tmp:
-            paths = write_outputs(Path(tmp), result, metrics, trajectory=trajectory)
-            if scenario.output.video and result.trajectory.steps:
-                paths["video"] = _render_video(result, Path(tmp) / "video.mp4")
+            # a sweep keeps no figures (one folder each per run would be thousands); a video when asked
+            paths = write_outputs(Path(tmp), result, metrics, trajectory=trajectory, figures=False)
             files = {p.name: p.read_bytes() for p in paths.values()}
     except Exception as e:  # noqa: BLE001 - any failure of one run is recorded; the others go on
         return {
@@ -78,25 +77,6 @@ def run_job(scenario: Scenario, trajectory: bool = False, time_limit: float | No
         "files": files,
         "wall_time": time.perf_counter() - start,
     }
-
-
-def _render_video(result: Any, path: Path) -> Path:
-    """``video.mp4`` of a finished run, as ``hmas-mj run --video`` renders it."""
-    from hmas_mj.analysis.rundir import trajectory_arrays
-    from hmas_mj.viz.video import render_arrays
-
-    o = result.scene.scenario.output
-    info = render_arrays(
-        result.scene,
-        trajectory_arrays(result),
-        path,
-        camera=o.camera,
-        size=o.video_size,
-        fps=o.fps,
-        follow=o.follow,
-        trail=o.trail,
-    )
-    return info.path
 
 
 def _failure(error: str) -> dict[str, Any]:

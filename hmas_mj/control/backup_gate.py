@@ -116,6 +116,37 @@ def backup_discs(
     return op, ov, oa, dist, grow, dist.size if strained else int(near.sum())
 
 
+def near_obstacles(
+    s: Sensing, agents: np.ndarray, D: np.ndarray, reach: np.ndarray, horizon: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(M, K) the obstacles near enough to matter within the ``horizon`` [s] for each diff-drive UGV of
+    ``agents`` (their gap less than ``reach`` (K,) [m] plus the vehicle's own speed times the horizon),
+    and (M, K) the distances [m] they must keep (``D`` (M, K), inflated under imperfect sensing)."""
+    D = D if s.obstacle_inflation is None else D + s.obstacle_inflation
+    d = s.p[agents][:, None, :] - s.obstacles[None, :, 0]  # (M, K, 2)
+    gap = np.hypot(d[..., 0], d[..., 1]) - D
+    lim = reach[None, :] + np.abs(s.unicycle[agents, 1])[:, None] * horizon
+    return np.isfinite(D) & (gap < lim), D
+
+
+def dashes_clearer(
+    x: np.ndarray, l: float, discs: tuple, dash_args: tuple, steps: tuple[float, int], out: np.ndarray,
+    scratch: np.ndarray,
+) -> bool:  # fmt: skip
+    """Whether the headings at the dash speed (``dash_args``: n_head, speed, limits) clear the ``discs``
+    (:func:`backup_discs`) better than the clearest backup in ``out``, from state x; if so their margins
+    replace ``out``. Where none at backup_speed is clear, a set of their own (the falsifier's 4.6 m/s
+    obstacle turning 3.35 s out onto ugv6: every 1.5 m/s backup came 1 m inside). Straight back stays out
+    of it: backing fast was the trap of campaign seed 180."""
+    op, ov, oa, dist, grow, k_obs = discs
+    backup_margins(x, l, op, ov, oa, dist, grow, k_obs, 0.0, *dash_args, *steps, scratch)
+    scratch[STRAIGHT_BACK, :] = -np.inf
+    if scratch[:, 0].max() <= out[:, 0].max():
+        return False
+    out[:] = scratch
+    return True
+
+
 class BackupGate:
     """Holds the settings and counters of the diff-drive UGVs' backup check (module docstring)."""
 
@@ -252,17 +283,10 @@ class BackupGate:
                 return
         dash = False
         if best_now < self.margin and self.dash_speed > self.speed:
-            # None clear at backup_speed: the same headings at the dash speed, a set of their own that
-            # replaces the first where its clearest is clearer (the falsifier's 4.6 m/s obstacle turning
-            # 3.35 s out onto ugv6: every 1.5 m/s backup came 1 m inside). Straight back stays out of it:
-            # backing fast was the trap of campaign seed 180.
-            fast = self._out_dash
             dash_args = (self.n_head, self.dash_speed, *limits)
-            backup_margins(x, l, op, ov, oa, dist, grow, k_obs, 0.0, *dash_args, *steps, fast)
-            fast[STRAIGHT_BACK, :] = -np.inf
-            if fast[:, 0].max() > best_now:
-                out[:] = fast
-                args, dash = dash_args, True
+            dash = dashes_clearer(x, l, discs, dash_args, steps, out, self._out_dash)
+            if dash:
+                args = dash_args
         if dash != self._drove_dash[m]:  # a backup of the other set is no backup to go on with
             self._drove[m] = -1
         self._drove_dash[m] = dash
@@ -275,14 +299,7 @@ class BackupGate:
         self.overrides += 1
 
     def _near(self, s: Sensing, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(M, K) the obstacles near enough to matter within the horizon for each diff-drive UGV (their
-        gap less than ``reach`` (K,) [m] plus the vehicle's own speed times the horizon), and (M, K) the
-        distances [m] they must keep."""
-        D = self.D if s.obstacle_inflation is None else self.D + s.obstacle_inflation
-        d = s.p[self.agents][:, None, :] - s.obstacles[None, :, 0]  # (M, K, 2)
-        gap = np.hypot(d[..., 0], d[..., 1]) - D
-        lim = reach[None, :] + np.abs(s.unicycle[self.agents, 1])[:, None] * self.horizon
-        return np.isfinite(D) & (gap < lim), D
+        return near_obstacles(s, self.agents, self.D, reach, self.horizon)
 
     def _pick(self, x: np.ndarray, l: float, u_qp: np.ndarray, args: tuple, m: int,
               hold: float | None = None) -> np.ndarray:  # fmt: skip

@@ -132,13 +132,37 @@ def describe_run(out_dir: Path) -> str | None:
         return "the files of an unfinished run (no readable metrics.json)"
 
 
+def refuse_foreign_folder(out_dir: Path, own: tuple[str, ...], what: str = "a run") -> None:
+    """``--out`` must name a new folder, an empty one, or one that holds ``what`` already (one of the
+    ``own`` entries exists there): never the current folder or one above it (``--out ''`` and ``--out .``
+    name it), the filesystem's root, the home folder, a file, or a folder holding other things, whose
+    content a run replaces. Hidden entries (a ``.partial`` stage, ``.DS_Store``) do not count.
+    Raises :class:`~hmas_mj.errors.OutputError` saying why."""
+    shown = str(out_dir) if str(out_dir) not in ("", ".") else f"'{out_dir}' (the current folder)"
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError(f"--out {shown}: exists and is not a folder")
+    target, here = out_dir.resolve(), Path.cwd().resolve()
+    if target == here or target in here.parents:
+        raise OutputError(
+            f"--out {shown}: is the current folder or one above it; name a new folder for {what}"
+        )
+    if target == Path(target.anchor) or target == Path.home().resolve():
+        raise OutputError(f"--out {shown}: is the filesystem's root or the home folder; name a new folder")
+    if target.is_dir() and not any((target / f).exists() for f in own):
+        other = sorted(e.name for e in target.iterdir() if not e.name.startswith("."))
+        if other:
+            listed = ", ".join(other[:3]) + (", ..." if len(other) > 3 else "")
+            raise OutputError(
+                f"--out {shown}: holds other files ({listed}), not {what}; name a new or empty folder"
+            )
+
+
 def check_out_dir(out_dir: Path, overwrite: bool = False) -> None:
     """Make sure ``out_dir`` can take a run's files, before any simulation: not holding another run
     (unless ``overwrite``), created (with its parents), and writable (a probe folder ``DIR/.partial/``
     made and removed, so that not even a kill here leaves a stray file outside it).
-    Raises :class:`~hmas_mj.errors.OutputError` saying why not."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise OutputError(f"--out {out_dir}: exists and is not a folder")
+    Raises :class:`~hmas_mj.errors.OutputError` saying why not (:func:`refuse_foreign_folder` first)."""
+    refuse_foreign_folder(out_dir, (*RUN_FILES, "figures"), "a run")
     held = describe_run(out_dir) if out_dir.is_dir() else None
     if held and not overwrite:
         raise OutputError(

@@ -152,6 +152,9 @@ def _open(
     Returns the planned runs, a record per run (done ones from disk), the indices still to run, and the
     notes for the summary (the scenario's, and how many finished runs are run again).
     """
+    from hmas_mj.analysis.rundir import refuse_foreign_folder
+
+    refuse_foreign_folder(out_dir, ("sweep.json", "runs"), "a sweep")  # before any work
     specs = _plan(scenario, points, seeds, base, keep)
     desc = _describe(scenario, points, seeds, base, keep)
     _check_folder(out_dir, desc)

@@ -376,6 +376,7 @@ def test_compiled_quick_check_decides_as_the_search_over_every_disc() -> None:
         assert 0 < len(want_failed) < want_checks  # both outcomes exercised
 
 
+@pytest.mark.slow
 def test_reversing_gate_makes_campaign_seed_180_safe_in_mujoco() -> None:
     """Campaign seed 180 (docs/physical_layer.md, "Oblique slow obstacles"): a diff-drive UGV reversing ahead
     of a 1 m/s obstacle 46 deg off head-on comes 0.27 m inside its distance with the QP alone; with the
@@ -426,6 +427,7 @@ def _biased_loop(x: np.ndarray, obstacle: np.ndarray, bias: np.ndarray, margin: 
     return worst
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("angle", [0.0, 46.0, 120.0])
 def test_robust_gate_keeps_clear_whatever_the_velocity_error_within_its_margin(angle: float) -> None:
     """sensing.robust: the backups' discs grow by the velocity margin eps_v t, so a clear backup is clear
@@ -442,6 +444,7 @@ def test_robust_gate_keeps_clear_whatever_the_velocity_error_within_its_margin(a
     assert min(plain) < -0.05
 
 
+@pytest.mark.slow
 def test_noise_with_the_gate_is_safe_in_mujoco_with_the_robust_margins() -> None:
     """The reviewers' case (issue 35): a 2 m/s cut-in sensed with 0.1 m noise. With sensing.robust = false
     the gate's rollouts trust the noisy velocity and drive ugv6 inside its distance; with the robust

@@ -49,6 +49,7 @@ def test_auto_clf_rate_lets_the_lqr_input_meet_the_clf_row() -> None:
 OBSTACLE_SCENARIOS = ["low_speed_crossing", "medium_speed_cutin", "high_speed_headon"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", OBSTACLE_SCENARIOS)
 def test_obstacle_scenarios_are_safe_and_track(name: str) -> None:
     m, tr = _run(SCEN / f"obstacle_{name}.toml")
@@ -65,12 +66,14 @@ def test_obstacle_scenarios_are_safe_and_track(name: str) -> None:
         assert m["max_input"][agent] <= umax * (1 + 1e-6)  # the QP's output, before clipping
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", OBSTACLE_SCENARIOS)
 def test_obstacle_scenarios_collide_without_barriers(name: str) -> None:
     m, _ = _run(SCEN / f"obstacle_{name}.toml", "controller.kind=nominal")
     assert m["safety_violations"] > 0 and m["min_distance_obstacle"] < 1.0
 
 
+@pytest.mark.slow
 def test_anti_windup_prevents_divergence_after_an_encounter() -> None:
     # The error clamp also freezes z (and bounds the transient): switch it off to see the anti-windup's
     # own effect.
@@ -121,6 +124,7 @@ def _exact_head_on(head_on: bool, *extra: str) -> dict:
     return m
 
 
+@pytest.mark.slow
 def test_head_on_handling_resolves_the_exact_head_on_deadlock() -> None:
     """Errata 18's deadlock is the squared-distance barrier's (it pushes only along the line of sight):
     with the UGVs on that barrier too, the handling is what makes the exact head-on safe. (With the default
@@ -132,6 +136,7 @@ def test_head_on_handling_resolves_the_exact_head_on_deadlock() -> None:
     assert off["safety_violations"] > 0 and off["qp"]["infeasible_steps"] > 0
 
 
+@pytest.mark.slow
 def test_a_barrier_that_ignores_the_platform_limit_collides() -> None:
     """The exact head-on against the diff-drive UGV: the QP planning with the scenario's input_limit (15)
     instead of the 2.7 m/s^2 the vehicle delivers (barrier_limits = "scenario": the box, the shares and the
@@ -199,6 +204,7 @@ def test_obstacle_meets_a_converged_formation_near_45_s_within_1_m(name: str) ->
     assert miss <= 1.0 and 40.0 <= when <= 50.0, best
 
 
+@pytest.mark.slow
 def test_raw_row_precheck_never_claims_more_than_the_exact_test() -> None:
     """An agent the cheap pre-check passes is one the scaled-row optimality test passes too."""
     from hmas_mj.control.qp import reference_is_optimal
@@ -227,6 +233,7 @@ def test_raw_row_precheck_never_claims_more_than_the_exact_test() -> None:
     assert agree > 0.95 * 300 * 6  # and it is not so conservative that it sends everything to ProxSuite
 
 
+@pytest.mark.slow
 def test_rows_entering_range_with_negative_psi_are_counted() -> None:
     """Errata 17: slow obstacle poles meet a 5 m/s obstacle at sensing range with some psi_k < 0."""
     fast, _ = _run(SCEN / "obstacle_high_speed_headon.toml", "run.duration=50", "run.eval_window=[25.0,50.0]")
@@ -242,6 +249,7 @@ def test_rows_entering_range_with_negative_psi_are_counted() -> None:
     assert slow["ecbf_rows_entering_with_negative_psi"] > 0
 
 
+@pytest.mark.slow
 def test_a_turn_that_leaves_psi_negative_gets_a_faster_pole_with_ecbf_repole() -> None:
     """The zig-zag of examples/unseen turns at uav2 0.26 m outside its distance at 2.65 m/s (infeasible
     within the tilt limit, docs/safety_campaign.md): with the configured poles the row's psi_k are
@@ -256,6 +264,7 @@ def test_a_turn_that_leaves_psi_negative_gets_a_faster_pole_with_ecbf_repole() -
     assert on["worst_obstacle_margin"] > off["worst_obstacle_margin"] + 1.0
 
 
+@pytest.mark.slow
 def test_head_on_handling_acts_only_in_the_head_on() -> None:
     """The target shift is for a line-of-sight deadlock: idle all along the cut-in and the crossing, where
     no obstacle comes against an agent's motion, and at work in the exact head-on."""
@@ -266,6 +275,7 @@ def test_head_on_handling_acts_only_in_the_head_on() -> None:
     assert np.abs(tr["head_on_offset"]).max() > 1.0
 
 
+@pytest.mark.slow
 def test_threat_window_remedy_keeps_the_estimates() -> None:
     """The printed threat windows (bump (6), all along mu) bias every estimate when they open together in
     the crossing; the zero-mean, spread windows do not (observer RMSE over 25-100 s)."""
@@ -433,6 +443,7 @@ def test_compiled_tracker_equals_its_numpy_products() -> None:
     assert clamped_some
 
 
+@pytest.mark.slow
 def test_threat_trigger_on_obstacle_rows_ignores_the_neighbours() -> None:
     """``privacy.threat_rows = "obstacles"``: with h0 raised to 40 m^2 the paper team's pair rows (h about
     32 m^2 in formation) open threat windows under "all"; on obstacle rows alone none opens in a scene

@@ -25,6 +25,7 @@ def test_zcdp_conversion_matches_its_closed_form_and_its_inverse() -> None:
         assert epsilon_of(rho_for(eps, 1e-6), 1e-6) == pytest.approx(eps, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_privacy_loss_of_two_adjacent_initial_estimates_matches_the_accounting_by_monte_carlo() -> None:
     """Two agents that hear the leader and each other, noise sigma0 q^k on every message. The privacy loss
     L = log p(m | x_1(0)) / p(m | x_1(0) + Delta e) of the whole message sequence, computed from its

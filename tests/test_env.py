@@ -42,13 +42,23 @@ def test_actions_replay_a_run_bit_for_bit() -> None:
 
 
 def test_the_reward_is_minus_the_squared_formation_error_and_optional() -> None:
+    """Against an oracle apart from the env's code: the output points where MuJoCo puts their sites
+    (``site_xpos``: a UAV's centre, a UGV's look-ahead point) and the references in closed form, the
+    leader (b sin(w t), b cos(w t)) plus f_i = b^f (sin(w^f t + theta_i), cos(w^f t + theta_i)) of the
+    paper scenario (b = 10 m, b^f = 3.5 m, w = w^f = 0.07 rad/s, phases 0, 0, 2 pi / 3, ...)."""
     env = make(PAPER, SHORT)
     env.reset()
     ts = env.step({n: np.zeros(2) for n in env.names})
-    err = sum(
-        float(np.sum((o["state"][:2] - o["reference"]) ** 2)) for o in ts.observation.values()
-    )  # the UAV state's and the UGV state's first two entries are the output point
-    assert ts.reward == pytest.approx(-err, rel=1e-12)
+    sim = env._sim
+    t, w = sim.data.time, 0.07
+    sites = [sim.model.site(f"{n}/center" if n.startswith("uav") else f"{n}/lookahead").id for n in env.names]
+    p = sim.data.site_xpos[sites, :2]
+    theta = np.repeat([0.0, 2 * np.pi / 3, 4 * np.pi / 3], 2)
+    ref = 10.0 * np.array([np.sin(w * t), np.cos(w * t)]) + 3.5 * np.stack(
+        [np.sin(w * t + theta), np.cos(w * t + theta)], axis=1
+    )
+    assert t == pytest.approx(0.01) and np.abs(p - ref).max() > 0.1  # a step in, the team is off its targets
+    assert ts.reward == pytest.approx(-np.sum((p - ref) ** 2), rel=1e-9)
     quiet = make(PAPER, SHORT, reward=None)
     quiet.reset()
     assert quiet.step({n: np.zeros(2) for n in quiet.names}).reward == 0.0

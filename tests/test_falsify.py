@@ -63,6 +63,7 @@ def test_a_candidate_is_the_encounter_it_names_with_its_turn(tmp_path: Path) -> 
     )
 
 
+@pytest.mark.slow
 def test_the_search_finds_a_collision_of_the_unfiltered_tracker_and_resumes(tmp_path: Path) -> None:
     """controller.kind = nominal has no barrier: within 8 runs the search finds an encounter inside the
     envelope that collides. Every run it made was inside the envelope; a search stopped at 4 runs and

@@ -87,6 +87,7 @@ def _pdf_streams(data: bytes) -> list[bytes]:
         ("paper", ALWAYS | {"masks"}),  # no eavesdropper, no obstacle
     ],
 )
+@pytest.mark.slow
 def test_each_run_gets_the_figures_its_data_supports(runs, key, expected):
     run_dir, paths = runs[key]
     assert _names(paths) == expected

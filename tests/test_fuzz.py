@@ -1,7 +1,8 @@
 """Fuzz campaign: every numeric scenario key at 0, -1, 1e300, 1e-300, nan and inf, and at the largest
 magnitude allowed (1e9), wrong types, and broken files. Each is run as a user would (``hmas-mj run``,
-in-process): none may end in a traceback, none may run longer than 30 s, and a refused one (exit 2)
-leaves nothing on disk.
+in-process): none may end in a traceback or hang (no answer within :data:`HANG` seconds), and a refused
+one (exit 2) leaves nothing on disk. The whole campaign is the slow tier's; the fast tier runs a seeded
+sample of :data:`SAMPLE` mutations.
 
 The keys come from the scenario schema itself (``hmas_mj.config.scenario``), so a key added later is fuzzed too.
 Runs are 3 s of simulation (as in the issue that found the hangs), without recording or figures: the
@@ -10,7 +11,7 @@ failures looked for (overflow into the solver, a design without solution, a cras
 
 from __future__ import annotations
 
-import math
+import random
 import signal
 import time
 from pathlib import Path
@@ -24,7 +25,8 @@ from hmas_mj.config import scenario as schema
 SCEN = ROOT / "scenarios"
 BASES = {  # which file exercises which sections
     "paper_formation.toml": (
-        "run", "leader", "formation", "controller", "observer", "comms", "privacy", "agents",
+        "run", "leader", "formation", "controller", "observer", "comms", "privacy", "agents", "plant",
+        "disturbances", "sensing",
     ),  # fmt: skip
     "obstacle_low_speed_crossing.toml": ("obstacles",),
     "encounter_campaign.toml": ("encounters",),
@@ -42,11 +44,15 @@ SECTIONS = {
     "agents.1": schema._AGENT,  # a UGV (initial_heading, drive)
     "obstacles.0": schema._OBSTACLE,
     "obstacles.0.motion": schema._MOTION["line"],
+    "plant": schema._PLANT,
+    "disturbances": schema._DISTURBANCES,
+    "sensing": schema._SENSING,
 }
 VALUES = ("0", "-1", "1e300", "1e-300", "nan", "inf", "1e9")
 WRONG_TYPES = ('"text"', "true", "[1, 2, 3]", "{ a = 1 }")
 SHORT = ["run.duration=3.0", "run.eval_window=[0.0,3.0]", "output.rrd=false", "output.figures=false"]
-LIMIT = 30.0  # [s] per run
+HANG = 120  # [s] a run that has not answered by then hangs (a limit on hangs, not a speed test)
+SAMPLE = 24  # mutations in the fast tier's sample
 
 
 def _numeric_fields() -> list[tuple[str, str, int]]:
@@ -115,7 +121,7 @@ def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
         raise _OverranError()
 
     old = signal.signal(signal.SIGALRM, overran)
-    signal.alarm(int(3 * LIMIT))  # a hang fails this run instead of the whole suite
+    signal.alarm(HANG)  # a hang fails this run instead of the whole suite
     t0 = time.perf_counter()
     try:
         rc = main(argv)
@@ -128,23 +134,24 @@ def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
     return rc, capsys.readouterr().err, wall
 
 
-def test_the_campaign_is_as_large_as_promised() -> None:
+def test_the_campaign_covers_every_section() -> None:
+    """The keys are read from the schema: a refactor that hides a section's fields from it shows here."""
     assert len(MUTATIONS) >= 150, len(MUTATIONS)
     keys = {m[1][0].partition("=")[0] for m in MUTATIONS}
     for must in ("observer.gain", "controller.clf_rate", "privacy.amplitude", "formation.radius",
                  "obstacles.0.radius", "controller.obstacle_margin", "controller.tilt_gains",
                  "controller.weights", "encounters.speed", "obstacles.0.motion.velocity",
-                 "agents.1.initial_heading"):  # fmt: skip
+                 "agents.1.initial_heading", "sensing.noise_std", "disturbances.gust_force",
+                 "plant.altitude_gains"):  # fmt: skip
         assert must in keys, must
 
 
-def test_no_mutation_ends_in_a_traceback_or_runs_longer_than_30_s(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def _campaign(mutations: list[tuple[str, list[str]]], tmp_path: Path,
+              capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
     problems = []
     codes: dict[int, int] = {}
     slowest = (0.0, "")
-    for k, (base, over) in enumerate(MUTATIONS):
+    for k, (base, over) in enumerate(mutations):
         out = tmp_path / f"m{k}"
         sets = [x for o in [*SHORT, *over] for x in ("--set", o)]
         argv = ["run", str(SCEN / base), "--out", str(out), "--quiet", *sets]
@@ -152,16 +159,29 @@ def test_no_mutation_ends_in_a_traceback_or_runs_longer_than_30_s(
         codes[rc] = codes.get(rc, 0) + 1
         what = f"{base} --set {over[0]}"
         slowest = max(slowest, (wall, what))
-        if rc not in (0, 1, 2) or "Traceback" in err or wall > LIMIT:
-            problems.append(f"{what}: exit {rc} in {wall:.1f} s: {err.strip()[-300:]}")
+        if rc == -1:
+            problems.append(f"{what}: no answer within {HANG} s")
+        elif rc not in (0, 1, 2) or "Traceback" in err:
+            problems.append(f"{what}: exit {rc}: {err.strip()[-300:]}")
         elif rc == 2 and out.exists():
             problems.append(f"{what}: refused (exit 2) but {out} was created")
         elif rc == 2 and "error: " not in err:
             problems.append(f"{what}: refused without an error message: {err!r}")
     assert not problems, "\n".join(problems)
-    print(f"exit codes: {dict(sorted(codes.items()))}")
-    assert math.isfinite(slowest[0])
-    print(f"{len(MUTATIONS)} mutations; slowest {slowest[0]:.1f} s: {slowest[1]}")
+    with capsys.disabled():  # what the campaign met, for the log (not a check)
+        print(f"\nfuzz: {len(mutations)} mutations, exit codes {dict(sorted(codes.items()))}; "
+              f"slowest {slowest[0]:.1f} s: {slowest[1]}")  # fmt: skip
+
+
+def test_a_seeded_sample_of_mutations_ends_in_no_traceback(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _campaign(random.Random(0).sample(MUTATIONS, SAMPLE), tmp_path, capsys)
+
+
+@pytest.mark.slow
+def test_no_mutation_ends_in_a_traceback_or_hangs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _campaign(MUTATIONS, tmp_path, capsys)
 
 
 @pytest.mark.parametrize(

@@ -30,7 +30,15 @@ def test_every_shipped_scenario_has_a_golden_run() -> None:
     assert shipped == set(GOLDEN) - {"versions"} == set(record.RUNS)
 
 
-@pytest.mark.parametrize("name", sorted(record.RUNS))
+#: the goldens over 3 s each go to the slow tier; the fast tier keeps a short smoke of each layer
+SLOW_GOLDENS = {"swarm_256.toml", "swarm_64.toml", "obstacle_medium_speed_cutin.toml",
+                "obstacle_low_speed_crossing.toml", "obstacle_high_speed_headon.toml",
+                "heterogeneous_team.toml", "encounter_campaign.toml"}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_GOLDENS else n for n in sorted(record.RUNS)]
+)
 def test_trajectory_is_bit_identical_to_the_recorded_one(name: str) -> None:
     want = GOLDEN[name]
     assert want["overrides"] == record.RUNS[name]

@@ -163,6 +163,7 @@ def test_modal_pads_equal_norms_pin_the_private_value_from_the_third_segment(see
         assert err[: int(9 / DT)].max() > 1e-2  # before: the prior's anchor only
 
 
+@pytest.mark.slow
 def test_one_link_pad_fit_recovers_a_modal_private_value_offline() -> None:
     """pad_fit reads the target's own link only: the network's response to (scales, initial states,
     pads) fitted to that one stream, then pinned by the pads' equal norms from the third segment."""
@@ -181,6 +182,7 @@ def test_one_link_pad_fit_recovers_a_modal_private_value_offline() -> None:
         assert np.hypot(*(sent[:, target] - private[:, target - 1])[:, :2].T)[int(21 / DT) :].min() > 0.1
 
 
+@pytest.mark.slow
 def test_the_prior_anchor_reaches_the_cramer_rao_bound_by_monte_carlo() -> None:
     """Where nothing but the prior pins the family (one pad forever), the inversion's least-squares anchor
     is efficient: its RMSE over noise draws matches prior_bound at every step checked."""

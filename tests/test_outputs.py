@@ -74,6 +74,7 @@ def _strays(root: Path, run_dir: Path) -> list[Path]:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(outputs._EXCHANGE is None, reason="this system has no atomic exchange of two folders")
 def test_sigkill_while_writing_leaves_the_previous_run_or_the_new_one(tmp_path: Path) -> None:
     refs = {}
@@ -138,6 +139,7 @@ def test_a_working_directory_inside_the_folder_is_not_swapped_away(
         assert outputs._stage_for(out) == (tmp_path.resolve() / f".run{outputs.PARTIAL}", True)
 
 
+@pytest.mark.slow
 def test_the_api_and_the_command_line_write_the_same_run_folder(tmp_path: Path) -> None:
     """hmas_mj.write_outputs and ``hmas-mj run`` are one writer: the same files (figures and recording
     included, per the scenario's output keys), the same trajectory bit for bit, the same metrics but for
@@ -147,7 +149,8 @@ def test_the_api_and_the_command_line_write_the_same_run_folder(tmp_path: Path) 
 
     sets = ["run.duration=2.0", "run.eval_window=[0.0,2.0]", "output.figures=true", "output.rrd=true"]
     cli, api = tmp_path / "cli", tmp_path / "api"
-    assert main(["run", str(PAPER), "--out", str(cli), "--quiet", *[x for o in sets for x in ("--set", o)]]) == 0
+    flags = [x for o in sets for x in ("--set", o)]
+    assert main(["run", str(PAPER), "--out", str(cli), "--quiet", *flags]) == 0
     sc = hmas_mj.load_scenario(PAPER, sets)
     result = hmas_mj.Simulation(sc).run()
     hmas_mj.write_outputs(api, result, hmas_mj.compute_metrics(result))

@@ -42,6 +42,7 @@ def test_a_read_only_hook_leaves_the_run_bit_identical() -> None:
     assert np.array_equal(np.array(inputs), hooked["u_qp"])  # the hook saw what was recorded
 
 
+@pytest.mark.slow
 def test_the_hook_example_logs_what_the_trajectory_confirms() -> None:
     out = subprocess.run(
         [sys.executable, "examples/log_separation.py"], cwd=ROOT, capture_output=True, text=True, check=True
@@ -53,6 +54,7 @@ def test_the_hook_example_logs_what_the_trajectory_confirms() -> None:
     assert logged == pytest.approx(float(np.min(gaps)), abs=5e-4)  # printed with 3 decimals
 
 
+@pytest.mark.slow
 def test_the_plugin_controller_keeps_the_ugvs_clear_where_the_plain_tracker_collides(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

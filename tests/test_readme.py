@@ -65,10 +65,16 @@ def test_the_readme_has_the_commands_this_test_expects() -> None:
     subcommands = {c[1] for c in cmds if c[0] == "hmas-mj"}
     # every subcommand appears in a runnable block, so none is left untried
     assert {"run", "validate", "render", "figures", "view", "sweep", "bench", "generate"} <= subcommands
-    assert ["pip", "install", "."] in cmds and ["pytest"] in cmds  # the two commands of the brief
+    # the two commands of the brief: install and run; install and test, both tiers, as .ci/run does
+    assert ["pip", "install", "."] in cmds and ["pip", "install", ".[test]"] in cmds
+    tiers = [c for c in cmds if c[0] == "pytest"]
+    assert tiers and "-m" not in tiers[0] and ["-m", "slow"] == tiers[1][1:3], tiers
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert " && ".join(shlex.join(c) for c in tiers) in ci, "the README's test command is .ci/run's"
     assert all(c[0] in ("hmas-mj", *NOT_HERE) for c in cmds), [c for c in cmds if c[0] != "hmas-mj"]
 
 
+@pytest.mark.slow
 def test_every_readme_command_runs_as_printed(workdir: Path) -> None:
     failures = []
     for cmd in readme_commands(README.read_text()):
@@ -84,6 +90,7 @@ def test_every_readme_command_runs_as_printed(workdir: Path) -> None:
     assert (workdir / "runs" / "paper" / "metrics.json").is_file()  # the brief's main job, as printed
 
 
+@pytest.mark.slow
 def test_every_readme_python_block_runs(workdir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """After the commands (the last block reads the main job's runs/paper), in the same folder."""
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
@@ -96,6 +103,7 @@ def test_every_readme_python_block_runs(workdir: Path, monkeypatch: pytest.Monke
     assert (workdir / "runs" / "api" / "metrics.json").is_file()
 
 
+@pytest.mark.slow
 def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
     views = [c for c in readme_commands(README.read_text()) if c[:2] == ["hmas-mj", "view"]]
     assert views

@@ -24,6 +24,7 @@ def _rerun() -> str:
     return found
 
 
+@pytest.mark.slow
 def test_run_writes_a_recording_rerun_verifies(tmp_path: Path) -> None:
     out = tmp_path / "run"
     args = [
@@ -155,6 +156,7 @@ def test_bodies_are_drawn_where_mujoco_puts_their_geoms(tmp_path: Path) -> None:
         np.testing.assert_array_equal(got[f"/world/bodies/{n}"], xyzw)
 
 
+@pytest.mark.slow
 def test_recording_can_be_switched_off(tmp_path: Path) -> None:
     out = tmp_path / "run"
     assert (

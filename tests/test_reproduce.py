@@ -95,6 +95,7 @@ def test_the_repository_readme_has_every_tables_block() -> None:
         assert f"<!-- reproduce:table{t}:begin -->" in text and f"<!-- reproduce:table{t}:end -->" in text
 
 
+@pytest.mark.slow
 def test_reproduce_command_runs_real_scenarios(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Tables I and III end to end on short runs (Table II is the same machinery with more seeds)."""
     out = tmp_path / "rep"

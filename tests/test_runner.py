@@ -35,6 +35,7 @@ def nominal_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("run", ["nominal_run", "paper_run"])
 def test_paper_formation_converges_under_0p3_m(run: str, request: pytest.FixtureRequest) -> None:
     paper_run = request.getfixturevalue(run)
@@ -110,6 +111,7 @@ def test_outputs_follow_the_contract(paper_run: Path) -> None:
     assert not list(paper_run.glob(".*.tmp"))
 
 
+@pytest.mark.slow
 def test_same_seed_same_trajectory_bit_for_bit(tmp_path: Path) -> None:
     args = ["--set", "run.duration=5", "--set", "run.eval_window=[0.0,5.0]", "--quiet"]
     assert main(["run", str(PAPER), "--out", str(tmp_path / "a"), *args]) == 0
@@ -145,6 +147,7 @@ def test_interrupted_run_keeps_valid_incomplete_outputs(tmp_path: Path) -> None:
     (signal.SIGINT, 130, b"interrupted", "interrupt"),
     (signal.SIGTERM, 143, b"terminated", "terminate"),
 ])  # fmt: skip
+@pytest.mark.slow
 def test_ctrl_c_and_sigterm_on_the_command_line_stop_cleanly(
     tmp_path: Path, sig: signal.Signals, code: int, word: bytes, stopped_by: str
 ) -> None:
@@ -193,6 +196,7 @@ def _wait_for_cpu(pid: int, seconds: float, limit: float = 180.0) -> None:
     raise AssertionError(f"process {pid} used under {seconds} s of CPU in {limit} s")
 
 
+@pytest.mark.slow
 def test_a_signal_during_start_up_prints_one_line(tmp_path: Path) -> None:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     cmd = [sys.executable, "-m", "hmas_mj.cli.main", "run", str(PAPER), "--out", str(tmp_path / "run")]
@@ -263,6 +267,7 @@ def test_clip_counter_sees_an_output_beyond_the_limit() -> None:
     np.testing.assert_array_equal(tr["inputs"], np.clip(tr["u_qp"], -0.2, 0.2))
 
 
+@pytest.mark.slow
 def test_qp_inputs_are_as_smooth_as_the_trackers_where_no_barrier_binds() -> None:
     """Paper scenario, 25-40 s (no barrier binds): the QP's input-rate RMS is within 2x of the plain
     tracker's; errata 11's CLF row that cancels the observer's correction chatters (> 10x)."""
@@ -338,6 +343,7 @@ def test_a_non_finite_physics_state_stops_the_run(monkeypatch: pytest.MonkeyPatc
     assert not result.completed and "physics state is not finite" in result.error
 
 
+@pytest.mark.slow
 def test_a_folder_holding_a_run_is_refused_unless_overwrite(
     tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
@@ -359,6 +365,7 @@ def test_a_folder_holding_a_run_is_refused_unless_overwrite(
     assert np.load(out / "trajectory.npz")["time"].shape == (100,)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("exchange", [True, False])
 def test_a_crash_while_writing_never_leaves_metrics_beside_another_runs_files(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, exchange: bool

@@ -12,6 +12,7 @@ SCEN = str(ROOT / "scenarios" / "privacy_agent4.toml")
 SHORT = ("run.duration=12", "run.eval_window=[2.0,12.0]")
 
 
+@pytest.mark.slow
 def test_pool_and_serial_runs_agree_in_order() -> None:
     jobs = [(SCEN, (*SHORT, f"run.seed={s}", "comms.loss_follower=0.1")) for s in (3, 1, 2)]
     serial = reproduce.run_many(jobs, workers=1)
@@ -21,6 +22,7 @@ def test_pool_and_serial_runs_agree_in_order() -> None:
     assert len({m["observer_rmse"] for m in serial}) == 3  # the seeds differ
 
 
+@pytest.mark.slow
 def test_the_study_table_is_reproduces_table_with_the_runs_own_numbers() -> None:
     """Oracle: the same run made directly. The study's Table I rows are reproduce.table_i's, and the
     measured cells are that run's metrics (not the paper's printed values)."""

@@ -138,6 +138,7 @@ def test_flatten_names_nested_values_with_dots() -> None:
 # ---- a sweep is the same runs as by hand ----------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_grid_and_seeds_give_the_single_runs_metrics(local_sweep: tuple[Path, sweep.SweepResult]) -> None:
     out, res = local_sweep
     assert (res.n_ok, res.n_failed, res.n_skipped, res.n_pending, res.interrupted) == (8, 0, 0, 0, False)
@@ -220,6 +221,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
 def test_killed_sweep_is_completed_by_a_rerun_without_redoing_runs(tmp_path: Path) -> None:
     out = tmp_path / "killed"
     script = tmp_path / "sweep_script.py"
@@ -251,6 +253,7 @@ def test_killed_sweep_is_completed_by_a_rerun_without_redoing_runs(tmp_path: Pat
     assert len(_csv_rows(out / "results.csv")) == 8
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_pool_and_keeps_finished_runs(tmp_path: Path) -> None:
     out = tmp_path / "ctrl_c"
     script = tmp_path / "sweep_script.py"
@@ -283,6 +286,7 @@ def test_ctrl_c_stops_the_pool_and_keeps_finished_runs(tmp_path: Path) -> None:
     assert statuses.count("ok") == len(_mtimes(out))
 
 
+@pytest.mark.slow
 def test_failing_point_is_recorded_and_the_others_complete(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -322,6 +326,7 @@ def _fail_at(monkeypatch: pytest.MonkeyPatch, seed: int, exc: type[BaseException
     monkeypatch.setattr(Simulation, "step", failing)
 
 
+@pytest.mark.slow
 def test_run_that_stops_early_is_failed_and_redone_later(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -347,6 +352,7 @@ def test_run_that_stops_early_is_failed_and_redone_later(
     }
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_keeps_finished_runs_and_exits_130(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -372,6 +378,7 @@ def test_ctrl_c_stops_keeps_finished_runs_and_exits_130(
     assert all(before[k] != v for k, v in _mtimes(out).items())
 
 
+@pytest.mark.slow
 def test_dead_worker_loses_no_finished_run(tmp_path: Path) -> None:
     out = tmp_path / "dead_worker"
     points = sweep.grid_points(sweep.parse_grid(GRID))
@@ -456,6 +463,7 @@ def test_the_hmas_mj_command_runs_a_sweep(tmp_path: Path) -> None:
     assert [r["comms.loss_follower"] for r in rows] == ["0", "0.2"] and {r["status"] for r in rows} == {"ok"}
 
 
+@pytest.mark.slow
 def test_a_campaign_sweep_writes_one_row_per_encounter_with_its_class(tmp_path: Path) -> None:
     """Runs with drawn encounters get campaign.csv/md/png: a row per obstacle of each run's own draw,
     classified as the run's metrics say, and the table counts the runs."""
@@ -489,6 +497,7 @@ def run_name(point: int, seed: int) -> str:
     return sweep.run_name(point, seed, 1)
 
 
+@pytest.mark.slow
 def test_a_run_past_its_time_limit_is_recorded_as_timeout_and_the_sweep_goes_on(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -529,6 +538,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc (Linux)")
 def test_no_worker_outlives_a_killed_sweep_by_10_s(tmp_path: Path) -> None:
     out = tmp_path / "kill9"
@@ -559,6 +569,7 @@ def test_no_worker_outlives_a_killed_sweep_by_10_s(tmp_path: Path) -> None:
             pass
 
 
+@pytest.mark.slow
 def test_a_sweep_run_with_video_on_gets_the_run_commands_video_and_no_figures(tmp_path: Path) -> None:
     """A sweep's run files come from the one run writer (hmas_mj.outputs.write_outputs): with
     ``output.video`` on, the video is rendered with the scenario's options (its quality included) and

@@ -151,6 +151,7 @@ def _in_frame(scene, arrays: dict, camera: str, size: tuple[int, int], fps: int)
     return worst
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("camera", ["overview", "top_down"])
 def test_the_framed_cameras_keep_every_agent_in_frame_in_every_shipped_scenario(camera: str) -> None:
     """Every agent of both layers stays inside the frame, with a margin, at every frame of each shipped
@@ -187,6 +188,7 @@ def test_the_framing_holds_for_any_team_motion() -> None:
             assert _in_frame(scene, arrays, camera, size, 25) <= 0.95, (camera, size)
 
 
+@pytest.mark.slow
 def test_frames_rendered_by_two_processes_join_into_the_same_video(video_run: Path, tmp_path: Path) -> None:
     """Two workers each encode a chunk; the join (no re-encoding) has every frame, in order: losslessly
     encoded (crf 0), it decodes to the one-process video exactly. --from/--to keeps that range's frames."""
@@ -242,6 +244,7 @@ def test_decorations_cast_no_shadow(video_run: Path) -> None:
     assert not any(scn.geoms[j].castshadow for j in range(3, scn.ngeom))
 
 
+@pytest.mark.slow
 def test_paper_quality_antialiases_the_same_picture(video_run: Path, tmp_path: Path) -> None:
     """``output.quality = "paper"`` (2x2 supersampling over 8x MSAA) is closer to the ideal picture than
     draft (no anti-aliasing) and standard (the model's 4x MSAA). Oracle for the ideal: the same frame

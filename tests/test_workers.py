@@ -27,6 +27,7 @@ def _job(kind: str, value: int) -> int:
     return value * value
 
 
+@pytest.mark.slow
 def test_pool_kills_a_job_past_its_limit_and_answers_the_others() -> None:
     jobs = [("ok", 2), ("hang", 0), ("ok", 3), ("raise", 7), ("exit", 0), ("ok", 4)]
     got: dict[int, Outcome] = {}
@@ -87,6 +88,7 @@ def _alive(pid: int) -> bool:
     return state != "Z"  # a zombie is dead (waiting for whoever adopted it to reap it)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc (Linux)")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_workers_exit_when_their_parent_dies(tmp_path: Path, sig: signal.Signals) -> None:

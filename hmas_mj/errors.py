@@ -29,3 +29,12 @@ class OutputError(HmasError):
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where Ctrl-C would be (``hmas_mj.cli.main`` installs the handler): handled like Ctrl-C,
     reported as ``"stopped_by": "terminate"`` and exit status 143."""
+
+    #: set by the command line's SIGTERM handler: where a stop is caught deep down (a pool, a render
+    #: worker) and only "interrupted" comes back, the exit status still says which signal it was
+    seen = False
+
+
+def stop_status() -> int:
+    """The exit status of a stopped command: 143 after a SIGTERM (``Terminated.seen``), 130 for Ctrl-C."""
+    return 143 if Terminated.seen else 130

@@ -66,3 +66,36 @@ def test_an_empty_folder_and_a_new_one_take_a_run(cwd: Path) -> None:
     for out in (cwd / "empty", cwd / "new" / "run"):
         assert main(["run", str(PAPER), "--out", str(out), *SHORT, *NO_FIGURES]) == 0
         assert (out / "metrics.json").is_file()
+
+
+@pytest.mark.parametrize("command", ["run", "sweep"])
+def test_a_second_writer_of_one_folder_is_refused_naming_the_first(
+    tmp_path: Path, command: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """One run (or sweep) per folder at a time (defect 2): while another process holds the folder, a
+    second is refused with exit 2 and nothing written; once the first has ended, the folder takes a run."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    out = tmp_path / "shared"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from pathlib import Path; "
+         "from hmas_mj.analysis.rundir import lock_out_dir; lock_out_dir(Path(sys.argv[1])); "
+         "print('held', flush=True); time.sleep(60)", str(out)],
+        stdout=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        extra = ["--seeds", "1"] if command == "sweep" else NO_FIGURES
+        argv = [command, str(PAPER), "--out", str(out), *SHORT, *extra]
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"another hmas-mj (pid {holder.pid}) is writing there" in err, err
+        assert not out.exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert main(argv) == 0

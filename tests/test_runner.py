@@ -207,7 +207,9 @@ def test_a_signal_during_start_up_prints_one_line(tmp_path: Path) -> None:
     text = err.decode()
     assert b"Traceback" not in err, text
     if proc.returncode == 143 and not (tmp_path / "run" / "metrics.json").exists():
-        assert text.strip().splitlines()[-1] == "hmas-mj: terminated"
+        # before the scene was built, or before the first step was done (then: "... nothing written")
+        assert text.strip().splitlines()[-1].startswith("hmas-mj: terminated"), text
+        assert not (tmp_path / "run").exists()
     else:  # a fast machine was already simulating: the run's own handling, tested above
         assert proc.returncode == 143 and "terminated" in text
 
@@ -424,3 +426,26 @@ def test_an_interrupt_under_nested_numba_errors_counts_as_an_interruption() -> N
     wrapped = SystemError("x")
     wrapped.__context__ = ValueError("y")
     assert _interruption(wrapped) is None
+
+
+@pytest.mark.slow
+def test_the_printed_real_time_factor_leaves_out_the_one_time_compile(tmp_path: Path) -> None:
+    """A first run after installing compiles the numba loops inside its first step (an empty
+    NUMBA_CACHE_DIR stands for the fresh install): that step holds most of a short run's wall time, the
+    factor after it is the loop's own, and it is what ``hmas-mj run`` prints (issue 38, defect 10)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "hmas_mj.cli.main", "run", str(PAPER), "--out", str(out), "--set",
+         "run.duration=2", "--set", "run.eval_window=[0.0,2.0]", "--set", "output.figures=false",
+         "--set", "output.rrd=false"],
+        capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    first, wall = m["first_step_wall_time"], m["wall_time"]
+    assert first > 0.5 * wall  # the compile
+    steady = (m["sim_time"] - 0.01) / (wall - first)
+    assert m["real_time_factor_after_first_step"] == pytest.approx(steady, rel=1e-12)
+    assert steady > 2 * m["real_time_factor"]
+    assert f"{steady:.1f}x real time after the first step" in proc.stdout

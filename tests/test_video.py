@@ -107,7 +107,19 @@ def test_view_opens_the_recording_in_the_rerun_viewer(
     import sys
 
     calls = []
-    monkeypatch.setattr(subprocess, "call", lambda argv: calls.append(argv) or 0)
+
+    class _Viewer:  # the viewer process, not started
+        def __init__(self, argv: list[str], **_: object) -> None:
+            calls.append(argv)
+            self.pid = -1
+
+        def wait(self, timeout: float | None = None) -> int:
+            return 0
+
+        def poll(self) -> int:
+            return 0
+
+    monkeypatch.setattr(subprocess, "Popen", _Viewer)
     assert main(["view", str(tmp_path)]) == 2  # no run.rrd there
     assert "no such recording" in capsys.readouterr().err and not calls
     (tmp_path / "run.rrd").write_bytes(b"")

@@ -83,6 +83,10 @@ def compute_metrics(result: RunResult) -> dict[str, Any]:
         "steps": steps,
         "wall_time": result.wall_time,
         "real_time_factor": sim_time / result.wall_time if result.wall_time > 0 else None,
+        # the same after the first step, whose wall time holds numba's one-time compile (a fresh install
+        # compiles for tens of seconds; later runs load the cache): what the loop itself runs at
+        "real_time_factor_after_first_step": _steady_rtf(result, sim_time),
+        "first_step_wall_time": result.extra.get("first_step_wall_time"),
         "eval_window": [t0, t1],
         "formation_rmse": _rms(ew),
         "formation_error_mean": float(ew.mean()) if ew.size else None,
@@ -428,3 +432,13 @@ def _errors_at(t: np.ndarray, err: np.ndarray, names: tuple[str, ...]) -> dict[s
         k = int(np.argmin(np.abs(t - m)))
         out[f"{t[k]:g}"] = {n: float(err[k, i]) for i, n in enumerate(names)}
     return out
+
+
+def _steady_rtf(result: RunResult, sim_time: float) -> float | None:
+    """Simulated over wall-clock time after the run's first step (None with fewer than two steps)."""
+    first = result.extra.get("first_step_wall_time")
+    dt = result.scene.scenario.run.control_dt
+    rest = result.wall_time - first if first is not None else 0.0
+    if first is None or result.trajectory.steps < 2 or rest <= 0:
+        return None
+    return (sim_time - dt) / rest

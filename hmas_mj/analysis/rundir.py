@@ -132,6 +132,51 @@ def describe_run(out_dir: Path) -> str | None:
         return "the files of an unfinished run (no readable metrics.json)"
 
 
+_LOCKS: dict[Path, int] = {}  # resolved out folder -> the open lock file this process holds
+
+
+def lock_out_dir(out_dir: Path) -> None:
+    """Hold an exclusive lock on ``out_dir`` for the rest of the process (or :func:`unlock_out_dir`): a
+    second hmas-mj writing the same folder at once is refused, naming the holder, instead of two runs
+    racing to replace it. The lock is an ``flock`` on a file of the system's temporary folder named after
+    the folder's resolved path (a lock inside the folder would be swapped away with it), released by the
+    system when the process ends, however it ends. Raises :class:`~hmas_mj.errors.OutputError`."""
+    import fcntl
+    import hashlib
+    import tempfile
+
+    target = out_dir.resolve()
+    if target in _LOCKS:
+        return
+    folder = Path(tempfile.gettempdir()) / "hmas-mj-locks"
+    with contextlib.suppress(OSError):
+        folder.mkdir(exist_ok=True)
+    name = hashlib.sha256(str(target).encode()).hexdigest()[:32]
+    try:
+        fd = os.open(folder / f"{name}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError:  # another user's lock file, a read-only temporary folder: run unlocked, as before
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
+        os.close(fd)
+        raise OutputError(
+            f"--out {out_dir}: another hmas-mj (pid {holder}) is writing there; wait for it to finish, or "
+            "choose another folder"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    _LOCKS[target] = fd
+
+
+def unlock_out_dir(out_dir: Path) -> None:
+    """Release :func:`lock_out_dir`'s lock (a no-op where this process holds none)."""
+    fd = _LOCKS.pop(out_dir.resolve(), None)
+    if fd is not None:
+        os.close(fd)
+
+
 def refuse_foreign_folder(out_dir: Path, own: tuple[str, ...], what: str = "a run") -> None:
     """``--out`` must name a new folder, an empty one, or one that holds ``what`` already (one of the
     ``own`` entries exists there): never the current folder or one above it (``--out ''`` and ``--out .``

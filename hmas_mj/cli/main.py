@@ -4,12 +4,14 @@ generate``.
 ``hmas-mj COMMAND -h`` describes each.
 
 Exit status: 0 for a completed run (or a valid file), 1 for a run that failed, 2 for bad input
-(a scenario error or bad arguments), 130 for a run stopped with Ctrl-C.
+(a scenario error or bad arguments), 130 for a command stopped with Ctrl-C, 143 with SIGTERM (every
+command, whatever was running when the signal came: a pool, a render, a run's video).
 """
 
 from __future__ import annotations
 
 import argparse
+import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -17,7 +19,7 @@ from pathlib import Path
 from hmas_mj import __version__
 from hmas_mj.config.files import SCENARIOS_DIR
 from hmas_mj.config.scenario import CAMERAS, VIDEO_QUALITIES
-from hmas_mj.errors import HmasError, ScenarioError, Terminated
+from hmas_mj.errors import HmasError, ScenarioError, Terminated, stop_status
 
 
 def _error(e: object, code: int = 2) -> int:
@@ -131,7 +133,7 @@ def _add_run_folder_tools(sub: argparse._SubParsersAction) -> None:
     view.add_argument(
         "--web", action="store_true", help="serve Rerun's web viewer on 127.0.0.1 (no display needed)"
     )
-    view.add_argument("--port", type=int, default=9090, help="the web viewer's port (--web; default 9090)")
+    view.add_argument("--port", type=_port, default=9090, help="the web viewer's port (--web; default 9090)")
     val = sub.add_parser("validate", help="check a scenario file and print its resolved form")
     _scenario_args(val)
     val.add_argument("--print", dest="show", action="store_true", help="print the resolved scenario")
@@ -182,6 +184,16 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a port number") from None
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"{v} is not a port (1 to 65535)")
+    return v
+
+
 def _positive_int(text: str) -> int:
     try:
         v = int(text)
@@ -193,6 +205,7 @@ def _positive_int(text: str) -> int:
 
 
 def _terminate(signum: int, frame: object) -> None:
+    Terminated.seen = True
     raise Terminated()
 
 
@@ -201,6 +214,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import signal
     import threading
 
+    Terminated.seen = False
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _terminate)
     else:  # called from a worker thread (tests): signals stay as they are
@@ -208,7 +222,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _main(argv)
     except KeyboardInterrupt as e:  # outside a run's own handling: start-up, planning, writing
-        term = isinstance(e, Terminated)
+        term = isinstance(e, Terminated) or Terminated.seen
         print(f"hmas-mj: {'terminated' if term else 'interrupted'}", file=sys.stderr)
         return 143 if term else 130
     finally:
@@ -330,7 +344,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         print(
             f"hmas-mj: interrupted; rerun the same command to resume ({args.out / 'runs'})", file=sys.stderr
         )
-        return 130
+        return stop_status()
     args.out.mkdir(parents=True, exist_ok=True)
     md = reproduce.tables_markdown(rows)
     write_text(args.out / "tables.md", md)
@@ -409,8 +423,6 @@ def _figures(args: argparse.Namespace) -> int:
 
 
 def _view(args: argparse.Namespace) -> int:
-    import subprocess
-
     path = args.run_dir / "run.rrd" if args.run_dir.is_dir() else args.run_dir
     if not path.is_file():
         print(
@@ -427,10 +439,39 @@ def _view(args: argparse.Namespace) -> int:
         return 2
     grpc = free_port(_GRPC_PORT) if args.web else None
     if args.web:
+        if free_port(args.port) != args.port:
+            print(f"hmas-mj: error: --port {args.port}: in use on 127.0.0.1 (another viewer?); choose "
+                  "another port", file=sys.stderr)  # fmt: skip
+            return 2
         url = web_viewer_url(args.port, grpc)
         print(f"serving the Rerun web viewer at {url} (Ctrl-C to stop)", file=sys.stderr)
-    # The viewer ships with rerun-sdk; `python -m rerun FILE` is the same as the `rerun` command.
-    return subprocess.call(viewer_command(path, args.web, args.port, grpc))
+    # The viewer ships with rerun-sdk; `python -m rerun FILE` is the same as the `rerun` command. It runs
+    # in a process group of its own, which is stopped whole however this command ends (Ctrl-C, SIGTERM,
+    # an error): a web viewer left behind kept its ports and a core busy.
+    proc = subprocess.Popen(viewer_command(path, args.web, args.port, grpc), start_new_session=True)
+    try:
+        return proc.wait()
+    finally:
+        _stop_group(proc)
+
+
+def _stop_group(proc: subprocess.Popen, grace: float = 5.0) -> None:
+    """SIGTERM to ``proc``'s process group, SIGKILL after ``grace`` seconds if it is still there."""
+    import os
+    import signal
+
+    if proc.poll() is not None:
+        return
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(timeout=grace)
+            return
+        except subprocess.TimeoutExpired:
+            continue
 
 
 def _has_display() -> bool:
@@ -495,7 +536,7 @@ def _study(args: argparse.Namespace) -> int:
         return _error(e, 1)
     except KeyboardInterrupt:
         print("hmas-mj: interrupted", file=sys.stderr)
-        return 130
+        return stop_status()
     print(table)
     if args.out is not None:
         from hmas_mj.analysis.rundir import write_text
@@ -506,6 +547,37 @@ def _study(args: argparse.Namespace) -> int:
 
 
 def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: bool = False) -> int:  # noqa: ANN001
+    """``hmas-mj run``: one run per folder at a time (a second one is refused, naming the first)."""
+    from hmas_mj.analysis.rundir import lock_out_dir, unlock_out_dir
+
+    try:
+        lock_out_dir(out_dir)
+    except HmasError as e:
+        return _error(e)
+    try:
+        return _run_locked(scenario, out_dir, quiet, shadows, overwrite)
+    finally:
+        unlock_out_dir(out_dir)
+
+
+def _step_bar(quiet: bool, n: int, label: str):  # noqa: ANN202 - (progress callback, bar) or (None, None)
+    """A progress bar over a run's n steps on a terminal (refreshed 200 times at most)."""
+    if quiet or not sys.stderr.isatty():
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=n, unit="step", desc=label, file=sys.stderr, mininterval=0.25)
+    every = max(1, n // 200)
+
+    def progress(k: int) -> None:
+        if k % every == 0 or k == n:
+            bar.n = k
+            bar.refresh()
+
+    return progress, bar
+
+
+def _run_locked(scenario, out_dir: Path, quiet: bool, shadows: bool, overwrite: bool) -> int:  # noqa: ANN001
     from hmas_mj.analysis.metrics import compute_metrics
     from hmas_mj.analysis.rundir import check_out_dir
     from hmas_mj.outputs import stage_figures_and_video, stage_outputs
@@ -513,26 +585,23 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: 
 
     try:
         sim = Simulation(scenario)
+        existed = out_dir.is_dir()
         check_out_dir(out_dir, overwrite)  # before the simulation: a bad --out is found at once
     except HmasError as e:
         return _error(e)
-    n = scenario.run.n_steps
-    bar = None
-    progress = None
-    if not quiet and sys.stderr.isatty():
-        from tqdm import tqdm
-
-        bar = tqdm(total=n, unit="step", desc=scenario.run.name, file=sys.stderr, mininterval=0.25)
-        every = max(1, n // 200)
-
-        def progress(k: int) -> None:
-            if k % every == 0 or k == n:
-                bar.n = k
-                bar.refresh()
-
-    result = sim.run(progress)
-    if bar is not None:
-        bar.close()
+    progress, bar = _step_bar(quiet, scenario.run.n_steps, scenario.run.name)
+    try:
+        result = sim.run(progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    if result.interrupted and not result.trajectory.steps:
+        # stopped before one step was done: no run folder (a 0-step one would refuse the rerun)
+        if not existed and out_dir.is_dir() and not any(out_dir.iterdir()):
+            out_dir.rmdir()
+        word = "terminated" if Terminated.seen else "interrupted"
+        print(f"hmas-mj: {word} before the first step; nothing written", file=sys.stderr)
+        return stop_status()
     metrics = compute_metrics(result)
     times = {"simulation": result.wall_time}
     # Everything, figures and video included, goes into a staging folder that replaces DIR's content in
@@ -555,7 +624,7 @@ def _run(scenario, out_dir: Path, quiet: bool, shadows: bool = True, overwrite: 
                 stop = 1 if result.completed else None
             except KeyboardInterrupt:
                 print("hmas-mj: figures or video interrupted (the run's files are written)", file=sys.stderr)
-                stop = 130
+                stop = stop_status()
             finally:
                 if frames is not None:
                     frames.close()
@@ -590,9 +659,13 @@ def _fmt(x: float | None, unit: str = "m") -> str:
 
 
 def _summary(m: dict, paths: dict[str, Path]) -> None:
+    steady, first = m.get("real_time_factor_after_first_step"), m.get("first_step_wall_time")
+    speed = (f"{steady:.1f}x real time after the first step, which took {first:.2f} s with numba's one-time "
+             "compile" if steady is not None and first is not None
+             else f"{m['real_time_factor']:.1f}x real time")  # fmt: skip
     print(
         f"scenario           {m['scenario']} (seed {m['seed']}), {m['sim_time']:.2f} s simulated "
-        f"in {m['wall_time']:.2f} s ({m['real_time_factor']:.1f}x real time)"
+        f"in {m['wall_time']:.2f} s ({speed})"
     )
     print(
         f"formation RMSE     {_fmt(m['formation_rmse'])} over {m['eval_window']} s "

@@ -1248,6 +1248,8 @@ def _parse_plant(raw: Any) -> dict[str, Any]:
 
 
 def _check_output(output: dict[str, Any], names: list[str]) -> None:
+    if output["fps"] > 240:  # hmas_mj.viz.video.MAX_FPS (config imports nothing of viz)
+        raise ScenarioError(f"output.fps: {output['fps']} is more than 240 frames per second")
     w, h = output["video_size"]
     if w % 2 or h % 2 or w > 7680 or h > 4320:
         raise ScenarioError(

@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 
 from hmas_mj.config.scenario import Scenario, load_scenario, parse_scenario
-from hmas_mj.errors import HmasError, ScenarioError
+from hmas_mj.errors import HmasError, ScenarioError, stop_status
 
 #: the searched parameters and their default bounds (time: set from the run's duration when not given)
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
@@ -538,7 +538,8 @@ def add_parser(subparsers: Any) -> None:
 
 
 def command(args: argparse.Namespace) -> int:
-    """Run ``hmas-mj falsify``: 0 done (a counterexample or not), 1 a run failed, 2 bad input, 130 stopped."""
+    """Run ``hmas-mj falsify``: 0 done (a counterexample or not), 1 a run failed, 2 bad input, 130 stopped
+    (Ctrl-C), 143 terminated (SIGTERM)."""
     try:
         result = falsify(
             args.scenario, args.out, args.budget, args.overrides, args.bound, args.seed, args.popsize,
@@ -556,6 +557,6 @@ def command(args: argparse.Namespace) -> int:
         print(f"hmas-mj: {result.note}", file=sys.stderr)
     if result.interrupted:
         print(f"hmas-mj: interrupted; rerun the same command to resume ({args.out})", file=sys.stderr)
-        return 130
+        return stop_status()
     failed = [r for r in result.evaluations if r.get("ran") and r.get("status") != "ok"]
     return 1 if failed else 0

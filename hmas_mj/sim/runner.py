@@ -212,9 +212,12 @@ class Simulation(PhasedLoop):
         error: str | None = None
         interrupted = False
         stopped_by = None
+        first: float | None = None  # [s] the run's first step: numba's one-time compile (or cache load)
         try:
             while self.k < n:
                 self.step()
+                if first is None:
+                    first = time.perf_counter() - start
                 if progress is not None:
                     progress(self.k)
                 if time_limit is not None and time.perf_counter() - start > time_limit:
@@ -237,7 +240,7 @@ class Simulation(PhasedLoop):
             wall_time=wall,
             error=error,
             interrupted=interrupted,
-            extra={**_counters(self), "stopped_by": stopped_by},
+            extra={**_counters(self), "stopped_by": stopped_by, "first_step_wall_time": first},
         )
 
 

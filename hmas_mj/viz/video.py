@@ -2,9 +2,9 @@
 
 Nothing is simulated again: each frame puts the recorded MuJoCo pose (``trajectory.npz``'s ``qpos`` and
 the obstacles' positions) into a fresh ``MjData`` of the same scene, runs the kinematics only, and draws
-it with ``mujoco.Renderer`` (EGL offscreen on headless Linux, where the package sets ``MUJOCO_GL=egl`` unless
-the user chose a backend; with a display, or on macOS, MuJoCo's own default). Frames go to H.264 through mediapy with imageio-ffmpeg's bundled ffmpeg, so no system
-ffmpeg is needed.
+it with ``mujoco.Renderer`` (EGL offscreen on headless Linux, where the package sets ``MUJOCO_GL=egl``
+unless the user chose a backend; with a display, or on macOS, MuJoCo's own default). Frames go to H.264
+through mediapy with imageio-ffmpeg's bundled ffmpeg, so no system ffmpeg is needed.
 
 Drawn on top of the bodies:
     trails          each agent's path over the last ``trail`` seconds (a line in the agent's colour)
@@ -266,16 +266,39 @@ def _camera(
     return Framing(-60.0, -30.0, _FOLLOW_DISTANCE, False, target, fovy)
 
 
+#: the largest frame [px] and frame rate [1/s] rendered (the scenario's output keys have the same bounds):
+#: 8K UHD, and a rate past which a frame per recorded step is the most there is to show
+MAX_SIZE = (7680, 4320)
+MAX_FPS = 240
+
+
+def _check_writable(path: Path) -> None:
+    """Refuse an output file whose folder is missing or takes no file (``/proc``, read-only), before any
+    frame is rendered: a probe file is made there and removed."""
+    import tempfile
+
+    if not path.parent.is_dir():
+        raise RenderError(f"{path}: folder {path.parent} does not exist")
+    try:
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=".hmas-probe-"):
+            pass
+    except OSError as e:
+        raise RenderError(f"{path}: cannot write into {path.parent} ({e.strerror or e})") from None
+
+
 def _check_request(
     scene: Scene, arrays: dict[str, np.ndarray], path: Path, camera: str, size: tuple[int, int],
-    follow: str | None,
+    follow: str | None, suffix: str = ".mp4",
 ) -> str:  # fmt: skip
-    """Refuse what cannot be rendered, before any frame; returns the agent the follow camera looks at."""
+    """Refuse what cannot be rendered, before any frame; returns the agent the follow camera looks at.
+    ``suffix``: what ``path`` must end in (``.png`` for a still)."""
     if camera not in CAMERAS:
         raise RenderError(f"camera: unknown '{camera}'; choose one of {', '.join(CAMERAS)}")
     width, height = size
     if width % 2 or height % 2 or width <= 0 or height <= 0:
         raise RenderError(f"size: {width}x{height} is not allowed; width and height must be even and > 0")
+    if width > MAX_SIZE[0] or height > MAX_SIZE[1]:
+        raise RenderError(f"size: {width}x{height} is larger than {MAX_SIZE[0]}x{MAX_SIZE[1]} (8K UHD)")
     qpos, nq = arrays["qpos"], scene.model.nq
     if qpos.ndim != 2 or qpos.shape[1] != nq:
         raise RenderError(
@@ -284,10 +307,9 @@ def _check_request(
         )
     if qpos.shape[0] == 0:
         raise RenderError("trajectory has no recorded steps: nothing to render")
-    if path.suffix.lower() != ".mp4":
+    if suffix == ".mp4" and path.suffix.lower() != ".mp4":
         raise RenderError(f"{path}: the video file must end in .mp4 (H.264 in an MP4 container)")
-    if not path.parent.is_dir():
-        raise RenderError(f"{path}: folder {path.parent} does not exist")
+    _check_writable(path)
     names = [str(n) for n in arrays["agent_names"]]
     target = follow if follow is not None else names[0]
     if target not in names:
@@ -360,6 +382,8 @@ def render_arrays(
     import time
 
     path = Path(path)
+    if not (isinstance(fps, int) and 1 <= fps <= MAX_FPS):
+        raise RenderError(f"fps: {fps} is not a frame rate from 1 to {MAX_FPS} per second")
     target = _check_request(scene, arrays, path, camera, size, follow)
     t0 = time.perf_counter()
     use_bundled_ffmpeg()
@@ -483,7 +507,7 @@ def render_still(
     if path.suffix.lower() != ".png":
         raise RenderError(f"{path}: a still is written as .png")
     scene = build_scene(scenario)
-    target = _check_request(scene, arrays, path.with_suffix(".mp4"), camera, size, o.follow)
+    target = _check_request(scene, arrays, path, camera, size, o.follow, suffix=".png")
     dt, n = float(arrays["control_dt"]), arrays["qpos"].shape[0]
     if not 0.0 <= time <= n * dt + 1e-9:
         raise RenderError(f"--time: {time:g} s is outside the run (0 to {n * dt:g} s)")

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hmas_mj.errors import HmasError
+from hmas_mj.errors import HmasError, stop_status
 from hmas_mj.experiments.sweep.errors import EXECUTORS, KEEP_CHOICES, SweepError
 from hmas_mj.experiments.sweep.grid import grid_points, parse_grid
 from hmas_mj.experiments.sweep.run import run_sweep
@@ -72,7 +72,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def command(args: argparse.Namespace) -> int:
-    """Run ``hmas-mj sweep``; returns the exit status (0 ok, 1 a run failed, 2 bad input, 130 Ctrl-C)."""
+    """Run ``hmas-mj sweep``; returns the exit status (0 ok, 1 a run failed, 2 bad input, 130 Ctrl-C, 143 SIGTERM)."""
     err = sys.stderr
     try:
         if args.seeds < 1:
@@ -100,7 +100,7 @@ def command(args: argparse.Namespace) -> int:
         return 2
     except KeyboardInterrupt:
         print("hmas-mj: sweep interrupted; rerun the same command to finish it", file=err)
-        return 130
+        return stop_status()
     except OSError as e:  # the sweep folder cannot be written (permissions, a full disk)
         print(f"hmas-mj: error: {e}", file=err)
         return 1
@@ -125,7 +125,7 @@ def command(args: argparse.Namespace) -> int:
             f"command to finish it",
             file=err,
         )
-        return 130
+        return stop_status()
     if failed:
         print(
             f"hmas-mj: {len(failed)} run(s) failed or timed out; rerun the same command to redo them", file=err

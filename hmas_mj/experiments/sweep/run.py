@@ -119,28 +119,35 @@ def run_sweep(
         SweepError: bad seeds, keep, workers or executor, ``ray`` missing, or ``out_dir`` holding another
             sweep (nothing is written).
     """
+    from hmas_mj.analysis.rundir import lock_out_dir, unlock_out_dir
+
     t_start = time.perf_counter()
     scenario, out_dir = Path(scenario), Path(out_dir)
     seeds, points, keep = _check_request(scenario, seeds, points, keep, executor, workers, timeout, base)
-    specs, records, todo, notes = _open(scenario, points, seeds, base, keep, out_dir)
-    n_skipped = len(specs) - len(todo)
-    total, done = len(specs), n_skipped
-    if progress is not None:
-        progress(done, total)
-
-    def handle(j: int, payload: dict[str, Any]) -> None:
-        nonlocal done
-        k = todo[j]
-        _store(specs[k], records[k], payload)
-        done += 1
-        if on_run is not None:
-            on_run(records[k])
+    lock_out_dir(out_dir)  # one sweep per folder at a time (OutputError, an HmasError, names the holder)
+    try:
+        specs, records, todo, notes = _open(scenario, points, seeds, base, keep, out_dir)
+        n_skipped = len(specs) - len(todo)
+        total, done = len(specs), n_skipped
         if progress is not None:
             progress(done, total)
 
-    jobs = [(specs[k].scenario, "trajectory" in keep, _run_limit(specs[k].scenario, timeout)) for k in todo]
-    interrupted = execute(jobs, executor, workers, address, handle, ray_init)
-    return _finish(out_dir, records, points, plot_metrics, n_skipped, interrupted, notes, t_start)
+        def handle(j: int, payload: dict[str, Any]) -> None:
+            nonlocal done
+            k = todo[j]
+            _store(specs[k], records[k], payload)
+            done += 1
+            if on_run is not None:
+                on_run(records[k])
+            if progress is not None:
+                progress(done, total)
+
+        keep_trajectory = "trajectory" in keep
+        jobs = [(specs[k].scenario, keep_trajectory, _run_limit(specs[k].scenario, timeout)) for k in todo]
+        interrupted = execute(jobs, executor, workers, address, handle, ray_init)
+        return _finish(out_dir, records, points, plot_metrics, n_skipped, interrupted, notes, t_start)
+    finally:
+        unlock_out_dir(out_dir)
 
 
 def _open(

@@ -1,0 +1,134 @@
+"""SIGTERM exits 143 from every command, whatever runs when it comes (issue 38, CLI defect 8): a sweep's
+pool, a run's video. Ctrl-C's 130 is tested beside each command (test_runner, test_sweep)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import PAPER, ROOT, default_sigint
+
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+
+
+def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "hmas_mj.cli.main", *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=ENV, cwd=cwd, preexec_fn=default_sigint)  # fmt: skip
+
+
+def _wait_for_line(proc: subprocess.Popen, text: bytes, limit: float = 240.0) -> bytes:
+    """Read stderr until a line holding ``text`` (what came so far is returned)."""
+    seen = b""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < limit:
+        line = proc.stderr.readline()
+        if not line and proc.poll() is not None:
+            break
+        seen += line
+        if text in line:
+            return seen
+    proc.kill()
+    pytest.fail(f"no {text!r} on stderr within {limit} s: {seen.decode()[-2000:]}")
+
+
+@pytest.mark.slow
+def test_sigterm_during_a_sweep_exits_143_and_keeps_its_finished_runs(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    proc = _start(["sweep", str(PAPER), "--seeds", "6", "--workers", "1", "--out", str(out),
+                   "--set", "run.duration=20", "--set", "run.eval_window=[0.0,20.0]"], tmp_path)  # fmt: skip
+    _wait_for_line(proc, b"[1/6]")  # one run finished
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err.decode()
+    assert b"interrupted" in err and b"Traceback" not in err
+    assert (out / "runs" / "p000_s00" / "metrics.json").is_file()
+
+
+@pytest.mark.slow
+def test_sigterm_during_a_runs_video_exits_143_and_keeps_the_runs_files(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    argv = ["run", str(PAPER), "--out", str(out), "--video", "--set", "run.duration=4",
+            "--set", "run.eval_window=[0.0,4.0]", "--set", "output.figures=false"]  # fmt: skip
+    proc = _start(argv, tmp_path)
+    _wait_for_line(proc, b"rendering video.mp4")
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err.decode()
+    assert b"Traceback" not in err
+    assert (out / "metrics.json").is_file() and not (out / "video.mp4").exists()
+
+
+@pytest.mark.parametrize("exc, code", [("Terminated", 143), ("KeyboardInterrupt", 130)])
+def test_a_stop_before_the_first_step_writes_no_run_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], exc: str, code: int
+) -> None:
+    """SIGTERM (or Ctrl-C) before one step is done leaves nothing on disk, so the same command can be run
+    again (a 0-step folder used to refuse the rerun as "incomplete, 0 steps"; defect 9)."""
+    from hmas_mj import errors
+    from hmas_mj.cli.main import main
+    from hmas_mj.sim.runner import Simulation
+
+    def stop(self: Simulation) -> None:
+        if exc == "Terminated":
+            errors.Terminated.seen = True  # as the SIGTERM handler does
+        raise getattr(errors, exc, KeyboardInterrupt)()
+
+    out = tmp_path / "run"
+    argv = ["run", str(PAPER), "--out", str(out), "--quiet", "--set", "run.duration=0.2",
+            "--set", "run.eval_window=[0.0,0.2]", "--set", "output.figures=false"]  # fmt: skip
+    monkeypatch.setattr(errors.Terminated, "seen", False)  # (undone below: other tests see no SIGTERM)
+    monkeypatch.setattr(Simulation, "step", stop)
+    assert main(argv) == code
+    assert "nothing written" in capsys.readouterr().err and not out.exists()
+    monkeypatch.undo()
+    assert main(argv) == 0 and (out / "metrics.json").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_view_web_stopped_by_a_signal_to_its_pid_stops_the_viewer_too(
+    tmp_path: Path, sig: signal.Signals, code: int
+) -> None:
+    """``hmas-mj view --web`` stopped by a signal to its own PID (not its group, as a terminal would)
+    stops Rerun's server with it: the web port is free again and a second viewer can take it (defect 3)."""
+    import urllib.request
+
+    from hmas_mj.cli.main import free_port
+
+    run = tmp_path / "run"
+    subprocess.run([sys.executable, "-m", "hmas_mj.cli.main", "run", str(PAPER), "--out", str(run), "--quiet",
+                    "--set", "run.duration=1", "--set", "run.eval_window=[0.0,1.0]", "--set",
+                    "output.figures=false"], env=ENV, check=True, cwd=tmp_path)  # fmt: skip
+    port = free_port(0)
+    log = open(tmp_path / "view.log", "w+")
+    proc = subprocess.Popen([sys.executable, "-m", "hmas_mj.cli.main", "view", str(run), "--web", "--port",
+                             str(port)], env=ENV, cwd=tmp_path, stderr=log, start_new_session=True,
+                            preexec_fn=default_sigint)  # fmt: skip
+    try:
+        status, deadline = None, time.monotonic() + 90
+        while status is None and time.monotonic() < deadline and proc.poll() is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}", timeout=2) as r:
+                    status = r.status
+            except OSError:
+                time.sleep(0.5)
+        assert status == 200, "no web viewer"
+        proc.send_signal(sig)  # the PID only
+        assert proc.wait(timeout=60) == code
+        deadline = time.monotonic() + 15
+        while free_port(port) != port and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert free_port(port) == port, "the viewer outlived hmas-mj view"
+    finally:
+        log.close()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass

@@ -46,7 +46,7 @@ def _run(out: Path, scenario: str, duration: float, *extra: str) -> Path:
         [f"run.duration={duration}", f"run.eval_window=[1.0,{duration}]", "output.rrd=false", *extra],
     )
     res = Simulation(sc).run()
-    write_outputs(out, res, compute_metrics(res))
+    write_outputs(out, res, compute_metrics(res), figures=False)  # each test draws what it checks
     return out
 
 

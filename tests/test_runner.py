@@ -379,9 +379,10 @@ def test_a_crash_while_writing_never_leaves_metrics_beside_another_runs_files(
     if not exchange:
         monkeypatch.setattr(outputs, "_EXCHANGE", None)
 
-    sc = load_scenario(PAPER, ["run.duration=1", "run.eval_window=[0.5,1.0]", "output.rrd=false"])
+    off = ["output.rrd=false", "output.figures=false"]  # the three files whose renames are counted
+    sc = load_scenario(PAPER, ["run.duration=1", "run.eval_window=[0.5,1.0]", *off])
     old = Simulation(sc).run()
-    sc2 = load_scenario(PAPER, ["run.duration=2", "run.eval_window=[0.5,2.0]", "output.rrd=false"])
+    sc2 = load_scenario(PAPER, ["run.duration=2", "run.eval_window=[0.5,2.0]", *off])
     new = Simulation(sc2).run()
     real = os.replace
     # renames: 3 staged files (config, trajectory, metrics), then, without the exchange, 3 moves into place

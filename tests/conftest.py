@@ -56,6 +56,32 @@ def default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+def wait_for_http(port: int, proc: Any, limit: float = 90.0) -> int | None:
+    """The HTTP status 127.0.0.1:port answers with, polled until it answers, ``proc`` (a Popen) ends, or
+    ``limit`` [s] passes (None)."""
+    import time
+    import urllib.request
+
+    deadline = time.monotonic() + limit
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}", timeout=2) as r:
+                return int(r.status)
+        except OSError:
+            time.sleep(0.5)
+    return None
+
+
+def kill_group(pid: int) -> None:
+    """SIGKILL a test's child's process group, if it is still there."""
+    import signal
+
+    try:
+        os.killpg(pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+
+
 def make_scenario(agents: list[dict[str, Any]] | None = None, **sections: Any) -> Scenario:
     return parse_scenario(minimal_raw(agents, **sections), source="test")
 

@@ -16,12 +16,11 @@ import signal
 import subprocess
 import sys
 import time
-import urllib.request
 from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, default_sigint
+from conftest import ROOT, default_sigint, kill_group, wait_for_http
 from hmas_mj.cli.main import free_port
 
 README = ROOT / "README.md"
@@ -125,14 +124,7 @@ def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
             preexec_fn=default_sigint,
         )  # fmt: skip
         try:
-            status, deadline = None, time.monotonic() + 90
-            while status is None and time.monotonic() < deadline and proc.poll() is None:
-                try:
-                    with urllib.request.urlopen(f"http://127.0.0.1:{port}", timeout=2) as r:
-                        status = r.status
-                except OSError:
-                    time.sleep(0.5)
-            assert status == 200, f"{shlex.join(cmd)}: no web viewer on port {port}"
+            assert wait_for_http(port, proc) == 200, f"{shlex.join(cmd)}: no web viewer on port {port}"
             os.killpg(proc.pid, signal.SIGINT)
             try:
                 proc.wait(timeout=60)
@@ -145,10 +137,7 @@ def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
             assert f"http://127.0.0.1:{port}" in err and "Traceback" not in err
         finally:
             log.close()
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+            kill_group(proc.pid)
 
 
 def test_long_readme_commands_parse_and_name_valid_scenarios(workdir: Path) -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import PAPER, ROOT, default_sigint
+from conftest import PAPER, ROOT, default_sigint, kill_group, wait_for_http
 
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 
@@ -98,8 +98,6 @@ def test_view_web_stopped_by_a_signal_to_its_pid_stops_the_viewer_too(
 ) -> None:
     """``hmas-mj view --web`` stopped by a signal to its own PID (not its group, as a terminal would)
     stops Rerun's server with it: the web port is free again and a second viewer can take it (defect 3)."""
-    import urllib.request
-
     from hmas_mj.cli.main import free_port
 
     run = tmp_path / "run"
@@ -112,14 +110,7 @@ def test_view_web_stopped_by_a_signal_to_its_pid_stops_the_viewer_too(
                              str(port)], env=ENV, cwd=tmp_path, stderr=log, start_new_session=True,
                             preexec_fn=default_sigint)  # fmt: skip
     try:
-        status, deadline = None, time.monotonic() + 90
-        while status is None and time.monotonic() < deadline and proc.poll() is None:
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}", timeout=2) as r:
-                    status = r.status
-            except OSError:
-                time.sleep(0.5)
-        assert status == 200, "no web viewer"
+        assert wait_for_http(port, proc) == 200, "no web viewer"
         proc.send_signal(sig)  # the PID only
         assert proc.wait(timeout=60) == code
         deadline = time.monotonic() + 15
@@ -128,7 +119,4 @@ def test_view_web_stopped_by_a_signal_to_its_pid_stops_the_viewer_too(
         assert free_port(port) == port, "the viewer outlived hmas-mj view"
     finally:
         log.close()
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+        kill_group(proc.pid)

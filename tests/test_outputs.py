@@ -178,3 +178,19 @@ def test_the_api_and_the_command_line_write_the_same_run_folder(tmp_path: Path) 
         return scrub(json.loads((d / "metrics.json").read_text()))
 
     assert metrics(cli) == metrics(api)
+
+
+def test_write_study_writes_the_table_the_data_and_the_figure(tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    """The studies' one writer (channel_attacks, dp_curve, privacy_horizons): name.md, strict name.json
+    (NaN as null), name.png from the figure callback, and the table printed."""
+    from hmas_mj.analysis.rundir import write_study
+
+    drawn = []
+    write_study(tmp_path / "s", "demo", "| a |\n", {"x": [1.0, float("nan")]},
+                lambda p: drawn.append(p) or p.write_bytes(b"png"))  # fmt: skip
+    assert (tmp_path / "s" / "demo.md").read_text() == "| a |\n"
+    assert json.loads((tmp_path / "s" / "demo.json").read_text()) == {"x": [1.0, None]}
+    assert drawn == [tmp_path / "s" / "demo.png"] and (tmp_path / "s" / "demo.png").read_bytes() == b"png"
+    assert "| a |" in capsys.readouterr().out
+    write_study(tmp_path / "t", "plain", "t\n", [1])
+    assert sorted(p.name for p in (tmp_path / "t").iterdir()) == ["plain.json", "plain.md"]

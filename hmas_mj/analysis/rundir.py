@@ -73,6 +73,17 @@ def write_json(path: Path, value: Any) -> None:
     write_text(path, json.dumps(_finite(value), indent=2, allow_nan=False) + "\n")
 
 
+def write_study(out: Path, name: str, table: str, data: Any, figure: Any = None) -> None:
+    """A study's results into ``out`` (created): ``name.md`` (the table), ``name.json`` (``data``) and,
+    where ``figure`` is given, ``name.png`` drawn by ``figure(path)``; the table is printed too."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / f"{name}.md", table)
+    write_json(out / f"{name}.json", data)
+    if figure is not None:
+        figure(out / f"{name}.png")
+    print(table)
+
+
 def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write ``arrays`` as an uncompressed ``.npz`` archive, atomically."""
     _atomic(path, lambda f: np.savez(f, **arrays))

@@ -12,7 +12,6 @@ positions as in every run.
 from __future__ import annotations
 
 import argparse
-import json
 import timeit
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from hmas_mj.analysis.metrics import compute_metrics
-from hmas_mj.analysis.rundir import write_text
+from hmas_mj.analysis.rundir import write_study
 from hmas_mj.config.scenario import load_scenario
 from hmas_mj.sim.runner import Simulation
 
@@ -143,13 +142,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True, help="folder for the table, json and figure")
     ap.add_argument("--scenario", type=Path, default=PAPER)
     args = ap.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
     res = study(args.scenario)
-    write_text(args.out / "channel_attacks.md", table(res))
     keep = {k: v for k, v in res.items() if k not in ("time", "curves")}
-    write_text(args.out / "channel_attacks.json", json.dumps(keep, indent=1))
-    figure(res, args.out / "channel_attacks.png")
-    print(table(res))
+    write_study(args.out, "channel_attacks", table(res), keep, lambda path: figure(res, path))
     return 0
 
 

@@ -12,14 +12,13 @@ used, the noise's initial size sigma0, the observation RMSE over the first 25 s 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from hmas_mj.analysis.metrics import compute_metrics
-from hmas_mj.analysis.rundir import write_text
+from hmas_mj.analysis.rundir import write_study
 from hmas_mj.config.scenario import load_scenario
 from hmas_mj.sim.runner import Simulation
 
@@ -103,12 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="folder for the table, json and figure")
     args = ap.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
     rows = curve()
-    write_text(args.out / "dp_curve.md", table(rows))
-    write_text(args.out / "dp_curve.json", json.dumps(rows, indent=1))
-    figure(rows, args.out / "dp_curve.png")
-    print(table(rows))
+    write_study(args.out, "dp_curve", table(rows), rows, lambda path: figure(rows, path))
     return 0
 
 

@@ -17,13 +17,12 @@ over the prior's), mean +- std and worst over the keys.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hmas_mj.analysis.rundir import write_text
+from hmas_mj.analysis.rundir import write_study
 from hmas_mj.config.scenario import load_scenario
 from hmas_mj.cyber.eavesdroppers import evaluate, watched_leader
 from hmas_mj.sim.runner import Simulation
@@ -127,11 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         name, preset = _spec(spec)
         if preset not in ("paper", "keyed"):
             ap.error(f"--schemes {spec}: preset {preset!r} is not one of paper, keyed")
-    args.out.mkdir(parents=True, exist_ok=True)
     res = study(args.keys, args.workers, tuple(args.schemes))
-    write_text(args.out / "privacy_horizons.md", table(res))
-    write_text(args.out / "privacy_horizons.json", json.dumps(res, indent=1))
-    print(table(res))
+    write_study(args.out, "privacy_horizons", table(res), res)
     return 0
 
 

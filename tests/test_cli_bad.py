@@ -5,6 +5,7 @@ rates, times, ports, grids, keys."""
 
 from __future__ import annotations
 
+import argparse
 import signal
 from pathlib import Path
 
@@ -117,3 +118,13 @@ def test_bad_command_lines_are_refused_cleanly(run_dir: Path, tmp_path: Path,
     finally:
         signal.signal(signal.SIGALRM, old)
     assert not problems, "\n".join(problems)
+
+
+def test_every_command_names_its_handler() -> None:
+    """main only dispatches: each subcommand's parser (one module each) sets the handler it runs."""
+    from hmas_mj.cli.main import _parser
+
+    (sub,) = [a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    assert set(sub.choices) >= {"run", "validate", "render", "still", "figures", "view", "reproduce", "study",
+                                "sweep", "falsify", "bench", "generate"}  # fmt: skip
+    assert all(callable(p.get_default("handler")) for p in sub.choices.values())

@@ -169,7 +169,8 @@ def test_the_api_and_the_command_line_write_the_same_run_folder(tmp_path: Path) 
                 np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
     def clocked(key: str) -> bool:  # wall-clock figures, which no two runs share
-        return "wall_time" in key or "time_us" in key or key in ("recording_id", "real_time_factor")
+        timed = "wall_time" in key or "time_us" in key or key.startswith("real_time_factor")
+        return timed or key == "recording_id"
 
     def scrub(m: object) -> object:
         return {k: scrub(v) for k, v in m.items() if not clocked(k)} if isinstance(m, dict) else m

@@ -33,6 +33,8 @@ SEEDS = (0, 1)
 MACHINE_DEPENDENT = {
     "wall_time",
     "real_time_factor",
+    "first_step_wall_time",
+    "real_time_factor_after_first_step",
     "qp.solve_time_us_median",
     "qp.solve_time_us_p99",
     "qp.controller_time_us_median",

@@ -574,7 +574,8 @@ def command(args: argparse.Namespace) -> int:
         header = "\n".join(
             [
                 f"Generated with `{_command_line(args)}`",
-                "(hmas_mj/generate.py, whose docstring explains the design). Do not edit: regenerate.",
+                "(hmas_mj/experiments/generate.py, whose docstring explains the design). "
+                "Do not edit: regenerate.",
                 *textwrap.wrap(f"{summary(raw)}.", 106, break_on_hyphens=False),
             ]
         )

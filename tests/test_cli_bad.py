@@ -128,3 +128,10 @@ def test_every_command_names_its_handler() -> None:
     assert set(sub.choices) >= {"run", "validate", "render", "still", "figures", "view", "reproduce", "study",
                                 "sweep", "falsify", "bench", "generate"}  # fmt: skip
     assert all(callable(p.get_default("handler")) for p in sub.choices.values())
+
+
+def test_a_stills_path_error_names_the_png(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Defect 7: the error named x.mp4 for ``still --out /nonexistent/x.png``."""
+    assert main(["still", str(run_dir), "--time", "0.5", "--out", "/nonexistent/x.png"]) == 2
+    err = capsys.readouterr().err
+    assert "/nonexistent/x.png" in err and "x.mp4" not in err, err

@@ -3,7 +3,10 @@
 One ``step(action)`` is one control step of the scenario's run loop with the controller phase replaced by
 the action: every other phase (the comms layer and the distributed observer, the platforms' actuation and
 clipping, MuJoCo's physics, the recording) runs as in ``hmas-mj run``. An episode is the scenario's
-duration; ``reset()`` starts the run again from its initial state (same seed, same initial estimates).
+duration; ``reset()`` starts the run again from its initial state (same seed, same initial estimates);
+``reset(seed=N)`` starts it with ``run.seed = N`` (the observer's initial errors, sensing noise, packet
+loss, gusts; from a scenario file, its ``[encounters]`` are drawn again as ``--set run.seed=N`` would), and
+later resets keep that seed.
 
 Specs (per agent, keyed by agent name):
 
@@ -63,6 +66,7 @@ class FormationEnv(dm_env.Environment):
         if reward not in REWARDS:
             raise ValueError(f"reward: expected one of {REWARDS}, got {reward!r}")
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, overrides)
+        self._source = None if isinstance(scenario, Scenario) else (scenario, tuple(overrides))
         self.reward_kind = reward
         self._scene = build_scene(self.scenario)  # compiled once; every reset gets fresh MjData
         self.names = list(self.scenario.agent_names)
@@ -78,7 +82,10 @@ class FormationEnv(dm_env.Environment):
 
     # ---- dm_env.Environment ------------------------------------------------------------------------
 
-    def reset(self) -> dm_env.TimeStep:
+    def reset(self, seed: int | None = None) -> dm_env.TimeStep:
+        """A new episode from the initial state; ``seed``: with ``run.seed`` set to it (module docstring)."""
+        if seed is not None:
+            self._reseed(seed)
         self._sim = self._new_sim()
         self._done = False
         return dm_env.restart(self._observation())
@@ -120,6 +127,21 @@ class FormationEnv(dm_env.Environment):
         return specs.Array((), np.float64, name="reward")
 
     # ---- internals ---------------------------------------------------------------------------------
+
+    def _reseed(self, seed: int) -> None:
+        import dataclasses
+
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed: expected a whole number >= 0, got {seed!r}")
+        if self._source is not None:  # from the file, as `--set run.seed=N` gives it
+            path, overrides = self._source
+            scenario = load_scenario(path, [*overrides, f"run.seed={int(seed)}"])
+        else:
+            run = dataclasses.replace(self.scenario.run, seed=int(seed))
+            scenario = dataclasses.replace(self.scenario, run=run)
+        if scenario.obstacles != self.scenario.obstacles:  # a new draw of encounters: its own scene
+            self._scene = build_scene(scenario)
+        self.scenario = scenario
 
     def _new_sim(self) -> Simulation:
         sim = Simulation(self.scenario, scene=self._scene)

@@ -64,3 +64,32 @@ def test_the_reward_is_minus_the_squared_formation_error_and_optional() -> None:
     assert quiet.step({n: np.zeros(2) for n in quiet.names}).reward == 0.0
     with pytest.raises(ValueError, match="reward: expected one of"):
         make(PAPER, SHORT, reward="speed")
+
+
+def test_reset_with_a_seed_reseeds_the_run_and_keeps_it() -> None:
+    """``reset(seed=N)`` is the run with ``run.seed = N`` (here the observer's initial errors differ), the
+    same seed gives the same episode bit for bit, and later plain resets keep it."""
+    env = make(PAPER, SHORT)
+    zero = {n: np.zeros(2) for n in env.names}
+
+    def first_estimates(ts: object) -> np.ndarray:
+        return np.array([o["leader_estimate"] for o in ts.observation.values()])
+
+    a = first_estimates(env.reset(seed=1))
+    b = first_estimates(env.reset(seed=2))
+    assert not np.array_equal(a, b)
+    again = first_estimates(env.reset(seed=1))
+    np.testing.assert_array_equal(a, again)
+    assert env.scenario.run.seed == 1
+    np.testing.assert_array_equal(first_estimates(env.reset()), a)  # the seed stays
+    # the same as the scenario run with that seed from the file
+    other = make(PAPER, [*SHORT, "run.seed=1"])
+    np.testing.assert_array_equal(first_estimates(other.reset()), a)
+    assert env.step(zero).reward == other.step(zero).reward
+    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.env import FormationEnv
+
+    built = FormationEnv(load_scenario(PAPER, SHORT))  # from a Scenario object: run.seed replaced
+    np.testing.assert_array_equal(first_estimates(built.reset(seed=1)), a)
+    with pytest.raises(ValueError, match="seed: expected a whole number"):
+        env.reset(seed=-1)

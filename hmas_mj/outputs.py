@@ -102,10 +102,10 @@ def stage_figures_and_video(
             staged.paths["figures"] = out_dir / "figures"
         times["figures"] = time.perf_counter() - t0
     if video:
-        from hmas_mj.viz.video import render_arrays
+        from hmas_mj.viz.video import frame_steps, render_arrays
 
         if notice is not None:
-            n = max(1, int(result.trajectory.steps * sc.run.control_dt * o.fps))
+            n = frame_steps(result.trajectory.steps, sc.run.control_dt, o.fps).size  # render_arrays's frames
             procs = max(1, min(workers, n // 30))  # render_arrays's chunks: at least 30 frames each
             notice(f"rendering video.mp4: {n} frames at {o.video_size[0]}x{o.video_size[1]} on "
                    f"{procs} process(es)")  # fmt: skip

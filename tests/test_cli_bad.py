@@ -78,23 +78,21 @@ class _HangError(Exception):
     pass
 
 
-def test_the_list_is_long_enough(tmp_path: Path) -> None:
-    assert len(_bad("RUN", str(tmp_path))) >= 100
-
-
 @pytest.mark.slow
 def test_bad_command_lines_are_refused_cleanly(run_dir: Path, tmp_path: Path,
                                                capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
     tmp = tmp_path / "out"
     tmp.mkdir()
     problems = []
+    invocations = _bad(str(run_dir), str(tmp))
+    assert len(invocations) >= 100  # the bar for the scripted list
 
     def hang(*_: object) -> None:
         raise _HangError()
 
     old = signal.signal(signal.SIGALRM, hang)
     try:
-        for argv in _bad(str(run_dir), str(tmp)):
+        for argv in invocations:
             signal.alarm(HANG)
             try:
                 rc = main(argv)

@@ -28,10 +28,10 @@ horizon,
    here (overriding it would take a better plan away; counted as ``qp_stood``);
    otherwise, with ``backup_dash_speed`` > 0 (off by default: docs/safety_campaign.md), the headings are
    simulated again at that speed (straight back excepted), and that set replaces the first where its
-   clearest is clearer; then the clearest drives (ties, as when every
-   backup keeps the clearance the vehicle has now, to the one leaning most the QP's way); where even that
-   one comes inside the required distance the override is counted as ``no_clear_backup``. Handing the vehicle back to the QP there whatever its
-   step does left campaign seeds 67 and 180 unsafe (docs/physical_layer.md).
+   clearest is clearer; then the clearest drives (ties, as when every backup keeps the clearance the
+   vehicle has now, to the one leaning most the QP's way); where even that one comes inside the required
+   distance the override is counted as ``no_clear_backup``. Handing the vehicle back to the QP there
+   whatever its step does left campaign seeds 67 and 180 unsafe (docs/physical_layer.md).
 
 Only obstacles decide: they brake for nobody, while pairs of agents share their rows in the QP. With
 ``backup_pairs = "infeasible"`` the same-layer neighbours decide too for a vehicle whose QP was infeasible

@@ -437,8 +437,6 @@ def _errors_at(t: np.ndarray, err: np.ndarray, names: tuple[str, ...]) -> dict[s
 def _steady_rtf(result: RunResult, sim_time: float) -> float | None:
     """Simulated over wall-clock time after the run's first step (None with fewer than two steps)."""
     first = result.extra.get("first_step_wall_time")
-    dt = result.scene.scenario.run.control_dt
-    rest = result.wall_time - first if first is not None else 0.0
-    if first is None or result.trajectory.steps < 2 or rest <= 0:
+    if first is None or result.trajectory.steps < 2 or result.wall_time <= first:
         return None
-    return (sim_time - dt) / rest
+    return (sim_time - result.scene.scenario.run.control_dt) / (result.wall_time - first)

@@ -42,8 +42,8 @@ __version__ = "0.1.0"
 
 # name -> the module that defines it
 _API = {
-    "load_scenario": "hmas_mj.config.scenario",
-    "parse_scenario": "hmas_mj.config.scenario",
+    "load_scenario": "hmas_mj.loading",
+    "parse_scenario": "hmas_mj.loading",
     "Scenario": "hmas_mj.config.scenario",
     "Simulation": "hmas_mj.sim.runner",
     "RunResult": "hmas_mj.sim.trajectory",
@@ -80,10 +80,11 @@ __all__ = [
 
 if TYPE_CHECKING:
     from hmas_mj.analysis.metrics import compute_metrics
-    from hmas_mj.config.scenario import Scenario, load_scenario, parse_scenario
+    from hmas_mj.config.scenario import Scenario
     from hmas_mj.control.interface import Controller, ControlRecord, Sensing
     from hmas_mj.control.platform import Plant, PlatformSpec
     from hmas_mj.errors import HmasError, ScenarioError
+    from hmas_mj.loading import load_scenario, parse_scenario
     from hmas_mj.outputs import write_outputs
     from hmas_mj.sim.runner import Simulation
     from hmas_mj.sim.trajectory import RunResult, StepSnapshot, Trajectory

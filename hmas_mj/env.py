@@ -31,9 +31,10 @@ import dm_env
 import numpy as np
 from dm_env import specs
 
-from hmas_mj.config.scenario import Scenario, load_scenario
+from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.controller import ControlRecord, Sensing
 from hmas_mj.errors import NonFiniteError
+from hmas_mj.loading import load_scenario
 from hmas_mj.sim.runner import Simulation
 from hmas_mj.sim.scene import build_scene
 from hmas_mj.sim.trajectory import StepSnapshot

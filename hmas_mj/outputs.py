@@ -4,7 +4,7 @@
 
 The files are written into a staging folder and replace what the output folder held in one step
 (:class:`hmas_mj.analysis.rundir.StagedRun`). This module composes the analysis layer (the arrays, the
-metrics) with the visualisation layer (the Rerun recording); see the README's "Outputs" section for every
+metrics) with the visualisation layer (the Rerun recording); see docs/outputs.md for every
 field and unit.
 """
 

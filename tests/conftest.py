@@ -13,8 +13,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from hmas_mj.config.scenario import Scenario, parse_scenario  # noqa: E402
+from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.qp import QpBatch, QpLayout  # noqa: E402
+from hmas_mj.loading import parse_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper_formation.toml"

@@ -92,7 +92,7 @@ def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_toler
     about 1e-3 inside them at eps_abs 1e-6 (an input up to 5.5e-3 away, an objective up to 0.01 higher).
     And the path takes those solves off ProxSuite."""
     import hmas_mj.control.active_set as active_set_module
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.runner import Simulation
 
     path = ROOT / "scenarios" / "obstacle_medium_speed_cutin.toml"

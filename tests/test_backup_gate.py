@@ -382,7 +382,7 @@ def test_reversing_gate_makes_campaign_seed_180_safe_in_mujoco() -> None:
     of a 1 m/s obstacle 46 deg off head-on comes 0.27 m inside its distance with the QP alone; with the
     reversing gate it stays outside, measured from MuJoCo's positions, and the metrics count the overrides."""
     from hmas_mj.analysis.metrics import compute_metrics
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.runner import Simulation
 
     path = ROOT / "tests" / "data" / "campaign_seed180.toml"
@@ -450,7 +450,7 @@ def test_noise_with_the_gate_is_safe_in_mujoco_with_the_robust_margins() -> None
     the gate's rollouts trust the noisy velocity and drive ugv6 inside its distance; with the robust
     margins (the default) every agent stays outside, measured from MuJoCo's positions."""
     from hmas_mj.analysis.metrics import compute_metrics
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.runner import Simulation
 
     path = ROOT / "tests" / "data" / "cutin_2ms_noisy.toml"

@@ -7,10 +7,10 @@ import pytest
 import scipy.linalg
 
 from conftest import PAPER, paper_raw
-from hmas_mj.config.scenario import load_scenario, parse_scenario
 from hmas_mj.control.dynamics import leader_matrices, transition
 from hmas_mj.cyber.comms import PAPER_SCALES, Channel
 from hmas_mj.cyber.masks.bumps import bump, periodic_bump
+from hmas_mj.loading import load_scenario, parse_scenario
 from hmas_mj.sim.runner import Simulation
 
 

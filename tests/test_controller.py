@@ -12,8 +12,8 @@ import pytest
 
 from conftest import ROOT, make_scenario
 from hmas_mj.analysis.metrics import compute_metrics
-from hmas_mj.config.scenario import load_scenario
 from hmas_mj.control.controller import QpController, clf_rate_bound
+from hmas_mj.loading import load_scenario
 from hmas_mj.sim.runner import Simulation
 
 SCEN = ROOT / "scenarios"

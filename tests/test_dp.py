@@ -9,10 +9,10 @@ import pytest
 import scipy.linalg
 
 from conftest import paper_raw
-from hmas_mj.config.scenario import parse_scenario
 from hmas_mj.control.dynamics import leader_matrices
 from hmas_mj.cyber.masks.dp import epsilon_of, loss_sum, rho_for
 from hmas_mj.errors import ScenarioError
+from hmas_mj.loading import parse_scenario
 from hmas_mj.sim.runner import Simulation
 
 DT, OMEGA, GAIN = 0.01, 0.07, 1.5

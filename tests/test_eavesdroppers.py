@@ -176,8 +176,8 @@ def _walk(obj, seen=None):
 
 
 def test_no_eavesdropper_can_reach_a_key_or_the_channel() -> None:
-    from hmas_mj.config.scenario import load_scenario
     from hmas_mj.cyber.eavesdroppers import public_knowledge
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.runner import Simulation
 
     sc = load_scenario(

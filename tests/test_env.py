@@ -8,8 +8,8 @@ from absl.testing import absltest
 from dm_env import test_utils
 
 from conftest import PAPER
-from hmas_mj.config.scenario import load_scenario
 from hmas_mj.env import FormationEnv, make
+from hmas_mj.loading import load_scenario
 from hmas_mj.sim.runner import Simulation
 
 SHORT = ["run.duration=0.2", "run.eval_window=[0.0,0.2]", "output.rrd=false"]  # 20 control steps
@@ -86,8 +86,8 @@ def test_reset_with_a_seed_reseeds_the_run_and_keeps_it() -> None:
     other = make(PAPER, [*SHORT, "run.seed=1"])
     np.testing.assert_array_equal(first_estimates(other.reset()), a)
     assert env.step(zero).reward == other.step(zero).reward
-    from hmas_mj.config.scenario import load_scenario
     from hmas_mj.env import FormationEnv
+    from hmas_mj.loading import load_scenario
 
     built = FormationEnv(load_scenario(PAPER, SHORT))  # from a Scenario object: run.seed replaced
     np.testing.assert_array_equal(first_estimates(built.reset(seed=1)), a)

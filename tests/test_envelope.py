@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, minimal_raw
-from hmas_mj.config.scenario import load_scenario, parse_scenario
 from hmas_mj.control.dynamics import reference_track
 from hmas_mj.errors import ScenarioError
+from hmas_mj.loading import load_scenario, parse_scenario
 from hmas_mj.sim.envelope import CAPABILITY_SHARE, TRACKING_MARGIN, assess, max_closing_speed
 from hmas_mj.sim.obstacles import motion_state
 from hmas_mj.sim.platforms import make_groups

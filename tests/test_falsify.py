@@ -32,7 +32,7 @@ def test_a_candidate_is_the_encounter_it_names_with_its_turn(tmp_path: Path) -> 
     """x in [0, 1]^d maps onto the bounds; the obstacle passes the target's reference ``miss`` aside at
     ``time`` on the encounter line, and before ``time - turn_before`` it came from a heading
     ``turn_angle`` off that line, at the same speed."""
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.obstacles import motion_state
 
     base = load_scenario(_scenario(tmp_path))
@@ -48,7 +48,7 @@ def test_a_candidate_is_the_encounter_it_names_with_its_turn(tmp_path: Path) -> 
     line = dict(
         kind="encounter", target="g", speed=p["speed"], angle=p["angle"], miss=p["miss"], time=p["time"]
     )
-    from hmas_mj.config.scenario import parse_scenario
+    from hmas_mj.loading import parse_scenario
 
     raw = ref.to_dict()
     raw["obstacles"] = [{"name": "o", "layer": "ground", "radius": 1.0, "motion": line}]
@@ -69,7 +69,7 @@ def test_the_search_finds_a_collision_of_the_unfiltered_tracker_and_resumes(tmp_
     envelope that collides. Every run it made was inside the envelope; a search stopped at 4 runs and
     resumed to 8 equals one run straight to 8; the worst case's file reruns alone to the same margin."""
     from hmas_mj.analysis.metrics import compute_metrics
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.runner import Simulation
 
     path = _scenario(tmp_path, kind="nominal")

@@ -15,7 +15,7 @@ from matplotlib.image import imread
 from conftest import ROOT
 from hmas_mj.analysis.metrics import compute_metrics
 from hmas_mj.analysis.rundir import load_run as _load_run
-from hmas_mj.config.scenario import load_scenario
+from hmas_mj.loading import load_scenario
 from hmas_mj.outputs import write_outputs
 from hmas_mj.sim.runner import Simulation
 from hmas_mj.viz import figures

@@ -12,9 +12,10 @@ from typing import Any
 import pytest
 
 from conftest import ROOT
-from hmas_mj.config.scenario import LEADER, Scenario, load_scenario, parse_scenario
+from hmas_mj.config.scenario import LEADER, Scenario
 from hmas_mj.errors import ScenarioError
 from hmas_mj.experiments import generate as gen
+from hmas_mj.loading import load_scenario, parse_scenario
 from hmas_mj.sim.runner import Simulation
 
 SWARMS = {"swarm_16": (8, 8), "swarm_64": (32, 32), "swarm_256": (128, 128)}

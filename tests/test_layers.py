@@ -16,13 +16,13 @@ PHYSICS = ("mujoco", "dm_control")
 FORBIDDEN = {
     "control": ("hmas_mj.sim", "hmas_mj.viz", "hmas_mj.cli", "hmas_mj.experiments", "hmas_mj.analysis"),
     "cyber": ("hmas_mj.sim", "hmas_mj.viz", "hmas_mj.cli", "hmas_mj.experiments", "hmas_mj.analysis"),
-    "config": ("hmas_mj.sim", "hmas_mj.viz", "hmas_mj.cli", "hmas_mj.experiments", "hmas_mj.analysis",
-               "hmas_mj.cyber"),
     "analysis": ("hmas_mj.viz", "hmas_mj.cli", "hmas_mj.experiments"),
     "sim": ("hmas_mj.viz", "hmas_mj.cli", "hmas_mj.experiments", "hmas_mj.analysis"),
     "viz": ("hmas_mj.cli", "hmas_mj.experiments"),
     "experiments": ("hmas_mj.cli",),
 }
+# config/ is a leaf: it imports nothing of the package but itself and errors (issue 37).
+CONFIG_MAY_IMPORT = ("hmas_mj.config", "hmas_mj.errors")
 # Top-level modules (the public API, hmas_mj.env, hmas_mj.outputs) compose the layers: no rule; but the
 # shared leaves every layer may use import nothing of the package beyond errors.
 LEAVES = {"errors.py": (), "workers.py": ("hmas_mj.errors",)}
@@ -80,6 +80,9 @@ def test_layer_rules(path: Path):
         assert not physics, f"{rel} imports {physics}: only sim/ and the video renderer may"
     bad = _names(found, FORBIDDEN.get(_layer(path), ()))
     assert not bad, f"{rel} ({_layer(path)}/) imports {bad}"
+    if _layer(path) == "config":
+        own = [m for m in _names(found, ("hmas_mj",)) if not _names({m}, CONFIG_MAY_IMPORT)]
+        assert not own, f"{rel}: config/ is a leaf but imports {own}"
     if rel in LEAVES:
         own = [m for m in _names(found, ("hmas_mj",)) if not _names({m}, LEAVES[rel])]
         assert not own, f"{rel} is a shared leaf but imports {own}"
@@ -105,3 +108,59 @@ def test_no_long_functions_or_classes(path: Path):
             if span(node) > limit:
                 long.append(f"{node.name} (line {node.lineno}): {span(node)} > {limit}")
     assert not long, f"{path.relative_to(PACKAGE)}: {'; '.join(long)}"
+
+
+def _unit(module: str) -> str | None:
+    """The layer (subpackage) or top-level module an import names: hmas_mj.sim.runner -> "sim"."""
+    parts = module.split(".")
+    if parts[0] != "hmas_mj":
+        return None
+    return parts[1] if len(parts) > 1 else "__init__"
+
+
+def layer_graph() -> dict[str, set[str]]:
+    """Which layer or top-level module imports which (the package's __init__ left out: it is the API)."""
+    graph: dict[str, set[str]] = {}
+    for path in MODULES:
+        here = _layer(path) or path.stem
+        if here == "__init__":
+            continue
+        deps = {_unit(m) for m in imports_of(path)} - {None, here, "__init__", "__version__"}
+        graph.setdefault(here, set()).update(d for d in deps if d is not None)
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """A cycle of the graph as a path (first node repeated at the end), or None."""
+    state: dict[str, int] = {}  # 1: on the path, 2: done
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt) :] + [nxt]
+            if nxt not in state and (found := visit(nxt)):
+                return found
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (found := visit(node)):
+            return found
+    return None
+
+
+def test_the_cycle_finder_finds_cycles():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": set(), "c": {"a", "b"}}) is None
+
+
+def test_no_import_cycle_between_layers():
+    """No layer (or top-level module) imports one that imports it back, directly or through others
+    (config -> control -> config was such a cycle)."""
+    graph = layer_graph()
+    assert "config" in graph and graph["config"] <= {"errors"}, graph.get("config")
+    assert find_cycle(graph) is None, f"import cycle: {' -> '.join(find_cycle(graph))}"

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from conftest import paper_raw
-from hmas_mj.config.scenario import parse_scenario
 from hmas_mj.cyber.link_security import Packet, Wire
 from hmas_mj.errors import ScenarioError
+from hmas_mj.loading import parse_scenario
 from hmas_mj.sim.runner import Simulation
 
 LEADER_LINK = ["leader", "uav1"]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import make_scenario, paper_raw
-from hmas_mj.config.scenario import parse_scenario
+from hmas_mj.loading import parse_scenario
 from hmas_mj.sim.scene import MODELS_DIR, build_scene
 
 OBSTACLES = [

@@ -191,7 +191,7 @@ def test_a_neighbour_not_measured_gives_no_row() -> None:
 
 
 def test_measured_neighbours_with_exact_sensing_are_said_to_be_broadcast() -> None:
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
 
     paper = Path(__file__).resolve().parent.parent / "scenarios" / "paper_formation.toml"
     sc = load_scenario(paper, ['sensing.neighbours="measured"'])

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, make_scenario
-from hmas_mj.config.scenario import load_scenario
 from hmas_mj.control.dynamics import ugv_model, zoh
+from hmas_mj.loading import load_scenario
 from hmas_mj.sim.platforms import SLIP_SPEED
 from hmas_mj.sim.runner import Simulation
 

@@ -82,7 +82,7 @@ def test_obstacles_are_recorded_with_one_row_per_step(tmp_path: Path) -> None:
     # drawn as MuJoCo draws it: the cylinder's height is the compiled model's (oracle: the geom itself)
     import mujoco
 
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.scene import build_scene
 
     model = build_scene(load_scenario(out / "config.toml")).model
@@ -108,7 +108,7 @@ def test_bodies_are_drawn_where_mujoco_puts_their_geoms(tmp_path: Path) -> None:
     import mujoco
     import rerun.chunk
 
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.scene import build_scene
 
     out = tmp_path / "run"

@@ -186,7 +186,7 @@ def test_rigid_only_keys_are_refused_on_the_planar_plant() -> None:
 def test_rigid_paper_team_tracks_and_holds_altitude_in_closed_loop() -> None:
     from conftest import PAPER
     from hmas_mj.analysis.metrics import compute_metrics
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
 
     sc = load_scenario(PAPER, ['plant.uav="rigid"', "run.duration=8.0", "run.eval_window=[0.0, 8.0]"])
     m = compute_metrics(Simulation(sc).run())

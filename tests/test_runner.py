@@ -16,7 +16,7 @@ import pytest
 from conftest import PAPER, ROOT, default_sigint
 from hmas_mj.analysis.metrics import compute_metrics
 from hmas_mj.cli.main import main
-from hmas_mj.config.scenario import load_scenario
+from hmas_mj.loading import load_scenario
 from hmas_mj.outputs import write_outputs
 from hmas_mj.sim.runner import Simulation
 

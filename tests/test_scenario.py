@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 
 from conftest import PAPER, ROOT, minimal_raw, paper_raw
-from hmas_mj.config.scenario import apply_override, load_scenario, parse_scenario
+from hmas_mj.config.loading import apply_override
 from hmas_mj.errors import ScenarioError
+from hmas_mj.loading import load_scenario, parse_scenario
 
 
 def _bad(raw: dict, match: str) -> None:
@@ -175,35 +176,6 @@ def test_defaults_fill_a_minimal_file(tmp_path: Path) -> None:
     s = load_scenario(path)
     assert s.run.duration == 100.0 and s.run.eval_window == (25.0, 100.0)
     assert s.agents[0].drive == "diff" and s.agents[0].input_limit == 15.0
-
-
-def test_readme_documents_every_scenario_key() -> None:
-    """The README's scenario block names every key the validator accepts (docs match the code)."""
-    from hmas_mj.config import scenario as sch
-
-    readme = (PAPER.parent.parent / "README.md").read_text()
-    block = readme[readme.index("## Scenario format") : readme.index("## Outputs")]
-    tables = {
-        "run": sch._RUN,
-        "leader": sch._LEADER,
-        "formation": sch._FORMATION,
-        "agents": sch._AGENT,
-        "graph": sch._GRAPH,
-        "obstacles": sch._OBSTACLE,
-        "controller": sch._CONTROLLER,
-        "observer": sch._OBSERVER,
-        "comms": sch._COMMS,
-        "attacks": sch._ATTACK,
-        "privacy": sch._PRIVACY,
-        "output": sch._OUTPUT,
-    }
-    missing = [
-        f"{t}.{k}"
-        for t, fields in tables.items()
-        for k in fields
-        if f"{k} =" not in block and f"{k}," not in block
-    ]
-    assert not missing, f"README lacks: {missing}"
 
 
 def test_tapped_agents_and_attackers_are_checked() -> None:

@@ -19,10 +19,10 @@ import pytest
 
 from conftest import ROOT, default_sigint
 from hmas_mj.analysis.metrics import compute_metrics
-from hmas_mj.config.scenario import load_scenario
 from hmas_mj.errors import ScenarioError
 from hmas_mj.experiments import sweep
 from hmas_mj.experiments.sweep import plot as sweep_plot
+from hmas_mj.loading import load_scenario
 from hmas_mj.sim.runner import Simulation
 
 SCEN = ROOT / "scenarios" / "privacy_agent4.toml"

@@ -169,7 +169,7 @@ def test_the_framed_cameras_keep_every_agent_in_frame_in_every_shipped_scenario(
     """Every agent of both layers stays inside the frame, with a margin, at every frame of each shipped
     scenario's video (short runs; swarm_256 for 0.5 s), projected through MuJoCo's camera."""
     from hmas_mj.analysis.rundir import trajectory_arrays
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.runner import Simulation
 
     for path in sorted((ROOT / "scenarios").glob("*.toml")):
@@ -184,7 +184,7 @@ def test_the_framed_cameras_keep_every_agent_in_frame_in_every_shipped_scenario(
 
 def test_the_framing_holds_for_any_team_motion() -> None:
     """The same bound on a team that drifts, spreads and climbs (both layers), checked frame by frame."""
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.scene import build_scene
 
     scene = build_scene(load_scenario(PAPER, SHORT))

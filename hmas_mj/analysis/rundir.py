@@ -5,7 +5,7 @@ into the folder is :func:`hmas_mj.outputs.stage_outputs`'s business.
 A run's files (and its figures and video) are written into a staging folder and replace what the output
 folder held in one atomic exchange where the system has one (Linux, macOS; see :class:`StagedRun`), so a
 reader, or a crash at any moment, sees the previous run or the new one, never a mix. Every file inside the
-stage is itself written to a temporary name and renamed. See the README's "Outputs" section for every
+stage is itself written to a temporary name and renamed. See docs/outputs.md for every
 field and unit.
 """
 
@@ -402,7 +402,7 @@ class LoadedRun:
 
     Attributes:
         path: the run folder.
-        arrays: every array of ``trajectory.npz`` (see the README's "Outputs").
+        arrays: every array of ``trajectory.npz`` (see docs/outputs.md).
         metrics: ``metrics.json`` as a dictionary, or ``None`` if absent or unreadable.
     """
 
@@ -416,7 +416,7 @@ class LoadedRun:
         Raises:
             FileNotFoundError: the folder has no ``config.toml``.
         """
-        from hmas_mj.config.scenario import load_scenario
+        from hmas_mj.loading import load_scenario
 
         path = self.path / "config.toml"
         if not path.is_file():

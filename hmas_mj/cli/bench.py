@@ -32,8 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _bench(args: argparse.Namespace) -> int:
     import json
 
-    from hmas_mj.config.scenario import load_scenario
     from hmas_mj.experiments import bench
+    from hmas_mj.loading import load_scenario
 
     path = args.scenario or SCENARIOS_DIR / "paper_formation.toml"
     try:

@@ -75,8 +75,8 @@ def notice(line: str) -> None:
 def load(args: argparse.Namespace):  # noqa: ANN201 - a Scenario, or the exit status of a refusal
     """The scenario of ``args.scenario`` with ``args.overrides``, its notes printed; an int (2) where it is
     refused, the error said."""
-    from hmas_mj.config.scenario import load_scenario
     from hmas_mj.errors import ScenarioError
+    from hmas_mj.loading import load_scenario
 
     try:
         scenario = load_scenario(args.scenario, args.overrides)

@@ -56,8 +56,8 @@ def _add_study(sub: argparse._SubParsersAction) -> None:
 
 def _reproduce(args: argparse.Namespace) -> int:
     from hmas_mj.analysis.rundir import write_text
-    from hmas_mj.config.scenario import load_scenario
     from hmas_mj.experiments import reproduce
+    from hmas_mj.loading import load_scenario
 
     tables = sorted(set(args.tables or reproduce.TABLES))
     if "2" in tables and args.seeds < 2:
@@ -97,8 +97,8 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from hmas_mj.config.scenario import load_scenario
     from hmas_mj.experiments import reproduce
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.runner import Simulation
 
     try:  # fail fast, before starting workers: the file, the overrides, and what building the run imports

@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 from proxsuite import proxqp
 
-from hmas_mj.config.scenario import load_scenario
 from hmas_mj.control.qp import _BIG
+from hmas_mj.loading import load_scenario
 from hmas_mj.sim.runner import Simulation
 
 

@@ -31,7 +31,6 @@ from typing import Any
 
 import numpy as np
 
-from hmas_mj.config.scenario import load_scenario
 from hmas_mj.control.qp import (
     _BIG,
     QP_FAILED,
@@ -44,6 +43,7 @@ from hmas_mj.control.qp import (
     softened_problem,
 )
 from hmas_mj.errors import HmasError
+from hmas_mj.loading import load_scenario
 from hmas_mj.sim.runner import Simulation
 
 _NO_BOUND = 1e19  # bounds at or beyond this are "none" (the batch writes 1e20)

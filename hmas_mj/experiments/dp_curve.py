@@ -19,7 +19,7 @@ import numpy as np
 
 from hmas_mj.analysis.metrics import compute_metrics
 from hmas_mj.analysis.rundir import write_study
-from hmas_mj.config.scenario import load_scenario
+from hmas_mj.loading import load_scenario
 from hmas_mj.sim.runner import Simulation
 
 ROOT = Path(__file__).resolve().parents[2]

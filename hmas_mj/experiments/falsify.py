@@ -53,8 +53,9 @@ from typing import Any
 
 import numpy as np
 
-from hmas_mj.config.scenario import Scenario, load_scenario, parse_scenario
+from hmas_mj.config.scenario import Scenario
 from hmas_mj.errors import HmasError, ScenarioError, stop_status
+from hmas_mj.loading import load_scenario, parse_scenario
 
 #: the searched parameters and their default bounds (time: set from the run's duration when not given)
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from hmas_mj.config.scenario import parse_scenario
 from hmas_mj.control.dynamics import zoh
+from hmas_mj.loading import parse_scenario
 from hmas_mj.sim.runner import Simulation
 
 # (label, [plant] table) of the plants the table compares

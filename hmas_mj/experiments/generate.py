@@ -1,8 +1,8 @@
 """Large heterogeneous teams for scaling benchmarks: ``hmas-mj generate --uavs N --ugvs M --out FILE``.
 
-:func:`generate` returns the raw data of a scenario file (the TOML structure of the README's "Scenario
-format") for ``uavs`` UAVs and ``ugvs`` UGVs; :func:`write_scenario` writes it, checked by
-:func:`hmas_mj.config.scenario.load_scenario`, atomically. ``scenarios/swarm_{16,64,256}.toml`` are made this way
+:func:`generate` returns the raw data of a scenario file (the TOML structure of
+docs/scenario_reference.md) for ``uavs`` UAVs and ``ugvs`` UGVs; :func:`write_scenario` writes it, checked by
+:func:`hmas_mj.load_scenario`, atomically. ``scenarios/swarm_{16,64,256}.toml`` are made this way
 (their first line gives the command) and a test regenerates them, so they cannot drift from this module.
 
 Design (lengths [m], times [s], rates [rad/s]; s is the spacing, default :data:`SPACING` = 5 m):
@@ -82,8 +82,9 @@ from typing import Any
 import tomli_w
 
 from hmas_mj.analysis.rundir import atomic_path
-from hmas_mj.config.scenario import LEADER, load_scenario
+from hmas_mj.config.scenario import LEADER
 from hmas_mj.errors import HmasError, ScenarioError
+from hmas_mj.loading import load_scenario
 
 SPACING = 5.0  # [m] default spacing between neighbours in a layer's formation
 SAFE_DISTANCE = 2.0  # [m] controller.safe_distance_agents written to the file (the schema's default)

@@ -323,7 +323,7 @@ def sweep_runner(runs_dir: Path, base: Sequence[str] = (), workers: int | None =
 def run_point(job: tuple[str, tuple[str, ...]]) -> dict[str, Any]:
     """Run one scenario with overrides in this process and return its metrics (what a worker runs)."""
     from hmas_mj.analysis.metrics import compute_metrics
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.runner import Simulation
 
     path, overrides = job

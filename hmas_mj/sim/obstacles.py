@@ -4,7 +4,7 @@ Motions (all planar, [m], [s]):
     static:    p = position.
     line:      p = start + velocity t.
     encounter: a line, its start and velocity computed from a closest approach to an agent's reference
-               (:func:`hmas_mj.config.scenario._resolve_encounter`).
+               (:func:`hmas_mj.sim.encounters.encounter_line`).
     waypoints: constant ``speed`` along the polyline ``points``; stops at the last point, or with
                ``loop = true`` goes back to the first and repeats. Acceleration is zero on each segment
                (the corners are instantaneous turns).

@@ -26,6 +26,7 @@ from hmas_mj.cyber.eavesdroppers import check_attackers
 from hmas_mj.cyber.observer import make_observer
 from hmas_mj.errors import NonFiniteError, Terminated
 from hmas_mj.sim.disturbances import Wind
+from hmas_mj.sim.encounters import resolve_encounters
 from hmas_mj.sim.envelope import assess
 from hmas_mj.sim.inner_loops import all_finite
 from hmas_mj.sim.obstacle_sensing import ObstacleFilter, make_neighbour_filter, make_obstacle_filter
@@ -50,6 +51,7 @@ class Simulation(PhasedLoop):
     HOOKS = hook_names(PHASES)
 
     def __init__(self, scenario: Scenario, scene: Scene | None = None):
+        scenario = resolve_encounters(scenario)  # (as written, from hmas_mj.config: drawn here)
         self.scenario = scenario
         self.scene = scene if scene is not None else build_scene(scenario)
         self.model = self.scene.model

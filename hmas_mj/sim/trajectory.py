@@ -18,7 +18,7 @@ if TYPE_CHECKING:
 
 @dataclass
 class Trajectory:
-    """Per-control-step arrays (see README, "Outputs", for every field and its unit)."""
+    """Per-control-step arrays (see docs/outputs.md, for every field and its unit)."""
 
     time: np.ndarray
     positions: np.ndarray

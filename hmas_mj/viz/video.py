@@ -332,7 +332,7 @@ class Quality:
 
 # ``output.quality``: draft for a quick look, standard (the default), paper for the best the offscreen
 # renderer gives: 2x2 supersampling over 8x MSAA (edges of thin trails and discs), an 8192 px shadow
-# map (no stair-stepped shadow edges), crf 16. Seconds per frame: README, "Outputs", DIR/video.mp4.
+# map (no stair-stepped shadow edges), crf 16. Seconds per frame: docs/outputs.md, DIR/video.mp4.
 QUALITIES = {
     "draft": Quality(samples=0, supersample=1, shadows=False, shadow_size=None, crf=28),
     "standard": Quality(samples=None, supersample=1, shadows=True, shadow_size=None, crf=23),

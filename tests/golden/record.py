@@ -87,7 +87,7 @@ def digests(name: str) -> tuple[dict[str, str], dict[str, list[float]], dict[str
     run's METRICS."""
     sys.path.insert(0, str(ROOT))
     from hmas_mj.analysis.metrics import compute_metrics
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
     from hmas_mj.sim.runner import Simulation
 
     sc = load_scenario(ROOT / "scenarios" / name, [*RUNS[name], "output.rrd=false"])

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hmas_mj.config.scenario import Scenario, load_scenario
+from hmas_mj.config.scenario import Scenario
 from hmas_mj.errors import ScenarioError
 from hmas_mj.experiments.sweep.errors import EXECUTORS, KEEP_CHOICES, SweepError
 from hmas_mj.experiments.sweep.grid import _check_key
@@ -27,6 +27,7 @@ from hmas_mj.experiments.sweep.store import (
     run_name,
 )
 from hmas_mj.experiments.sweep.tables import _csv, _rows, _summary, _write_campaign
+from hmas_mj.loading import load_scenario
 
 
 @dataclass

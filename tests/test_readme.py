@@ -1,4 +1,5 @@
-"""The README's commands run as printed: every ```bash block, line by line, from the repository's layout.
+"""The README's commands run as printed, and those of the pages it sends a new user to first
+(:data:`PAGES`): every ```bash block, line by line, from the repository's layout, the pages in order.
 
 Every ```python block runs too, in the same folder after the commands. A few commands are not run here,
 each for a stated reason: ``pip install`` (the CI installs the project exactly so
@@ -24,6 +25,8 @@ from conftest import ROOT, default_sigint, kill_group, wait_for_http
 from hmas_mj.cli.main import free_port
 
 README = ROOT / "README.md"
+# the README, then the pages whose commands continue its session (a page's commands may use its outputs)
+PAGES = (README, *(ROOT / "docs" / p for p in ("getting_started.md", "python_api.md", "howto/dm_env.md")))
 PARSE_ONLY = {
     "reproduce": "reruns Tables I-III (about 10 minutes on 2 cores) and rewrites README.md",
     "study": "each study takes 3-15 minutes on 2 cores",
@@ -46,6 +49,11 @@ def readme_commands(text: str) -> list[list[str]]:
     return out
 
 
+def pages_text() -> str:
+    """The README and the pages of :data:`PAGES`, in order, as one text."""
+    return "\n".join(p.read_text() for p in PAGES)
+
+
 def _hmas(argv: list[str]) -> list[str]:
     return [sys.executable, "-m", "hmas_mj.cli", *argv]
 
@@ -60,7 +68,7 @@ def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_the_readme_has_the_commands_this_test_expects() -> None:
-    cmds = readme_commands(README.read_text())
+    cmds = readme_commands(pages_text())
     subcommands = {c[1] for c in cmds if c[0] == "hmas-mj"}
     # every subcommand appears in a runnable block, so none is left untried
     assert {"run", "validate", "render", "figures", "view", "sweep", "bench", "generate"} <= subcommands
@@ -76,7 +84,7 @@ def test_the_readme_has_the_commands_this_test_expects() -> None:
 @pytest.mark.slow
 def test_every_readme_command_runs_as_printed(workdir: Path) -> None:
     failures = []
-    for cmd in readme_commands(README.read_text()):
+    for cmd in readme_commands(pages_text()):
         if cmd[0] != "hmas-mj" or cmd[1] in PARSE_ONLY or cmd[1] == "view":
             continue
         t0 = time.monotonic()
@@ -92,7 +100,7 @@ def test_every_readme_command_runs_as_printed(workdir: Path) -> None:
 @pytest.mark.slow
 def test_every_readme_python_block_runs(workdir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """After the commands (the last block reads the main job's runs/paper), in the same folder."""
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+    blocks = re.findall(r"```python\n(.*?)```", pages_text(), re.S)
     assert blocks, "the README has no Python example"
     if not (workdir / "examples").exists():
         (workdir / "examples").symlink_to(ROOT / "examples")
@@ -104,7 +112,7 @@ def test_every_readme_python_block_runs(workdir: Path, monkeypatch: pytest.Monke
 
 @pytest.mark.slow
 def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
-    views = [c for c in readme_commands(README.read_text()) if c[:2] == ["hmas-mj", "view"]]
+    views = [c for c in readme_commands(pages_text()) if c[:2] == ["hmas-mj", "view"]]
     assert views
     for cmd in views:
         run_dir = workdir / cmd[2]
@@ -142,9 +150,9 @@ def test_readme_view_web_serves_and_stops_on_ctrl_c(workdir: Path) -> None:
 
 def test_long_readme_commands_parse_and_name_valid_scenarios(workdir: Path) -> None:
     from hmas_mj.cli.main import _parser
-    from hmas_mj.config.scenario import load_scenario
+    from hmas_mj.loading import load_scenario
 
-    long = [c for c in readme_commands(README.read_text()) if c[0] == "hmas-mj" and c[1] in PARSE_ONLY]
+    long = [c for c in readme_commands(pages_text()) if c[0] == "hmas-mj" and c[1] in PARSE_ONLY]
     assert long
     for cmd in long:
         args = _parser().parse_args(cmd[1:])  # argparse exits (SystemExit) on a bad command line

@@ -9,21 +9,35 @@ sign) is averaged away; the printed bump, positive throughout, is not. Name it i
     attackers = ["naive", "gap", "examples.aligned_mean:AlignedMean"]
 
 and metrics.json's ``privacy.eavesdroppers.attackers`` reports it beside the built-in ones. It is built
-from :class:`hmas_mj.cyber.eavesdroppers.PublicKnowledge` alone, like them.
+from :class:`hmas_mj.cyber.eavesdroppers.PublicKnowledge` alone, like them. Its window is a parameter of
+its own, checked by its ``Params``:
+
+    [privacy.attacker_params.AlignedMean]
+    window = 5.0
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.linalg
+
+from hmas_mj.config.checks import positive
+from hmas_mj.config.fields import key
 
 
 class AlignedMean:
     """Causal mean over ``window`` seconds [s] of the tapped messages aligned with Phi = exp(A^eta dt)."""
 
-    def __init__(self, public, window: float = 10.0) -> None:  # noqa: ANN001 - PublicKnowledge
+    @dataclass(frozen=True)
+    class Params:
+        window: float = key(positive, 10.0, "[s] how far back the mean reaches")
+
+    def __init__(self, public, params: Params = Params()) -> None:  # noqa: ANN001, B008 - PublicKnowledge
         self.phi = scipy.linalg.expm(np.asarray(public.leader_dynamics) * public.dt)
-        self.n = max(1, round(window / public.dt))
+        self.window = params.window
+        self.n = max(1, round(params.window / public.dt))
 
     def estimate(self, m: np.ndarray) -> np.ndarray:
         m = np.asarray(m, dtype=float)

@@ -17,12 +17,21 @@ example filters the ground layer only. Use it from a scenario,
 
 run from the repository root (the current directory is searched for plug-ins), or from Python through
 ``hmas_mj.load_scenario(..., overrides=["controller.kind=examples.centralised_barrier:CentralisedBarrier"])``.
+Its barrier pole is a parameter of its own (its ``Params``, checked when the run is built):
+
+    [controller.params]
+    pole = 2.0
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import proxsuite
+
+from hmas_mj.config.checks import positive
+from hmas_mj.config.fields import key
 
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.barriers import ecbf_gains
@@ -34,7 +43,13 @@ class CentralisedBarrier:
     """Built once per run as ``CentralisedBarrier(scenario, plant)`` (the plug-in contract): ``plant`` is the
     scene as plain arrays (:class:`hmas_mj.control.platform.Plant`), its platform groups and distances."""
 
-    def __init__(self, scenario: Scenario, plant: Plant) -> None:
+    @dataclass(frozen=True)
+    class Params:
+        pole: float | None = key(
+            positive, None, "[1/s] the barrier's repeated pole p (poles -p); unset: controller.ecbf_poles_ugv"
+        )
+
+    def __init__(self, scenario: Scenario, plant: Plant, params: Params = Params()) -> None:  # noqa: B008
         self.tracker = NominalTracker(scenario, list(plant.platforms))
         agents = scenario.agents
         self.n = len(agents)
@@ -42,7 +57,8 @@ class CentralisedBarrier:
         self.u_max = np.zeros(self.n)
         for g in plant.platforms:
             self.u_max[g.indices] = g.input_limit  # what each platform applies (the scene's, not 15)
-        self.k0, self.k1 = ecbf_gains(scenario.controller.ecbf_poles_ugv)
+        poles = scenario.controller.ecbf_poles_ugv if params.pole is None else (params.pole, params.pole)
+        self.k0, self.k1 = ecbf_gains(poles)
         D = plant.safe_distances + scenario.controller.barrier_buffer
         idx = list(enumerate(self.ugv))
         self.pairs = [(a, b, D[i, j]) for a, i in idx for b, j in idx if a < b]

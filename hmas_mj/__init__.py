@@ -12,7 +12,10 @@ The public API (imported on first use, so ``import hmas_mj`` stays light)::
 
 A plug-in controller is any class built as ``Name(scenario, plant)`` (``plant``: the scene as plain arrays,
 :class:`hmas_mj.control.platform.Plant`) with the :class:`Controller` protocol's ``compute``; name it in a
-scenario as ``controller.kind = "package.module:Name"`` (``examples/centralised_barrier.py``).
+scenario as ``controller.kind = "package.module:Name"`` (``examples/centralised_barrier.py``). Mask schemes
+(:class:`MaskScheme`, built from a :class:`MaskContext`) and attackers (:class:`Attacker`, built from
+:class:`PublicKnowledge`) plug in the same way; each takes parameters of its own from its scenario by
+declaring a ``Params`` dataclass of :func:`key` fields (:func:`plugin_params`; docs/howto/plugins.md).
 """
 
 from __future__ import annotations
@@ -56,15 +59,25 @@ _API = {
     "Controller": "hmas_mj.control.interface",
     "ControlRecord": "hmas_mj.control.interface",
     "Sensing": "hmas_mj.control.interface",
+    "MaskScheme": "hmas_mj.cyber.masks",
+    "MaskContext": "hmas_mj.cyber.masks",
+    "Attacker": "hmas_mj.cyber.eavesdroppers",
+    "PublicKnowledge": "hmas_mj.cyber.eavesdroppers",
+    "plugin_params": "hmas_mj.config.plugins",
+    "key": "hmas_mj.config.fields",
     "HmasError": "hmas_mj.errors",
     "ScenarioError": "hmas_mj.errors",
 }
 __all__ = [
+    "Attacker",
     "ControlRecord",
     "Controller",
     "HmasError",
+    "MaskContext",
+    "MaskScheme",
     "PlatformSpec",
     "Plant",
+    "PublicKnowledge",
     "RunResult",
     "Scenario",
     "ScenarioError",
@@ -73,8 +86,10 @@ __all__ = [
     "StepSnapshot",
     "Trajectory",
     "compute_metrics",
+    "key",
     "load_scenario",
     "parse_scenario",
+    "plugin_params",
     "write_outputs",
 ]
 
@@ -88,6 +103,10 @@ if TYPE_CHECKING:
     from hmas_mj.outputs import write_outputs
     from hmas_mj.sim.runner import Simulation
     from hmas_mj.sim.trajectory import RunResult, StepSnapshot, Trajectory
+    from hmas_mj.config.fields import key
+    from hmas_mj.config.plugins import plugin_params
+    from hmas_mj.cyber.eavesdroppers import Attacker, PublicKnowledge
+    from hmas_mj.cyber.masks import MaskContext, MaskScheme
 
 
 def __getattr__(name: str) -> Any:

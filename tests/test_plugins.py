@@ -104,7 +104,7 @@ def test_the_plugin_eavesdropper_passes_a_model_consistent_stream_unchanged(
     monkeypatch.chdir(ROOT)
     sc = hmas_mj.load_scenario(PAPER.parent / "privacy_agent4.toml")
     public = public_knowledge(sc)
-    a = make_attacker(ATTACKER, public, window=2.0)
+    a = make_attacker(ATTACKER, public, {"window": 2.0})
     phi = a.phi
     x = [np.array([0.0, 10.0, 0.7, 0.0])]
     for _ in range(999):
@@ -201,3 +201,77 @@ def test_load_plugin_imports_from_the_working_directory_and_leaves_sys_path_alon
     with pytest.raises(ScenarioError, match="controller.kind: module 'my_cwd_plugin' has no 'Other'"):
         load_plugin("my_cwd_plugin:Other", "controller.kind", "s.toml")
     assert sys.path == before
+
+
+# ---- plug-in parameters: each example takes one of its own from its scenario (issue 37 item 5) --------
+
+
+def test_each_example_plugin_takes_a_parameter_from_its_scenario(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The parameter reaches the plug-in (its effect measured against the default), through the same
+    loader the command line uses."""
+    monkeypatch.chdir(ROOT)
+    # the controller: its barrier gains follow [controller.params] pole (k0 = p^2, k1 = 2 p for (p, p))
+    base = hmas_mj.load_scenario(CROSSING, [*SHORT, PLUGIN])
+    tuned = hmas_mj.load_scenario(CROSSING, [*SHORT, PLUGIN, "controller.params.pole=0.5"])
+    ctrl = hmas_mj.Simulation(tuned).controller
+    assert (ctrl.k0, ctrl.k1) == pytest.approx((0.25, 1.0))
+    assert hmas_mj.Simulation(base).controller.k0 != pytest.approx(0.25)
+    # the mask scheme: its offset is scale times mu's norm per pair
+    scheme = ["privacy.scheme=examples.keyed_offset:KeyedOffset"]
+    one = hmas_mj.Simulation(hmas_mj.load_scenario(PAPER, [*SHORT, *scheme])).channel.masker.offset
+    two = hmas_mj.Simulation(
+        hmas_mj.load_scenario(PAPER, [*SHORT, *scheme, "privacy.scheme_params.scale=2.0"])
+    ).channel.masker.offset
+    assert np.allclose(two, 2 * one) and np.abs(one).max() > 0
+    # the attacker: its window from [privacy.attacker_params.AlignedMean]
+    from hmas_mj.cyber.eavesdroppers import make_attacker, public_knowledge
+
+    sc = hmas_mj.load_scenario(PAPER, [*SHORT, 'privacy.attackers=["examples.aligned_mean:AlignedMean"]',
+                                       "privacy.attacker_params.AlignedMean.window=2.5"])  # fmt: skip
+    params = sc.privacy.attacker_params["AlignedMean"]
+    a = make_attacker("examples.aligned_mean:AlignedMean", public_knowledge(sc), params)
+    assert a.window == 2.5 and a.n == round(2.5 / sc.run.control_dt)
+
+
+@pytest.mark.parametrize(
+    ("sets", "message"),
+    [
+        (["controller.params.pole=-1"], r"controller\.params\.pole: expected a positive number, got -1"),
+        (["controller.params.poles=2"], r"controller\.params\.poles: unknown key; allowed keys are pole"),
+        (["controller.kind=qp", "controller.params.pole=2"],
+         r"controller\.params: the built-in 'qp' takes no parameters"),
+        (["privacy.scheme=examples.keyed_offset:KeyedOffset", "privacy.scheme_params.scale=true"],
+         r"privacy\.scheme_params\.scale: expected a number, got True"),
+        (["privacy.attacker_params.Nobody.window=1.0"],
+         r"privacy\.attacker_params\.Nobody: no plug-in attacker 'Nobody'"),
+        (["controller.kind=examples.keyed_offset:KeyedOffset", "controller.params.x=1"],
+         r"controller\.params\.x: unknown key; allowed keys are scale"),
+    ],
+)  # fmt: skip
+def test_bad_plugin_parameters_are_refused_naming_the_key(
+    monkeypatch: pytest.MonkeyPatch, sets: list[str], message: str
+) -> None:
+    monkeypatch.chdir(ROOT)
+    with pytest.raises(ScenarioError, match=message):
+        sc = hmas_mj.load_scenario(CROSSING, [*SHORT, PLUGIN, *sets])
+        hmas_mj.Simulation(sc)
+
+
+def test_a_plugin_without_params_refuses_a_table() -> None:
+    from hmas_mj.config.plugins import plugin_params
+
+    class Plain:
+        pass
+
+    assert plugin_params(Plain, {}, "controller.params", "x.toml") is None
+    with pytest.raises(ScenarioError, match=r"x\.toml: controller\.params: Plain takes no parameters"):
+        plugin_params(Plain, {"a": 1}, "controller.params", "x.toml")
+
+
+def test_every_public_name_resolves_and_the_protocols_are_exported() -> None:
+    for name in hmas_mj.__all__:
+        assert getattr(hmas_mj, name) is not None, name
+    from hmas_mj.cyber.eavesdroppers import Attacker
+    from hmas_mj.cyber.masks import MaskScheme
+
+    assert hmas_mj.MaskScheme is MaskScheme and hmas_mj.Attacker is Attacker

@@ -202,6 +202,21 @@ def show(v: Any) -> str:
     return text if len(text) < 80 else text[:77] + "..."
 
 
+def table_of_values(v: Any) -> dict[str, Any]:
+    """A TOML table (a plug-in's parameters, checked later by the plug-in's own ``Params``)."""
+    if not isinstance(v, dict) or not all(isinstance(k, str) for k in v):
+        raise CheckError(f"expected a table of parameters, such as {{ window = 5.0 }}, got {show(v)}")
+    return dict(v)
+
+
+def tables_by_name(v: Any) -> dict[str, dict[str, Any]]:
+    """A table of tables, each named by a plug-in's class name."""
+    if not isinstance(v, dict) or not all(isinstance(x, dict) for x in v.values()):
+        raise CheckError(f"expected a table of parameter tables by plug-in name, such as "
+                         f"{{ AlignedMean = {{ window = 5.0 }} }}, got {show(v)}")  # fmt: skip
+    return {k: table_of_values(x) for k, x in v.items()}
+
+
 def raw(v: Any) -> Any:
     """A value checked by the loader's own rules (a table within the table, the graph's edges)."""
     return v

@@ -5,6 +5,7 @@ controller setting and what it prevents."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from hmas_mj.config.checks import (
     angle_deg,
@@ -16,6 +17,7 @@ from hmas_mj.config.checks import (
     one_of,
     positive,
     positive_int,
+    table_of_values,
     vector,
     within,
 )
@@ -312,6 +314,12 @@ class ControllerConfig(_GateKeys):
         3,
         "solve exactly (KKT-checked) where at most this many rows are active, before ProxSuite "
         "(0-3; 0: ProxSuite for every QP the fast path leaves); see hmas_mj/control/active_set.py",
+    )
+    params: dict[str, Any] = key(
+        table_of_values,
+        {},
+        "a plug-in controller's own parameters (`[controller.params]`), checked by its `Params` "
+        "(docs/howto/plugins.md); a built-in controller takes none",
     )
 
 

@@ -4,6 +4,7 @@ masks with their eavesdroppers (``[privacy]``), each declared once with its chec
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from hmas_mj.config.checks import (
     builtin_or_import,
@@ -21,6 +22,8 @@ from hmas_mj.config.checks import (
     positive_probability,
     probability,
     scale_list,
+    table_of_values,
+    tables_by_name,
     vector,
     within,
 )
@@ -193,4 +196,16 @@ class PrivacyConfig:
         'the pair rows handle it) | "all": every barrier row, as the paper\'s h(x) reads '
         '(docs/cyber_layer.md, "Which rows trigger"); a plug-in controller that fills only its '
         "record's min_h triggers on that",
+    )
+    scheme_params: dict[str, Any] = key_(
+        table_of_values,
+        {},
+        "a plug-in mask scheme's own parameters (`[privacy.scheme_params]`), checked by its `Params` "
+        "(docs/howto/plugins.md); a built-in scheme takes none",
+    )
+    attacker_params: dict[str, dict[str, Any]] = key_(
+        tables_by_name,
+        {},
+        "plug-in attackers' own parameters, a table per attacker named by its class "
+        "(`[privacy.attacker_params.AlignedMean]`), each checked by that class's `Params`",
     )

@@ -25,6 +25,8 @@ def key(check: Check, default: Any = REQUIRED, doc: str = "", kinds: Mapping[str
     meta = {"check": check, "doc": doc, "kinds": dict(kinds or {})}
     if default is REQUIRED:
         return dataclasses.field(metadata=meta)
+    if isinstance(default, dict):  # a table (a plug-in's parameters): each instance gets its own copy
+        return dataclasses.field(default_factory=lambda: dict(default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
 
 
@@ -49,7 +51,7 @@ def table(cls: type, kind: str | None = None) -> dict[str, Field]:
         meta = f.metadata
         if "check" not in meta:
             continue  # not a key of the file (filled in by the loader)
-        default = f.default
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
         if kind is not None and meta["kinds"]:
             if kind not in meta["kinds"]:
                 continue

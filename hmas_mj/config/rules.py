@@ -11,6 +11,7 @@ from hmas_mj.config.checks import MAX_STEPS, show
 from hmas_mj.config.cyber import AttackConfig
 from hmas_mj.config.fields import section, table
 from hmas_mj.config.physics import RIGID_ONLY, PlantConfig
+from hmas_mj.config.plugins import is_import_path
 from hmas_mj.config.world import (
     LEADER,
     MOTION_KINDS,
@@ -66,6 +67,26 @@ def parse_attacks(raw: Any, graph: GraphConfig, run: dict[str, Any],
             )
         out.append(AttackConfig(**a))
     return out
+
+
+def check_plugin_tables(controller: dict[str, Any], privacy: dict[str, Any]) -> None:
+    """Parameter tables are for plug-ins: a built-in controller or scheme takes none, and each
+    ``privacy.attacker_params`` entry names a plug-in attacker of ``privacy.attackers`` by its class."""
+    for where, kind, params in (("controller", controller["kind"], controller["params"]),
+                                ("privacy", privacy["scheme"], privacy["scheme_params"])):  # fmt: skip
+        if params and not is_import_path(kind):
+            key = "params" if where == "controller" else "scheme_params"
+            raise ScenarioError(
+                f"{where}.{key}: the built-in '{kind}' takes no parameters (they are for a plug-in named "
+                f"by its import path); got {', '.join(params)}"
+            )
+    plugins = {a.rpartition(":")[2] for a in privacy["attackers"] if is_import_path(a)}
+    for name in privacy["attacker_params"]:
+        if name not in plugins:
+            raise ScenarioError(
+                f"privacy.attacker_params.{name}: no plug-in attacker '{name}' in privacy.attackers "
+                f"(plug-ins listed: {', '.join(sorted(plugins)) or 'none'}); built-in attackers take none"
+            )
 
 
 def check_privacy(privacy: dict[str, Any], names: list[str]) -> dict[str, Any]:

@@ -218,6 +218,7 @@ def _validate(raw: Mapping[str, Any], source: str) -> Scenario:
         rules.check_encounters(enc, run)
         encounters = EncounterConfig(**enc)
     rules.check_privacy(get["privacy"], names)
+    rules.check_plugin_tables(controller, get["privacy"])
     rules.check_output(get["output"], names)
     plant = rules.parse_plant(raw.get("plant"))
     attacks = rules.parse_attacks(raw.get("attacks"), graph, run, get["observer"])

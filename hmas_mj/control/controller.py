@@ -18,14 +18,16 @@ neighbours, which take the whole condition; and ``barrier_limits = "scenario"`` 
 that plans with ``input_limit`` instead.
 
 Any other ``controller.kind`` is a plug-in's import path, ``"package.module:Name"``, built as
-``Name(scenario, plant)`` (the :class:`hmas_mj.control.interface.Controller` protocol).
+``Name(scenario, plant)`` (the :class:`hmas_mj.control.interface.Controller` protocol), with
+``params=`` its ``[controller.params]`` where it declares a ``Params`` dataclass
+(:func:`hmas_mj.config.plugins.plugin_params`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from hmas_mj.config.plugins import load_plugin
+from hmas_mj.config.plugins import build_plugin, load_plugin
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.interface import Controller, ControlRecord, Sensing
 from hmas_mj.control.platform import Plant
@@ -58,7 +60,7 @@ def make_controller(scenario: Scenario, plant: Plant) -> Controller:
     if kind == "qp":
         return QpController(scenario, plant)
     cls = load_plugin(kind, "controller.kind", scenario.source)
-    ctrl = cls(scenario, plant)
+    ctrl = build_plugin(cls, (scenario, plant), scenario.controller.params, "controller.params", scenario.source)
     if not callable(getattr(ctrl, "compute", None)):
         raise ScenarioError(
             f"{scenario.source}: controller.kind: {kind} has no compute(sense, zeta_hat, eps)"

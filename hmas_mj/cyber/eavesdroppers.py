@@ -28,14 +28,14 @@ step k uses m_0..m_k only (tested by changing the future). Phi = exp(A^eta dt) i
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 import scipy.linalg
 
-from hmas_mj.config.plugins import is_import_path, load_plugin
+from hmas_mj.config.plugins import build_plugin, is_import_path, load_plugin
 from hmas_mj.config.scenario import ATTACKERS, LEADER, Scenario
 from hmas_mj.control.dynamics import leader_matrices
 from hmas_mj.cyber.masks.bumps import bump, zero_mean_bump
@@ -472,7 +472,7 @@ def evaluate(
             receivers[name][rname] = _rmse((wire_decoded[:, e] - private)[window])
     for att in () if encrypted else p.attackers:
         params = {"k": p.colluding_links} if att == "colluding" else {}
-        a = make_attacker(att, public, **params)
+        a = make_attacker(att, public, p.attacker_params.get(att.rpartition(":")[2]), **params)
         rm = {}
         for name in p.tapped:
             j = names.index(name) + 1
@@ -525,11 +525,18 @@ class Attacker(Protocol):
         ...
 
 
-def make_attacker(name: str, public: PublicKnowledge, **params: float) -> Attacker:
-    """The eavesdropper called ``name`` (one of :data:`ATTACKERS`, or a plug-in's import path
-    ``package.module:Name``, built as ``Name(public)``) with its parameters."""
+def make_attacker(
+    name: str, public: PublicKnowledge, plugin_params: Mapping[str, Any] | None = None, **params: float
+) -> Attacker:
+    """The eavesdropper called ``name`` (one of :data:`ATTACKERS`, with its ``params``, or a plug-in's
+    import path ``package.module:Name``, built as ``Name(public)``, with ``params=`` its checked
+    ``plugin_params`` (``privacy.attacker_params.Name``) where it declares a ``Params`` dataclass)."""
     if is_import_path(name):
-        attacker = load_plugin(name, "privacy.attackers", "the scenario")(public, **params)
+        if params:
+            raise ValueError(f"a plug-in attacker takes its parameters as plugin_params, not {sorted(params)}")
+        cls = load_plugin(name, "privacy.attackers", "the scenario")
+        where = f"privacy.attacker_params.{name.rpartition(':')[2]}"
+        attacker = build_plugin(cls, (public,), plugin_params or {}, where, "the scenario")
         if not callable(getattr(attacker, "estimate", None)):
             raise ScenarioError(f"privacy.attackers: {name} has no estimate(m)")
         return attacker
@@ -572,4 +579,4 @@ def check_attackers(scenario: Scenario) -> None:
     if p.tapped and plugins:
         public = public_knowledge(scenario)
         for name in plugins:
-            make_attacker(name, public)
+            make_attacker(name, public, p.attacker_params.get(name.rpartition(":")[2]))

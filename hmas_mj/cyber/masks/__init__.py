@@ -27,7 +27,7 @@ from typing import Protocol
 
 import numpy as np
 
-from hmas_mj.config.plugins import load_plugin
+from hmas_mj.config.plugins import build_plugin, load_plugin
 from hmas_mj.config.scenario import PrivacyConfig
 from hmas_mj.errors import ScenarioError
 
@@ -102,7 +102,8 @@ def make_scheme(name: str, ctx: MaskContext) -> MaskScheme:
     """The scheme ``privacy.scheme`` names, built from ``ctx``."""
     path = f"{__name__}.{BUILT_IN[name]}" if name in BUILT_IN else name
     cls = load_plugin(path, "privacy.scheme", ctx.source)
-    scheme = cls(ctx)
+    params = ctx.privacy.scheme_params if name not in BUILT_IN else {}
+    scheme = build_plugin(cls, (ctx,), params, "privacy.scheme_params", ctx.source)
     for method in ("masks", "decode_offsets"):
         if not callable(getattr(scheme, method, None)):
             raise ScenarioError(

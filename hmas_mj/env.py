@@ -15,7 +15,12 @@ Specs (per agent, keyed by agent name):
   the scenario's 15). Values beyond it are clipped by the platform, as for any controller.
 - observation: ``state`` the platform's linear state (a UAV's (p, v, theta, theta') (8,), a UGV's (p, v)
   (4,), [m], [m/s], [rad], [rad/s]); ``reference`` (2,) its formation target eta_p + f_i [m], true (the
-  task); ``leader_estimate`` (4,) its distributed observer's eta^_i (what the paper's controller uses).
+  task); ``leader_estimate`` (4,) its distributed observer's eta^_i (what the paper's controller uses);
+  ``neighbours`` (N - 1, 4) every other agent, in the scenario's order, as (p_j - p_i, v_j - v_i) [m, m/s]
+  of the output points (both layers: a UAV flies above the UGVs, so only same-layer rows are a collision
+  risk); ``obstacles`` (K, 4) every obstacle as (p_o - p_i, v_o - v_i) [m, m/s] in the plane. Both are the
+  truth after the step (what exact sensing gives; ``[sensing]`` noise and latency act on the controller
+  phase this environment replaces).
 - reward (``reward="formation"``, the default): minus the sum over agents of the squared distance [m^2]
   from output point to reference after the step; ``reward=None``: always 0. Discount 1; an episode that
   ends because the state became non-finite ends with discount 0.
@@ -35,6 +40,7 @@ from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.controller import ControlRecord, Sensing
 from hmas_mj.errors import NonFiniteError
 from hmas_mj.loading import load_scenario
+from hmas_mj.sim.obstacles import obstacle_derivatives
 from hmas_mj.sim.runner import Simulation
 from hmas_mj.sim.scene import build_scene
 from hmas_mj.sim.trajectory import StepSnapshot
@@ -114,6 +120,8 @@ class FormationEnv(dm_env.Environment):
                 "state": specs.Array((self._state_dims[n],), np.float64, name=f"{n}/state"),
                 "reference": specs.Array((2,), np.float64, name=f"{n}/reference"),
                 "leader_estimate": specs.Array((4,), np.float64, name=f"{n}/leader_estimate"),
+                "neighbours": specs.Array((len(self.names) - 1, 4), np.float64, name=f"{n}/neighbours"),
+                "obstacles": specs.Array((len(self.scenario.obstacles), 4), np.float64, name=f"{n}/obstacles"),
             }
             for n in self.names
         }
@@ -171,12 +179,24 @@ class FormationEnv(dm_env.Environment):
         assert sim is not None
         out: dict[str, dict[str, np.ndarray]] = {}
         refs = self._references()
+        n = len(self.names)
+        pv = np.empty((n, 4))  # every agent's output point (p, v) in the plane
+        for g in sim.groups:
+            pv[g.indices, :2] = g.positions(sim.data)[:, :2]
+            pv[g.indices, 2:] = g.velocities(sim.data)[:, :2]
+        obs = np.zeros((len(self.scenario.obstacles), 4))  # (K, 4) (p, v) of the obstacles now
+        if obs.shape[0]:
+            moving = obstacle_derivatives(self.scenario.obstacles, sim.k * self.scenario.run.control_dt)
+            obs[:, :2], obs[:, 2:] = moving[:, 0], moving[:, 1]
+        others = ~np.eye(n, dtype=bool)
         for g, x in zip(sim.groups, self._states(sim), strict=True):
             for row, i in enumerate(g.indices):
                 out[self.names[i]] = {
                     "state": np.array(x[row], dtype=np.float64),
                     "reference": np.array(refs[i], dtype=np.float64),
                     "leader_estimate": np.array(self._estimates[i], dtype=np.float64),
+                    "neighbours": pv[others[i]] - pv[i],
+                    "obstacles": obs - pv[i],
                 }
         return out
 

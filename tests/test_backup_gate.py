@@ -544,3 +544,23 @@ def test_with_no_clear_backup_the_driven_one_goes_on_within_the_position_margin(
             switched += 1
             np.testing.assert_allclose(u, backup_input(clearest, x, L, *args), atol=1e-12)
     assert kept and switched
+
+
+@pytest.mark.slow
+def test_a_resolved_pair_holds_where_the_neighbours_last_input_did_not() -> None:
+    """``controller.backup_resolve``: campaign seed 146 with 4 m/s dashes. ugv2's QP is softened for 1.5 s
+    (its half of the pair condition given up) while ugv4 solves with ugv2's share but not its acceleration,
+    and the pair comes 1.4 m inside. Solving ugv4 again with ugv2's input of this step known and the whole
+    pair condition its own keeps them apart (judged on MuJoCo positions)."""
+    from hmas_mj.analysis.metrics import compute_metrics
+    from hmas_mj.loading import load_scenario
+    from hmas_mj.sim.runner import Simulation
+
+    base = ["run.seed=146", "controller.backup_dash_speed=4.0", "output.rrd=false"]
+    margins = {}
+    for resolve in ("false", "true"):
+        over = [*base, f"controller.backup_resolve={resolve}"]
+        sc = load_scenario(ROOT / "scenarios" / "encounter_campaign.toml", over)
+        margins[resolve] = compute_metrics(Simulation(sc).run())["worst_safety_margin"]
+    assert margins["false"] < -1.0
+    assert margins["true"] >= -0.01  # the metrics' tolerance

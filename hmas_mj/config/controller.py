@@ -247,6 +247,13 @@ class _GateKeys(_BarrierKeys):
         "off by default: it costs swarm_256 unsafe steps under ipp (docs/physical_layer.md, "
         '"Fifth round")',
     )
+    backup_resolve: bool = key(
+        boolean,
+        False,
+        "an agent next to one the gate overrode, or whose QP was softened, this step solves its QP again "
+        "with that neighbour's input of this step known and the whole pair condition its own, then goes "
+        "through the gate itself (docs/safety_campaign.md)",
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

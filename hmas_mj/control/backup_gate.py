@@ -94,7 +94,7 @@ def backup_discs(
     strained: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:  # fmt: skip
     """The moving discs agent i's backups must clear: positions, velocities, accelerations (zero for
-    the neighbours) and distances [m] of the ``near`` obstacles (its row of ``BackupGate._near``,
+    the neighbours) and distances [m] of the ``near`` obstacles (its row of :func:`near_obstacles`,
     distances ``D``), then of the same-layer neighbours within ``mate_reach`` [m] of their distances
     ``D_pairs`` (agent i's row, NaN: another layer); their growth rates [m/s] (the velocity margins of
     ``sensing.robust``, zero without); and how many of them decide (the obstacles', or, for a
@@ -198,11 +198,13 @@ class BackupGate:
             "backup_qp_stood": self.qp_stood,
         }
 
-    def apply(self, s: Sensing, u: np.ndarray, status: np.ndarray | None = None) -> np.ndarray:
+    def apply(
+        self, s: Sensing, u: np.ndarray, status: np.ndarray | None = None, only: np.ndarray | None = None
+    ) -> np.ndarray:
         """Check (and where needed replace) each diff-drive UGV's input in u (N, 2), in place; returns the
         (N,) mask of the agents overridden this step. ``status`` (N,): this step's QP status per agent;
         with ``backup_pairs = "infeasible"`` the neighbours of those not solved (fallback or failed) decide
-        too."""
+        too. ``only`` (N,): check these agents alone (``controller.backup_resolve``'s second pass)."""
         over = np.zeros(u.shape[0], dtype=bool)
         if not self.agents.size or s.unicycle is None:
             return over
@@ -213,8 +215,10 @@ class BackupGate:
             return over
         obs_v = s.obstacles[:, 1]
         reach = (np.hypot(obs_v[:, 0], obs_v[:, 1]) + self.speed + 1.0) * self.horizon
-        near, D = self._near(s, reach)
+        near, D = near_obstacles(s, self.agents, self.D, reach, self.horizon)
         tight = np.zeros(self.agents.size, bool) if strained is None else strained
+        if only is not None:  # (N,) mask: check these agents alone
+            near, tight = near & only[self.agents][:, None], tight & only[self.agents]
         # The usual step, compiled: the obstacles alone decide whether the QP's input passes.
         quick = np.nonzero(near.any(axis=1) & ~tight)[0]
         policy = (self.accel, YAW_ACCEL, self.yaw_rate, self.u_box, self.n_head, self.speed, self.step,
@@ -297,9 +301,6 @@ class BackupGate:
         over[i] = True
         self._watch[m] = True  # watched until the QP's own input passes again
         self.overrides += 1
-
-    def _near(self, s: Sensing, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return near_obstacles(s, self.agents, self.D, reach, self.horizon)
 
     def _pick(self, x: np.ndarray, l: float, u_qp: np.ndarray, args: tuple, m: int,
               hold: float | None = None) -> np.ndarray:  # fmt: skip

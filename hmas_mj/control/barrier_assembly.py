@@ -160,6 +160,16 @@ class BarrierAssembler:
         cand = self.neighbours.query(s.p, s.obstacles[:, 0])
         if s.neighbours is not None:  # measured neighbours: rows only for tracks within the sensing radius
             cand = tracked(cand, s, self.n, self.neighbours.radius)
+        self._cand = cand
+        return self._assemble(s, cand)
+
+    def rows_again(self, s: Sensing) -> BarrierRows:
+        """This step's rows built again from the same bodies in range, with ``u_prev`` and ``overridden``
+        as they are now (the backup gate's inputs of this step); nothing counted twice."""
+        c = self._cand
+        return self._assemble(s, Candidates(c.agent, c.other, np.zeros_like(c.entering)))
+
+    def _assemble(self, s: Sensing, cand: Candidates) -> BarrierRows:
         m, n, c = cand.agent.size, self.n, self.cfg
         own_acc, own_jerk, tables = self._tables(s)
         busy = self._busy(s)
@@ -186,7 +196,9 @@ class BarrierAssembler:
                 dp, dv, -acc_o, dist, c.braking_gain, share[:m][cone], self._cone_T
             )  # fmt: skip
         if n_entering:
-            self._check_entering(buf[2][:m], nu, o >= n, H4, H2)
+            checks, negative = count_entering(buf[2][:m], nu, o >= n, H4, H2, (self._P4, self._P2))
+            self.psi_checks += checks
+            self.psi_negative += negative
         keep, slot = self.neighbours.assign(i, o, h)
         if not keep.all():
             i, o, a, b, h = i[keep], o[keep], a[keep], b[keep], h[keep]
@@ -289,22 +301,6 @@ class BarrierAssembler:
         obs = np.nonzero(ou >= self.n)[0]
         self.repoled += repole_rows(H4, share, b, obs, self._P4[1], self._K4[1])
 
-    def _check_entering(
-        self, entering: np.ndarray, nu: int, is_obs: np.ndarray, H4: np.ndarray | None, H2: np.ndarray | None
-    ) -> None:
-        # Errata 17: the ECBF keeps h >= 0 only from states where every psi_k >= 0. Check each row
-        # when it comes into sensing range (rows of one kind and pole set at once: at 256 agents dozens
-        # enter per step).
-        rows = np.nonzero(entering)[0]
-        self.psi_checks += rows.size
-        uav = rows < nu
-        for H, picked, poles in ((H4, rows[uav], self._P4), (H2, rows[~uav], self._P2)):
-            for kind in (0, 1):  # pair rows, obstacle rows
-                sel = picked[is_obs[picked] == bool(kind)]
-                if sel.size:
-                    H_sel = H[sel if H is H4 else sel - nu]
-                    self.psi_negative += int(np.any(psi_functions(H_sel, poles[kind]) < 0, axis=1).sum())
-
 
 def tracked(cand: Candidates, s: Sensing, n: int, radius: float) -> Candidates:
     """The candidates whose other agent's track (not its true position) lies within the sensing ``radius``
@@ -318,3 +314,23 @@ def tracked(cand: Candidates, s: Sensing, n: int, radius: float) -> Candidates:
     if keep.all():
         return cand
     return Candidates(cand.agent[keep], cand.other[keep], cand.entering[keep])
+
+
+def count_entering(
+    entering: np.ndarray, nu: int, is_obs: np.ndarray, H4: np.ndarray | None, H2: np.ndarray | None,
+    poles: tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+) -> tuple[int, int]:  # fmt: skip
+    """Errata 17: the ECBF keeps h >= 0 only from states where every psi_k >= 0. Each row that came into
+    sensing range this step (``entering``) is checked there, the rows of one kind and pole set at once (at
+    256 agents dozens enter per step); ``poles``: the UAV and UGV (pair, obstacle) poles. Returns (rows
+    checked, rows with some psi_k < 0)."""
+    rows = np.nonzero(entering)[0]
+    negative = 0
+    uav = rows < nu
+    for H, picked, pk in ((H4, rows[uav], poles[0]), (H2, rows[~uav], poles[1])):
+        for kind in (0, 1):  # pair rows, obstacle rows
+            sel = picked[is_obs[picked] == bool(kind)]
+            if sel.size:
+                H_sel = H[sel if H is H4 else sel - nu]
+                negative += int(np.any(psi_functions(H_sel, pk[kind]) < 0, axis=1).sum())
+    return rows.size, negative

@@ -178,6 +178,8 @@ class QpController:
         # an overridden agent's input is its backup's, not the regulator's: its internal model waits
         overridden = self.gate.apply(s, u, rec.status) if self.gate is not None else None
         if overridden is not None:
+            if self.cfg.backup_resolve and (overridden.any() or (rec.status != QP_SOLVED).any()):
+                resolve_pairs(self, s, (u, rec, overridden), u_ref, (clf_a, clf_b), (tilt_a, tilt_b))
             self.barriers.overridden = overridden
         self._softened = rec.status != QP_SOLVED  # (its pair rows' shares next step: pair_shares)
         np.minimum(np.maximum(u, self._u_lo), self._u_hi, out=self.barriers.u_prev)  # (np.clip, cheaper)
@@ -230,6 +232,39 @@ class QpController:
             self.tracker.advance(freeze if overridden is None else freeze | overridden)
         else:
             self.tracker.advance()
+
+
+def resolve_pairs(
+    ctrl: QpController, s: Sensing, step: tuple[np.ndarray, ControlRecord, np.ndarray], u_ref: np.ndarray,
+    clf: tuple[np.ndarray, np.ndarray], tilt: tuple[np.ndarray, np.ndarray],
+) -> None:  # fmt: skip
+    """``controller.backup_resolve``: the pair neighbours of an agent the gate overrode this step, or whose
+    QP was softened or failed (its half of the pair condition did not hold), solve again, taking the whole
+    pair condition with that agent's input of this step as known (not last step's), then go through the
+    gate themselves (only they: the others' decisions stand). ``step``: this step's (u, record,
+    overridden), updated in place. Campaign seed 146 with the dashes: ugv2's QP was softened for 1.5 s while
+    ugv4, solving with ugv2's share but not its acceleration, was driven into it (docs/safety_campaign.md)."""
+    u, rec, overridden = step
+    b, n = ctrl.barriers, ctrl.n
+    u_prev = b.u_prev.copy()
+    unheld = overridden | (rec.status != QP_SOLVED)
+    b.overridden = unheld  # (their rows give the neighbours the whole condition, their input as known)
+    b.u_prev[unheld] = np.clip(u[unheld], ctrl._u_lo[unheld], ctrl._u_hi[unheld])
+    rows = b.rows_again(s)
+    pair = rows.other < n
+    hit = np.zeros(n, dtype=bool)
+    hit[rows.agent[pair][unheld[rows.other[pair]]]] = True
+    hit &= ~overridden
+    if hit.any():
+        u[hit] = u_ref[hit]
+        rec.status[hit], rec.slack[hit], rec.soft_slack[hit], rec.active_rows[hit] = QP_SOLVED, 0.0, 0.0, 0
+        solve = hit.copy()
+        if ctrl.cfg.qp_fast_path:
+            solve &= ~ctrl._reference_feasible(u_ref, *clf, rows, *tilt)
+        if solve.any():
+            ctrl._solve(solve, u, rec, u_ref, *clf, rows, *tilt)
+        overridden |= ctrl.gate.apply(s, u, rec.status, only=hit)
+    b.u_prev[:] = u_prev
 
 
 def clf_rows(

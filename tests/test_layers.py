@@ -26,8 +26,8 @@ CONFIG_MAY_IMPORT = ("hmas_mj.config", "hmas_mj.errors")
 # Top-level modules (the public API, hmas_mj.env, hmas_mj.outputs) compose the layers: no rule; but the
 # shared leaves every layer may use import nothing of the package beyond errors.
 LEAVES = {"errors.py": (), "workers.py": ("hmas_mj.errors",)}
-# Besides sim/, only the offscreen video renderer touches MuJoCo (it renders the compiled scene).
-PHYSICS_ALLOWED = ("sim", "viz/video.py")
+# Besides sim/, only the offscreen video renderer (video.py, and camera.py, its cameras) touches MuJoCo.
+PHYSICS_ALLOWED = ("sim", "viz/video.py", "viz/camera.py")
 
 
 def _module_name(path: Path) -> str:
@@ -164,3 +164,14 @@ def test_no_import_cycle_between_layers():
     graph = layer_graph()
     assert "config" in graph and graph["config"] <= {"errors"}, graph.get("config")
     assert find_cycle(graph) is None, f"import cycle: {' -> '.join(find_cycle(graph))}"
+
+
+def test_no_module_over_600_lines_and_no_config_module_over_400():
+    """Issue 37: a module a reader can hold in mind (config/'s, the schema, shorter still)."""
+    long = []
+    for path in MODULES:
+        lines = path.read_text().count("\n")
+        limit = 400 if _layer(path) == "config" else 600
+        if lines > limit:
+            long.append(f"{path.relative_to(PACKAGE)}: {lines} > {limit}")
+    assert not long, "; ".join(long)

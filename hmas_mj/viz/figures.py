@@ -27,137 +27,46 @@ with ``matplotlib.rc_context`` only while a figure is drawn or saved. Files are 
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
 import numpy as np
-from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle, Patch
-from mpl_toolkits.mplot3d.axes3d import Axes3D
 
 from hmas_mj.analysis.rundir import atomic_path, load_run
-
-Arrays = Mapping[str, np.ndarray]
-
-FIGSIZE = (6.4, 4.0)  # [in]
-DPI = 200  # PNG resolution [dots per inch]
-FORMATS = ("png", "pdf", "svg")  # what ``write_figures`` accepts
-
-LEADER_COLOUR = "black"
-OBSTACLE_COLOUR = "#d62728"
-ATTACKER_COLOUR = "#d62728"
-NEIGHBOUR_COLOUR = "black"
-# Agent colours: tab10 without its red (obstacles, attacker) and grey (limits, shading).
-_AGENT_PALETTE = (
-    "#1f77b4",
-    "#ff7f0e",
-    "#2ca02c",
-    "#9467bd",
-    "#8c564b",
-    "#e377c2",
-    "#bcbd22",
-    "#17becf",
+from hmas_mj.viz.figure_style import (
+    ATTACKER_COLOUR,
+    DPI,
+    FIGSIZE,
+    FORMATS,
+    LEADER_COLOUR,
+    NEIGHBOUR_COLOUR,
+    Arrays,
+    _eval_window,
+    _has,
+    _kinds,
+    _legend_cols,
+    _names,
+    _style,
+    _tapped_agent,
+    _time_axis,
+    agent_colours,
+    path_styles,
+)  # fmt: skip
+from hmas_mj.viz.figures_space import (
+    closest_approaches,
+    plot_obstacles_3d,
+    plot_obstacles_top,
+    plot_trajectories_3d,
 )
 
-_STYLE = {
-    "font.size": 9.0,
-    "axes.labelsize": 9.0,
-    "axes.titlesize": 9.0,
-    "legend.fontsize": 7.5,
-    "xtick.labelsize": 8.0,
-    "ytick.labelsize": 8.0,
-    "axes.grid": True,
-    "grid.alpha": 0.3,
-    "grid.linewidth": 0.5,
-    "lines.linewidth": 1.1,
-    "legend.framealpha": 0.85,
-    "pdf.fonttype": 42,  # embed TrueType, not Type 3: text stays editable and searchable
-    "svg.fonttype": "none",
-}
-
-
-@contextlib.contextmanager
-def _style() -> Iterator[None]:
-    """The figures' rcParams, for the duration of one figure (restored afterwards)."""
-    with matplotlib.rc_context(_STYLE):
-        yield
-
-
-def agent_colours(n: int) -> list[str]:
-    """The colour of agent i in every figure (index order of ``agent_names``)."""
-    if n <= len(_AGENT_PALETTE):
-        return list(_AGENT_PALETTE[:n])
-    tab20 = [matplotlib.colors.to_hex(c) for c in matplotlib.colormaps["tab20"].colors]
-    return [tab20[i % len(tab20)] for i in range(n)]
-
-
-# Line styles of agents' paths, by agent index: agents on one circle at different phases trace the same
-# path (in the top view a UAV and a UGV too), and with one style the last drawn hides the others. Each
-# later line is narrower and broken differently, so every earlier one shows beside and between it.
-_PATH_STYLES = (
-    ("-", 4.2),
-    ((0, (5.0, 3.0)), 2.8),
-    ((0, (2.0, 3.0)), 1.9),
-    ((0, (6.0, 3.0, 1.0, 3.0)), 1.2),
-    ((0, (1.0, 2.0)), 0.9),
-    ((0, (4.0, 4.0)), 0.7),
-)
-
-
-def path_styles(n: int) -> list[tuple[Any, float]]:
-    """(linestyle, linewidth) of each of n agents' paths in the trajectory figures (index order)."""
-    return [_PATH_STYLES[i % len(_PATH_STYLES)] for i in range(n)]
-
-
-# --------------------------------------------------------------------------------------------- loading
-
-
-def _eval_window(metrics: Mapping[str, Any] | None) -> tuple[float, float] | None:
-    """``metrics["eval_window"]`` as (t0, t1) [s], or ``None`` if absent or malformed."""
-    if not metrics:
-        return None
-    w = metrics.get("eval_window")
-    try:
-        t0, t1 = (float(v) for v in w)  # type: ignore[union-attr]
-    except (TypeError, ValueError):
-        return None
-    return (t0, t1) if np.isfinite([t0, t1]).all() and t1 > t0 else None
-
-
-def _tapped_agent(metrics: Mapping[str, Any] | None) -> str | None:
-    privacy = (metrics or {}).get("privacy")
-    tapped = privacy.get("tapped_agent") if isinstance(privacy, dict) else None
-    return str(tapped) if tapped else None
-
-
-def _has(arrays: Arrays, *keys: str) -> bool:
-    return all(k in arrays for k in keys) and len(arrays["time"]) > 0
-
-
-def _names(arrays: Arrays) -> list[str]:
-    return [str(n) for n in arrays["agent_names"]]
-
-
-def _kinds(arrays: Arrays) -> list[str]:
-    return [str(k) for k in arrays["agent_kinds"]]
-
-
-def _time_axis(ax: Axes, t: np.ndarray) -> None:
-    ax.set_xlabel("time [s]")
-    if len(t) > 1:
-        ax.set_xlim(float(t[0]), float(t[-1]))
-
-
-def _legend_cols(n: int) -> int:
-    return min(n, 7)
-
-
-# ---------------------------------------------------------------------------------------- time series
+__all__ = [  # (the style and the figures in space live in their own modules; these are the public ones)
+    "DPI", "FIGSIZE", "FIGURES", "FORMATS", "agent_colours", "closest_approaches", "distance_margins",
+    "path_styles", "plot_distances", "plot_errors", "plot_inputs", "plot_masks", "plot_obstacles_3d",
+    "plot_obstacles_top", "plot_privacy", "plot_trajectories_3d", "save_figure", "write_figures",
+]  # fmt: skip
 
 
 def plot_errors(arrays: Arrays) -> Figure | None:
@@ -412,276 +321,9 @@ def plot_privacy(
     return fig
 
 
-# ------------------------------------------------------------------------------------------ 3-D views
-
-
-def _box(points: np.ndarray, margin: float = 0.08, floor: float = 1.0) -> np.ndarray:
-    """(2, 2) [[xmin, xmax], [ymin, ymax]] of the finite (M, 2) points, padded by ``margin`` of the span
-    (at least ``floor`` [m]) and made square so that x and y share one scale."""
-    pts = points[np.isfinite(points).all(axis=1)]
-    if not len(pts):
-        return np.array([[-1.0, 1.0], [-1.0, 1.0]])
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    half = max(float((hi - lo).max()) * (0.5 + margin), floor)
-    mid = 0.5 * (lo + hi)
-    return np.stack([mid - half, mid + half], axis=1)
-
-
-def _clip(xy: np.ndarray, box: np.ndarray) -> np.ndarray:
-    """(T, 2) points with those outside ``box`` set to NaN (the line breaks there)."""
-    out = np.array(xy, dtype=float)
-    outside = (
-        (out[:, 0] < box[0, 0]) | (out[:, 0] > box[0, 1]) | (out[:, 1] < box[1, 0]) | (out[:, 1] > box[1, 1])
-    )
-    out[outside] = np.nan
-    return out
-
-
-def _team_points(arrays: Arrays) -> np.ndarray:
-    parts = [arrays["positions"][:, :, :2].reshape(-1, 2)]
-    if "references" in arrays:
-        parts.append(arrays["references"].reshape(-1, 2))
-    if "leader" in arrays:
-        parts.append(arrays["leader"][:, :2])
-    return np.concatenate(parts)
-
-
-def _obstacle_heights(arrays: Arrays) -> list[list[float]]:
-    """Per obstacle, the heights [m] to draw its path at: those of the agents its layer concerns (a
-    ``both`` column at the ground and at the UAVs' altitude), else its recorded centre."""
-    pos = arrays["positions"]
-    obs = arrays["obstacle_positions"]
-    safe = arrays.get("obstacle_safe_distances")
-    heights: list[list[float]] = []
-    for k in range(obs.shape[1]):
-        concerned = np.isfinite(safe[:, k]) if safe is not None and safe.shape[1] > k else np.zeros(0, bool)
-        zs = sorted({round(float(np.nanmedian(pos[:, i, 2])), 1) for i in np.flatnonzero(concerned)})
-        heights.append(zs or [float(np.nanmedian(obs[:, k, 2]))])
-    return heights
-
-
-def closest_approaches(arrays: Arrays) -> list[dict[str, Any]]:
-    """Per agent, its closest approach to an obstacle whose layer concerns it (as ``metrics``: planar,
-    centre to centre): ``{"agent", "agent_index", "obstacle", "obstacle_index", "step", "time" [s],
-    "distance" [m], "safe_distance" [m]}``. Agents that no obstacle concerns are left out."""
-    if not _has(arrays, "obstacle_positions", "positions") or arrays["obstacle_positions"].shape[1] == 0:
-        return []
-    p = arrays["positions"][:, :, :2]
-    o = arrays["obstacle_positions"][:, :, :2]
-    n, k = p.shape[1], o.shape[1]
-    safe = arrays.get("obstacle_safe_distances", np.zeros((n, k)))
-    obstacle_names = [str(s) for s in arrays.get("obstacle_names", [f"obstacle{j}" for j in range(k)])]
-    dist = np.linalg.norm(p[:, :, None, :] - o[:, None, :, :], axis=-1)  # (T, N, K)
-    out = []
-    for i, name in enumerate(_names(arrays)):
-        d = np.where(np.isfinite(safe[i])[None, :] & np.isfinite(dist[:, i, :]), dist[:, i, :], np.inf)
-        if not np.isfinite(d).any():
-            continue
-        step, j = np.unravel_index(int(np.argmin(d)), d.shape)
-        out.append(
-            {
-                "agent": name,
-                "agent_index": i,
-                "obstacle": obstacle_names[j],
-                "obstacle_index": int(j),
-                "step": int(step),
-                "time": float(arrays["time"][step]),
-                "distance": float(d[step, j]),
-                "safe_distance": float(safe[i, j]),
-            }
-        )
-    return out
-
-
-def _draw_team_3d(ax: Axes3D, arrays: Arrays, box: np.ndarray) -> list[Any]:
-    """Agents, references, leader and obstacle paths (clipped to ``box``); returns the legend handles."""
-    pos = arrays["positions"]
-    names = _names(arrays)
-    colours = agent_colours(len(names))
-    styles = path_styles(len(names))
-    handles: list[Any] = []
-    for i, name in enumerate(names):
-        x, y, z = pos[:, i, 0], pos[:, i, 1], pos[:, i, 2]
-        style, width = styles[i]
-        ax.plot(x, y, z, color=colours[i], linestyle=style, linewidth=width)
-        if "references" in arrays:
-            r = arrays["references"][:, i]
-            ax.plot(r[:, 0], r[:, 1], z, color=colours[i], linestyle="--", linewidth=0.8, alpha=0.8)
-        ax.scatter(x[:1], y[:1], z[:1], color=colours[i], marker="o", s=14, depthshade=False)
-        ax.scatter(x[-1:], y[-1:], z[-1:], color=colours[i], marker="s", s=14, depthshade=False)
-        handles.append(Line2D([], [], color=colours[i], linestyle=style, linewidth=width, label=name))
-    handles += [
-        Line2D([], [], color="0.3", linestyle="--", linewidth=0.8, label="reference"),
-        Line2D([], [], color="0.3", marker="o", linestyle="", markersize=4, label="start"),
-        Line2D([], [], color="0.3", marker="s", linestyle="", markersize=4, label="end"),
-    ]
-    if "leader" in arrays:
-        lead = arrays["leader"]
-        ax.plot(
-            lead[:, 0], lead[:, 1], np.zeros(len(lead)), color=LEADER_COLOUR, linestyle=":", linewidth=1.0
-        )
-        handles.append(Line2D([], [], color=LEADER_COLOUR, linestyle=":", label="leader (ground)"))
-    obs = arrays.get("obstacle_positions")
-    if obs is not None and obs.shape[1]:
-        drawn = False
-        for k, zs in enumerate(_obstacle_heights(arrays)):
-            xy = _clip(obs[:, k, :2], box)
-            if not np.isfinite(xy).any():
-                continue
-            for z in zs:
-                ax.plot(xy[:, 0], xy[:, 1], np.full(len(xy), z), color=OBSTACLE_COLOUR, linewidth=1.6)
-            drawn = True
-        if drawn:
-            handles.append(Line2D([], [], color=OBSTACLE_COLOUR, linewidth=1.6, label="obstacle path"))
-    return handles
-
-
-def _new_3d(arrays: Arrays, box: np.ndarray) -> tuple[Figure, Axes3D]:
-    fig = Figure(figsize=FIGSIZE, layout="constrained")
-    ax = fig.add_subplot(projection="3d")
-    assert isinstance(ax, Axes3D)
-    z = arrays["positions"][:, :, 2]
-    ztop = float(np.nanmax(z)) if np.isfinite(z).any() else 1.0
-    ax.set_xlim(*box[0])
-    ax.set_ylim(*box[1])
-    ax.set_zlim(0.0, max(1.1 * ztop, 1.0))
-    ax.set_box_aspect((1.0, 1.0, 0.65), zoom=1.0)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
-    ax.view_init(elev=24.0, azim=-58.0)
-    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.set_pane_color((1.0, 1.0, 1.0, 0.0))
-    return fig, ax
-
-
-def plot_trajectories_3d(arrays: Arrays) -> Figure | None:
-    """Fig. 4: 3-D trajectories of the heterogeneous team.
-
-    Each agent's output point (x, y, z) [m] from MuJoCo: UAVs at their altitude, UGVs on the ground;
-    references r_i dashed at the agent's height, start (circle) and end (square) markers, the virtual
-    leader dotted on the ground, and obstacle paths (red) where they cross the team's area. x and y share
-    one scale. ``None`` without positions.
-    """
-    if not _has(arrays, "positions", "agent_names"):
-        return None
-    box = _box(_team_points(arrays))
-    with _style():
-        fig, ax = _new_3d(arrays, box)
-        handles = _draw_team_3d(ax, arrays, box)
-        fig.legend(handles=handles, loc="outside right center")
-    return fig
-
-
-def _obstacle_box(arrays: Arrays, approaches: list[dict[str, Any]]) -> np.ndarray:
-    """The team's area grown to hold each closest approach with its safe-distance circle."""
-    pts = [_team_points(arrays)]
-    obs = arrays["obstacle_positions"]
-    for a in approaches:
-        c = obs[a["step"], a["obstacle_index"], :2]
-        r = a["safe_distance"]
-        pts.append(np.array([c - r, c + r]))
-    return _box(np.concatenate(pts))
-
-
-def plot_obstacles_3d(arrays: Arrays) -> Figure | None:
-    """Fig. 6: 3-D trajectories of an obstacle scenario, with each agent's closest approach.
-
-    As ``plot_trajectories_3d``, with the obstacle paths drawn at the heights of the layers they threaten
-    and, per agent, a cross at its position at the moment of closest (planar, centre-to-centre) approach
-    joined to the obstacle's centre at that moment; the legend gives each distance [m] and time [s].
-    ``None`` without obstacles.
-    """
-    approaches = closest_approaches(arrays)
-    if not approaches:
-        return None
-    box = _obstacle_box(arrays, approaches)
-    pos, obs = arrays["positions"], arrays["obstacle_positions"]
-    colours = agent_colours(len(_names(arrays)))
-    with _style():
-        fig, ax = _new_3d(arrays, box)
-        handles = _draw_team_3d(ax, arrays, box)
-        for a in approaches:
-            i, k, s = a["agent_index"], a["obstacle_index"], a["step"]
-            p = pos[s, i]
-            c = obs[s, k, :2]
-            ax.plot([p[0], c[0]], [p[1], c[1]], [p[2], p[2]], color=colours[i], linewidth=0.8, linestyle=":")
-            ax.scatter([p[0]], [p[1]], [p[2]], color=colours[i], marker="X", s=30, depthshade=False)
-            ax.scatter([c[0]], [c[1]], [p[2]], color=OBSTACLE_COLOUR, marker="o", s=12, depthshade=False)
-        handles.append(Line2D([], [], color="0.3", marker="X", linestyle=":", label="closest approach"))
-        fig.legend(handles=handles, loc="outside right center")
-        text = "\n".join(f"{a['agent']}: {a['distance']:.2f} m at {a['time']:.1f} s" for a in approaches)
-        ax.text2D(0.0, 1.0, "closest approach\n" + text, transform=ax.transAxes, fontsize=6.5, va="top")
-    return fig
-
-
-def plot_obstacles_top(arrays: Arrays) -> Figure | None:
-    """Fig. 6, seen from above: planar paths [m] of the team and the obstacles, with each agent's closest
-    approach (cross), the obstacle's position then (dot), its body (filled) and the agent's safe distance
-    D_ik around it (dashed circle), labelled with its time: a cross outside its circle is a safe pass.
-    ``None`` without obstacles.
-    """
-    approaches = closest_approaches(arrays)
-    if not approaches:
-        return None
-    box = _obstacle_box(arrays, approaches)
-    names = _names(arrays)
-    colours = agent_colours(len(names))
-    pos, obs = arrays["positions"], arrays["obstacle_positions"]
-    radii = arrays.get("obstacle_radii", np.zeros(obs.shape[1]))
-
-    with _style():
-        fig = Figure(figsize=FIGSIZE, layout="constrained")
-        ax = fig.add_subplot()
-        for i, (name, (style, width)) in enumerate(zip(names, path_styles(len(names)), strict=True)):
-            xy = pos[:, i, :2]
-            ax.plot(xy[:, 0], xy[:, 1], color=colours[i], linestyle=style, linewidth=width, label=name)
-        for k in range(obs.shape[1]):
-            xy = _clip(obs[:, k, :2], box)
-            ax.plot(
-                xy[:, 0],
-                xy[:, 1],
-                color=OBSTACLE_COLOUR,
-                linewidth=1.6,
-                label="obstacle path" if k == 0 else None,
-            )
-        for a in approaches:
-            i, k, s = a["agent_index"], a["obstacle_index"], a["step"]
-            c = obs[s, k, :2]
-            ax.add_patch(Circle(tuple(c), float(radii[k]), color=OBSTACLE_COLOUR, alpha=0.25, lw=0))
-            ax.add_patch(
-                Circle(
-                    tuple(c),
-                    a["safe_distance"],
-                    fill=False,
-                    edgecolor=colours[i],
-                    linestyle="--",
-                    linewidth=0.8,
-                )
-            )
-            ax.plot(*pos[s, i, :2], marker="X", color=colours[i], markersize=6, linestyle="")
-            ax.annotate(f"{a['time']:.1f} s", pos[s, i, :2], xytext=(4, 4), textcoords="offset points",
-                        fontsize=6.5, color=colours[i])  # fmt: skip
-            ax.plot(*c, marker="o", color=OBSTACLE_COLOUR, markersize=3, linestyle="")
-        ax.set_xlim(*box[0])
-        ax.set_ylim(*box[1])
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        handles, _ = ax.get_legend_handles_labels()
-        handles += [
-            Line2D([], [], color="0.3", marker="X", linestyle="", label="closest approach"),
-            Line2D([], [], color="0.3", linestyle="--", linewidth=0.8, label=r"safe distance $D_{ik}$"),
-            Patch(color=OBSTACLE_COLOUR, alpha=0.25, label="obstacle body"),
-        ]
-        fig.legend(handles=handles, loc="outside right center")
-    return fig
-
-
-# -------------------------------------------------------------------------------------------- writing
+# ------------------------------------------------------------------------------------------ the registry
 
 FigureBuilder = Callable[[Arrays, Mapping[str, Any] | None], Figure | None]
-
 FIGURES: dict[str, FigureBuilder] = {
     "fig3_errors": lambda a, m: plot_errors(a),
     "fig4_trajectories_3d": lambda a, m: plot_trajectories_3d(a),

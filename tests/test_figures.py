@@ -232,7 +232,7 @@ def test_agent_colours_and_limits_are_consistent(runs):
         if ln.get_linestyle() == "--"
     }
     assert sorted(limits) == pytest.approx(np.unique(arrays["effective_input_limits"]))
-    assert [ax.get_ylabel().split("\n")[1].split()[0] for ax in fig5.axes] == ["UAV", "UGV"]
+    assert [ax.get_title(loc="left").split()[0] for ax in fig5.axes] == ["UAV", "UGV"]  # one panel per kind
 
 
 def test_a_run_without_observer_says_so(runs):

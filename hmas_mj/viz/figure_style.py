@@ -123,7 +123,38 @@ def _time_axis(ax: Axes, t: np.ndarray) -> None:
 
 
 def _legend_cols(n: int) -> int:
-    return min(n, 7)
+    """Legend columns for n entries: at most 5 (a row of 5 short names fits the 6.4 in width), in as few
+    rows as that allows, evenly filled."""
+    rows = -(-n // 5)
+    return max(1, -(-n // rows))
 
 
 # ---------------------------------------------------------------------------------------- time series
+
+
+#: a legend lists each agent up to this many; a larger team is listed by kind (the colours stay per agent)
+MAX_LEGEND_AGENTS = 12
+#: the figures in space label at most this many closest approaches, the closest first
+MAX_APPROACH_LABELS = 8
+
+
+def team_handles(handles: list[Any], arrays: Arrays) -> list[Any]:
+    """Legend entries: as given for a team of up to :data:`MAX_LEGEND_AGENTS`; for a larger one, the
+    agents' own entries (those labelled with an agent's name) replaced by one per kind, "64 UGVs (a colour
+    each)", so that the legend leaves the panels their room."""
+    names, kinds = _names(arrays), _kinds(arrays)
+    if len(names) <= MAX_LEGEND_AGENTS:
+        return handles
+    from matplotlib.lines import Line2D
+
+    agent = set(names)
+    out = [h for h in handles if h.get_label() not in agent]
+    for kind in dict.fromkeys(kinds):
+        count = kinds.count(kind)
+        out.insert(0, Line2D([], [], color="0.45", label=f"{count} {kind.upper()}s (a colour each)"))
+    return out
+
+
+def closest_first(approaches: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The :data:`MAX_APPROACH_LABELS` approaches with the least distance beyond the safe one."""
+    return sorted(approaches, key=lambda a: a["distance"] - a["safe_distance"])[:MAX_APPROACH_LABELS]

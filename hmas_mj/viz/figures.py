@@ -54,6 +54,7 @@ from hmas_mj.viz.figure_style import (
     _time_axis,
     agent_colours,
     path_styles,
+    team_handles,
 )  # fmt: skip
 from hmas_mj.viz.figures_space import (
     closest_approaches,
@@ -112,7 +113,8 @@ def plot_errors(arrays: Arrays) -> Figure | None:
                     color="0.3",
                 )
         _time_axis(axes[-1], t)
-        fig.legend(handles=axes[0].get_lines(), loc="outside upper center", ncols=_legend_cols(len(names)))
+        handles = team_handles(list(axes[0].get_lines()), arrays)
+        fig.legend(handles=handles, loc="outside upper center", ncols=_legend_cols(len(handles)))
     return fig
 
 
@@ -167,11 +169,13 @@ def plot_inputs(arrays: Arrays) -> Figure | None:
                 ax.text(0.005, 0.98, ", ".join(above) + " (above the axis)", transform=ax.transAxes,
                         fontsize=7.0, va="top")  # fmt: skip
             ax.set_ylim(0.0, 1.15 * top if top > 0 else 1.0)
-            ax.set_ylabel(r"$\|u_i\|_\infty$" + "\n" + units.get(kind, f"{kind} input [-]"))
+            ax.set_ylabel(r"$\|u_i\|_\infty$")
+            ax.set_title(units.get(kind, f"{kind} input [-]"), loc="left")  # (not a second label line)
         _time_axis(axes[-1], t)
         handles.append(
             Line2D([], [], color="black", linestyle="--", linewidth=1.0, label="applied input limit")
         )
+        handles = team_handles(handles, arrays)
         fig.legend(handles=handles, loc="outside upper center", ncols=_legend_cols(len(handles)))
     return fig
 
@@ -213,7 +217,8 @@ def plot_masks(arrays: Arrays) -> Figure | None:
         ax.set_ylabel(r"mask norm $\|\delta_j(t)\|$ [m, m/s]")
         ax.set_ylim(bottom=0.0)
         _time_axis(ax, t)
-        fig.legend(loc="outside upper center", ncols=min(len(senders) + 1, 8))
+        handles = team_handles(ax.get_legend_handles_labels()[0], arrays)
+        fig.legend(handles=handles, loc="outside upper center", ncols=_legend_cols(len(handles)))
     return fig
 
 
@@ -274,8 +279,8 @@ def plot_distances(arrays: Arrays) -> Figure | None:
             ax.set_ylabel(f"{label} [m]")
         fig.supylabel("distance less the required distance", fontsize=9)
         _time_axis(axes[-1], t)
-        handles, labels = axes[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="outside upper center", ncols=min(len(labels), 7))
+        handles = team_handles(axes[0].get_legend_handles_labels()[0], arrays)
+        fig.legend(handles=handles, loc="outside upper center", ncols=_legend_cols(len(handles)))
     return fig
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
@@ -20,8 +21,10 @@ from hmas_mj.viz.figure_style import (
     _names,
     _style,
     agent_colours,
+    closest_first,
     path_styles,
-)  # fmt: skip
+    team_handles,
+)
 
 
 def _box(points: np.ndarray, margin: float = 0.08, floor: float = 1.0) -> np.ndarray:
@@ -178,8 +181,38 @@ def plot_trajectories_3d(arrays: Arrays) -> Figure | None:
     with _style():
         fig, ax = _new_3d(arrays, box)
         handles = _draw_team_3d(ax, arrays, box)
-        fig.legend(handles=handles, loc="outside right center")
+        fig.legend(handles=team_handles(handles, arrays), loc="outside right center")
     return fig
+
+
+#: where a closest-approach label may sit, offsets [pt] from its marker, tried in this order
+_LABEL_OFFSETS = [(4, 4), (4, -11), (-30, 4), (-30, -11), (4, 13), (-30, 13), (4, -20), (-30, -20), (14, -4),
+                  (-40, -4), (4, 22), (-30, 22), (4, -29), (-30, -29)]  # fmt: skip
+
+
+def spread_labels(fig: Figure, labels: list[Any]) -> None:
+    """Move each annotation, in order, to the first offset of :data:`_LABEL_OFFSETS` where its text
+    overlaps no label placed before it and no tick label (drawn extents, after the layout); one that fits
+    nowhere keeps its first place. Closest approaches of one agent to two obstacles, or of two agents at
+    one spot, otherwise print their times on top of each other."""
+    if len(labels) < 2:
+        return
+    FigureCanvasAgg(fig)
+    fig.canvas.draw()  # the constrained layout, so that the extents are the saved figure's
+    r = fig.canvas.get_renderer()
+    ax = labels[0].axes
+    taken = [t.get_window_extent(r) for t in (*ax.get_xticklabels(), *ax.get_yticklabels())
+             if t.get_visible() and t.get_text()]  # fmt: skip
+    for label in labels:
+        for offset in _LABEL_OFFSETS:
+            label.xyann = offset
+            box = label.get_window_extent(r)
+            if not any(box.overlaps(b) for b in taken):
+                break
+        else:
+            label.xyann = _LABEL_OFFSETS[0]
+            box = label.get_window_extent(r)
+        taken.append(box)
 
 
 def _obstacle_box(arrays: Arrays, approaches: list[dict[str, Any]]) -> np.ndarray:
@@ -218,8 +251,11 @@ def plot_obstacles_3d(arrays: Arrays) -> Figure | None:
             ax.scatter([p[0]], [p[1]], [p[2]], color=colours[i], marker="X", s=30, depthshade=False)
             ax.scatter([c[0]], [c[1]], [p[2]], color=OBSTACLE_COLOUR, marker="o", s=12, depthshade=False)
         handles.append(Line2D([], [], color="0.3", marker="X", linestyle=":", label="closest approach"))
-        fig.legend(handles=handles, loc="outside right center")
-        text = "\n".join(f"{a['agent']}: {a['distance']:.2f} m at {a['time']:.1f} s" for a in approaches)
+        fig.legend(handles=team_handles(handles, arrays), loc="outside right center")
+        shown = closest_first(approaches)
+        text = "\n".join(f"{a['agent']}: {a['distance']:.2f} m at {a['time']:.1f} s" for a in shown)
+        if len(shown) < len(approaches):
+            text += f"\n(and {len(approaches) - len(shown)} more)"
         ax.text2D(0.0, 1.0, "closest approach\n" + text, transform=ax.transAxes, fontsize=6.5, va="top")
     return fig
 
@@ -254,6 +290,7 @@ def plot_obstacles_top(arrays: Arrays) -> Figure | None:
                 linewidth=1.6,
                 label="obstacle path" if k == 0 else None,
             )
+        labels, labelled = [], closest_first(approaches)
         for a in approaches:
             i, k, s = a["agent_index"], a["obstacle_index"], a["step"]
             c = obs[s, k, :2]
@@ -269,8 +306,10 @@ def plot_obstacles_top(arrays: Arrays) -> Figure | None:
                 )
             )
             ax.plot(*pos[s, i, :2], marker="X", color=colours[i], markersize=6, linestyle="")
-            ax.annotate(f"{a['time']:.1f} s", pos[s, i, :2], xytext=(4, 4), textcoords="offset points",
-                        fontsize=6.5, color=colours[i])  # fmt: skip
+            if a in labelled:
+                label = f"{a['time']:.1f} s"
+                labels.append(ax.annotate(label, pos[s, i, :2], xytext=(4, 4), textcoords="offset points",
+                                          fontsize=6.5, color=colours[i]))  # fmt: skip
             ax.plot(*c, marker="o", color=OBSTACLE_COLOUR, markersize=3, linestyle="")
         ax.set_xlim(*box[0])
         ax.set_ylim(*box[1])
@@ -283,7 +322,8 @@ def plot_obstacles_top(arrays: Arrays) -> Figure | None:
             Line2D([], [], color="0.3", linestyle="--", linewidth=0.8, label=r"safe distance $D_{ik}$"),
             Patch(color=OBSTACLE_COLOUR, alpha=0.25, label="obstacle body"),
         ]
-        fig.legend(handles=handles, loc="outside right center")
+        fig.legend(handles=team_handles(handles, arrays), loc="outside right center")
+        spread_labels(fig, labels)
     return fig
 
 

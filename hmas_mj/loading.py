@@ -14,16 +14,8 @@ from hmas_mj.sim.encounters import resolve_encounters
 
 
 def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
-    """Read, override and validate a scenario file, and draw its encounters.
-
-    Args:
-        path: the TOML file.
-        overrides: ``dotted.key=value`` strings; the value is parsed as a TOML value, and a bare word that
-            is not valid TOML is taken as a string. List items are addressed by index (``agents.0.phase``).
-
-    Raises:
-        ScenarioError: the file is missing or unreadable, an override is malformed, or any key is bad.
-    """
+    """:func:`hmas_mj.config.loading.read_scenario` (a file, its ``base`` and ``--set`` ``overrides``,
+    validated; a ScenarioError names the file and the key), with its encounters drawn."""
     return resolve_encounters(read_scenario(path, overrides))
 
 

@@ -447,27 +447,27 @@ def test_robust_gate_keeps_clear_whatever_the_velocity_error_within_its_margin(a
 @pytest.mark.slow
 def test_noise_with_the_gate_is_safe_in_mujoco_with_the_robust_margins() -> None:
     """The reviewers' case (issue 35): a 2 m/s cut-in sensed with 0.1 m noise. With sensing.robust = false
-    the gate's rollouts trust the noisy velocity and drive ugv6 inside its distance; with the robust
-    margins (the default) every agent stays outside, measured from MuJoCo's positions."""
+    (and the dashes off, which also save this case) the gate's rollouts trust the noisy velocity and drive
+    ugv6 inside its distance; with the robust margins every agent stays outside, dashes or not, measured
+    from MuJoCo's positions."""
     from hmas_mj.analysis.metrics import compute_metrics
     from hmas_mj.loading import load_scenario
     from hmas_mj.sim.runner import Simulation
 
     path = ROOT / "tests" / "data" / "cutin_2ms_noisy.toml"
     worst, margin = {}, {}
-    for robust in ("false", "true"):
-        sc = load_scenario(
-            path, ["run.duration=52", "run.eval_window=[25.0, 52.0]", f"sensing.robust={robust}"]
-        )
+    for robust, dash in (("false", 0.0), ("true", 0.0), ("true", 4.0)):
+        sc = load_scenario(path, ["run.duration=52", "run.eval_window=[25.0, 52.0]", f"sensing.robust={robust}",
+                                  f"controller.backup_dash_speed={dash}"])  # fmt: skip
         result = Simulation(sc).run()
         tr = result.trajectory.arrays()
         gap = np.linalg.norm(
             tr["positions"][:, :, None, :2] - tr["obstacle_positions"][:, None, :, :2], axis=3
         )
-        worst[robust] = float(np.nanmin(gap - result.scene.obstacle_safe_distances[None]))
+        worst[robust, dash] = float(np.nanmin(gap - result.scene.obstacle_safe_distances[None]))
         margin[robust] = compute_metrics(result)["obstacle_sensing"]["speed_margin_max"]
-    assert worst["false"] < -0.05
-    assert worst["true"] >= 0.0
+    assert worst["false", 0.0] < -0.05
+    assert worst["true", 0.0] >= 0.0 and worst["true", 4.0] >= 0.0
     # the margin was applied: none without robust, at least a settled track's eps_v with it (the filter's own
     # covariance recursion, obstacle_sensing.track_margins)
     from hmas_mj.sim.obstacle_sensing import track_margins
@@ -485,7 +485,7 @@ def test_with_no_clear_backup_the_one_with_the_largest_robust_clearance_drives()
 
     from hmas_mj.control.backup_kernels import backup_input
 
-    gate = _gate()
+    gate = _gate(backup_dash_speed=0.0)  # the rule within one set (the dashes: their own test)
     x = np.array([0.0, 0.0, 0.0, 0.5, 0.0])
     p = x[:2] + np.array([L, 0.0])
     obstacle = np.array([p + np.array([D + 0.3, 0.2]), [-2.0, 0.0]])
@@ -528,7 +528,7 @@ def test_with_no_clear_backup_the_driven_one_goes_on_within_the_position_margin(
 
     kept = switched = 0
     for d in np.linspace(-1.0, 1.0, 81):
-        gate = _gate()
+        gate = _gate(backup_dash_speed=0.0)
         out0, _ = drive(gate, 0.0)
         assert out0.max() < gate.margin  # none clear
         first = int(np.argmax(out0))

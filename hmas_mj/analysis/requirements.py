@@ -28,6 +28,8 @@ RELAXABLE = (
     ("controller", "tilt_max", "above"),
     ("controller", "yaw_rate_max", "above"),
     ("controller", "backup_gate", "off"),
+    ("controller", "backup_dash_speed", "below"),
+    ("controller", "backup_resolve", "off"),
     ("sensing", "margin_sigmas", "below"),
     ("sensing", "robust", "off"),
     ("sensing", "coast_sigma_max", "above"),

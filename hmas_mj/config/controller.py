@@ -229,10 +229,10 @@ class _GateKeys(_BarrierKeys):
     backup_speed: float = key(positive, 1.5, "[m/s] the speed a backup drives off at")
     backup_dash_speed: float = key(
         nonneg,
-        0.0,
-        "[m/s] > 0: where no backup at backup_speed is clear, the headings again at this speed "
-        "(straight back excepted), driven where their clearest is clearer; an ablation, off by "
-        'default (docs/safety_campaign.md, "Counterexamples inside the envelope, open")',
+        4.0,
+        "[m/s] where no backup at backup_speed is clear, the headings again at this speed (straight "
+        "back excepted), driven where their clearest is clearer: a UGV can then flee an obstacle faster "
+        "than backup_speed (above it; 0: off; docs/safety_campaign.md)",
     )
     backup_headings: int = key(
         positive_int,
@@ -249,7 +249,7 @@ class _GateKeys(_BarrierKeys):
     )
     backup_resolve: bool = key(
         boolean,
-        False,
+        True,
         "an agent next to one the gate overrode, or whose QP was softened, this step solves its QP again "
         "with that neighbour's input of this step known and the whole pair condition its own, then goes "
         "through the gate itself (docs/safety_campaign.md)",

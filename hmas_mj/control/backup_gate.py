@@ -26,12 +26,16 @@ horizon,
    stands where the best backup from the state it leads to keeps :data:`GAIN_TO_STAND` (under imperfect
    sensing, at least the deciding obstacles' position margin eps_p) more clearance than the best from
    here (overriding it would take a better plan away; counted as ``qp_stood``);
-   otherwise, with ``backup_dash_speed`` > 0 (off by default: docs/safety_campaign.md), the headings are
+   otherwise, with ``backup_dash_speed`` > 0 (4 m/s by default: docs/safety_campaign.md), the headings are
    simulated again at that speed (straight back excepted), and that set replaces the first where its
    clearest is clearer; then the clearest drives (ties, as when every backup keeps the clearance the
    vehicle has now, to the one leaning most the QP's way); where even that one comes inside the required
    distance the override is counted as ``no_clear_backup``. Handing the vehicle back to the QP there
    whatever its step does left campaign seeds 67 and 180 unsafe (docs/physical_layer.md).
+
+An override (or a softened QP) leaves the agent's pair neighbours holding the whole pair condition; with
+``backup_resolve`` (on by default) they solve again with its input of this step known, then are checked
+here themselves (:func:`hmas_mj.control.qp_controller.resolve_pairs`).
 
 Only obstacles decide: they brake for nobody, while pairs of agents share their rows in the QP. With
 ``backup_pairs = "infeasible"`` the same-layer neighbours decide too for a vehicle whose QP was infeasible

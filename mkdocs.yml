@@ -53,4 +53,5 @@ nav:
       - Architecture: architecture.md
   - Layout: layout.md
   - Errata: errata.md
+  - Changelog: changelog.md
   - API reference: api.md

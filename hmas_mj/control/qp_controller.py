@@ -181,7 +181,7 @@ class QpController:
             if self.cfg.backup_resolve and (overridden.any() or (rec.status != QP_SOLVED).any()):
                 resolve_pairs(self, s, (u, rec, overridden), u_ref, (clf_a, clf_b), (tilt_a, tilt_b))
             self.barriers.overridden = overridden
-        self._softened = rec.status != QP_SOLVED  # (its pair rows' shares next step: pair_shares)
+        self._softened = rec.status != QP_SOLVED  # after any re-solve (its pair rows' shares next step)
         np.minimum(np.maximum(u, self._u_lo), self._u_hi, out=self.barriers.u_prev)  # (np.clip, cheaper)
         self._advance(s, u, rec, overridden)
         return u, rec

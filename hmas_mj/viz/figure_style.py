@@ -10,6 +10,7 @@ from typing import Any
 import matplotlib
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.lines import Line2D
 
 Arrays = Mapping[str, np.ndarray]
 
@@ -145,8 +146,6 @@ def team_handles(handles: list[Any], arrays: Arrays) -> list[Any]:
     names, kinds = _names(arrays), _kinds(arrays)
     if len(names) <= MAX_LEGEND_AGENTS:
         return handles
-    from matplotlib.lines import Line2D
-
     agent = set(names)
     out = [h for h in handles if h.get_label() not in agent]
     for kind in dict.fromkeys(kinds):

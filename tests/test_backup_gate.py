@@ -564,3 +564,25 @@ def test_a_resolved_pair_holds_where_the_neighbours_last_input_did_not() -> None
         margins[resolve] = compute_metrics(Simulation(sc).run())["worst_safety_margin"]
     assert margins["false"] < -1.0
     assert margins["true"] >= -0.01  # the metrics' tolerance
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("case", "before"),
+    [("paper_noise_worst.toml", -0.54), ("paper_noise_pair_overtake.toml", -0.34)],
+)
+def test_the_resolve_follows_the_give_way_order(case: str, before: float) -> None:
+    """The falsifier's runs 240 and 158 (0.1 m / 50 ms sensing; ugv2 and ugv6 came ``before`` [m] inside
+    their pair distance with the re-solve of 2026-12-24). Run 240: softened ugv2 was solved again, yielded
+    its pair row to busy ugv6, which had just solved with ugv2's first input, and drove into it; run 158:
+    ugv2 held the pair with busy ugv6's last input while ugv6's input jumped. With the inputs that a stage
+    takes as known left standing, and the free neighbours of a busy agent solved again with its input of
+    this step, both stay apart (judged on MuJoCo positions)."""
+    from hmas_mj.analysis.metrics import compute_metrics
+    from hmas_mj.loading import load_scenario
+    from hmas_mj.sim.runner import Simulation
+
+    sc = load_scenario(ROOT / "examples" / "falsify" / case, ["output.rrd=false"])
+    metrics = compute_metrics(Simulation(sc).run())
+    assert metrics["envelope"]["verdict"] == "inside"
+    assert metrics["worst_safety_margin"] >= -0.01 > before  # the metrics' tolerance

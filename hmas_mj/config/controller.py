@@ -153,7 +153,7 @@ class _BarrierKeys(_TrackerKeys):
         "off",
         '"obstacles": every step, a UAV obstacle row whose psi_k < 0 at the configured poles (an '
         "obstacle that turned at the agent) takes 1.05 x the slowest pole that makes them >= 0; off "
-        'by default, as it costs swarm_256 unsafe steps (docs/physical_layer.md, "Sixth round")',
+        'by default, as it costs swarm_256 unsafe steps (docs/physical_layer.md, "UAV pairs in a crowd")',
     )
     uav_pair_share: str = key(
         one_of(("limits", "headroom")),
@@ -161,7 +161,7 @@ class _BarrierKeys(_TrackerKeys):
         "UAV pairs: each agent's share of the pair condition in proportion to the acceleration it "
         'has left along its way out before the tilt box (the two add to one) | "limits": u_i_max / '
         "(u_i_max + u_j_max), the paper's d_ij (1/2 for equal UAVs), which leaves swarm_256 unsafe "
-        '(docs/physical_layer.md, "Sixth round")',
+        '(docs/physical_layer.md, "UAV pairs in a crowd")',
     )
     barrier_limits: str = key(
         one_of(("platform", "scenario")),
@@ -245,14 +245,15 @@ class _GateKeys(_BarrierKeys):
         'only obstacles decide the gate | "infeasible": where a UGV\'s QP was infeasible (softened '
         "or failed), its same-layer neighbours decide too (the softened QP gave up their rows); "
         "off by default: it costs swarm_256 unsafe steps under ipp (docs/physical_layer.md, "
-        '"Fifth round")',
+        '"The backup gate")',
     )
     backup_resolve: bool = key(
         boolean,
         True,
         "an agent next to one the gate overrode, or whose QP was softened, this step solves its QP again "
         "with that neighbour's input of this step known and the whole pair condition its own, then goes "
-        "through the gate itself (docs/safety_campaign.md)",
+        "through the gate itself; then a free agent next to one busy with an obstacle (give_way_distance) "
+        "does the same with the busy agent's input as it then stands (docs/safety_campaign.md)",
     )
 
 

@@ -148,6 +148,7 @@ class BarrierAssembler:
         # agents whose input the backup gate replaced last step: they heed no pair row (set by the QP
         # controller)
         self.overridden = np.zeros(n, dtype=bool)
+        self.near = np.zeros(n, dtype=bool)  # agents busy with an obstacle at the last assembly (_busy)
         self.repoled = 0  # UAV obstacle row-steps given a faster pole (controller.ecbf_repole)
         self.psi_checks = 0  # rows that came into sensing range
         self.psi_negative = 0  # ... with some psi_k < 0 there (the barrier may then be violated)
@@ -258,20 +259,24 @@ class BarrierAssembler:
 
     def _busy(self, s: Sensing) -> np.ndarray:
         """(N,) int8: 1 for agents close to an obstacle's safe distance (``controller.give_way_distance``),
-        2 for agents the backup gate overrode last step, 0 for the rest.
+        2 for agents the backup gate overrode last step, 0 for the rest (the first kept in ``near``).
 
         Give way (our addition): an agent busy evading an obstacle leaves its pair rows to free neighbours;
-        each free neighbour takes the whole pair condition, with the busy agent's last input as known
-        acceleration (a neighbour UGV) or snap (a UAV, G F u): the fixed split would ask the busy agent
-        for a share it has no input left for (two UGVs squeezed by an obstacle in swarm_64). An overridden
-        agent drives its backup whatever its rows say, so its neighbours, busy or not, take its share
-        (campaign seed 40: ugv2 on its backup ran into ugv6, which held only half of the pair condition).
+        each free neighbour takes the whole pair condition, with the busy agent's input as known
+        acceleration (a neighbour UGV) or snap (a UAV, G F u): last step's, or this step's where the pair
+        re-solve runs (``controller.backup_resolve``, :func:`hmas_mj.control.qp_controller.resolve_pairs`).
+        The fixed split would ask the busy agent for a share it has no input left for (two UGVs squeezed
+        by an obstacle in swarm_64). An overridden agent drives its backup whatever its rows say, so its
+        neighbours, busy or not, take its share (campaign seed 40: ugv2 on its backup ran into ugv6, which
+        held only half of the pair condition).
         """
         over = self.overridden.any()
         if not (self.cfg.give_way_distance > 0 and s.obstacles.shape[0]):
+            self.near = self._idle.astype(bool)
             return self._idle if not over else self.overridden.astype(np.int8) * 2
         gap = np.linalg.norm(s.p[:, None] - s.obstacles[None, :, 0], axis=2) - self._Do
-        busy = np.any(gap < self.cfg.give_way_distance, axis=1).astype(np.int8)
+        self.near = np.any(gap < self.cfg.give_way_distance, axis=1)
+        busy = self.near.astype(np.int8)
         if over:
             busy[self.overridden] = 2
         return busy

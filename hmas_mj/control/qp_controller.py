@@ -178,8 +178,11 @@ class QpController:
         # an overridden agent's input is its backup's, not the regulator's: its internal model waits
         overridden = self.gate.apply(s, u, rec.status) if self.gate is not None else None
         if overridden is not None:
-            if self.cfg.backup_resolve and (overridden.any() or (rec.status != QP_SOLVED).any()):
-                resolve_pairs(self, s, (u, rec, overridden), u_ref, (clf_a, clf_b), (tilt_a, tilt_b))
+            unheld = overridden.any() or (rec.status != QP_SOLVED).any()
+            if self.cfg.backup_resolve and (unheld or self.barriers.near.any()):
+                pair = rows.other < n
+                pairs = (rows.agent[pair].copy(), rows.other[pair].copy(), self.barriers.near)
+                resolve_pairs(self, s, (u, rec, overridden), u_ref, (clf_a, clf_b), (tilt_a, tilt_b), pairs)
             self.barriers.overridden = overridden
         self._softened = rec.status != QP_SOLVED  # after any re-solve (its pair rows' shares next step)
         np.minimum(np.maximum(u, self._u_lo), self._u_hi, out=self.barriers.u_prev)  # (np.clip, cheaper)
@@ -237,25 +240,41 @@ class QpController:
 def resolve_pairs(
     ctrl: QpController, s: Sensing, step: tuple[np.ndarray, ControlRecord, np.ndarray], u_ref: np.ndarray,
     clf: tuple[np.ndarray, np.ndarray], tilt: tuple[np.ndarray, np.ndarray],
+    pairs: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> None:  # fmt: skip
-    """``controller.backup_resolve``: the pair neighbours of an agent the gate overrode this step, or whose
-    QP was softened or failed (its half of the pair condition did not hold), solve again, taking the whole
-    pair condition with that agent's input of this step as known (not last step's), then go through the
-    gate themselves (only they: the others' decisions stand). ``step``: this step's (u, record,
-    overridden), updated in place. Campaign seed 146 with the dashes: ugv2's QP was softened for 1.5 s while
-    ugv4, solving with ugv2's share but not its acceleration, was driven into it (docs/safety_campaign.md)."""
+    """``controller.backup_resolve``: agents whose pair neighbour's input of this step differs from what
+    their first solve assumed solve again, in the order the give-way rule hands the pair conditions down
+    (:meth:`hmas_mj.control.barrier_assembly.BarrierAssembler._busy`), each stage with the inputs of the
+    stage before it as known, then go through the gate themselves (only they: the others' decisions stand):
+
+    1. the neighbours of an agent the gate overrode this step, or whose QP was softened or failed (its half
+       of the pair condition did not hold), take the whole pair condition with its input of this step;
+    2. then the free neighbours of an agent busy with an obstacle (``give_way_distance``), which hold their
+       pair's whole condition, take the busy agent's input as it now stands (not last step's).
+
+    An agent whose input a stage takes as known is not solved again in it: solved again it would move on an
+    input its neighbours did not see (falsifier run 240: softened ugv2, solved again, yielded its pair row
+    to busy ugv6, which had just solved with ugv2's first input, and drove into it). ``step``: this step's
+    (u, record, overridden), updated in place; ``pairs``: the (agent, other agent) of this step's pair rows
+    and the agents busy with an obstacle (N,).
+    Campaign seed 146 (stage 1): ugv2's QP was softened for 1.5 s while ugv4, solving with ugv2's share but
+    not its acceleration, was driven into it; falsifier run 158 (stage 2): ugv2 held the pair with busy
+    ugv6's last input while ugv6's input jumped (docs/safety_campaign.md)."""
     u, rec, overridden = step
-    b, n = ctrl.barriers, ctrl.n
+    b = ctrl.barriers
     u_prev = b.u_prev.copy()
-    unheld = overridden | (rec.status != QP_SOLVED)
-    b.overridden = unheld  # (their rows give the neighbours the whole condition, their input as known)
-    b.u_prev[unheld] = np.clip(u[unheld], ctrl._u_lo[unheld], ctrl._u_hi[unheld])
-    rows = b.rows_again(s)
-    pair = rows.other < n
-    hit = np.zeros(n, dtype=bool)
-    hit[rows.agent[pair][unheld[rows.other[pair]]]] = True
-    hit &= ~overridden
-    if hit.any():
+    pa, po, busy = pairs
+    for stage in (1, 2):
+        unheld = overridden | (rec.status != QP_SOLVED)
+        known = unheld if stage == 1 else unheld | busy
+        hit = np.zeros(ctrl.n, dtype=bool)
+        hit[pa[known[po]]] = True
+        hit &= ~known
+        if not hit.any():
+            continue
+        b.overridden = unheld  # (their rows give the neighbours the whole condition, their input as known)
+        b.u_prev[known] = np.clip(u[known], ctrl._u_lo[known], ctrl._u_hi[known])
+        rows = b.rows_again(s)
         u[hit] = u_ref[hit]
         rec.status[hit], rec.slack[hit], rec.soft_slack[hit], rec.active_rows[hit] = QP_SOLVED, 0.0, 0.0, 0
         solve = hit.copy()
@@ -264,7 +283,7 @@ def resolve_pairs(
         if solve.any():
             ctrl._solve(solve, u, rec, u_ref, *clf, rows, *tilt)
         overridden |= ctrl.gate.apply(s, u, rec.status, only=hit)
-    b.u_prev[:] = u_prev
+        b.u_prev[:] = u_prev
 
 
 def clf_rows(

@@ -31,7 +31,7 @@ horizon,
    clearest is clearer; then the clearest drives (ties, as when every backup keeps the clearance the
    vehicle has now, to the one leaning most the QP's way); where even that one comes inside the required
    distance the override is counted as ``no_clear_backup``. Handing the vehicle back to the QP there
-   whatever its step does left campaign seeds 67 and 180 unsafe (docs/physical_layer.md).
+   whatever its step does left campaign seeds 67 and 180 unsafe (docs/physical_layer.md, "The backup gate").
 
 An override (or a softened QP) leaves the agent's pair neighbours holding the whole pair condition; with
 ``backup_resolve`` (on by default) they solve again with its input of this step known, then are checked
@@ -40,13 +40,13 @@ here themselves (:func:`hmas_mj.control.qp_controller.resolve_pairs`).
 Only obstacles decide: they brake for nobody, while pairs of agents share their rows in the QP. With
 ``backup_pairs = "infeasible"`` the same-layer neighbours decide too for a vehicle whose QP was infeasible
 this step (softened or failed: its pair rows were given up), at their constant-velocity prediction; off by
-default, as it made swarm_256 under ``ipp`` worse (docs/physical_layer.md, "Fifth round"). An
+default, as it made swarm_256 under ``ipp`` worse (docs/physical_layer.md, "The backup gate"). An
 override bypasses the QP for that agent and step (pair and platform rows included), so the counts go
 to metrics.json (``qp.backup_gate``), and the agent's internal model does not integrate its error then
 (the input is the backup's, not the regulator's). The backups plan with what the platform delivers
 (its ``input_limit``), not with the QP's box, which the ``barrier_limits = "scenario"`` ablation widens.
 Feeding the backup to the QP as its reference instead, with or without the agent's obstacle rows, was
-tried and left campaign seed 180 unsafe (docs/physical_layer.md).
+tried and left campaign seed 180 unsafe (docs/changelog.md, "Physical layer").
 """
 
 from __future__ import annotations

@@ -219,10 +219,15 @@ def test_two_runs_of_one_scenario_are_two_recordings_and_every_view_has_its_enti
             assert any(e == prefix or e.startswith(prefix + "/") for e in entities), (view.name, rule)
     for n in names:  # a body, its path and its marker per agent
         assert {f"/world/bodies/{n}", f"/world/trails/{n}", f"/world/agents/{n}"} <= set(entities), n
-    assert "TimePanelBlueprint:timeline" in subprocess.run(
-        [_rerun(), "rrd", "print", "-v", str(tmp_path / "run0" / "run.rrd")], capture_output=True, text=True,
-        timeout=120,
-    ).stdout  # the viewer opens on a chosen timeline (sim_time, set in blueprint())
+    assert (
+        "TimePanelBlueprint:timeline"
+        in subprocess.run(
+            [_rerun(), "rrd", "print", "-v", str(tmp_path / "run0" / "run.rrd")],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        ).stdout
+    )  # the viewer opens on a chosen timeline (sim_time, set in blueprint())
     full = subprocess.run([_rerun(), "rrd", "print", "-vvv", str(tmp_path / "run0" / "run.rrd")],
                           capture_output=True, text=True, timeout=120).stdout  # fmt: skip
     assert "[privacy_agent4, seed 0, qp, distributed, ipp, set run.duration=1 run.eval_window" in full
@@ -245,3 +250,124 @@ def test_the_3d_eye_frames_the_team_not_the_arena() -> None:
     assert angle.max() < 27.0, angle.max()
     assert eye.position[2] > positions[..., 2].max()  # from above: the UAV layer does not hide the UGVs
     assert np.linalg.norm(axis) < 120.0  # not the whole arena
+
+
+def test_safety_discs_take_the_colour_of_the_agents_smaller_margin() -> None:
+    """Oracle: the margins themselves. A disc is its agent's colour while both margins are NEAR or more,
+    amber below NEAR, red below zero; the smaller of the pair and obstacle margins decides, and a missing
+    margin (no neighbour, NaN) does not."""
+    from hmas_mj.viz.recording import _AMBER, _CLEAR, _RED, NEAR, disc_colours
+
+    pair = np.array([[2.0], [0.3], [-0.2], [np.nan], [1.0], [NEAR]])
+    obstacle = np.array([[3.0], [5.0], [4.0], [0.1], [-0.05], [NEAR]])
+    colours = disc_colours((10, 20, 30), {"agent": pair, "obstacle": obstacle}, 0, 6)
+    expected = [(10, 20, 30, _CLEAR), _AMBER, _RED, _AMBER, _RED, (10, 20, 30, _CLEAR)]
+    assert [tuple(c) for c in colours] == [tuple(e) for e in expected]
+    alone = disc_colours((10, 20, 30), {"agent": None, "obstacle": None}, 0, 3)
+    assert (alone == (10, 20, 30, _CLEAR)).all()
+
+
+def test_the_formation_ring_passes_through_the_references_at_the_scenarios_radius(tmp_path: Path) -> None:
+    """Oracle: the scenario's own formation radius (3.5 m) and the leader's position: every point of each
+    layer's ring lies that far from the leader, at the layer's altitude, and the recording holds the rings."""
+    from hmas_mj.viz.recording import formation_rings
+
+    out = tmp_path / "run"
+    paper = str(ROOT / "scenarios" / "paper_formation.toml")
+    args = ["run", paper, "--out", str(out), "--quiet", "--set", "run.duration=1", "--set",
+            "run.eval_window=[0.0,1.0]", "--set", "output.figures=false"]  # fmt: skip
+    assert main(args) == 0
+    with np.load(out / "trajectory.npz") as tr:
+        arrays = dict(tr)
+    at = np.arange(0, len(arrays["time"]), 10)
+    rings = formation_rings(arrays, at)
+    assert set(rings) == {"uav", "ugv"}
+    for kind, ring in rings.items():
+        r = np.linalg.norm(ring[..., :2] - arrays["leader"][at, None, :2], axis=2)
+        np.testing.assert_allclose(r, 3.5, atol=1e-4)  # formation.radius of paper_formation.toml
+        sel = np.array([str(k) for k in arrays["agent_kinds"]]) == kind
+        height = np.median(arrays["positions"][at][:, sel, 2], axis=1)
+        np.testing.assert_allclose(ring[..., 2], np.broadcast_to(height[:, None], ring.shape[:2]))
+    listing = subprocess.run([_rerun(), "rrd", "print", str(out / "run.rrd")], capture_output=True, text=True,
+                             timeout=120).stdout  # fmt: skip
+    assert {"/world/formation/uav", "/world/formation/ugv"} <= _entities(listing)
+
+
+def test_the_distance_plot_shows_zero_and_the_worst_margin_and_the_viewer_opens_on_the_encounter() -> None:
+    """The distance plot's range holds the zero line and the worst margin, and is not stretched to far
+    agents; the first encounter is the first closest approach within 2 NEAR m, 5 s either side."""
+    from hmas_mj.viz.recording import NEAR, distance_range, first_encounter
+
+    t = np.arange(0.0, 60.0, 0.1)
+    gap = np.abs(t - 40.0) - 0.3  # agent 0's distance to the obstacle less the required 1 m [m]
+    zero = np.zeros_like(t)
+    arrays = {
+        "positions": np.stack(
+            [np.stack([1.0 + gap, zero, zero], 1), np.stack([zero + 200.0, zero, zero], 1)], 1
+        ),
+        "safe_distances": np.full((2, 2), np.nan),
+        "obstacle_positions": np.zeros((t.size, 1, 3)),
+        "obstacle_safe_distances": np.array([[1.0], [1.0]]),
+    }
+    lo, hi = distance_range(arrays)
+    assert lo < -0.3 and lo <= -0.25 and 1.0 <= hi <= 6.0
+    window = first_encounter(arrays, t)
+    assert window is not None
+    np.testing.assert_allclose(window, (35.0, 45.0), atol=0.11)
+    assert gap.min() < 2 * NEAR
+    far = {**arrays, "obstacle_positions": np.full((t.size, 1, 3), 500.0)}
+    assert first_encounter(far, t) is None
+
+
+def test_the_web_viewer_reads_the_recording_as_a_file_and_nothing_else(tmp_path: Path) -> None:
+    """``view --web`` serves the recording over HTTP (the viewer then reports when it has loaded it, and
+    shows no latency badge): the file with the header that lets the viewer's page read it, and a 404 for
+    anything else in or above the folder."""
+    import urllib.error
+    import urllib.request
+
+    from hmas_mj.cli.view import RecordingServer, web_viewer_url
+
+    (tmp_path / "run.rrd").write_bytes(b"RRF2 not really")
+    (tmp_path / "metrics.json").write_text("{}")
+    with RecordingServer(tmp_path / "run.rrd") as url:
+        with urllib.request.urlopen(url, timeout=10) as r:
+            assert r.read() == b"RRF2 not really"
+            assert r.headers["Access-Control-Allow-Origin"] == "*"
+        base = url.rsplit("/", 1)[0]
+        for other in ("metrics.json", "", "../run.rrd.x", "%2e%2e/etc/passwd"):
+            with pytest.raises(urllib.error.HTTPError) as e:
+                urllib.request.urlopen(f"{base}/{other}", timeout=10)
+            assert e.value.code == 404, other
+    from urllib.parse import parse_qs, urlparse
+
+    page = urlparse(web_viewer_url(9090, url))
+    assert (page.netloc, parse_qs(page.query)["url"]) == ("127.0.0.1:9090", [url])  # the file's URL, intact
+
+
+@pytest.mark.slow
+def test_the_screenshot_example_waits_for_the_whole_recording_and_refuses_a_part(tmp_path: Path) -> None:
+    """``examples/viewer_screenshot.py`` in headless Chromium (where Playwright and a Chromium are
+    installed): it saves the picture only once the viewer reports the recording loaded and its time cursor
+    where asked, and with too little time to load it exits 1 and saves nothing (it used to report success
+    on a picture of 2 of 6 agents at the wrong time)."""
+    pytest.importorskip("playwright")
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("no Chromium on PATH")
+    out = tmp_path / "run"
+    crossing = str(ROOT / "scenarios" / "obstacle_low_speed_crossing.toml")
+    assert main(["run", crossing, "--out", str(out), "--quiet", "--set", "output.figures=false"]) == 0
+    script = [sys.executable, str(ROOT / "examples" / "viewer_screenshot.py"), str(out)]
+    partial = subprocess.run([*script, "--out", str(tmp_path / "early.png"), "--load", "1"],
+                             capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert partial.returncode == 1, partial.stderr
+    assert "had not loaded" in partial.stderr and not (tmp_path / "early.png").exists()
+    done = subprocess.run([*script, "--out", str(tmp_path / "at51.png"), "--time", "51"], capture_output=True,
+                          text=True, timeout=600)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["time"] == pytest.approx(51.0)
+    from PIL import Image
+
+    with Image.open(tmp_path / "at51.png") as im:
+        assert im.size == (1600, 900)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,7 +18,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     view.add_argument(
         "--web", action="store_true", help="serve Rerun's web viewer on 127.0.0.1 (no display needed)"
     )
-    view.add_argument("--port", type=port_arg, default=9090, help="the web viewer's port (--web; default 9090)")
+    view.add_argument(
+        "--port", type=port_arg, default=9090, help="the web viewer's port (--web; default 9090)"
+    )
     view.set_defaults(handler=_view)
 
 
@@ -36,27 +39,79 @@ def _view(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
-    grpc = free_port(_GRPC_PORT) if args.web else None
-    if args.web:
-        if free_port(args.port) != args.port:
-            print(f"hmas-mj: error: --port {args.port}: in use on 127.0.0.1 (another viewer?); choose "
-                  "another port", file=sys.stderr)  # fmt: skip
-            return 2
-        url = web_viewer_url(args.port, grpc)
-        print(f"serving the Rerun web viewer at {url} (Ctrl-C to stop)", file=sys.stderr)
-    # The viewer ships with rerun-sdk; `python -m rerun FILE` is the same as the `rerun` command. It runs
-    # in a process group of its own, which is stopped whole however this command ends (Ctrl-C, SIGTERM,
-    # an error): a web viewer left behind kept its ports and a core busy.
-    proc = subprocess.Popen(viewer_command(path, args.web, args.port, grpc), start_new_session=True)
-    try:
-        return proc.wait()
-    finally:
-        _stop_group(proc)
+    if not args.web:
+        # The viewer ships with rerun-sdk; `python -m rerun FILE` is the same as the `rerun` command. It runs
+        # in a process group of its own, stopped whole however this command ends.
+        proc = subprocess.Popen(viewer_command(path), start_new_session=True)
+        try:
+            return proc.wait()
+        finally:
+            _stop_group(proc)
+    if free_port(args.port) != args.port:
+        print(f"hmas-mj: error: --port {args.port}: in use on 127.0.0.1 (another viewer?); choose "
+              "another port", file=sys.stderr)  # fmt: skip
+        return 2
+    with RecordingServer(path) as rrd_url:
+        grpc = free_port(_GRPC_PORT)
+        # Rerun's server hosts the web viewer's files (and a gRPC endpoint nothing is sent to), in a
+        # process group of its own, stopped whole however this command ends (Ctrl-C, SIGTERM, an error):
+        # a web viewer left behind kept its ports and a core busy.
+        env = {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}  # (its INFO names the proxy)
+        proc = subprocess.Popen(viewer_command(None, True, args.port, grpc), start_new_session=True, env=env)
+        try:
+            url = web_viewer_url(args.port, rrd_url)
+            print(f"serving the Rerun web viewer at {url} (Ctrl-C to stop)", file=sys.stderr)
+            return proc.wait()
+        finally:
+            _stop_group(proc)
+
+
+class RecordingServer:
+    """Serves one recording file over HTTP on 127.0.0.1 (a free port, a thread of this process) for the web
+    viewer to load as a file: loaded so, the viewer lists it as loading until the last byte is in
+    (``examples/viewer_screenshot.py`` waits for that) and shows no "latency" badge, which a recording
+    streamed through Rerun's gRPC proxy gets (its age: the time since the file was written).
+    ``with RecordingServer(path) as url:`` gives the file's URL."""
+
+    def __init__(self, path: Path):
+        import functools
+        import http.server
+
+        name = path.name
+
+        class Handler(http.server.SimpleHTTPRequestHandler):
+            def send_head(self):  # noqa: ANN202 - the one file, nothing else
+                if self.path.split("?")[0].lstrip("/") != name:
+                    self.send_error(404)
+                    return None
+                return super().send_head()
+
+            def translate_path(self, url_path: str) -> str:
+                return str(path)
+
+            def end_headers(self) -> None:  # the viewer's page comes from another port
+                self.send_header("Access-Control-Allow-Origin", "*")
+                super().end_headers()
+
+            def log_message(self, *args: object) -> None:
+                pass
+
+        self._server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(Handler))
+        self.url = f"http://127.0.0.1:{self._server.server_address[1]}/{name}"
+
+    def __enter__(self) -> str:
+        import threading
+
+        threading.Thread(target=self._server.serve_forever, name="rrd-server", daemon=True).start()
+        return self.url
+
+    def __exit__(self, *exc: object) -> None:
+        self._server.shutdown()
+        self._server.server_close()
 
 
 def _stop_group(proc: subprocess.Popen, grace: float = 5.0) -> None:
     """SIGTERM to ``proc``'s process group, SIGKILL after ``grace`` seconds if it is still there."""
-    import os
     import signal
 
     if proc.poll() is not None:
@@ -74,7 +129,6 @@ def _stop_group(proc: subprocess.Popen, grace: float = 5.0) -> None:
 
 
 def _has_display() -> bool:
-    import os
 
     return sys.platform in ("darwin", "win32") or bool(
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
@@ -97,16 +151,23 @@ def free_port(preferred: int) -> int:
         return int(s.getsockname()[1])
 
 
-def web_viewer_url(port: int, grpc: int | None) -> str:
-    """The address that opens the web viewer on the served recording."""
-    return f"http://127.0.0.1:{port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc or _GRPC_PORT}%2Fproxy"
+def web_viewer_url(port: int, recording_url: str) -> str:
+    """The address that opens the web viewer served on ``port`` on the recording at ``recording_url`` (an
+    http:// file URL, :class:`RecordingServer`)."""
+    from urllib.parse import quote
+
+    return f"http://127.0.0.1:{port}/?url={quote(recording_url, safe='')}"
 
 
-def viewer_command(path: Path, web: bool = False, port: int = 9090, grpc: int | None = None) -> list[str]:
-    """The Rerun viewer command for a recording: native, or its web viewer served on 127.0.0.1:port with
-    the recording's server on 127.0.0.1:grpc (default Rerun's 9876)."""
+def viewer_command(
+    path: Path | None, web: bool = False, port: int = 9090, grpc: int | None = None
+) -> list[str]:
+    """The Rerun viewer command: the native viewer on the recording ``path``, or (``web``) Rerun's web viewer
+    served on 127.0.0.1:port, with its gRPC endpoint on 127.0.0.1:grpc (default Rerun's 9876) and the
+    recording ``path`` streamed through it, or none (None: the page loads one by URL,
+    :func:`web_viewer_url`)."""
     cmd = [sys.executable, "-m", "rerun"]
     if web:
         cmd += ["--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(port)]
         cmd += ["--port", str(grpc or _GRPC_PORT)]
-    return [*cmd, str(path)]
+    return cmd if path is None else [*cmd, str(path)]

@@ -12,8 +12,12 @@ Entities (static ones logged once):
     world/trails/NAME         the path of each agent and obstacle: one segment per 0.1 s; the 3-D view
                               shows the last 10 s of the trails and every other entity at the current time
     world/safety/NAME         a disc of radius D/2 about each agent (D its smallest safe distance to a
-                              same-layer agent): two discs overlap exactly when the pair is too close
-    world/references/NAME     reference positions (at the agent's height)
+                              same-layer agent): two discs overlap exactly when the pair is too close;
+                              coloured per step by the agent's smaller margin (nearest agent, nearest
+                              obstacle): its own colour when clear, amber within ``NEAR`` m, red inside
+    world/formation/KIND      the formation's ring at each layer: the circle about the leader through the
+                              layer's references, every 0.1 s
+    world/references/NAME     reference positions, the formation's targets (at the agent's height)
     world/estimates/NAME      each agent's leader-position estimate
     world/leader              the virtual leader
     world/obstacles/NAME      each obstacle as MuJoCo draws it: a cylinder of its radius and height
@@ -31,8 +35,9 @@ Entities (static ones logged once):
     graph                                                        the communication graph (static)
 
 Time series carry the figures' agent colours (``viz.figures.agent_colours``); the trails and markers too.
-A default blueprint (3-D view framed on the team, the plots in two tab groups) is saved in the file.
-Open it with ``rerun DIR/run.rrd``.
+A default blueprint (3-D view framed on the team, the plots in two tab groups, legends only where a plot
+has few series, the time selection on the first encounter) is saved in the file. Open it with
+``rerun DIR/run.rrd``.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ import matplotlib.colors
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.encodings import AbsoluteTimeRange
 
 from hmas_mj.analysis.metrics import safety_radius
 from hmas_mj.analysis.rundir import atomic_path
@@ -74,6 +80,9 @@ TRAIL = 10.0  # [s] of path the 3-D view's trails show behind the time cursor
 _TRAIL_DT = 0.1  # [s] between the trails' points
 _MARKER = 0.08  # [m] radius of the output-point marker drawn on a body
 _LABELLED = 16  # agents' names are drawn in the 3-D view for teams up to this size
+NEAR = 0.5  # [m] a safety disc turns amber when its agent is this close to a required distance
+_LEGEND_MAX = 8  # plots with more series than this show no legend (the agents' colours are the 3-D labels')
+_CLEAR, _AMBER, _RED = 70, (240, 160, 0, 170), (220, 0, 0, 210)  # disc alpha when clear; near; inside
 
 
 @dataclass(frozen=True)
@@ -101,55 +110,94 @@ def input_scales(arrays: dict[str, np.ndarray]) -> dict[str, InputScale]:
 
 class View(NamedTuple):
     """One view of the blueprint: ``kind`` "3d", "graph" or "series", its title, origin and entity rules,
-    and a y range where the plot should not fit itself to everything it shows."""
+    a y range where the plot should not fit itself to everything it shows, and how many series it draws
+    (a legend only for a few: more would cover the plot)."""
 
     kind: str
     name: str
     origin: str
     contents: list[str]
     y_range: tuple[float, float] | None = None
+    series: int = 0
 
 
 def views(
-    names: list[str], kinds: list[str], privacy: bool, scales: dict[str, InputScale] | None = None
-) -> list[View]:
+    names: list[str], kinds: list[str], privacy: bool, scales: dict[str, InputScale] | None = None,
+    distance_range: tuple[float, float] | None = None,
+) -> list[View]:  # fmt: skip
     """The blueprint's views: the 3-D team and the graph, then one time
     series per quantity with its unit, the UAV and UGV inputs apart (torque command vs m/s^2, titled
     with their applied limits when ``scales`` is given), and the privacy errors only when the run has an
-    eavesdropper."""
+    eavesdropper. ``distance_range``: the distance plot's y range (:func:`distance_range`)."""
+    n = len(names)
     out = [
         View("3d", "team", "world", ["+ /world/**"]),
         View("graph", "communication graph", "graph", ["+ /graph/**"]),
-        View("series", "formation and observer errors [m]", "metrics", ["+ /metrics/**"]),
+        View("series", "formation and observer errors [m]", "metrics", ["+ /metrics/**"], None, 2 * n),
         View("series", "distance less the required one [m], nearest agent / obstacle", "distances",
-             ["+ /distances/**"]),
-        View("series", "smallest barrier value h [m^2]", "barrier", ["+ /barrier/**"]),
+             ["+ /distances/**"], distance_range, 2 * n + 1),
+        View("series", "smallest barrier value h [m^2]", "barrier", ["+ /barrier/**"], None, n),
     ]  # fmt: skip
     for kind, label in (("uav", "UAV torque commands [-]"), ("ugv", "UGV accelerations [m/s^2]")):
-        members = [n for n, k in zip(names, kinds, strict=True) if k == kind]
+        members = [m for m, k in zip(names, kinds, strict=True) if k == kind]
         if members:
             scale = (scales or {}).get(kind)
             if scale is not None:
-                label += ", applied limit " + " / ".join(f"{v:g}" for v in scale.limits)
-            rules = [f"+ /inputs/{n}/**" for n in members] + [f"- /inputs/{n}/limit" for n in members]
+                label += ", applied limit " + " / ".join(f"{v:.3g}" for v in scale.limits)
+            rules = [f"+ /inputs/{m}/**" for m in members] + [f"- /inputs/{m}/limit" for m in members]
             rules.append(f"+ /inputs/limits/{kind}/**")
-            out.append(View("series", label, "inputs", rules, scale.y_range if scale else None))
+            count = 2 * len(members) + 2 * len(scale.limits if scale else ())
+            out.append(View("series", label, "inputs", rules, scale.y_range if scale else None, count))
     out += [
-        View("series", "QP status and CLF slack", "qp", ["+ /qp/status/**", "+ /qp/slack/**"]),
-        View("series", "masks |delta_j| and packets lost", "comms", ["+ /comms/**"]),
+        View("series", "QP status and CLF slack", "qp", ["+ /qp/status/**", "+ /qp/slack/**"], None, 2 * n),
+        View("series", "masks |delta_j| and packets lost", "comms", ["+ /comms/**"], None, n + 3),
     ]
     if privacy:
-        out.append(View("series", "attacker vs neighbour error [m]", "privacy", ["+ /privacy/**"]))
+        out.append(View("series", "attacker vs neighbour error [m]", "privacy", ["+ /privacy/**"], None, 2))
     return out
+
+
+def distance_range(arrays: dict[str, np.ndarray]) -> tuple[float, float] | None:
+    """The distance plot's y range [m]: from a little below the worst margin (at least 0.25 m below zero, so
+    the zero line and what dips under it show) to the team's closest margin at most steps (its 95th
+    percentile, 1 to 6 m), not to the far margins of agents nowhere near anything."""
+    agent, obstacle = distance_margins(arrays)
+    both = [m for m in (agent, obstacle) if m is not None and np.isfinite(m).any()]
+    if not both:
+        return None
+    closest = np.nanmin(np.concatenate(both, axis=1), axis=1)
+    closest = closest[np.isfinite(closest)]
+    worst = float(closest.min())
+    top = float(np.clip(np.percentile(closest, 95), 1.0, 6.0))
+    return min(-0.25, worst - 0.1 * (top - worst)), top
+
+
+def first_encounter(arrays: dict[str, np.ndarray], t: np.ndarray) -> tuple[float, float] | None:
+    """[s] a window about the first encounter, for the viewer's time selection: the first closest approach
+    of an obstacle within ``2 NEAR`` m of some agent's required distance (the first local minimum of the
+    team's smallest obstacle margin there), 5 s either side; None without one."""
+    _, obstacle = distance_margins(arrays)
+    if obstacle is None or not len(t) or not np.isfinite(obstacle).any():
+        return None
+    team = np.nanmin(np.where(np.isfinite(obstacle), obstacle, np.inf), axis=1)
+    close = np.nonzero(team < 2 * NEAR)[0]
+    if not close.size:
+        return None
+    k = int(close[0])
+    while k + 1 < len(team) and team[k + 1] <= team[k]:  # down to the closest approach
+        k += 1
+    return max(float(t[0]), float(t[k]) - 5.0), min(float(t[-1]), float(t[k]) + 5.0)
 
 
 def blueprint(
     names: list[str], kinds: list[str], privacy: bool, trails: tuple[str, ...] = (), eye: Eye | None = None,
-    scales: dict[str, InputScale] | None = None,
+    scales: dict[str, InputScale] | None = None, distances: tuple[float, float] | None = None,
+    encounter: tuple[float, float] | None = None,
 ) -> rrb.Blueprint:  # fmt: skip
-    """Opens on the ``sim_time`` timeline, side panels folded. The 3-D view shows every entity at the
-    current time and the trails (``world/trails/NAME`` for each name in ``trails``) over the last
-    ``TRAIL`` seconds; ``eye`` frames it on where the team goes (:func:`team_eye`)."""
+    """Opens on the ``sim_time`` timeline, paused, side panels folded, with the time selection on the
+    first ``encounter`` [s] where there is one. The 3-D view shows every entity at the current time and the
+    trails (``world/trails/NAME`` for each name in ``trails``) over the last ``TRAIL`` seconds; ``eye``
+    frames it on where the team goes (:func:`team_eye`); ``distances`` is the distance plot's y range."""
     trail = rrb.VisibleTimeRanges(
         rrb.VisibleTimeRange(
             "sim_time",
@@ -158,7 +206,7 @@ def blueprint(
         )
     )
     made = []
-    for kind, name, origin, contents, y_range in views(names, kinds, privacy, scales):
+    for kind, name, origin, contents, y_range, series in views(names, kinds, privacy, scales, distances):
         if kind == "3d":
             controls = None
             if eye is not None:
@@ -173,7 +221,12 @@ def blueprint(
             made.append(rrb.GraphView(origin=origin, name=name, contents=contents))
         else:
             axis = None if y_range is None else rrb.ScalarAxis(range=y_range, zoom_lock=False)
-            made.append(rrb.TimeSeriesView(origin=origin, name=name, contents=contents, axis_y=axis))
+            legend = rrb.PlotLegend(corner="RightTop", visible=series <= _LEGEND_MAX)
+            made.append(rrb.TimeSeriesView(origin=origin, name=name, contents=contents, axis_y=axis,
+                                           plot_legend=legend))  # fmt: skip
+    selection = None
+    if encounter is not None:
+        selection = AbsoluteTimeRange(min=round(encounter[0] * 1e9), max=round(encounter[1] * 1e9))
     # The time series in two tab groups, so that each plot has half the column and its whole legend.
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -183,7 +236,7 @@ def blueprint(
         ),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline="sim_time"),
+        rrb.TimePanel(state="collapsed", timeline="sim_time", play_state="paused", time_selection=selection),
     )
 
 
@@ -237,9 +290,11 @@ def write_recording(
         for i in range(len(names)):
             _log_agent(rec, arrays, t, i, names[i], colours[i], safety[i], margins)
         if len(t) and (agent_margin is not None or obstacle_margin is not None):
-            rec.log("distances/required", rr.SeriesLines(colors=[(0, 0, 0)], names=["required"]), static=True)
+            style = rr.SeriesLines(colors=[(0, 0, 0)], names=["required (zero)"], widths=2.5)
+            rec.log("distances/required", style, static=True)
             _scalars(rec, "distances/required", t, np.zeros(len(t)))
         _log_world(rec, arrays, t)
+        _log_formation(rec, arrays, t)
         _log_cyber(rec, arrays, t, names)
         kinds = [str(k) for k in arrays["agent_kinds"]]
         privacy = bool(np.isfinite(arrays["eavesdrop_message"]).any())
@@ -247,7 +302,9 @@ def write_recording(
         eye = team_eye(arrays["positions"]) if len(t) else None
         scales = input_scales(arrays) if len(t) else None
         _log_limits(rec, t, scales or {})
-        rec.send_blueprint(blueprint(names, kinds, privacy, trails, eye, scales))
+        distances = distance_range(arrays) if len(t) else None
+        encounter = first_encounter(arrays, t)
+        rec.send_blueprint(blueprint(names, kinds, privacy, trails, eye, scales, distances, encounter))
         rec.flush()
         rec.disconnect()
     return recording_id
@@ -270,14 +327,13 @@ def _log_agent(
     _log_trail(rec, f"world/trails/{n}", t, pos[:, i], colour)
     rec.log(
         f"world/safety/{n}",
-        rr.Ellipsoids3D.from_fields(
-            half_sizes=[[safety, safety, 0.02]], colors=[(*colour, 60)], fill_mode="solid"
-        ),
+        rr.Ellipsoids3D.from_fields(half_sizes=[[safety, safety, 0.02]], fill_mode="solid"),
         static=True,
     )
-    centres = rr.Ellipsoids3D.columns(centers=pos[:, i])
-    rec.send_columns(f"world/safety/{n}", indexes=_times(t), columns=centres)
+    discs = rr.Ellipsoids3D.columns(centers=pos[:, i], colors=disc_colours(colour, margins, i, len(t)))
+    rec.send_columns(f"world/safety/{n}", indexes=_times(t), columns=discs)
     ref = np.concatenate([arrays["references"][:, i], pos[:, i, 2:3]], axis=1)
+    rec.log(f"world/references/{n}", rr.Points3D.from_fields(radii=0.12, colors=[colour]), static=True)
     rec.send_columns(f"world/references/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=ref))
     est = np.concatenate([arrays["estimates"][:, i, :2], pos[:, i, 2:3]], axis=1)
     rec.send_columns(f"world/estimates/{n}", indexes=_times(t), columns=rr.Points3D.columns(positions=est))
@@ -299,6 +355,58 @@ def _log_agent(
             series(f"distances/{kind}/{n}", t, margin[:, i], shade=0.0 if kind == "agent" else 0.5)
 
 
+def disc_colours(
+    colour: tuple[int, int, int], margins: dict[str, np.ndarray | None], i: int, steps: int
+) -> np.ndarray:
+    """(T, 4) RGBA of agent i's safety disc per step, by its smaller margin [m] (nearest same-layer agent,
+    nearest obstacle of its layer): its own colour, faint, when clear; amber within ``NEAR``; red inside
+    (below zero), where its disc and its neighbour's overlap or the obstacle is too close."""
+    found = [m[:, i] for m in margins.values() if m is not None]
+    worst = np.fmin.reduce(found) if found else np.full(steps, np.nan)
+    out = np.empty((steps, 4), np.uint8)
+    out[:] = (*colour, _CLEAR)
+    out[worst < NEAR] = _AMBER
+    out[worst < 0.0] = _RED
+    return out
+
+
+def formation_rings(arrays: dict[str, np.ndarray], at: np.ndarray, points: int = 64) -> dict[str, np.ndarray]:
+    """Per platform kind, (len(at), points + 1, 3) the formation's ring at the steps ``at``: the circle
+    about the leader's position through the kind's references (radius their mean distance to it [m]),
+    at the layer's height (the median of its agents'), closed."""
+    kinds = np.array([str(k) for k in arrays["agent_kinds"]])
+    theta = np.linspace(0.0, 2 * np.pi, points + 1)
+    circle = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    centre = arrays["leader"][at, :2]
+    out = {}
+    for kind in dict.fromkeys(kinds):
+        sel = kinds == kind
+        refs = arrays["references"][at][:, sel]
+        radius = np.linalg.norm(refs - centre[:, None], axis=2).mean(axis=1)
+        height = np.median(arrays["positions"][at][:, sel, 2], axis=1)
+        ring = centre[:, None] + radius[:, None, None] * circle[None]
+        out[str(kind)] = np.concatenate(
+            [ring, np.broadcast_to(height[:, None, None], (*ring.shape[:2], 1))], 2
+        )
+    return out
+
+
+def _log_formation(rec: rr.RecordingStream, arrays: dict[str, np.ndarray], t: np.ndarray) -> None:
+    """The formation's rings (``world/formation/KIND``, :func:`formation_rings`), every ``_TRAIL_DT``."""
+    if len(t) < 2:
+        return
+    stride = max(1, int(round(_TRAIL_DT / max(float(t[1] - t[0]), 1e-9))))
+    at = np.arange(0, len(t), stride)
+    for kind, strips in formation_rings(arrays, at).items():
+        if not np.isfinite(strips).all():
+            continue
+        path = f"world/formation/{kind}"
+        # 1.5 px whatever the distance (a ring of centimetres vanishes at the eye's distance)
+        ring = rr.LineStrips3D.from_fields(colors=[(70, 70, 70)], radii=rr.Radius.ui_points(1.5))
+        rec.log(path, ring, static=True)
+        rec.send_columns(path, indexes=_times(t[at]), columns=rr.LineStrips3D.columns(strips=strips))
+
+
 def _log_limits(rec: rr.RecordingStream, t: np.ndarray, scales: dict[str, InputScale]) -> None:
     """Each kind's applied input limits as +- lines, once per distinct value (not once per agent)."""
     for kind, scale in scales.items():
@@ -310,9 +418,7 @@ def _log_limits(rec: rr.RecordingStream, t: np.ndarray, scales: dict[str, InputS
                 _scalars(rec, path, t, np.full(len(t), sign * limit))
 
 
-def _series_style(
-    rec: rr.RecordingStream, n: str, colour: tuple[int, int, int]
-) -> Callable[..., None]:
+def _series_style(rec: rr.RecordingStream, n: str, colour: tuple[int, int, int]) -> Callable[..., None]:
     """A writer of agent n's time series: each in the agent's colour (lightened by ``shade`` in [0, 1],
     to tell two series of one agent apart), named "n x" (inputs) or "n formation" in the legend."""
 
@@ -404,7 +510,8 @@ def _log_world(rec: rr.RecordingStream, arrays: dict[str, np.ndarray], t: np.nda
         )
         rec.log(path, shape, static=True)
         rec.send_columns(path, indexes=_times(t), columns=rr.Cylinders3D.columns(centers=centres))
-        _log_trail(rec, f"world/trails/{n}", t, centres, (220, 40, 40))
+        # its ground track (a trail at mid-height reads as a line in the air between the layers)
+        _log_trail(rec, f"world/trails/{n}", t, centres * [1.0, 1.0, 0.0], (220, 40, 40))
 
 
 def _log_cyber(

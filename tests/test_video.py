@@ -134,11 +134,15 @@ def test_view_opens_the_recording_in_the_rerun_viewer(
     assert main(["view", str(tmp_path)]) == 2
     assert f"use `hmas-mj view {tmp_path} --web`" in capsys.readouterr().err and len(calls) == 1
     assert main(["view", str(tmp_path), "--web", "--port", "9321"]) == 0
-    *cmd, grpc, last = calls[-1]  # the recording's server: Rerun's 9876, or a free port when it is taken
+    *cmd, _grpc = calls[-1]  # Rerun's server hosts the viewer's page only: the file comes over HTTP
     assert cmd == [sys.executable, "-m", "rerun", "--serve-web", "--bind", "127.0.0.1",
-                   "--web-viewer-port", "9321", "--port"] and last == rrd  # fmt: skip
-    url = f"http://127.0.0.1:9321/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
-    assert url in capsys.readouterr().err
+                   "--web-viewer-port", "9321", "--port"]  # fmt: skip
+    from urllib.parse import parse_qs, urlparse
+
+    printed = capsys.readouterr().err.split()
+    (page,) = [w for w in printed if w.startswith("http://127.0.0.1:9321/")]
+    (file_url,) = parse_qs(urlparse(page).query)["url"]
+    assert file_url.startswith("http://127.0.0.1:") and file_url.endswith("/run.rrd")
 
 
 def _in_frame(scene, arrays: dict, camera: str, size: tuple[int, int], fps: int) -> float:
@@ -266,14 +270,91 @@ def test_paper_quality_antialiases_the_same_picture(video_run: Path, tmp_path: P
 
     assert tuple(QUALITIES) == VIDEO_QUALITIES  # the scenario key's options are the renderer's
     w, h = 320, 180
-    big = render_still(video_run, 1.2, tmp_path / "big.png", size=(4 * w, 4 * h), shadows=False)
+    same = {"shadows": False, "annotate": False, "floor": "checker"}  # one picture: only the sampling differs
+    big = render_still(video_run, 1.2, tmp_path / "big.png", size=(4 * w, 4 * h), **same)
     ideal = mediapy.read_image(big).astype(float).reshape(h, 4, w, 4, 3).mean(axis=(1, 3))
     error = {}
     for q in VIDEO_QUALITIES:
-        path = render_still(video_run, 1.2, tmp_path / f"{q}.png", size=(w, h), shadows=False, quality=q)
+        path = render_still(video_run, 1.2, tmp_path / f"{q}.png", size=(w, h), quality=q, **same)
         frame = mediapy.read_image(path).astype(float)
         assert frame.shape == (h, w, 3)
         error[q] = float(np.abs(frame - ideal).mean())
     assert error["paper"] < error["standard"] < error["draft"], error
+    # "paper" draws the plain floor unless told otherwise; the others the arena's grid
+    shots = {f: mediapy.read_image(render_still(video_run, 1.2, tmp_path / f"{f}.png", size=(w, h),
+                                                quality="paper", floor=f, annotate=False))
+             for f in ("auto", "plain", "checker")}  # fmt: skip
+    assert (shots["auto"] == shots["plain"]).all() and (shots["auto"] != shots["checker"]).any()
     with pytest.raises(RenderError, match="quality: 'best' is not one of draft, standard, paper"):
         render_still(video_run, 1.2, tmp_path / "x.png", size=(w, h), quality="best")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "name", ["obstacle_low_speed_crossing", "obstacle_medium_speed_cutin", "obstacle_high_speed_headon"]
+)
+def test_frames_at_the_closest_approach_show_every_agent_whole_and_legible(name: str, tmp_path: Path) -> None:
+    """Issue 38's framing test, at each obstacle scenario's closest approach (from the run's own
+    distances), 1280x720: overview and top-down show every agent ringed at least 12 px wide, its label,
+    the time stamp and the legend, all inside the frame, and every safety disc and open threat ring whole
+    (their edges projected through the camera MuJoCo rendered with); the follow camera shows its agent
+    and the obstacle nearest it. The annotations are drawn: the frame differs from the plain one there."""
+    from hmas_mj.viz.annotate import MIN_MARK, project_pixels
+    from hmas_mj.viz.figures import distance_margins
+    from hmas_mj.viz.video import _Overlay, still_frame
+
+    run = tmp_path / "run"
+    path = ROOT / "scenarios" / f"{name}.toml"
+    args = ["run", str(path), "--out", str(run), "--quiet", "--set", "run.duration=60", "--set",
+            "run.eval_window=[0.0,60.0]", "--set", "output.figures=false",
+            "--set", "output.rrd=false"]  # fmt: skip
+    assert main(args) == 0
+    with np.load(run / "trajectory.npz") as tr:
+        arrays = dict(tr)
+    _, obstacle = distance_margins(arrays)
+    k = int(np.nanargmin(np.nanmin(obstacle, axis=1)))
+    at = float(arrays["time"][k])
+    names = [str(n) for n in arrays["agent_names"]]
+    from hmas_mj.loading import load_scenario
+    from hmas_mj.sim.scene import build_scene
+
+    scene = build_scene(load_scenario(run / "config.toml"))
+    overlay = _Overlay(scene, arrays, 0.0)
+    for camera in ("overview", "top_down", "follow"):
+        frame, (marks,) = still_frame(run, at, camera=camera, size=(1280, 720), quality="draft")
+        plain, none = still_frame(run, at, camera=camera, size=(1280, 720), quality="draft", annotate=False)
+        assert none == [] and frame.shape == plain.shape == (720, 1280, 3)
+        w, h = marks.size
+
+        def inside(box: tuple[float, float, float, float], w: int = w, h: int = h) -> bool:
+            return 0 <= box[0] <= box[2] <= w and 0 <= box[1] <= box[3] <= h
+
+        x0, y0, x1, y1 = (int(v) for v in marks.time_box)
+        assert inside(marks.time_box) and (frame[y0:y1, x0:x1] != plain[y0:y1, x0:x1]).any(), camera
+        assert marks.legend_box is not None and inside(marks.legend_box)
+        shown = np.isfinite(marks.radii)
+        who = range(len(names)) if camera != "follow" else [0]  # follow: output.follow, the first agent
+        for i in who:
+            assert shown[i], (camera, names[i], "off the frame")
+            c, r = marks.centres[i], marks.radii[i]
+            assert 2 * r >= MIN_MARK and r <= c[0] <= w - r and r <= c[1] <= h - r, (camera, names[i], c, r)
+        assert len(marks.labels) == int(shown.sum()) and all(inside(b) for b in marks.labels)
+        if camera == "follow":
+            o = int(
+                np.argmin(np.linalg.norm(arrays["obstacle_positions"][k] - arrays["positions"][k, 0], axis=1))
+            )
+            (c,), _, ahead = project_pixels(
+                marks.camera, arrays["obstacle_positions"][k, o : o + 1], [0.0], (w, h)
+            )
+            assert ahead and 0 <= c[0] <= w and 0 <= c[1] <= h, (name, "the threat is off the follow frame")
+            continue
+        theta = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+        ring = np.stack([np.cos(theta), np.sin(theta), np.zeros_like(theta)], axis=1)
+        for i in range(len(names)):
+            radius = overlay.disc_radius[i]
+            if arrays["threat_open"][k, i] and overlay.threat_radius[i] > 0:
+                radius = max(radius, overlay.threat_radius[i])
+            base = arrays["positions"][k, i] * [1, 1, 0] + [0, 0, max(arrays["positions"][k, i, 2], 0.02)]
+            edge, _, _ = project_pixels(marks.camera, base + radius * ring, np.zeros(16), (w, h))
+            assert (edge >= -1).all() and (edge[:, 0] <= w + 1).all() and (edge[:, 1] <= h + 1).all(), (
+                camera, names[i], "a disc or threat ring is cut at the edge")  # fmt: skip

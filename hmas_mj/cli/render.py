@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from hmas_mj.cli.common import error, frame_bar, positive_int, size_arg
+from hmas_mj.config.physics import FLOORS
 from hmas_mj.config.scenario import CAMERAS, VIDEO_QUALITIES
 from hmas_mj.errors import HmasError, ScenarioError
 
@@ -23,6 +24,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ren.add_argument("--no-shadows", action="store_true", help="no shadows (about 1.6x faster in software)")
     ren.add_argument("--quality", choices=VIDEO_QUALITIES, default=None,
                      help="draft, standard or paper (default: the run's output.quality)")  # fmt: skip
+    ren.add_argument("--no-annotate", action="store_true", help="no time stamp, names, markers or legend")
+    ren.add_argument("--floor", choices=FLOORS, default=None,
+                     help="checker, plain or auto (default: the run's output.floor)")  # fmt: skip
     ren.add_argument("--quiet", action="store_true", help="no progress bar")
     ren.add_argument(
         "--from", dest="start", type=float, default=None, metavar="S", help="first second to render"
@@ -45,6 +49,9 @@ def _add_still(sub: argparse._SubParsersAction) -> None:
     st.add_argument("--no-shadows", action="store_true", help="no shadows")
     st.add_argument("--quality", choices=VIDEO_QUALITIES, default=None,
                     help="draft, standard or paper (default: the run's output.quality)")  # fmt: skip
+    st.add_argument("--no-annotate", action="store_true", help="no time stamp, names, markers or legend")
+    st.add_argument("--floor", choices=FLOORS, default=None,
+                    help="checker, plain or auto (default: the run's output.floor)")  # fmt: skip
     st.set_defaults(handler=_still)
 
 
@@ -52,8 +59,10 @@ def _render(args: argparse.Namespace) -> int:
     from hmas_mj.viz.video import render_run
 
     progress, bar = frame_bar(args.quiet, "render")
-    keys = ("camera", "size", "fps", "follow", "trail", "start", "end", "quality")
+    keys = ("camera", "size", "fps", "follow", "trail", "start", "end", "quality", "floor")
     options = {k: getattr(args, k) for k in keys}
+    if args.no_annotate:
+        options["annotate"] = False
     from hmas_mj.workers import cores
 
     options["workers"] = args.workers or cores()
@@ -78,7 +87,7 @@ def _still(args: argparse.Namespace) -> int:
     try:
         path = render_still(
             args.run_dir, args.time, args.out, camera=args.camera, size=args.size, shadows=not args.no_shadows,
-            quality=args.quality,
+            quality=args.quality, annotate=False if args.no_annotate else None, floor=args.floor,
         )
     except (HmasError, ScenarioError) as e:
         return error(e)

@@ -32,6 +32,10 @@ def _view(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    if path.suffix != ".rrd":
+        print(f"hmas-mj: error: {path}: not a Rerun recording (.rrd); give a run folder or its run.rrd",
+              file=sys.stderr)  # fmt: skip
+        return 2
     if not args.web and not _has_display():
         print(
             "hmas-mj: error: no display to open the viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "

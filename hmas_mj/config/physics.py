@@ -18,7 +18,8 @@ from hmas_mj.config.checks import (
 from hmas_mj.config.fields import key
 
 UAV_PLANTS = ("planar", "rigid")  # plant.uav (docs/plants.md)
-CAMERAS = ("overview", "top_down", "follow")
+CAMERAS = ("overview", "top_down", "follow", "side_by_side")
+FLOORS = ("auto", "checker", "plain")  # output.floor
 VIDEO_QUALITIES = ("draft", "standard", "paper")  # output.quality (hmas_mj.viz.video.QUALITIES)
 
 
@@ -180,7 +181,12 @@ class OutputConfig:
         "[px] width, height (even, for H.264)",
     )
     fps: int = key(positive_int, 30, "[1/s], 1 to 240")
-    camera: str = key(one_of(CAMERAS), "overview", '"overview" | "top_down" | "follow"')
+    camera: str = key(
+        one_of(CAMERAS),
+        "overview",
+        '"overview" | "top_down" | "follow" (one agent and the obstacle nearest it) | "side_by_side" '
+        "(overview and top-down, each half the width)",
+    )
     follow: str | None = key(
         identifier,
         None,
@@ -191,6 +197,18 @@ class OutputConfig:
         boolean,
         True,
         "DIR/figures/*.png and .pdf after the run (`hmas-mj figures DIR` redraws them)",
+    )
+    annotate: bool = key(
+        boolean,
+        True,
+        "video and stills: the time stamp, the agents' names, a ring around any vehicle drawn under 12 px "
+        "and a small legend, drawn on each frame (`--no-annotate`)",
+    )
+    floor: str = key(
+        one_of(FLOORS),
+        "auto",
+        'video and stills: "checker" (the arena\'s grid) | "plain" (light grey, for papers) | "auto" '
+        '(plain at quality "paper", the grid otherwise)',
     )
     quality: str = key(
         one_of(VIDEO_QUALITIES),

@@ -30,6 +30,7 @@ class Framing:
     orthographic: bool
     lookat: np.ndarray
     fovy: float
+    distances: np.ndarray | None = None  # (T,) [m] a distance per step where it changes (follow)
 
     def camera(self, k: int = 0) -> mujoco.MjvCamera:
         """The MuJoCo camera looking where it does at step ``k``."""
@@ -37,17 +38,34 @@ class Framing:
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         cam.azimuth, cam.elevation, cam.distance = self.azimuth, self.elevation, self.distance
         cam.orthographic = int(self.orthographic)
-        cam.lookat[:] = self.lookat[k]
+        self.aim(cam, k)
         return cam
+
+    def aim(self, cam: mujoco.MjvCamera, k: int) -> None:
+        """Point ``cam`` where this framing looks at step ``k``."""
+        cam.lookat[:] = self.lookat[k]
+        if self.distances is not None:
+            cam.distance = float(self.distances[k])
+
+
+def _smoothed(x: np.ndarray, k: int) -> np.ndarray:
+    """(T, ...) the moving average of ``x`` over 2 k + 1 steps, its ends held."""
+    padded = np.concatenate([np.repeat(x[:1], k, axis=0), x, np.repeat(x[-1:], k, axis=0)])
+    kernel = np.ones(2 * k + 1) / (2 * k + 1)
+    flat = padded.reshape(padded.shape[0], -1)
+    out = np.stack([np.convolve(flat[:, j], kernel, mode="valid") for j in range(flat.shape[1])], axis=1)
+    return out.reshape(x.shape)
 
 
 def frame_team(
     camera: str, positions: np.ndarray, size: tuple[int, int], fovy: float, dt: float,
-    margin: float = FRAME_MARGIN, smooth: float = 2.0,
+    margin: float = FRAME_MARGIN, smooth: float = 2.0, reach: np.ndarray | None = None,
 ) -> Framing:  # fmt: skip
     """A camera that keeps every agent of ``positions`` (T, N, 3) [m] in frame at every step, with
     ``margin`` of the half-frame to spare, following the team's centre (its bounding box, averaged over
-    ``smooth`` seconds so the view glides) at one zoom for the whole run.
+    ``smooth`` seconds so the view glides) at one zoom for the whole run. ``reach`` (T, N) [m]: how far
+    about each agent what is drawn for it extends (its safety disc, its threat range while open), kept in
+    frame too.
 
     ``overview``: perspective along the arena's overview axis, at the distance where a sphere of the
     largest distance r of any agent from the centre fits the narrower half-angle shrunk by the margin
@@ -59,20 +77,19 @@ def frame_team(
     lo = np.where(finite[..., None], pos, np.inf).min(axis=1)
     hi = np.where(finite[..., None], pos, -np.inf).max(axis=1)
     box = 0.5 * (lo + hi)  # (T, 3) the step's bounding-box centre
-    k = max(1, int(round(smooth / dt)))
-    padded = np.concatenate([np.repeat(box[:1], k, axis=0), box, np.repeat(box[-1:], k, axis=0)])
-    kernel = np.ones(2 * k + 1) / (2 * k + 1)
-    centre = np.stack([np.convolve(padded[:, j], kernel, mode="valid") for j in range(3)], axis=1)
+    centre = _smoothed(box, max(1, int(round(smooth / dt))))
     rel = np.where(finite[..., None], pos - centre[:, None, :], 0.0)
+    extra = np.zeros(rel.shape[:2]) if reach is None else np.where(finite, np.nan_to_num(reach), 0.0)
     width, height = size
     if camera == "top_down":  # x to the right, y up the frame, above the highest agent
-        half_y, half_x = float(np.abs(rel[..., 1]).max()), float(np.abs(rel[..., 0]).max())
+        half_y = float((np.abs(rel[..., 1]) + extra).max())
+        half_x = float((np.abs(rel[..., 0]) + extra).max())
         span = max(2 * half_y, 2 * half_x * height / width, 1.0)
         above = float(2 * np.abs(rel[..., 2]).max()) + 10.0
         return Framing(90.0, -90.0, above, True, centre, span / (1.0 - margin))
     half_v = np.radians(fovy) / 2
     half = min(half_v, np.arctan(width / height * np.tan(half_v)))
-    r = max(float(np.linalg.norm(rel, axis=2).max()), 1.0)
+    r = max(float((np.linalg.norm(rel, axis=2) + extra).max()), 1.0)
     distance = r / np.sin(np.arctan((1.0 - margin) * np.tan(half)))
     return Framing(OVERVIEW_AZIMUTH, OVERVIEW_ELEVATION, float(distance), False, centre, fovy)
 
@@ -98,11 +115,41 @@ def project(
 
 
 def team_camera(
-    model: mujoco.MjModel, camera: str, arrays: dict[str, np.ndarray], size: tuple[int, int], follow: int
-) -> Framing:
-    """The camera to render with: the team framed (overview, top-down), or one agent followed."""
+    model: mujoco.MjModel, camera: str, arrays: dict[str, np.ndarray], size: tuple[int, int], follow: int,
+    reach: np.ndarray | None = None,
+) -> Framing:  # fmt: skip
+    """The camera to render with: the team framed (overview, top-down; ``reach`` as for
+    :func:`frame_team`), or one agent followed (:func:`follow_agent`)."""
     fovy = float(model.vis.global_.fovy)
     if camera in ("overview", "top_down"):
-        return frame_team(camera, arrays["positions"], size, fovy, float(arrays["control_dt"]))
-    target = np.asarray(arrays["positions"][:, follow], float)
-    return Framing(-60.0, -30.0, FOLLOW_DISTANCE, False, target, fovy)
+        return frame_team(camera, arrays["positions"], size, fovy, float(arrays["control_dt"]), reach=reach)
+    return follow_agent(arrays, follow, size, fovy)
+
+
+FOLLOW_THREAT = 25.0  # [m] an obstacle this close to the followed agent joins it in the frame
+
+
+def follow_agent(arrays: dict[str, np.ndarray], i: int, size: tuple[int, int], fovy: float,
+                 smooth: float = 2.0) -> Framing:  # fmt: skip
+    """Agent i followed from ``FOLLOW_DISTANCE``; while an obstacle is within ``FOLLOW_THREAT`` of it the
+    camera looks at the midpoint of the two and backs off until both fit (the obstacle's radius and a
+    margin kept), both smoothed over ``smooth`` seconds so the view glides."""
+    target = np.asarray(arrays["positions"][:, i], float)
+    dt = float(arrays["control_dt"])
+    lookat, distance = target.copy(), np.full(len(target), FOLLOW_DISTANCE)
+    obstacles = np.asarray(arrays.get("obstacle_positions", np.zeros((len(target), 0, 3))), float)
+    if obstacles.ndim == 3 and obstacles.shape[1]:
+        gap = np.linalg.norm(obstacles - target[:, None, :], axis=2)
+        k = np.argmin(gap, axis=1)
+        nearest = obstacles[np.arange(len(target)), k]
+        near = gap[np.arange(len(target)), k] < FOLLOW_THREAT
+        radius = np.asarray(arrays.get("obstacle_radii", np.zeros(obstacles.shape[1])), float)[k]
+        mid = np.where(near[:, None], 0.5 * (target + nearest), target)
+        half_v = np.radians(fovy) / 2
+        half = min(half_v, np.arctan(size[0] / size[1] * np.tan(half_v)))
+        need = 0.5 * gap[np.arange(len(target)), k] + radius + 2.0
+        fit = need / np.sin(np.arctan((1.0 - FRAME_MARGIN) * np.tan(half)))
+        lookat = mid
+        distance = np.where(near, np.maximum(FOLLOW_DISTANCE, fit), FOLLOW_DISTANCE)
+    n = max(1, int(round(smooth / dt)))
+    return Framing(-60.0, -30.0, FOLLOW_DISTANCE, False, _smoothed(lookat, n), fovy, _smoothed(distance, n))

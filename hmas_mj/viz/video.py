@@ -11,12 +11,20 @@ Drawn on top of the bodies:
     safety discs    a translucent disc of radius D/2 about each agent, D its smallest safe distance to a
                     same-layer agent: two discs overlap exactly when that pair is closer than D
     references      a small sphere at each agent's reference position r_i = eta + f_i
-    threat range    while an agent's threat window is open (h < h0), a red disc of the distance at which
+    threat range    while an agent's threat window is open (h < h0), a red ring at the distance at which
                     an obstacle raises the threat, sqrt(h0 + D_obs^2) with D_obs its obstacle safe distance
+                    (a ring, not a disc: seen from above, the discs of both layers washed the frame pink)
     leader          a white marker at the virtual leader's position, on the floor
 
-Cameras: ``overview`` and ``top_down`` are the arena's named cameras; ``follow`` is a free camera that
-looks at one agent (``output.follow``, default the first agent) from 18 m away.
+and, in 2-D on the finished frame (``output.annotate``, :mod:`hmas_mj.viz.annotate`): the time stamp, each
+agent's name, a ring around any vehicle drawn under 12 px, and a legend.
+
+Cameras (:mod:`hmas_mj.viz.camera`): ``overview`` and ``top_down`` frame the whole team, with what is drawn
+about each agent (its safety disc, its threat ring while open), at one zoom for the run; ``follow`` looks
+at one agent (``output.follow``, default the first) and at the obstacle nearest it while one is within
+25 m; ``side_by_side`` puts the overview and the top-down view next to each other, each half the width.
+``output.floor = "plain"`` (the default at quality ``paper``) draws the floor light grey instead of the
+arena's grid.
 """
 
 from __future__ import annotations
@@ -35,10 +43,15 @@ from hmas_mj.analysis.rundir import atomic_path, load_run
 from hmas_mj.config.scenario import CAMERAS, Scenario
 from hmas_mj.errors import HmasError
 from hmas_mj.sim.scene import Scene, build_scene
+from hmas_mj.viz.annotate import Marks, annotate
 from hmas_mj.viz.camera import Framing, frame_team, project, team_camera  # noqa: F401 (project: the framing test)
 
 _AGENT_RGBA = {"uav": (0.25, 0.55, 0.95, 1.0), "ugv": (0.95, 0.5, 0.15, 1.0)}
 _TRAIL_SAMPLES = 60  # line segments per trail, whatever its length: bounded drawing cost per frame
+_RING_SEGMENTS = 32  # line segments per threat ring
+_THREAT_RGBA = np.array([0.85, 0.1, 0.1, 0.8], np.float32)
+_DISC_ALPHA = 0.25
+_PLAIN_FLOOR = np.array([0.9, 0.9, 0.88, 1.0], np.float32)
 _IDENTITY = np.eye(3).ravel()
 
 
@@ -123,8 +136,8 @@ class _Overlay:
             base = pos[i].copy()
             base[2] = max(base[2], 0.02)  # UGV discs sit just above the floor
             if self.threat_radius[i] > 0 and a["threat_open"].shape[0] and a["threat_open"][k, i]:
-                self._disc(scn, base, self.threat_radius[i], np.array([0.9, 0.1, 0.1, 0.12], np.float32))
-            self._disc(scn, base, self.disc_radius[i], np.array([*rgba[:3], 0.25], np.float32))
+                self._ring(scn, base, self.threat_radius[i], _THREAT_RGBA)
+            self._disc(scn, base, self.disc_radius[i], np.array([*rgba[:3], _DISC_ALPHA], np.float32))
             g = self._geom(scn)
             if g is not None:
                 ref = np.array([*a["references"][k, i], pos[i, 2]])
@@ -142,6 +155,17 @@ class _Overlay:
                 g, mujoco.mjtGeom.mjGEOM_SPHERE, np.full(3, 0.25), leader, _IDENTITY,
                 np.array([1.0, 1.0, 1.0, 0.9], np.float32),
             )  # fmt: skip
+
+    def _ring(self, scn: mujoco.MjvScene, centre: np.ndarray, radius: float, rgba: np.ndarray) -> None:
+        """A circle of ``radius`` [m] about ``centre``, level, as ``_RING_SEGMENTS`` line segments."""
+        theta = np.linspace(0.0, 2 * np.pi, _RING_SEGMENTS + 1)
+        pts = centre + radius * np.stack([np.cos(theta), np.sin(theta), np.zeros_like(theta)], axis=1)
+        for p, q in zip(pts[:-1], pts[1:], strict=True):
+            g = self._geom(scn)
+            if g is None:
+                return
+            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), _IDENTITY, rgba)
+            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 2.5, p, q)
 
     def _drop_line(self, scn: mujoco.MjvScene, p: np.ndarray, rgba: np.ndarray) -> None:
         foot = np.array([p[0], p[1], 0.02])
@@ -192,7 +216,7 @@ def _check_writable(path: Path) -> None:
 
 def _check_request(
     scene: Scene, arrays: dict[str, np.ndarray], path: Path, camera: str, size: tuple[int, int],
-    follow: str | None, suffix: str = ".mp4",
+    follow: str | None, suffix: str = ".mp4", writable: bool = True,
 ) -> str:  # fmt: skip
     """Refuse what cannot be rendered, before any frame; returns the agent the follow camera looks at.
     ``suffix``: what ``path`` must end in (``.png`` for a still)."""
@@ -213,7 +237,8 @@ def _check_request(
         raise RenderError("trajectory has no recorded steps: nothing to render")
     if suffix == ".mp4" and path.suffix.lower() != ".mp4":
         raise RenderError(f"{path}: the video file must end in .mp4 (H.264 in an MP4 container)")
-    _check_writable(path)
+    if writable:
+        _check_writable(path)
     names = [str(n) for n in arrays["agent_names"]]
     target = follow if follow is not None else names[0]
     if target not in names:
@@ -261,6 +286,8 @@ def render_arrays(
     workers: int = 1,
     crf: int | None = None,
     quality: str = "standard",
+    annotate: bool = True,
+    floor: str = "auto",
 ) -> VideoInfo:
     """Render a recorded trajectory of ``scene`` to an H.264 file at ``path`` (written atomically).
 
@@ -282,6 +309,8 @@ def render_arrays(
             (default: the quality's).
         quality: ``draft``, ``standard`` or ``paper`` (:data:`QUALITIES`); ``shadows=False`` turns the
             shadows off at any quality.
+        annotate: the time stamp, names, markers and legend on each frame (:mod:`hmas_mj.viz.annotate`).
+        floor: ``checker``, ``plain`` or ``auto`` (plain at quality ``paper``).
     """
     import time
 
@@ -299,9 +328,10 @@ def render_arrays(
         if steps.size == 0:
             raise RenderError(f"--from/--to: no frame between {start} s and {end} s of the run")
     names = [str(n) for n in arrays["agent_names"]]
-    framing = team_camera(scene.model, camera, arrays, size, names.index(target))
+    framings = _framings(scene, arrays, camera, size, names.index(target))
     q = _quality(quality)
-    job = _FrameJob(size, fps, trail, shadows and q.shadows, framing, q.crf if crf is None else crf, quality)
+    job = _FrameJob(size, fps, trail, shadows and q.shadows, framings, q.crf if crf is None else crf, quality,
+                    annotate, _floor(floor, quality))  # fmt: skip
     chunks = [c for c in np.array_split(steps, max(1, min(workers, steps.size // 30))) if c.size]
     with atomic_path(path, keep_suffix=True) as tmp:  # ffmpeg picks the container from the suffix
         if len(chunks) == 1:
@@ -313,15 +343,68 @@ def render_arrays(
 
 @dataclass(frozen=True)
 class _FrameJob:
-    """What every frame shares: size [px], fps, trail [s], shadows, the camera's framing, the quality."""
+    """What every frame shares: size [px], fps, trail [s], shadows, the cameras' framings (one per panel,
+    side by side), the quality, the annotations and the floor."""
 
     size: tuple[int, int]
     fps: int
     trail: float
     shadows: bool
-    framing: Framing
+    framings: tuple[Framing, ...]
     crf: int = 23
     quality: str = "standard"
+    annotate: bool = True
+    floor: str = "checker"
+
+
+def _floor(floor: str, quality: str) -> str:
+    if floor not in ("auto", "checker", "plain"):
+        raise RenderError(f"floor: '{floor}' is not one of auto, checker, plain")
+    return ("plain" if quality == "paper" else "checker") if floor == "auto" else floor
+
+
+def _reach(scene: Scene, arrays: dict[str, np.ndarray]) -> np.ndarray:
+    """(T, N) [m] how far about each agent the frame draws for it: its safety disc, and its threat ring
+    while its window is open (the framings keep them whole)."""
+    overlay = _Overlay(scene, arrays, 0.0)
+    n_steps = arrays["positions"].shape[0]
+    reach = np.broadcast_to(overlay.disc_radius, (n_steps, overlay.disc_radius.size)).copy()
+    open_ = arrays.get("threat_open")
+    if open_ is not None and open_.shape[:2] == reach.shape:
+        reach = np.where(open_ & (overlay.threat_radius > 0), np.maximum(reach, overlay.threat_radius), reach)
+    return reach
+
+
+def _framings(
+    scene: Scene, arrays: dict[str, np.ndarray], camera: str, size: tuple[int, int], follow: int
+) -> tuple[Framing, ...]:
+    """The panels' cameras: one, or (``side_by_side``) the overview and the top-down view, each half the
+    width."""
+    reach = _reach(scene, arrays)
+    if camera != "side_by_side":
+        return (team_camera(scene.model, camera, arrays, size, follow, reach),)
+    if size[0] % 4:
+        raise RenderError(
+            f"size: {size[0]}x{size[1]} side by side needs a width divisible by 4 (two even halves)"
+        )
+    half = (size[0] // 2, size[1])
+    return tuple(team_camera(scene.model, c, arrays, half, follow, reach) for c in ("overview", "top_down"))
+
+
+_UAV_LEGEND, _UGV_LEGEND = "UAV", "UGV"
+
+
+def _legend(scene: Scene, arrays: dict[str, np.ndarray], overlay: _Overlay) -> list[tuple[str, tuple]]:
+    """The legend's entries for this run: the kinds it has, the disc, the threat ring, obstacles."""
+    kinds = set(overlay.kinds)
+    out: list[tuple[str, tuple]] = [(k.upper(), _AGENT_RGBA[k]) for k in ("uav", "ugv") if k in kinds]
+    out.append(("safety disc D/2 (overlap: too close)", (0.62, 0.66, 0.72, 1.0)))
+    if (overlay.threat_radius > 0).any():
+        out.append(("threat range (window open)", tuple(float(c) for c in _THREAT_RGBA)))
+    if len(arrays.get("obstacle_names", ())):
+        out.append(("obstacle", (0.85, 0.15, 0.15, 1.0)))
+    out.append(("reference", (0.55, 0.6, 0.7, 1.0)))
+    return out
 
 
 def _quality(name: str) -> Quality:
@@ -331,12 +414,16 @@ def _quality(name: str) -> Quality:
 
 
 def _frames(
-    scene: Scene, arrays: dict[str, np.ndarray], job: _FrameJob, steps: np.ndarray
-) -> Iterator[np.ndarray]:
-    """The (height, width, 3) RGB frames of the recorded ``steps``, rendered offscreen in this process."""
+    scene: Scene, arrays: dict[str, np.ndarray], job: _FrameJob, steps: np.ndarray,
+    marks: list[list[Marks]] | None = None,
+) -> Iterator[np.ndarray]:  # fmt: skip
+    """The (height, width, 3) RGB frames of the recorded ``steps``, rendered offscreen in this process
+    (one panel per framing, side by side); ``marks`` collects each frame's annotations' geometry."""
     model = scene.model
     q = _quality(job.quality)
-    width, height = job.size[0] * q.supersample, job.size[1] * q.supersample
+    panels = job.framings
+    panel_w = job.size[0] // len(panels)
+    width, height = panel_w * q.supersample, job.size[1] * q.supersample
     # The offscreen buffer must hold the frame; the arena asks for 1920x1080, larger videos widen it.
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, height)
@@ -347,12 +434,20 @@ def _frames(
         model.vis.quality.offsamples = q.samples
     if q.shadow_size is not None:
         model.vis.quality.shadowsize = q.shadow_size
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor") if job.floor == "plain" else -1
+    floor_before = (int(model.geom_matid[floor]), model.geom_rgba[floor].copy()) if floor >= 0 else None
+    if floor >= 0:
+        model.geom_matid[floor], model.geom_rgba[floor] = -1, _PLAIN_FLOOR
     data = mujoco.MjData(model)
     overlay = _Overlay(scene, arrays, job.trail)
-    cam = job.framing.camera()
+    legend = _legend(scene, arrays, overlay) if job.annotate else None
+    names = [str(n) for n in arrays["agent_names"]]
+    extents = np.asarray(scene.agent_extents, float)
+    cams = [f.camera() for f in panels]
     qpos, mocap = arrays["qpos"], scene.obstacle_mocap
-    n_decor = len(arrays["agent_names"]) * (_TRAIL_SAMPLES + 6) + 16  # discs, references, trails, cues
-    fovy_before, model.vis.global_.fovy = model.vis.global_.fovy, job.framing.fovy  # free cameras read it
+    dt = float(arrays["control_dt"])
+    n_decor = len(names) * (_TRAIL_SAMPLES + _RING_SEGMENTS + 6) + 16  # discs, rings, trails, cues
+    fovy_before = model.vis.global_.fovy
     try:
         with mujoco.Renderer(model, height, width, max_geom=max(10_000, model.ngeom + n_decor)) as r:
             for k in steps:
@@ -361,14 +456,28 @@ def _frames(
                     data.mocap_pos[mocap] = arrays["obstacle_positions"][k]
                 mujoco.mj_kinematics(model, data)
                 mujoco.mj_camlight(model, data)
-                cam.lookat[:] = job.framing.lookat[k]
-                r.update_scene(data, camera=cam)
-                r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = job.shadows
-                overlay.draw(r.scene, int(k))
-                yield _downsample(r.render(), q.supersample)
+                parts, frame_marks = [], []
+                for j, (framing, cam) in enumerate(zip(panels, cams, strict=True)):
+                    model.vis.global_.fovy = framing.fovy  # (a free camera reads it: fov, or ortho height)
+                    framing.aim(cam, int(k))
+                    r.update_scene(data, camera=cam)
+                    r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = job.shadows
+                    overlay.draw(r.scene, int(k))
+                    image = _downsample(r.render(), q.supersample)
+                    if job.annotate:
+                        key = legend if j == 0 else None
+                        image, m = annotate(image, r.scene.camera[0], arrays["positions"][k], extents, names,
+                                            overlay.rgba, float(k) * dt, key)  # fmt: skip
+                        frame_marks.append(m)
+                    parts.append(image)
+                if marks is not None:
+                    marks.append(frame_marks)
+                yield parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
     finally:
         model.vis.global_.fovy = fovy_before
         model.vis.quality.offsamples, model.vis.quality.shadowsize = before
+        if floor_before is not None:
+            model.geom_matid[floor], model.geom_rgba[floor] = floor_before
 
 
 def _downsample(frame: np.ndarray, s: int) -> np.ndarray:
@@ -398,32 +507,49 @@ def _render_steps(
 def render_still(
     run_dir: Path, time: float, out: Path | None = None, *, camera: str | None = None,
     size: tuple[int, int] | None = None, shadows: bool = True, quality: str | None = None,
+    annotate: bool | None = None, floor: str | None = None,
 ) -> Path:  # fmt: skip
     """One frame of a finished run, at ``time`` [s] of the run, as a PNG (for figures); options default
     to the run's ``[output]`` (``quality`` too: ``"paper"`` for a figure), the framing to the whole
     run's (as in its video). Returns the file."""
     import mediapy
 
-    scenario, arrays = _load(run_dir)
-    o = scenario.output
-    camera, size = camera or o.camera, size or o.video_size
     path = Path(out) if out is not None else Path(run_dir) / f"still_{time:g}s.png"
     if path.suffix.lower() != ".png":
         raise RenderError(f"{path}: a still is written as .png")
+    frame, _ = still_frame(run_dir, time, camera=camera, size=size, shadows=shadows, quality=quality,
+                           annotate=annotate, floor=floor, check=path)  # fmt: skip
+    with atomic_path(path, keep_suffix=True) as tmp:
+        mediapy.write_image(tmp, frame)
+    return path
+
+
+def still_frame(
+    run_dir: Path, time: float, *, camera: str | None = None, size: tuple[int, int] | None = None,
+    shadows: bool = True, quality: str | None = None, annotate: bool | None = None, floor: str | None = None,
+    check: Path | None = None,
+) -> tuple[np.ndarray, list[Marks]]:  # fmt: skip
+    """The frame :func:`render_still` writes, (H, W, 3) RGB, and its annotations' geometry per panel
+    (empty without annotations). ``check``: the output file to validate first (None: none)."""
+    scenario, arrays = _load(run_dir)
+    o = scenario.output
+    camera, size = camera or o.camera, size or o.video_size
     scene = build_scene(scenario)
-    target = _check_request(scene, arrays, path, camera, size, o.follow, suffix=".png")
+    target = _check_request(scene, arrays, check or Path(run_dir) / "x.png", camera, size, o.follow,
+                            suffix=".png", writable=check is not None)  # fmt: skip
     dt, n = float(arrays["control_dt"]), arrays["qpos"].shape[0]
     if not 0.0 <= time <= n * dt + 1e-9:
         raise RenderError(f"--time: {time:g} s is outside the run (0 to {n * dt:g} s)")
     k = min(int(np.floor(time / dt + 1e-9)), n - 1)
     names = [str(n) for n in arrays["agent_names"]]
-    framing = team_camera(scene.model, camera, arrays, size, names.index(target))
+    framings = _framings(scene, arrays, camera, size, names.index(target))
     quality = quality or o.quality
-    job = _FrameJob(size, o.fps, o.trail, shadows and _quality(quality).shadows, framing, quality=quality)
-    (frame,) = list(_frames(scene, arrays, job, np.array([k])))
-    with atomic_path(path, keep_suffix=True) as tmp:
-        mediapy.write_image(tmp, frame)
-    return path
+    annotate = o.annotate if annotate is None else annotate
+    job = _FrameJob(size, o.fps, o.trail, shadows and _quality(quality).shadows, framings, quality=quality,
+                    annotate=annotate, floor=_floor(floor or o.floor, quality))  # fmt: skip
+    marks: list[list[Marks]] = []
+    (frame,) = list(_frames(scene, arrays, job, np.array([k]), marks))
+    return frame, marks[0]
 
 
 def _render_segment(scenario: Scenario, arrays: dict[str, np.ndarray], job: _FrameJob, steps: np.ndarray,
@@ -511,7 +637,8 @@ def render_run(
     **options: Any,
 ) -> VideoInfo:
     """Re-render a finished run from ``trajectory.npz``; options default to the run's ``[output]``
-    (``options``: :func:`render_arrays`'s ``start``, ``end``, ``workers``, ``quality``, ``crf``)."""
+    (``options``: :func:`render_arrays`'s ``start``, ``end``, ``workers``, ``quality``, ``crf``,
+    ``annotate``, ``floor``)."""
     scenario, arrays = _load(run_dir)
     o = scenario.output
     return render_arrays(
@@ -525,5 +652,10 @@ def render_run(
         trail=o.trail if trail is None else trail,
         shadows=shadows,
         progress=progress,
-        **{"quality": o.quality, **{k: v for k, v in options.items() if v is not None}},
+        **{
+            "quality": o.quality,
+            "annotate": o.annotate,
+            "floor": o.floor,
+            **{k: v for k, v in options.items() if v is not None},
+        },  # fmt: skip
     )

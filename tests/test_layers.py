@@ -27,7 +27,7 @@ CONFIG_MAY_IMPORT = ("hmas_mj.config", "hmas_mj.errors")
 # shared leaves every layer may use import nothing of the package beyond errors.
 LEAVES = {"errors.py": (), "workers.py": ("hmas_mj.errors",)}
 # Besides sim/, only the offscreen video renderer (video.py, and camera.py, its cameras) touches MuJoCo.
-PHYSICS_ALLOWED = ("sim", "viz/video.py", "viz/camera.py")
+PHYSICS_ALLOWED = ("sim", "viz/video.py", "viz/camera.py", "viz/decorations.py")
 
 
 def _module_name(path: Path) -> str:

@@ -14,10 +14,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from types import SimpleNamespace
+from typing import Any
 
-import mujoco
 import numpy as np
 
+#: MuJoCo's ``MjvGLCamera`` of a rendered scene, or anything with its fields (pos, forward, up, frustum_top,
+#: frustum_near, orthographic): this module draws, it does not import the physics (tests/test_layers.py)
+GLCamera = Any
 MIN_MARK = 12.0  # [px] every vehicle in the frame is ringed at least this wide, whatever the zoom
 _LABELLED = 16  # agents' names are written for teams up to this size (a swarm gets its markers only)
 
@@ -38,7 +41,7 @@ class Marks:
 
 
 def project_pixels(
-    glcam: mujoco.MjvGLCamera, points: np.ndarray, radii: np.ndarray, size: tuple[int, int]
+    glcam: GLCamera, points: np.ndarray, radii: np.ndarray, size: tuple[int, int]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pixel centres (M, 2), the pixel radius (M,) of a sphere of ``radii`` [m] at each point, and whether
     each is in front of the camera, for ``glcam`` (MuJoCo's camera of the rendered scene) on a frame of
@@ -71,7 +74,7 @@ def _font(px: int):  # noqa: ANN202 - a PIL font
 
 
 def annotate(
-    frame: np.ndarray, glcam: mujoco.MjvGLCamera, positions: np.ndarray, extents: np.ndarray,
+    frame: np.ndarray, glcam: GLCamera, positions: np.ndarray, extents: np.ndarray,
     names: list[str], colours: np.ndarray, time: float,
     legend: list[tuple[str, tuple[float, float, float, float]]] | None,
 ) -> tuple[np.ndarray, Marks]:  # fmt: skip

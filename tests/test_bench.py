@@ -63,5 +63,9 @@ def test_bench_command_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main(["bench", str(PAPER), *sets, "--no-recording", "--json", str(out)]) == 0
     data = json.loads(out.read_text())["bench"]
     assert data["steps"] == 50 and data["recording_us"] == 0 and data["full_over_bare"] > 0
+    # the floor is MuJoCo's own mj_step calls, part of the bare loop: the full loop is further above it
+    physics = data["bare_parts_us"]["physics"]
+    assert data["full_over_mj_step"] == pytest.approx(data["step_us"] / physics)
+    assert 0 < physics < data["bare_us"] and data["full_over_mj_step"] > data["full_over_bare"]
     assert "real time" in capsys.readouterr().out
     assert main(["bench", str(PAPER), "--set", "run.bogus=1"]) == 2

@@ -11,7 +11,7 @@ For one scenario, measured in one process on this machine:
   per agent of the same QP size (3 variables, the agent's row capacity) on kept objects, started cold as
   the controller's are (the warm-started time is reported too), nothing else. It is the
   floor a Python testbed built on MuJoCo and ProxSuite could reach with this design;
-* the ratio full / bare.
+* the ratios full / bare and full / ``mj_step`` alone (the true floor: MuJoCo's own cost).
 
 Timings on shared machines are noisy: compare figures from one ``bench`` call, not across calls.
 """
@@ -59,6 +59,12 @@ class BenchResult:
     def ratio(self) -> float:
         return self.step_us / self.bare_us
 
+    @property
+    def over_mj_step(self) -> float:
+        """The full loop over MuJoCo's own cost: the same ``mj_step`` calls alone (the true floor; the bare
+        loop adds a ProxSuite solve per agent, mostly the library's Python call overhead)."""
+        return self.step_us / self.bare_parts_us["physics"]
+
     def as_dict(self) -> dict[str, Any]:
         return {
             "scenario": self.scenario,
@@ -75,6 +81,7 @@ class BenchResult:
             "bare_us": self.bare_us,
             "bare_parts_us": self.bare_parts_us,
             "full_over_bare": self.ratio,
+            "full_over_mj_step": self.over_mj_step,
             "qp_solves": self.qp_solves,
             **self.extra,
         }
@@ -204,6 +211,8 @@ def report(r: BenchResult) -> str:
         f"{r.bare_parts_us['qp']:.1f} us, as the controller solves; warm-started "
         f"{r.bare_parts_us['qp_warm_start']:.1f} us)",
         f"  full / bare    {r.ratio:9.2f}",
+        f"  full / mj_step {r.over_mj_step:9.2f}   (the floor: the same mj_step calls alone, "
+        f"{r.bare_parts_us['physics']:.1f} us/step)",
         f"  ProxSuite solves in the full loop: {r.qp_solves} ({r.qp_solves / (r.steps * r.agents):.1%} "
         f"of agent-steps; the rest took the exact fast path)",
     ]
@@ -257,13 +266,13 @@ def scaling_report(rows: Sequence[dict[str, Any]]) -> str:
     base = rows[0]["per_agent_step_us"]
     lines = [
         "| scenario | agents | real-time factor | us per step | us per agent-step | vs the first | "
-        "full / bare | peak RSS [MiB] |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "full / bare | full / mj_step | peak RSS [MiB] |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lines.append(
             f"| {r['scenario']} | {r['agents']} | {r['real_time_factor']:.1f}x | {r['step_us']:.0f} "
             f"| {r['per_agent_step_us']:.1f} | {r['per_agent_step_us'] / base:.2f} "
-            f"| {r['full_over_bare']:.2f} | {r['peak_rss_mib']:.0f} |"
+            f"| {r['full_over_bare']:.2f} | {r['full_over_mj_step']:.2f} | {r['peak_rss_mib']:.0f} |"
         )
     return "\n".join(lines)

@@ -160,6 +160,7 @@ def _in_frame(scene, arrays: dict, camera: str, size: tuple[int, int], fps: int)
     worst = 0.0
     try:
         for k in frame_steps(arrays["positions"].shape[0], float(arrays["control_dt"]), fps):
+            model.vis.global_.fovy = framing.fovy_at(k)  # the zoom of that frame
             xy = project(model, data, framing.camera(k), arrays["positions"][k], size[0] / size[1])
             worst = max(worst, float(np.abs(xy).max()))
     finally:

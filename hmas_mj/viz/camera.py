@@ -30,7 +30,13 @@ class Framing:
     orthographic: bool
     lookat: np.ndarray
     fovy: float
-    distances: np.ndarray | None = None  # (T,) [m] a distance per step where it changes (follow)
+    distances: np.ndarray | None = None  # (T,) [m] a distance per step where it changes
+    heights: np.ndarray | None = None  # (T,) [m] the orthographic frame's height per step (top-down)
+
+    def fovy_at(self, k: int) -> float:
+        """What to render step ``k`` with as ``vis.global.fovy``: the field of view, or the orthographic
+        frame's height at that step."""
+        return self.fovy if self.heights is None else float(self.heights[k])
 
     def camera(self, k: int = 0) -> mujoco.MjvCamera:
         """The MuJoCo camera looking where it does at step ``k``."""
@@ -57,41 +63,59 @@ def _smoothed(x: np.ndarray, k: int) -> np.ndarray:
     return out.reshape(x.shape)
 
 
+def _zoom(need: np.ndarray, k: int) -> np.ndarray:
+    """(T,) what the frame must hold at each step, held: the largest need within k steps either side,
+    then averaged over the same window. Each step's average takes only values of windows that contain it,
+    so it is at least that step's need, and the zoom glides instead of jumping."""
+    from scipy.ndimage import maximum_filter1d
+
+    return _smoothed(maximum_filter1d(need, size=2 * k + 1, mode="nearest"), k)
+
+
 def frame_team(
     camera: str, positions: np.ndarray, size: tuple[int, int], fovy: float, dt: float,
     margin: float = FRAME_MARGIN, smooth: float = 2.0, reach: np.ndarray | None = None,
 ) -> Framing:  # fmt: skip
     """A camera that keeps every agent of ``positions`` (T, N, 3) [m] in frame at every step, with
     ``margin`` of the half-frame to spare, following the team's centre (its bounding box, averaged over
-    ``smooth`` seconds so the view glides) at one zoom for the whole run. ``reach`` (T, N) [m]: how far
-    about each agent what is drawn for it extends (its safety disc, its threat range while open), kept in
-    frame too.
+    ``smooth`` seconds so the view glides) and zoomed to the team's spread at that time (held over
+    ``smooth`` seconds either side, :func:`_zoom`): a compact team fills the frame instead of sitting small
+    in a zoom chosen for its widest moment. ``reach`` (T, N) [m]: how far about each agent what is drawn
+    for it extends (its safety disc, its threat range while open), kept in frame too.
 
-    ``overview``: perspective along the arena's overview axis, at the distance where a sphere of the
-    largest distance r of any agent from the centre fits the narrower half-angle shrunk by the margin
-    (every point within r seen from d >= r / sin(a) lies in the cone of half-angle a). ``top_down``:
-    orthographic, straight down, the frame as high as the largest spread about the centre needs.
+    ``overview``: perspective along the arena's overview axis, at the least distance from which every
+    agent (and what is drawn about it) projects inside the frame shrunk by the margin. ``top_down``:
+    orthographic, straight down, the frame as high as the spread about the centre needs.
     """
     pos = np.asarray(positions, float)
     finite = np.isfinite(pos).all(axis=2)
     lo = np.where(finite[..., None], pos, np.inf).min(axis=1)
     hi = np.where(finite[..., None], pos, -np.inf).max(axis=1)
     box = 0.5 * (lo + hi)  # (T, 3) the step's bounding-box centre
-    centre = _smoothed(box, max(1, int(round(smooth / dt))))
+    k = max(1, int(round(smooth / dt)))
+    centre = _smoothed(box, k)
     rel = np.where(finite[..., None], pos - centre[:, None, :], 0.0)
     extra = np.zeros(rel.shape[:2]) if reach is None else np.where(finite, np.nan_to_num(reach), 0.0)
     width, height = size
     if camera == "top_down":  # x to the right, y up the frame, above the highest agent
-        half_y = float((np.abs(rel[..., 1]) + extra).max())
-        half_x = float((np.abs(rel[..., 0]) + extra).max())
-        span = max(2 * half_y, 2 * half_x * height / width, 1.0)
+        half_y = (np.abs(rel[..., 1]) + extra).max(axis=1)
+        half_x = (np.abs(rel[..., 0]) + extra).max(axis=1)
+        span = _zoom(np.maximum(np.maximum(2 * half_y, 2 * half_x * height / width), 1.0), k) / (1.0 - margin)
         above = float(2 * np.abs(rel[..., 2]).max()) + 10.0
-        return Framing(90.0, -90.0, above, True, centre, span / (1.0 - margin))
-    half_v = np.radians(fovy) / 2
-    half = min(half_v, np.arctan(width / height * np.tan(half_v)))
-    r = max(float((np.linalg.norm(rel, axis=2) + extra).max()), 1.0)
-    distance = r / np.sin(np.arctan((1.0 - margin) * np.tan(half)))
-    return Framing(OVERVIEW_AZIMUTH, OVERVIEW_ELEVATION, float(distance), False, centre, fovy)
+        return Framing(90.0, -90.0, above, True, centre, float(span.max()), heights=span)
+    # Each point p (relative to the centre) seen from d along the axis lies at depth d + p.fwd and must
+    # keep |x|, |y| within (1 - margin) tan(half-angle) of it; a disc of radius rho about it moves x and y
+    # by rho at most. The distance is the largest such d (at least 5 m).
+    az, el = np.radians(OVERVIEW_AZIMUTH), np.radians(OVERVIEW_ELEVATION)
+    fwd = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    up = np.array([-np.sin(el) * np.cos(az), -np.sin(el) * np.sin(az), np.cos(el)])
+    right = np.cross(fwd, up)
+    tan_y = (1.0 - margin) * np.tan(np.radians(fovy) / 2)
+    tan_x = tan_y * width / height
+    x, y, ahead = np.abs(rel @ right) + extra, np.abs(rel @ up) + extra, rel @ fwd
+    need = (np.maximum(x / tan_x, y / tan_y) - ahead).max(axis=1)
+    distance = _zoom(np.maximum(need, 5.0), k)
+    return Framing(OVERVIEW_AZIMUTH, OVERVIEW_ELEVATION, float(distance.max()), False, centre, fovy, distance)
 
 
 def project(

@@ -347,7 +347,7 @@ def _frames(
                 mujoco.mj_camlight(model, data)
                 parts, frame_marks = [], []
                 for j, (framing, cam) in enumerate(zip(panels, cams, strict=True)):
-                    model.vis.global_.fovy = framing.fovy  # (a free camera reads it: fov, or ortho height)
+                    model.vis.global_.fovy = framing.fovy_at(int(k))  # (free cameras: fov or ortho height)
                     framing.aim(cam, int(k))
                     r.update_scene(data, camera=cam)
                     r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = job.shadows

@@ -91,12 +91,16 @@ class Overlay:
         """A circle of ``radius`` [m] about ``centre``, level, as ``RING_SEGMENTS`` line segments."""
         theta = np.linspace(0.0, 2 * np.pi, RING_SEGMENTS + 1)
         pts = centre + radius * np.stack([np.cos(theta), np.sin(theta), np.zeros_like(theta)], axis=1)
+        self._polyline(scn, pts, rgba, 2.5)
+
+    def _polyline(self, scn: mujoco.MjvScene, pts: np.ndarray, rgba: np.ndarray, width: float) -> None:
+        """Line segments through ``pts`` (M, 3) [m], ``width`` px wide (as many as the scene has room for)."""
         for p, q in zip(pts[:-1], pts[1:], strict=True):
             g = self._geom(scn)
             if g is None:
                 return
             mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), _IDENTITY, rgba)
-            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 2.5, p, q)
+            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, width, p, q)
 
     def _drop_line(self, scn: mujoco.MjvScene, p: np.ndarray, rgba: np.ndarray) -> None:
         foot = np.array([p[0], p[1], 0.02])
@@ -116,10 +120,4 @@ class Overlay:
             return
         idx = np.unique(np.linspace(first, k, min(TRAIL_SAMPLES + 1, k - first + 1)).round().astype(int))
         pts = self.arrays["positions"][idx, i]
-        colour = np.array([*rgba[:3], 0.9], np.float32)
-        for p, q in zip(pts[:-1], pts[1:], strict=True):
-            g = self._geom(scn)
-            if g is None:
-                return
-            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), _IDENTITY, colour)
-            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 3.0, p, q)
+        self._polyline(scn, pts, np.array([*rgba[:3], 0.9], np.float32), 3.0)

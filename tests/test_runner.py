@@ -153,6 +153,12 @@ def test_ctrl_c_and_sigterm_on_the_command_line_stop_cleanly(
 ) -> None:
     out = tmp_path / "run"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    # numba's one-time compile first, in a run of its own: with a cold cache (a fresh clone whose first
+    # subprocess this is) the compile alone took over 7 s of CPU and the signal came before the first step
+    warm = [sys.executable, "-m", "hmas_mj.cli.main", "run", str(PAPER), "--out", str(tmp_path / "warm"),
+            "--quiet", "--set", "run.duration=0.05", "--set", "output.figures=false",
+            "--set", "output.rrd=false"]  # fmt: skip
+    subprocess.run(warm, env=env, cwd=tmp_path, check=True, capture_output=True, timeout=300)
     proc = subprocess.Popen(
         [
             sys.executable,

@@ -196,7 +196,9 @@ def test_a_seeded_sample_of_mutations_ends_in_no_traceback(
 
 @pytest.mark.slow
 def test_no_mutation_ends_in_a_traceback_or_hangs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    _campaign(MUTATIONS, tmp_path, capsys)
+    """The even half of the whole campaign; tests/test_fuzz_odd.py runs the odd half, so that the slow
+    tier's workers (one file each, --dist loadfile) share its four minutes."""
+    _campaign(MUTATIONS[0::2], tmp_path, capsys)
 
 
 @pytest.mark.parametrize(

@@ -22,16 +22,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
-import signal
-import subprocess
 import sys
 import time
 import urllib.request
 from pathlib import Path
 
-from hmas_mj.cli.view import RecordingServer, free_port, viewer_command, web_viewer_url
+from hmas_mj.cli.view import free_port, serve_web
 
 # Software WebGL (no GPU, no display); no sandbox because these machines run everything as root.
 _CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -163,50 +160,40 @@ def shoot(run_dir: Path, out: Path, at: float, size: tuple[int, int], load: floa
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
     from playwright.sync_api import sync_playwright
 
-    port, grpc = free_port(port), free_port(9876)
-    env = {**os.environ, "RUST_LOG": "warn"}
-    with RecordingServer(run_dir / "run.rrd") as rrd_url:
-        # Its own process group: `python -m rerun` starts the viewer binary as a child, which a plain
-        # terminate() of the wrapper would leave serving (and spinning a core) after the script ends.
-        server = subprocess.Popen(viewer_command(None, web=True, port=port, grpc=grpc), env=env,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                  start_new_session=True)  # fmt: skip
-        try:
-            _wait_for(f"http://127.0.0.1:{port}/", 30.0)
-            with sync_playwright() as p:
-                browser = p.chromium.launch(executable_path=chromium, args=_CHROMIUM_ARGS)
-                page = browser.new_page(viewport={"width": size[0], "height": size[1]})
-                page.goto(web_viewer_url(port, rrd_url))
-                deadline = time.monotonic() + load
-                late = f"the viewer had not loaded {run_dir / 'run.rrd'} after {load:g} s"
-                try:
-                    page.wait_for_function("() => window._handle !== undefined", timeout=1000 * load)
-                except PlaywrightTimeout as e:
-                    raise NotLoadedError(late) from e
-                while True:  # loaded: the file read to its end and the timeline there
-                    loading, end, _ = _recording_state(bytes(page.evaluate(_STATE)), "sim_time")
-                    if not loading and end is not None:
-                        break
-                    if time.monotonic() > deadline:
-                        raise NotLoadedError(late)
-                    time.sleep(1.0)
-                target = min(round(at * 1e9), end)
-                page.evaluate(_CONTROL, list(_set_time("sim_time", target)))
-                cursor = None
-                while time.monotonic() < deadline + 30.0:
-                    _, _, cursor = _recording_state(bytes(page.evaluate(_STATE)), "sim_time")
-                    if cursor == target:
-                        break
-                    time.sleep(0.5)
-                if cursor != target:
-                    raise NotLoadedError(f"the viewer's time cursor is at {cursor} ns, not at {target} ns")
-                time.sleep(3.0)  # a few frames for the views to draw the new time
-                page.screenshot(path=str(out))
-                browser.close()
-            return target / 1e9
-        finally:
-            os.killpg(server.pid, signal.SIGTERM)
-            server.wait(10)
+    port = free_port(port)
+    with serve_web(run_dir / "run.rrd", port, quiet=True) as (url, _viewer):
+        _wait_for(f"http://127.0.0.1:{port}/", 30.0)
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium, args=_CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+            page.goto(url)
+            deadline = time.monotonic() + load
+            late = f"the viewer had not loaded {run_dir / 'run.rrd'} after {load:g} s"
+            try:
+                page.wait_for_function("() => window._handle !== undefined", timeout=1000 * load)
+            except PlaywrightTimeout as e:
+                raise NotLoadedError(late) from e
+            while True:  # loaded: the file read to its end and the timeline there
+                loading, end, _ = _recording_state(bytes(page.evaluate(_STATE)), "sim_time")
+                if not loading and end is not None:
+                    break
+                if time.monotonic() > deadline:
+                    raise NotLoadedError(late)
+                time.sleep(1.0)
+            target = min(round(at * 1e9), end)
+            page.evaluate(_CONTROL, list(_set_time("sim_time", target)))
+            cursor = None
+            while time.monotonic() < deadline + 30.0:
+                _, _, cursor = _recording_state(bytes(page.evaluate(_STATE)), "sim_time")
+                if cursor == target:
+                    break
+                time.sleep(0.5)
+            if cursor != target:
+                raise NotLoadedError(f"the viewer's time cursor is at {cursor} ns, not at {target} ns")
+            time.sleep(3.0)  # a few frames for the views to draw the new time
+            page.screenshot(path=str(out))
+            browser.close()
+        return target / 1e9
 
 
 def main(argv: list[str] | None = None) -> int:

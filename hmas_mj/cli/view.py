@@ -6,6 +6,8 @@ import argparse
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from hmas_mj.cli.common import port_arg
@@ -55,17 +57,25 @@ def _view(args: argparse.Namespace) -> int:
         print(f"hmas-mj: error: --port {args.port}: in use on 127.0.0.1 (another viewer?); choose "
               "another port", file=sys.stderr)  # fmt: skip
         return 2
+    with serve_web(path, args.port) as (url, proc):
+        print(f"serving the Rerun web viewer at {url} (Ctrl-C to stop)", file=sys.stderr)
+        return proc.wait()
+
+
+@contextmanager
+def serve_web(path: Path, port: int, quiet: bool = False) -> Iterator[tuple[str, subprocess.Popen]]:
+    """Rerun's web viewer on 127.0.0.1:``port`` with the recording ``path`` served beside it as a file
+    (:class:`RecordingServer`); gives the address that opens the one on the other, and the viewer's
+    process. The viewer runs in a process group of its own, stopped whole however the block ends (Ctrl-C,
+    SIGTERM, an error): a web viewer left behind kept its ports and a core busy. ``quiet``: its output to
+    /dev/null (its INFO log, which names a proxy address that shows an empty viewer, is off either way)."""
     with RecordingServer(path) as rrd_url:
-        grpc = free_port(_GRPC_PORT)
-        # Rerun's server hosts the web viewer's files (and a gRPC endpoint nothing is sent to), in a
-        # process group of its own, stopped whole however this command ends (Ctrl-C, SIGTERM, an error):
-        # a web viewer left behind kept its ports and a core busy.
-        env = {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}  # (its INFO names the proxy)
-        proc = subprocess.Popen(viewer_command(None, True, args.port, grpc), start_new_session=True, env=env)
+        env = {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}
+        out = subprocess.DEVNULL if quiet else None
+        cmd = viewer_command(None, True, port, free_port(_GRPC_PORT))
+        proc = subprocess.Popen(cmd, start_new_session=True, env=env, stdout=out, stderr=out)
         try:
-            url = web_viewer_url(args.port, rrd_url)
-            print(f"serving the Rerun web viewer at {url} (Ctrl-C to stop)", file=sys.stderr)
-            return proc.wait()
+            yield web_viewer_url(port, rrd_url), proc
         finally:
             _stop_group(proc)
 
@@ -78,7 +88,6 @@ class RecordingServer:
     ``with RecordingServer(path) as url:`` gives the file's URL."""
 
     def __init__(self, path: Path):
-        import functools
         import http.server
 
         name = path.name
@@ -100,7 +109,7 @@ class RecordingServer:
             def log_message(self, *args: object) -> None:
                 pass
 
-        self._server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(Handler))
+        self._server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.url = f"http://127.0.0.1:{self._server.server_address[1]}/{name}"
 
     def __enter__(self) -> str:

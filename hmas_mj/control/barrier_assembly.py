@@ -144,6 +144,7 @@ class BarrierAssembler:
         self._tab = tuple(np.zeros((n + k, 2)) for _ in range(5))  # the other bodies' motion (_tables)
         self._zero_add = np.zeros(n + k)
         self._idle = np.zeros(n, dtype=np.int8)
+        self._no_one = np.zeros(n, dtype=bool)  # (never written: `near` without obstacles or give-way)
         self._out = row_buffers(16)  # the row kernel's outputs, grown to the most rows a step had
         # agents whose input the backup gate replaced last step: they heed no pair row (set by the QP
         # controller)
@@ -272,7 +273,7 @@ class BarrierAssembler:
         """
         over = self.overridden.any()
         if not (self.cfg.give_way_distance > 0 and s.obstacles.shape[0]):
-            self.near = self._idle.astype(bool)
+            self.near = self._no_one
             return self._idle if not over else self.overridden.astype(np.int8) * 2
         gap = np.linalg.norm(s.p[:, None] - s.obstacles[None, :, 0], axis=2) - self._Do
         self.near = np.any(gap < self.cfg.give_way_distance, axis=1)

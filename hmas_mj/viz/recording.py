@@ -157,11 +157,14 @@ def views(
     return out
 
 
-def distance_range(arrays: dict[str, np.ndarray]) -> tuple[float, float] | None:
+def distance_range(
+    arrays: dict[str, np.ndarray], margins: tuple[np.ndarray | None, np.ndarray | None] | None = None
+) -> tuple[float, float] | None:
     """The distance plot's y range [m]: from a little below the worst margin (at least 0.25 m below zero, so
     the zero line and what dips under it show) to the team's closest margin at most steps (its 95th
-    percentile, 1 to 6 m), not to the far margins of agents nowhere near anything."""
-    agent, obstacle = distance_margins(arrays)
+    percentile, 1 to 6 m), not to the far margins of agents nowhere near anything. ``margins``: the run's
+    :func:`hmas_mj.viz.figures.distance_margins`, where the caller has them (computed here otherwise)."""
+    agent, obstacle = distance_margins(arrays) if margins is None else margins
     both = [m for m in (agent, obstacle) if m is not None and np.isfinite(m).any()]
     if not both:
         return None
@@ -172,11 +175,15 @@ def distance_range(arrays: dict[str, np.ndarray]) -> tuple[float, float] | None:
     return min(-0.25, worst - 0.1 * (top - worst)), top
 
 
-def first_encounter(arrays: dict[str, np.ndarray], t: np.ndarray) -> tuple[float, float] | None:
+def first_encounter(
+    arrays: dict[str, np.ndarray], t: np.ndarray, obstacle: np.ndarray | None = None
+) -> tuple[float, float] | None:
     """[s] a window about the first encounter, for the viewer's time selection: the first closest approach
     of an obstacle within ``2 NEAR`` m of some agent's required distance (the first local minimum of the
-    team's smallest obstacle margin there), 5 s either side; None without one."""
-    _, obstacle = distance_margins(arrays)
+    team's smallest obstacle margin there), 5 s either side; None without one. ``obstacle``: the run's
+    (T, N) obstacle margins, where the caller has them (computed here otherwise)."""
+    if obstacle is None:
+        obstacle = distance_margins(arrays)[1]
     if obstacle is None or not len(t) or not np.isfinite(obstacle).any():
         return None
     team = np.nanmin(np.where(np.isfinite(obstacle), obstacle, np.inf), axis=1)
@@ -302,8 +309,8 @@ def write_recording(
         eye = team_eye(arrays["positions"]) if len(t) else None
         scales = input_scales(arrays) if len(t) else None
         _log_limits(rec, t, scales or {})
-        distances = distance_range(arrays) if len(t) else None
-        encounter = first_encounter(arrays, t)
+        distances = distance_range(arrays, (agent_margin, obstacle_margin)) if len(t) else None
+        encounter = first_encounter(arrays, t, obstacle_margin)
         rec.send_blueprint(blueprint(names, kinds, privacy, trails, eye, scales, distances, encounter))
         rec.flush()
         rec.disconnect()

@@ -201,8 +201,8 @@ class OutputConfig:
     annotate: bool = key(
         boolean,
         True,
-        "video and stills: the time stamp, the agents' names, a ring around any vehicle drawn under 12 px "
-        "and a small legend, drawn on each frame (`--no-annotate`)",
+        "video and stills: the time stamp, the agents' names, a ring of each agent's colour at least 12 px "
+        "across around every vehicle, and a small legend, drawn on each frame (`--no-annotate`)",
     )
     floor: str = key(
         one_of(FLOORS),

@@ -197,8 +197,9 @@ def check_rates(
     dash, slow = controller["backup_dash_speed"], controller["backup_speed"]
     if 0.0 < dash <= slow:
         raise ScenarioError(
-            f"controller.backup_dash_speed: {dash:g} m/s (default 4) is not above backup_speed = {slow:g} m/s: "
-            "the dashes are the headings again at a higher speed; raise it, or 0 to switch them off"
+            f"controller.backup_dash_speed: {dash:g} m/s (default 4) is not above backup_speed = "
+            f"{slow:g} m/s: the dashes are the headings again at a higher speed; raise it, or 0 to switch "
+            "them off"
         )
     beta = controller["clf_rate"]
     if beta != "auto" and beta * dt > 1.0:

@@ -1,4 +1,4 @@
-"""Where the video's camera looks: the team framed at one zoom for the whole run (``overview``,
+"""Where the video's camera looks: the team framed, zoomed with its spread (``overview``,
 ``top_down``), or one agent followed (``follow``); and where a point lands in a MuJoCo camera's frame (the
 framing test's oracle is MuJoCo's own camera frame and frustum)."""
 

@@ -17,14 +17,14 @@ Drawn on top of the bodies:
     leader          a white marker at the virtual leader's position, on the floor
 
 and, in 2-D on the finished frame (``output.annotate``, :mod:`hmas_mj.viz.annotate`): the time stamp, each
-agent's name, a ring around any vehicle drawn under 12 px, and a legend.
+agent's name, a ring of its colour at least 12 px across around every vehicle, and a legend.
 
-Cameras (:mod:`hmas_mj.viz.camera`): ``overview`` and ``top_down`` frame the whole team, with what is drawn
-about each agent (its safety disc, its threat ring while open), at one zoom for the run; ``follow`` looks
-at one agent (``output.follow``, default the first) and at the obstacle nearest it while one is within
-25 m; ``side_by_side`` puts the overview and the top-down view next to each other, each half the width.
-``output.floor = "plain"`` (the default at quality ``paper``) draws the floor light grey instead of the
-arena's grid.
+Cameras (:mod:`hmas_mj.viz.camera`): ``overview`` and ``top_down`` frame the whole team, with what is
+drawn about each agent (its safety disc, its threat ring while open), zoomed with the team's spread;
+``follow`` looks at one agent (``output.follow``, default the first) and at the obstacle nearest it while
+one is within 25 m; ``side_by_side`` puts the overview and the top-down view next to each other, each
+half the width. ``output.floor = "plain"`` (the default at quality ``paper``) draws the floor light grey
+instead of the arena's grid.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ import mujoco
 import numpy as np
 
 from hmas_mj.analysis.rundir import atomic_path, load_run
+from hmas_mj.config.physics import FLOORS
 from hmas_mj.config.scenario import CAMERAS, Scenario
 from hmas_mj.errors import HmasError
 from hmas_mj.sim.scene import Scene, build_scene
@@ -247,8 +248,8 @@ class _FrameJob:
 
 
 def _floor(floor: str, quality: str) -> str:
-    if floor not in ("auto", "checker", "plain"):
-        raise RenderError(f"floor: '{floor}' is not one of auto, checker, plain")
+    if floor not in FLOORS:
+        raise RenderError(f"floor: '{floor}' is not one of {', '.join(FLOORS)}")
     return ("plain" if quality == "paper" else "checker") if floor == "auto" else floor
 
 
@@ -280,10 +281,7 @@ def _framings(
     return tuple(team_camera(scene.model, c, arrays, half, follow, reach) for c in ("overview", "top_down"))
 
 
-_UAV_LEGEND, _UGV_LEGEND = "UAV", "UGV"
-
-
-def _legend(scene: Scene, arrays: dict[str, np.ndarray], overlay: _Overlay) -> list[tuple[str, tuple]]:
+def _legend(arrays: dict[str, np.ndarray], overlay: _Overlay) -> list[tuple[str, tuple]]:
     """The legend's entries for this run: the kinds it has, the disc, the threat ring, obstacles."""
     kinds = set(overlay.kinds)
     out: list[tuple[str, tuple]] = [(k.upper(), AGENT_RGBA[k]) for k in ("uav", "ugv") if k in kinds]
@@ -329,7 +327,7 @@ def _frames(
         model.geom_matid[floor], model.geom_rgba[floor] = -1, _PLAIN_FLOOR
     data = mujoco.MjData(model)
     overlay = _Overlay(scene, arrays, job.trail)
-    legend = _legend(scene, arrays, overlay) if job.annotate else None
+    legend = _legend(arrays, overlay) if job.annotate else None
     names = [str(n) for n in arrays["agent_names"]]
     extents = np.asarray(scene.agent_extents, float)
     cams = [f.camera() for f in panels]

@@ -11,6 +11,8 @@ import pytest
 from conftest import PAPER
 from hmas_mj.cli.main import main
 from hmas_mj.experiments.bench import bench, report
+from hmas_mj.loading import load_scenario
+from hmas_mj.sim.runner import Simulation
 
 SHORT = ["run.duration=0.5", "run.eval_window=[0.0,0.5]", "output.rrd=false"]
 
@@ -20,8 +22,6 @@ def test_phases_account_for_the_step_loop() -> None:
     assert r.steps == 50 and r.agents == 6 and r.extra["completed"]
     # The phases are timed inside the loop's own timer, so their sum cannot pass it (a structural check:
     # no ratio of two timings is asserted, those flake on a loaded machine; the bench prints them)
-    from hmas_mj.sim.runner import Simulation
-
     assert tuple(r.phases_us) == Simulation.PHASES
     assert sum(r.phases_us.values()) <= r.step_us
     c = r.controller_us
@@ -63,9 +63,27 @@ def test_bench_command_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main(["bench", str(PAPER), *sets, "--no-recording", "--json", str(out)]) == 0
     data = json.loads(out.read_text())["bench"]
     assert data["steps"] == 50 and data["recording_us"] == 0 and data["full_over_bare"] > 0
-    # the floor is MuJoCo's own mj_step calls, part of the bare loop: the full loop is further above it
-    physics = data["bare_parts_us"]["physics"]
-    assert data["full_over_mj_step"] == pytest.approx(data["step_us"] / physics)
-    assert 0 < physics < data["bare_us"] and data["full_over_mj_step"] > data["full_over_bare"]
+    # the floor is the run's own mj_step calls: the full loop is further above it than above the bare loop
+    assert data["full_over_mj_step"] == pytest.approx(data["step_us"] / data["mj_step_us"])
+    assert 0 < data["mj_step_us"] < data["bare_us"] and data["full_over_mj_step"] > data["full_over_bare"]
     assert "real time" in capsys.readouterr().out
     assert main(["bench", str(PAPER), "--set", "run.bogus=1"]) == 2
+
+
+def test_the_floor_replays_the_runs_own_states() -> None:
+    """The floor's states are the full loop's at the sampled steps (not the initial state's fall)."""
+    import mujoco
+
+    from hmas_mj.experiments.bench import run_states
+
+    scenario = load_scenario(PAPER, ["run.duration=0.5", "run.eval_window=[0.0, 0.5]"])
+    sim, ks, states = run_states(scenario, 50, samples=10)
+    assert ks == list(range(0, 50, 5))
+    full = Simulation(scenario).run().trajectory.arrays()["qpos"]
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    nq = sim.model.nq
+    assert mujoco.mj_stateSize(sim.model, spec) == states[0].size
+    # mjSTATE_INTEGRATION begins with the time, then qpos: the recorded pose at t_k, step by step
+    got = np.array([s[1 : 1 + nq] for s in states], dtype=np.float32)
+    np.testing.assert_array_equal(got, full[ks])
+    assert not np.allclose(got[-1], got[0])  # the team moved: later samples are other states

@@ -11,7 +11,13 @@ For one scenario, measured in one process on this machine:
   per agent of the same QP size (3 variables, the agent's row capacity) on kept objects, started cold as
   the controller's are (the warm-started time is reported too), nothing else. It is the
   floor a Python testbed built on MuJoCo and ProxSuite could reach with this design;
-* the ratios full / bare and full / ``mj_step`` alone (the true floor: MuJoCo's own cost).
+* the floor: the run's own ``mj_step`` calls alone. The integration state is sampled every few
+  control steps of a second, untimed run of the same scenario (the same seed gives the same states),
+  and ``substeps`` ``mj_step`` calls are timed from each sample: the same contacts and constraints as
+  the full loop's, without platforms, control or Python inner loops (:func:`mj_step_floor`). The bare
+  loop's physics starts from the initial state with no inputs, so its bodies fall or sit still and its
+  ``mj_step`` is cheaper than the run's (reported beside it);
+* the ratios full / bare and full / the floor (MuJoCo's own cost).
 
 Timings on shared machines are noisy: compare figures from one ``bench`` call, not across calls.
 """
@@ -45,6 +51,7 @@ class BenchResult:
     bare_us: float  # the bare loop per control step [us]
     bare_parts_us: dict[str, float]
     qp_solves: int  # ProxSuite solves in the full loop
+    mj_step_us: float = float("nan")  # the floor: the run's own mj_step calls per control step [us]
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -61,9 +68,9 @@ class BenchResult:
 
     @property
     def over_mj_step(self) -> float:
-        """The full loop over MuJoCo's own cost: the same ``mj_step`` calls alone (the true floor; the bare
-        loop adds a ProxSuite solve per agent, mostly the library's Python call overhead)."""
-        return self.step_us / self.bare_parts_us["physics"]
+        """The full loop over MuJoCo's own cost: the run's own ``mj_step`` calls alone (:func:`mj_step_floor`;
+        the bare loop adds a ProxSuite solve per agent, mostly the library's Python call overhead)."""
+        return self.step_us / self.mj_step_us
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -81,6 +88,7 @@ class BenchResult:
             "bare_us": self.bare_us,
             "bare_parts_us": self.bare_parts_us,
             "full_over_bare": self.ratio,
+            "mj_step_us": self.mj_step_us,
             "full_over_mj_step": self.over_mj_step,
             "qp_solves": self.qp_solves,
             **self.extra,
@@ -137,6 +145,52 @@ def bare_loop(
     return parts["physics"] + parts["qp"], parts
 
 
+def run_states(scenario: Any, steps: int, samples: int = 400) -> tuple[Simulation, list[int], list[np.ndarray]]:
+    """A run of ``scenario`` (``steps`` control steps, untimed) and its integration state (positions,
+    velocities, controls, mocap poses, warm start; ``mjSTATE_INTEGRATION``) just before the physics phase
+    of every few steps, at most ``samples`` of them: (the simulation, the steps, the states)."""
+    import mujoco
+
+    sim = Simulation(scenario)
+    m, d = sim.model, sim.data
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    stride = max(1, steps // samples)
+    ks: list[int] = []
+    states: list[np.ndarray] = []
+
+    def keep(loop: Simulation, snap: Any) -> None:
+        if snap.k % stride == 0:
+            state = np.empty(mujoco.mj_stateSize(m, spec))
+            mujoco.mj_getState(m, d, state, spec)
+            ks.append(snap.k)
+            states.append(state)
+
+    sim.add_hook("before_physics", keep)
+    while sim.k < steps:
+        sim.step()
+    return sim, ks, states
+
+
+def mj_step_floor(scenario: Any, steps: int, samples: int = 400) -> float:
+    """Per control step [us]: ``substeps`` ``mj_step`` calls from the run's own states (:func:`run_states`),
+    each state set back into MuJoCo and stepped, timed. The contacts and constraint counts are the full
+    loop's; the controls are held over the substeps (the full loop's inner loops change them, which does
+    not change what ``mj_step`` computes)."""
+    import mujoco
+
+    sim, _, states = run_states(scenario, steps, samples)
+    m, d = sim.model, sim.data
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    clock, total = time.perf_counter, 0.0
+    for state in states:
+        mujoco.mj_setState(m, d, state, spec)
+        t0 = clock()
+        for _ in range(sim.substeps):
+            mujoco.mj_step(m, d)
+        total += clock() - t0
+    return 1e6 * total / max(1, len(states))
+
+
 def bench(path: str | Path, overrides: Sequence[str] = (), recording: bool = True) -> BenchResult:
     """Run a scenario with phase timing, then the bare loop for as many steps, in this process.
 
@@ -174,6 +228,7 @@ def bench(path: str | Path, overrides: Sequence[str] = (), recording: bool = Tru
             rec_us = (time.perf_counter() - t0) * us
     bare, parts = bare_loop(sim, n)
     parts["qp_warm_start"] = bare_loop(sim, n, warm=True)[1]["qp"]
+    floor = mj_step_floor(scenario, n)
     tr = result.trajectory.arrays()
     solves = int(np.count_nonzero(tr["qp_iterations"] > 0))
     return BenchResult(
@@ -188,6 +243,7 @@ def bench(path: str | Path, overrides: Sequence[str] = (), recording: bool = Tru
         bare_us=bare,
         bare_parts_us=parts,
         qp_solves=solves,
+        mj_step_us=floor,
         extra={"completed": result.completed, "error": result.error},
     )
 
@@ -206,13 +262,13 @@ def report(r: BenchResult) -> str:
                 lines.append(f"      {part:<16} {w:9.1f} us")
     lines += [
         f"  recording      {r.recording_us:9.1f} us/step (run.rrd, after the run)",
-        f"  bare loop      {r.bare_us:9.1f} us/step   (mj_step x substeps "
-        f"{r.bare_parts_us['physics']:.1f} us + one ProxSuite solve per agent "
+        f"  bare loop      {r.bare_us:9.1f} us/step   (mj_step x substeps from the initial "
+        f"state {r.bare_parts_us['physics']:.1f} us + one ProxSuite solve per agent "
         f"{r.bare_parts_us['qp']:.1f} us, as the controller solves; warm-started "
         f"{r.bare_parts_us['qp_warm_start']:.1f} us)",
         f"  full / bare    {r.ratio:9.2f}",
-        f"  full / mj_step {r.over_mj_step:9.2f}   (the floor: the same mj_step calls alone, "
-        f"{r.bare_parts_us['physics']:.1f} us/step)",
+        f"  full / mj_step {r.over_mj_step:9.2f}   (the floor: the run's own mj_step calls alone, "
+        f"{r.mj_step_us:.1f} us/step, replayed from its states)",
         f"  ProxSuite solves in the full loop: {r.qp_solves} ({r.qp_solves / (r.steps * r.agents):.1%} "
         f"of agent-steps; the rest took the exact fast path)",
     ]

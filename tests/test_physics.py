@@ -302,3 +302,49 @@ def test_yaw_rows_tighten_in_reverse_only() -> None:
         np.testing.assert_array_equal(b1[v >= 0, 4:], b0[v >= 0, 4:])
         signs.update(np.sign(v).tolist())
     assert {-1.0, 1.0} <= signs  # both directions were drawn
+
+
+def _python_physics(sim: Simulation) -> Simulation:
+    from hmas_mj.sim.physics_step import PythonPhysics
+
+    sim.physics = PythonPhysics(sim.model, sim.data, sim.groups)
+    return sim
+
+
+@pytest.mark.parametrize(
+    ("scenario", "sets"),
+    [
+        ("paper_formation.toml", ["controller.kind=nominal"]),  # hard turns: traction control acts
+        ("heterogeneous_team.toml", []),  # two UAV airframes (two groups), three diff-drive vehicles
+        ("obstacle_medium_speed_cutin.toml", ["agents.1.drive=holonomic"]),  # holonomic UGVs beside
+    ],
+)
+def test_compiled_physics_phase_is_the_python_loop_bit_for_bit(scenario: str, sets: list[str]) -> None:
+    """One compiled call per control step (inner loops + MuJoCo's mj_step2/mj_step1 by address) gives the
+    run the Python loop over the same kernels and the bindings' calls gives, to the last bit."""
+    sc = load_scenario(ROOT / "scenarios" / scenario, [*sets, "run.duration=3.0", "run.eval_window=[0.0, 3.0]"])
+    fast, slow = Simulation(sc), _python_physics(Simulation(sc))
+    from hmas_mj.sim.physics_step import CompiledPhysics
+
+    assert isinstance(fast.physics, CompiledPhysics)
+    a, b = fast.run(), slow.run()
+    assert a.completed and b.completed
+    ta, tb = a.trajectory.arrays(), b.trajectory.arrays()
+    for name in ta:
+        if name != "controller_time_us":  # a wall-clock timing
+            np.testing.assert_array_equal(ta[name], tb[name], err_msg=name)
+    np.testing.assert_array_equal(fast.data.qvel, slow.data.qvel)
+    counters = [k for k in a.extra if k.endswith("_substeps")]
+    assert counters and all(a.extra[k] == b.extra[k] for k in counters)
+    if scenario == "paper_formation.toml":
+        assert a.extra["ugv_traction_control_substeps"] > 0  # the counters are carried out of the kernel
+
+
+def test_rigid_uavs_step_from_python() -> None:
+    """A group whose inner loop is numpy (the rigid UAV) keeps the Python loop."""
+    sc = load_scenario(ROOT / "scenarios/paper_formation.toml", ["plant.uav=rigid", "run.duration=0.1",
+                                                                    "run.eval_window=[0.0, 0.1]"])  # fmt: skip
+    from hmas_mj.sim.physics_step import PythonPhysics
+
+    sim = Simulation(sc)
+    assert isinstance(sim.physics, PythonPhysics) and sim.run().completed

@@ -149,21 +149,15 @@ def run_states(scenario: Any, steps: int, samples: int = 400) -> tuple[Simulatio
     """A run of ``scenario`` (``steps`` control steps, untimed) and its integration state (positions,
     velocities, controls, mocap poses, warm start; ``mjSTATE_INTEGRATION``) just before the physics phase
     of every few steps, at most ``samples`` of them: (the simulation, the steps, the states)."""
-    import mujoco
-
     sim = Simulation(scenario)
-    m, d = sim.model, sim.data
-    spec = mujoco.mjtState.mjSTATE_INTEGRATION
     stride = max(1, steps // samples)
     ks: list[int] = []
     states: list[np.ndarray] = []
 
     def keep(loop: Simulation, snap: Any) -> None:
         if snap.k % stride == 0:
-            state = np.empty(mujoco.mj_stateSize(m, spec))
-            mujoco.mj_getState(m, d, state, spec)
             ks.append(snap.k)
-            states.append(state)
+            states.append(loop.scene.integration_state(loop.data))
 
     sim.add_hook("before_physics", keep)
     while sim.k < steps:
@@ -176,17 +170,13 @@ def mj_step_floor(scenario: Any, steps: int, samples: int = 400) -> float:
     each state set back into MuJoCo and stepped, timed. The contacts and constraint counts are the full
     loop's; the controls are held over the substeps (the full loop's inner loops change them, which does
     not change what ``mj_step`` computes)."""
-    import mujoco
-
     sim, _, states = run_states(scenario, steps, samples)
-    m, d = sim.model, sim.data
-    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    scene, data = sim.scene, sim.data
     clock, total = time.perf_counter, 0.0
     for state in states:
-        mujoco.mj_setState(m, d, state, spec)
+        scene.set_integration_state(data, state)
         t0 = clock()
-        for _ in range(sim.substeps):
-            mujoco.mj_step(m, d)
+        scene.step_physics(data, sim.substeps)
         total += clock() - t0
     return 1e6 * total / max(1, len(states))
 

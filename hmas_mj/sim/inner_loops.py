@@ -10,6 +10,10 @@ unless ``fastmath`` is asked for), so results are bit for bit those of the numpy
 (``tests/test_physics.py`` checks it against the reference written in numpy).
 
 Every array is read and written in place: MuJoCo's ``MjData`` fields are numpy views on its memory.
+
+:func:`hmas_mj.sim.physics_step._substeps` calls these kernels from its own compiled loop. numba's cache
+checks only the file of the function it compiled, so after an edit here delete ``hmas_mj/sim/__pycache__``
+(``tests/test_physics.py`` compares the compiled phase with the Python one and fails on a stale cache).
 """
 
 from __future__ import annotations

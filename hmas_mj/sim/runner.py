@@ -28,10 +28,10 @@ from hmas_mj.errors import NonFiniteError, Terminated
 from hmas_mj.sim.disturbances import Wind
 from hmas_mj.sim.encounters import resolve_encounters
 from hmas_mj.sim.envelope import assess
-from hmas_mj.sim.inner_loops import all_finite
 from hmas_mj.sim.obstacle_sensing import ObstacleFilter, make_neighbour_filter, make_obstacle_filter
 from hmas_mj.sim.obstacles import obstacle_derivatives
 from hmas_mj.sim.phases import PhasedLoop, hook_names
+from hmas_mj.sim.physics_step import physics_phase
 from hmas_mj.sim.platforms import PlatformGroup, make_groups, sense
 from hmas_mj.sim.scene import Scene, build_scene
 from hmas_mj.sim.shapes import pose_bodies
@@ -58,6 +58,8 @@ class Simulation(PhasedLoop):
         self.data = self.scene.make_data()
         self._bad_state = [self.data.warning[w] for w in _BAD_STATE]  # views: their counts stay current
         self.groups: list[PlatformGroup] = make_groups(self.model, scenario.agents, scenario.plant)
+        # the substeps in one compiled call where every inner loop is compiled, else stepped from Python
+        self.physics = physics_phase(self.model, self.data, self.groups)
         self.n_agents = len(scenario.agents)
         run = scenario.run
         self.dt = run.control_dt
@@ -147,18 +149,15 @@ class Simulation(PhasedLoop):
             snap.u[g.indices] = g.command(self.data, snap.u[g.indices])
 
     def _physics(self, snap: StepSnapshot) -> None:
-        m, d = self.model, self.data
+        d = self.data
         self.wind.apply(d, snap.k * self.dt)  # t_k (the open-loop tests pass a bare step counter)
-        for _ in range(self.substeps):
-            for g in self.groups:
-                g.substep(d)
-            # step2 then step1 (as dm_control does): positions, velocities and sensors stay current.
-            mujoco.mj_step2(m, d)
-            mujoco.mj_step1(m, d)
+        # each substep: the inner loops, then step2 and step1 (as dm_control does), so that positions,
+        # velocities and sensors stay current for the next phase
+        finite = self.physics.step(self.substeps)
         # MuJoCo resets the state itself on a non-finite position, velocity or acceleration (its BADQPOS,
         # BADQVEL, BADQACC warnings) and goes on: a run that continued from there would be silently wrong.
         bad_qpos, bad_qvel, bad_qacc = self._bad_state
-        if bad_qpos.number or bad_qvel.number or bad_qacc.number or not all_finite(d.qpos, d.qvel):
+        if bad_qpos.number or bad_qvel.number or bad_qacc.number or not finite:
             raise NonFiniteError(f"the physics state is not finite after step {snap.k} (t = {snap.t:.2f} s)")
         self._move_obstacles((snap.k + 1) * self.dt)
 

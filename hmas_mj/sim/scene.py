@@ -83,6 +83,18 @@ class Scene:
         set_initial_state(self, data)
         return data
 
+    def integration_state(self, data: mujoco.MjData) -> np.ndarray:
+        """MuJoCo's integration state of ``data`` (time, positions, velocities, controls, mocap poses, warm
+        start...: ``mjSTATE_INTEGRATION``), as a copy."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, data, state, spec)
+        return state
+
+    def set_integration_state(self, data: mujoco.MjData, state: np.ndarray) -> None:
+        """Put back a state from :meth:`integration_state`."""
+        mujoco.mj_setState(self.model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+
     def step_physics(self, data: mujoco.MjData, n: int) -> None:
         """``n`` bare ``mj_step`` calls: the physics alone, without platforms or control (the bench floor)."""
         for _ in range(n):

@@ -1,0 +1,206 @@
+"""The physics phase in one compiled call: every substep's inner loops and MuJoCo's own step, no Python.
+
+A control step runs ``substeps`` physics steps, and before each the platforms' inner loops write the
+actuator controls (the UAV thrust, the diff-drive wheel loop: :mod:`hmas_mj.sim.inner_loops`). From
+Python that is two numba calls and two MuJoCo calls per substep, each paying its argument conversion; for
+the paper scenario they cost a third as much as the physics itself. Here one numba kernel loops over the
+substeps and calls ``mj_step2`` and ``mj_step1`` of the MuJoCo library the Python bindings loaded, by
+address, on the bindings' own ``mjModel`` and ``mjData`` (their ``_address``). The kernels it calls are
+the same compiled functions and the calls come in the same order, so the run is bit for bit the one
+the Python loop gives (``tests/test_physics.py`` checks it).
+
+Used when every group has a compiled inner loop (planar UAVs, diff-drive and holonomic UGVs) and the
+library is found with the bindings' version; otherwise (rigid UAVs, whose loop is numpy) the runner steps
+in Python as before. MuJoCo's errors inside a step (rare: an arena that overflows warns instead) cannot
+be raised through the compiled code; its warnings are counted in ``mjData`` as usual and the runner
+checks them after the phase.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+from hmas_mj.sim.inner_loops import all_finite, diff_drive_torques, uav_thrust
+from hmas_mj.sim.platforms import SLIP_SPEED, DiffUgvGroup, HolonomicUgvGroup, PlatformGroup, UavGroup
+
+__all__ = ["CompiledPhysics", "PythonPhysics", "mujoco_step_functions", "physics_phase"]
+
+
+@intrinsic
+def _call_model_data(typingctx, fn, m, d):  # type: ignore[no-untyped-def]
+    """Call the C function at address ``fn`` as ``void fn(const mjModel*, mjData*)`` (pointers as
+    integers: the same registers on the 64-bit ABIs MuJoCo ships for)."""
+    sig = types.void(types.uintp, types.uintp, types.uintp)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        address, model, data = args
+        fnty = ir.FunctionType(ir.VoidType(), [ir.IntType(64), ir.IntType(64)])
+        builder.call(builder.inttoptr(address, fnty.as_pointer()), [model, data])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True)
+def _substeps(
+    step1: int, step2: int, m: int, d: int, n: int, qpos: np.ndarray, qvel: np.ndarray, xmat: np.ndarray,
+    ctrl: np.ndarray, uav_angle_q: np.ndarray, uav_body: np.ndarray, uav_thrust_act: np.ndarray,
+    uav_weight: np.ndarray, uav_thrust_max: np.ndarray, diff_start: np.ndarray, chassis: np.ndarray,
+    twist: np.ndarray, wheel_dofs: np.ndarray, wheels: np.ndarray, u: np.ndarray, params: np.ndarray,
+    limits: np.ndarray, slip_speed: float, torque: np.ndarray, counts: np.ndarray,
+) -> bool:  # fmt: skip
+    """``n`` times: the UAV thrust, each diff-drive group's wheel loop (its rows diff_start[j] to
+    diff_start[j + 1]; counts[j] += whether traction control cut a torque, whether a pair was scaled),
+    then ``mj_step2`` and ``mj_step1``. Returns whether every position and velocity is finite."""
+    for _ in range(n):
+        if uav_body.shape[0] > 0:
+            uav_thrust(qpos, xmat, ctrl, uav_angle_q, uav_body, uav_thrust_act, uav_weight, uav_thrust_max)
+        for j in range(diff_start.shape[0] - 1):
+            a, b = diff_start[j], diff_start[j + 1]
+            traction, saturated = diff_drive_torques(
+                xmat, qvel, ctrl, chassis[a:b], twist[a:b], wheel_dofs[a:b], wheels[a:b], u[a:b],
+                params[a:b], limits[a:b], slip_speed, torque[a:b],
+            )  # fmt: skip
+            counts[j, 0] += traction
+            counts[j, 1] += saturated
+        _call_model_data(step2, m, d)
+        _call_model_data(step1, m, d)
+    return all_finite(qpos, qvel)
+
+
+class PythonPhysics:
+    """The physics phase from Python, for groups without a compiled inner loop (rigid UAVs)."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, groups: Sequence[PlatformGroup]):
+        self._model, self._data, self._groups = model, data, tuple(groups)
+
+    def step(self, n: int) -> bool:
+        """``n`` times each group's ``substep``, ``mj_step2`` and ``mj_step1``; whether every position and
+        velocity is finite."""
+        m, d = self._model, self._data
+        for _ in range(n):
+            for g in self._groups:
+                g.substep(d)
+            mujoco.mj_step2(m, d)
+            mujoco.mj_step1(m, d)
+        return bool(all_finite(d.qpos, d.qvel))
+
+
+def physics_phase(
+    model: mujoco.MjModel, data: mujoco.MjData, groups: Sequence[PlatformGroup]
+) -> CompiledPhysics | PythonPhysics:
+    """The compiled phase where it applies (:meth:`CompiledPhysics.for_groups`), else the Python one."""
+    compiled = CompiledPhysics.for_groups(model, data, groups)
+    return compiled if compiled is not None else PythonPhysics(model, data, groups)
+
+
+def mujoco_step_functions() -> tuple[int, int] | None:
+    """The addresses of ``mj_step1`` and ``mj_step2`` in the MuJoCo library the bindings loaded (the
+    file beside the ``mujoco`` package), or None where it is not found or reports another version."""
+    here = os.path.dirname(mujoco.__file__)
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+        for path in sorted(glob.glob(os.path.join(here, pattern))):
+            try:
+                lib = ctypes.CDLL(path)
+            except OSError:
+                continue
+            lib.mj_versionString.restype = ctypes.c_char_p
+            if lib.mj_versionString().decode() != mujoco.mj_versionString():
+                continue
+            return tuple(ctypes.cast(getattr(lib, f), ctypes.c_void_p).value for f in ("mj_step1", "mj_step2"))
+    return None
+
+
+_STEP_FUNCTIONS: tuple[int, int] | None | bool = False  # looked up once per process
+
+
+def _step_functions() -> tuple[int, int] | None:
+    global _STEP_FUNCTIONS
+    if _STEP_FUNCTIONS is False:
+        _STEP_FUNCTIONS = mujoco_step_functions()
+    return _STEP_FUNCTIONS  # type: ignore[return-value]
+
+
+def _ints(parts: Sequence[np.ndarray], width: int) -> np.ndarray:
+    out = np.concatenate([np.asarray(p, dtype=np.int64).reshape(-1, width) for p in parts]) if parts else None
+    return np.ascontiguousarray(out if out is not None else np.zeros((0, width), np.int64)).reshape(-1, width)
+
+
+def _floats(parts: Sequence[np.ndarray], width: int) -> np.ndarray:
+    if not parts:
+        return np.zeros((0, width))
+    return np.ascontiguousarray(np.concatenate([np.asarray(p, dtype=float).reshape(-1, width) for p in parts]))
+
+
+class CompiledPhysics:
+    """The physics phase of one scene's ``MjData``: the team's inner-loop arrays packed once, and the
+    substeps run by :func:`_substeps`. Build it with :meth:`for_groups` (None where it does not apply)."""
+
+    def __init__(
+        self, model: mujoco.MjModel, data: mujoco.MjData, groups: Sequence[PlatformGroup], fns: tuple[int, int]
+    ):
+        self._model, self._data = model, data  # kept alive: the kernel holds their addresses
+        self._m, self._d = int(model._address), int(data._address)
+        self._step1, self._step2 = fns
+        # MjData's arrays keep their memory for its lifetime: views taken once
+        self._views = (data.qpos, data.qvel, data.xmat, data.ctrl)
+        uav = [g for g in groups if isinstance(g, UavGroup)]
+        self._diff = [g for g in groups if isinstance(g, DiffUgvGroup)]
+        self._uav = (
+            _ints([g._angle_q for g in uav], 2),
+            _ints([g._body for g in uav], 1).ravel(),
+            _ints([g._thrust for g in uav], 2),
+            _floats([g._weight for g in uav], 1).ravel(),
+            _floats([g.thrust_max for g in uav], 1).ravel(),
+        )
+        diff = self._diff
+        self._start = np.cumsum([0] + [len(g) for g in diff]).astype(np.int64)
+        self._u = np.zeros((int(self._start[-1]), 2))
+        self._drive = (
+            _ints([g._chassis for g in diff], 1).ravel(),
+            _ints([g._twist for g in diff], 3),
+            _ints([g._wheel_dofs for g in diff], 2),
+            _ints([g._wheels for g in diff], 2),
+            self._u,
+            _floats([g._params for g in diff], 6),
+            _floats([g.torque_limit for g in diff], 2),
+            float(SLIP_SPEED),
+            np.zeros((int(self._start[-1]), 2)),
+        )
+        self._counts = np.zeros((len(diff), 2), dtype=np.int64)
+
+    @classmethod
+    def for_groups(
+        cls, model: mujoco.MjModel, data: mujoco.MjData, groups: Sequence[PlatformGroup]
+    ) -> CompiledPhysics | None:
+        """The compiled phase, or None where a group's inner loop is not compiled (rigid UAVs) or the
+        MuJoCo library cannot be called directly."""
+        if any(type(g) not in (UavGroup, DiffUgvGroup, HolonomicUgvGroup) for g in groups):
+            return None
+        fns = _step_functions()
+        return None if fns is None else cls(model, data, groups, fns)
+
+    def step(self, n: int) -> bool:
+        """``n`` substeps (inner loops, ``mj_step2``, ``mj_step1``); whether the state stayed finite. The
+        diff-drive groups' commands are their ``u`` as held now; their counters are updated."""
+        for j, g in enumerate(self._diff):
+            self._u[self._start[j] : self._start[j + 1]] = g.u
+        counts = self._counts
+        counts[:] = 0
+        finite = _substeps(
+            self._step1, self._step2, self._m, self._d, n, *self._views, *self._uav, self._start, *self._drive,
+            counts,
+        )  # fmt: skip
+        for j, g in enumerate(self._diff):
+            g.traction_substeps += int(counts[j, 0])
+            g.saturated_substeps += int(counts[j, 1])
+        return bool(finite)

@@ -348,3 +348,57 @@ def test_rigid_uavs_step_from_python() -> None:
 
     sim = Simulation(sc)
     assert isinstance(sim.physics, PythonPhysics) and sim.run().completed
+
+
+@pytest.mark.parametrize(
+    ("scenario", "sets"),
+    [
+        ("paper_formation.toml", ["controller.wheel_torque_rows=true", "sensing.noise_std=0.05"]),
+        ("heterogeneous_team.toml", ["controller.backup_gate=off"]),
+        ("obstacle_medium_speed_cutin.toml", ["agents.1.drive=holonomic", "controller.wheel_torque_rows=false"]),
+    ],
+)
+def test_compiled_sensor_equals_sense_along_a_run(scenario: str, sets: list[str]) -> None:
+    """The team read in one kernel is ``sense``'s reading, array for array, at every step of a run (drive
+    rows and unicycle states where asked for, none where not)."""
+    from hmas_mj.sim.team_sensing import CompiledSensor, PythonSensor
+
+    sc = load_scenario(ROOT / "scenarios" / scenario, [*sets, "run.duration=1.0", "run.eval_window=[0.0, 1.0]"])
+    sim = Simulation(sc)
+    assert isinstance(sim.sensor, CompiledSensor)
+    reference = PythonSensor(sim.data, sim.groups, *_sense_args(sim))
+    seen = {"rows": False, "unicycle": False}
+    checked = 0
+
+    def compare(loop: Simulation, snap: object) -> None:
+        nonlocal checked
+        (a, pa), (b, pb) = loop.sensor.sense(loop._obstacles), reference.sense(loop._obstacles)
+        np.testing.assert_array_equal(pa, pb)
+        assert len(a.states) == len(b.states)
+        for xa, xb in zip(a.states, b.states, strict=True):
+            assert xa.flags.c_contiguous
+            np.testing.assert_array_equal(xa, xb)
+        for name in ("p", "v", "theta", "q", "unicycle"):
+            va, vb = getattr(a, name), getattr(b, name)
+            assert (va is None) == (vb is None), name
+            if va is not None:
+                np.testing.assert_array_equal(va, vb, err_msg=name)
+        seen["rows"] |= a.drive_rows is not None
+        seen["unicycle"] |= a.unicycle is not None
+        assert (a.drive_rows is None) == (b.drive_rows is None)
+        if a.drive_rows is not None:
+            for ra, rb in zip(a.drive_rows, b.drive_rows, strict=True):
+                np.testing.assert_array_equal(ra, rb)
+        checked += 1
+
+    sim.add_hook("before_read_state", compare)
+    assert sim.run().completed and checked == sim.k
+    if scenario == "paper_formation.toml":
+        assert seen == {"rows": True, "unicycle": True}  # both optional parts were compared
+
+
+def _sense_args(sim: Simulation) -> tuple[object, ...]:
+    c = sim.scenario.controller
+    wants = bool(getattr(sim.controller, "wheel_rows", False))
+    gate = getattr(sim.controller, "gate", None) is not None
+    return (c.yaw_rate_max if wants else None, c.yaw_rate_reverse_speed, gate)

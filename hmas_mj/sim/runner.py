@@ -32,9 +32,10 @@ from hmas_mj.sim.obstacle_sensing import ObstacleFilter, make_neighbour_filter, 
 from hmas_mj.sim.obstacles import obstacle_derivatives
 from hmas_mj.sim.phases import PhasedLoop, hook_names
 from hmas_mj.sim.physics_step import physics_phase
-from hmas_mj.sim.platforms import PlatformGroup, make_groups, sense
+from hmas_mj.sim.platforms import PlatformGroup, make_groups
 from hmas_mj.sim.scene import Scene, build_scene
 from hmas_mj.sim.shapes import pose_bodies
+from hmas_mj.sim.team_sensing import team_sensor
 from hmas_mj.sim.trajectory import RunResult, StepSnapshot, Trajectory
 
 __all__ = ["RunResult", "Simulation", "StepSnapshot", "Trajectory"]
@@ -96,7 +97,8 @@ class Simulation(PhasedLoop):
         # Diff-drive rows (``wheel_rows``) and unicycle states (the backup gate) sensed only where asked for.
         wants, c = bool(getattr(self.controller, "wheel_rows", False)), scenario.controller
         gate = getattr(self.controller, "gate", None) is not None
-        self._sense_args = (c.yaw_rate_max if wants else None, c.yaw_rate_reverse_speed, gate)  # to sense()
+        self.sensor = team_sensor(self.data, self.groups, c.yaw_rate_max if wants else None,
+                                  c.yaw_rate_reverse_speed, gate)  # fmt: skip
         self.trajectory = Trajectory.allocate(
             run.n_steps,
             self.n_agents,
@@ -119,7 +121,7 @@ class Simulation(PhasedLoop):
         snap.qpos = self.data.qpos.copy()
         snap.body_positions = self.data.xpos[self._pose_bodies]
         snap.body_quaternions = self.data.xquat[self._pose_bodies]
-        snap.sensing, snap.positions = sense(self.groups, self.data, self._obstacles, *self._sense_args)
+        snap.sensing, snap.positions = self.sensor.sense(self._obstacles)
         truth = self._obstacles[:, 0]
         snap.sensing = tracked(snap.sensing, self.obstacle_filter, self.neighbour_filter, truth)
         snap.states, snap.velocities = snap.sensing.states, snap.sensing.v

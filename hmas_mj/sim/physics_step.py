@@ -83,6 +83,11 @@ class PythonPhysics:
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, groups: Sequence[PlatformGroup]):
         self._model, self._data, self._groups = model, data, tuple(groups)
 
+    def command(self, u: np.ndarray) -> None:
+        """Each group's :meth:`PlatformGroup.command` on its agents' rows of u (N, 2), clipped in place."""
+        for g in self._groups:
+            u[g.indices] = g.command(self._data, u[g.indices])
+
     def step(self, n: int) -> bool:
         """``n`` times each group's ``substep``, ``mj_step2`` and ``mj_step1``; whether every position and
         velocity is finite."""
@@ -154,7 +159,7 @@ class CompiledPhysics:
         # MjData's arrays keep their memory for its lifetime: views taken once
         self._views = (data.qpos, data.qvel, data.xmat, data.ctrl)
         uav = [g for g in groups if isinstance(g, UavGroup)]
-        self._diff = [g for g in groups if isinstance(g, DiffUgvGroup)]
+        self._diff = diff = [g for g in groups if isinstance(g, DiffUgvGroup)]
         self._uav = (
             _ints([g._angle_q for g in uav], 2),
             _ints([g._body for g in uav], 1).ravel(),
@@ -162,9 +167,30 @@ class CompiledPhysics:
             _floats([g._weight for g in uav], 1).ravel(),
             _floats([g.thrust_max for g in uav], 1).ravel(),
         )
-        diff = self._diff
+        # The held inputs in group order: each group's ``u`` is a view of its block, the diff-drive block
+        # is the wheel loops' command (make_groups puts the diff-drive vehicles in one group).
+        self._rows = np.concatenate([g.indices for g in groups]).astype(np.int64)  # group order -> agent
+        self._held = np.zeros((self._rows.size, 2))
+        at, act, src = 0, [], []
+        for g in groups:
+            n = len(g)
+            g.u = self._held[at : at + n]
+            if isinstance(g, DiffUgvGroup):
+                self._u = g.u
+            else:  # the actuators the held input drives directly: UAV torques, holonomic slide forces
+                ids = g._torque if isinstance(g, UavGroup) else g._force
+                act.append(np.asarray(ids).ravel())
+                src.append(2 * at + np.arange(2 * n))
+            at += n
+        if not diff:
+            self._u = self._held[:0]
+        self._act = np.concatenate(act).astype(np.int64) if act else np.zeros(0, np.int64)
+        self._src = np.concatenate(src).astype(np.int64) if src else np.zeros(0, np.int64)
+        limit = np.zeros(self._rows.size)
+        for g in groups:
+            limit[g.indices] = g.input_limit
+        self._limit = limit[:, None]  # (N, 1) |u|_inf bound per agent, scenario order
         self._start = np.cumsum([0] + [len(g) for g in diff]).astype(np.int64)
-        self._u = np.zeros((int(self._start[-1]), 2))
         self._drive = (
             _ints([g._chassis for g in diff], 1).ravel(),
             _ints([g._twist for g in diff], 3),
@@ -186,14 +212,22 @@ class CompiledPhysics:
         MuJoCo library cannot be called directly."""
         if any(type(g) not in (UavGroup, DiffUgvGroup, HolonomicUgvGroup) for g in groups):
             return None
+        if sum(isinstance(g, DiffUgvGroup) for g in groups) > 1:
+            return None  # (make_groups makes one; the pack holds one block)
         fns = _step_functions()
         return None if fns is None else cls(model, data, groups, fns)
+
+    def command(self, u: np.ndarray) -> None:
+        """The actuators phase for the whole team: u (N, 2) clipped to each agent's limit in place (as
+        :meth:`PlatformGroup.command` clips, element for element), held for the coming control step (each
+        group's ``u``) and written to the actuators it drives directly."""
+        np.minimum(np.maximum(u, -self._limit), self._limit, out=u)
+        self._held[:] = u[self._rows]
+        self._views[3][self._act] = self._held.ravel()[self._src]
 
     def step(self, n: int) -> bool:
         """``n`` substeps (inner loops, ``mj_step2``, ``mj_step1``); whether the state stayed finite. The
         diff-drive groups' commands are their ``u`` as held now; their counters are updated."""
-        for j, g in enumerate(self._diff):
-            self._u[self._start[j] : self._start[j + 1]] = g.u
         counts = self._counts
         counts[:] = 0
         finite = _substeps(

@@ -107,10 +107,12 @@ class PlatformGroup:
         raise NotImplementedError
 
     def command(self, data: mujoco.MjData, u: np.ndarray) -> np.ndarray:
-        """Hold the inputs u (n, 2) for the coming control step; returns them clipped to the limits."""
+        """Hold the inputs u (n, 2) for the coming control step; returns them clipped to the limits.
+
+        Written into ``self.u`` in place: the compiled physics phase reads it there (a view of its pack)."""
         lim = self.input_limit[:, None]
-        self.u = np.minimum(np.maximum(u, -lim), lim)  # (np.clip, cheaper)
-        return self.u
+        np.minimum(np.maximum(u, -lim), lim, out=self.u)  # (np.clip, cheaper)
+        return self.u.copy()
 
     def substep(self, data: mujoco.MjData) -> None:
         """Low-level actuation before every physics step (UAV thrust, wheel inner loop)."""

@@ -147,8 +147,7 @@ class Simulation(PhasedLoop):
         snap.controller_time_us = (time.perf_counter() - t0) * 1e6
 
     def _actuate(self, snap: StepSnapshot) -> None:
-        for g in self.groups:
-            snap.u[g.indices] = g.command(self.data, snap.u[g.indices])
+        self.physics.command(snap.u)
 
     def _physics(self, snap: StepSnapshot) -> None:
         d = self.data

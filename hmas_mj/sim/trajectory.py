@@ -109,11 +109,12 @@ class Trajectory:
             getattr(self, name)[k] = getattr(snap, attr)
         for name, attr in _FROM_CONTROL:
             getattr(self, name)[k] = getattr(snap.control, attr)
-        self.references[k] = snap.eta[:2] + snap.f
+        np.add(snap.eta[:2], snap.f, out=self.references[k])  # (cast to the row's float32 as it is stored)
         self.attitudes[k] = snap.sensing.theta
         msg = snap.messages
         if msg is not None:
-            self.mask_norms[k] = np.linalg.norm(msg.masks, axis=1)
+            m = msg.masks
+            self.mask_norms[k] = np.sqrt(np.add.reduce(m * m, axis=1))  # np.linalg.norm's own arithmetic
             self.packets_lost[k] = msg.lost
             self.threat_open[k] = msg.threat_open
             if self.wire_sent.shape[1]:

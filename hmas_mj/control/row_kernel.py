@@ -306,3 +306,60 @@ def broadcast_tables(p, v, theta, q, G, d_hat, dd_hat, dob, obstacles, tables): 
                 obstacles[c, 4, k],
             )
     return own_acc, own_jerk
+
+
+@njit(cache=True, nogil=True)
+def layer_pairs(p, members, radius, r2):  # noqa: ANN001, ANN201
+    """Every pair of a layer's ``members`` (agent indices) within the sensing radius, both directions:
+    (agent, other) arrays with |p_i - p_j|^2 <= r2, the exact test of :func:`in_range`.
+
+    A cell list: the members sorted by their square cell of side ``radius`` or more (cell keys, no dense grid, so
+    a team spread over any area costs no memory), each member checked against the members of its own and
+    the eight cells around it (binary searches in the sorted keys). O(N log N), and the same set of pairs
+    as testing every pair, in another order (the caller sorts them)."""
+    m = members.shape[0]
+    if m < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    x0, y0, x1, y1 = np.inf, np.inf, -np.inf, -np.inf
+    for c in range(m):
+        x0, x1 = min(x0, p[members[c], 0]), max(x1, p[members[c], 0])
+        y0, y1 = min(y0, p[members[c], 1]), max(y1, p[members[c], 1])
+    # cells no smaller than the radius (so the 3 x 3 block holds every neighbour), and at most 2^20 a side
+    # (so the keys stay far inside int64 for a tiny radius over a wide team)
+    cell = max(radius, (x1 - x0) / 2.0**20, (y1 - y0) / 2.0**20)
+    cx = np.empty(m, np.int64)
+    cy = np.empty(m, np.int64)
+    for c in range(m):
+        cx[c] = np.int64(np.floor((p[members[c], 0] - x0) / cell))
+        cy[c] = np.int64(np.floor((p[members[c], 1] - y0) / cell))
+    span = cy.max() + 3  # keys cx * span + cy: the neighbour cells (cy +- 1) never wrap into another column
+    keys = cx * span + cy + 1
+    order = np.argsort(keys, kind="mergesort")
+    sorted_keys = keys[order]
+    out_a = np.empty(16 * m, np.int64)
+    out_b = np.empty(16 * m, np.int64)
+    count = 0
+    for c in range(m):
+        i = members[c]
+        for ddx in (-1, 0, 1):
+            for ddy in (-1, 0, 1):
+                key = (cx[c] + ddx) * span + cy[c] + ddy + 1
+                lo = np.searchsorted(sorted_keys, key, side="left")
+                hi = np.searchsorted(sorted_keys, key, side="right")
+                for s in range(lo, hi):
+                    d = order[s]
+                    if d <= c:  # each unordered pair once, from its first member
+                        continue
+                    j = members[d]
+                    dx, dy = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]
+                    if dx * dx + dy * dy <= r2:
+                        if count + 2 > out_a.shape[0]:
+                            grown_a = np.empty(2 * out_a.shape[0], np.int64)
+                            grown_b = np.empty(2 * out_a.shape[0], np.int64)
+                            grown_a[:count] = out_a[:count]
+                            grown_b[:count] = out_b[:count]
+                            out_a, out_b = grown_a, grown_b
+                        out_a[count], out_b[count] = i, j
+                        out_a[count + 1], out_b[count + 1] = j, i
+                        count += 2
+    return out_a[:count], out_b[:count]

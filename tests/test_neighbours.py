@@ -1,4 +1,4 @@
-"""Spatial query and row slots: the cell list finds exactly the brute-force pairs; slots persist."""
+"""Spatial query and row slots: the k-d tree finds exactly the brute-force pairs; slots persist."""
 
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ def _brute(p: np.ndarray, ob: np.ndarray, D: np.ndarray, Do: np.ndarray, r: floa
     return out
 
 
-@pytest.mark.parametrize("sizes", [(30, 25), (10, 7), (40, 5)])  # cell list, all pairs, one of each
+@pytest.mark.parametrize("sizes", [(30, 25), (10, 7), (40, 5)])  # k-d tree, all pairs, one of each
 def test_query_finds_exactly_the_pairs_in_range(sizes: tuple[int, int]) -> None:
     rng = np.random.default_rng(3)
     D, Do = _layers(*sizes, 4)
@@ -46,50 +46,6 @@ def test_query_finds_exactly_the_pairs_in_range(sizes: tuple[int, int]) -> None:
         assert got == _brute(p, ob, D, Do, 6.0)
         assert np.all(np.diff(c.agent) >= 0)  # sorted by agent
         nb.assign(c.agent, c.other, np.zeros(c.agent.size))
-
-
-def _all_pairs(p: np.ndarray, members: np.ndarray, r2: float) -> set[tuple[int, int]]:
-    """Every ordered pair of members with the exact test of row_kernel.in_range."""
-    out = set()
-    for i in members:
-        for j in members:
-            dx, dy = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]
-            if i != j and dx * dx + dy * dy <= r2:
-                out.add((int(i), int(j)))
-    return out
-
-
-@pytest.mark.parametrize(
-    "case", ["uniform", "on_the_grid", "one_cluster", "tiny_radius_wide_team", "duplicates"]
-)
-def test_cell_list_pairs_are_every_pair_within_the_radius(case: str) -> None:
-    """The cell list against testing every pair, on the cases a grid gets wrong: pairs exactly one radius
-    apart along the cell edges, 200 agents in one cell (past the first output buffer), cell keys that
-    would overflow, agents on top of each other."""
-    from hmas_mj.control.row_kernel import layer_pairs
-
-    rng = np.random.default_rng(7)
-    r = 2.0
-    if case == "uniform":
-        p = rng.uniform(-30, 30, size=(300, 2))
-    elif case == "on_the_grid":
-        g = np.arange(12) * r
-        p = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2) - 7.0  # neighbours exactly r apart
-    elif case == "one_cluster":
-        p = rng.uniform(0, 0.3, size=(200, 2))
-    elif case == "tiny_radius_wide_team":
-        r = 1e-7
-        p = rng.uniform(-1e6, 1e6, size=(100, 2))
-        p[1] = p[0] + [0.5e-7, 0.0]
-    else:
-        p = np.repeat(rng.uniform(-5, 5, size=(40, 2)), 3, axis=0)
-    members = np.sort(rng.choice(p.shape[0] + 5, size=p.shape[0], replace=False))
-    members = members[members < p.shape[0]]
-    a, b = layer_pairs(p, members, r, r * r)
-    got = list(zip(a.tolist(), b.tolist(), strict=True))
-    assert len(got) == len(set(got))  # each ordered pair once
-    want = _all_pairs(p, members, r * r)
-    assert set(got) == want and (case == "tiny_radius_wide_team" or len(want) > 50)
 
 
 def test_a_body_keeps_its_slot_while_in_range_and_freed_slots_are_reused() -> None:

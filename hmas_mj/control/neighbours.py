@@ -1,4 +1,4 @@
-"""Which barrier rows each agent has this step: bodies within its sensing radius, found with a cell list.
+"""Which barrier rows each agent has this step: bodies within its sensing radius, found with a k-d tree.
 
 Each agent's QP has a fixed number of barrier slots (``capacity``), so its ProxSuite object is allocated
 once. A body (a same-layer agent or an obstacle of a concerning layer) that comes within the sensing
@@ -9,13 +9,11 @@ has slots, the rows with the smallest barrier values h are kept and the others d
 distance alone: a fast body just inside the radius can lose its slot to slow near ones; keep the
 capacity above the number of bodies in range.)
 
-The query costs O(N log N) per step (a compiled cell list per layer,
-:func:`hmas_mj.control.row_kernel.layer_pairs`) instead of O(N^2) candidate rows, so a team's barrier
-work grows with the number of neighbours in range, not with the square of its size (the slot table is an
-N x (N + K) array of small integers: 0.3 MB at 256 agents). A layer of at most ``BRUTE_FORCE_LAYER`` agents
-tests all its pairs in one array operation instead (cheaper than sorting cells at that size); both give
-the same set of rows. (The cell list replaced scipy's ``cKDTree``, a third of the barrier assembly at 256
-agents: the same pairs, so every run is unchanged bit for bit.)
+The query costs O(N log N) per step (scipy's ``cKDTree`` per layer) instead of O(N^2) candidate rows, so
+a team's barrier work grows with the number of neighbours in range, not with the square of its size
+(the slot table is an N x (N + K) array of small integers: 0.3 MB at 256 agents). A
+layer of at most ``BRUTE_FORCE_LAYER`` agents tests all its pairs in one array operation instead (cheaper
+than building a tree at that size); both give the same set of rows.
 """
 
 from __future__ import annotations
@@ -23,7 +21,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from hmas_mj.control.row_kernel import in_range, layer_pairs, unchanged_slots
+from scipy.spatial import cKDTree
+
+from hmas_mj.control.row_kernel import in_range, unchanged_slots
 
 
 @dataclass
@@ -35,7 +35,7 @@ class Candidates:
     entering: np.ndarray  # bool: the body was not in range at the previous step
 
 
-BRUTE_FORCE_LAYER = 24  # layers up to this size test all pairs instead of a cell list
+BRUTE_FORCE_LAYER = 24  # layers up to this size test all pairs instead of building a k-d tree
 
 
 class NeighbourRows:
@@ -74,7 +74,7 @@ class NeighbourRows:
                 self._pairs.append((members[a], members[b]))
         self._pair_i = np.concatenate([a for a, _ in self._pairs]) if self._pairs else np.zeros(0, np.int64)
         self._pair_o = np.concatenate([b for _, b in self._pairs]) if self._pairs else np.zeros(0, np.int64)
-        self._grid_layers = [m for m in self.layers if m.size > BRUTE_FORCE_LAYER]
+        self._tree_layers = [m for m in self.layers if m.size > BRUTE_FORCE_LAYER]
         self.obs_i, self.obs_k = np.nonzero(concerned)
         self.slot = np.full((n, n + k), -1, dtype=np.int32)  # slot of (agent, body), -1: none
         self.used = np.zeros((n, max(1, int(self.capacity.max(initial=0)))), dtype=bool)
@@ -91,12 +91,16 @@ class NeighbourRows:
         by the caller. Sorted by (agent, other); "entering" = not in range at the previous query (whether
         or not the row then had a slot: a row dropped for want of slots has not just come into range)."""
         pair_i, pair_o = self._pair_i, self._pair_o
-        if self._grid_layers:
+        if self._tree_layers:
             ai, oi = [pair_i], [pair_o]
-            for members in self._grid_layers:
-                a, b = layer_pairs(p, members, self.radius, self._r2)
-                ai.append(a)
-                oi.append(b)
+            for members in self._tree_layers:
+                tree = cKDTree(p[members])
+                # A hair wider than the radius, then the exact test every other part of the controller uses.
+                pr = tree.query_pairs(self.radius * (1 + 1e-9), output_type="ndarray")
+                if pr.size:
+                    a, b = members[pr[:, 0]], members[pr[:, 1]]
+                    ai += [a, b]
+                    oi += [b, a]
             pair_i, pair_o = np.concatenate(ai), np.concatenate(oi)
         agent, other, entering = in_range(
             p, obstacles, pair_i, pair_o, self.obs_i, self.obs_k, self._r2, self.n, self._seen,

@@ -87,3 +87,30 @@ def test_the_floor_replays_the_runs_own_states() -> None:
     got = np.array([s[1 : 1 + nq] for s in states], dtype=np.float32)
     np.testing.assert_array_equal(got, full[ks])
     assert not np.allclose(got[-1], got[0])  # the team moved: later samples are other states
+
+
+def test_physics_options_study_applies_each_option() -> None:
+    """Each row ran under its own option (the step it names), the reference row is the zero of the changes,
+    and the floors are compared with the default's."""
+    from hmas_mj.experiments.physics_options import OPTIONS, study, table
+
+    picked = [o for o in OPTIONS if o.name in ("reference", "default", "fast")]
+    rows = study([PAPER], picked, ["run.duration=0.3", "run.eval_window=[0.0, 0.3]"], passes=1)
+    assert [r["physics_dt"] for r in rows] == [0.001, 0.002, 0.005]
+    assert rows[0]["d_formation_error_mean"] == 0.0 and rows[0]["d_worst_safety_margin"] == 0.0
+    assert rows[1]["floor_vs_default"] == 1.0 and all(r["completed"] for r in rows)
+    assert rows[1]["formation_error_mean"] != rows[0]["formation_error_mean"]  # another step, another run
+    assert "--set run.physics_dt=0.005" in table(rows)
+
+
+def test_solver_options_reach_the_compiled_model() -> None:
+    import mujoco
+
+    sim = Simulation(load_scenario(PAPER, SHORT))
+    opt = sim.model.opt
+    assert opt.integrator == mujoco.mjtIntegrator.mjINT_EULER and not opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    sim.scene.set_solver_options("implicitfast", islands=False)
+    assert opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    sim.scene.set_solver_options(islands=True)
+    assert not opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND

@@ -24,10 +24,20 @@ eps_i = -k sum_j a_ij (eta^_i - m_ij) (what the estimate does beyond A^eta eta^_
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.dynamics import leader_matrices, transition
 from hmas_mj.cyber.comms import Messages
+
+
+@njit(cache=True, nogil=True)
+def scatter_add(index: np.ndarray, values: np.ndarray, out: np.ndarray) -> None:
+    """out[index[e]] += values[e] for every row e in order: ``np.add.at``'s sums, the same additions in the
+    same order (so bit for bit), without its per-call overhead."""
+    for e in range(index.shape[0]):
+        for c in range(values.shape[1]):
+            out[index[e], c] += values[e, c]
 
 
 class TrueLeaderObserver:
@@ -89,7 +99,7 @@ class DistributedObserver:
     def correction(self, held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 4) sum_j a_ij m_ij and eps_i = -k sum_j a_ij (eta^_i - m_ij) at the current estimates."""
         total = np.zeros((self.n, 4))
-        np.add.at(total, self.edge_receiver, held)
+        scatter_add(self.edge_receiver, held, total)
         eps = -self.k * (self.degree[:, None] * self.eta_hat - total)
         return total, eps
 

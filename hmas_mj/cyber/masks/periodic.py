@@ -17,14 +17,21 @@ class Periodic:
         self.p = ctx.privacy
         self.scales, self.mu, self.tau = ctx.scales, ctx.mu, ctx.tau
         self.phase, self.sharpness = ctx.phase, ctx.sharpness
+        self._last_t, self._last = np.nan, np.zeros((0, 4))  # (nan != any t: nothing kept yet)
         _check_sharpness(self.sharpness, ctx.source)
 
     def periodic_masks(self, t: float) -> np.ndarray:
-        """(n + 1, 4) c_j mu b_P(t + tau_j) (compiled: :func:`hmas_mj.cyber.masks.bumps.periodic_mask`)."""
-        p = self.p
-        return periodic_mask(
-            t, self.scales, self.mu, self.tau, self.phase, p.period, p.window, self.sharpness
-        )
+        """(n + 1, 4) c_j mu b_P(t + tau_j) (compiled: :func:`hmas_mj.cyber.masks.bumps.periodic_mask`).
+
+        A fresh array each call (callers add to it); the masks of the last t are kept, since a step asks
+        for them twice (to send and to decode)."""
+        if t != self._last_t:
+            p = self.p
+            self._last = periodic_mask(
+                t, self.scales, self.mu, self.tau, self.phase, p.period, p.window, self.sharpness
+            )
+            self._last_t = t
+        return self._last.copy()
 
     def masks(self, t: float, min_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.periodic_masks(t), np.zeros(self.n, dtype=bool)

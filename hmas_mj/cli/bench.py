@@ -25,6 +25,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--scaling", action="store_true",
         help="bench scenarios/swarm_{16,64,256}.toml each in its own process (with --set applied)",
     )  # fmt: skip
+    ben.add_argument(
+        "--physics-options", action="store_true",
+        help="MuJoCo's step and integrator options on the paper and obstacle scenarios (or the one named): "
+        "each one's mj_step cost and what it changes against a 1 ms reference (a Markdown table)",
+    )  # fmt: skip
     ben.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     ben.set_defaults(handler=_bench)
 
@@ -41,7 +46,13 @@ def _bench(args: argparse.Namespace) -> int:
     except ScenarioError as e:
         return error(e)
     out: dict = {}
-    if args.scaling:
+    if args.physics_options:
+        from hmas_mj.experiments import physics_options
+
+        rows = physics_options.study([args.scenario] if args.scenario else (), overrides=args.overrides)
+        print(physics_options.table(rows))
+        out["physics_options"] = rows
+    elif args.scaling:
         rows = bench.scaling([SCENARIOS_DIR / f"swarm_{n}.toml" for n in (16, 64, 256)], args.overrides)
         print(bench.scaling_report(rows))
         out["scaling"] = rows

@@ -95,6 +95,17 @@ class Scene:
         """Put back a state from :meth:`integration_state`."""
         mujoco.mj_setState(self.model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
 
+    def set_solver_options(self, integrator: str | None = None, islands: bool | None = None) -> None:
+        """Change MuJoCo's integrator (``"Euler"``, ``"implicitfast"``, ``"implicit"``, ``"RK4"``) or turn
+        its constraint islands off, on the compiled model, for studies of the physics options
+        (:mod:`hmas_mj.experiments.physics_options`); None leaves an option as it is."""
+        if integrator is not None:
+            self.model.opt.integrator = int(getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}"))
+        if islands is not None:
+            bit = int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+            flags = int(self.model.opt.disableflags)
+            self.model.opt.disableflags = flags & ~bit if islands else flags | bit
+
     def step_physics(self, data: mujoco.MjData, n: int) -> None:
         """``n`` bare ``mj_step`` calls: the physics alone, without platforms or control (the bench floor)."""
         for _ in range(n):

@@ -26,6 +26,8 @@ agent i's: it is left out of agent i's row.
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 from math import comb
 
@@ -55,12 +57,23 @@ def psi_functions(H: np.ndarray, poles: np.ndarray) -> np.ndarray:
     r = H.shape[-1]
     # psi_k = sum_m e_{k,m} h^(m): multiply the polynomial prod_{l<=k} (s + p_l) into H.
     out = np.empty_like(H)
-    coeffs = np.array([1.0])
     out[..., 0] = H[..., 0]
-    for k in range(1, r):
-        coeffs = np.polymul(coeffs, [1.0, poles[k - 1]])  # highest power first
-        out[..., k] = H[..., : k + 1] @ coeffs[::-1]
+    for k, c in enumerate(_psi_coefficients(tuple(float(p) for p in poles[: r - 1])), start=1):
+        out[..., k] = H[..., : k + 1] @ c[::-1]  # (the reversed view, as numpy's matmul was always given)
     return out
+
+
+@functools.lru_cache(maxsize=64)
+def _psi_coefficients(poles: tuple[float, ...]) -> tuple[np.ndarray, ...]:
+    """The coefficients (highest power first) of prod_{l<=k} (s + p_l), k = 1..len(poles): a step checks
+    rows with the same few pole sets again and again, and numpy's polymul costs more than the product it
+    feeds."""
+    coeffs, out = np.array([1.0]), []
+    for p in poles:
+        coeffs = np.polymul(coeffs, [1.0, p])
+        coeffs.flags.writeable = False  # shared by every call
+        out.append(coeffs)
+    return tuple(out)
 
 
 PSI_POLE_MARGIN = 1.5  # per-row poles: this times the slowest pole that keeps psi_k >= 0 at entry

@@ -71,21 +71,31 @@ def test_bench_command_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture
 
 
 def test_the_floor_replays_the_runs_own_states() -> None:
-    """The floor's states are the full loop's at the sampled steps (not the initial state's fall)."""
-    import mujoco
-
-    from hmas_mj.experiments.bench import run_states
+    """The floor's states are the full loop's as each sampled step begins (not the initial state's fall),
+    and the run beside it is the plain run, bit for bit."""
+    from hmas_mj.experiments.bench import interleaved_run
 
     scenario = load_scenario(PAPER, ["run.duration=0.5", "run.eval_window=[0.0, 0.5]"])
-    sim, ks, states = run_states(scenario, 50, samples=10)
-    assert ks == list(range(0, 50, 5))
-    full = Simulation(scenario).run().trajectory.arrays()["qpos"]
-    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    sim = Simulation(scenario)
+    kept: list[np.ndarray] = []
+    integration_state = sim.scene.integration_state
+
+    def keeping(data: object) -> np.ndarray:
+        kept.append(integration_state(data))
+        return kept[-1]
+
+    sim.scene.integration_state = keeping  # type: ignore[method-assign]
+    wall, floor, ks = interleaved_run(sim, chunk=7, samples=10)
+    assert ks == list(range(0, 50, 5)) and wall > 0 and floor > 0 and sim.k == 50
+    plain = Simulation(scenario).run().trajectory.arrays()
+    ours = sim.trajectory.arrays()
+    for name in plain:
+        if name != "controller_time_us":
+            np.testing.assert_array_equal(ours[name], plain[name], err_msg=name)
     nq = sim.model.nq
-    assert mujoco.mj_stateSize(sim.model, spec) == states[0].size
     # mjSTATE_INTEGRATION begins with the time, then qpos: the recorded pose at t_k, step by step
-    got = np.array([s[1 : 1 + nq] for s in states], dtype=np.float32)
-    np.testing.assert_array_equal(got, full[ks])
+    got = np.array([s[1 : 1 + nq] for s in kept], dtype=np.float32)
+    np.testing.assert_array_equal(got, plain["qpos"][ks])
     assert not np.allclose(got[-1], got[0])  # the team moved: later samples are other states
 
 

@@ -11,12 +11,11 @@ For one scenario, measured in one process on this machine:
   per agent of the same QP size (3 variables, the agent's row capacity) on kept objects, started cold as
   the controller's are (the warm-started time is reported too), nothing else. It is the
   floor a Python testbed built on MuJoCo and ProxSuite could reach with this design;
-* the floor: the run's own ``mj_step`` calls alone. The integration state is sampled every few
-  control steps of a second, untimed run of the same scenario (the same seed gives the same states),
-  and ``substeps`` ``mj_step`` calls are timed from each sample: the same contacts and constraints as
-  the full loop's, without platforms, control or Python inner loops (:func:`mj_step_floor`). The bare
-  loop's physics starts from the initial state with no inputs, so its bodies fall or sit still and its
-  ``mj_step`` is cheaper than the run's (reported beside it);
+* the floor: the run's own ``mj_step`` calls alone, timed from states sampled during the timed run, in
+  windows alternating with it (:func:`interleaved_run`): the same contacts and constraints as the full
+  loop's, without platforms, control or Python inner loops. The bare loop's physics starts from the
+  initial state with no inputs, so its bodies fall or sit still and its ``mj_step`` is cheaper than the
+  run's (reported beside it);
 * the ratios full / bare and full / the floor (MuJoCo's own cost).
 
 Timings on shared machines are noisy: compare figures from one ``bench`` call, not across calls.
@@ -36,6 +35,7 @@ from proxsuite import proxqp
 from hmas_mj.control.qp import _BIG
 from hmas_mj.loading import load_scenario
 from hmas_mj.sim.runner import Simulation
+from hmas_mj.sim.trajectory import RunResult
 
 
 @dataclass
@@ -145,40 +145,42 @@ def bare_loop(
     return parts["physics"] + parts["qp"], parts
 
 
-def run_states(scenario: Any, steps: int, samples: int = 400) -> tuple[Simulation, list[int], list[np.ndarray]]:
-    """A run of ``scenario`` (``steps`` control steps, untimed) and its integration state (positions,
-    velocities, controls, mocap poses, warm start; ``mjSTATE_INTEGRATION``) just before the physics phase
-    of every few steps, at most ``samples`` of them: (the simulation, the steps, the states)."""
-    sim = Simulation(scenario)
-    stride = max(1, steps // samples)
+def interleaved_run(sim: Simulation, chunk: int = 200, samples: int = 400) -> tuple[float, float, list[int]]:
+    """Run ``sim`` to its duration and measure the floor beside it: (wall time of the steps [s], the floor
+    [us per control step], the sampled steps).
+
+    The floor is the run's own ``mj_step`` calls alone: every few steps (at most ``samples``) the
+    integration state (positions, velocities, controls, mocap poses, warm start) is kept as the step
+    begins, and after every ``chunk`` steps the chunk's states are set into a scratch ``MjData`` and stepped
+    ``substeps`` times, timed. Full loop and floor are so timed in alternating windows a fraction of a
+    second apart: on a shared machine whose speed drifts over minutes, both see the same machine. The
+    states are the full loop's, so are the contacts and constraint counts; the controls are those held as
+    the step begins (the inner loops change them within the step, which does not change what ``mj_step``
+    computes).
+    """
+    n = sim.scenario.run.n_steps
+    stride = max(1, n // samples)
+    scratch = sim.scene.make_data()
+    clock = time.perf_counter
+    wall = floor = 0.0
     ks: list[int] = []
-    states: list[np.ndarray] = []
-
-    def keep(loop: Simulation, snap: Any) -> None:
-        if snap.k % stride == 0:
-            ks.append(snap.k)
-            states.append(loop.scene.integration_state(loop.data))
-
-    sim.add_hook("before_physics", keep)
-    while sim.k < steps:
-        sim.step()
-    return sim, ks, states
-
-
-def mj_step_floor(scenario: Any, steps: int, samples: int = 400) -> float:
-    """Per control step [us]: ``substeps`` ``mj_step`` calls from the run's own states (:func:`run_states`),
-    each state set back into MuJoCo and stepped, timed. The contacts and constraint counts are the full
-    loop's; the controls are held over the substeps (the full loop's inner loops change them, which does
-    not change what ``mj_step`` computes)."""
-    sim, _, states = run_states(scenario, steps, samples)
-    scene, data = sim.scene, sim.data
-    clock, total = time.perf_counter, 0.0
-    for state in states:
-        scene.set_integration_state(data, state)
-        t0 = clock()
-        scene.step_physics(data, sim.substeps)
-        total += clock() - t0
-    return 1e6 * total / max(1, len(states))
+    while sim.k < n:
+        kept = []
+        t_chunk = 0.0
+        for _ in range(min(chunk, n - sim.k)):
+            if sim.k % stride == 0:
+                ks.append(sim.k)
+                kept.append(sim.scene.integration_state(sim.data))
+            t0 = clock()
+            sim.step()
+            t_chunk += clock() - t0
+        wall += t_chunk
+        for state in kept:
+            sim.scene.set_integration_state(scratch, state)
+            t0 = clock()
+            sim.scene.step_physics(scratch, sim.substeps)
+            floor += clock() - t0
+    return wall, 1e6 * floor / max(1, len(ks)), ks
 
 
 def bench(path: str | Path, overrides: Sequence[str] = (), recording: bool = True) -> BenchResult:
@@ -195,7 +197,8 @@ def bench(path: str | Path, overrides: Sequence[str] = (), recording: bool = Tru
     # the QP controller's own counters: row assembly, QP (fill + solves); none for other controllers
     enable = getattr(sim.controller, "enable_timing", None)
     ctrl = enable() if callable(enable) else np.zeros(2)
-    result = sim.run()
+    wall, floor, _ = interleaved_run(sim)
+    result = RunResult(scene=sim.scene, trajectory=sim.trajectory, completed=True, wall_time=wall)
     n = max(1, sim.k)
     us = 1e6 / n
     phases = {name: float(phase[j] * us) for j, name in enumerate(sim.PHASES)}
@@ -218,15 +221,14 @@ def bench(path: str | Path, overrides: Sequence[str] = (), recording: bool = Tru
             rec_us = (time.perf_counter() - t0) * us
     bare, parts = bare_loop(sim, n)
     parts["qp_warm_start"] = bare_loop(sim, n, warm=True)[1]["qp"]
-    floor = mj_step_floor(scenario, n)
-    tr = result.trajectory.arrays()
+    tr = sim.trajectory.arrays()
     solves = int(np.count_nonzero(tr["qp_iterations"] > 0))
     return BenchResult(
         scenario=scenario.run.name,
         agents=sim.n_agents,
         steps=n,
         sim_time=n * sim.dt,
-        wall_time=result.wall_time,
+        wall_time=wall,
         phases_us=phases,
         controller_us=controller,
         recording_us=rec_us,
@@ -234,7 +236,7 @@ def bench(path: str | Path, overrides: Sequence[str] = (), recording: bool = Tru
         bare_parts_us=parts,
         qp_solves=solves,
         mj_step_us=floor,
-        extra={"completed": result.completed, "error": result.error},
+        extra={"completed": sim.k == scenario.run.n_steps, "error": None},
     )
 
 

@@ -118,9 +118,10 @@ def test_solver_options_reach_the_compiled_model() -> None:
 
     sim = Simulation(load_scenario(PAPER, SHORT))
     opt = sim.model.opt
-    assert opt.integrator == mujoco.mjtIntegrator.mjINT_EULER and not opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    island = mujoco.mjtDisableBit.mjDSBL_ISLAND
+    assert opt.integrator == mujoco.mjtIntegrator.mjINT_EULER and not opt.disableflags & island
     sim.scene.set_solver_options("implicitfast", islands=False)
     assert opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    assert opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    assert opt.disableflags & island
     sim.scene.set_solver_options(islands=True)
-    assert not opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    assert not opt.disableflags & island

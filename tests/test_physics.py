@@ -322,7 +322,8 @@ def _python_physics(sim: Simulation) -> Simulation:
 def test_compiled_physics_phase_is_the_python_loop_bit_for_bit(scenario: str, sets: list[str]) -> None:
     """One compiled call per control step (inner loops + MuJoCo's mj_step2/mj_step1 by address) gives the
     run the Python loop over the same kernels and the bindings' calls gives, to the last bit."""
-    sc = load_scenario(ROOT / "scenarios" / scenario, [*sets, "run.duration=3.0", "run.eval_window=[0.0, 3.0]"])
+    window = ["run.duration=3.0", "run.eval_window=[0.0, 3.0]"]
+    sc = load_scenario(ROOT / "scenarios" / scenario, [*sets, *window])
     fast, slow = Simulation(sc), _python_physics(Simulation(sc))
     from hmas_mj.sim.physics_step import CompiledPhysics
 
@@ -342,8 +343,8 @@ def test_compiled_physics_phase_is_the_python_loop_bit_for_bit(scenario: str, se
 
 def test_rigid_uavs_step_from_python() -> None:
     """A group whose inner loop is numpy (the rigid UAV) keeps the Python loop."""
-    sc = load_scenario(ROOT / "scenarios/paper_formation.toml", ["plant.uav=rigid", "run.duration=0.1",
-                                                                    "run.eval_window=[0.0, 0.1]"])  # fmt: skip
+    sets = ["plant.uav=rigid", "run.duration=0.1", "run.eval_window=[0.0, 0.1]"]
+    sc = load_scenario(ROOT / "scenarios/paper_formation.toml", sets)
     from hmas_mj.sim.physics_step import PythonPhysics
 
     sim = Simulation(sc)
@@ -355,7 +356,8 @@ def test_rigid_uavs_step_from_python() -> None:
     [
         ("paper_formation.toml", ["controller.wheel_torque_rows=true", "sensing.noise_std=0.05"]),
         ("heterogeneous_team.toml", ["controller.backup_gate=off"]),
-        ("obstacle_medium_speed_cutin.toml", ["agents.1.drive=holonomic", "controller.wheel_torque_rows=false"]),
+        ("obstacle_medium_speed_cutin.toml",
+         ["agents.1.drive=holonomic", "controller.wheel_torque_rows=false"]),  # fmt: skip
     ],
 )
 def test_compiled_sensor_equals_sense_along_a_run(scenario: str, sets: list[str]) -> None:
@@ -363,7 +365,8 @@ def test_compiled_sensor_equals_sense_along_a_run(scenario: str, sets: list[str]
     rows and unicycle states where asked for, none where not)."""
     from hmas_mj.sim.team_sensing import CompiledSensor, PythonSensor
 
-    sc = load_scenario(ROOT / "scenarios" / scenario, [*sets, "run.duration=1.0", "run.eval_window=[0.0, 1.0]"])
+    window = ["run.duration=1.0", "run.eval_window=[0.0, 1.0]"]
+    sc = load_scenario(ROOT / "scenarios" / scenario, [*sets, *window])
     sim = Simulation(sc)
     assert isinstance(sim.sensor, CompiledSensor)
     reference = PythonSensor(sim.data, sim.groups, *_sense_args(sim))

@@ -27,7 +27,6 @@ agent i's: it is left out of agent i's row.
 from __future__ import annotations
 
 import functools
-
 from dataclasses import dataclass
 from math import comb
 

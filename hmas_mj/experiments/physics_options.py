@@ -151,7 +151,9 @@ def table(rows: Sequence[dict[str, Any]]) -> str:
     for r in rows:
         lines.append(
             f"| {r['scenario']} | {r['option']} | {how.get(r['option'], '')} | {r['floor_us']:.1f} "
-            f"| {r['floor_vs_default']:.2f} | {r['formation_error_mean']:.4f} ({r['d_formation_error_mean']:+.4f}) "
-            f"| {r['worst_safety_margin']:.4f} ({r['d_worst_safety_margin']:+.4f}) | {r['safety_violations']} |"
+            f"| {r['floor_vs_default']:.2f} "
+            f"| {r['formation_error_mean']:.4f} ({r['d_formation_error_mean']:+.4f}) "
+            f"| {r['worst_safety_margin']:.4f} ({r['d_worst_safety_margin']:+.4f}) "
+            f"| {r['safety_violations']} |"
         )
     return "\n".join(lines)

@@ -121,7 +121,9 @@ def mujoco_step_functions() -> tuple[int, int] | None:
             lib.mj_versionString.restype = ctypes.c_char_p
             if lib.mj_versionString().decode() != mujoco.mj_versionString():
                 continue
-            return tuple(ctypes.cast(getattr(lib, f), ctypes.c_void_p).value for f in ("mj_step1", "mj_step2"))
+            return tuple(
+                ctypes.cast(getattr(lib, f), ctypes.c_void_p).value for f in ("mj_step1", "mj_step2")
+            )
     return None
 
 
@@ -143,7 +145,9 @@ def _ints(parts: Sequence[np.ndarray], width: int) -> np.ndarray:
 def _floats(parts: Sequence[np.ndarray], width: int) -> np.ndarray:
     if not parts:
         return np.zeros((0, width))
-    return np.ascontiguousarray(np.concatenate([np.asarray(p, dtype=float).reshape(-1, width) for p in parts]))
+    return np.ascontiguousarray(
+        np.concatenate([np.asarray(p, dtype=float).reshape(-1, width) for p in parts])
+    )
 
 
 class CompiledPhysics:
@@ -151,7 +155,11 @@ class CompiledPhysics:
     substeps run by :func:`_substeps`. Build it with :meth:`for_groups` (None where it does not apply)."""
 
     def __init__(
-        self, model: mujoco.MjModel, data: mujoco.MjData, groups: Sequence[PlatformGroup], fns: tuple[int, int]
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        groups: Sequence[PlatformGroup],
+        fns: tuple[int, int],
     ):
         self._model, self._data = model, data  # kept alive: the kernel holds their addresses
         self._m, self._d = int(model._address), int(data._address)
@@ -231,8 +239,8 @@ class CompiledPhysics:
         counts = self._counts
         counts[:] = 0
         finite = _substeps(
-            self._step1, self._step2, self._m, self._d, n, *self._views, *self._uav, self._start, *self._drive,
-            counts,
+            self._step1, self._step2, self._m, self._d, n, *self._views, *self._uav, self._start,
+            *self._drive, counts,
         )  # fmt: skip
         for j, g in enumerate(self._diff):
             g.traction_substeps += int(counts[j, 0])

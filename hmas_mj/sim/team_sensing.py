@@ -31,7 +31,7 @@ def _sense(
     dim: np.ndarray, x_size: int, chassis: np.ndarray, twist: np.ndarray, diff_rows: np.ndarray,
     params: np.ndarray, limits: np.ndarray, rows_wanted: bool, yaw_rate_max: float, reverse_speed: float,
     unicycle_wanted: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+) -> tuple[np.ndarray, ...]:  # fmt: skip
     """Vehicle i (in group order) to scenario row ``row[i]``: its linear state (dim[i] values at x_at[i]
     of the flat state buffer: p, v and, for a UAV (dim 8), the tilts qpos[angle_q[i]] and rates
     qvel[angle_v[i]]), its output point's position, velocity, tilts and rates; then the diff-drive
@@ -112,7 +112,9 @@ class CompiledSensor:
             ints([g._twist for g in diff], 3) if diff else np.zeros((0, 3), np.int64),
             ints([g.indices for g in diff], 1).ravel() if diff else empty_i,
             np.ascontiguousarray(np.concatenate([g._params for g in diff])) if diff else empty_f,
-            np.ascontiguousarray(np.concatenate([g.torque_limit for g in diff])) if diff else np.zeros((0, 2)),
+            np.ascontiguousarray(np.concatenate([g.torque_limit for g in diff]))
+            if diff
+            else np.zeros((0, 2)),
             self._rows,
             float(yaw_rate_max or 0.0),
             float(reverse_speed),

@@ -405,3 +405,32 @@ def _sense_args(sim: Simulation) -> tuple[object, ...]:
     wants = bool(getattr(sim.controller, "wheel_rows", False))
     gate = getattr(sim.controller, "gate", None) is not None
     return (c.yaw_rate_max if wants else None, c.yaw_rate_reverse_speed, gate)
+
+
+def test_a_run_near_its_arena_goes_on_through_the_bindings_unchanged() -> None:
+    """Past half the arena the compiled phase hands the substeps to the bindings (which raise MuJoCo's
+    errors); the run is the same, bit for bit, and the traction counters keep counting."""
+    from hmas_mj.sim.physics_step import CompiledPhysics
+
+    sc = load_scenario(ROOT / "scenarios/paper_formation.toml",
+                       ["controller.kind=nominal", "run.duration=3.0", "run.eval_window=[0.0, 3.0]"])  # fmt: skip
+    plain, switched = Simulation(sc), Simulation(sc)
+    assert isinstance(switched.physics, CompiledPhysics)
+    calls = []
+    python_step = switched.physics._python.step
+
+    def counted(n: int) -> bool:
+        calls.append(n)
+        return python_step(n)
+
+    switched.physics._python.step = counted  # type: ignore[method-assign]
+    for _ in range(150):
+        switched.step()
+    switched.physics._arena_limit = -1.0  # as if the arena were past half
+    a, b = plain.run(), switched.run()
+    assert len(calls) == 150 and b.completed
+    ta, tb = a.trajectory.arrays(), b.trajectory.arrays()
+    for name in ta:
+        if name != "controller_time_us":
+            np.testing.assert_array_equal(ta[name], tb[name], err_msg=name)
+    assert a.extra["ugv_traction_control_substeps"] == b.extra["ugv_traction_control_substeps"] > 0

@@ -11,9 +11,9 @@ the Python loop gives (``tests/test_physics.py`` checks it).
 
 Used when every group has a compiled inner loop (planar UAVs, diff-drive and holonomic UGVs) and the
 library is found with the bindings' version; otherwise (rigid UAVs, whose loop is numpy) the runner steps
-in Python as before. MuJoCo's errors inside a step (rare: an arena that overflows warns instead) cannot
-be raised through the compiled code; its warnings are counted in ``mjData`` as usual and the runner
-checks them after the phase.
+in Python as before. MuJoCo's warnings are counted in ``mjData`` as usual and the runner checks them after
+the phase. Its errors (a stack out of memory) could not be raised through the compiled code, so once a
+run's arena use passes half the arena its substeps go through the bindings, which raise them.
 """
 
 from __future__ import annotations
@@ -112,8 +112,11 @@ def mujoco_step_functions() -> tuple[int, int] | None:
     """The addresses of ``mj_step1`` and ``mj_step2`` in the MuJoCo library the bindings loaded (the
     file beside the ``mujoco`` package), or None where it is not found or reports another version."""
     here = os.path.dirname(mujoco.__file__)
+    mapped = _mapped_files()
     for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
         for path in sorted(glob.glob(os.path.join(here, pattern))):
+            if mapped is not None and os.path.realpath(path) not in mapped:
+                continue  # (Linux: only the copy the bindings loaded, so that dlopen hands back theirs)
             try:
                 lib = ctypes.CDLL(path)
             except OSError:
@@ -126,6 +129,17 @@ def mujoco_step_functions() -> tuple[int, int] | None:
             )
     return None
 
+
+def _mapped_files() -> set[str] | None:
+    """The files mapped into this process (Linux's /proc/self/maps), or None where that is not known."""
+    try:
+        with open("/proc/self/maps") as f:
+            return {os.path.realpath(line.split()[-1]) for line in f if "/" in line}
+    except OSError:
+        return None
+
+
+ARENA_SHARE = 0.5  # arena use beyond which the substeps go through the bindings (:class:`CompiledPhysics`)
 
 _STEP_FUNCTIONS: tuple[int, int] | None | bool = False  # looked up once per process
 
@@ -211,6 +225,11 @@ class CompiledPhysics:
             np.zeros((int(self._start[-1]), 2)),
         )
         self._counts = np.zeros((len(diff), 2), dtype=np.int64)
+        # MuJoCo reports a full stack with mju_error, which the bindings raise as an exception; through the
+        # compiled call it could not be raised, so a run whose arena use passes this share of the arena
+        # goes on through the bindings (the same arithmetic: the run does not change)
+        self._arena_limit = ARENA_SHARE * model.narena
+        self._python = PythonPhysics(model, data, groups)
 
     @classmethod
     def for_groups(
@@ -236,6 +255,8 @@ class CompiledPhysics:
     def step(self, n: int) -> bool:
         """``n`` substeps (inner loops, ``mj_step2``, ``mj_step1``); whether the state stayed finite. The
         diff-drive groups' commands are their ``u`` as held now; their counters are updated."""
+        if self._data.maxuse_arena > self._arena_limit:
+            return self._python.step(n)
         counts = self._counts
         counts[:] = 0
         finite = _substeps(

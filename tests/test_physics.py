@@ -412,8 +412,8 @@ def test_a_run_near_its_arena_goes_on_through_the_bindings_unchanged() -> None:
     errors); the run is the same, bit for bit, and the traction counters keep counting."""
     from hmas_mj.sim.physics_step import CompiledPhysics
 
-    sc = load_scenario(ROOT / "scenarios/paper_formation.toml",
-                       ["controller.kind=nominal", "run.duration=3.0", "run.eval_window=[0.0, 3.0]"])  # fmt: skip
+    sets = ["controller.kind=nominal", "run.duration=3.0", "run.eval_window=[0.0, 3.0]"]
+    sc = load_scenario(ROOT / "scenarios/paper_formation.toml", sets)
     plain, switched = Simulation(sc), Simulation(sc)
     assert isinstance(switched.physics, CompiledPhysics)
     calls = []

@@ -287,6 +287,9 @@ def _standalone_mass(path: Path) -> float:
     return float(_standalone(path).body_subtreemass[0])
 
 
+COLLECT_AGENTS = 32  # scenes of more agents than this free their element tree at once (build_scene)
+
+
 def build_scene(scenario: Scenario) -> Scene:
     """Compose and compile the scene of a scenario, and derive its safety geometry."""
     root = compose(scenario)
@@ -296,9 +299,13 @@ def build_scene(scenario: Scenario) -> Scene:
     except ValueError as e:
         raise ModelError(f"scene for {scenario.source} does not compile: {e}") from None
     # The dm_control element tree is all reference cycles (children know their parents): freed only by a
-    # full collection, which the run loop may never trigger. 190 MiB for the 256-agent scene.
+    # full collection, which the run loop may never trigger. 190 MiB for the 256-agent scene, so a big
+    # scene collects now; a small one (25 000 objects, a few MiB, for the paper's six agents) leaves it to
+    # Python's own collector, as a full collection costs about 80 ms once the package is imported: a
+    # quarter of building the scene, paid by every run of a campaign.
     del root
-    gc.collect()
+    if len(scenario.agents) > COLLECT_AGENTS:
+        gc.collect()
     n, k = len(scenario.agents), len(scenario.obstacles)
     mocap = np.array([model.body_mocapid[model.body(o.name).id] for o in scenario.obstacles], dtype=int)
     scene = Scene(model, scenario, np.zeros(n), np.full((n, n), np.nan), np.full((n, k), np.nan), mocap, xml)

@@ -68,8 +68,9 @@ class BenchResult:
 
     @property
     def over_mj_step(self) -> float:
-        """The full loop over MuJoCo's own cost: the run's own ``mj_step`` calls alone (:func:`mj_step_floor`;
-        the bare loop adds a ProxSuite solve per agent, mostly the library's Python call overhead)."""
+        """The full loop over MuJoCo's own cost: the run's own ``mj_step`` calls alone
+        (:func:`interleaved_run`; the bare loop adds a ProxSuite solve per agent, mostly the library's Python
+        call overhead)."""
         return self.step_us / self.mj_step_us
 
     def as_dict(self) -> dict[str, Any]:
@@ -145,6 +146,18 @@ def bare_loop(
     return parts["physics"] + parts["qp"], parts
 
 
+def replayed_steps(sim: Simulation, data: Any, states: Sequence[np.ndarray]) -> float:
+    """Wall time [s] of ``sim.substeps`` ``mj_step`` calls from each of ``states`` (integration states of
+    ``sim``'s scene), each set into ``data`` first (untimed)."""
+    scene, clock, total = sim.scene, time.perf_counter, 0.0
+    for state in states:
+        scene.set_integration_state(data, state)
+        t0 = clock()
+        scene.step_physics(data, sim.substeps)
+        total += clock() - t0
+    return total
+
+
 def interleaved_run(sim: Simulation, chunk: int = 200, samples: int = 400) -> tuple[float, float, list[int]]:
     """Run ``sim`` to its duration and measure the floor beside it: (wall time of the steps [s], the floor
     [us per control step], the sampled steps).
@@ -175,11 +188,7 @@ def interleaved_run(sim: Simulation, chunk: int = 200, samples: int = 400) -> tu
             sim.step()
             t_chunk += clock() - t0
         wall += t_chunk
-        for state in kept:
-            sim.scene.set_integration_state(scratch, state)
-            t0 = clock()
-            sim.scene.step_physics(scratch, sim.substeps)
-            floor += clock() - t0
+        floor += replayed_steps(sim, scratch, kept)
     return wall, 1e6 * floor / max(1, len(ks)), ks
 
 

@@ -23,7 +23,6 @@ this module's output.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +32,7 @@ import numpy as np
 
 from hmas_mj.analysis.metrics import compute_metrics
 from hmas_mj.config.files import SCENARIOS_DIR
+from hmas_mj.experiments.bench import replayed_steps
 from hmas_mj.loading import load_scenario
 from hmas_mj.sim.runner import Simulation
 
@@ -91,13 +91,7 @@ def measure(
     metrics = compute_metrics(result)
 
     def floor_pass() -> float:
-        total = 0.0
-        for state in states:
-            sim.scene.set_integration_state(sim.data, state)
-            t0 = time.perf_counter()
-            sim.scene.step_physics(sim.data, sim.substeps)
-            total += time.perf_counter() - t0
-        return 1e6 * total / max(1, len(states))
+        return 1e6 * replayed_steps(sim, sim.data, states) / max(1, len(states))
 
     row = {
         "scenario": scenario.run.name,

@@ -30,7 +30,8 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 from hmas_mj.sim.inner_loops import all_finite, diff_drive_torques, uav_thrust
-from hmas_mj.sim.platforms import SLIP_SPEED, DiffUgvGroup, HolonomicUgvGroup, PlatformGroup, UavGroup
+from hmas_mj.sim.packs import compiled, float_pack, int_pack
+from hmas_mj.sim.platforms import SLIP_SPEED, DiffUgvGroup, PlatformGroup, UavGroup
 
 __all__ = ["CompiledPhysics", "PythonPhysics", "mujoco_step_functions", "physics_phase"]
 
@@ -104,8 +105,8 @@ def physics_phase(
     model: mujoco.MjModel, data: mujoco.MjData, groups: Sequence[PlatformGroup]
 ) -> CompiledPhysics | PythonPhysics:
     """The compiled phase where it applies (:meth:`CompiledPhysics.for_groups`), else the Python one."""
-    compiled = CompiledPhysics.for_groups(model, data, groups)
-    return compiled if compiled is not None else PythonPhysics(model, data, groups)
+    phase = CompiledPhysics.for_groups(model, data, groups)
+    return phase if phase is not None else PythonPhysics(model, data, groups)
 
 
 def mujoco_step_functions() -> tuple[int, int] | None:
@@ -151,19 +152,6 @@ def _step_functions() -> tuple[int, int] | None:
     return _STEP_FUNCTIONS  # type: ignore[return-value]
 
 
-def _ints(parts: Sequence[np.ndarray], width: int) -> np.ndarray:
-    out = np.concatenate([np.asarray(p, dtype=np.int64).reshape(-1, width) for p in parts]) if parts else None
-    return np.ascontiguousarray(out if out is not None else np.zeros((0, width), np.int64)).reshape(-1, width)
-
-
-def _floats(parts: Sequence[np.ndarray], width: int) -> np.ndarray:
-    if not parts:
-        return np.zeros((0, width))
-    return np.ascontiguousarray(
-        np.concatenate([np.asarray(p, dtype=float).reshape(-1, width) for p in parts])
-    )
-
-
 class CompiledPhysics:
     """The physics phase of one scene's ``MjData``: the team's inner-loop arrays packed once, and the
     substeps run by :func:`_substeps`. Build it with :meth:`for_groups` (None where it does not apply)."""
@@ -183,11 +171,11 @@ class CompiledPhysics:
         uav = [g for g in groups if isinstance(g, UavGroup)]
         self._diff = diff = [g for g in groups if isinstance(g, DiffUgvGroup)]
         self._uav = (
-            _ints([g._angle_q for g in uav], 2),
-            _ints([g._body for g in uav], 1).ravel(),
-            _ints([g._thrust for g in uav], 2),
-            _floats([g._weight for g in uav], 1).ravel(),
-            _floats([g.thrust_max for g in uav], 1).ravel(),
+            int_pack([g._angle_q for g in uav], 2),
+            int_pack([g._body for g in uav], 1).ravel(),
+            int_pack([g._thrust for g in uav], 2),
+            float_pack([g._weight for g in uav], 1).ravel(),
+            float_pack([g.thrust_max for g in uav], 1).ravel(),
         )
         # The held inputs in group order: each group's ``u`` is a view of its block, the diff-drive block
         # is the wheel loops' command (make_groups puts the diff-drive vehicles in one group).
@@ -214,13 +202,13 @@ class CompiledPhysics:
         self._limit = limit[:, None]  # (N, 1) |u|_inf bound per agent, scenario order
         self._start = np.cumsum([0] + [len(g) for g in diff]).astype(np.int64)
         self._drive = (
-            _ints([g._chassis for g in diff], 1).ravel(),
-            _ints([g._twist for g in diff], 3),
-            _ints([g._wheel_dofs for g in diff], 2),
-            _ints([g._wheels for g in diff], 2),
+            int_pack([g._chassis for g in diff], 1).ravel(),
+            int_pack([g._twist for g in diff], 3),
+            int_pack([g._wheel_dofs for g in diff], 2),
+            int_pack([g._wheels for g in diff], 2),
             self._u,
-            _floats([g._params for g in diff], 6),
-            _floats([g.torque_limit for g in diff], 2),
+            float_pack([g._params for g in diff], 6),
+            float_pack([g.torque_limit for g in diff], 2),
             float(SLIP_SPEED),
             np.zeros((int(self._start[-1]), 2)),
         )
@@ -237,7 +225,7 @@ class CompiledPhysics:
     ) -> CompiledPhysics | None:
         """The compiled phase, or None where a group's inner loop is not compiled (rigid UAVs) or the
         MuJoCo library cannot be called directly."""
-        if any(type(g) not in (UavGroup, DiffUgvGroup, HolonomicUgvGroup) for g in groups):
+        if not compiled(groups):
             return None
         if sum(isinstance(g, DiffUgvGroup) for g in groups) > 1:
             return None  # (make_groups makes one; the pack holds one block)

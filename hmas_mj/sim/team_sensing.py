@@ -19,7 +19,8 @@ from numba import njit
 
 from hmas_mj.control.interface import Sensing
 from hmas_mj.sim.inner_loops import diff_drive_rows, unicycle_states
-from hmas_mj.sim.platforms import DiffUgvGroup, HolonomicUgvGroup, PlatformGroup, UavGroup, sense
+from hmas_mj.sim.packs import compiled, float_pack, int_pack
+from hmas_mj.sim.platforms import DiffUgvGroup, PlatformGroup, UavGroup, sense
 
 __all__ = ["CompiledSensor", "PythonSensor", "team_sensor"]
 
@@ -66,10 +67,6 @@ def _sense(
     return x, positions, velocities, theta, q, uni, A, b
 
 
-def _ints(parts: Sequence[np.ndarray], width: int) -> np.ndarray:
-    return np.ascontiguousarray(np.concatenate(parts).reshape(-1, width), dtype=np.int64)
-
-
 class CompiledSensor:
     """:func:`hmas_mj.sim.platforms.sense` for one scene's ``MjData``, its addresses packed once."""
 
@@ -82,7 +79,6 @@ class CompiledSensor:
         unicycle: bool = False,
     ):
         self._views = (data.sensordata, data.qpos, data.qvel, data.xmat)  # MjData keeps their memory
-        ints = _ints
         self._spans: list[tuple[int, int, int, int]] = []  # per group: flat start, stop, rows, state dim
         at, dims, q_adr, v_adr = [], [], [], []
         offset = 0
@@ -98,23 +94,20 @@ class CompiledSensor:
         diff = [g for g in groups if isinstance(g, DiffUgvGroup)]
         self._unicycle = bool(unicycle and diff)
         self._rows = yaw_rate_max is not None
-        empty_i, empty_f = np.zeros((0,), np.int64), np.zeros((0, 6))
         self._packed = (
-            ints([g._pos_adr for g in groups], 3),
-            ints([g._vel_adr for g in groups], 3),
-            ints(q_adr, 2),
-            ints(v_adr, 2),
-            ints([g.indices for g in groups], 1).ravel(),
-            ints(at, 1).ravel(),
-            ints(dims, 1).ravel(),
+            int_pack([g._pos_adr for g in groups], 3),
+            int_pack([g._vel_adr for g in groups], 3),
+            int_pack(q_adr, 2),
+            int_pack(v_adr, 2),
+            int_pack([g.indices for g in groups], 1).ravel(),
+            int_pack(at, 1).ravel(),
+            int_pack(dims, 1).ravel(),
             offset,
-            ints([g._chassis for g in diff], 1).ravel() if diff else empty_i,
-            ints([g._twist for g in diff], 3) if diff else np.zeros((0, 3), np.int64),
-            ints([g.indices for g in diff], 1).ravel() if diff else empty_i,
-            np.ascontiguousarray(np.concatenate([g._params for g in diff])) if diff else empty_f,
-            np.ascontiguousarray(np.concatenate([g.torque_limit for g in diff]))
-            if diff
-            else np.zeros((0, 2)),
+            int_pack([g._chassis for g in diff], 1).ravel(),
+            int_pack([g._twist for g in diff], 3),
+            int_pack([g.indices for g in diff], 1).ravel(),
+            float_pack([g._params for g in diff], 6),
+            float_pack([g.torque_limit for g in diff], 2),
             self._rows,
             float(yaw_rate_max or 0.0),
             float(reverse_speed),
@@ -151,6 +144,6 @@ def team_sensor(
 ) -> CompiledSensor | PythonSensor:
     """The compiled sensor where every group is a planar UAV, diff-drive or holonomic UGV, else ``sense``
     (arguments as :func:`hmas_mj.sim.platforms.sense`'s)."""
-    if all(type(g) in (UavGroup, DiffUgvGroup, HolonomicUgvGroup) for g in groups):
+    if compiled(groups):
         return CompiledSensor(data, groups, yaw_rate_max, reverse_speed, unicycle)
     return PythonSensor(data, groups, yaw_rate_max, reverse_speed, unicycle)

@@ -20,8 +20,10 @@ OBSTACLE = [
 ]
 
 
-def _result(positions: np.ndarray, references: np.ndarray, obstacle_xy: np.ndarray) -> RunResult:
-    sc = make_scenario(AGENTS, obstacles=OBSTACLE, run={"duration": 1.0, "eval_window": [0.5, 1.0]})
+def _result(
+    positions: np.ndarray, references: np.ndarray, obstacle_xy: np.ndarray, agents: list = AGENTS
+) -> RunResult:
+    sc = make_scenario(agents, obstacles=OBSTACLE, run={"duration": 1.0, "eval_window": [0.5, 1.0]})
     scene = build_scene(sc)
     T = positions.shape[0]
     tr = Trajectory.allocate(T, 3, 1)
@@ -86,26 +88,44 @@ def test_obstacle_layer_decides_who_must_avoid_it() -> None:
 
 
 def test_metrics_taken_in_blocks_equal_one_pass(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Big teams' metrics are taken a block of steps at a time (memory); block edges must not change a bit:
-    the input rate's differences across an edge, the sums' order, every max, min and count."""
-    from hmas_mj.analysis import metrics
+    """Big teams' metrics are taken a block of steps (or agents) at a time (memory); block edges must not
+    change a bit: the input rate's differences across an edge, the sums' order, every max, min and count,
+    the headings unwrapped per agent."""
+    from hmas_mj.analysis import blocks
 
     T = 100
     rng = np.random.default_rng(3)
     pos = np.cumsum(rng.normal(scale=0.3, size=(T, 3, 2)), axis=0) + [0.0, 10.0]
     ref = pos + rng.normal(scale=0.2, size=(T, 3, 2))
     obstacle = np.stack([np.zeros(T), 10.0 - 5.0 * np.arange(T) * 0.01], axis=1)
-    result = _result(pos, ref, obstacle)
+    two_ugvs = [AGENTS[0], {**AGENTS[1], "kind": "ugv"}, AGENTS[2]]  # two diff-drive headings to unwrap
+    result = _result(pos, ref, obstacle, two_ugvs)
     result.trajectory.u_qp[:] = rng.normal(scale=3.0, size=(T, 3, 2))  # some clipped, rates everywhere
     result.trajectory.inputs[:] = np.clip(result.trajectory.u_qp, -3.0, 3.0)
+    result.trajectory.attitudes[:] = rng.normal(scale=0.2, size=(T, 3, 2))
+    # every agent turning, by more than pi a step now and then (the unwrap must see it)
+    heading = np.cumsum(rng.normal(scale=1.5, size=(T, 3)), axis=0)
+    tilt = rng.normal(scale=0.1, size=(T, 3, 2))
+    result.trajectory.body_quaternions[:] = _quaternions(heading, tilt)
     one_pass = compute_metrics(result)
-    assert metrics._blocks(T, 3) == [slice(0, T)]  # the default: one block at this size
-    monkeypatch.setattr(metrics, "BLOCK_ELEMENTS", 7)  # blocks of 2 steps
-    assert len(metrics._blocks(T, 3)) == 50
+    assert blocks.blocks(T, 3) == [slice(0, T)]  # the default: one block at this size
+    monkeypatch.setattr(blocks, "BLOCK_ELEMENTS", 7)  # blocks of 2 steps, or of one agent
+    assert len(blocks.blocks(T, 3)) == 50
     blocked = compute_metrics(result)
     assert blocked == one_pass
+    req = one_pass["requirements"]
+    assert req["yaw_rate_reached"] > np.pi / 0.01 * 0.5 and req["tilt_reached"] > 0.3  # not None, not 0
     # precondition, not the feature: the data clips and collides, so the counts compared above are not zeros
     assert one_pass["input_clipped_steps_total"] > 0 and one_pass["safety_violations"] > 0
+
+
+def _quaternions(yaw: np.ndarray, tilt: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions (w, x, y, z): a heading ``yaw`` [rad] after small rotations ``tilt``."""
+    half = np.concatenate([tilt, yaw[..., None]], axis=-1) / 2
+    c, s = np.cos(half), np.sin(half)
+    cx, cy, cz, sx, sy, sz = c[..., 0], c[..., 1], c[..., 2], s[..., 0], s[..., 1], s[..., 2]
+    return np.stack([cz * cy * cx + sz * sy * sx, cz * cy * sx - sz * sy * cx,
+                     cz * sy * cx + sz * cy * sx, sz * cy * cx - cz * sy * sx], axis=-1)  # fmt: skip
 
 
 def test_requirements_name_every_relaxed_one_and_what_was_reached() -> None:

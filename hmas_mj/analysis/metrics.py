@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from hmas_mj.analysis.blocks import blocks
 from hmas_mj.analysis.requirements import requirements
 from hmas_mj.sim.trajectory import RunResult
 
@@ -20,9 +21,6 @@ SAFETY_TOLERANCE = 0.01  # [m]
 # A clip smaller than this fraction of the limit is ProxSuite's tolerance on the box (answers come back up
 # to 4e-7 of the limit outside it), not a controller asking for more than the platform can do.
 CLIP_TOLERANCE = 1e-6
-# Per-step metrics of big teams are taken this many (step, agent) elements at a time (8 bytes each: 4 MB
-# per temporary), so computing them adds little to a long run's recorded arrays.
-BLOCK_ELEMENTS = 500_000
 
 
 def _rms(x: np.ndarray) -> float | None:
@@ -158,7 +156,7 @@ def _safety_metrics(p: np.ndarray, obstacles: np.ndarray, D: np.ndarray, Do: np.
     violations = 0
     if steps and (pair_mask.any() or obs_mask.any()):
         lo_a, lo_o, lo_m, lo_om = [], [], [], []  # per block (np.min of them keeps a NaN, as one big min did)
-        for sl in _blocks(steps, pi.size + oi.size):
+        for sl in blocks(steps, pi.size + oi.size):
             parts = []
             if pair_mask.any():
                 pair = _pair_distances(p[sl], p[sl], pi, pj)
@@ -191,7 +189,7 @@ def _input_metrics(
     """Largest inputs, clipped steps and input rates per agent.
 
     Inputs are the controller's output before the platforms clip it (u_qp), so a limit check can fail,
-    beside what was applied. Taken a block of steps at a time (:data:`BLOCK_ELEMENTS`), so the temporaries
+    beside what was applied. Taken a block of steps at a time (hmas_mj.analysis.blocks), so the temporaries
     stay a few MB however long the run and large the team (a 256-agent 100 s run: 95 MB at once before).
     """
     u_out, applied = tr["u_qp"], tr["inputs"]
@@ -199,7 +197,7 @@ def _input_metrics(
     u_inf, applied_inf = np.full(n, -np.inf), np.full(n, -np.inf)
     clipped, clipped_any = np.zeros(n, np.int64), 0
     tol = CLIP_TOLERANCE * limits[None, :]
-    for sl in _blocks(steps, n):
+    for sl in blocks(steps, n):
         u, a = u_out[sl], applied[sl]
         np.maximum(u_inf, np.maximum(np.abs(u[..., 0]), np.abs(u[..., 1])).max(axis=0), out=u_inf)
         np.maximum(applied_inf, np.maximum(np.abs(a[..., 0]), np.abs(a[..., 1])).max(axis=0), out=applied_inf)
@@ -222,12 +220,6 @@ def _input_metrics(
     }
 
 
-def _blocks(steps: int, width: int) -> list[slice]:
-    """Consecutive slices of at most BLOCK_ELEMENTS / width steps covering range(steps)."""
-    block = max(1, BLOCK_ELEMENTS // max(1, width))
-    return [slice(k, min(k + block, steps)) for k in range(0, steps, block)]
-
-
 def _per_obstacle_margins(
     p: np.ndarray, obstacles: np.ndarray, Do: np.ndarray, sc: Any
 ) -> dict[str, float | None]:
@@ -241,7 +233,7 @@ def _per_obstacle_margins(
             continue
         lows = [
             (_planar_distance(p[sl, cols], obstacles[sl, k, None]) - Do[cols, k]).min()
-            for sl in _blocks(len(p), cols.size)
+            for sl in blocks(len(p), cols.size)
         ]
         out[o.name] = float(np.min(lows))  # np.min keeps a NaN, as one min over all steps did
     return out
@@ -259,7 +251,7 @@ def _input_rate_squares(u: np.ndarray, window: np.ndarray, dt: float) -> tuple[n
     if count:
         for c in range(u.shape[2]):
             acc = None
-            for sl in _blocks(len(both), u.shape[1]):
+            for sl in blocks(len(both), u.shape[1]):
                 r = np.diff(u[sl.start : sl.stop + 1, :, c], axis=0)[both[sl]]
                 if not len(r):
                     continue

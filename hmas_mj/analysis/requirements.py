@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from hmas_mj.analysis.blocks import blocks
 from hmas_mj.config.scenario import default_value
 
 #: (section, key, which way relaxes it): "below" a smaller value, "above" a larger one, "off" False / "off"
@@ -43,7 +44,6 @@ def requirements(scenario: Any, scene: Any, tr: dict[str, np.ndarray], qp: dict[
     kinds = np.array([a.kind for a in scenario.agents])
     uav = kinds == "uav"
     diff = np.array([a.kind == "ugv" and a.drive == "diff" for a in scenario.agents])
-    att = tr["attitudes"][:, uav] if uav.any() else np.zeros((0, 0, 2))
     gate = qp.get("backup_gate")
     return {
         "distances": _distances(scene.safe_distances, scene.obstacle_safe_distances, uav),
@@ -53,9 +53,9 @@ def requirements(scenario: Any, scene: Any, tr: dict[str, np.ndarray], qp: dict[
         "sensing_radius": c.sensing_radius,
         "tilt_limit": c.tilt_limit,
         "tilt_max": c.tilt_max,
-        "tilt_reached": float(np.abs(att).max()) if att.size else None,
+        "tilt_reached": _abs_max(tr["attitudes"], uav),
         "yaw_rate_max": c.yaw_rate_max,
-        "yaw_rate_reached": _yaw_rate_max(tr["body_quaternions"][:, diff], scenario.run.control_dt),
+        "yaw_rate_reached": _yaw_rate_max(tr["body_quaternions"], diff, scenario.run.control_dt),
         "controller": c.kind,
         "sensing": dataclasses.asdict(s),
         "backup_gate": {
@@ -112,12 +112,28 @@ def _distances(D: np.ndarray, Do: np.ndarray, uav: np.ndarray) -> dict[str, list
     }
 
 
-def _yaw_rate_max(quat: np.ndarray, dt: float) -> float | None:
-    """The largest |yaw rate| [rad/s] of the (T, n, 4) recorded body quaternions (w, x, y, z), by finite
-    differences of the unwrapped heading at the control step."""
-    if quat.shape[1] == 0 or quat.shape[0] < 2:
+def _abs_max(x: np.ndarray, columns: np.ndarray) -> float | None:
+    """The largest |entry| of the (T, N, ...) array ``x`` over the agents in the boolean mask ``columns``
+    (None where there are none), a block of steps at a time."""
+    if not columns.any() or not len(x):
         return None
-    q = quat.astype(float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    yaw = np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)), axis=0)
-    return float(np.abs(np.diff(yaw, axis=0)).max() / dt)
+    n = int(columns.sum()) * int(np.prod(x.shape[2:]))
+    return float(max(np.abs(x[sl][:, columns]).max() for sl in blocks(len(x), n)))
+
+
+def _yaw_rate_max(quat: np.ndarray, columns: np.ndarray, dt: float) -> float | None:
+    """The largest |yaw rate| [rad/s] of the (T, N, 4) recorded body quaternions (w, x, y, z) of the agents
+    in the boolean mask ``columns``, by finite differences of the unwrapped heading at the control step.
+
+    A block of agents at a time: each agent's heading is unwrapped along its own steps, so the result is
+    the one a single pass over all agents gives, bit for bit (a 256-agent 100 s run: 5 MB, not 130)."""
+    cols = np.nonzero(columns)[0]
+    if cols.size == 0 or quat.shape[0] < 2:
+        return None
+    largest = 0.0
+    for sl in blocks(cols.size, 4 * quat.shape[0]):
+        q = quat[:, cols[sl]].astype(float)
+        w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+        yaw = np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)), axis=0)
+        largest = max(largest, float(np.abs(np.diff(yaw, axis=0)).max()))
+    return largest / dt

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from test_qp import _batch, exact_qp
 
 from conftest import ROOT
-from hmas_mj.control.active_set import solve_active_sets
+from hmas_mj.control.active_set import solve_active_sets, solve_active_sets_compiled
 from hmas_mj.control.qp import QpBatch
 
 
@@ -58,6 +59,17 @@ def test_an_infeasible_qp_gets_no_answer() -> None:
 def test_agents_solved_together_get_the_answers_they_get_alone() -> None:
     """The vectorised path couples nothing: a batch of agents gives each the bits it gets on its own."""
     problems = [_random_problem(seed)[0] for seed in range(8)]
+    batch = _stacked(problems)
+    ok, x, active = solve_active_sets(batch, np.arange(len(problems)))
+    for i, p in enumerate(problems):
+        ok1, x1, active1 = solve_active_sets(p, np.array([0]))
+        assert ok[i] == ok1[0] and active[i] == active1[0]
+        if ok1[0]:
+            np.testing.assert_array_equal(x[i], x1[0])
+
+
+def _stacked(problems: list[QpBatch]) -> QpBatch:
+    """One batch of the problems' single agents, padded to the most rows (unused rows 0 <= 1)."""
     R = max(p.C.shape[1] for p in problems)
 
     def pad(arr: np.ndarray, fill: float) -> np.ndarray:
@@ -65,7 +77,7 @@ def test_agents_solved_together_get_the_answers_they_get_alone() -> None:
         out[:, : arr.shape[1]] = arr
         return out
 
-    batch = QpBatch(
+    return QpBatch(
         problems[0].H,
         np.concatenate([p.g for p in problems]),
         np.concatenate([pad(p.C, 0.0) for p in problems]),
@@ -77,12 +89,60 @@ def test_agents_solved_together_get_the_answers_they_get_alone() -> None:
         np.concatenate([pad(p.raw_a, 0.0) for p in problems]),
         np.concatenate([pad(p.raw_b, 1.0) for p in problems]),
     )
-    ok, x, active = solve_active_sets(batch, np.arange(len(problems)))
-    for i, p in enumerate(problems):
-        ok1, x1, active1 = solve_active_sets(p, np.array([0]))
-        assert ok[i] == ok1[0] and active[i] == active1[0]
-        if ok1[0]:
-            np.testing.assert_array_equal(x[i], x1[0])
+
+
+def _awkward_problems() -> list[QpBatch]:
+    """Problems that probe the last bits: the paper objective's u_ref = 0 (g = -0.0), a barrier row given
+    twice (singular pairs and triples), a row parallel to the CLF row, rows of 1e-6 and 1e6 scale, a
+    zero row, the box binding at once, and answers that are signed zeros."""
+    out = []
+    for seed in range(40):
+        rng = np.random.default_rng(1000 + seed)
+        row = rng.normal(size=2)
+        rows_a = np.array([row, row, rng.normal(size=2) * 1e-6, rng.normal(size=2) * 1e6, [0.0, 0.0]])
+        rows_b = np.array([-1.0, -1.0, rng.normal() * 1e-6, rng.normal() * 1e6, 1.0]) * rng.uniform(0, 3)
+        clf_a = row * rng.uniform(0.5, 2.0)
+        u_ref = np.zeros(2) if seed % 2 else rng.normal(scale=30.0, size=2)
+        tilt = (rng.normal(size=(4, 2)), np.abs(rng.normal(size=4)) * 5) if seed % 3 == 0 else None
+        clf_b = float(rng.normal(scale=5.0))
+        out.append(_batch(u_ref, rows_a, rows_b, clf_a, clf_b, u_max=4.0, tilt=tilt)[0])
+    for seed in range(4):  # u_ref = 0 on a CLF row through the origin: the answer is a signed zero
+        rng = np.random.default_rng(2000 + seed)
+        rows_a = rng.normal(size=(3, 2))
+        rows_b, clf_a = np.abs(rng.normal(size=3)), np.abs(rng.normal(size=2))
+        out.append(_batch(np.zeros(2), rows_a, rows_b, clf_a, 0.0)[0])
+    return out
+
+
+def test_the_compiled_path_gives_the_numpy_path_bit_for_bit() -> None:
+    """The compiled active-set path (the controller's) against the numpy formula it was written from, on
+    random and awkward problems, one agent at a time and stacked, every max_active: the same answers,
+    the same active counts and the same bits of x, signed zeros included."""
+    from hmas_mj.control.active_set import einsum_order
+
+    if einsum_order() is None:
+        pytest.skip("numpy's einsum sums in an order the kernel does not mirror: the numpy path runs here")
+    problems = [_random_problem(seed)[0] for seed in range(120)] + _awkward_problems()
+    answered = {1: 0, 2: 0, 3: 0}
+    for max_active in answered:
+        for p in problems:
+            want, got = (
+                solve_active_sets(p, np.array([0]), max_active),
+                solve_active_sets_compiled(p, np.array([0]), max_active),
+            )
+            assert np.array_equal(want[0], got[0]) and np.array_equal(want[2], got[2])
+            assert want[1].tobytes() == got[1].tobytes()
+            answered[max_active] += int(want[0][0])
+        stacked = _stacked(problems[:60])
+        agents = np.arange(0, 60, 2)[::-1]  # a subset, out of order
+        want, got = (
+            solve_active_sets(stacked, agents, max_active),
+            solve_active_sets_compiled(stacked, agents, max_active),
+        )
+        assert np.array_equal(want[0], got[0]) and np.array_equal(want[2], got[2])
+        assert want[1].tobytes() == got[1].tobytes()
+    # precondition, not the feature: problems answered by singles, and more with pairs, then triples
+    assert 0 < answered[1] < answered[2] < answered[3]
 
 
 def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_tolerance() -> None:
@@ -103,7 +163,7 @@ def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_toler
 
     def probe(batch: QpBatch, agents: np.ndarray, max_active: int = 3):  # noqa: ANN202 - the probe
         nonlocal checked, worst, gain
-        done, x, active = solve_active_sets(batch, agents, max_active)
+        done, x, active = solve_active_sets_compiled(batch, agents, max_active)
         for j in np.nonzero(done)[0]:
             i = int(agents[j])
             res = ctl.qps[i].solve(batch, i, -batch.g[i, :2] / batch.H[0, 0])
@@ -118,11 +178,11 @@ def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_toler
             worst = max(worst, float(np.abs(res.u - x[j, :2]).max()))
         return done, x, active
 
-    active_set_module.solve_active_sets = probe  # answer_exactly looks it up at each call
+    active_set_module.solve_active_sets_compiled = probe  # answer_exactly looks it up at each call
     try:
         result = sim.run()
     finally:
-        active_set_module.solve_active_sets = solve_active_sets
+        active_set_module.solve_active_sets_compiled = solve_active_sets_compiled
     assert checked > 100
     # the exact answer is never worse than ProxSuite's, up to what ProxSuite gains by sitting up to 1e-5
     # outside a row (4.5e-5 measured)

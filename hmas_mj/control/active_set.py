@@ -21,9 +21,11 @@ where ProxSuite's is within its tolerance (``controller.qp_tolerance``): the two
 
 from __future__ import annotations
 
+import functools
 from itertools import combinations
 
 import numpy as np
+from numba import njit
 
 from hmas_mj.control.interface import ControlRecord
 from hmas_mj.control.qp import QP_SOLVED, QpBatch, QpResult
@@ -178,10 +180,216 @@ def answer_exactly(
     their inputs into ``u`` (N, 2) and their records into ``rec`` (no ProxSuite iterations, no solver
     time), and they are cleared from ``solve``. Returns how many were settled."""
     idx = np.nonzero(solve)[0]
-    done, x, active = solve_active_sets(batch, idx, max_active)
+    solver = solve_active_sets_compiled if einsum_order() is not None else solve_active_sets
+    done, x, active = solver(batch, idx, max_active)
     for j in np.nonzero(done)[0]:
         i = int(idx[j])
         u[i] = x[j, :2]
         rec.put(i, QpResult(x[j, :2], QP_SOLVED, 0, float(x[j, 2]), 0.0, int(active[j])))
     solve[idx[done]] = False
     return int(done.sum())
+
+
+# ---- the same, compiled ------------------------------------------------------------------------------------
+# One loop per agent, bit for bit what solve_active_sets gives (tests/test_active_set.py compares them on
+# random batches): each agent's guesses in the same order, the first that meets the KKT test kept. numpy's
+# einsum sums a contraction over a contiguous last axis of three terms in an order that depends on the SIMD
+# level it dispatches to: (p0 + p2) + p1 with AVX-512 (its 8-lane vector folded in halves), (p0 + p1) + p2
+# where the lanes are folded in order; one over another axis or over strided views term by term; always
+# from +0.0. einsum_order() asks numpy which at the first call; the kernels sum in that order, and form
+# and subtract np.cross's products as numpy does. Where numpy answers otherwise, the numpy path runs.
+
+
+@functools.cache
+def einsum_order() -> str | None:
+    """How numpy's einsum sums the three terms of the contractions :func:`solve_active_sets` uses here:
+    ``"pairwise"`` ((p0 + p2) + p1 over a contiguous last axis) or ``"sequential"``, term by term over
+    strided views and leading axes in both; None: some other order, which the kernel does not mirror."""
+    big = np.array([1e16, 1.0, -1e16])  # the three orders give 1, 0 and 0 (p0 + (p1 + p2))
+    contiguous = float(np.einsum("...ik,...jk->...ij", big[None, None], np.ones((1, 1, 3)))[0, 0, 0])
+    dot = float(np.einsum("...i,...i->...", big[None], np.ones((1, 3)))[0])
+    square = np.zeros((1, 3, 3))
+    square[0, :, 0] = big
+    strided = float(np.einsum("...i,...i->...", np.ones((1, 3)), square[..., :, 0])[0])  # (a column)
+    leading = float(np.einsum("...ik,...i->...k", square, np.ones((1, 3)))[0, 0])  # (rows of 3, as A_W)
+    if contiguous != dot or strided != 0.0 or leading != 0.0:
+        return None
+    return {1.0: "pairwise", 0.0: "sequential"}.get(contiguous)
+
+
+def solve_active_sets_compiled(
+    batch: QpBatch, agents: np.ndarray, max_active: int = 3
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`solve_active_sets`, compiled: the same (solved, x, active), bit for bit."""
+    agents = np.asarray(agents, dtype=np.int64)
+    k = agents.size
+    if k == 0 or max_active < 1:
+        return np.zeros(k, dtype=bool), np.zeros((k, 3)), np.zeros(k, dtype=int)
+    M = batch.C.shape[1] + 5
+    p = min(POOL, M)
+    pairs = _COMBOS[p, 2] if p >= 2 else np.zeros((0, 2), np.int64)
+    triples = _COMBOS[p, 3] if p >= 3 else np.zeros((0, 3), np.int64)
+    d = 1.0 / np.diag(batch.H)
+    order = einsum_order()
+    if order is None:
+        raise RuntimeError("numpy's einsum sums in an order the compiled active-set path does not mirror")
+    return _active_sets(
+        batch.C, batch.u, batch.lb, batch.ub, batch.barrier, batch.g, d, agents, max_active,
+        pairs.astype(np.int64), triples.astype(np.int64), order == "pairwise",
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _dot3(a, b, pairwise):  # noqa: ANN001, ANN202 - numpy einsum's order over a contiguous last axis of 3
+    # (its accumulators start at +0.0, so a sum of -0.0 products is +0.0: the leading 0.0 + does that)
+    if pairwise:
+        return 0.0 + ((a[0] * b[0] + a[2] * b[2]) + a[1] * b[1])
+    return 0.0 + ((a[0] * b[0] + a[1] * b[1]) + a[2] * b[2])
+
+
+@njit(cache=True, nogil=True)
+def _agent_rows(C, u, lb, ub, i, A, b):  # noqa: ANN001, ANN202
+    """Agent i's rows then the box as rows, into A (M, 3), b (M,) (:func:`constraint_rows`)."""
+    R = C.shape[1]
+    A[:] = 0.0
+    for r in range(R):
+        for j in range(3):
+            A[r, j] = C[i, r, j]
+        b[r] = u[i, r]
+    A[R, 0], b[R] = 1.0, ub[i, 0]
+    A[R + 1, 0], b[R + 1] = -1.0, -lb[i, 0]
+    A[R + 2, 1], b[R + 2] = 1.0, ub[i, 1]
+    A[R + 3, 1], b[R + 3] = -1.0, -lb[i, 1]
+    A[R + 4, 2], b[R + 4] = -1.0, -lb[i, 2]
+
+
+@njit(cache=True, nogil=True)
+def _holds(A, b, x, lam, s, ok, pw):  # noqa: ANN001, ANN202
+    """The KKT test of one guess (:func:`_kkt`): independent rows, multipliers >= 0, every row held."""
+    if not ok:
+        return False
+    for j in range(s):
+        if not lam[j] >= -KKT_TOL:
+            return False
+    for m in range(A.shape[0]):
+        if not _dot3(A[m], x, pw) - b[m] <= KKT_TOL:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _guess(A, b, d, g, rows, s, x, lam, pw):  # noqa: ANN001, ANN202
+    """:func:`_equality_solutions` for one guess of ``s`` rows: x (3,) and lam (s,) in place; whether the
+    rows were independent."""
+    AD = np.empty((3, 3))
+    S = np.empty((3, 3))
+    r = np.empty(3)
+    for i in range(s):
+        for k in range(3):
+            AD[i, k] = A[rows[i], k] * d[k]
+    for i in range(s):
+        for j in range(s):
+            S[i, j] = _dot3(AD[i], A[rows[j]], pw)
+        r[i] = -(b[rows[i]] + _dot3(AD[i], g, pw))
+    if s == 1:
+        det = S[0, 0]
+        ok = abs(det) > _SINGULAR
+        lam[0] = r[0] / (det if ok else 1.0)
+    elif s == 2:
+        det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
+        ok = abs(det) > _SINGULAR
+        den = det if ok else 1.0
+        lam[0] = (S[1, 1] * r[0] + -S[0, 1] * r[1]) / den
+        lam[1] = (-S[1, 0] * r[0] + S[0, 0] * r[1]) / den
+    else:
+        adj = np.empty((3, 3))
+        for row, (a, c) in enumerate(((1, 2), (2, 0), (0, 1))):  # cross(c_a, c_c), c_j = S[:, j]
+            adj[row, 0] = S[1, a] * S[2, c] - S[2, a] * S[1, c]
+            adj[row, 1] = S[2, a] * S[0, c] - S[0, a] * S[2, c]
+            adj[row, 2] = S[0, a] * S[1, c] - S[1, a] * S[0, c]
+        # (einsum over strided views, adj[..., 0, :] and S[..., :, 0]: term by term, not pairwise)
+        det = 0.0 + ((adj[0, 0] * S[0, 0] + adj[0, 1] * S[1, 0]) + adj[0, 2] * S[2, 0])
+        ok = abs(det) > _SINGULAR
+        den = det if ok else 1.0
+        for i in range(3):
+            lam[i] = _dot3(adj[i], r, pw) / den
+    for k in range(3):
+        acc = 0.0  # (einsum over a leading axis: term by term onto +0.0)
+        for i in range(s):
+            acc = acc + A[rows[i], k] * lam[i]
+        x[k] = -d[k] * (g[k] + acc)
+    return ok
+
+
+@njit(cache=True, nogil=True)
+def _active_sets(C, u, lb, ub, barrier, g_all, d, agents, max_active, pairs, triples, pw):  # noqa: ANN001, ANN202
+    k = agents.size
+    R = C.shape[1]
+    M = R + 5
+    solved = np.zeros(k, dtype=np.bool_)
+    x_out = np.zeros((k, 3))
+    active = np.zeros(k, dtype=np.int64)
+    A, b = np.empty((M, 3)), np.empty(M)
+    live = np.empty(M, dtype=np.bool_)
+    ok1 = np.empty(M, dtype=np.bool_)
+    xs = np.empty((M, 3))
+    lam1 = np.empty(M)
+    worst, viol0 = np.empty(M), np.empty(M)
+    x, lam = np.empty(3), np.empty(3)
+    one = np.zeros(1, dtype=np.int64)
+    x0 = np.empty(3)
+    p = min(POOL, M)
+    for a in range(k):
+        i = agents[a]
+        g = g_all[i]
+        _agent_rows(C, u, lb, ub, i, A, b)
+        for m in range(M):
+            live[m] = A[m, 0] != 0.0 or A[m, 1] != 0.0 or A[m, 2] != 0.0
+        # singles: every live row, in order
+        for m in range(M):
+            one[0] = m
+            ok1[m] = _guess(A, b, d, g, one, 1, xs[m], lam[:1], pw) and live[m]
+            lam1[m] = lam[0]
+            if not solved[a] and _holds(A, b, xs[m], lam1[m : m + 1], 1, ok1[m], pw):
+                solved[a] = True
+                x_out[a] = xs[m]
+                active[a] = 1 if lam1[m] > 1e-8 and m < R and barrier[i, m] else 0
+        if solved[a] or max_active < 2:
+            continue
+        # the pool: rows violated at x0 or at a single-row solution, most violated first
+        for j in range(3):
+            x0[j] = -d[j] * g[j]
+        for m in range(M):
+            viol0[m] = _dot3(A[m], x0, pw) - b[m]
+            worst[m] = viol0[m]
+        for j in range(M):  # a single that answers a violated row: its point's violations count too
+            if ok1[j] and viol0[j] > KKT_TOL:
+                for m in range(M):
+                    v = _dot3(A[m], xs[j], pw) - b[m]
+                    if v > worst[m] or v != v:  # (np.max and np.maximum keep a NaN)
+                        worst[m] = v
+        for m in range(M):
+            if not live[m]:
+                worst[m] = -np.inf
+        pool = np.argsort(-worst, kind="mergesort")[:p]
+        for size in (2, 3):
+            if max_active < size or size > p or solved[a]:
+                break
+            combos = pairs if size == 2 else triples
+            rows = np.empty(size, dtype=np.int64)
+            for c in range(combos.shape[0]):
+                allive = True
+                for j in range(size):
+                    rows[j] = pool[combos[c, j]]
+                    allive = allive and live[rows[j]]
+                ok = _guess(A, b, d, g, rows, size, x, lam, pw) and allive
+                if _holds(A, b, x, lam, size, ok, pw):
+                    solved[a] = True
+                    x_out[a] = x
+                    n_act = 0
+                    for j in range(size):
+                        if lam[j] > 1e-8 and rows[j] < R and barrier[i, rows[j]]:
+                            n_act += 1
+                    active[a] = n_act
+                    break
+    return solved, x_out, active

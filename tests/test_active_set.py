@@ -8,7 +8,7 @@ from test_qp import _batch, exact_qp
 
 from conftest import ROOT
 from hmas_mj.control.active_set import solve_active_sets, solve_active_sets_compiled
-from hmas_mj.control.qp import QpBatch
+from hmas_mj.control.qp import AgentQp, QpBatch
 
 
 def _random_problem(seed: int) -> tuple[QpBatch, np.ndarray | None]:
@@ -165,8 +165,9 @@ def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_toler
         nonlocal checked, worst, gain
         done, x, active = solve_active_sets_compiled(batch, agents, max_active)
         for j in np.nonzero(done)[0]:
-            i = int(agents[j])
-            res = ctl.qps[i].solve(batch, i, -batch.g[i, :2] / batch.H[0, 0])
+            i = int(agents[j])  # the batch's row (the controller fills the unsettled agents' rows only)
+            qp = AgentQp(int(batch.capacity[i]), sc.controller.qp_tolerance)
+            res = qp.solve(batch, i, -batch.g[i, :2] / batch.H[0, 0])
             assert res.status == 0  # the path answered only feasible QPs
             xp = np.array([*res.u, res.slack])
             for z in (x[j], xp):  # both feasible: rows (unused ones 0 <= 1) and box

@@ -164,7 +164,9 @@ def test_a_pair_whose_other_agent_was_softened_keeps_share_one() -> None:
     from hmas_mj.sim.runner import Simulation
 
     ugv = {"kind": "ugv", "drive": "diff", "input_limit": 15.0}
-    agents = [{**ugv, "name": f"ugv{k}", "phase": 2.1 * k, "initial_position": [3.0 * k, 10.0]} for k in range(3)]
+    agents = [
+        {**ugv, "name": f"ugv{k}", "phase": 2.1 * k, "initial_position": [3.0 * k, 10.0]} for k in range(3)
+    ]
     sim = Simulation(make_scenario(agents, controller={"backup_gate": "always"}))
     ctrl = sim.controller
     assert isinstance(ctrl, QpController)
@@ -196,7 +198,9 @@ def test_backup_input_clears_the_worst_row_not_the_reference() -> None:
     np.testing.assert_array_equal(backup_input(np.zeros((0, 2)), np.zeros(0), np.array([3.0, -0.5]), 2.0),
                                   [2.0, -0.5])  # fmt: skip
     # a reference already clear of every row is kept
-    np.testing.assert_array_equal(backup_input(a, np.array([5.0, 1.0]), np.array([0.3, 0.1]), 2.0), [0.3, 0.1])
+    np.testing.assert_array_equal(
+        backup_input(a, np.array([5.0, 1.0]), np.array([0.3, 0.1]), 2.0), [0.3, 0.1]
+    )
 
 
 def _blocked_clf_batch(eps: float, rate_weight: float, u_prev: np.ndarray):
@@ -239,3 +243,36 @@ def test_a_rate_weight_keeps_a_blocked_clf_from_throwing_the_input_across_the_ba
             seen.append(u_prev)
         swing[rho] = float(np.linalg.norm(seen[-1] - seen[-2]))
     assert swing[0.0] > 3.0 and swing[10.0] < 1.0, swing
+
+
+def test_a_batch_of_some_agents_holds_their_whole_team_rows_bit_for_bit() -> None:
+    """The controller fills the QPs of the agents the fast path left only (``fill(agents=...)``): each
+    row j is bit for bit agent agents[j]'s row of the whole team's batch, platform rows, barrier slots,
+    shares and the capacity included."""
+    from dataclasses import fields
+
+    from hmas_mj.control.qp import QpLayout
+
+    rng = np.random.default_rng(7)
+    n, P = 9, 6
+    capacity = rng.integers(1, 5, size=n)
+    platform = np.array([4, 0, 6, 4, 0, 6, 4, 4, 0])
+    layout = QpLayout(capacity, platform)
+    row_agent = np.concatenate([np.full(int(c) - int(rng.integers(0, 2)), i) for i, c in enumerate(capacity)])
+    row_slot = np.concatenate([np.arange(np.count_nonzero(row_agent == i)) for i in range(n)])
+    m = row_agent.size
+    args = (
+        1.0, 1000.0, rng.normal(size=(n, 2)), rng.normal(scale=30.0, size=(n, 2)), rng.normal(size=n),
+        row_agent, row_slot, rng.normal(scale=5.0, size=(m, 2)), rng.normal(size=m),
+        rng.normal(size=(n, P, 2)), np.abs(rng.normal(size=(n, P))), rng.uniform(1, 15, size=n),
+        rng.normal(size=(n, 2)), 0.3, rng.uniform(0.2, 1.0, size=m),
+    )  # fmt: skip
+    whole = layout.fill(*args)
+    agents = np.array([0, 2, 3, 5, 8])
+    some = layout.fill(*args, agents)
+    for f in fields(whole):
+        a, b = getattr(whole, f.name), getattr(some, f.name)
+        want = a if f.name == "H" else a[agents]
+        assert want.tobytes() == b.tobytes() and want.shape == b.shape, f.name
+    # precondition, not the feature: the chosen agents have platform rows of both kinds and barrier rows
+    assert {4, 6} <= set(platform[agents]) and np.isin(row_agent, agents).sum() >= 5

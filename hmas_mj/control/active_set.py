@@ -174,16 +174,18 @@ def solve_active_sets(
 
 
 def answer_exactly(
-    batch: QpBatch, solve: np.ndarray, max_active: int, u: np.ndarray, rec: ControlRecord
-) -> int:
-    """Settle the agents of ``solve`` whose optimum an active set of at most ``max_active`` rows gives:
-    their inputs into ``u`` (N, 2) and their records into ``rec`` (no ProxSuite iterations, no solver
-    time), and they are cleared from ``solve``. Returns how many were settled."""
+    batch: QpBatch, solve: np.ndarray, max_active: int, u: np.ndarray, rec: ControlRecord,
+    agents: np.ndarray | None = None,
+) -> int:  # fmt: skip
+    """Settle the batch rows of ``solve`` whose optimum an active set of at most ``max_active`` rows
+    gives: their inputs into ``u`` (N, 2) and their records into ``rec`` (no ProxSuite iterations, no
+    solver time), and they are cleared from ``solve``. ``agents``: the agent of each batch row (None:
+    row i is agent i). Returns how many were settled."""
     idx = np.nonzero(solve)[0]
     solver = solve_active_sets_compiled if einsum_order() is not None else solve_active_sets
     done, x, active = solver(batch, idx, max_active)
     for j in np.nonzero(done)[0]:
-        i = int(idx[j])
+        i = int(idx[j]) if agents is None else int(agents[idx[j]])
         u[i] = x[j, :2]
         rec.put(i, QpResult(x[j, :2], QP_SOLVED, 0, float(x[j, 2]), 0.0, int(active[j])))
     solve[idx[done]] = False

@@ -87,9 +87,9 @@ class QpLayout:
     """Where each row of each agent's QP lives; the sizes are fixed for a scene, so solvers are reused.
 
     Row 0 is the CLF row; rows 1..capacity_i hold the agent's barrier rows (their slots, given each step:
-    a body keeps its slot while it stays in range, see :mod:`hmas_mj.control.neighbours`); then, for an agent with
-    platform rows (a UAV's four tilt rows, a diff-drive UGV's four wheel-torque and two yaw-rate rows), those. A slot with no
-    row this step is neutral (0 <= 1).
+    a body keeps its slot while it stays in range, see :mod:`hmas_mj.control.neighbours`); then, for an
+    agent with platform rows (a UAV's four tilt rows, a diff-drive UGV's four wheel-torque and two yaw-rate
+    rows), those. A slot with no row this step is neutral (0 <= 1).
     """
 
     def __init__(self, barrier_capacity: np.ndarray, platform_rows: np.ndarray):
@@ -130,8 +130,9 @@ class QpLayout:
         u_prev: np.ndarray | None = None,
         rate_weight: float = 0.0,
         row_share: np.ndarray | None = None,
+        agents: np.ndarray | None = None,
     ) -> QpBatch:
-        """Build every agent's QP record (no solver involved).
+        """Build every agent's QP record (no solver involved), or those of ``agents`` alone.
 
         Args:
             u_ref: (N, 2) the objective's target input (u_nom for ``filter``, 0 for ``paper``).
@@ -144,10 +145,19 @@ class QpLayout:
             u_prev, rate_weight: the last step's inputs and rho of rho |u - u_prev|^2 added to the
                 objective (``controller.input_rate_weight``; 0: none).
             row_share: (m,) each barrier row's share of the fallback's slack (None: 1 for every row).
+            agents: (k,) ascending: the batch holds their QPs only, row j agent ``agents[j]``'s, bit
+                for bit its row of the whole team's batch (:meth:`_only`); None: every agent.
         """
         n, R = self.shape
-        A = np.zeros((n, R, 3))
-        b = np.ones((n, R))
+        capacity, platform = self.capacity, self.platform
+        if agents is not None:  # (each agent's record is its own arithmetic)
+            per_agent = (u_ref, clf_a, clf_b, tilt_a, tilt_b, u_max, u_prev)
+            per_row, row_agent, platform = self._only(agents, row_agent, (row_slot, row_a, row_b, row_share))
+            u_ref, clf_a, clf_b, tilt_a, tilt_b, u_max, u_prev = (
+                x if x is None else x[agents] for x in per_agent
+            )
+            (row_slot, row_a, row_b, row_share), n, capacity = per_row, agents.size, capacity[agents]
+        A, b = np.zeros((n, R, 3)), np.ones((n, R))
         # The CLF row is scaled to a unit gradient in u before the slack enters, so delta is in input
         # units whatever the size of chi~: with the raw row (|2 chi~^T P B| reaching 1e2 and more) the
         # QP's conditioning is ~1e7 and ProxSuite stalls on feasible problems.
@@ -161,7 +171,7 @@ class QpLayout:
         b[row_agent, row_slot + 1] = row_b
         barrier = np.zeros((n, R), dtype=bool)
         barrier[row_agent, row_slot + 1] = True
-        for idx, slots, c in self.platform:
+        for idx, slots, c in platform:
             A[idx[:, None], slots, :2] = tilt_a[idx, :c]
             b[idx[:, None], slots] = tilt_b[idx, :c]
         raw_a, raw_b = A[:, :, :2].copy(), b.copy()
@@ -175,15 +185,26 @@ class QpLayout:
         g[:, :2] = -2 * w1 * u_ref
         if rate_weight > 0 and u_prev is not None:
             g[:, :2] -= 2 * rate_weight * u_prev
-        lb = np.zeros((n, 3))
-        ub = np.full((n, 3), _BIG)
+        lb, ub = np.zeros((n, 3)), np.full((n, 3), _BIG)
         lb[:, 0] = lb[:, 1] = -u_max
         ub[:, 0] = ub[:, 1] = u_max
         share = None
         if row_share is not None:
             share = np.ones((n, R))
             share[row_agent, row_slot + 1] = row_share
-        return QpBatch(H, g, A, b, lb, ub, barrier, self.capacity, raw_a, raw_b, share)
+        return QpBatch(H, g, A, b, lb, ub, barrier, capacity, raw_a, raw_b, share)
+
+    def _only(
+        self, agents: np.ndarray, row_agent: np.ndarray, per_row: tuple[np.ndarray | None, ...]
+    ) -> tuple[tuple[np.ndarray | None, ...], np.ndarray, list[tuple[np.ndarray, np.ndarray, int]]]:
+        """The rows of ``agents`` (ascending) alone: each per-row array at those rows, each row's batch index
+        (its agent's position in ``agents``) and the platform groups in batch indices."""
+        pos = np.full(self.shape[0], -1)
+        pos[agents] = np.arange(agents.size)
+        mine = pos[row_agent] >= 0
+        rows = tuple(x if x is None else x[mine] for x in per_row)
+        platform = [(pos[idx[m]], slots[m], c) for idx, slots, c in self.platform for m in [pos[idx] >= 0]]
+        return rows, pos[row_agent[mine]], platform
 
 
 def reference_is_optimal(batch: QpBatch, u_ref: np.ndarray, tol: float = 1e-12) -> np.ndarray:

@@ -199,30 +199,26 @@ class QpController:
         clf_b: np.ndarray, rows: BarrierRows, tilt_a: np.ndarray, tilt_b: np.ndarray,
     ) -> None:  # fmt: skip
         """Solve the QP of each agent in ``solve`` (the fast path could not settle them); fills u and rec."""
-        # Nothing non-finite reaches ProxSuite (it can loop forever on one): stop the run, naming it.
-        for name, arr in (("the objective's input", u_ref), ("the CLF row", clf_a),
-                          ("the CLF bound", clf_b), ("a barrier row", rows.a), ("a barrier bound", rows.b),
-                          ("a platform row", tilt_a), ("a platform bound", tilt_b)):  # fmt: skip
-            if not np.isfinite(arr).all():
-                bad = np.nonzero(~np.isfinite(arr.reshape(arr.shape[0], -1)).all(axis=1))[0]
-                who = rows.agent[bad] if arr is rows.a or arr is rows.b else bad
-                names = ", ".join(self.sc.agent_names[int(i)] for i in np.unique(who)[:4])
-                raise NonFiniteError(f"{name} of the QP is not finite (agent {names})")
+        check_finite(self.sc.agent_names, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
         t0 = time.perf_counter() if self.timing is not None else 0.0
+        agents = np.nonzero(solve)[0]  # the batch holds their QPs alone: row j is agent agents[j]
         batch = self.layout.fill(
             self.w1, self.w2, u_ref, clf_a, clf_b, rows.agent, rows.slot, rows.a, rows.b, tilt_a,
             tilt_b, self.u_max, self.barriers.u_prev, self.cfg.input_rate_weight,
-            pair_shares(rows, self.n, self.cfg.fallback_pair_share, self._unheld()),
+            pair_shares(rows, self.n, self.cfg.fallback_pair_share, self._unheld()), agents,
         )  # fmt: skip
+        left = np.ones(agents.size, dtype=bool)
         if self.cfg.qp_fast_path:
-            solve &= ~reference_is_optimal(batch, u_ref)
-        if self.cfg.qp_active_sets and solve.any():
+            left &= ~reference_is_optimal(batch, u_ref[agents])
+        if self.cfg.qp_active_sets and left.any():
             # exact where a small active set meets the KKT conditions; ProxSuite takes the rest
-            self.active_set_solves += answer_exactly(batch, solve, self.cfg.qp_active_sets, u, rec)
-        for i in np.nonzero(solve)[0]:
-            res = self.qps[i].solve(batch, i, u_ref[i], fallback=self.cfg.fallback)
+            self.active_set_solves += answer_exactly(batch, left, self.cfg.qp_active_sets, u, rec, agents)
+        for j in np.nonzero(left)[0]:
+            i = int(agents[j])
+            res = self.qps[i].solve(batch, j, u_ref[i], fallback=self.cfg.fallback)
             u[i] = res.u
             rec.put(i, res)
+        solve[agents] = left
         if self.timing is not None:
             self.timing[1] += time.perf_counter() - t0
 
@@ -235,6 +231,22 @@ class QpController:
             self.tracker.advance(freeze if overridden is None else freeze | overridden)
         else:
             self.tracker.advance()
+
+
+def check_finite(
+    names: list[str], u_ref: np.ndarray, clf_a: np.ndarray, clf_b: np.ndarray, rows: BarrierRows,
+    tilt_a: np.ndarray, tilt_b: np.ndarray,
+) -> None:  # fmt: skip
+    """Nothing non-finite reaches ProxSuite (it can loop forever on one): stop the run, naming the agents
+    (``names``, by index) whose QP input is not finite."""
+    for name, arr in (("the objective's input", u_ref), ("the CLF row", clf_a),
+                      ("the CLF bound", clf_b), ("a barrier row", rows.a), ("a barrier bound", rows.b),
+                      ("a platform row", tilt_a), ("a platform bound", tilt_b)):  # fmt: skip
+        if not np.isfinite(arr).all():
+            bad = np.nonzero(~np.isfinite(arr.reshape(arr.shape[0], -1)).all(axis=1))[0]
+            who = rows.agent[bad] if arr is rows.a or arr is rows.b else bad
+            agents = ", ".join(names[int(i)] for i in np.unique(who)[:4])
+            raise NonFiniteError(f"{name} of the QP is not finite (agent {agents})")
 
 
 def resolve_pairs(

@@ -158,7 +158,6 @@ def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_toler
     path = ROOT / "scenarios" / "obstacle_medium_speed_cutin.toml"
     sc = load_scenario(path, ["run.duration=45", "output.rrd=false", "output.figures=false"])
     sim = Simulation(sc)
-    ctl = sim.controller
     checked, worst, gain = 0, 0.0, np.inf
 
     def probe(batch: QpBatch, agents: np.ndarray, max_active: int = 3):  # noqa: ANN202 - the probe
@@ -191,3 +190,20 @@ def test_in_the_controller_it_replaces_proxsuite_and_matches_it_within_its_toler
     assert worst < 1e-2
     assert result.extra["qp_active_set_solves"] == checked
     assert np.count_nonzero(result.trajectory.qp_solve_time_us > 0) < 0.05 * checked
+
+
+def test_the_warm_up_compiles_the_kernel_the_controller_then_calls() -> None:
+    """The first step compiles the active-set kernel (``warm_up``) with the very argument types the
+    controller passes later, so a fresh install does not compile it again at its first QP, mid-run."""
+    from hmas_mj.control import active_set
+    from hmas_mj.loading import load_scenario
+    from hmas_mj.sim.runner import Simulation
+
+    if active_set.einsum_order() is None:
+        pytest.skip("numpy's einsum sums in an order the kernel does not mirror: the numpy path runs here")
+    active_set.warm_up()
+    compiled = set(active_set._active_sets.signatures)
+    path = ROOT / "scenarios" / "obstacle_medium_speed_cutin.toml"
+    result = Simulation(load_scenario(path, ["run.duration=25", "output.rrd=false"])).run()
+    assert result.extra["qp_active_set_solves"] > 0  # precondition: the kernel ran in the run
+    assert set(active_set._active_sets.signatures) == compiled

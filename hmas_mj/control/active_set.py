@@ -241,6 +241,17 @@ def solve_active_sets_compiled(
     )  # fmt: skip
 
 
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernel with the controller's argument types, so that a
+    fresh install compiles it in a run's first step, which the run reports as the one-time compile, and
+    not at its first QP solve, mid-run."""
+    if einsum_order() is None:
+        return
+    i64, z = np.int64, np.zeros
+    _active_sets(z((1, 1, 3)), np.ones((1, 1)), z((1, 3)), np.ones((1, 3)), z((1, 1), bool), z((1, 3)),
+                 np.ones(3), z(1, i64), 1, z((0, 2), i64), z((0, 3), i64), True)  # fmt: skip
+
+
 @njit(cache=True, nogil=True)
 def _dot3(a, b, pairwise):  # noqa: ANN001, ANN202 - numpy einsum's order over a contiguous last axis of 3
     # (its accumulators start at +0.0, so a sum of -0.0 products is +0.0: the leading 0.0 + does that)

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from hmas_mj.config.scenario import Scenario
-from hmas_mj.control.active_set import answer_exactly
+from hmas_mj.control.active_set import answer_exactly, warm_up
 from hmas_mj.control.backup_gate import BackupGate
 from hmas_mj.control.barrier_assembly import BarrierAssembler
 from hmas_mj.control.barriers import BarrierRows
@@ -62,6 +62,7 @@ class QpController:
         self.qps = [AgentQp(int(r), c.qp_tolerance) for r in self.layout.capacity]
         self.timing: np.ndarray | None = None  # [row assembly, QP fill + solves] [s], when enabled
         self.active_set_solves = 0  # agent-steps answered by the exact active-set path
+        self._compiled = not self.cfg.qp_active_sets  # the active-set kernel: compiled in the first step
         self.gate = BackupGate(scenario, plant) if c.backup_gate != "off" else None
         self._softened = np.zeros(self.n, dtype=bool)  # agents whose QP was not solved exactly last step
 
@@ -141,6 +142,9 @@ class QpController:
                 used by the head-on handling (defaults: from zeta_hat).
         """
         n = self.n
+        if not self._compiled:
+            warm_up()
+            self._compiled = True
         if self.head_on.watching:
             if references is None:
                 references = zeta_hat[:, 0:2] + zeta_hat[:, 4:6]

@@ -28,14 +28,17 @@ import numpy as np
 from numba import njit
 
 from hmas_mj.control.interface import ControlRecord
-from hmas_mj.control.qp import QP_SOLVED, QpBatch, QpResult
+from hmas_mj.control.qp import QP_SOLVED, QpBatch, QpLayout, QpResult
 
 POOL = 8  # rows per agent the pair and triple guesses are drawn from
 KKT_TOL = 1e-9  # largest row violation and most negative multiplier accepted (unit-norm rows)
 _SINGULAR = 1e-12  # |det S| below this (relative to the rows' scale, all unit): the guess is skipped
 
 _COMBOS = {
-    (p, s): np.array(list(combinations(range(p), s))) for p in range(2, POOL + 1) for s in (2, 3) if s <= p
+    (p, s): np.array(list(combinations(range(p), s)), dtype=np.int64)
+    for p in range(2, POOL + 1)
+    for s in (2, 3)
+    if s <= p
 }
 
 
@@ -227,18 +230,18 @@ def solve_active_sets_compiled(
     k = agents.size
     if k == 0 or max_active < 1:
         return np.zeros(k, dtype=bool), np.zeros((k, 3)), np.zeros(k, dtype=int)
-    M = batch.C.shape[1] + 5
-    p = min(POOL, M)
-    pairs = _COMBOS[p, 2] if p >= 2 else np.zeros((0, 2), np.int64)
-    triples = _COMBOS[p, 3] if p >= 3 else np.zeros((0, 3), np.int64)
-    d = 1.0 / np.diag(batch.H)
+    return _active_sets(*_kernel_args(batch, agents, max_active))
+
+
+def _kernel_args(batch: QpBatch, agents: np.ndarray, max_active: int) -> tuple:
+    """The kernel's arguments for ``agents`` (int64) of the batch."""
     order = einsum_order()
     if order is None:
         raise RuntimeError("numpy's einsum sums in an order the compiled active-set path does not mirror")
-    return _active_sets(
-        batch.C, batch.u, batch.lb, batch.ub, batch.barrier, batch.g, d, agents, max_active,
-        pairs.astype(np.int64), triples.astype(np.int64), order == "pairwise",
-    )  # fmt: skip
+    p = min(POOL, batch.C.shape[1] + 5)  # (the box alone gives 5 rows: p >= 5)
+    d = 1.0 / np.diag(batch.H)
+    return (batch.C, batch.u, batch.lb, batch.ub, batch.barrier, batch.g, d, agents, max_active,
+            _COMBOS[p, 2], _COMBOS[p, 3], order == "pairwise")  # fmt: skip
 
 
 def warm_up() -> None:
@@ -247,9 +250,13 @@ def warm_up() -> None:
     not at its first QP solve, mid-run."""
     if einsum_order() is None:
         return
-    i64, z = np.int64, np.zeros
-    _active_sets(z((1, 1, 3)), np.ones((1, 1)), z((1, 3)), np.ones((1, 3)), z((1, 1), bool), z((1, 3)),
-                 np.ones(3), z(1, i64), 1, z((0, 2), i64), z((0, 3), i64), True)  # fmt: skip
+    # one agent's QP built as the controller builds its batch (QpLayout.fill), so the types are its own
+    z = np.zeros
+    batch = QpLayout(np.array([0]), np.array([0])).fill(
+        1.0, 1.0, z((1, 2)), z((1, 2)), np.ones(1), z(0, int), z(0, int), z((0, 2)), z(0), z((1, 0, 2)),
+        z((1, 0)), np.ones(1),
+    )  # fmt: skip
+    _active_sets(*_kernel_args(batch, np.zeros(1, np.int64), 1))
 
 
 @njit(cache=True, nogil=True)

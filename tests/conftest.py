@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import os
+import site
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -13,12 +14,30 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from hmas_mj.config.scenario import Scenario
+import hmas_mj  # noqa: E402
+from hmas_mj.config.scenario import Scenario  # noqa: E402
 from hmas_mj.control.qp import QpBatch, QpLayout  # noqa: E402
 from hmas_mj.loading import parse_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper_formation.toml"
+# The folder that holds the hmas_mj this suite imported: the installed copy under CI (.ci/run installs
+# the project, not in editable mode), the checkout in an editable install.
+PACKAGE_PARENT = Path(hmas_mj.__file__).resolve().parent.parent
+
+
+def child_env(*paths: Path, **extra: str) -> dict[str, str]:
+    """The environment for a child process of a test: it imports the same hmas_mj as the test (and so
+    tests the same code and shares its numba cache; with the checkout on its path, CI's children
+    compiled every kernel a second time), with ``paths`` (plug-in folders) on its path and ``extra``."""
+    search = [] if str(PACKAGE_PARENT) in site.getsitepackages() else [str(PACKAGE_PARENT)]
+    search += [str(p) for p in paths]
+    env = {**os.environ, **extra}
+    if search:
+        env["PYTHONPATH"] = os.pathsep.join(search)
+    else:
+        env.pop("PYTHONPATH", None)
+    return env
 
 
 def paper_raw() -> dict[str, Any]:

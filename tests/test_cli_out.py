@@ -74,18 +74,17 @@ def test_a_second_writer_of_one_folder_is_refused_naming_the_first(
 ) -> None:
     """One run (or sweep) per folder at a time (defect 2): while another process holds the folder, a
     second is refused with exit 2 and nothing written; once the first has ended, the folder takes a run."""
-    import os
     import subprocess
     import sys
 
-    from conftest import ROOT
+    from conftest import child_env
 
     out = tmp_path / "shared"
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time; from pathlib import Path; "
          "from hmas_mj.analysis.rundir import lock_out_dir; lock_out_dir(Path(sys.argv[1])); "
          "print('held', flush=True); time.sleep(60)", str(out)],
-        stdout=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        stdout=subprocess.PIPE, text=True, env=child_env(),
     )  # fmt: skip
     try:
         assert holder.stdout.readline().strip() == "held"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import signal
 import subprocess
@@ -14,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import PAPER, ROOT
+from conftest import PAPER, child_env
 from hmas_mj.analysis import rundir as outputs
 
 SHORT = ["--set", "run.eval_window=[0.5,1.0]", "--quiet"]
@@ -25,7 +24,7 @@ RUNS = {  # two runs that differ in every file: name (config, metrics, recording
 NOTE = "the user's own file\n"
 # Figures are byte-identical between two runs of one scenario when matplotlib stamps PDFs with a fixed
 # date; metrics.json (wall times), run.rrd and trajectory.npz (zip dates) are identified by content.
-ENV = {**os.environ, "SOURCE_DATE_EPOCH": "0", "PYTHONPATH": str(ROOT)}
+ENV = child_env(SOURCE_DATE_EPOCH="0")
 
 
 def _command(name: str, out: Path) -> list[str]:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, default_sigint, kill_group, wait_for_http
+from conftest import ROOT, child_env, default_sigint, kill_group, wait_for_http
 from hmas_mj.cli.main import free_port
 
 README = ROOT / "README.md"
@@ -33,7 +33,7 @@ PARSE_ONLY = {
     "falsify": "a 300-run search takes about 25 minutes on 2 cores",
 }
 NOT_HERE = {"pip": "the CI installs the project this way before the suite", "pytest": "this suite"}
-ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONPATH": str(ROOT)}
+ENV = child_env(MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
 
 
 def readme_commands(text: str) -> list[list[str]]:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import PAPER, ROOT, default_sigint
+from conftest import PAPER, child_env, default_sigint
 from hmas_mj.analysis.metrics import compute_metrics
 from hmas_mj.cli.main import main
 from hmas_mj.loading import load_scenario
@@ -152,7 +152,7 @@ def test_ctrl_c_and_sigterm_on_the_command_line_stop_cleanly(
     tmp_path: Path, sig: signal.Signals, code: int, word: bytes, stopped_by: str
 ) -> None:
     out = tmp_path / "run"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = child_env()
     # numba's one-time compile first, in a run of its own: with a cold cache (a fresh clone whose first
     # subprocess this is) the compile alone took over 7 s of CPU and the signal came before the first step
     warm = [sys.executable, "-m", "hmas_mj.cli.main", "run", str(PAPER), "--out", str(tmp_path / "warm"),
@@ -204,7 +204,7 @@ def _wait_for_cpu(pid: int, seconds: float, limit: float = 180.0) -> None:
 
 @pytest.mark.slow
 def test_a_signal_during_start_up_prints_one_line(tmp_path: Path) -> None:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = child_env()
     cmd = [sys.executable, "-m", "hmas_mj.cli.main", "run", str(PAPER), "--out", str(tmp_path / "run")]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, env=env, cwd=tmp_path)
     time.sleep(2.0)  # past the interpreter start, the scene being built: no run yet
@@ -440,7 +440,7 @@ def test_the_printed_real_time_factor_leaves_out_the_one_time_compile(tmp_path: 
     """A first run after installing compiles the numba loops inside its first step (an empty
     NUMBA_CACHE_DIR stands for the fresh install): that step holds most of a short run's wall time, the
     factor after it is the loop's own, and it is what ``hmas-mj run`` prints (issue 38, defect 10)."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT), NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    env = child_env(NUMBA_CACHE_DIR=str(tmp_path / "numba"))
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "hmas_mj.cli.main", "run", str(PAPER), "--out", str(out), "--set",

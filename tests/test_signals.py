@@ -3,7 +3,6 @@ pool, a run's video. Ctrl-C's 130 is tested beside each command (test_runner, te
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -12,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from conftest import PAPER, ROOT, default_sigint, kill_group, wait_for_http
+from conftest import PAPER, child_env, default_sigint, kill_group, wait_for_http
 
-ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+ENV = child_env()
 
 
 def _start(argv: list[str], cwd: Path) -> subprocess.Popen:

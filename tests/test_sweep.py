@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from conftest import ROOT, default_sigint
+from conftest import ROOT, child_env, default_sigint
 from hmas_mj.analysis.metrics import compute_metrics
 from hmas_mj.errors import ScenarioError
 from hmas_mj.experiments import sweep
@@ -229,7 +229,7 @@ def test_killed_sweep_is_completed_by_a_rerun_without_redoing_runs(tmp_path: Pat
     script = tmp_path / "sweep_script.py"
     script.write_text(_KILLED_SCRIPT)
     argv = [*_short_args(out, "--seeds", "2", "--workers", "2", "--quiet"), *(f"--grid={g}" for g in GRID)]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
+    env = child_env(ROOT / "tests")
     proc = subprocess.Popen(
         [sys.executable, str(script), *argv], env=env, start_new_session=True, preexec_fn=default_sigint
     )
@@ -264,7 +264,7 @@ def test_ctrl_c_stops_the_pool_and_keeps_finished_runs(tmp_path: Path) -> None:
         *_short_args(out, "--seeds", "4", "--workers", "2", "--quiet"),
         "--grid=comms.loss_follower=0,0.1",
     ]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
+    env = child_env(ROOT / "tests")
     proc = subprocess.Popen(
         [sys.executable, str(script), *argv], env=env, start_new_session=True, preexec_fn=default_sigint
     )
@@ -548,7 +548,7 @@ def test_no_worker_outlives_a_killed_sweep_by_10_s(tmp_path: Path) -> None:
     script.write_text(_KILLED_SCRIPT)
     long = ["--set=run.duration=500.0", "--set=run.eval_window=[0.0,500.0]"]  # a minute or more a run
     argv = [str(SCEN), "--out", str(out), *long, "--seeds=4", "--workers=2", "--quiet"]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
+    env = child_env(ROOT / "tests")
     proc = subprocess.Popen([sys.executable, str(script), *argv], env=env, start_new_session=True)
     workers: list[int] = []
     try:

@@ -276,3 +276,62 @@ def test_a_batch_of_some_agents_holds_their_whole_team_rows_bit_for_bit() -> Non
         assert want.tobytes() == b.tobytes() and want.shape == b.shape, f.name
     # precondition, not the feature: the chosen agents have platform rows of both kinds and barrier rows
     assert {4, 6} <= set(platform[agents]) and np.isin(row_agent, agents).sum() >= 5
+
+
+def test_a_row_out_of_the_boxs_reach_is_refused_without_proxsuite_as_proxsuite_would() -> None:
+    """out_of_reach against ProxSuite itself: on random problems it is True only where the solver's answer
+    (rows and box within _ACCEPT) cannot pass the check, never where a point of the box meets every row."""
+    from hmas_mj.control.qp import _Solver, out_of_reach
+
+    rng = np.random.default_rng(3)
+    H = np.diag([2.0, 2.0, 20.0])
+    lb, ub = np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 1e20])
+    refused = 0
+    for k in range(200):
+        C = rng.normal(size=(4, 3))
+        C[:, 2] = np.where(rng.random(4) < 0.5, 0.0, -1.0)  # rows with and without the slack
+        C /= np.linalg.norm(C, axis=1)[:, None]
+        x_in = rng.uniform(-2.0, 2.0, size=3) * np.array([1.0, 1.0, 0.0])
+        noise = rng.normal(scale=3.0, size=4)
+        feasible = k % 2 == 0
+        u = C @ x_in + (np.abs(noise) if feasible else noise)  # x_in meets every row of a feasible one
+        if feasible:
+            assert not out_of_reach(C, u, lb, ub)
+            continue
+        if out_of_reach(C, u, lb, ub):
+            refused += 1
+            solver = _Solver(3, 4, 1e-6)
+            solver.qp.init(H, rng.normal(size=3), None, None, C, solver.lower, u, lb, ub)
+            assert not solver._run(C, u, lb, ub)[1]  # ProxSuite's own answer fails the acceptance check
+    assert refused > 20, refused
+
+
+def test_an_out_of_reach_solve_spends_no_iterations_and_leaves_the_next_solve_as_a_failed_one_would() -> None:
+    """The solve is skipped (0 iterations), and the next problem's answer is bit for bit the one after
+    a real failed solve and its retry: both leave a fresh object set up with the failed problem."""
+    from hmas_mj.control import qp as qp_module
+
+    H = np.diag([2.0, 2.0, 20.0])
+    lb, ub = np.array([-15.0, -15.0, 0.0]), np.array([15.0, 15.0, 1e20])
+    g = np.array([-1.0, 0.5, 0.0])
+    C = np.array([[0.6, 0.8, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]) / np.array([[1.4142], [1.0], [1.0]])
+    bad = np.array([0.2, -47.0, 3.0])  # -u_1 <= -47: u_1 >= 47 against a box of 15
+    good = np.array([0.2, 2.0, 3.0])
+    answers = []
+    for skip in (True, False):
+        solver = qp_module._Solver(3, 3, 1e-6)
+        solver.solve(H, g, C, good, lb, ub)
+        if skip:
+            x, ok, iters, _ = solver.solve(H, g, C, bad, lb, ub)
+            assert not ok and iters == 0 and solver.out_of_reach == 1 and not np.any(x)
+        else:
+            real = qp_module.out_of_reach
+            qp_module.out_of_reach = lambda *a: False  # the real ProxSuite solve and its retry
+            try:
+                x, ok, iters, _ = solver.solve(H, g, C, bad, lb, ub)
+            finally:
+                qp_module.out_of_reach = real
+            assert not ok and iters > 0 and solver.retries == 1
+        answers.append(solver.solve(H, g + 0.25, C, good, lb, ub))
+    (x1, ok1, it1, z1), (x2, ok2, it2, z2) = answers
+    assert ok1 and ok2 and it1 == it2 and np.array_equal(x1, x2) and np.array_equal(z1, z2)

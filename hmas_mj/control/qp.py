@@ -21,7 +21,8 @@ reach the bound and cost 4-8 iterations instead of 2-4, about the same time. The
 (below) keeps the warm start: from a cold start ProxSuite failed it far more often (swarm_64: 639 of 791
 infeasible steps left with no solution, even at 2000 iterations, against 2 of 272 warm), and a bound
 missed by 0.3% matters less than no answer on that emergency path. A solve can still
-report a feasible problem infeasible; such a solve is retried once on a fresh object.
+report a feasible problem infeasible; such a solve is retried once on a fresh object. A problem with a
+row that no point of the box can meet (:func:`out_of_reach`) is not sent to ProxSuite at all.
 
 Exact fast path: when the objective's unconstrained minimiser (u_ref, delta = 0) already satisfies every
 row and bound, it is the QP's solution (all multipliers zero), and ProxSuite is not called. With the
@@ -214,6 +215,23 @@ def reference_is_optimal(batch: QpBatch, u_ref: np.ndarray, tol: float = 1e-12) 
     return in_box & np.all(rows <= tol, axis=1)
 
 
+def out_of_reach(C: np.ndarray, u: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> bool:
+    """True if some row ``C_r x <= u_r`` is missed by more than :data:`_ACCEPT` everywhere in the box
+    ``lb - _ACCEPT <= x <= ub + _ACCEPT``: then no answer of any solver passes :class:`_Solver`'s check
+    (rows and box within :data:`_ACCEPT`), and the problem is infeasible without solving it.
+
+    The row's least value over the box is exact (each term at the bound its coefficient's sign picks);
+    the margin of 1e-9 of the terms' size keeps rounding in ``C @ x`` from refusing a problem the check
+    could pass. ProxSuite needs its whole budget to say as much (a row 1e35 out of reach, from an obstacle
+    orbiting at 1e9 rad/s: 6000 inner iterations, 0.18 s a solve; a UAV pushed by 1e9 N of wind: 3300).
+    """
+    lo, hi = lb - _ACCEPT, ub + _ACCEPT
+    low, high = C * lo, C * hi
+    least = np.minimum(low, high).sum(axis=1)
+    size = np.maximum(np.abs(low), np.abs(high)).sum(axis=1) + np.abs(u)
+    return bool(np.any(least - u > _ACCEPT + 1e-9 * size))
+
+
 class _Solver:
     """A kept ProxSuite dense QP of fixed size, updated every call; solved from a cold start, or from the
     previous answer with ``warm`` (see the module docstring for which and why)."""
@@ -224,6 +242,7 @@ class _Solver:
         self.lower = np.full(rows, -_BIG)
         self.started = False
         self.retries = 0
+        self.out_of_reach = 0  # problems refused before ProxSuite (:func:`out_of_reach`)
         self.last_us = 0.0
 
     def _new(self) -> proxqp.dense.QP:
@@ -244,6 +263,16 @@ class _Solver:
         self, H: np.ndarray, g: np.ndarray, C: np.ndarray, u: np.ndarray, lb: np.ndarray, ub: np.ndarray
     ) -> tuple[np.ndarray, bool, int, np.ndarray]:
         t0 = time.perf_counter()
+        if out_of_reach(C, u, lb, ub):
+            # No answer can pass the check in _run: skip the solve and its retry, and leave the fresh
+            # object set up with this problem that they leave (a cold solve next starts as after them;
+            # the warm fallback starts from zeros instead of a refused answer), with no iterations spent.
+            self.out_of_reach += 1
+            self.qp = self._new()
+            self.qp.init(H, g, None, None, C, self.lower, u, lb, ub)
+            self.started = True
+            self.last_us = (time.perf_counter() - t0) * 1e6
+            return np.zeros(self.nx), False, 0, np.zeros(self.rows + self.nx)
         if not self.started:
             self.qp.init(H, g, None, None, C, self.lower, u, lb, ub)
             self.started = True

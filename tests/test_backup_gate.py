@@ -586,3 +586,37 @@ def test_the_resolve_follows_the_give_way_order(case: str, before: float) -> Non
     metrics = compute_metrics(Simulation(sc).run())
     assert metrics["envelope"]["verdict"] == "inside"
     assert metrics["worst_safety_margin"] >= -0.01 > before  # the metrics' tolerance
+
+
+def test_the_second_pass_builds_the_rows_of_the_agents_it_solves_again_bit_for_bit(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``backup_resolve``'s second pass builds only the rows of the agents it solves again: each call in
+    the head-on scenario's encounter (41-43 s) against the whole team's rows built at that moment, row by
+    row, bit for bit (agent, body, a, b, h and slot)."""
+    from hmas_mj.control.barrier_assembly import BarrierAssembler
+    from hmas_mj.loading import load_scenario
+    from hmas_mj.sim.runner import Simulation
+
+    real = BarrierAssembler.rows_again
+    compared = []
+
+    def both(self: BarrierAssembler, s: Sensing, agents: np.ndarray | None = None):  # noqa: ANN202
+        if agents is None:
+            return real(self, s)
+        fields = ("agent", "other", "a", "b", "h", "slot")
+        rows = real(self, s)
+        whole = {f: getattr(rows, f).copy() for f in fields}  # (first: both write the same buffers)
+        part = real(self, s, agents)
+        mine = agents[whole["agent"]]
+        for f in fields:
+            got, want = getattr(part, f), whole[f][mine]
+            assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), f
+        compared.append(int(agents.sum()))
+        return part
+
+    monkeypatch.setattr(BarrierAssembler, "rows_again", both)
+    path = ROOT / "scenarios" / "obstacle_high_speed_headon.toml"
+    result = Simulation(load_scenario(path, ["run.duration=43", "run.eval_window=[0.0,43.0]"])).run()
+    assert result.completed, result.error
+    assert len(compared) > 50 and min(compared) >= 1, compared

@@ -80,8 +80,8 @@ def backup_margins(
     x0 (a state predicted ahead of the discs' sample has t0 > 0), and disc j's distance grows by grow[j] t
     [m/s] over the horizon (held after it): with ``sensing.robust`` the velocity margin eps_v, so that the
     clearance holds for every disc velocity within eps_v of its estimate. A straight line at constant
-    speed (every shipped obstacle) is exact, a circle of radius r at rate w is off by about r w^3 t^3 / 6 (0.85 m
-    after 4 s at r = 10 m, w = 0.2 rad/s, against 3.2 m at constant velocity).
+    speed (every shipped obstacle) is exact, a circle of radius r at rate w is off by about
+    r w^3 t^3 / 6 (0.85 m after 4 s at r = 10 m, w = 0.2 rad/s, against 3.2 m at constant velocity).
     Beyond the horizon the point and the discs keep their final velocities (the policies have settled by
     then), so a disc still closing in at the end counts with its closest approach: a backup that only
     postpones the encounter past the horizon is not clear (without this, the gate lets a vehicle chatter

@@ -165,22 +165,36 @@ class BarrierAssembler:
         self._cand = cand
         return self._assemble(s, cand)
 
-    def rows_again(self, s: Sensing) -> BarrierRows:
+    def rows_again(self, s: Sensing, agents: np.ndarray | None = None) -> BarrierRows:
         """This step's rows built again from the same bodies in range, with ``u_prev`` and ``overridden``
-        as they are now (the backup gate's inputs of this step); nothing counted twice."""
-        c = self._cand
-        return self._assemble(s, Candidates(c.agent, c.other, np.zeros_like(c.entering)))
+        as they are now (the backup gate's inputs of this step); nothing counted twice.
 
-    def _assemble(self, s: Sensing, cand: Candidates) -> BarrierRows:
+        ``agents`` (N,) bool: these agents' rows alone, each bit for bit its row of the whole team's (each
+        row is its own arithmetic, in the slot it took this step); the whole team's if a row was dropped
+        for want of slots this step (which rows an agent keeps then depends on all of them)."""
+        c, repoled = self._cand, self.repoled
+        full = agents is None or self.neighbours.prev_agent.size != c.agent.size
+        mine = np.ones(c.agent.size, dtype=bool) if full else agents[c.agent]
+        cand = Candidates(c.agent[mine], c.other[mine], np.zeros(int(mine.sum()), dtype=c.entering.dtype))
+        rows = self._assemble(s, cand, reslot=full)
+        self.repoled = repoled
+        return rows
+
+    def _assemble(self, s: Sensing, cand: Candidates, reslot: bool = True) -> BarrierRows:
         m, n, c = cand.agent.size, self.n, self.cfg
         own_acc, own_jerk, tables = self._tables(s)
         busy = self._busy(s)
         # UAV rows first, then UGV rows (each block has its own formulas); (agent, other) order within.
         buf = self._buffers(m)
+        # (N + K,) each other body's addition to the required distance [m] (its estimate's uncertainty under
+        # imperfect sensing) and to its closing speed [m/s] (``sensing.robust``: the worst velocity of the
+        # estimate's confidence set along the line of sight); zero with exact sensing
+        dist_add = per_body(self._zero_add, n, s.neighbour_inflation, s.obstacle_inflation)
+        speed_add = per_body(self._zero_add, n, s.neighbour_speed_margin, s.obstacle_speed_margin)
         nu, n_cone, n_entering = assemble_rows_into(
             (cand.agent, cand.other, cand.entering), n, self.lim.is_uav,
             (s.p, s.v, *tables, own_acc, own_jerk),
-            (self._D_ext, self._share, self._dist_add(s), self._a_ext, self.lim.GF, self._speed_add(s)),
+            (self._D_ext, self._share, dist_add, self._a_ext, self.lim.GF, speed_add),
             self._K4 + self._K2,
             (self._ugv_mode, c.barrier_buffer, c.braking_gain, self._reach),
             (busy, bool(busy.any()), self.u_prev), buf,
@@ -201,6 +215,8 @@ class BarrierAssembler:
             checks, negative = count_entering(buf[2][:m], nu, o >= n, H4, H2, (self._P4, self._P2))
             self.psi_checks += checks
             self.psi_negative += negative
+        if not reslot:  # (rows_again: every row kept its slot this step)
+            return BarrierRows(i, o, a, b, h, self.neighbours.slot[i, o].astype(int))
         keep, slot = self.neighbours.assign(i, o, h)
         if not keep.all():
             i, o, a, b, h = i[keep], o[keep], a[keep], b[keep], h[keep]
@@ -236,27 +252,6 @@ class BarrierAssembler:
         acc[:n] = np.where(self.lim.is_uav[:, None], nb[:, 2], 0.0)
         jerk[:n], snap[:n] = 0.0, 0.0
         return own_acc, own_jerk, t
-
-    def _dist_add(self, s: Sensing) -> np.ndarray:
-        """(N + K,) what each other body adds to the required distance: the estimate's uncertainty under
-        imperfect sensing (zero otherwise)."""
-        return self._per_body(s.neighbour_inflation, s.obstacle_inflation)
-
-    def _speed_add(self, s: Sensing) -> np.ndarray:
-        """(N + K,) [m/s] how much faster than estimated each other body may close in (``sensing.robust``:
-        the rows take the worst velocity of the estimate's confidence set along the line of sight)."""
-        return self._per_body(s.neighbour_speed_margin, s.obstacle_speed_margin)
-
-    def _per_body(self, agents: np.ndarray | None, obstacles: np.ndarray | None) -> np.ndarray:
-        """(N + K,) the agents' then the obstacles' values, zero where None (the shared zeros if both)."""
-        if agents is None and obstacles is None:
-            return self._zero_add
-        add = np.zeros(self._zero_add.size)
-        if agents is not None:
-            add[: self.n] = agents
-        if obstacles is not None:
-            add[self.n :] = obstacles
-        return add
 
     def _busy(self, s: Sensing) -> np.ndarray:
         """(N,) int8: 1 for agents close to an obstacle's safe distance (``controller.give_way_distance``),
@@ -306,6 +301,20 @@ class BarrierAssembler:
         configured poles this step get a faster one (:func:`hmas_mj.control.barriers.repole_rows`)."""
         obs = np.nonzero(ou >= self.n)[0]
         self.repoled += repole_rows(H4, share, b, obs, self._P4[1], self._K4[1])
+
+
+def per_body(
+    zeros: np.ndarray, n: int, agents: np.ndarray | None, obstacles: np.ndarray | None
+) -> np.ndarray:
+    """(N + K,) the n agents' values, then the obstacles', zero where None (``zeros`` itself if both are)."""
+    if agents is None and obstacles is None:
+        return zeros
+    add = np.zeros(zeros.size)
+    if agents is not None:
+        add[:n] = agents
+    if obstacles is not None:
+        add[n:] = obstacles
+    return add
 
 
 def tracked(cand: Candidates, s: Sensing, n: int, radius: float) -> Candidates:

@@ -60,7 +60,8 @@ def make_controller(scenario: Scenario, plant: Plant) -> Controller:
     if kind == "qp":
         return QpController(scenario, plant)
     cls = load_plugin(kind, "controller.kind", scenario.source)
-    ctrl = build_plugin(cls, (scenario, plant), scenario.controller.params, "controller.params", scenario.source)
+    params = scenario.controller.params
+    ctrl = build_plugin(cls, (scenario, plant), params, "controller.params", scenario.source)
     if not callable(getattr(ctrl, "compute", None)):
         raise ScenarioError(
             f"{scenario.source}: controller.kind: {kind} has no compute(sense, zeta_hat, eps)"

@@ -41,6 +41,7 @@ class QpController:
 
     def __init__(self, scenario: Scenario, plant: Plant):
         self.sc = scenario
+        self._names = scenario.agent_names  # (a property that builds the tuple: once, not per solve)
         self.cfg = c = scenario.controller
         self.groups = plant.platforms
         self.tracker = NominalTracker(scenario, list(plant.platforms))
@@ -203,7 +204,7 @@ class QpController:
         clf_b: np.ndarray, rows: BarrierRows, tilt_a: np.ndarray, tilt_b: np.ndarray,
     ) -> None:  # fmt: skip
         """Solve the QP of each agent in ``solve`` (the fast path could not settle them); fills u and rec."""
-        check_finite(self.sc.agent_names, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
+        check_finite(self._names, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
         t0 = time.perf_counter() if self.timing is not None else 0.0
         agents = np.nonzero(solve)[0]  # the batch holds their QPs alone: row j is agent agents[j]
         batch = self.layout.fill(
@@ -290,7 +291,7 @@ def resolve_pairs(
             continue
         b.overridden = unheld  # (their rows give the neighbours the whole condition, their input as known)
         b.u_prev[known] = np.clip(u[known], ctrl._u_lo[known], ctrl._u_hi[known])
-        rows = b.rows_again(s)
+        rows = b.rows_again(s, hit)  # (the rows of the agents solved again alone)
         u[hit] = u_ref[hit]
         rec.status[hit], rec.slack[hit], rec.soft_slack[hit], rec.active_rows[hit] = QP_SOLVED, 0.0, 0.0, 0
         solve = hit.copy()

@@ -119,3 +119,42 @@ def test_view_web_stopped_by_a_signal_to_its_pid_stops_the_viewer_too(
     finally:
         log.close()
         kill_group(proc.pid)
+
+
+_FINALIZER_SCRIPT = """
+import argparse, importlib, os, signal, sys, time
+cli = importlib.import_module("hmas_mj.cli.main")  # (the module: the package exports its main())
+
+class Dying:
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIG{sig})
+        for _ in range(10000):  # the handler runs here, inside the finalizer
+            pass
+
+def handler(args):
+    Dying()
+    time.sleep(20.0)
+    return 0
+
+def parser():
+    p = argparse.ArgumentParser()
+    p.set_defaults(handler=handler)
+    return p
+
+cli._parser = parser
+sys.exit(cli.main([]))
+"""
+
+
+@pytest.mark.parametrize(("sig", "code", "word"), [("TERM", 143, "terminated"), ("INT", 130, "interrupted")])
+def test_a_signal_inside_a_finalizer_still_stops_the_command(sig: str, code: int, word: str) -> None:
+    """A signal whose handler runs inside a ``__del__`` (seen in llvmlite's, while numba loaded its cache
+    at start-up) is not printed as "Exception ignored" and lost: it is delivered again and stops the
+    command as anywhere else, without a traceback."""
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-c", _FINALIZER_SCRIPT.format(sig=sig)], capture_output=True,
+                          env=ENV, timeout=60, preexec_fn=default_sigint)  # fmt: skip
+    err = proc.stderr.decode()
+    assert proc.returncode == code and "Traceback" not in err and "Exception ignored" not in err, err
+    assert err.strip().splitlines()[-1] == f"hmas-mj: {word}", err
+    assert time.monotonic() - t0 < 15.0  # stopped, not left to finish its 20 s

@@ -12,8 +12,12 @@ command, whatever was running when the signal came: a pool, a render, a run's vi
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
+from types import FrameType
 
 from hmas_mj import __version__
 from hmas_mj.cli import bench, figures, render, reproduce, run, validate, view
@@ -34,21 +38,41 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _terminate(signum: int, frame: object) -> None:
-    Terminated.seen = True
-    raise Terminated()
+# [s] how soon a signal that came inside a finalizer is delivered again (:func:`_stop`)
+_REDELIVER = 0.05
+
+
+def _in_finalizer(frame: FrameType | None) -> bool:
+    """Whether the interrupted code runs inside an object's ``__del__``: Python prints an exception raised
+    there ("Exception ignored in ...", with its traceback) and drops it."""
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _stop(signum: int, frame: FrameType | None) -> None:
+    """SIGTERM raises :class:`Terminated`, Ctrl-C KeyboardInterrupt, as Python's own handler does; one
+    that lands in a finalizer (llvmlite's ``ObjectRef.__del__`` while numba loads its cache at start-up)
+    is sent again a moment later instead of being printed and lost."""
+    if signum == signal.SIGTERM:
+        Terminated.seen = True
+    if _in_finalizer(frame):
+        threading.Timer(_REDELIVER, os.kill, (os.getpid(), signum)).start()
+        return
+    raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; SIGTERM is handled like Ctrl-C (outputs kept), and neither prints a traceback."""
-    import signal
-    import threading
-
     Terminated.seen = False
+    previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _terminate)
-    else:  # called from a worker thread (tests): signals stay as they are
-        previous = None
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _stop)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # (not where it is ignored)
+            previous[signal.SIGINT] = signal.signal(signal.SIGINT, _stop)
+    # (called from a worker thread, as tests do, signals stay as they are)
     try:
         args = _parser().parse_args(argv)
         return args.handler(args)
@@ -57,8 +81,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"hmas-mj: {'terminated' if term else 'interrupted'}", file=sys.stderr)
         return 143 if term else 130
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 if __name__ == "__main__":

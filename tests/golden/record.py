@@ -18,8 +18,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 # One recording per SIMD level numpy dispatches to (AVX2 and AVX-512 round sums differently, and a run
-# whose barriers bind amplifies a last bit into a different vertex of the QP): trajectories.json for the
-# level it was first made on (X86_V3), trajectories-<level>.json for each other level recorded since.
+# whose barriers bind amplifies a last bit into a different vertex of the QP): trajectories-<level>.json
+# for each level recorded, and trajectories.json the default for the others (X86_V3's own, or, after
+# ``--as-default``, a copy of the last level recorded: its versions name the level; see main).
 DEFAULT_FILE = Path(__file__).with_name("trajectories.json")
 
 

@@ -109,6 +109,15 @@ def test_model_fit_error_is_the_least_squares_projection_of_the_mask() -> None:
         sol = np.linalg.lstsq(M, y, rcond=None)[0]
         np.testing.assert_allclose(est[k], sol, atol=1e-8)
         assert np.linalg.norm(est[k] - x[k]) > 1e-3  # the bump is not in the span: some of it is left
+    # the first steps fit the samples there are: k // 5 + 1 of them (one sample is taken as it is)
+    for k in (0, 4, 5, 9, 123, 490, 494):
+        cnt = k // 5 + 1
+        if cnt == 1:
+            assert np.array_equal(est[k], (x + d)[k])
+            continue
+        M = np.vstack([transition(A, -5 * i * DT) for i in range(cnt)])
+        y = np.concatenate([(x + d)[k - 5 * i] for i in range(cnt)])
+        np.testing.assert_allclose(est[k], np.linalg.lstsq(M, y, rcond=None)[0], atol=1e-8)
 
 
 def test_shape_fit_removes_a_mask_of_its_family() -> None:

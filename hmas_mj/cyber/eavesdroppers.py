@@ -239,23 +239,27 @@ class ModelFit:
         n = self._window()
         P = _back_maps(self.public, n, self.stride)
         out = np.empty_like(m)
-        # Steps with a full window: one tensor contraction per chunk of steps.
-        G = self.operator(P)
+        # Steps with a full window: one matrix product per chunk of steps, x^_t = sum_(n,k) G_nik m_(t-n)k
+        # (through BLAS: einsum's loop over the 4n terms took most of the metrics of a privacy run)
+        G = self.operator(P).transpose(0, 2, 1).reshape(n * 4, 4)
         span = (n - 1) * self.stride
         for a in range(span, T, 2048):
             b = min(T, a + 2048)
             idx = np.arange(a, b)[:, None] - self.stride * np.arange(n)[None, :]
-            out[a:b] = np.einsum("nik,tnk->ti", G, m[idx])
-        # The first steps: the samples there are.
-        for k in range(min(span, T)):
-            cnt = k // self.stride + 1
-            if cnt < 2:
-                out[k] = m[k]
-                continue
-            Pk = P[:cnt]
-            Nk = np.einsum("nji,njk->ik", Pk, Pk)
-            rhs = np.einsum("nji,nj->i", Pk, m[k - self.stride * np.arange(cnt)])
-            out[k] = np.linalg.solve(Nk, rhs)
+            out[a:b] = m[idx].reshape(b - a, n * 4) @ G
+        # The first steps: the fit of the samples there are (step k has k // stride + 1 of them), all at
+        # once: N_k = sum_j<cnt P_j^T P_j, and rhs_k = sum_j<cnt P_j^T m_(k - stride j) a sample j at a time.
+        first = min(span, T)
+        out[: min(self.stride, first)] = m[: min(self.stride, first)]  # one sample: it is its own fit
+        if first > self.stride:
+            cnt = np.arange(first) // self.stride + 1
+            normal = np.cumsum(np.einsum("nji,njk->nik", P, P), axis=0)  # (n, 4, 4) N for cnt = 1..n
+            rhs = np.zeros((first, 4))
+            for j in range(int(cnt[-1])):
+                a = self.stride * j  # the steps that have sample j, each at k - a
+                rhs[a:first] += m[: first - a] @ P[j]
+            k = np.arange(self.stride, first)
+            out[k] = np.linalg.solve(normal[cnt[k] - 1], rhs[k, :, None])[:, :, 0]
         return out
 
 

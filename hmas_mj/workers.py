@@ -121,10 +121,15 @@ class WorkerPool:
         limit: the hard wall-clock limit [s] of job k (``limit(k)``; ``None``: none).
     """
 
-    def __init__(self, fn: Callable[..., Any], workers: int, limit: Callable[[int], float | None]):
+    def __init__(
+        self, fn: Callable[..., Any], workers: int, limit: Callable[[int], float | None], keep: bool = False
+    ):
         if workers < 1:
             raise ValueError(f"workers: expected at least 1, got {workers}")
         self.fn, self.workers, self.limit = fn, workers, limit
+        # ``keep``: the workers stay up between calls of run() that end well, until close() (a study's
+        # blocks share them: each start costs a worker its imports and numba's cache loads, seconds)
+        self.keep = keep
         self._ctx = multiprocessing.get_context("spawn")
         self._slots: list[_Slot] = []
 
@@ -144,8 +149,10 @@ class WorkerPool:
             True if Ctrl-C stopped it (the jobs not yet handled are not run); False when all ended.
         """
         queue = collections.deque(range(len(jobs)))
+        ended = False
         try:
-            self._slots = [self._start() for _ in range(min(self.workers, len(jobs)))]
+            self._slots = [s for s in self._slots if s.job is None and s.proc.is_alive()]  # (kept ones)
+            self._slots += [self._start() for _ in range(min(self.workers, len(jobs)) - len(self._slots))]
             while queue or any(s.job is not None for s in self._slots):
                 for i in range(len(self._slots)):
                     if self._slots[i].job is None and queue:
@@ -158,6 +165,7 @@ class WorkerPool:
                 for i, s in enumerate(self._slots):
                     if s.job is not None:
                         self._check(i, s, handle)
+            ended = True
         except KeyboardInterrupt:
             # Keep the answers that had arrived but were not handed over yet.
             for s in self._slots:
@@ -167,8 +175,13 @@ class WorkerPool:
                     handle(k, answer)
             return True
         finally:
-            self._stop_all()
+            if not (self.keep and ended):
+                self._stop_all()
         return False
+
+    def close(self) -> None:
+        """Stop the workers a ``keep`` pool kept (nothing to do otherwise)."""
+        self._stop_all()
 
     def _give(self, i: int, k: int, args: tuple, handle: Callable[[int, Outcome], None]) -> None:
         """Send job k to idle slot i; a worker that died while idle (killed, out of memory) is replaced.

@@ -24,7 +24,27 @@ def _job(kind: str, value: int) -> int:
         raise RuntimeError(f"bad job {value}")
     if kind == "exit":
         os._exit(3)  # the OOM killer, a segfault
+    if kind == "pid":
+        time.sleep(0.2)  # (long enough that both workers take a job)
+        return os.getpid()
     return value * value
+
+
+def test_a_kept_pool_serves_the_next_call_with_the_same_workers_until_closed() -> None:
+    """``keep``: a second run() goes to the processes the first started (a study's blocks share them);
+    close() stops them. Without ``keep`` every call starts its own."""
+    jobs = [("pid", 0)] * 4
+    for keep in (True, False):
+        pool = WorkerPool(_job, 2, limit=lambda k: 60.0, keep=keep)
+        calls = []
+        for _ in range(2):
+            got: dict[int, Outcome] = {}
+            assert not pool.run(jobs, lambda k, o: got.__setitem__(k, o))
+            calls.append({o.value for o in got.values()})
+        procs = [s.proc for s in pool._slots]
+        pool.close()
+        assert len(calls[0]) == 2 and (calls[0] == calls[1]) == keep, calls
+        assert all(not p.is_alive() for p in procs) and not pool._slots
 
 
 @pytest.mark.slow

@@ -27,9 +27,12 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from hmas_mj.workers import WorkerPool
 
 PAPER_TABLES = json.loads((Path(__file__).resolve().parent / "paper_tables.json").read_text())
 # Table II's loss levels (leader -> follower, follower -> follower).
@@ -126,7 +129,9 @@ def table_i(path: Path, run: Runner) -> list[Row]:
             for k in range(KEYED_KEYS)
         ]  # fmt: skip
         block = run(path, points, [0], f"table1_{scheme}_keyed")
-        label = f"{scheme}, keyed (spread {KEYED_SPREAD}, {KEYED_KEYS} keys): ugv4 against its weakest receiver"
+        label = (
+            f"{scheme}, keyed (spread {KEYED_SPREAD}, {KEYED_KEYS} keys): ugv4 against its weakest receiver"
+        )
         rows += _attacker_rows(block, label, "ugv4")
         mean, std = _stats([b["observer_rmse"] for b in block])
         rows.append(Row("1", label, "observation RMSE", "m", mean, std, len(block), None))
@@ -152,8 +157,10 @@ def table_ii(path: Path, run: Runner, seeds: int = 10) -> list[Row]:
         ):
             mean, std = _stats([m[key] for m in block])
             rows.append(Row("2", item, metric, "m", mean, std, len(block), paper[name][ref]))
-        for metric, key in (("masks off: observation RMSE", "observer_rmse"), ("masks off: formation RMSE",
-                                                                                  "formation_rmse")):
+        for metric, key in (
+            ("masks off: observation RMSE", "observer_rmse"),
+            ("masks off: formation RMSE", "formation_rmse"),
+        ):
             mean, std = _stats([m[key] for m in bare[i * seeds : (i + 1) * seeds]])
             rows.append(Row("2", item, metric, "m", mean, std, seeds, None))
         mean, _ = _stats([m["comms"]["measured_loss_follower"] for m in block])
@@ -337,9 +344,11 @@ def run_many(
     jobs: Sequence[tuple[str, tuple[str, ...]]],
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    pool: WorkerPool | None = None,
 ) -> list[dict[str, Any]]:
     """Metrics of every (scenario, overrides) job, in order, nothing written: ``workers`` processes of
-    :class:`hmas_mj.workers.WorkerPool` (the sweeps' pool; default the core count)."""
+    :class:`hmas_mj.workers.WorkerPool` (the sweeps' pool; default the core count), or ``pool``'s (a kept
+    pool of :func:`run_point`, whose workers then serve the next call too)."""
     from hmas_mj.workers import Outcome, WorkerPool, cores
 
     workers = min(workers or cores(), max(1, len(jobs)))
@@ -355,26 +364,46 @@ def run_many(
         if progress:
             progress(done, len(jobs))
 
-    if workers == 1:
+    if workers == 1 and pool is None:
         for k, job in enumerate(jobs):
             take(k, Outcome("answer", run_point(job)))
-    elif WorkerPool(run_point, workers, limit=lambda k: None).run([(j,) for j in jobs], take):
+    elif (pool or WorkerPool(run_point, workers, limit=lambda k: None)).run([(j,) for j in jobs], take):
         raise KeyboardInterrupt
     return results
 
 
-def memory_runner(base: Sequence[str] = (), workers: int | None = None) -> Runner:
-    """A :data:`Runner` that runs every (point, seed) of a block in memory (:func:`run_many`)."""
+class MemoryRunner:
+    """A :data:`Runner` that runs every (point, seed) of a block in memory (:func:`run_many`), ``base``
+    overrides applied to every run; with more than one worker, every block on one kept pool (a context
+    manager: its workers stop on leaving it, or at :meth:`close`)."""
 
-    def run(path: Path, points: list[dict[str, str]], seeds: list[int], label: str) -> list[dict[str, Any]]:
+    def __init__(self, base: Sequence[str] = (), workers: int | None = None):
+        from hmas_mj.workers import WorkerPool, cores
+
+        self.base, self.workers = tuple(base), workers or cores()
+        self.pool = (
+            WorkerPool(run_point, self.workers, limit=lambda k: None, keep=True) if self.workers > 1 else None
+        )
+
+    def __call__(
+        self, path: Path, points: list[dict[str, str]], seeds: list[int], label: str
+    ) -> list[dict[str, Any]]:
         jobs = [
-            (str(path), (*base, *(f"{k}={v}" for k, v in point.items()), f"run.seed={s}"))
+            (str(path), (*self.base, *(f"{k}={v}" for k, v in point.items()), f"run.seed={s}"))
             for point in points
             for s in seeds
         ]
-        return run_many(jobs, workers, progress_printer(label))
+        return run_many(jobs, self.workers, progress_printer(label), self.pool)
 
-    return run
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.close()
+
+    def __enter__(self) -> MemoryRunner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 # ---- studies beyond the paper's tables (``hmas-mj study schemes | privacy``) -------------------------------
@@ -450,7 +479,9 @@ def privacy_table(path: Path, keys: int = 20, base: Sequence[str] = (), workers:
         "| scheme | runs | " + " | ".join(ATTACKERS) + " | worst key, any attacker | attacker RMSE, best "
         "attacker [m] | prior RMSE, watching the robots [m] | secrecy, best attacker / prior "
         "| observation RMSE [m] | formation RMSE [m] | threat windows [steps] |",
-        "| --- | ---: | " + " | ".join("---:" for _ in ATTACKERS) + " | ---: | ---: | ---: | ---: | ---: | ---: "
+        "| --- | ---: | "
+        + " | ".join("---:" for _ in ATTACKERS)
+        + " | ---: | ---: | ---: | ---: | ---: | ---: "
         "| ---: |",
     ]
     for label, block in blocks.items():
@@ -480,13 +511,13 @@ def study(
 ) -> str:  # fmt: skip
     """``hmas-mj study NAME``: one table on one scenario file, run in memory, as Markdown (Tables I and II
     are :func:`table_i` and :func:`table_ii`, the rows ``hmas-mj reproduce`` writes)."""
-    run = memory_runner(base, workers)
-    if name == "table1":
-        return markdown(table_i(path, run), "1")
-    if name == "table2":
-        return markdown(table_ii(path, run, seeds), "2")
-    if name == "schemes":
-        return schemes_table(path, run)
     if name == "privacy":
         return privacy_table(path, keys, base, workers)
-    raise ValueError(f"study: unknown {name!r}; choose from table1, table2, schemes, privacy")
+    if name not in ("table1", "table2", "schemes"):
+        raise ValueError(f"study: unknown {name!r}; choose from table1, table2, schemes, privacy")
+    with MemoryRunner(base, workers) as run:
+        if name == "table1":
+            return markdown(table_i(path, run), "1")
+        if name == "table2":
+            return markdown(table_ii(path, run, seeds), "2")
+        return schemes_table(path, run)

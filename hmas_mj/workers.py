@@ -151,7 +151,7 @@ class WorkerPool:
         queue = collections.deque(range(len(jobs)))
         ended = False
         try:
-            self._slots = [s for s in self._slots if s.job is None and s.proc.is_alive()]  # (kept ones)
+            # (a kept pool's workers serve again; one that died while idle is replaced by _give)
             self._slots += [self._start() for _ in range(min(self.workers, len(jobs)) - len(self._slots))]
             while queue or any(s.job is not None for s in self._slots):
                 for i in range(len(self._slots)):

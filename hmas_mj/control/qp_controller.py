@@ -16,6 +16,7 @@ the dispatch to the kept QP objects and the anti-windup of errata 13.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -239,7 +240,7 @@ class QpController:
 
 
 def check_finite(
-    names: list[str], u_ref: np.ndarray, clf_a: np.ndarray, clf_b: np.ndarray, rows: BarrierRows,
+    names: Sequence[str], u_ref: np.ndarray, clf_a: np.ndarray, clf_b: np.ndarray, rows: BarrierRows,
     tilt_a: np.ndarray, tilt_b: np.ndarray,
 ) -> None:  # fmt: skip
     """Nothing non-finite reaches ProxSuite (it can loop forever on one): stop the run, naming the agents

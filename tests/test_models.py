@@ -3,6 +3,8 @@ inside ctrlrange with no MuJoCo warning, and every element has a name."""
 
 from __future__ import annotations
 
+import os
+
 import mujoco
 import numpy as np
 import pytest
@@ -115,3 +117,51 @@ def test_input_limit_becomes_the_torque_ctrlrange() -> None:
     model = build_scene(parse_scenario(raw)).model
     assert list(model.actuator("uav1/pitch_torque").ctrlrange) == [-7.5, 7.5]
     assert list(model.actuator("uav3/pitch_torque").ctrlrange) == [-15.0, 15.0]
+
+
+def _model_arrays(model: mujoco.MjModel) -> dict[str, np.ndarray]:
+    return {k: v for k in dir(model) if not k.startswith("_") and isinstance(v := getattr(model, k), np.ndarray)}
+
+
+def test_a_scene_is_composed_once_per_distinct_inputs_and_each_scene_owns_its_model() -> None:
+    from hmas_mj.sim import scene as scene_module
+
+    scene_module._compiled.cache_clear()
+    raw = paper_raw()
+    raw["obstacles"] = [dict(o, motion=dict(o["motion"])) for o in OBSTACLES]
+    first = build_scene(parse_scenario(raw, "paper+obstacles"))
+    # another seed, other losses, another obstacle path: the same MJCF, not composed again
+    raw["run"]["seed"] = 7
+    raw.setdefault("comms", {})["loss_follower"] = 0.2
+    raw["obstacles"][0]["motion"]["velocity"] = [2, 0]
+    second = build_scene(parse_scenario(raw, "paper+obstacles"))
+    assert scene_module._compiled.cache_info().misses == 1
+    assert second.xml == first.xml
+    # bit for bit what compiling the MJCF afresh gives, and a model of its own
+    fresh = _model_arrays(mujoco.MjModel.from_xml_string(first.xml))
+    for got in (first.model, second.model):
+        arrays = _model_arrays(got)
+        assert arrays.keys() == fresh.keys()
+        for name, value in fresh.items():
+            assert np.array_equal(arrays[name], value, equal_nan=True), name
+    step = first.model.opt.timestep
+    second.model.opt.timestep = 2 * step
+    second.model.body_mass[1] += 1.0
+    assert first.model.opt.timestep == step
+    assert first.model.body_mass[1] == fresh["body_mass"][1]
+    # what the MJCF depends on: composed again
+    raw["obstacles"][0]["radius"] = 2.0
+    third = build_scene(parse_scenario(raw, "paper+obstacles"))
+    assert scene_module._compiled.cache_info().misses == 2
+    assert third.model.geom_size[third.model.geom("o_air_shape").id, 0] == 2.0
+    arena = MODELS_DIR / "arena.xml"
+    stat = arena.stat()
+    try:
+        os.utime(arena, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000_000))
+    except OSError:
+        pytest.skip("the installed models/ is read-only")
+    try:
+        build_scene(parse_scenario(raw, "paper+obstacles"))
+        assert scene_module._compiled.cache_info().misses == 3  # a model file edited on disk
+    finally:
+        os.utime(arena, ns=(stat.st_atime_ns, stat.st_mtime_ns))

@@ -7,9 +7,11 @@ of the world body, which an attachment frame is not). Nothing in this module run
 
 from __future__ import annotations
 
+import copy
 import functools
 import gc
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -112,22 +114,52 @@ class Scene:
             mujoco.mj_step(self.model, data)
 
 
-def compose(scenario: Scenario) -> mjcf.RootElement:
-    """Build the MJCF tree of a scenario (not compiled)."""
+@dataclass(frozen=True)
+class SceneInputs:
+    """All that a scene's MJCF depends on (:func:`compose` is given nothing else): the key under which
+    :func:`build_scene` keeps compiled models. The runs of a study or a campaign differ in seeds, losses,
+    obstacle paths and gains, not in this, and composing a scene with dm_control costs far more than the
+    compile (0.28 s for the paper's six agents, 5.5 s for 256)."""
+
+    name: str  # the model's name (``run.name``)
+    physics_dt: float  # [s]
+    uav_altitude: float  # [m]
+    plant: PlantConfig
+    floor_friction: float | None
+    agents: tuple[AgentConfig, ...]
+    obstacles: tuple[tuple[str, str, float], ...]  # each obstacle's (name, layer, radius [m])
+    source: str  # the scenario file, for error messages
+    files: tuple[tuple[str, int], ...]  # each model file read and its modification time [ns]
+
+    @classmethod
+    def of(cls, scenario: Scenario) -> SceneInputs:
+        # (the agents' own files, and the planar UAV's, whose mass a holonomic UGV may read)
+        files = {MODELS_DIR / "arena.xml", *(model_file(a, scenario.plant) for a in scenario.agents)}
+        paths = sorted(str(f) for f in files | {model_file(a) for a in scenario.agents})
+        return cls(
+            scenario.run.name, scenario.run.physics_dt, scenario.formation.uav_altitude, scenario.plant,
+            scenario.disturbances.floor_friction, tuple(scenario.agents),
+            tuple((o.name, o.layer, o.radius) for o in scenario.obstacles), str(scenario.source),
+            tuple((p, os.stat(p).st_mtime_ns) for p in paths),
+        )  # fmt: skip
+
+
+def compose(scene: SceneInputs) -> mjcf.RootElement:
+    """Build the MJCF tree of a scene (not compiled)."""
     arena = mjcf.from_path(str(MODELS_DIR / "arena.xml"))
-    arena.model = scenario.run.name.replace(" ", "_") or "scene"
-    arena.option.timestep = scenario.run.physics_dt
-    alt = scenario.formation.uav_altitude
-    plant = scenario.plant
-    friction = scenario.disturbances.floor_friction
+    arena.model = scene.name.replace(" ", "_") or "scene"
+    arena.option.timestep = scene.physics_dt
+    alt = scene.uav_altitude
+    plant = scene.plant
+    friction = scene.floor_friction
     if friction is not None:
         floor = arena.find("geom", "floor")
         floor.friction = [friction, *list(floor.friction)[1:]]
-    for i, agent in enumerate(scenario.agents):
+    for i, agent in enumerate(scene.agents):
         robot = mjcf.from_path(str(model_file(agent, plant)))
         robot.model = agent.name
         limit = agent.input_limit
-        _set_vehicle(robot, agent, model_file(agent, plant), f"{scenario.source}: agents[{i}]", friction)
+        _set_vehicle(robot, agent, model_file(agent, plant), f"{scene.source}: agents[{i}]", friction)
         if agent.kind == "uav" and plant.uav == "rigid":
             _set_rigid_uav(robot, plant)
             frame = arena.worldbody.attach(robot)
@@ -148,27 +180,27 @@ def compose(scenario: Scenario) -> mjcf.RootElement:
         else:
             frame = arena.worldbody.attach(robot)
             frame.add("freejoint", name="root")
-    for obs in scenario.obstacles:
-        body = arena.worldbody.add("body", name=obs.name, mocap=True)
-        if obs.layer == "ground":
-            size, z = [obs.radius, 0.5 * _OBSTACLE_HEIGHT], 0.5 * _OBSTACLE_HEIGHT
-        elif obs.layer == "air":
-            size, z = [obs.radius, 0.15], alt
+    for name, layer, radius in scene.obstacles:
+        body = arena.worldbody.add("body", name=name, mocap=True)
+        if layer == "ground":
+            size, z = [radius, 0.5 * _OBSTACLE_HEIGHT], 0.5 * _OBSTACLE_HEIGHT
+        elif layer == "air":
+            size, z = [radius, 0.15], alt
         else:  # a column from the floor through the UAVs' plane
-            size, z = [obs.radius, 0.5 * (alt + 2.0)], 0.5 * (alt + 2.0)
+            size, z = [radius, 0.5 * (alt + 2.0)], 0.5 * (alt + 2.0)
         body.pos = [0.0, 0.0, z]
         body.add(
             "geom",
-            name=f"{obs.name}_shape",
+            name=f"{name}_shape",
             type="cylinder",
             size=size,
-            rgba=_LAYER_RGBA[obs.layer],
+            rgba=_LAYER_RGBA[layer],
             contype=0,
             conaffinity=0,
             group=2,
             mass=0,
         )
-        body.add("site", name=f"{obs.name}_center", size=[0.05], group=5)
+        body.add("site", name=f"{name}_center", size=[0.05], group=5)
     return arena
 
 
@@ -290,22 +322,37 @@ def _standalone_mass(path: Path) -> float:
 COLLECT_AGENTS = 32  # scenes of more agents than this free their element tree at once (build_scene)
 
 
-def build_scene(scenario: Scenario) -> Scene:
-    """Compose and compile the scene of a scenario, and derive its safety geometry."""
-    root = compose(scenario)
+SCENE_CACHE = 4  # compiled models kept per process (build_scene), the most recently used
+
+
+@functools.lru_cache(maxsize=SCENE_CACHE)
+def _compiled(scene: SceneInputs) -> tuple[mujoco.MjModel, str]:
+    """The compiled model of a scene and its MJCF, kept (a failure is not: it raises again next time)."""
+    root = compose(scene)
     xml = root.to_xml_string()
     try:
         model = mujoco.MjModel.from_xml_string(xml, root.get_assets())
     except ValueError as e:
-        raise ModelError(f"scene for {scenario.source} does not compile: {e}") from None
+        raise ModelError(f"scene for {scene.source} does not compile: {e}") from None
     # The dm_control element tree is all reference cycles (children know their parents): freed only by a
     # full collection, which the run loop may never trigger. 190 MiB for the 256-agent scene, so a big
     # scene collects now; a small one (25 000 objects, a few MiB, for the paper's six agents) leaves it to
-    # Python's own collector, as a full collection costs about 80 ms once the package is imported: a
-    # quarter of building the scene, paid by every run of a campaign.
+    # Python's own collector, as a full collection costs about 80 ms once the package is imported.
     del root
-    if len(scenario.agents) > COLLECT_AGENTS:
+    if len(scene.agents) > COLLECT_AGENTS:
         gc.collect()
+    return model, xml
+
+
+def build_scene(scenario: Scenario) -> Scene:
+    """Compose and compile the scene of a scenario, and derive its safety geometry.
+
+    The compiled model of each of the last :data:`SCENE_CACHE` distinct :class:`SceneInputs` is kept in
+    the process, and every scene gets its own copy (``mj_copyModel``: a run may change its options): the
+    runs of a study compose their scene once. A model file edited on disk is composed again (its
+    modification time is part of the key)."""
+    master, xml = _compiled(SceneInputs.of(scenario))
+    model = copy.copy(master)
     n, k = len(scenario.agents), len(scenario.obstacles)
     mocap = np.array([model.body_mocapid[model.body(o.name).id] for o in scenario.obstacles], dtype=int)
     scene = Scene(model, scenario, np.zeros(n), np.full((n, n), np.nan), np.full((n, k), np.nan), mocap, xml)

@@ -143,7 +143,9 @@ class Channel:
             min_h: (N,) each agent's smallest barrier value (for the threat trigger).
         """
         delta, threat = self.masks(t, min_h)
-        sent = np.vstack([eta, estimates]) + delta
+        sent = np.empty(delta.shape)  # (np.vstack([eta, estimates]) + delta, without the stacking's copy)
+        sent[0], sent[1:] = eta, estimates
+        sent += delta
         lost = self.rng_loss.random(self.sender.size) < self.loss
         first = self.held is None  # the first message of every link arrives (receivers start informed)
         if self.wire is None:

@@ -152,6 +152,27 @@ def _step_functions() -> tuple[int, int] | None:
     return _STEP_FUNCTIONS  # type: ignore[return-value]
 
 
+@njit(cache=True, nogil=True)
+def _command(
+    u: np.ndarray, limit: np.ndarray, rows: np.ndarray, held: np.ndarray, ctrl: np.ndarray, act: np.ndarray,
+    src: np.ndarray,
+) -> None:  # fmt: skip
+    """:meth:`CompiledPhysics.command` in one call: u clipped in place as ``np.minimum(np.maximum(u, -lim),
+    lim)`` computes it (a NaN stays NaN), ``held[j] = u[rows[j]]``, ``ctrl[act[m]] = held.ravel()[src[m]]``."""
+    for i in range(u.shape[0]):
+        lo, hi = -limit[i], limit[i]
+        for k in range(u.shape[1]):
+            x = u[i, k]
+            x = lo if x < lo else x  # (np.maximum: x where x >= lo or x is NaN)
+            u[i, k] = hi if x > hi else x
+    for j in range(rows.shape[0]):
+        for k in range(u.shape[1]):
+            held[j, k] = u[rows[j], k]
+    flat = held.ravel()
+    for m in range(act.shape[0]):
+        ctrl[act[m]] = flat[src[m]]
+
+
 class CompiledPhysics:
     """The physics phase of one scene's ``MjData``: the team's inner-loop arrays packed once, and the
     substeps run by :func:`_substeps`. Build it with :meth:`for_groups` (None where it does not apply)."""
@@ -200,6 +221,7 @@ class CompiledPhysics:
         for g in groups:
             limit[g.indices] = g.input_limit
         self._limit = limit[:, None]  # (N, 1) |u|_inf bound per agent, scenario order
+        self._limit_flat = np.ascontiguousarray(limit)
         self._start = np.cumsum([0] + [len(g) for g in diff]).astype(np.int64)
         self._drive = (
             int_pack([g._chassis for g in diff], 1).ravel(),
@@ -236,9 +258,7 @@ class CompiledPhysics:
         """The actuators phase for the whole team: u (N, 2) clipped to each agent's limit in place (as
         :meth:`PlatformGroup.command` clips, element for element), held for the coming control step (each
         group's ``u``) and written to the actuators it drives directly."""
-        np.minimum(np.maximum(u, -self._limit), self._limit, out=u)
-        self._held[:] = u[self._rows]
-        self._views[3][self._act] = self._held.ravel()[self._src]
+        _command(u, self._limit_flat, self._rows, self._held, self._views[3], self._act, self._src)
 
     def step(self, n: int) -> bool:
         """``n`` substeps (inner loops, ``mj_step2``, ``mj_step1``); whether the state stayed finite. The

@@ -108,6 +108,7 @@ class Simulation(PhasedLoop):
             wire=bool(scenario.privacy.tapped) and self.observer.communicates,
         )
         self._pose_bodies = pose_bodies(self.model, scenario.agent_names)  # drawn in the recording
+        self._pose_views = (self.data.qpos, self.data.xpos, self.data.xquat)  # (MjData's: views kept)
         self.k = 0
         self._init_phases()
         self._obstacles = np.zeros((len(scenario.obstacles), 5, 2))
@@ -118,9 +119,9 @@ class Simulation(PhasedLoop):
     # ---- phases -------------------------------------------------------------------------------------
 
     def _read_state(self, snap: StepSnapshot) -> None:
-        snap.qpos = self.data.qpos.copy()
-        snap.body_positions = self.data.xpos[self._pose_bodies]
-        snap.body_quaternions = self.data.xquat[self._pose_bodies]
+        qpos, xpos, xquat = self._pose_views
+        snap.qpos, snap.body_positions = qpos.copy(), xpos[self._pose_bodies]
+        snap.body_quaternions = xquat[self._pose_bodies]
         snap.sensing, snap.positions = self.sensor.sense(self._obstacles)
         truth = self._obstacles[:, 0]
         snap.sensing = tracked(snap.sensing, self.obstacle_filter, self.neighbour_filter, truth)

@@ -105,10 +105,15 @@ class Trajectory:
     def record(self, snap: StepSnapshot) -> None:
         """Enter step ``snap.k`` (the eavesdropper's columns are the run loop's to fill)."""
         k = snap.k
-        for name, attr in _FROM_SNAPSHOT:
-            getattr(self, name)[k] = getattr(snap, attr)
-        for name, attr in _FROM_CONTROL:
-            getattr(self, name)[k] = getattr(snap.control, attr)
+        plan = self.__dict__.get("_plan")
+        if plan is None:
+            plan = self._plan = self._copy_plan()
+        from_snapshot, from_control = plan
+        for row, attr in from_snapshot:
+            row[k] = getattr(snap, attr)
+        control = snap.control
+        for row, attr in from_control:
+            row[k] = getattr(control, attr)
         np.add(snap.eta[:2], snap.f, out=self.references[k])  # (cast to the row's float32 as it is stored)
         self.attitudes[k] = snap.sensing.theta
         msg = snap.messages
@@ -121,6 +126,16 @@ class Trajectory:
                 self.wire_sent[k] = msg.sent
                 self.wire_decoded[k] = msg.decoded
         self.steps = k + 1
+
+    def _copy_plan(self) -> tuple[tuple[tuple[np.ndarray, str], ...], ...]:
+        """(array, attribute) of every field :meth:`record` copies, the empty ones left out (no obstacles:
+        nothing to copy, and a step copies two dozen arrays)."""
+
+        def plan(pairs: tuple[tuple[str, str], ...]) -> tuple[tuple[np.ndarray, str], ...]:
+            arrays = ((getattr(self, name), attr) for name, attr in pairs)
+            return tuple((a, attr) for a, attr in arrays if a.size)
+
+        return plan(_FROM_SNAPSHOT), plan(_FROM_CONTROL)
 
 
 # Trajectory field <- StepSnapshot attribute (qpos: the full MuJoCo pose at t_k, what `hmas-mj render` replays)

@@ -203,3 +203,29 @@ def test_no_eavesdropper_can_reach_a_key_or_the_channel() -> None:
                 # nothing the channel keeps secret: the scales, the clocks, the threat directions
                 for secret in (sim.channel.scales, sim.channel.tau, sim.channel.masker.threat_mu):
                     assert o.shape != secret.shape or not np.array_equal(o, secret)
+
+
+@pytest.mark.parametrize("zero_mean", [False, True])
+def test_the_shape_fits_compiled_grids_are_the_numpy_formulas_bit_for_bit(zero_mean: bool) -> None:
+    from hmas_mj.cyber.masks.bumps import (
+        bump, bump_grid, bump_train_grid, zero_mean_bump, zero_mean_constants,
+    )  # fmt: skip
+
+    shape = zero_mean_bump if zero_mean else bump
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        s = float(rng.choice([0.01, 0.02, 0.04]))
+        consts = zero_mean_constants(s) if zero_mean else (0.0, 1.0)
+        t = 50.0 - 0.1 * np.arange(int(rng.integers(3, 40))) + rng.uniform(0, 0.1)
+        length = float(rng.choice([2.0, 4.0, 9.0]))
+        t0 = np.arange(t[-1] - length - 1.0, t[0], 0.2)
+        want = shape(t[None, :], t0[:, None], t0[:, None] + length, s)
+        got = bump_grid(t, t0, length, s, zero_mean, *consts)
+        assert want.any() and np.array_equal(got, want)
+        period, window = float(rng.uniform(5, 20)), float(rng.uniform(1, 4))
+        ph = np.arange(0.0, period, 0.2)
+        local = t[None, :] - ph[:, None]
+        start = np.floor(local / period) * period
+        want = shape(local, start, start + window, s)
+        got = bump_train_grid(t, ph, period, window, s, zero_mean, *consts)
+        assert np.array_equal(got, want)

@@ -38,7 +38,7 @@ import scipy.linalg
 from hmas_mj.config.plugins import build_plugin, is_import_path, load_plugin
 from hmas_mj.config.scenario import ATTACKERS, LEADER, Scenario
 from hmas_mj.control.dynamics import leader_matrices
-from hmas_mj.cyber.masks.bumps import bump, zero_mean_bump
+from hmas_mj.cyber.masks.bumps import bump_grid, bump_train_grid, zero_mean_constants
 from hmas_mj.errors import ScenarioError
 
 
@@ -284,20 +284,25 @@ class ShapeFit:
     def _candidates(self, t: np.ndarray, t_end: float) -> np.ndarray:
         """(G, n) candidate mask shapes at the window's sample times t (descending from t_end)."""
         pub = self.public
-        shape = zero_mean_bump if pub.shape == "zero_mean_bump" else bump
+        zero_mean = pub.shape == "zero_mean_bump"
         sharp = (pub.sharpness,) if pub.sharpness is not None else self.sharpness_grid
         out = []
         single = [L for L in ((pub.window, pub.threat_window) if pub.window else self.lengths) if L]
+        t = np.ascontiguousarray(t, dtype=float)
         for s in sharp:
+            # (compiled: the formulas of bump and zero_mean_bump, which cost 10x more here in numpy's
+            # broadcasting of a few hundred small grids per run)
+            s = float(s)
+            consts = zero_mean_constants(s) if zero_mean else (0.0, 1.0)
             for L in single:
                 t0 = np.arange(t_end - self.fit_window - L, t_end, self.start_step)
-                out.append(shape(t[None, :], t0[:, None], t0[:, None] + L, s))
+                out.append(bump_grid(t, t0, float(L), s, zero_mean, *consts))
             if pub.period and pub.window:
                 # the periodic train with its public period and window, over a grid of phases
                 ph = np.arange(0.0, pub.period, self.start_step)
-                local = t[None, :] - ph[:, None]
-                start = np.floor(local / pub.period) * pub.period
-                out.append(shape(local, start, start + pub.window, s))
+                out.append(
+                    bump_train_grid(t, ph, float(pub.period), float(pub.window), s, zero_mean, *consts)
+                )
         return np.vstack(out)
 
     def estimate(self, m: np.ndarray) -> np.ndarray:
@@ -537,7 +542,9 @@ def make_attacker(
     ``plugin_params`` (``privacy.attacker_params.Name``) where it declares a ``Params`` dataclass)."""
     if is_import_path(name):
         if params:
-            raise ValueError(f"a plug-in attacker takes its parameters as plugin_params, not {sorted(params)}")
+            raise ValueError(
+                f"a plug-in attacker takes its parameters as plugin_params, not {sorted(params)}"
+            )
         cls = load_plugin(name, "privacy.attackers", "the scenario")
         where = f"privacy.attacker_params.{name.rpartition(':')[2]}"
         attacker = build_plugin(cls, (public,), plugin_params or {}, where, "the scenario")

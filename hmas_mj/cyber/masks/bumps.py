@@ -70,6 +70,44 @@ def zero_mean_bump_1d(
 
 
 @njit(cache=True, nogil=True)
+def _shape_at(
+    t: float, t0: float, t1: float, sharpness: float, zero_mean: bool, c: float, scale: float
+) -> float:
+    return zero_mean_at(t, t0, t1, sharpness, c, scale) if zero_mean else bump_at(t, t0, t1, sharpness)
+
+
+@njit(cache=True, nogil=True)
+def bump_grid(
+    t: np.ndarray, t0: np.ndarray, length: float, sharpness: float, zero_mean: bool, c: float, scale: float
+) -> np.ndarray:
+    """(G, n) :func:`bump` (or, with ``zero_mean``, :func:`zero_mean_bump` of constants c, scale) of the
+    windows (t0[g], t0[g] + length) at the times t: ``bump(t[None], t0[:, None], t0[:, None] + length)``."""
+    out = np.empty((t0.shape[0], t.shape[0]))
+    for g in range(t0.shape[0]):
+        t1 = t0[g] + length
+        for i in range(t.shape[0]):
+            out[g, i] = _shape_at(t[i], t0[g], t1, sharpness, zero_mean, c, scale)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def bump_train_grid(
+    t: np.ndarray, phases: np.ndarray, period: float, window: float, sharpness: float, zero_mean: bool,
+    c: float, scale: float,
+) -> np.ndarray:  # fmt: skip
+    """(G, n) the bump over the periodic windows (mP, mP + window) of local times t - phases[g], as
+    ``local = t[None] - phases[:, None]; start = floor(local / period) period; bump(local, start, start +
+    window)`` computes it."""
+    out = np.empty((phases.shape[0], t.shape[0]))
+    for g in range(phases.shape[0]):
+        for i in range(t.shape[0]):
+            local = t[i] - phases[g]
+            start = np.floor(local / period) * period
+            out[g, i] = _shape_at(local, start, start + window, sharpness, zero_mean, c, scale)
+    return out
+
+
+@njit(cache=True, nogil=True)
 def periodic_bump_1d(t_local: np.ndarray, period: float, window: float, sharpness: float) -> np.ndarray:
     """:func:`periodic_bump` on a 1-D array."""
     out = np.empty(t_local.shape[0])

@@ -434,3 +434,27 @@ def test_a_run_near_its_arena_goes_on_through_the_bindings_unchanged() -> None:
         if name != "controller_time_us":
             np.testing.assert_array_equal(ta[name], tb[name], err_msg=name)
     assert a.extra["ugv_traction_control_substeps"] == b.extra["ugv_traction_control_substeps"] > 0
+
+
+def test_compiled_command_is_the_numpy_clip_hold_and_scatter() -> None:
+    from hmas_mj.sim.physics_step import _command
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        n = int(rng.integers(1, 12))
+        limit = rng.uniform(0.1, 3.0, n)
+        u = rng.normal(0, 3.0, (n, 2))
+        u[rng.random((n, 2)) < 0.1] = np.nan  # a NaN stays NaN (np.maximum and np.minimum keep it)
+        u[rng.random((n, 2)) < 0.1] = np.inf
+        rows = rng.permutation(n).astype(np.int64)
+        act = rng.choice(40, size=min(2 * n, 40), replace=False).astype(np.int64)
+        src = rng.choice(2 * n, size=act.size, replace=False).astype(np.int64)
+        want_u = np.minimum(np.maximum(u, -limit[:, None]), limit[:, None])
+        want_held = want_u[rows]
+        want_ctrl = rng.normal(size=40)
+        ctrl = want_ctrl.copy()
+        want_ctrl[act] = want_held.ravel()[src]
+        held = np.zeros((n, 2))
+        _command(u, limit, rows, held, ctrl, act, src)
+        for got, want in ((u, want_u), (held, want_held), (ctrl, want_ctrl)):
+            assert np.array_equal(got, want, equal_nan=True)

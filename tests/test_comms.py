@@ -272,3 +272,37 @@ def test_keyed_preset_draws_the_mask_parameters_from_the_key_alone() -> None:
     # the paper preset keeps the calibrated constants (errata 20)
     raw["privacy"] = {"scheme": "periodic"}
     assert np.array_equal(_channel(raw).scales, np.array([1.0, 0.85, 1.15, 0.86, 1.2, 0.8, 1.1]))
+
+
+def test_the_compiled_link_step_and_observer_step_are_their_numpy_forms_bit_for_bit() -> None:
+    from hmas_mj.cyber.comms import deliver
+    from hmas_mj.cyber.observer import observer_step
+
+    rng = np.random.default_rng(11)
+    A, _ = leader_matrices(0.05)
+    for n in list(range(2, 13)) + [64]:
+        edges = int(rng.integers(2, 3 * n))
+        sender = rng.integers(0, n + 1, edges)
+        receiver = rng.integers(1, n + 1, edges)
+        sent, offsets = rng.normal(size=(n + 1, 4)), rng.normal(size=(n + 1, 4))
+        held = rng.normal(size=(edges, 4))
+        lost = rng.random(edges) < 0.4
+        for hold in (transition(A, 0.01), np.eye(4)):
+            want = np.where(~lost[:, None], sent[sender] - offsets[receiver], held @ hold.T)
+            got = np.empty((edges, 4))
+            deliver(sent, offsets, sender, receiver, lost, held, hold, got)
+            assert np.array_equal(got, want)
+        # the observer: receivers 0-based, every agent with an incoming edge
+        index = np.concatenate([np.arange(n), rng.integers(0, n, edges)])
+        decoded = rng.normal(size=(index.size, 4))
+        degree = np.bincount(index, minlength=n).astype(float)
+        eta_hat, k, E = rng.normal(size=(n, 4)), 1.7, transition(A, 0.01)
+        decay = np.exp(-k * degree * 0.01)[:, None]
+        total = np.zeros((n, 4))
+        np.add.at(total, index, decoded)
+        want_eps = -k * (degree[:, None] * eta_hat - total)
+        mean = total / degree[:, None]
+        want_new = (mean + decay * (eta_hat - mean)) @ E.T
+        eps, new = np.empty((n, 4)), np.empty((n, 4))
+        observer_step(index, decoded, degree, eta_hat, k, decay, E, eps, new)
+        assert np.array_equal(eps, want_eps) and np.array_equal(new, want_new)

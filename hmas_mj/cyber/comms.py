@@ -29,8 +29,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from hmas_mj.config.scenario import LEADER, Scenario
+from hmas_mj.control.tracker_kernels import fma
 from hmas_mj.cyber.link_security import Wire
 from hmas_mj.cyber.masks import MaskContext, MaskScheme, make_scheme
 
@@ -55,6 +57,28 @@ class Messages:
     decoded: np.ndarray
     lost: np.ndarray
     threat_open: np.ndarray
+
+
+@njit(cache=True, nogil=True)
+def deliver(
+    sent: np.ndarray, offsets: np.ndarray, sender: np.ndarray, receiver: np.ndarray, lost: np.ndarray,
+    held: np.ndarray, hold_step: np.ndarray, out: np.ndarray,
+) -> None:  # fmt: skip
+    """One step of every link, bit for bit :meth:`Channel.step`'s numpy form for two or more links:
+    ``out = where(~lost, sent[sender] - offsets[receiver], held @ hold_step.T)``, the held rows' product
+    summed as OpenBLAS's gemm sums it (one chain of fused multiply-adds, as
+    :mod:`hmas_mj.control.tracker_kernels` explains)."""
+    m = sent.shape[1]
+    for e in range(sender.shape[0]):
+        if not lost[e]:
+            for c in range(m):
+                out[e, c] = sent[sender[e], c] - offsets[receiver[e], c]
+        else:
+            for j in range(m):
+                acc = 0.0
+                for c in range(m):
+                    acc = fma(held[e, c], hold_step[j, c], acc)
+                out[e, j] = acc
 
 
 class Channel:
@@ -148,6 +172,13 @@ class Channel:
         sent += delta
         lost = self.rng_loss.random(self.sender.size) < self.loss
         first = self.held is None  # the first message of every link arrives (receivers start informed)
+        if self.wire is None and not first and lost.size > 1:
+            # the usual step, compiled (with two or more links numpy's product below sums as it does)
+            held, offsets = np.empty(self.held.shape), self.decode_offsets(t)
+            deliver(sent, offsets, self.sender, self.receiver, lost, self.held, self.hold_step, held)
+            self._k += 1
+            self.held = held
+            return Messages(sent, delta, held.copy(), lost, threat)
         if self.wire is None:
             decoded_now, arrived = sent[self.sender] - self.decode_offsets(t)[self.receiver], ~lost
         else:

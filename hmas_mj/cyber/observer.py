@@ -28,7 +28,34 @@ from numba import njit
 
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.dynamics import leader_matrices, transition
+from hmas_mj.control.tracker_kernels import fma
 from hmas_mj.cyber.comms import Messages
+
+
+@njit(cache=True, nogil=True, error_model="numpy")  # (x / 0 is inf or NaN, as in numpy)
+def observer_step(
+    index: np.ndarray, held: np.ndarray, degree: np.ndarray, eta_hat: np.ndarray, k: float, decay: np.ndarray,
+    E: np.ndarray, eps: np.ndarray, new: np.ndarray,
+) -> None:  # fmt: skip
+    """:meth:`DistributedObserver.update` for two or more agents in one pass, bit for bit its numpy form:
+    the sums of :func:`scatter_add`, eps = -k (d eta^ - total), mean = total / d, and
+    new = (mean + decay (eta^ - mean)) @ E.T summed as OpenBLAS's gemm sums it for two or more rows (one
+    chain of fused multiply-adds, :mod:`hmas_mj.control.tracker_kernels`)."""
+    n, m = eta_hat.shape
+    total = np.zeros((n, m))
+    scatter_add(index, held, total)
+    x = np.empty(m)
+    for i in range(n):
+        d = degree[i]
+        for c in range(m):
+            eps[i, c] = -k * (d * eta_hat[i, c] - total[i, c])
+            mean = total[i, c] / d
+            x[c] = mean + decay[i, 0] * (eta_hat[i, c] - mean)
+        for j in range(E.shape[0]):
+            acc = 0.0
+            for c in range(m):
+                acc = fma(x[c], E[j, c], acc)
+            new[i, j] = acc
 
 
 @njit(cache=True, nogil=True)
@@ -112,7 +139,13 @@ class DistributedObserver:
             eta: the true leader state (unused: the agents know only what the messages say).
             messages: this step's, ``messages.decoded`` (E, 4) the message each edge's receiver holds.
         """
-        current = self.eta_hat.copy()
+        current = self.eta_hat
+        if self.n > 1:  # (one agent: numpy's vector-matrix product sums another way)
+            eps, self.eta_hat = np.empty(current.shape), np.empty(current.shape)
+            gains = (self.degree, current, float(self.k), self.decay, self.E)
+            observer_step(self.edge_receiver, messages.decoded, *gains, eps, self.eta_hat)
+            return current, eps
+        current = current.copy()
         total, eps = self.correction(messages.decoded)
         mean = total / self.degree[:, None]
         self.eta_hat = (mean + self.decay * (current - mean)) @ self.E.T

@@ -133,6 +133,7 @@ class SceneInputs:
 
     @classmethod
     def of(cls, scenario: Scenario) -> SceneInputs:
+        """The inputs of ``scenario``'s scene (the model files' times read now)."""
         # (the agents' own files, and the planar UAV's, whose mass a holonomic UGV may read)
         files = {MODELS_DIR / "arena.xml", *(model_file(a, scenario.plant) for a in scenario.agents)}
         paths = sorted(str(f) for f in files | {model_file(a) for a in scenario.agents})

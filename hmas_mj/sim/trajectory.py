@@ -129,7 +129,8 @@ class Trajectory:
 
     def _copy_plan(self) -> tuple[tuple[tuple[np.ndarray, str], ...], ...]:
         """(array, attribute) of every field :meth:`record` copies, the empty ones left out (no obstacles:
-        nothing to copy, and a step copies two dozen arrays)."""
+        nothing to copy, and a step copies two dozen arrays). Made at the first :meth:`record`: a field
+        replaced by another array after that is not written."""
 
         def plan(pairs: tuple[tuple[str, str], ...]) -> tuple[tuple[np.ndarray, str], ...]:
             arrays = ((getattr(self, name), attr) for name, attr in pairs)

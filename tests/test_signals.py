@@ -158,3 +158,46 @@ def test_a_signal_inside_a_finalizer_still_stops_the_command(sig: str, code: int
     assert proc.returncode == code and "Traceback" not in err and "Exception ignored" not in err, err
     assert err.strip().splitlines()[-1] == f"hmas-mj: {word}", err
     assert time.monotonic() - t0 < 15.0  # stopped, not left to finish its 20 s
+
+
+_CONVERSION_SCRIPT = """
+import argparse, ctypes, importlib, os, signal, sys, time
+cli = importlib.import_module("hmas_mj.cli.main")
+
+class Stopping:
+    @classmethod
+    def from_param(cls, obj):
+        os.kill(os.getpid(), signal.SIG{sig})
+        for _ in range(10000):  # the handler runs here, inside ctypes' argument conversion
+            pass
+        return ctypes.c_int(obj)
+
+def handler(args):
+    labs = ctypes.CDLL(None).labs
+    labs.argtypes = [Stopping]
+    labs(1)  # ctypes turns the handler's exception into ArgumentError("argument 1: Terminated: ")
+    time.sleep(20.0)
+    return 0
+
+def parser():
+    p = argparse.ArgumentParser()
+    p.set_defaults(handler=handler)
+    return p
+
+cli._parser = parser
+sys.exit(cli.main([]))
+"""
+
+
+@pytest.mark.parametrize(("sig", "code", "word"), [("TERM", 143, "terminated"), ("INT", 130, "interrupted")])
+def test_a_signal_inside_a_c_calls_argument_conversion_still_stops_the_command(
+    sig: str, code: int, word: str
+) -> None:
+    """A signal whose handler runs while ctypes converts an argument comes out as ctypes' ArgumentError
+    (CI: a SIGTERM 2 s into ``hmas-mj run``, inside PyOpenGL's EGL set-up as dm_control was imported): the
+    command still stops with its one line and exit status, no traceback."""
+    proc = subprocess.run([sys.executable, "-c", _CONVERSION_SCRIPT.format(sig=sig)], capture_output=True,
+                          env=ENV, timeout=60, preexec_fn=default_sigint)  # fmt: skip
+    err = proc.stderr.decode()
+    assert proc.returncode == code and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1] == f"hmas-mj: {word}", err

@@ -52,10 +52,14 @@ def _in_finalizer(frame: FrameType | None) -> bool:
     return False
 
 
+_received: list[int] = []  # the signals _stop took during this main()
+
+
 def _stop(signum: int, frame: FrameType | None) -> None:
     """SIGTERM raises :class:`Terminated`, Ctrl-C KeyboardInterrupt, as Python's own handler does; one
     that lands in a finalizer (llvmlite's ``ObjectRef.__del__`` while numba loads its cache at start-up)
     is sent again a moment later instead of being printed and lost."""
+    _received.append(signum)
     if signum == signal.SIGTERM:
         Terminated.seen = True
     if _in_finalizer(frame):
@@ -67,6 +71,7 @@ def _stop(signum: int, frame: FrameType | None) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; SIGTERM is handled like Ctrl-C (outputs kept), and neither prints a traceback."""
     Terminated.seen = False
+    _received.clear()
     previous = {}
     if threading.current_thread() is threading.main_thread():
         previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _stop)
@@ -78,6 +83,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return args.handler(args)
     except KeyboardInterrupt as e:  # outside a command's own handling: start-up, planning, writing
         term = isinstance(e, Terminated) or Terminated.seen
+        print(f"hmas-mj: {'terminated' if term else 'interrupted'}", file=sys.stderr)
+        return 143 if term else 130
+    except Exception:
+        # The stop raised inside a C call's argument conversion comes out as that call's error: ctypes
+        # reports it as ``ArgumentError: argument 2: Terminated`` (a SIGTERM during PyOpenGL's EGL set-up,
+        # which importing dm_control runs at start-up). After a signal, an error on the way out is the stop.
+        if not _received:
+            raise
+        term = Terminated.seen
         print(f"hmas-mj: {'terminated' if term else 'interrupted'}", file=sys.stderr)
         return 143 if term else 130
     finally:

@@ -121,18 +121,19 @@ def test_view_web_stopped_by_a_signal_to_its_pid_stops_the_viewer_too(
         kill_group(proc.pid)
 
 
-_FINALIZER_SCRIPT = """
-import argparse, importlib, os, signal, sys, time
+# A command whose handler has the signal land inside ``stop_inside()`` (``{body}`` defines it; ``send()``
+# raises the signal and lets its handler run there), then waits 20 s unless stopped.
+_STOPPED_COMMAND = """
+import argparse, ctypes, importlib, os, signal, sys, time
 cli = importlib.import_module("hmas_mj.cli.main")  # (the module: the package exports its main())
 
-class Dying:
-    def __del__(self):
-        os.kill(os.getpid(), signal.SIG{sig})
-        for _ in range(10000):  # the handler runs here, inside the finalizer
-            pass
-
+def send():
+    os.kill(os.getpid(), signal.SIG{sig})
+    for _ in range(10000):  # the handler runs here
+        pass
+{body}
 def handler(args):
-    Dying()
+    stop_inside()
     time.sleep(20.0)
     return 0
 
@@ -145,6 +146,21 @@ cli._parser = parser
 sys.exit(cli.main([]))
 """
 
+_IN_A_FINALIZER = """
+class Dying:
+    def __del__(self):
+        send()  # inside the finalizer
+
+def stop_inside():
+    Dying()
+"""
+
+
+def _stopped(body: str, sig: str) -> subprocess.CompletedProcess:
+    script = _STOPPED_COMMAND.format(sig=sig, body=body)
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, env=ENV, timeout=60,
+                          preexec_fn=default_sigint)  # fmt: skip
+
 
 @pytest.mark.parametrize(("sig", "code", "word"), [("TERM", 143, "terminated"), ("INT", 130, "interrupted")])
 def test_a_signal_inside_a_finalizer_still_stops_the_command(sig: str, code: int, word: str) -> None:
@@ -152,40 +168,24 @@ def test_a_signal_inside_a_finalizer_still_stops_the_command(sig: str, code: int
     at start-up) is not printed as "Exception ignored" and lost: it is delivered again and stops the
     command as anywhere else, without a traceback."""
     t0 = time.monotonic()
-    proc = subprocess.run([sys.executable, "-c", _FINALIZER_SCRIPT.format(sig=sig)], capture_output=True,
-                          env=ENV, timeout=60, preexec_fn=default_sigint)  # fmt: skip
+    proc = _stopped(_IN_A_FINALIZER, sig)
     err = proc.stderr.decode()
     assert proc.returncode == code and "Traceback" not in err and "Exception ignored" not in err, err
     assert err.strip().splitlines()[-1] == f"hmas-mj: {word}", err
     assert time.monotonic() - t0 < 15.0  # stopped, not left to finish its 20 s
 
 
-_CONVERSION_SCRIPT = """
-import argparse, ctypes, importlib, os, signal, sys, time
-cli = importlib.import_module("hmas_mj.cli.main")
-
+_IN_A_CONVERSION = """
 class Stopping:
     @classmethod
     def from_param(cls, obj):
-        os.kill(os.getpid(), signal.SIG{sig})
-        for _ in range(10000):  # the handler runs here, inside ctypes' argument conversion
-            pass
+        send()  # inside ctypes' argument conversion
         return ctypes.c_int(obj)
 
-def handler(args):
+def stop_inside():
     labs = ctypes.CDLL(None).labs
     labs.argtypes = [Stopping]
     labs(1)  # ctypes turns the handler's exception into ArgumentError("argument 1: Terminated: ")
-    time.sleep(20.0)
-    return 0
-
-def parser():
-    p = argparse.ArgumentParser()
-    p.set_defaults(handler=handler)
-    return p
-
-cli._parser = parser
-sys.exit(cli.main([]))
 """
 
 
@@ -196,8 +196,7 @@ def test_a_signal_inside_a_c_calls_argument_conversion_still_stops_the_command(
     """A signal whose handler runs while ctypes converts an argument comes out as ctypes' ArgumentError
     (CI: a SIGTERM 2 s into ``hmas-mj run``, inside PyOpenGL's EGL set-up as dm_control was imported): the
     command still stops with its one line and exit status, no traceback."""
-    proc = subprocess.run([sys.executable, "-c", _CONVERSION_SCRIPT.format(sig=sig)], capture_output=True,
-                          env=ENV, timeout=60, preexec_fn=default_sigint)  # fmt: skip
+    proc = _stopped(_IN_A_CONVERSION, sig)
     err = proc.stderr.decode()
     assert proc.returncode == code and "Traceback" not in err, err
     assert err.strip().splitlines()[-1] == f"hmas-mj: {word}", err

@@ -88,7 +88,7 @@ def gain_to_stand(s: Sensing, near: np.ndarray) -> float:
     with 0.1 m noise: the QP's chattering input stood for 0.4 s on gains of millimetres, and ugv2 came
     0.36 m inside a 4.95 m/s obstacle's distance). Also how close to the clearest backup the one driven
     last step may stay and go on driving (``BackupGate._pick``)."""
-    if s.obstacle_inflation is None or not near.any():
+    if s.obstacle_inflation is None or not np.count_nonzero(near):
         return GAIN_TO_STAND
     return max(GAIN_TO_STAND, float(s.obstacle_inflation[near].max()))
 
@@ -104,10 +104,10 @@ def backup_discs(
     ``sensing.robust``, zero without); and how many of them decide (the obstacles', or, for a
     ``strained`` agent, every one). None: nothing near that decides."""
     obs_p, obs_v = s.obstacles[:, 0], s.obstacles[:, 1]
-    if not near.any() and not strained:
+    if not np.count_nonzero(near) and not strained:
         return None
     mates = np.isfinite(D_pairs) & (np.hypot(*(s.p - s.p[i]).T) - D_pairs < mate_reach)
-    if strained and not near.any() and not mates.any():
+    if strained and not np.count_nonzero(near) and not np.count_nonzero(mates):
         return None
     op = np.concatenate([obs_p[near], s.p[mates]])
     ov = np.concatenate([obs_v[near], s.v[mates]])
@@ -215,7 +215,7 @@ class BackupGate:
         strained = None
         if self.pairs_decide and status is not None:
             strained = status[self.agents] != QP_SOLVED
-        if not s.obstacles.shape[0] and (strained is None or not strained.any()):
+        if not s.obstacles.shape[0] and (strained is None or not np.count_nonzero(strained)):
             return over
         obs_v = s.obstacles[:, 1]
         reach = (np.hypot(obs_v[:, 0], obs_v[:, 1]) + self.speed + 1.0) * self.horizon
@@ -233,7 +233,7 @@ class BackupGate:
             self._watch, self._last, policy, self._out,
         )  # fmt: skip
         self.checks += checks
-        if (self._drove >= 0).any():  # handed back to the QP (passed, not tight): no backup goes on
+        if np.count_nonzero(self._drove >= 0):  # handed back to the QP (passed, not tight): no backup goes on
             kept = tight.copy()
             kept[failed] = True
             self._drove[~kept] = -1
@@ -300,7 +300,7 @@ class BackupGate:
         self._drove_dash[m] = dash
         # under imperfect sensing, the backup driven last step with none clear goes on unless another
         # is clearer by more than a measurement can move (``_pick``)
-        hold = gain if grow.any() else None
+        hold = gain if np.count_nonzero(grow) else None
         u[i] = self._pick(x, l, u[i], args, m, hold)
         over[i] = True
         self._watch[m] = True  # watched until the QP's own input passes again

@@ -197,7 +197,7 @@ class BarrierAssembler:
             (self._D_ext, self._share, dist_add, self._a_ext, self.lim.GF, speed_add),
             self._K4 + self._K2,
             (self._ugv_mode, c.barrier_buffer, c.braking_gain, self._reach),
-            (busy, bool(busy.any()), self.u_prev), buf,
+            (busy, bool(np.count_nonzero(busy)), self.u_prev), buf,
         )  # fmt: skip
         i, o, a, b, h = buf[0][:m], buf[1][:m], buf[3][:m], buf[4][:m], buf[5][:m]
         H4, H2, share = buf[6][:nu], buf[7][: m - nu], buf[14]
@@ -218,7 +218,7 @@ class BarrierAssembler:
         if not reslot:  # (rows_again: every row kept its slot this step)
             return BarrierRows(i, o, a, b, h, self.neighbours.slot[i, o].astype(int))
         keep, slot = self.neighbours.assign(i, o, h)
-        if not keep.all():
+        if np.count_nonzero(keep) != keep.size:
             i, o, a, b, h = i[keep], o[keep], a[keep], b[keep], h[keep]
         return BarrierRows(i, o, a, b, h, slot)
 
@@ -266,7 +266,7 @@ class BarrierAssembler:
         neighbours, busy or not, take its share (campaign seed 40: ugv2 on its backup ran into ugv6, which
         held only half of the pair condition).
         """
-        over = self.overridden.any()
+        over = np.count_nonzero(self.overridden)
         if not (self.cfg.give_way_distance > 0 and s.obstacles.shape[0]):
             self.near = self._no_one
             return self._idle if not over else self.overridden.astype(np.int8) * 2
@@ -287,7 +287,7 @@ class BarrierAssembler:
         than the tilt rows allow. b (the UAV rows' bounds) moves to the row's gains, in place."""
         poles = self._uav_pole[iu, ou]
         new = entering | np.isnan(poles)
-        if new.any():
+        if np.count_nonzero(new):
             is_obs = ou[new] >= self.n
             p_cfg = np.where(is_obs, self._P4[1][0], self._P4[0][0])
             p_min = slowest_safe_pole(H4[new])
@@ -321,12 +321,12 @@ def tracked(cand: Candidates, s: Sensing, n: int, radius: float) -> Candidates:
     """The candidates whose other agent's track (not its true position) lies within the sensing ``radius``
     [m] of the agent (``sensing.neighbours = "measured"``): a neighbour not measured yet gives no row."""
     pair = cand.other < n
-    if not pair.any():
+    if not np.count_nonzero(pair):
         return cand
     d = s.p[cand.agent[pair]] - s.neighbours[cand.other[pair], 0]
     keep = np.ones(cand.agent.size, dtype=bool)
     keep[pair] = dot2(d, d) <= radius**2
-    if keep.all():
+    if np.count_nonzero(keep) == keep.size:
         return cand
     return Candidates(cand.agent[keep], cand.other[keep], cand.entering[keep])
 

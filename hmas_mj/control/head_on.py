@@ -54,7 +54,7 @@ class HeadOnOffset:
             vv = dot2(dv, dv)
             pv = dot2(dp, dv)
             threat = (pv < 0) & (vv > 1e-12) & (dot2(dp, dp) <= c.sensing_radius**2)
-            if threat.any():
+            if np.count_nonzero(threat):
                 t_star = -pv / np.maximum(vv, 1e-12)
                 miss = dp + dv * t_star[:, None]
                 miss_d = np.sqrt(dot2(miss, miss))
@@ -67,7 +67,7 @@ class HeadOnOffset:
                 s_ref, s_ob = np.sqrt(dot2(v_ref, v_ref)), np.sqrt(dot2(v_ob, v_ob))
                 against = -dot2(v_ref, v_ob) >= self._head_on_cos * s_ref * s_ob
                 threat &= against | (s_ob <= 0.1 * s_ref)
-            if threat.any():
+            if np.count_nonzero(threat):
                 side = np.where(
                     (miss_d > 1e-3)[:, None],
                     miss / np.maximum(miss_d, 1e-12)[:, None],
@@ -75,10 +75,10 @@ class HeadOnOffset:
                 )
                 shift = np.minimum(need, c.head_on_max)[:, None] * side
                 np.add.at(target, i[threat], shift[threat])
-            if target.any():
+            if np.count_nonzero(target):
                 norm = np.linalg.norm(target, axis=1, keepdims=True)
                 target *= np.minimum(1.0, c.head_on_max / np.maximum(norm, 1e-12))
-        if not target.any():
+        if not np.count_nonzero(target):
             if np.abs(self.offset).max() < 1e-9 and np.abs(self.offset_rate).max() < 1e-9:
                 self.offset[:] = 0.0  # settled: snap to rest so the quiet case costs nothing
                 self.offset_rate[:] = 0.0

@@ -37,16 +37,18 @@ class ControlRecord:
         status_, min_h = np.empty(n, int), np.empty(n)
         status_.fill(status)
         min_h.fill(np.inf)
-        z = np.zeros(n)
+        # (rows of two blocks: one allocation each for the float and the integer counters)
+        slack, soft_slack, solve_time = np.zeros((3, n))
+        iterations, active = np.zeros((2, n), int)
         return cls(
             u_nominal.copy(),
             status_,
-            np.zeros(n, int),
-            z,
-            z.copy(),
-            np.zeros(n, int),
+            iterations,
+            slack,
+            soft_slack,
+            active,
             min_h,
-            z.copy(),
+            solve_time,
             offset.copy(),
         )
 

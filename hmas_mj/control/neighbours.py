@@ -85,6 +85,7 @@ class NeighbourRows:
         self._q_other = np.zeros(0, dtype=int)
         self.dropped = 0  # rows left out because an agent had more bodies in range than slots
         self._r2 = self.radius**2
+        self._all_kept = np.ones(0, dtype=bool)  # (read-only) the usual step's kept mask, grown as needed
 
     def query(self, p: np.ndarray, obstacles: np.ndarray) -> Candidates:
         """Rows in range for agent positions p (N, 2) and obstacle positions (K, 2), UAV/UGV order kept
@@ -112,11 +113,15 @@ class NeighbourRows:
     def assign(self, agent: np.ndarray, other: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Slots for this step's rows (any order); returns (kept mask, slot per kept row).
 
-        Rows of an agent beyond its capacity are dropped, the largest h first.
+        Rows of an agent beyond its capacity are dropped, the largest h first. The usual step's mask is
+        a read-only view of a kept buffer.
         """
         slots = unchanged_slots(agent, other, self.prev_agent, self.prev_other, self.slot, self.capacity)
         if slots is not None:  # the usual step: nobody came or went
-            return np.ones(agent.size, bool), slots
+            if self._all_kept.size < agent.size:
+                self._all_kept = np.ones(2 * agent.size, dtype=bool)
+                self._all_kept.flags.writeable = False
+            return self._all_kept[: agent.size], slots
         keep = np.ones(agent.size, bool)
         counts = np.bincount(agent, minlength=self.n)
         over = np.nonzero(counts > self.capacity)[0]
@@ -137,7 +142,7 @@ class NeighbourRows:
             self.used[ga, self.slot[ga, go]] = False
             self.slot[ga, go] = -1
         new = self.slot[agent, other] < 0
-        if new.any():
+        if np.count_nonzero(new):
             na, no = agent[new], other[new]
             # The k-th new row of an agent (in the order given) takes its k-th free slot.
             order = np.argsort(na, kind="stable")

@@ -30,6 +30,7 @@ class PlatformRows:
         self._no_drive = (np.zeros((0, 6, 2)), np.zeros((0, 6)))
         # rows each agent's QP holds: 4 tilt rows per UAV, 6 drive rows per diff UGV (when on)
         self.count = 4 * lim.is_uav + 6 * (lim.is_diff & self.wheel_rows)
+        self._tilt = (bool(cfg.tilt_limit), *(float(g) for g in cfg.tilt_gains), float(cfg.tilt_max))
 
     def __call__(self, s: Sensing) -> tuple[np.ndarray, np.ndarray]:
         """Relative-degree-2 tilt limits per UAV axis, F u <= a (th_max - th) - b q, mirrored; for a
@@ -37,9 +38,9 @@ class PlatformRows:
 
         Returns (N, 6, 2) coefficients and (N, 6) right-hand sides (rows an agent does not use are neutral).
         """
-        c, lim = self.cfg, self.lim
+        lim = self.lim
         wa, wb = s.drive_rows if self.wheel_rows and s.drive_rows is not None else self._no_drive
-        tilt = (bool(c.tilt_limit), *(float(g) for g in c.tilt_gains), float(c.tilt_max))
         return platform_rows(
-            self._tilt_A, self._tilt_reach, lim.is_uav, tilt, s.theta, s.q, lim.is_diff, wa, wb, lim.u_max
-        )
+            self._tilt_A, self._tilt_reach, lim.is_uav, self._tilt, s.theta, s.q, lim.is_diff, wa, wb,
+            lim.u_max,
+        )  # fmt: skip

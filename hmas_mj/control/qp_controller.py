@@ -170,7 +170,8 @@ class QpController:
 
         u = u_ref.copy()
         rec = ControlRecord.start(u_nom, status=QP_SOLVED, offset=self.offset)
-        rec.min_h_obstacle = np.full(n, np.inf)
+        rec.min_h_obstacle = np.empty(n)
+        rec.min_h_obstacle.fill(np.inf)  # (np.full's Python wrapper costs more than the fill)
         if rows.agent.size:
             smallest_per_agent(rows.agent, rows.other, rows.h, n, rec.min_h, rec.min_h_obstacle)
         if self.cfg.qp_fast_path:
@@ -179,13 +180,13 @@ class QpController:
             solve = ~self._reference_feasible(u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
         else:
             solve = np.ones(n, dtype=bool)
-        if solve.any():
+        if np.count_nonzero(solve):
             self._solve(solve, u, rec, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
         # an overridden agent's input is its backup's, not the regulator's: its internal model waits
         overridden = self.gate.apply(s, u, rec.status) if self.gate is not None else None
         if overridden is not None:
-            unheld = overridden.any() or (rec.status != QP_SOLVED).any()
-            if self.cfg.backup_resolve and (unheld or self.barriers.near.any()):
+            unheld = np.count_nonzero(overridden) or np.count_nonzero(rec.status != QP_SOLVED)
+            if self.cfg.backup_resolve and (unheld or np.count_nonzero(self.barriers.near)):
                 pair = rows.other < n
                 pairs = (rows.agent[pair].copy(), rows.other[pair].copy(), self.barriers.near)
                 resolve_pairs(self, s, (u, rec, overridden), u_ref, (clf_a, clf_b), (tilt_a, tilt_b), pairs)
@@ -216,7 +217,7 @@ class QpController:
         left = np.ones(agents.size, dtype=bool)
         if self.cfg.qp_fast_path:
             left &= ~reference_is_optimal(batch, u_ref[agents])
-        if self.cfg.qp_active_sets and left.any():
+        if self.cfg.qp_active_sets and np.count_nonzero(left):
             # exact where a small active set meets the KKT conditions; ProxSuite takes the rest
             self.active_set_solves += answer_exactly(batch, left, self.cfg.qp_active_sets, u, rec, agents)
         for j in np.nonzero(left)[0]:
@@ -288,7 +289,7 @@ def resolve_pairs(
         hit = np.zeros(ctrl.n, dtype=bool)
         hit[pa[known[po]]] = True
         hit &= ~known
-        if not hit.any():
+        if not np.count_nonzero(hit):
             continue
         b.overridden = unheld  # (their rows give the neighbours the whole condition, their input as known)
         b.u_prev[known] = np.clip(u[known], ctrl._u_lo[known], ctrl._u_hi[known])
@@ -298,7 +299,7 @@ def resolve_pairs(
         solve = hit.copy()
         if ctrl.cfg.qp_fast_path:
             solve &= ~ctrl._reference_feasible(u_ref, *clf, rows, *tilt)
-        if solve.any():
+        if np.count_nonzero(solve):
             ctrl._solve(solve, u, rec, u_ref, *clf, rows, *tilt)
         overridden |= ctrl.gate.apply(s, u, rec.status, only=hit)
         b.u_prev[:] = u_prev
@@ -339,6 +340,6 @@ def pair_shares(
     if share == 1.0:
         return None
     pair = rows.other < n_agents
-    if overridden is not None and overridden.any():
+    if overridden is not None and np.count_nonzero(overridden):
         pair[pair] &= ~overridden[rows.other[pair]]
     return np.where(pair, share, 1.0)

@@ -147,7 +147,7 @@ class NominalTracker:
             # large displacement (an obstacle pushing an agent metres off) the LQR gain drove it into
             # a growing tilt-limit cycle. With the clamp a far agent approaches at a bounded speed.
             over = clamp_errors(chi_tilde, self.error_clamp)
-            if over.any():
+            if np.count_nonzero(over):
                 self.clamped[idx[over]] = True
         law.u_ff[:] = zh @ d.U.T
         u[idx] = chi_tilde @ d.K.T + law.u_ff

@@ -431,3 +431,36 @@ def test_rows_with_negative_psi_take_the_slowest_pole_that_makes_psi_non_negativ
     assert np.any(psi_functions(H[:1], np.full(4, p / 1.05 * 0.99)) < 0)  # and not much slower would do
     np.testing.assert_allclose(b[0], b0[0] + 0.7 * (ecbf_gains([p] * 4) - K) @ H[0], rtol=1e-12)
     assert repole_rows(H, share, b.copy(), np.array([], int), poles, K) == 0
+
+
+def test_the_one_call_usual_rows_are_the_calls_one_by_one() -> None:
+    """BarrierAssembler's usual step in one compiled call (row_kernel.usual_rows) gives the rows, slots,
+    disturbance estimates and range state of the calls one by one, bit for bit, along a cut-in where rows
+    come into range and leave (both slot paths) with the disturbance observer and its rate on."""
+    from hmas_mj.loading import load_scenario
+
+    sets = ["run.duration=25", "controller.disturbance_rate=true"]
+    sims = [Simulation(load_scenario("scenarios/obstacle_medium_speed_cutin.toml", sets)) for _ in range(2)]
+    sims[1].controller.barriers.neighbours.untreed = False  # the calls one by one
+    assert sims[0].controller.barriers.neighbours.untreed
+    got: list[list] = [[], []]
+    for sim, rows in zip(sims, got, strict=True):
+        b = sim.controller.barriers
+
+        def keep(s, b=b, rows=rows, rows_fn=b.rows):  # noqa: ANN001, ANN202
+            r = rows_fn(s)
+            state = (b.dob.d_hat, b.dob.dd_hat, b.neighbours._seen, b._cand.entering)
+            rows.append(tuple(np.copy(x) for x in (r.agent, r.other, r.a, r.b, r.h, r.slot, *state)))
+            return r
+
+        b.rows = keep
+        for _ in range(2500):  # (the intruder's rows come into range after 17 s)
+            sim.step()
+    assert len(got[0]) == len(got[1]) == 2500
+    for k, (x, y) in enumerate(zip(*got, strict=True)):
+        for u, w in zip(x, y, strict=True):
+            assert u.dtype == w.dtype and np.array_equal(u, w), k
+    entering = sum(int(r[9].sum()) for r in got[0])
+    changes = sum(a[0].size != c[0].size for a, c in zip(got[0], got[0][1:], strict=False))
+    assert entering > 0 and changes > 0  # rows came into range, and the slots were assigned again
+    assert np.count_nonzero(got[0][-1][7])  # the rate estimate moved

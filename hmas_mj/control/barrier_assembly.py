@@ -39,6 +39,7 @@ from hmas_mj.control.row_kernel import (
     disturbance_step,
     pole_rows,
     row_buffers,
+    usual_rows,
 )
 
 _EXPS = np.array([4.0, 3.0, 2.0, 1.0])  # (s + p)^4's gains k_j = C(4, j) p^(4 - j), j = 0..3
@@ -77,25 +78,23 @@ class DisturbanceObserver:
         self._gain, self._dt, self._G, self._ugv = dt / (tau + dt), dt, G, ~is_uav
         self.d_hat = np.zeros((is_uav.size, 2))  # [m/s^2]
         self.dd_hat = np.zeros((is_uav.size, 2))  # [m/s^3]
-        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+        self.started = False  # whether the last step's velocities and tilts are kept
+        self.prev_v, self.prev_theta = np.zeros((is_uav.size, 2)), np.zeros((is_uav.size, 2))
 
     def update(self, s: Sensing) -> None:
-        if self._prev is not None:
-            v0, th0 = self._prev
+        if self.started:
             disturbance_step(
-                s.v,
-                s.theta,
-                v0,
-                th0,
-                self._G,
-                self._ugv,
-                self._gain,
-                self._dt,
-                self.rate,
-                self.d_hat,
-                self.dd_hat,
-            )
-        self._prev = (s.v.copy(), s.theta.copy())
+                s.v, s.theta, self.prev_v, self.prev_theta, self._G, self._ugv, self._gain, self._dt,
+                self.rate, self.d_hat, self.dd_hat,
+            )  # fmt: skip
+        self.prev_v[:], self.prev_theta[:] = s.v, s.theta
+        self.started = True
+
+    def settings(self) -> tuple:
+        """Its state and settings as :func:`hmas_mj.control.row_kernel.usual_rows` takes them (which
+        steps it in place; the caller sets ``started`` after)."""
+        return (self.on, self.rate, self._gain, self._dt, self._G, self._ugv, self.started, self.prev_v,
+                self.prev_theta, self.d_hat, self.dd_hat)  # fmt: skip
 
     def acceleration(self, model: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
         """The UAVs' acceleration for the rows: model (22)'s G theta, plus the estimate when on."""
@@ -157,6 +156,8 @@ class BarrierAssembler:
     def rows(self, s: Sensing) -> BarrierRows:
         """This step's ECBF rows: every same-layer agent and concerning obstacle in sensing range (views
         of buffers the next call overwrites: copy what must outlive the step)."""
+        if s.neighbours is None and self.neighbours.untreed:
+            return self._usual_rows(s)
         if self.dob.on:
             self.dob.update(s)
         cand = self.neighbours.query(s.p, s.obstacles[:, 0])
@@ -180,25 +181,56 @@ class BarrierAssembler:
         self.repoled = repoled
         return rows
 
-    def _assemble(self, s: Sensing, cand: Candidates, reslot: bool = True) -> BarrierRows:
-        m, n, c = cand.agent.size, self.n, self.cfg
-        own_acc, own_jerk, tables = self._tables(s)
+    def _usual_rows(self, s: Sensing) -> BarrierRows:
+        """:meth:`rows` in one compiled call (:func:`hmas_mj.control.row_kernel.usual_rows`) where the
+        neighbours broadcast their state and no layer needs a tree: the same functions in the same order,
+        bit for bit the rows the calls one by one give."""
+        nb, dob = self.neighbours, self.dob
+        buf = self._buffers(nb.most_candidates)
+        agent, other, entering, nu, n_cone, n_entering, slots, held = usual_rows(
+            (s.p, s.v, s.theta, s.q, s.obstacles), dob.settings(), nb.query_args(), self._tab,
+            self._assemble_args(s, buf), nb.slot_args(),
+        )  # fmt: skip
+        dob.started = dob.on
+        nb.queried(agent, other)
+        self._cand = Candidates(agent, other, entering)
+        return self._finish(buf, agent.size, nu, n_cone, n_entering, True, slots if held else None)
+
+    def _assemble_args(self, s: Sensing, buf: tuple[np.ndarray, ...]) -> tuple:
+        """What :func:`hmas_mj.control.row_kernel.assemble_rows_into` takes after the candidates and the
+        motion tables, for this step."""
+        c, n = self.cfg, self.n
         busy = self._busy(s)
-        # UAV rows first, then UGV rows (each block has its own formulas); (agent, other) order within.
-        buf = self._buffers(m)
         # (N + K,) each other body's addition to the required distance [m] (its estimate's uncertainty under
         # imperfect sensing) and to its closing speed [m/s] (``sensing.robust``: the worst velocity of the
         # estimate's confidence set along the line of sight); zero with exact sensing
         dist_add = per_body(self._zero_add, n, s.neighbour_inflation, s.obstacle_inflation)
         speed_add = per_body(self._zero_add, n, s.neighbour_speed_margin, s.obstacle_speed_margin)
-        nu, n_cone, n_entering = assemble_rows_into(
-            (cand.agent, cand.other, cand.entering), n, self.lim.is_uav,
-            (s.p, s.v, *tables, own_acc, own_jerk),
-            (self._D_ext, self._share, dist_add, self._a_ext, self.lim.GF, speed_add),
-            self._K4 + self._K2,
-            (self._ugv_mode, c.barrier_buffer, c.braking_gain, self._reach),
+        return (
+            self.lim.is_uav, (self._D_ext, self._share, dist_add, self._a_ext, self.lim.GF, speed_add),
+            self._K4 + self._K2, (self._ugv_mode, c.barrier_buffer, c.braking_gain, self._reach),
             (busy, bool(np.count_nonzero(busy)), self.u_prev), buf,
         )  # fmt: skip
+
+    def _assemble(self, s: Sensing, cand: Candidates, reslot: bool = True) -> BarrierRows:
+        m, n = cand.agent.size, self.n
+        own_acc, own_jerk, tables = self._tables(s)
+        # UAV rows first, then UGV rows (each block has its own formulas); (agent, other) order within.
+        buf = self._buffers(m)
+        is_uav, pair, gains, mode, give, _ = self._assemble_args(s, buf)
+        nu, n_cone, n_entering = assemble_rows_into(
+            (cand.agent, cand.other, cand.entering), n, is_uav, (s.p, s.v, *tables, own_acc, own_jerk),
+            pair, gains, mode, give, buf,
+        )  # fmt: skip
+        return self._finish(buf, m, nu, n_cone, n_entering, reslot)
+
+    def _finish(
+        self, buf: tuple[np.ndarray, ...], m: int, nu: int, n_cone: int, n_entering: int, reslot: bool,
+        slots: np.ndarray | None = None,
+    ) -> BarrierRows:  # fmt: skip
+        """The rows in ``buf`` (``m`` of them, ``nu`` UAV rows first) with the poles, cone rows and psi
+        counts the settings ask for, and their slots (``slots``: found already, the usual step)."""
+        n, c = self.n, self.cfg
         i, o, a, b, h = buf[0][:m], buf[1][:m], buf[3][:m], buf[4][:m], buf[5][:m]
         H4, H2, share = buf[6][:nu], buf[7][: m - nu], buf[14]
         if nu and c.ecbf_poles_from_psi:
@@ -217,6 +249,8 @@ class BarrierAssembler:
             self.psi_negative += negative
         if not reslot:  # (rows_again: every row kept its slot this step)
             return BarrierRows(i, o, a, b, h, self.neighbours.slot[i, o].astype(int))
+        if slots is not None:  # (the usual step: nobody came or went)
+            return BarrierRows(i, o, a, b, h, slots)
         keep, slot = self.neighbours.assign(i, o, h)
         if np.count_nonzero(keep) != keep.size:
             i, o, a, b, h = i[keep], o[keep], a[keep], b[keep], h[keep]

@@ -85,6 +85,8 @@ class NeighbourRows:
         self._q_other = np.zeros(0, dtype=int)
         self.dropped = 0  # rows left out because an agent had more bodies in range than slots
         self._r2 = self.radius**2
+        self.untreed = not self._tree_layers  # every pair checked directly (no k-d tree)
+        self.most_candidates = self._pair_i.size + self.obs_i.size  # rows a query can give without trees
         self._all_kept = np.ones(0, dtype=bool)  # (read-only) the usual step's kept mask, grown as needed
 
     def query(self, p: np.ndarray, obstacles: np.ndarray) -> Candidates:
@@ -107,8 +109,21 @@ class NeighbourRows:
             p, obstacles, pair_i, pair_o, self.obs_i, self.obs_k, self._r2, self.n, self._seen,
             (self._q_agent, self._q_other),
         )  # fmt: skip
-        self._q_agent, self._q_other = agent, other
+        self.queried(agent, other)
         return Candidates(agent, other, entering)
+
+    def query_args(self) -> tuple:
+        """:meth:`query`'s state as :func:`hmas_mj.control.row_kernel.in_range` takes it (no trees)."""
+        return (self._pair_i, self._pair_o, self.obs_i, self.obs_k, self._r2, self._seen,
+                (self._q_agent, self._q_other))  # fmt: skip
+
+    def queried(self, agent: np.ndarray, other: np.ndarray) -> None:
+        """Keep a query's rows (the next query's "previous")."""
+        self._q_agent, self._q_other = agent, other
+
+    def slot_args(self) -> tuple:
+        """:meth:`assign`'s state as :func:`hmas_mj.control.row_kernel.unchanged_slots` takes it."""
+        return self.prev_agent, self.prev_other, self.slot, self.capacity
 
     def assign(self, agent: np.ndarray, other: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Slots for this step's rows (any order); returns (kept mask, slot per kept row).

@@ -306,3 +306,50 @@ def broadcast_tables(p, v, theta, q, G, d_hat, dd_hat, dob, obstacles, tables): 
                 obstacles[c, 4, k],
             )
     return own_acc, own_jerk
+
+
+@njit(cache=True, nogil=True)
+def usual_rows(sensed, dob, query, tables, assemble, slots):  # noqa: ANN001, ANN201
+    """The usual step of :meth:`hmas_mj.control.barrier_assembly.BarrierAssembler.rows` in one call
+    (neighbours broadcasting their state, every pair checked without a tree): the disturbance observer's
+    step, the range query, the other bodies' tables, every row and the rows' slots when nobody came or
+    went, as the Python calls give them one after the other (the same functions, in the same order).
+
+    Args (tuples, so that one call carries them):
+        sensed: (p, v, theta, q (N, 2), obstacles (K, 5, 2)).
+        dob: (on, rate, gain, dt, G (2,), is_ugv (N,), started, prev_v, prev_theta, d_hat, dd_hat): the
+            observer (:class:`~hmas_mj.control.barrier_assembly.DisturbanceObserver`), its last inputs
+            copied in place.
+        query: (pair_i, pair_o, obs_i, obs_k, r2, seen, previous (agent, other)) of
+            :func:`in_range`.
+        tables: the five (N + K, 2) tables of :func:`broadcast_tables`, filled in place.
+        assemble: (is_uav, pair, gains, mode, give, out) as :func:`assemble_rows_into` takes them (``out``
+            with room for every candidate).
+        slots: (prev_agent, prev_other, slot, capacity) of :func:`unchanged_slots`.
+
+    Returns (agent, other, entering) of the query, (nu, n_cone, n_entering) of the rows, and the slots
+    (empty where :func:`unchanged_slots` found a change: the caller assigns them) and whether they hold.
+    """
+    p, v, theta, q, obstacles = sensed
+    on, rate, gain, dt, G, is_ugv, started, prev_v, prev_theta, d_hat, dd_hat = dob
+    if on:
+        if started:
+            disturbance_step(v, theta, prev_v, prev_theta, G, is_ugv, gain, dt, rate, d_hat, dd_hat)
+        prev_v[:, :] = v
+        prev_theta[:, :] = theta
+    pair_i, pair_o, obs_i, obs_k, r2, seen, previous = query
+    n = p.shape[0]
+    agent, other, entering = in_range(p, obstacles[:, 0], pair_i, pair_o, obs_i, obs_k, r2, n, seen, previous)
+    own_acc, own_jerk = broadcast_tables(p, v, theta, q, G, d_hat, dd_hat, (on, rate), obstacles, tables)
+    is_uav, pair, gains, mode, give, out = assemble
+    P, V, acc, jerk, snap = tables
+    nu, n_cone, n_entering = assemble_rows_into(
+        (agent, other, entering), n, is_uav, (p, v, P, V, acc, jerk, snap, own_acc, own_jerk), pair, gains,
+        mode, give, out,
+    )  # fmt: skip
+    m = agent.shape[0]
+    prev_agent, prev_other, slot, capacity = slots
+    found = unchanged_slots(out[0][:m], out[1][:m], prev_agent, prev_other, slot, capacity)
+    if found is None:
+        return agent, other, entering, nu, n_cone, n_entering, np.zeros(0, np.int64), False
+    return agent, other, entering, nu, n_cone, n_entering, found, True

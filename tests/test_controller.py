@@ -443,6 +443,37 @@ def test_compiled_tracker_equals_its_numpy_products() -> None:
     assert clamped_some
 
 
+def test_the_one_call_tracker_is_regulate_then_the_clf_rows() -> None:
+    """NominalTracker.regulate_with_clf (tracker_kernels.regulate_team, one call for every group) gives
+    u_nom, the CLF rows, chi~, e^, U zeta^ and the clamped agents of regulate followed by clf_rows, bit for
+    bit, for the paper team's two groups with random states, offsets, corrections and the error clamp."""
+    from hmas_mj.control.qp_controller import clf_rows
+    from hmas_mj.control.tracker import NominalTracker
+
+    sc = load_scenario(SCEN / "paper_formation.toml", ["controller.error_clamp=1.5"])
+    sim = Simulation(sc)
+    one, two = (NominalTracker(sc, list(sim.plant.platforms)) for _ in range(2))
+    assert one._team is not None and len(one.laws) == 2
+    rng = np.random.default_rng(3)
+    n, clamped = len(sc.agents), 0
+    for trial in range(40):
+        states = [rng.normal(scale=2.0, size=(len(law.idx), law.design.n_x)) for law in one.laws]
+        zeta, off, eps = rng.normal(scale=3.0, size=(n, 6)), rng.normal(size=(n, 2)), rng.normal(size=(n, 6))
+        offset, cancel = (off if trial % 2 else None), (eps if trial % 3 else None)
+        for a, b in zip(one.laws, two.laws, strict=True):  # the same internal-model states
+            a.z[:] = b.z[:] = rng.normal(size=a.z.shape)
+        u, clf_a, clf_b = one.regulate_with_clf(states, zeta, offset, cancel)
+        u2, chis = two.regulate(states, zeta, offset)
+        clf_a2, clf_b2 = clf_rows(two, chis, cancel)
+        for x, y in ((u, u2), (clf_a, clf_a2), (clf_b, clf_b2), (one.clamped, two.clamped)):
+            assert np.array_equal(x, y), trial
+        for a, b in zip(one.laws, two.laws, strict=True):
+            assert np.array_equal(a.chi, b.chi) and np.array_equal(a.e_hat, b.e_hat)
+            assert np.array_equal(a.u_ff, b.u_ff)
+        clamped += int(0 < one.clamped.sum() < n)
+    assert clamped  # the clamp acted on some agents and not others
+
+
 @pytest.mark.slow
 def test_threat_trigger_on_obstacle_rows_ignores_the_neighbours() -> None:
     """``privacy.threat_rows = "obstacles"``: with h0 raised to 40 m^2 the paper team's pair rows (h about

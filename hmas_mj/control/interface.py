@@ -37,18 +37,16 @@ class ControlRecord:
         status_, min_h = np.empty(n, int), np.empty(n)
         status_.fill(status)
         min_h.fill(np.inf)
-        # (rows of two blocks: one allocation each for the float and the integer counters)
-        slack, soft_slack, solve_time = np.zeros((3, n))
-        iterations, active = np.zeros((2, n), int)
+        z, zi = np.zeros(n), np.zeros(n, int)  # (a copy costs less than a new array)
         return cls(
             u_nominal.copy(),
             status_,
-            iterations,
-            slack,
-            soft_slack,
-            active,
+            zi,
+            z,
+            z.copy(),
+            zi.copy(),
             min_h,
-            solve_time,
+            z.copy(),
             offset.copy(),
         )
 

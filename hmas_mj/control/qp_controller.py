@@ -157,8 +157,13 @@ class QpController:
             self.head_on.update(s, references, ref_velocity)
         # (a zero offset changes nothing: x - 0 = x)
         offset = self.offset if self.cfg.head_on and not self.head_on.quiet else None
-        u_nom, chis = self.tracker.regulate(s.states, zeta_hat, offset)
-        clf_a, clf_b = clf_rows(self.tracker, chis, eps if self._cancel_eps else None)
+        cancel = eps if self._cancel_eps else None
+        fused = self.tracker.regulate_with_clf(s.states, zeta_hat, offset, cancel)
+        if fused is not None:  # (one compiled call: the same two steps)
+            u_nom, clf_a, clf_b = fused
+        else:
+            u_nom, chis = self.tracker.regulate(s.states, zeta_hat, offset)
+            clf_a, clf_b = clf_rows(self.tracker, chis, cancel)
         t0 = time.perf_counter() if self.timing is not None else 0.0
         rows = self.barrier_rows(s)
         tilt_a, tilt_b = self.tilt_rows(s)

@@ -12,14 +12,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
 from hmas_mj.control.platform import PlatformSpec
 from hmas_mj.control.qp_kernels import clamp_errors
-from hmas_mj.control.tracker_kernels import advance_group, regulate_group
+from hmas_mj.control.tracker_kernels import advance_group, regulate_group, regulate_team
 from hmas_mj.errors import DesignError
+
+_NO_EPS = np.zeros((0, 6))  # (no corrections: the CLF rows leave eps out)
 
 
 def clf_rate_bound(d: RegulatorDesign) -> float:
@@ -103,6 +106,11 @@ class NominalTracker:
         self._no_offset = np.zeros((0, 2))
         self.error_clamp = c.error_clamp  # [m]; 0: off
         self.clamped = np.zeros(len(scenario.agents), dtype=bool)  # agents whose error was clamped this step
+        # every group's law as regulate_team takes them, where each is compiled and they have one type
+        team = tuple((law.idx, law.z, law.mats, law.chi, law.e_hat, law.u_ff, law.PB, law.M_clf, law.PPi)
+                     for law in self.laws)  # fmt: skip
+        one_type = len({numba.typeof(t) for t in team}) == 1
+        self._team = team if team and one_type and all(law.compiled for law in self.laws) else None
 
     def regulate(
         self, states: list[np.ndarray], zeta_hat: np.ndarray, offset: np.ndarray | None = None
@@ -127,6 +135,30 @@ class NominalTracker:
             else:
                 self._regulate_numpy(law, x, zeta_hat, offset, u)
         return u, [law.chi for law in self.laws]
+
+    def regulate_with_clf(
+        self,
+        states: list[np.ndarray],
+        zeta_hat: np.ndarray,
+        offset: np.ndarray | None,
+        eps: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """:meth:`regulate`, then :func:`hmas_mj.control.qp_controller.clf_rows` of its chi~ (``eps``: the
+        corrections the rows cancel, None: left out), in one compiled call
+        (:func:`hmas_mj.control.tracker_kernels.regulate_team`, the same functions in the same order):
+        u_nom (N, 2), the CLF rows' c (N, 2) and right-hand sides (N,); None where a group's law is not
+        compiled or a group's states are not one C-ordered block (the caller then makes the two calls)."""
+        states_t = tuple(states)
+        if self._team is None or not all(x.flags.c_contiguous and x.dtype == np.float64 for x in states_t):
+            return None
+        n = zeta_hat.shape[0]
+        u, clf_a, clf_b = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n)
+        cancel = eps is not None
+        regulate_team(
+            states_t, self._team, zeta_hat, self._no_offset if offset is None else offset, self.error_clamp,
+            eps if cancel else _NO_EPS, cancel, u, self.clamped, clf_a, clf_b,
+        )  # fmt: skip
+        return u, clf_a, clf_b
 
     def _regulate_numpy(
         self, law: _GroupLaw, x: np.ndarray, zeta_hat: np.ndarray, offset: np.ndarray | None, u: np.ndarray

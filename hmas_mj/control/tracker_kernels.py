@@ -113,3 +113,18 @@ def advance_group(z, e_hat, Ad, Bd, keep):  # noqa: ANN001, ANN201
             row[c] = _dot_rows(z, r, Ad, c, nz) + _dot_rows(e_hat, r, Bd, c, e_hat.shape[1])
         for c in range(nz):
             z[r, c] = row[c]
+
+
+@njit(cache=True, nogil=True)
+def regulate_team(states, laws, zeta_hat, offset, clamp, eps, cancel, u, clamped, clf_a, clf_b):  # noqa: ANN001, ANN201
+    """:func:`regulate_group` and then :func:`clf_rows_group` for every group in order, in one call:
+    ``states[g]`` the g-th group's (n, n_x) states and ``laws[g]`` = (idx, z, mats, chi, e_hat, u_ff, PB,
+    M, PPi) its law (every group's the same types); ``eps`` (N, 6) the team's corrections (their rows
+    taken per group, as the Python loop does) used with ``cancel``, else any (0, 6). ``clamped`` is
+    cleared first; u (N, 2), clf_a (N, 2) and clf_b (N,) are filled for every group's agents."""
+    clamped[:] = False
+    for g in range(len(laws)):
+        idx, z, mats, chi, e_hat, u_ff, PB, M, PPi = laws[g]
+        regulate_group(idx, states[g], zeta_hat, z, mats, offset, clamp, chi, e_hat, u_ff, u, clamped)
+        eps_g = eps[idx] if cancel else eps
+        clf_rows_group(idx, chi, PB, M, PPi, u_ff, eps_g, cancel, clf_a, clf_b)

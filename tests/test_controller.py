@@ -443,11 +443,13 @@ def test_compiled_tracker_equals_its_numpy_products() -> None:
     assert clamped_some
 
 
-def test_the_one_call_tracker_is_regulate_then_the_clf_rows() -> None:
+def test_the_one_call_tracker_steps_are_the_calls_one_by_one() -> None:
     """NominalTracker.regulate_with_clf (tracker_kernels.regulate_team, one call for every group) gives
     u_nom, the CLF rows, chi~, e^, U zeta^ and the clamped agents of regulate followed by clf_rows, bit for
-    bit, for the paper team's two groups with random states, offsets, corrections and the error clamp."""
+    bit, for the paper team's two groups with random states, offsets, corrections and the error clamp; and
+    advance_frozen (tracker_kernels.freeze_and_advance) the internal models of windup_freeze and advance."""
     from hmas_mj.control.qp_controller import clf_rows
+    from hmas_mj.control.qp_kernels import windup_freeze
     from hmas_mj.control.tracker import NominalTracker
 
     sc = load_scenario(SCEN / "paper_formation.toml", ["controller.error_clamp=1.5"])
@@ -455,7 +457,7 @@ def test_the_one_call_tracker_is_regulate_then_the_clf_rows() -> None:
     one, two = (NominalTracker(sc, list(sim.plant.platforms)) for _ in range(2))
     assert one._team is not None and len(one.laws) == 2
     rng = np.random.default_rng(3)
-    n, clamped = len(sc.agents), 0
+    n, clamped, frozen = len(sc.agents), 0, 0
     for trial in range(40):
         states = [rng.normal(scale=2.0, size=(len(law.idx), law.design.n_x)) for law in one.laws]
         zeta, off, eps = rng.normal(scale=3.0, size=(n, 6)), rng.normal(size=(n, 2)), rng.normal(size=(n, 6))
@@ -471,7 +473,19 @@ def test_the_one_call_tracker_is_regulate_then_the_clf_rows() -> None:
             assert np.array_equal(a.chi, b.chi) and np.array_equal(a.e_hat, b.e_hat)
             assert np.array_equal(a.u_ff, b.u_ff)
         clamped += int(0 < one.clamped.sum() < n)
-    assert clamped  # the clamp acted on some agents and not others
+        # then the anti-windup step: advance_frozen against windup_freeze and advance
+        u_max, is_uav = rng.uniform(0.5, 2.0, n), np.arange(n) % 2 == 0
+        u_in = rng.uniform(-1.0, 1.0, (n, 2)) * u_max[:, None] * np.where(rng.random((n, 1)) < 0.3, 1.0, 0.5)
+        active, theta = rng.integers(0, 2, n) * (rng.random(n) < 0.3), rng.uniform(-0.3, 0.3, (n, 2))
+        over = rng.random(n) < 0.2 if trial % 2 else None
+        tilt = (0.25, bool(trial % 4 < 2))
+        assert one.advance_frozen(u_in, u_max, active, theta, is_uav, tilt, over)
+        freeze = windup_freeze(u_in, u_max, active, theta, is_uav, *tilt)
+        frozen += int(0 < freeze.sum() < n)
+        two.advance(freeze if over is None else freeze | over)
+        for a, b in zip(one.laws, two.laws, strict=True):
+            assert np.array_equal(a.z, b.z), trial
+    assert clamped and frozen  # the clamp and the freeze acted on some agents and not others
 
 
 @pytest.mark.slow

@@ -239,6 +239,9 @@ class QpController:
         # addition) while its input sits on the box bound.
         if self.cfg.anti_windup:  # a UAV held at its tilt limit is saturated too
             c, lim = self.cfg, self.u_max
+            tilt = (c.tilt_max, c.tilt_limit)
+            if self.tracker.advance_frozen(u, lim, rec.active_rows, s.theta, self.is_uav, tilt, overridden):
+                return  # (one compiled call: the same steps as below)
             freeze = windup_freeze(u, lim, rec.active_rows, s.theta, self.is_uav, c.tilt_max, c.tilt_limit)
             self.tracker.advance(freeze if overridden is None else freeze | overridden)
         else:

@@ -19,10 +19,11 @@ from hmas_mj.config.scenario import Scenario
 from hmas_mj.control.dynamics import RegulatorDesign, design_regulator, reference_matrices, zoh
 from hmas_mj.control.platform import PlatformSpec
 from hmas_mj.control.qp_kernels import clamp_errors
-from hmas_mj.control.tracker_kernels import advance_group, regulate_group, regulate_team
+from hmas_mj.control.tracker_kernels import advance_group, freeze_and_advance, regulate_group, regulate_team
 from hmas_mj.errors import DesignError
 
 _NO_EPS = np.zeros((0, 6))  # (no corrections: the CLF rows leave eps out)
+_NOBODY = np.zeros(0, dtype=bool)  # (no agent overridden)
 
 
 def clf_rate_bound(d: RegulatorDesign) -> float:
@@ -109,8 +110,10 @@ class NominalTracker:
         # every group's law as regulate_team takes them, where each is compiled and they have one type
         team = tuple((law.idx, law.z, law.mats, law.chi, law.e_hat, law.u_ff, law.PB, law.M_clf, law.PPi)
                      for law in self.laws)  # fmt: skip
-        one_type = len({numba.typeof(t) for t in team}) == 1
+        steps = tuple((law.idx, law.z, law.e_hat, law.Ad, law.Bd) for law in self.laws)  # (advance_frozen)
+        one_type = len({numba.typeof(t) for t in team}) == 1 and len({numba.typeof(t) for t in steps}) == 1
         self._team = team if team and one_type and all(law.compiled for law in self.laws) else None
+        self._steps = steps
 
     def regulate(
         self, states: list[np.ndarray], zeta_hat: np.ndarray, offset: np.ndarray | None = None
@@ -185,6 +188,19 @@ class NominalTracker:
         u[idx] = chi_tilde @ d.K.T + law.u_ff
         law.chi[:] = chi_tilde
         law.e_hat[:] = e_hat
+
+    def advance_frozen(
+        self, u: np.ndarray, u_max: np.ndarray, active_rows: np.ndarray, theta: np.ndarray,
+        is_uav: np.ndarray, tilt: tuple[float, bool], overridden: np.ndarray | None,
+    ) -> bool:  # fmt: skip
+        """:meth:`advance` with the anti-windup freeze of :func:`hmas_mj.control.qp_kernels.windup_freeze`
+        (or'ed with ``overridden``), in one compiled call (:func:`hmas_mj.control.tracker_kernels.
+        freeze_and_advance`); False, nothing done, where :meth:`regulate_with_clf` does not apply."""
+        if self._team is None:
+            return False
+        over = _NOBODY if overridden is None else overridden
+        freeze_and_advance(u, u_max, active_rows, theta, is_uav, tilt, over, self.clamped, self._steps)
+        return True
 
     def advance(self, freeze: np.ndarray | None = None) -> None:
         """Move every internal model one step with this step's e^; agents with freeze[i] keep z, and so do

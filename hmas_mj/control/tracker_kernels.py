@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
-from hmas_mj.control.qp_kernels import clamp_row, clf_bound_row
+from hmas_mj.control.qp_kernels import clamp_row, clf_bound_row, windup_freeze
 
 
 @intrinsic
@@ -128,3 +128,18 @@ def regulate_team(states, laws, zeta_hat, offset, clamp, eps, cancel, u, clamped
         regulate_group(idx, states[g], zeta_hat, z, mats, offset, clamp, chi, e_hat, u_ff, u, clamped)
         eps_g = eps[idx] if cancel else eps
         clf_rows_group(idx, chi, PB, M, PPi, u_ff, eps_g, cancel, clf_a, clf_b)
+
+
+@njit(cache=True, nogil=True)
+def freeze_and_advance(u, u_max, active_rows, theta, is_uav, tilt, overridden, clamped, laws):  # noqa: ANN001, ANN201
+    """The anti-windup step in one call: :func:`hmas_mj.control.qp_kernels.windup_freeze` (``tilt`` =
+    (tilt max, tilt limit on)), or'ed with ``overridden`` (N,) where it is not empty and with ``clamped``,
+    then :func:`advance_group` for every group's ``laws[g]`` = (idx, z, e_hat, Ad, Bd), its frozen rows
+    kept (what :meth:`hmas_mj.control.tracker.NominalTracker.advance` does with that freeze)."""
+    freeze = windup_freeze(u, u_max, active_rows, theta, is_uav, tilt[0], tilt[1])
+    if overridden.shape[0]:
+        freeze = freeze | overridden
+    hold = clamped | freeze
+    for g in range(len(laws)):
+        idx, z, e_hat, Ad, Bd = laws[g]
+        advance_group(z, e_hat, Ad, Bd, hold[idx])

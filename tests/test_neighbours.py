@@ -1,4 +1,5 @@
-"""Spatial query and row slots: the k-d tree finds exactly the brute-force pairs; slots persist."""
+"""Spatial query and row slots: every pair tested and the k-d tree find exactly the brute-force pairs; slots
+persist."""
 
 from __future__ import annotations
 
@@ -33,18 +34,32 @@ def _brute(p: np.ndarray, ob: np.ndarray, D: np.ndarray, Do: np.ndarray, r: floa
     return out
 
 
-@pytest.mark.parametrize("sizes", [(30, 25), (10, 7), (40, 5)])  # k-d tree, all pairs, one of each
-def test_query_finds_exactly_the_pairs_in_range(sizes: tuple[int, int]) -> None:
+@pytest.mark.parametrize("sizes", [(30, 25), (10, 7), (40, 5)])
+@pytest.mark.parametrize("tree_above", [None, 20])  # every pair tested / layers over 20 agents by k-d tree
+def test_query_finds_exactly_the_pairs_in_range(
+    sizes: tuple[int, int], tree_above: int | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The rows in range, both ways of finding them: exactly the brute-force set, sorted by (agent,
+    other), the same arrays either way."""
+    from hmas_mj.control import neighbours
+
     rng = np.random.default_rng(3)
     D, Do = _layers(*sizes, 4)
+    plain = NeighbourRows(D, Do, radius=6.0, max_rows=200)
+    if tree_above is not None:
+        monkeypatch.setattr(neighbours, "BRUTE_FORCE_LAYER", tree_above)
     nb = NeighbourRows(D, Do, radius=6.0, max_rows=200)
+    assert nb.untreed == (tree_above is None or max(sizes) <= tree_above)
     for _ in range(5):
         p = rng.uniform(-20, 20, size=(sum(sizes), 2))
         ob = rng.uniform(-20, 20, size=(4, 2))
-        c = nb.query(p, ob)
+        c, ref = nb.query(p, ob), plain.query(p, ob)
         got = set(zip(c.agent.tolist(), c.other.tolist(), strict=True))
         assert got == _brute(p, ob, D, Do, 6.0)
-        assert np.all(np.diff(c.agent) >= 0)  # sorted by agent
+        keys = c.agent * (sum(sizes) + 4) + c.other
+        assert np.all(np.diff(keys) > 0)  # sorted by (agent, other)
+        for x, y in ((c.agent, ref.agent), (c.other, ref.other), (c.entering, ref.entering)):
+            assert np.array_equal(x, y)
         nb.assign(c.agent, c.other, np.zeros(c.agent.size))
 
 

@@ -120,7 +120,7 @@ class _BarrierKeys(_TrackerKeys):
     sensing_radius: float = key(
         positive,
         25.0,
-        "[m] only bodies this close give barrier rows (found with a k-d tree)",
+        "[m] only bodies this close give barrier rows (every pair tested; a k-d tree for layers over 256 agents)",
     )
     barrier_buffer: float = key(
         nonneg,

@@ -1,4 +1,4 @@
-"""Which barrier rows each agent has this step: bodies within its sensing radius, found with a k-d tree.
+"""Which barrier rows each agent has this step: bodies within its sensing radius.
 
 Each agent's QP has a fixed number of barrier slots (``capacity``), so its ProxSuite object is allocated
 once. A body (a same-layer agent or an obstacle of a concerning layer) that comes within the sensing
@@ -9,11 +9,14 @@ has slots, the rows with the smallest barrier values h are kept and the others d
 distance alone: a fast body just inside the radius can lose its slot to slow near ones; keep the
 capacity above the number of bodies in range.)
 
-The query costs O(N log N) per step (scipy's ``cKDTree`` per layer) instead of O(N^2) candidate rows, so
-a team's barrier work grows with the number of neighbours in range, not with the square of its size
-(the slot table is an N x (N + K) array of small integers: 0.3 MB at 256 agents). A
-layer of at most ``BRUTE_FORCE_LAYER`` agents tests all its pairs in one array operation instead (cheaper
-than building a tree at that size); both give the same set of rows.
+A layer of at most ``BRUTE_FORCE_LAYER`` agents tests every pair's distance in the compiled range query
+(:func:`hmas_mj.control.row_kernel.in_range`): O(N^2) tests, about 2 ns each, which at 128 agents a layer
+cost less than building scipy's ``cKDTree`` each step (the 256-agent swarm's two layers: about 0.9 against
+1.6 ms a step for the whole row assembly, in one process). A larger layer builds the tree, O(N log N) a
+step, so that its work grows with the neighbours in range rather than with the square of its size. Both
+give the same rows in the same order: the tree's pairs (a hair wider than the radius) go through the same
+exact distance test, and the rows are sorted by (agent, other). The slot table is an N x (N + K) array of
+small integers: 0.3 MB at 256 agents.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ class Candidates:
     entering: np.ndarray  # bool: the body was not in range at the previous step
 
 
-BRUTE_FORCE_LAYER = 24  # layers up to this size test all pairs instead of building a k-d tree
+BRUTE_FORCE_LAYER = 256  # layers up to this size test all pairs instead of building a k-d tree
 
 
 class NeighbourRows:

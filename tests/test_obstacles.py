@@ -43,3 +43,31 @@ def test_velocity_and_acceleration_match_finite_differences(name: str) -> None:
         _, v, a = motion_state(m, t)
         assert (p_plus - p_minus) / (2 * h) == pytest.approx(v, abs=1e-6)
         assert (v_plus - v_minus) / (2 * h) == pytest.approx(a, abs=1e-5)
+
+
+def test_the_team_motions_are_each_obstacles_derivatives_bit_for_bit() -> None:
+    """ObstacleMotions (the lines and static obstacles as one array operation each, the runner's) gives
+    obstacle_derivatives' array exactly, for every kind mixed in one list, at random times."""
+    from hmas_mj.config.scenario import ObstacleConfig
+    from hmas_mj.sim.obstacles import ObstacleMotions, obstacle_derivatives
+
+    rng = np.random.default_rng(5)
+    starts, velocities = rng.normal(scale=30, size=(3, 2)), rng.normal(size=(3, 2))
+    lines = [
+        MotionConfig(kind="line", start=tuple(s), velocity=tuple(v))
+        for s, v in zip(starts, velocities, strict=True)
+    ]
+    mixed = ("circle", "static", "loop", "waypoints")
+    motions = [lines[0], MOTIONS[mixed[0]], MOTIONS[mixed[1]], lines[1], MOTIONS[mixed[2]], MOTIONS[mixed[3]]]
+    motions.append(lines[2])
+    for radius, omega, phase in rng.uniform((1.0, -0.5, -3.0), (20.0, 0.5, 3.0), (3, 3)):
+        center = tuple(rng.normal(size=2))
+        motions.append(MotionConfig(kind="circle", center=center, radius=radius, omega=omega, phase=phase))
+    obstacles = [
+        ObstacleConfig(name=f"o{j}", layer="both", radius=1.0, motion=m) for j, m in enumerate(motions)
+    ]
+    team = ObstacleMotions(obstacles)
+    for t in rng.uniform(0.0, 120.0, 50):
+        got, want = team.at(float(t)), obstacle_derivatives(obstacles, float(t))
+        assert got.shape == want.shape == (10, 5, 2) and np.array_equal(got, want)
+    assert ObstacleMotions([]).at(1.0).shape == (0, 5, 2)

@@ -29,7 +29,7 @@ from hmas_mj.sim.disturbances import Wind
 from hmas_mj.sim.encounters import resolve_encounters
 from hmas_mj.sim.envelope import assess
 from hmas_mj.sim.obstacle_sensing import ObstacleFilter, make_neighbour_filter, make_obstacle_filter
-from hmas_mj.sim.obstacles import obstacle_derivatives
+from hmas_mj.sim.obstacles import ObstacleMotions
 from hmas_mj.sim.phases import PhasedLoop, hook_names
 from hmas_mj.sim.physics_step import physics_phase
 from hmas_mj.sim.platforms import PlatformGroup, make_groups
@@ -112,6 +112,7 @@ class Simulation(PhasedLoop):
         self.k = 0
         self._init_phases()
         self._obstacles = np.zeros((len(scenario.obstacles), 5, 2))
+        self._motions = ObstacleMotions(scenario.obstacles)
         self._move_obstacles(0.0)
         # Decided before the first step, from the scenario and the platforms' limits alone.
         self.envelope = assess(scenario, self.scene, self.groups)
@@ -180,7 +181,7 @@ class Simulation(PhasedLoop):
         if not self.scenario.obstacles:
             self._obstacle_pos = np.zeros((0, 3))
             return
-        self._obstacles = obstacle_derivatives(self.scenario.obstacles, t)
+        self._obstacles = self._motions.at(t)
         self.data.mocap_pos[self.scene.obstacle_mocap, :2] = self._obstacles[:, 0]
         self._obstacle_pos = self.data.mocap_pos[self.scene.obstacle_mocap].copy()
 

@@ -20,6 +20,7 @@ import collections
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -61,9 +62,21 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="hmas-mj-parent-watch", daemon=True).start()
 
 
+def one_thread() -> None:
+    """Give numba's parallel loops one thread in this process (a pool runs as many workers as cores:
+    threads of their own would only compete for them)."""
+    if "numba" in sys.modules:
+        import numba
+
+        numba.set_num_threads(1)
+    else:
+        os.environ["NUMBA_NUM_THREADS"] = "1"
+
+
 def _serve(conn: Connection, parent: int, fn: Callable[..., Any]) -> None:
     """A worker's life: take (index, args), answer (index, fn(*args)), until told to stop or orphaned."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    one_thread()
     _die_with_parent(parent)
     while True:
         try:

@@ -24,7 +24,7 @@ Every rate is a proportional law clipped to the policy's limits (gains in :data:
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 #: (heading gain [1/s], yaw-rate gain [1/s], speed gain [1/s]) of the backup policies' laws
 GAINS = (2.0, 5.0, 2.0)
@@ -166,11 +166,11 @@ def predict_step(x0: np.ndarray, l: float, ux: float, uy: float, dt: float, out:
     out[2], out[3], out[4] = psi + w * dt, v + vd * dt, w + wd * dt
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, parallel=True)
 def quick_checks(  # noqa: ANN201
     cands, agents, p, unicycle, u, lookahead, near, obstacles, D, grow, dt, watched, last, policy, out  # noqa: ANN001
 ):  # fmt: skip
-    """The gate's usual step for the vehicles ``cands`` (indices into ``agents``), in one loop: predict
+    """The gate's usual step for the vehicles ``cands`` (indices into ``agents``), in one call: predict
     each one step under its QP input u (:func:`predict_step`, from the axle midpoint behind its point p
     at ``lookahead``; with ``reversing_only``, the last entry of ``policy``, a vehicle driving forward
     that is not ``watched`` is skipped), and ask
@@ -178,22 +178,24 @@ def quick_checks(  # noqa: ANN201
     obstacles (M, K) at the distances ``D`` (M, K), growing by ``grow`` (K,) [m/s] over the horizon,
     trying its ``last`` clear policy first. A clear one
     is stored in ``last`` and ``watched`` updated, as the gate does; returns (vehicles checked, those
-    with none clear: the gate takes them on in Python).
+    with none clear, in the order of ``cands``: the gate takes them on in Python).
+
+    The vehicles are checked in parallel (numba's ``prange``, as many threads as numba is given: one in
+    the workers of :class:`hmas_mj.workers.WorkerPool`): each one's check reads and writes its own
+    entries alone, with scratch of its own, so the answers are those of the loop one vehicle at a time.
 
     ``policy`` = (accel (M,), yaw accel, yaw rate, u_box (M,), n_head, v_esc, step, steps, margin,
-    reversing_only); ``out`` (FIXED_POLICIES + n_head, 2) scratch."""
+    reversing_only); ``out`` (FIXED_POLICIES + n_head, 2): the shape of each check's scratch (not written).
+    """
     accel, yaw_accel, yaw_rate, u_box, n_head, v_esc, step, steps, margin, reversing_only = policy
     k_all = obstacles.shape[0]
-    op, ov, oa, dist = np.empty((k_all, 2)), np.empty((k_all, 2)), np.empty((k_all, 2)), np.empty(k_all)
-    gr = np.empty(k_all)
-    x, x1 = np.empty(5), np.empty(5)
-    failed = np.empty(cands.shape[0], np.int64)
-    n_failed = 0
-    checks = 0
-    for c in range(cands.shape[0]):
+    n_c = cands.shape[0]
+    verdict = np.zeros(n_c, np.int8)  # 0: skipped, 1: a backup is clear, 2: none is
+    for c in prange(n_c):
         m = cands[c]
         i = agents[m]
         l = lookahead[m]
+        x, x1 = np.empty(5), np.empty(5)
         psi, v, w = unicycle[i, 0], unicycle[i, 1], unicycle[i, 2]
         x[0], x[1] = p[i, 0] - l * np.cos(psi), p[i, 1] - l * np.sin(psi)
         x[2], x[3], x[4] = psi, v, w
@@ -201,7 +203,8 @@ def quick_checks(  # noqa: ANN201
         forward = v >= 0.0 and x1[3] >= v  # driving forward, not braking
         if reversing_only and forward and not watched[m]:
             continue
-        checks += 1
+        op, ov, oa = np.empty((k_all, 2)), np.empty((k_all, 2)), np.empty((k_all, 2))
+        dist, gr, scratch = np.empty(k_all), np.empty(k_all), np.empty(out.shape)
         nd = 0
         for k in range(k_all):
             if near[m, k]:
@@ -212,12 +215,23 @@ def quick_checks(  # noqa: ANN201
                 nd += 1
         kk = backup_margins(
             x1, l, op[:nd], ov[:nd], oa[:nd], dist[:nd], gr[:nd], nd, dt, n_head, v_esc, accel[m], yaw_accel,
-            yaw_rate, u_box[m], step, steps, out, last[m], margin,
+            yaw_rate, u_box[m], step, steps, scratch, last[m], margin,
         )  # fmt: skip
         if kk >= 0:
             last[m] = kk
             watched[m] = not forward
+            verdict[c] = 1
         else:
-            failed[n_failed] = m
-            n_failed += 1
-    return checks, failed[:n_failed]
+            verdict[c] = 2
+    checks = 0
+    n_failed = 0
+    for c in range(n_c):
+        checks += verdict[c] > 0
+        n_failed += verdict[c] == 2
+    failed = np.empty(n_failed, np.int64)
+    j = 0
+    for c in range(n_c):
+        if verdict[c] == 2:
+            failed[j] = cands[c]
+            j += 1
+    return checks, failed

@@ -82,10 +82,15 @@ def _job(args: tuple[str, int, tuple[float, ...]]) -> dict[str, Any]:
 def study(
     keys: int, workers: int, schemes: tuple[str, ...] = SCHEMES
 ) -> dict[str, list[dict[str, Any]]]:
+    import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    from hmas_mj.workers import one_thread
+
     jobs = [(s, k, HORIZONS) for s in schemes for k in range(keys)]
-    with ProcessPoolExecutor(workers) as pool:
+    # spawned, one numba thread each (a forked child must not use the parent's numba threads)
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=spawn, initializer=one_thread) as pool:
         res = list(pool.map(_job, jobs))
     out: dict[str, list[dict[str, Any]]] = {s: [] for s in schemes}
     for (s, _k, _h), r in zip(jobs, res, strict=True):

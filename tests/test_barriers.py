@@ -464,3 +464,26 @@ def test_the_one_call_usual_rows_are_the_calls_one_by_one() -> None:
     changes = sum(a[0].size != c[0].size for a, c in zip(got[0], got[0][1:], strict=False))
     assert entering > 0 and changes > 0  # rows came into range, and the slots were assigned again
     assert np.count_nonzero(got[0][-1][7])  # the rate estimate moved
+
+
+def test_the_compiled_give_way_test_is_the_numpy_norm_test() -> None:
+    """row_kernel.near_obstacles_any (which agents are busy with an obstacle, the give-way rule) decides
+    as np.any(np.linalg.norm(...) - D < within, axis=1), on random teams whose gaps crowd the threshold,
+    with NaN distances (layers an obstacle does not concern)."""
+    from hmas_mj.control.row_kernel import near_obstacles_any
+
+    rng = np.random.default_rng(17)
+    differs = 0
+    for _ in range(200):
+        n, k = rng.integers(1, 40), rng.integers(1, 9)
+        p, obstacles = rng.normal(scale=5.0, size=(n, 2)), rng.normal(scale=5.0, size=(k, 5, 2))
+        dist = np.linalg.norm(p[:, None] - obstacles[None, :, 0], axis=2)
+        within = 0.5
+        D = dist - within + rng.normal(scale=1e-15, size=(n, k)) * dist  # gaps a few ulps around `within`
+        D[rng.random((n, k)) < 0.2] = np.nan
+        want = np.any(np.linalg.norm(p[:, None] - obstacles[None, :, 0], axis=2) - D < within, axis=1)
+        got = np.empty(n, dtype=bool)
+        near_obstacles_any(p, obstacles, D, within, got)
+        assert np.array_equal(got, want)
+        differs += int(0 < want.sum() < n)
+    assert differs > 50  # the threshold split the teams

@@ -37,6 +37,7 @@ from hmas_mj.control.row_kernel import (
     assemble_rows_into,
     broadcast_tables,
     disturbance_step,
+    near_obstacles_any,
     pole_rows,
     row_buffers,
     usual_rows,
@@ -304,9 +305,9 @@ class BarrierAssembler:
         if not (self.cfg.give_way_distance > 0 and s.obstacles.shape[0]):
             self.near = self._no_one
             return self._idle if not over else self.overridden.astype(np.int8) * 2
-        gap = np.linalg.norm(s.p[:, None] - s.obstacles[None, :, 0], axis=2) - self._Do
-        self.near = np.any(gap < self.cfg.give_way_distance, axis=1)
-        busy = self.near.astype(np.int8)
+        self.near = near = np.empty(self.n, dtype=bool)
+        near_obstacles_any(s.p, s.obstacles, self._Do, self.cfg.give_way_distance, near)
+        busy = near.astype(np.int8)
         if over:
             busy[self.overridden] = 2
         return busy

@@ -353,3 +353,18 @@ def usual_rows(sensed, dob, query, tables, assemble, slots):  # noqa: ANN001, AN
     if found is None:
         return agent, other, entering, nu, n_cone, n_entering, np.zeros(0, np.int64), False
     return agent, other, entering, nu, n_cone, n_entering, found, True
+
+
+@njit(cache=True, nogil=True)
+def near_obstacles_any(p, obstacles, D, within, out):  # noqa: ANN001, ANN201
+    """out[i] = whether some obstacle k comes within ``within`` [m] of agent i's required distance D[i, k]:
+    ``np.any(np.linalg.norm(p[:, None] - obstacles[None, :, 0], axis=2) - D < within, axis=1)`` with the
+    norm's arithmetic (the two squares rounded, added, the root taken); a NaN distance never counts."""
+    for i in range(p.shape[0]):
+        hit = False
+        for k in range(obstacles.shape[0]):
+            dx, dy = p[i, 0] - obstacles[k, 0, 0], p[i, 1] - obstacles[k, 0, 1]
+            if np.sqrt(dx * dx + dy * dy) - D[i, k] < within:
+                hit = True
+                break
+        out[i] = hit

@@ -620,3 +620,29 @@ def test_the_second_pass_builds_the_rows_of_the_agents_it_solves_again_bit_for_b
     result = Simulation(load_scenario(path, ["run.duration=43", "run.eval_window=[0.0,43.0]"])).run()
     assert result.completed, result.error
     assert len(compared) > 50 and min(compared) >= 1, compared
+
+
+def test_the_compiled_near_table_is_the_numpy_formula() -> None:
+    """backup_kernels.near_table (which obstacles each diff-drive UGV's backups must clear) is
+    np.isfinite(D) & (np.hypot(p - o) - D < reach + |v| horizon) element for element, on random scenes
+    whose gaps crowd the limit, with NaN and infinite distances."""
+    from hmas_mj.control.backup_kernels import near_table
+
+    rng = np.random.default_rng(23)
+    split = 0
+    for _ in range(200):
+        n, k, horizon = rng.integers(2, 30), rng.integers(1, 9), 4.0
+        agents = np.sort(rng.choice(n, rng.integers(1, n + 1), replace=False))
+        p, obstacles = rng.normal(scale=8.0, size=(n, 2)), rng.normal(scale=8.0, size=(k, 5, 2))
+        speed, reach = rng.normal(size=n), rng.uniform(0.0, 5.0, k)
+        d = p[agents][:, None, :] - obstacles[None, :, 0]
+        lim = reach[None, :] + np.abs(speed[agents])[:, None] * horizon
+        D = np.hypot(d[..., 0], d[..., 1]) - lim + rng.normal(scale=1e-15, size=lim.shape) * lim
+        D[rng.random(D.shape) < 0.15] = np.nan
+        D[rng.random(D.shape) < 0.05] = np.inf
+        want = np.isfinite(D) & (np.hypot(d[..., 0], d[..., 1]) - D < lim)
+        got = np.empty(D.shape, dtype=bool)
+        near_table(p, agents, obstacles, D, reach, speed, horizon, got)
+        assert np.array_equal(got, want)
+        split += int(0 < want.sum() < want.size)
+    assert split > 50

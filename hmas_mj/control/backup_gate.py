@@ -59,6 +59,7 @@ from hmas_mj.control.backup_kernels import (
     STRAIGHT_BACK,
     backup_input,
     backup_margins,
+    near_table,
     predict_step,
     quick_checks,
 )
@@ -127,10 +128,10 @@ def near_obstacles(
     ``agents`` (their gap less than ``reach`` (K,) [m] plus the vehicle's own speed times the horizon),
     and (M, K) the distances [m] they must keep (``D`` (M, K), inflated under imperfect sensing)."""
     D = D if s.obstacle_inflation is None else D + s.obstacle_inflation
-    d = s.p[agents][:, None, :] - s.obstacles[None, :, 0]  # (M, K, 2)
-    gap = np.hypot(d[..., 0], d[..., 1]) - D
-    lim = reach[None, :] + np.abs(s.unicycle[agents, 1])[:, None] * horizon
-    return np.isfinite(D) & (gap < lim), D
+    near = np.empty(D.shape, dtype=bool)
+    # (compiled: np.isfinite(D) & (hypot(p_i - o_k) - D < reach + |v_i| horizon), element for element)
+    near_table(s.p, agents, s.obstacles, D, reach, s.unicycle[:, 1], horizon, near)
+    return near, D
 
 
 def dashes_clearer(

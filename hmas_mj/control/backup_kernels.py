@@ -235,3 +235,14 @@ def quick_checks(  # noqa: ANN201
             failed[j] = cands[c]
             j += 1
     return checks, failed
+
+
+@njit(cache=True, nogil=True)
+def near_table(p, agents, obstacles, D, reach, speed, horizon, out):  # noqa: ANN001, ANN201
+    """out[m, k] = D[m, k] finite and hypot(p[agents[m]] - obstacle k) - D[m, k] < reach[k] + |speed[i]|
+    horizon: :func:`hmas_mj.control.backup_gate.near_obstacles`' numpy formula, element for element."""
+    for m in range(agents.shape[0]):
+        i = agents[m]
+        for k in range(obstacles.shape[0]):
+            gap = np.hypot(p[i, 0] - obstacles[k, 0, 0], p[i, 1] - obstacles[k, 0, 1]) - D[m, k]
+            out[m, k] = np.isfinite(D[m, k]) and gap < reach[k] + abs(speed[i]) * horizon

@@ -208,6 +208,7 @@ def test_obstacle_meets_a_converged_formation_near_45_s_within_1_m(name: str) ->
 def test_raw_row_precheck_never_claims_more_than_the_exact_test() -> None:
     """An agent the cheap pre-check passes is one the scaled-row optimality test passes too."""
     from hmas_mj.control.qp import reference_is_optimal
+    from hmas_mj.control.qp_controller import fast_path_passes
     from hmas_mj.sim.runner import StepSnapshot
 
     sim = Simulation(load_scenario(SCEN / "obstacle_low_speed_crossing.toml"))
@@ -223,7 +224,7 @@ def test_raw_row_precheck_never_claims_more_than_the_exact_test() -> None:
     for _ in range(300):
         u_ref = rng.normal(scale=2.0, size=(6, 2))
         clf_a, clf_b = rng.normal(size=(6, 2)), rng.normal(size=6)
-        cheap = c._reference_feasible(u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
+        cheap = fast_path_passes(c.u_max, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
         batch = c.layout.fill(
             1.0, 1000.0, u_ref, clf_a, clf_b, rows.agent, rows.slot, rows.a, rows.b, tilt_a, tilt_b, c.u_max
         )

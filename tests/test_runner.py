@@ -223,16 +223,26 @@ def test_a_signal_during_start_up_prints_one_line(tmp_path: Path) -> None:
 def test_error_mid_run_is_recorded_and_exits_1(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from hmas_mj.control import controller
 
-    real = controller.NominalTracker.regulate
+    real, fused = controller.NominalTracker.regulate, controller.NominalTracker.regulate_with_clf
     calls = {"n": 0}
 
-    def failing(self, *a, **k):  # noqa: ANN001, ANN002, ANN003
+    def count_step() -> None:
         calls["n"] += 1
         if calls["n"] > 50:
             raise RuntimeError("injected failure")
+
+    def failing(self, *a, **k):  # noqa: ANN001, ANN002, ANN003
+        count_step()
         return real(self, *a, **k)
 
+    def failing_fused(self, *a, **k):  # noqa: ANN001, ANN002, ANN003 - the one-call path a step takes
+        out = fused(self, *a, **k)
+        if out is not None:  # (None: the step calls regulate, which counts it)
+            count_step()
+        return out
+
     monkeypatch.setattr(controller.NominalTracker, "regulate", failing)
+    monkeypatch.setattr(controller.NominalTracker, "regulate_with_clf", failing_fused)
     code = main(["run", str(PAPER), "--out", str(tmp_path), "--quiet"])
     assert code == 1
     m = json.loads((tmp_path / "metrics.json").read_text())
@@ -332,7 +342,21 @@ def test_a_non_finite_qp_input_stops_the_run_before_proxsuite(
             calls["solves_after"] += 1
         return real_solve(self, *a, **k)
 
+    fused = controller.NominalTracker.regulate_with_clf
+
+    def poisoned_fused(self, *a, **k):  # noqa: ANN001, ANN002, ANN003 - the one-call path a step takes
+        out = fused(self, *a, **k)
+        if out is None:  # (the step calls regulate, which counts it)
+            return None
+        calls["n"] += 1
+        u, clf_a, clf_b = out
+        if calls["n"] > 30:
+            u = u.copy()
+            u[1] = np.nan
+        return u, clf_a, clf_b
+
     monkeypatch.setattr(controller.NominalTracker, "regulate", poisoned)
+    monkeypatch.setattr(controller.NominalTracker, "regulate_with_clf", poisoned_fused)
     monkeypatch.setattr(qp.AgentQp, "solve", counting)
     sc = load_scenario(PAPER, ["run.duration=2", "run.eval_window=[0.0,2.0]", "controller.objective=filter"])
     result = Simulation(sc).run()

@@ -106,6 +106,42 @@ class DisturbanceObserver:
         return model + self.dd_hat[rows] if self.rate else model
 
 
+class UavRowPoles:
+    """The UAV rows' poles where they differ from the configured ones: per row, chosen from psi when it
+    comes into range (``controller.ecbf_poles_from_psi``), or faster for the obstacle rows whose psi_k are
+    negative this step (``controller.ecbf_repole = "obstacles"``)."""
+
+    def __init__(self, n: int, k: int, K4: tuple[np.ndarray, np.ndarray], P4: tuple[np.ndarray, np.ndarray]):
+        self.n, self._K4, self._P4 = n, K4, P4
+        self.pole = np.full((n, n + k), np.nan)  # per-row UAV poles [1/s] (ecbf_poles_from_psi)
+        self.repoled = 0  # UAV obstacle row-steps given a faster pole (controller.ecbf_repole)
+
+    def from_psi(
+        self, iu: np.ndarray, ou: np.ndarray, entering: np.ndarray, share: np.ndarray, H4: np.ndarray,
+        b: np.ndarray,
+    ) -> None:  # fmt: skip
+        """Per-row poles, chosen when the row comes into range: the slowest repeated pole that keeps every
+        psi_k >= 0 there (errata 17), times a margin, at most the configured one. Slow poles brake early and
+        gently, within the tilt limit, where fixed fast ones let the agent coast and then ask for more snap
+        than the tilt rows allow. b (the UAV rows' bounds) moves to the row's gains, in place."""
+        poles = self.pole[iu, ou]
+        new = entering | np.isnan(poles)
+        if np.count_nonzero(new):
+            is_obs = ou[new] >= self.n
+            p_cfg = np.where(is_obs, self._P4[1][0], self._P4[0][0])
+            p_min = slowest_safe_pole(H4[new])
+            # faster than configured only where psi itself asks for it
+            poles[new] = np.maximum(np.clip(PSI_POLE_MARGIN * p_min, PSI_POLE_FLOOR, p_cfg), 1.05 * p_min)
+            self.pole[iu[new], ou[new]] = poles[new]
+        pole_rows(iu, ou, self.pole, _EXPS, _COMBS, self._K4[0], self._K4[1], self.n, share, H4, b)
+
+    def repole_obstacles(self, ou: np.ndarray, share: np.ndarray, H4: np.ndarray, b: np.ndarray) -> None:
+        """The UAV obstacle rows whose psi_k are negative at the configured poles this step get a faster
+        one (:func:`hmas_mj.control.barriers.repole_rows`)."""
+        obs = np.nonzero(ou >= self.n)[0]
+        self.repoled += repole_rows(H4, share, b, obs, self._P4[1], self._K4[1])
+
+
 class BarrierAssembler:
     """Builds :class:`hmas_mj.control.barriers.BarrierRows` for one step; keeps the row slots, the per-row
     UAV poles and the count of rows that entered range with some psi_k < 0 (errata 17)."""
@@ -132,11 +168,11 @@ class BarrierAssembler:
         self.u_prev = np.zeros((n, 2))  # last step's inputs: a busy neighbour's acceleration
         self.dob = DisturbanceObserver(*disturbance_settings(scenario), scenario.run.control_dt, self._G,
                                        lim.is_uav)  # fmt: skip
-        self._uav_pole = np.full((n, n + Do.shape[1]), np.nan)  # per-row UAV poles (ecbf_poles_from_psi)
         self._K4 = (ecbf_gains(c.ecbf_poles_uav), ecbf_gains(c.ecbf_poles_uav_obstacle))
         self._K2 = (ecbf_gains(c.ecbf_poles_ugv), ecbf_gains(c.ecbf_poles_ugv_obstacle))
         self._P4 = (np.asarray(c.ecbf_poles_uav, float), np.asarray(c.ecbf_poles_uav_obstacle, float))
         self._P2 = (np.asarray(c.ecbf_poles_ugv, float), np.asarray(c.ecbf_poles_ugv_obstacle, float))
+        self.poles = UavRowPoles(n, Do.shape[1], self._K4, self._P4)
         self._ugv_mode = UGV_MODES[c.ugv_barrier]
         # UAV pairs' shares from the acceleration each has left (``controller.uav_pair_share``)
         self._reach = lim.g_accel * c.tilt_max if c.uav_pair_share == "headroom" else 0.0
@@ -149,8 +185,7 @@ class BarrierAssembler:
         # agents whose input the backup gate replaced last step: they heed no pair row (set by the QP
         # controller)
         self.overridden = np.zeros(n, dtype=bool)
-        self.near = np.zeros(n, dtype=bool)  # agents busy with an obstacle at the last assembly (_busy)
-        self.repoled = 0  # UAV obstacle row-steps given a faster pole (controller.ecbf_repole)
+        self.near = np.zeros(n, dtype=bool)  # agents busy with an obstacle at the last assembly (busy_agents)
         self.psi_checks = 0  # rows that came into sensing range
         self.psi_negative = 0  # ... with some psi_k < 0 there (the barrier may then be violated)
 
@@ -174,12 +209,12 @@ class BarrierAssembler:
         ``agents`` (N,) bool: these agents' rows alone, each bit for bit its row of the whole team's (each
         row is its own arithmetic, in the slot it took this step); the whole team's if a row was dropped
         for want of slots this step (which rows an agent keeps then depends on all of them)."""
-        c, repoled = self._cand, self.repoled
+        c, repoled = self._cand, self.poles.repoled
         full = agents is None or self.neighbours.prev_agent.size != c.agent.size
         mine = np.ones(c.agent.size, dtype=bool) if full else agents[c.agent]
         cand = Candidates(c.agent[mine], c.other[mine], np.zeros(int(mine.sum()), dtype=c.entering.dtype))
         rows = self._assemble(s, cand, reslot=full)
-        self.repoled = repoled
+        self.poles.repoled = repoled
         return rows
 
     def _usual_rows(self, s: Sensing) -> BarrierRows:
@@ -201,7 +236,9 @@ class BarrierAssembler:
         """What :func:`hmas_mj.control.row_kernel.assemble_rows_into` takes after the candidates and the
         motion tables, for this step."""
         c, n = self.cfg, self.n
-        busy = self._busy(s)
+        busy, self.near = busy_agents(
+            s.p, s.obstacles, self._Do, c.give_way_distance, self.overridden, self._idle, self._no_one
+        )
         # (N + K,) each other body's addition to the required distance [m] (its estimate's uncertainty under
         # imperfect sensing) and to its closing speed [m/s] (``sensing.robust``: the worst velocity of the
         # estimate's confidence set along the line of sight); zero with exact sensing
@@ -235,9 +272,9 @@ class BarrierAssembler:
         i, o, a, b, h = buf[0][:m], buf[1][:m], buf[3][:m], buf[4][:m], buf[5][:m]
         H4, H2, share = buf[6][:nu], buf[7][: m - nu], buf[14]
         if nu and c.ecbf_poles_from_psi:
-            self._psi_poles(i[:nu], o[:nu], buf[2][:nu], share[:nu], H4, b[:nu])
+            self.poles.from_psi(i[:nu], o[:nu], buf[2][:nu], share[:nu], H4, b[:nu])
         elif nu and c.ecbf_repole == "obstacles":
-            self._repole_obstacles(o[:nu], share[:nu], H4, b[:nu])
+            self.poles.repole_obstacles(o[:nu], share[:nu], H4, b[:nu])
         if n_cone:  # collision-cone rows for the UGVs' obstacles (pairs keep the braking rows)
             cone = buf[9][:m]
             dp, dv, acc_o, dist = (x[:m][cone] for x in buf[10:14])
@@ -288,54 +325,34 @@ class BarrierAssembler:
         jerk[:n], snap[:n] = 0.0, 0.0
         return own_acc, own_jerk, t
 
-    def _busy(self, s: Sensing) -> np.ndarray:
-        """(N,) int8: 1 for agents close to an obstacle's safe distance (``controller.give_way_distance``),
-        2 for agents the backup gate overrode last step, 0 for the rest (the first kept in ``near``).
 
-        Give way (our addition): an agent busy evading an obstacle leaves its pair rows to free neighbours;
-        each free neighbour takes the whole pair condition, with the busy agent's input as known
-        acceleration (a neighbour UGV) or snap (a UAV, G F u): last step's, or this step's where the pair
-        re-solve runs (``controller.backup_resolve``, :func:`hmas_mj.control.qp_controller.resolve_pairs`).
-        The fixed split would ask the busy agent for a share it has no input left for (two UGVs squeezed
-        by an obstacle in swarm_64). An overridden agent drives its backup whatever its rows say, so its
-        neighbours, busy or not, take its share (campaign seed 40: ugv2 on its backup ran into ugv6, which
-        held only half of the pair condition).
-        """
-        over = np.count_nonzero(self.overridden)
-        if not (self.cfg.give_way_distance > 0 and s.obstacles.shape[0]):
-            self.near = self._no_one
-            return self._idle if not over else self.overridden.astype(np.int8) * 2
-        self.near = near = np.empty(self.n, dtype=bool)
-        near_obstacles_any(s.p, s.obstacles, self._Do, self.cfg.give_way_distance, near)
-        busy = near.astype(np.int8)
-        if over:
-            busy[self.overridden] = 2
-        return busy
+def busy_agents(
+    p: np.ndarray, obstacles: np.ndarray, Do: np.ndarray, give_way: float, overridden: np.ndarray,
+    idle: np.ndarray, no_one: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(N,) int8: 1 for agents close to an obstacle's safe distance ``Do`` (N, K) [m] plus ``give_way``
+    [m] (``controller.give_way_distance``), 2 for agents the backup gate overrode last step
+    (``overridden``), 0 for the rest; and (N,) bool, the first of them (``idle`` and ``no_one``: kept
+    zero arrays for the step without either).
 
-    def _psi_poles(
-        self, iu: np.ndarray, ou: np.ndarray, entering: np.ndarray, share: np.ndarray, H4: np.ndarray,
-        b: np.ndarray,
-    ) -> None:  # fmt: skip
-        """Per-row poles, chosen when the row comes into range: the slowest repeated pole that keeps every
-        psi_k >= 0 there (errata 17), times a margin, at most the configured one. Slow poles brake early and
-        gently, within the tilt limit, where fixed fast ones let the agent coast and then ask for more snap
-        than the tilt rows allow. b (the UAV rows' bounds) moves to the row's gains, in place."""
-        poles = self._uav_pole[iu, ou]
-        new = entering | np.isnan(poles)
-        if np.count_nonzero(new):
-            is_obs = ou[new] >= self.n
-            p_cfg = np.where(is_obs, self._P4[1][0], self._P4[0][0])
-            p_min = slowest_safe_pole(H4[new])
-            # faster than configured only where psi itself asks for it
-            poles[new] = np.maximum(np.clip(PSI_POLE_MARGIN * p_min, PSI_POLE_FLOOR, p_cfg), 1.05 * p_min)
-            self._uav_pole[iu[new], ou[new]] = poles[new]
-        pole_rows(iu, ou, self._uav_pole, _EXPS, _COMBS, self._K4[0], self._K4[1], self.n, share, H4, b)
-
-    def _repole_obstacles(self, ou: np.ndarray, share: np.ndarray, H4: np.ndarray, b: np.ndarray) -> None:
-        """``controller.ecbf_repole = "obstacles"``: the UAV obstacle rows whose psi_k are negative at the
-        configured poles this step get a faster one (:func:`hmas_mj.control.barriers.repole_rows`)."""
-        obs = np.nonzero(ou >= self.n)[0]
-        self.repoled += repole_rows(H4, share, b, obs, self._P4[1], self._K4[1])
+    Give way (our addition): an agent busy evading an obstacle leaves its pair rows to free neighbours;
+    each free neighbour takes the whole pair condition, with the busy agent's input as known
+    acceleration (a neighbour UGV) or snap (a UAV, G F u): last step's, or this step's where the pair
+    re-solve runs (``controller.backup_resolve``, :func:`hmas_mj.control.qp_controller.resolve_pairs`).
+    The fixed split would ask the busy agent for a share it has no input left for (two UGVs squeezed
+    by an obstacle in swarm_64). An overridden agent drives its backup whatever its rows say, so its
+    neighbours, busy or not, take its share (campaign seed 40: ugv2 on its backup ran into ugv6, which
+    held only half of the pair condition).
+    """
+    over = np.count_nonzero(overridden)
+    if not (give_way > 0 and obstacles.shape[0]):
+        return (idle if not over else overridden.astype(np.int8) * 2), no_one
+    near = np.empty(p.shape[0], dtype=bool)
+    near_obstacles_any(p, obstacles, Do, give_way, near)
+    busy = near.astype(np.int8)
+    if over:
+        busy[overridden] = 2
+    return busy, near
 
 
 def per_body(

@@ -94,7 +94,7 @@ class QpController:
         return {
             "psi_checks": b.psi_checks,
             "psi_negative": b.psi_negative,
-            "repoled": b.repoled,
+            "repoled": b.poles.repoled,
             "barrier_rows_dropped": dropped,
             "qp_active_set_solves": self.active_set_solves,
             **({} if self.gate is None else self.gate.stats()),
@@ -105,24 +105,6 @@ class QpController:
         solves) into the returned array, every step from now on (for ``hmas-mj bench``)."""
         self.timing = np.zeros(2)
         return self.timing
-
-    def _reference_feasible(
-        self,
-        u_ref: np.ndarray,
-        clf_a: np.ndarray,
-        clf_b: np.ndarray,
-        rows: BarrierRows,
-        tilt_a: np.ndarray,
-        tilt_b: np.ndarray,
-    ) -> np.ndarray:
-        """(N,) True where (u_ref, delta = 0) meets every row and bound (a cheap, conservative test;
-        :func:`hmas_mj.control.qp_kernels.reference_feasible`).
-
-        Each row's slack must be at least 1e-9 times its norm, a margin far above the 1e-12 of
-        :func:`hmas_mj.control.qp.reference_is_optimal` on the scaled rows: an agent that passes here passes
-        there; an agent near a row's edge goes on to the exact test.
-        """
-        return reference_feasible(u_ref, self.u_max, clf_a, clf_b, rows.agent, rows.a, rows.b, tilt_a, tilt_b)
 
     # ---- the step -------------------------------------------------------------------------------------
 
@@ -182,7 +164,7 @@ class QpController:
         if self.cfg.qp_fast_path:
             # The exact fast path, checked on the raw rows first: the QP record is built only for
             # agents whose reference input breaks a row or a bound (the usual step has none).
-            solve = ~self._reference_feasible(u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
+            solve = ~fast_path_passes(self.u_max, u_ref, clf_a, clf_b, rows, tilt_a, tilt_b)
         else:
             solve = np.ones(n, dtype=bool)
         if np.count_nonzero(solve):
@@ -248,6 +230,20 @@ class QpController:
             self.tracker.advance()
 
 
+def fast_path_passes(
+    u_max: np.ndarray, u_ref: np.ndarray, clf_a: np.ndarray, clf_b: np.ndarray, rows: BarrierRows,
+    tilt_a: np.ndarray, tilt_b: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """(N,) True where (u_ref, delta = 0) meets every row and the box bounds ``u_max`` (N,) (a cheap,
+    conservative test; :func:`hmas_mj.control.qp_kernels.reference_feasible`).
+
+    Each row's slack must be at least 1e-9 times its norm, a margin far above the 1e-12 of
+    :func:`hmas_mj.control.qp.reference_is_optimal` on the scaled rows: an agent that passes here passes
+    there; an agent near a row's edge goes on to the exact test.
+    """
+    return reference_feasible(u_ref, u_max, clf_a, clf_b, rows.agent, rows.a, rows.b, tilt_a, tilt_b)
+
+
 def check_finite(
     names: Sequence[str], u_ref: np.ndarray, clf_a: np.ndarray, clf_b: np.ndarray, rows: BarrierRows,
     tilt_a: np.ndarray, tilt_b: np.ndarray,
@@ -271,7 +267,7 @@ def resolve_pairs(
 ) -> None:  # fmt: skip
     """``controller.backup_resolve``: agents whose pair neighbour's input of this step differs from what
     their first solve assumed solve again, in the order the give-way rule hands the pair conditions down
-    (:meth:`hmas_mj.control.barrier_assembly.BarrierAssembler._busy`), each stage with the inputs of the
+    (:func:`hmas_mj.control.barrier_assembly.busy_agents`), each stage with the inputs of the
     stage before it as known, then go through the gate themselves (only they: the others' decisions stand):
 
     1. the neighbours of an agent the gate overrode this step, or whose QP was softened or failed (its half
@@ -306,7 +302,7 @@ def resolve_pairs(
         rec.status[hit], rec.slack[hit], rec.soft_slack[hit], rec.active_rows[hit] = QP_SOLVED, 0.0, 0.0, 0
         solve = hit.copy()
         if ctrl.cfg.qp_fast_path:
-            solve &= ~ctrl._reference_feasible(u_ref, *clf, rows, *tilt)
+            solve &= ~fast_path_passes(ctrl.u_max, u_ref, *clf, rows, *tilt)
         if np.count_nonzero(solve):
             ctrl._solve(solve, u, rec, u_ref, *clf, rows, *tilt)
         overridden |= ctrl.gate.apply(s, u, rec.status, only=hit)

@@ -99,14 +99,9 @@ class Simulation(PhasedLoop):
         gate = getattr(self.controller, "gate", None) is not None
         self.sensor = team_sensor(self.data, self.groups, c.yaw_rate_max if wants else None,
                                   c.yaw_rate_reverse_speed, gate)  # fmt: skip
-        self.trajectory = Trajectory.allocate(
-            run.n_steps,
-            self.n_agents,
-            len(scenario.obstacles),
-            self.channel.sender.size,
-            self.model.nq,
-            wire=bool(scenario.privacy.tapped) and self.observer.communicates,
-        )
+        wire = bool(scenario.privacy.tapped) and self.observer.communicates  # the eavesdropped messages
+        self.trajectory = Trajectory.allocate(run.n_steps, self.n_agents, len(scenario.obstacles),
+                                              self.channel.sender.size, self.model.nq, wire=wire)  # fmt: skip
         self._pose_bodies = pose_bodies(self.model, scenario.agent_names)  # drawn in the recording
         self._pose_views = (self.data.qpos, self.data.xpos, self.data.xquat)  # (MjData's: views kept)
         self.k = 0

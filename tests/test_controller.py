@@ -506,3 +506,50 @@ def test_threat_trigger_on_obstacle_rows_ignores_the_neighbours() -> None:
     crossing = ["run.duration=41", "run.eval_window=[0.0, 41.0]", "privacy.threat_rows=obstacles"]
     _, tr = _run(SCEN / "obstacle_low_speed_crossing.toml", *crossing)
     assert tr["threat_open"].any()
+
+
+def test_the_compiled_head_on_step_is_the_numpy_step_bit_for_bit() -> None:
+    """:func:`hmas_mj.control.head_on.head_on_step` against :meth:`HeadOnOffset.update_numpy` over random
+    encounters: head-on and standing obstacles, exact alignments (the miss below 1e-3 m), crossings that
+    are no threat, the target's cap and the filter settling back to exactly zero."""
+    import copy
+    from types import SimpleNamespace
+
+    from hmas_mj.control.head_on import HeadOnOffset
+
+    sc = load_scenario(SCEN / "obstacle_high_speed_headon.toml")
+    rng = np.random.default_rng(11)
+    n, k = 12, 5
+    Do = rng.uniform(1.0, 3.0, (n, k))
+    Do[rng.random((n, k)) < 0.3] = np.inf  # pairs on different layers
+    compiled = HeadOnOffset(sc, SimpleNamespace(n_agents=n, obstacle_safe_distances=Do))
+    numpy_form = copy.deepcopy(compiled)
+    seen = {"threat": 0, "settled": 0, "capped": 0}
+    for step in range(3300):  # (the filter, 1 rad/s, takes some 25 s to settle under 1e-9)
+        ob = np.zeros((k, 5, 2))
+        refs = rng.uniform(-8.0, 8.0, (n, 2))
+        ref_v = rng.normal(scale=1.5, size=(n, 2))
+        ob[:, 0] = rng.uniform(-8.0, 8.0, (k, 2))
+        ob[:, 1] = rng.normal(scale=2.0, size=(k, 2))
+        if step % 4 == 1:  # head-on: the obstacle against the agent's motion, exactly on its line
+            i = rng.integers(n, size=k)
+            ob[:, 0] = refs[i] + 3.0 * ref_v[i]
+            ob[:, 1] = -ref_v[i] * rng.uniform(0.5, 2.0, (k, 1))
+        if step % 4 == 2:  # standing still in the path, a little off the line
+            i = rng.integers(n, size=k)
+            ob[:, 0] = refs[i] + 2.0 * ref_v[i] + rng.normal(scale=0.3, size=(k, 2))
+            ob[:, 1] = 0.0
+        if step >= 300:  # nothing near: the offsets decay and settle to exactly zero
+            ob[:, 0] = 1e4
+        s = SimpleNamespace(obstacles=ob)
+        compiled.update(s, refs, ref_v)
+        numpy_form.update_numpy(s, refs, ref_v)
+        assert np.array_equal(compiled.offset, numpy_form.offset), step
+        assert np.array_equal(compiled.offset_rate, numpy_form.offset_rate), step
+        assert compiled.quiet == numpy_form.quiet, step
+        seen["threat"] += np.count_nonzero(compiled._target)
+        seen["capped"] += np.count_nonzero(
+            np.isclose(np.linalg.norm(compiled._target, axis=1), sc.controller.head_on_max)
+        )
+        seen["settled"] += compiled.quiet
+    assert seen["threat"] > 50 and seen["capped"] > 5 and seen["settled"] > 10, seen

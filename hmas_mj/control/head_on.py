@@ -137,7 +137,7 @@ def head_on_step(references, ref_velocity, obstacles, obs_i, obs_k, obs_D, param
             pv = dp0 * dv0 + dp1 * dv1
             if not (pv < 0 and vv > 1e-12 and dp0 * dp0 + dp1 * dp1 <= r2):
                 continue
-            t_star = -pv / _np_max(vv, 1e-12)
+            t_star = -pv / vv  # (np.maximum(vv, 1e-12) is vv here: vv > 1e-12)
             m0, m1 = dp0 + dv0 * t_star, dp1 + dv1 * t_star
             miss_d = np.sqrt(m0 * m0 + m1 * m1)
             need = obs_D[j] + margin - miss_d
@@ -150,12 +150,11 @@ def head_on_step(references, ref_velocity, obstacles, obs_i, obs_k, obs_D, param
             if not (against or s_ob <= 0.1 * s_ref):
                 continue
             if miss_d > 1e-3:
-                d = _np_max(miss_d, 1e-12)
-                side0, side1 = m0 / d, m1 / d
+                side0, side1 = m0 / miss_d, m1 / miss_d
             else:
-                d = np.sqrt(_np_max(vv, 1e-12))
+                d = np.sqrt(vv)
                 side0, side1 = -dv1 / d, dv0 / d
-            lim = _np_min(need, o_max)
+            lim = min(need, o_max)  # (need > 0 here: no NaN)
             target[i, 0] += lim * side0
             target[i, 1] += lim * side1
         for i in range(n):
